@@ -1,0 +1,900 @@
+#include "pipeline/engine.h"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <exception>
+#include <iostream>
+#include <map>
+#include <mutex>
+#include <optional>
+#include <thread>
+
+#include "pipeline/fs.h"
+#include "pipeline/hash.h"
+#include "pipeline/lock.h"
+#include "pipeline/manifest.h"
+#include "pipeline/progress.h"
+#include "pipeline/run_log.h"
+
+namespace giftprep {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+const char* ItemStateName(ItemState s) {
+  switch (s) {
+    case ItemState::kFresh:
+      return "fresh";
+    case ItemState::kStale:
+      return "stale";
+    case ItemState::kNeverBuilt:
+      return "never built";
+    case ItemState::kFailed:
+      return "failed";
+    case ItemState::kBlocked:
+      return "blocked";
+    case ItemState::kWaiting:
+      return "waiting";
+  }
+  return "?";
+}
+
+namespace {
+
+struct StagePlan {
+  Stage* stage = nullptr;
+  const StageInfo* info = nullptr;
+  std::map<std::string, std::string> config;  // key -> canonical JSON
+  bool forced = false;
+  std::vector<std::string> episode_upstream;
+  std::vector<std::string> dataset_upstream;
+};
+
+struct Outcome {
+  ItemState state = ItemState::kNeverBuilt;
+  std::vector<std::string> reasons;
+  std::string output_digest;  // valid when fresh
+  bool pending = false;       // stale and not (yet) rebuilt in this run
+};
+
+struct Evaluation {
+  Outcome outcome;
+  FingerprintParts parts;
+  bool can_run = false;
+};
+
+struct EpisodeState {
+  const EpisodeRef* ref = nullptr;
+  std::optional<EpisodeRecord> record;
+  std::string load_error;
+  bool dirty = false;  // record needs rewriting (refreshed stat identities)
+  std::map<std::string, Outcome> outcomes;
+};
+
+void ParallelFor(size_t n, int jobs, const std::function<void(size_t)>& fn,
+                 const std::atomic<bool>* stop = nullptr) {
+  const size_t workers = std::max<size_t>(1, std::min<size_t>(static_cast<size_t>(jobs), n));
+  std::atomic<size_t> next{0};
+  auto work = [&] {
+    while (!(stop && stop->load())) {
+      const size_t i = next.fetch_add(1);
+      if (i >= n) break;
+      fn(i);
+    }
+  };
+  if (workers == 1) {
+    work();
+    return;
+  }
+  std::vector<std::thread> threads;
+  for (size_t w = 0; w < workers; ++w) threads.emplace_back(work);
+  for (auto& t : threads) t.join();
+}
+
+std::string HostName() {
+  char buf[256] = {};
+  if (::gethostname(buf, sizeof(buf) - 1) != 0) return "host";
+  return buf;
+}
+
+// Collects staged outputs: every file the stage writes lands in a private staging folder and is
+// committed by rename only after the stage returns Ok.
+class StagingSink : public OutputSink {
+ public:
+  explicit StagingSink(fs::path dir) : dir_(std::move(dir)) {}
+  fs::path StagePath(const std::string& relative) override {
+    const fs::path rel = fs::path(relative).lexically_normal();
+    if (relative.empty() || rel.is_absolute() || rel.begin()->string() == "..") {
+      bad_path_ = relative;
+      return dir_ / "invalid-output-path";
+    }
+    std::error_code ec;
+    fs::create_directories((dir_ / rel).parent_path(), ec);
+    return dir_ / rel;
+  }
+  void Warn(std::string message) override { warnings_.push_back(std::move(message)); }
+  const fs::path& dir() const { return dir_; }
+  const std::vector<std::string>& warnings() const { return warnings_; }
+  const std::string& bad_path() const { return bad_path_; }
+
+ private:
+  fs::path dir_;
+  std::vector<std::string> warnings_;
+  std::string bad_path_;
+};
+
+class Runner {
+ public:
+  Runner(const Workspace& ws, const Registry& registry, std::vector<StagePlan> plans, int jobs)
+      : ws_(ws), registry_(registry), plans_(std::move(plans)), jobs_(jobs) {}
+
+  const std::vector<StagePlan>& plans() const { return plans_; }
+  int jobs() const { return jobs_; }
+
+  void LoadRecord(EpisodeState& ep) const {
+    auto rec = LoadEpisodeRecord(ws_.ManifestDir(), ep.ref->id);
+    if (rec.ok()) {
+      ep.record = std::move(*rec);
+    } else {
+      ep.load_error = rec.status().message();
+    }
+  }
+
+  StatusOr<std::string> SourceDigest(EpisodeState& ep) const {
+    const fs::path& path = ep.ref->source_path;
+    const FileStat st = StatFile(path);
+    if (!st.exists) return NotFound(path.string() + ": source file is missing");
+    if (ep.record && ep.record->source.path == path.string() && ep.record->source.stat.SameIdentity(st)) {
+      return ep.record->source.digest;
+    }
+    std::string digest;
+    {
+      std::lock_guard<std::mutex> lock(source_mu_);
+      auto it = source_memo_.find(path.string());
+      if (it != source_memo_.end() && it->second.first.SameIdentity(st)) digest = it->second.second;
+    }
+    if (digest.empty()) {
+      GP_ASSIGN_OR_RETURN(digest, HashFile(path));
+      std::lock_guard<std::mutex> lock(source_mu_);
+      source_memo_[path.string()] = {st, digest};
+    }
+    if (!ep.record) ep.record = EpisodeRecord{ep.ref->id, {}, {}};
+    ep.record->source = {path.string(), st, digest};
+    ep.dirty = true;
+    return digest;
+  }
+
+  // Checks recorded outputs against the disk: unchanged identity is trusted, anything else is
+  // re-hashed. A re-hash that matches refreshes the identity (when `refresh`).
+  void VerifyOutputs(StageRecord& rec, std::vector<std::string>& reasons, bool& dirty) const {
+    for (auto& o : rec.outputs) {
+      const fs::path p = ws_.output_dir / o.path;
+      const FileStat st = StatFile(p);
+      if (st.SameIdentity(o.stat)) continue;
+      if (!st.exists) {
+        reasons.push_back("output missing: " + o.path);
+        continue;
+      }
+      auto digest = HashFile(p);
+      if (!digest.ok() || *digest != o.digest) {
+        reasons.push_back("output modified: " + o.path);
+        continue;
+      }
+      o.stat = st;
+      dirty = true;
+    }
+  }
+
+  // `selected`: the episode was chosen by -e / --shard; forcing applies only to those.
+  Evaluation Evaluate(EpisodeState& ep, const StagePlan& plan, bool dry_run, bool selected) const {
+    Evaluation ev;
+    const StageInfo& info = *plan.info;
+    ev.parts.stage = info.name;
+    ev.parts.code_version = info.code_version;
+    ev.parts.schema_version = info.schema_version;
+    ev.parts.config = plan.config;
+    StageRecord* rec = nullptr;
+    if (ep.record) {
+      auto it = ep.record->stages.find(info.name);
+      if (it != ep.record->stages.end()) rec = &it->second;
+    }
+    for (const auto& up : plan.episode_upstream) {
+      const Outcome& uo = ep.outcomes.at(up);
+      if (uo.state == ItemState::kFailed || uo.state == ItemState::kBlocked) {
+        ev.outcome = {ItemState::kBlocked, {"upstream " + up + " failed"}, "", false};
+        return ev;
+      }
+      if (uo.pending) {
+        ev.outcome = {rec ? ItemState::kStale : ItemState::kNeverBuilt,
+                      {"upstream " + up + (dry_run ? " will rebuild" : " is not up to date")},
+                      "",
+                      true};
+        return ev;
+      }
+      ev.parts.upstream[up] = uo.output_digest;
+    }
+    if (info.reads_source) {
+      auto digest = SourceDigest(ep);
+      if (!digest.ok()) {
+        ev.outcome = {ItemState::kFailed, {digest.status().message()}, "", false};
+        return ev;
+      }
+      ev.parts.source_digest = *digest;
+    }
+    // SourceDigest may have created the record; look again.
+    if (!rec && ep.record) {
+      auto it = ep.record->stages.find(info.name);
+      if (it != ep.record->stages.end()) rec = &it->second;
+    }
+    std::vector<std::string> reasons;
+    ItemState state = ItemState::kStale;
+    if (!rec) {
+      state = ItemState::kNeverBuilt;
+      reasons.push_back(ep.load_error.empty() ? "never built" : "never built (" + ep.load_error + ")");
+    } else if (!rec->ok) {
+      state = ItemState::kFailed;
+      reasons.push_back("failed: " + rec->error);
+    } else {
+      reasons = ExplainPartsChange(rec->parts, ev.parts);
+      if (reasons.empty()) VerifyOutputs(*rec, reasons, ep.dirty);
+    }
+    if (reasons.empty() && plan.forced && selected) reasons.push_back("forced");
+    if (reasons.empty()) {
+      ev.outcome = {ItemState::kFresh, {}, rec->output_digest, false};
+      return ev;
+    }
+    ev.outcome = {state, std::move(reasons), "", true};
+    ev.can_run = true;
+    return ev;
+  }
+
+  // Commits staged files into the output folder, hashing each; returns their records.
+  StatusOr<std::vector<OutputRecord>> Commit(const StagingSink& sink, const std::string& stage) const {
+    std::vector<OutputRecord> outputs;
+    std::vector<fs::path> staged;
+    std::error_code ec;
+    for (auto it = fs::recursive_directory_iterator(sink.dir(), ec); !ec && it != fs::end(it);
+         it.increment(ec)) {
+      if (it->is_regular_file()) staged.push_back(it->path());
+    }
+    if (ec) return IoError(sink.dir().string() + ": cannot list staged outputs: " + ec.message());
+    std::sort(staged.begin(), staged.end());
+    std::set<fs::path> parents;
+    for (const auto& file : staged) {
+      const std::string rel = stage + "/" + fs::relative(file, sink.dir()).generic_string();
+      const fs::path final_path = ws_.output_dir / rel;
+      GP_ASSIGN_OR_RETURN(std::string digest, HashFile(file));
+      GP_RETURN_IF_ERROR(FsyncPath(file));
+      GP_RETURN_IF_ERROR(MakeDirs(final_path.parent_path()));
+      fs::rename(file, final_path, ec);
+      if (ec) return IoError(final_path.string() + ": cannot commit output: " + ec.message());
+      parents.insert(final_path.parent_path());
+      outputs.push_back({rel, StatFile(final_path), std::move(digest)});
+    }
+    for (const auto& p : parents) GP_RETURN_IF_ERROR(FsyncPath(p));
+    return outputs;
+  }
+
+  fs::path NewStagingDir() const {
+    static std::atomic<uint64_t> counter{0};
+    return ws_.StagingDir() /
+           (HostName() + "-" + std::to_string(::getpid()) + "-" + std::to_string(counter++));
+  }
+
+  void RemoveStaleOutputs(const std::vector<OutputRecord>& old_outputs,
+                          const std::vector<OutputRecord>& new_outputs) const {
+    std::set<std::string> keep;
+    for (const auto& o : new_outputs) keep.insert(o.path);
+    for (const auto& o : old_outputs) {
+      if (keep.count(o.path)) continue;
+      std::error_code ec;
+      fs::remove(ws_.output_dir / o.path, ec);
+    }
+  }
+
+  // Runs `stage_body` into a staging folder and turns the result into a record.
+  StageRecord RunInto(const std::string& stage_name, FingerprintParts parts,
+                      const std::function<Status(OutputSink&)>& stage_body) const {
+    StageRecord rec;
+    rec.fingerprint = parts.Fingerprint();
+    rec.parts = std::move(parts);
+    StagingSink sink(NewStagingDir());
+    const auto t0 = Clock::now();
+    Status s = MakeDirs(sink.dir());
+    if (s.ok()) {
+      try {
+        s = stage_body(sink);
+      } catch (const std::exception& e) {
+        s = Internal(std::string("uncaught exception: ") + e.what());
+      } catch (...) {
+        s = Internal("uncaught exception of unknown type");
+      }
+    }
+    if (s.ok() && !sink.bad_path().empty()) {
+      s = Internal("stage asked for output path '" + sink.bad_path() + "' outside its folder");
+    }
+    if (s.ok()) {
+      auto outputs = Commit(sink, stage_name);
+      if (outputs.ok()) {
+        rec.outputs = std::move(*outputs);
+      } else {
+        s = outputs.status();
+      }
+    }
+    std::error_code ec;
+    fs::remove_all(sink.dir(), ec);
+    rec.duration_s = std::chrono::duration<double>(Clock::now() - t0).count();
+    rec.finished_at = NowUtcIso8601();
+    rec.warnings = sink.warnings();
+    rec.ok = s.ok();
+    if (!s.ok()) rec.error = s.message();
+    rec.output_digest = OutputDigest(rec.outputs);
+    return rec;
+  }
+
+  // Runs one per-episode stage and records the result. Returns the new outcome.
+  Outcome Execute(EpisodeState& ep, const StagePlan& plan, FingerprintParts parts) const {
+    std::map<std::string, UpstreamOutputs> upstream;
+    for (const auto& up : plan.episode_upstream) {
+      const StageRecord& ur = ep.record->stages.at(up);
+      UpstreamOutputs u;
+      for (const auto& o : ur.outputs) u.files.push_back(ws_.output_dir / o.path);
+      u.digest = ur.output_digest;
+      upstream[up] = std::move(u);
+    }
+    if (!ep.record) ep.record = EpisodeRecord{ep.ref->id, {}, {}};
+    StageRecord rec = RunInto(plan.info->name, std::move(parts), [&](OutputSink& sink) {
+      EpisodeContext ctx{*ep.ref, ws_.config, upstream, sink};
+      return plan.stage->RunEpisode(ctx);
+    });
+    StageRecord& slot = ep.record->stages[plan.info->name];
+    std::vector<OutputRecord> old_outputs = slot.outputs;
+    if (!rec.ok) rec.outputs = old_outputs;  // kept for `clean`; a failed record is never fresh
+    slot = rec;
+    Status stored = StoreEpisodeRecord(ws_.ManifestDir(), *ep.record);
+    if (!stored.ok()) {
+      slot.ok = false;
+      slot.error = "cannot write manifest record: " + stored.message();
+      return {ItemState::kFailed, {slot.error}, "", false};
+    }
+    ep.dirty = false;
+    if (!rec.ok) return {ItemState::kFailed, {rec.error}, "", false};
+    RemoveStaleOutputs(old_outputs, rec.outputs);
+    return {ItemState::kFresh, {}, rec.output_digest, false};
+  }
+
+  void StoreIfDirty(EpisodeState& ep) const {
+    if (ep.dirty && ep.record) {
+      StoreEpisodeRecord(ws_.ManifestDir(), *ep.record).IgnoreError();  // only a cache refresh
+      ep.dirty = false;
+    }
+  }
+
+  // Dataset stages read every episode's outcome of their per-episode upstream stages.
+  struct DatasetEvaluation {
+    Evaluation ev;
+    std::vector<DatasetEpisode> inputs;
+    std::map<std::string, std::string> episode_inputs;
+    std::optional<StageRecord> record;
+  };
+
+  DatasetEvaluation EvaluateDataset(const std::vector<EpisodeState>& episodes, const StagePlan& plan,
+                                    const std::map<std::string, Outcome>& dataset_outcomes,
+                                    bool dry_run) const {
+    DatasetEvaluation de;
+    Evaluation& ev = de.ev;
+    const StageInfo& info = *plan.info;
+    ev.parts.stage = info.name;
+    ev.parts.code_version = info.code_version;
+    ev.parts.schema_version = info.schema_version;
+    ev.parts.config = plan.config;
+    auto loaded = LoadDatasetRecord(ws_.DatasetRecordDir(), info.name);
+    std::string load_error;
+    if (loaded.ok()) {
+      de.record = std::move(*loaded);
+    } else {
+      load_error = loaded.status().message();
+    }
+    for (const auto& up : plan.dataset_upstream) {
+      const Outcome& uo = dataset_outcomes.at(up);
+      if (uo.state != ItemState::kFresh) {
+        ev.outcome = {uo.pending ? (de.record ? ItemState::kStale : ItemState::kNeverBuilt)
+                                 : ItemState::kBlocked,
+                      {"upstream " + up + (uo.pending ? " is not up to date" : " failed")},
+                      "",
+                      true};
+        return de;
+      }
+      ev.parts.upstream[up] = uo.output_digest;
+    }
+    size_t unsettled = 0;
+    std::string example;
+    Hasher all;
+    for (const auto& ep : episodes) {
+      DatasetEpisode input{*ep.ref, true, "", {}};
+      Hasher one;
+      one.AddField(ep.ref->id);
+      bool settled = true;
+      for (const auto& up : plan.episode_upstream) {
+        const Outcome& uo = ep.outcomes.at(up);
+        if (uo.state == ItemState::kFresh) {
+          one.AddField(up).AddField(uo.output_digest);
+          UpstreamOutputs u;
+          for (const auto& o : ep.record->stages.at(up).outputs) u.files.push_back(ws_.output_dir / o.path);
+          u.digest = uo.output_digest;
+          input.upstream[up] = std::move(u);
+        } else if (!uo.pending) {  // failed or blocked: settled, passed on as a failure
+          input.ok = false;
+          const std::string why = uo.reasons.empty() ? "failed" : uo.reasons.front();
+          if (input.error.empty()) input.error = up + ": " + why;
+          one.AddField(up).AddField("failed:" + why);
+        } else {
+          settled = false;
+        }
+      }
+      if (!settled) {
+        if (unsettled++ == 0) example = ep.ref->id;
+        continue;
+      }
+      const std::string digest = one.HexDigest();
+      all.AddField(ep.ref->id).AddField(digest);
+      de.episode_inputs[ep.ref->id] = digest;
+      de.inputs.push_back(std::move(input));
+    }
+    if (unsettled > 0) {
+      ev.outcome = {ItemState::kWaiting,
+                    {std::to_string(unsettled) + " episode(s) not up to date (e.g. " + example + ")" +
+                     (dry_run ? "; they build first" : "")},
+                    "",
+                    true};
+      return de;
+    }
+    ev.parts.episodes_digest = all.HexDigest();
+    std::vector<std::string> reasons;
+    ItemState state = ItemState::kStale;
+    if (!de.record) {
+      state = ItemState::kNeverBuilt;
+      reasons.push_back(load_error.empty() ? "never built" : "never built (" + load_error + ")");
+    } else if (!de.record->ok) {
+      state = ItemState::kFailed;
+      reasons.push_back("failed: " + de.record->error);
+    } else {
+      for (auto& r : ExplainPartsChange(de.record->parts, ev.parts)) {
+        if (r != "episode inputs changed") reasons.push_back(std::move(r));
+      }
+      if (de.record->parts.episodes_digest != ev.parts.episodes_digest) {
+        reasons.push_back(DescribeEpisodeChanges(de.record->episode_inputs, de.episode_inputs));
+      }
+      bool dirty = false;
+      if (reasons.empty()) VerifyOutputs(*de.record, reasons, dirty);
+      if (dirty && !dry_run) {
+        StoreDatasetRecord(ws_.DatasetRecordDir(), info.name, *de.record).IgnoreError();
+      }
+    }
+    if (reasons.empty() && plan.forced) reasons.push_back("forced");
+    if (reasons.empty()) {
+      ev.outcome = {ItemState::kFresh, {}, de.record->output_digest, false};
+      return de;
+    }
+    ev.outcome = {state, std::move(reasons), "", true};
+    ev.can_run = true;
+    return de;
+  }
+
+  static std::string DescribeEpisodeChanges(const std::map<std::string, std::string>& was,
+                                            const std::map<std::string, std::string>& now) {
+    std::vector<std::string> changed, added, removed;
+    for (const auto& [id, d] : now) {
+      auto it = was.find(id);
+      if (it == was.end()) {
+        added.push_back(id);
+      } else if (it->second != d) {
+        changed.push_back(id);
+      }
+    }
+    for (const auto& [id, d] : was) {
+      if (!now.count(id)) removed.push_back(id);
+    }
+    auto list = [](const std::string& what, const std::vector<std::string>& ids) {
+      std::string s = what + " " + std::to_string(ids.size()) + " (" + ids.front();
+      if (ids.size() > 1) s += ", " + ids[1];
+      if (ids.size() > 2) s += ", …";
+      return s + ")";
+    };
+    std::string out;
+    if (!changed.empty()) out += list("episodes changed", changed);
+    if (!added.empty()) out += std::string(out.empty() ? "" : "; ") + list("episodes added", added);
+    if (!removed.empty()) out += std::string(out.empty() ? "" : "; ") + list("episodes removed", removed);
+    return out.empty() ? "episode inputs changed" : out;
+  }
+
+  Outcome ExecuteDataset(DatasetEvaluation& de, const StagePlan& plan) const {
+    StageRecord rec = RunInto(plan.info->name, de.ev.parts, [&](OutputSink& sink) {
+      DatasetContext ctx{de.inputs, ws_.config, sink};
+      return plan.stage->RunDataset(ctx);
+    });
+    rec.episode_inputs = de.episode_inputs;
+    std::vector<OutputRecord> old_outputs;
+    if (de.record) old_outputs = de.record->outputs;
+    if (!rec.ok) rec.outputs = old_outputs;
+    Status stored = StoreDatasetRecord(ws_.DatasetRecordDir(), plan.info->name, rec);
+    if (!stored.ok()) return {ItemState::kFailed, {"cannot write record: " + stored.message()}, "", false};
+    if (!rec.ok) return {ItemState::kFailed, {rec.error}, "", false};
+    RemoveStaleOutputs(old_outputs, rec.outputs);
+    return {ItemState::kFresh, {}, rec.output_digest, false};
+  }
+
+ private:
+  const Workspace& ws_;
+  const Registry& registry_;
+  std::vector<StagePlan> plans_;
+  int jobs_;
+  mutable std::mutex source_mu_;
+  mutable std::map<std::string, std::pair<FileStat, std::string>> source_memo_;
+};
+
+int ResolveJobs(const Workspace& ws, int requested) {
+  if (requested > 0) return requested;
+  const int configured = ws.config["make"]["jobs"].get<int>();
+  if (configured > 0) return configured;
+  return std::max(1u, std::thread::hardware_concurrency());
+}
+
+StatusOr<std::vector<StagePlan>> BuildPlans(const Workspace& ws, const Registry& registry,
+                                            const PlanOptions& options) {
+  GP_ASSIGN_OR_RETURN(std::vector<Stage*> stages, registry.Closure(options.targets));
+  for (const auto& f : options.force_stages) {
+    if (!registry.FindStage(f)) return InvalidInput("--force=" + f + ": no such stage");
+    if (std::find_if(stages.begin(), stages.end(),
+                     [&](Stage* s) { return s->Info().name == f; }) == stages.end()) {
+      return InvalidInput("--force=" + f + ": stage is not among the targets");
+    }
+  }
+  std::vector<StagePlan> plans;
+  for (Stage* s : stages) {
+    StagePlan p;
+    p.stage = s;
+    p.info = &s->Info();
+    for (const auto& key : p.info->config_keys) p.config[key] = LookupDotted(ws.config, key).dump();
+    p.forced = options.force_all || options.force_stages.count(p.info->name) > 0;
+    for (const auto& up : p.info->upstream) {
+      if (registry.FindStage(up)->Info().scope == StageScope::kPerEpisode) {
+        p.episode_upstream.push_back(up);
+      } else {
+        p.dataset_upstream.push_back(up);
+      }
+    }
+    plans.push_back(std::move(p));
+  }
+  return plans;
+}
+
+bool HasDatasetStage(const std::vector<StagePlan>& plans) {
+  return std::any_of(plans.begin(), plans.end(),
+                     [](const StagePlan& p) { return p.info->scope == StageScope::kDataset; });
+}
+
+// Episode states for the whole catalog; `selected[i]` says whether episode i was chosen.
+struct Catalog {
+  std::vector<EpisodeState> episodes;
+  std::vector<bool> selected;
+};
+
+StatusOr<Catalog> PrepareCatalog(const Workspace& ws, const PlanOptions& options, bool need_all) {
+  GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> chosen, SelectEpisodes(ws.episodes, options.episode_patterns));
+  std::set<std::string> chosen_ids;
+  for (const auto& e : chosen) {
+    if (InShard(e.id, options.shard)) chosen_ids.insert(e.id);
+  }
+  Catalog c;
+  for (const auto& e : ws.episodes) {
+    const bool sel = chosen_ids.count(e.id) > 0;
+    if (!sel && !need_all) continue;
+    EpisodeState st;
+    st.ref = &e;
+    c.episodes.push_back(std::move(st));
+    c.selected.push_back(sel);
+  }
+  return c;
+}
+
+}  // namespace
+
+StatusOr<std::vector<ItemStatus>> Engine::Status(const PlanOptions& options) const {
+  GP_ASSIGN_OR_RETURN(std::vector<StagePlan> plans, BuildPlans(ws_, registry_, options));
+  const bool dataset = HasDatasetStage(plans) && !options.shard.active();
+  GP_ASSIGN_OR_RETURN(Catalog catalog, PrepareCatalog(ws_, options, dataset));
+  Runner runner(ws_, registry_, plans, ResolveJobs(ws_, options.jobs));
+  ParallelFor(catalog.episodes.size(), runner.jobs(), [&](size_t i) {
+    EpisodeState& ep = catalog.episodes[i];
+    runner.LoadRecord(ep);
+    for (const auto& plan : plans) {
+      if (plan.info->scope != StageScope::kPerEpisode) continue;
+      ep.outcomes[plan.info->name] = runner.Evaluate(ep, plan, false, catalog.selected[i]).outcome;
+    }
+  });
+  std::vector<ItemStatus> items;
+  for (const auto& plan : plans) {
+    if (plan.info->scope != StageScope::kPerEpisode) continue;
+    for (size_t i = 0; i < catalog.episodes.size(); ++i) {
+      if (!catalog.selected[i]) continue;
+      const Outcome& o = catalog.episodes[i].outcomes.at(plan.info->name);
+      items.push_back({plan.info->name, catalog.episodes[i].ref->id, o.state, o.reasons});
+    }
+  }
+  std::map<std::string, Outcome> dataset_outcomes;
+  for (const auto& plan : plans) {
+    if (plan.info->scope != StageScope::kDataset) continue;
+    Outcome o;
+    if (options.shard.active()) {
+      o = {ItemState::kWaiting, {"dataset stages do not run under --shard"}, "", true};
+    } else {
+      o = runner.EvaluateDataset(catalog.episodes, plan, dataset_outcomes, true).ev.outcome;
+    }
+    items.push_back({plan.info->name, "", o.state, o.reasons});
+    dataset_outcomes[plan.info->name] = o;
+  }
+  return items;
+}
+
+StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
+  const auto t0 = Clock::now();
+  std::ostream& out = options.out ? *options.out : std::cout;
+  std::ostream& err = options.err ? *options.err : std::cerr;
+  GP_ASSIGN_OR_RETURN(std::vector<StagePlan> plans, BuildPlans(ws_, registry_, options));
+  const bool dataset = HasDatasetStage(plans) && !options.shard.active();
+  GP_ASSIGN_OR_RETURN(Catalog catalog, PrepareCatalog(ws_, options, dataset));
+  const bool dry = options.dry_run;
+
+  std::optional<WorkspaceLock> lock;
+  RunLog log;
+  if (!dry) {
+    GP_RETURN_IF_ERROR(PrepareStateDirs(ws_));
+    GP_ASSIGN_OR_RETURN(WorkspaceLock l,
+                        WorkspaceLock::Acquire(ws_.state_dir,
+                                               options.shard.active() ? options.shard.ToString() : "",
+                                               options.wait_for_lock));
+    lock.emplace(std::move(l));
+    if (lock->exclusive()) {  // nobody else can be staging now: leftovers are from crashes
+      std::error_code ec;
+      for (const auto& e : fs::directory_iterator(ws_.StagingDir(), ec)) fs::remove_all(e.path(), ec);
+    }
+    std::string tag = options.shard.active() ? "-shard-" + std::to_string(options.shard.index) +
+                                                   "-of-" + std::to_string(options.shard.count)
+                                             : "";
+    GP_RETURN_IF_ERROR(log.Open(ws_.RunLogDir(), tag));
+  }
+  Runner runner(ws_, registry_, plans, ResolveJobs(ws_, options.jobs));
+  size_t n_selected = std::count(catalog.selected.begin(), catalog.selected.end(), true);
+  log.Write({{"event", "start"},
+             {"episodes", n_selected},
+             {"stages", registry_.StageNames()},
+             {"jobs", runner.jobs()},
+             {"shard", options.shard.ToString()}});
+
+  MakeSummary summary;
+  std::mutex mu;  // guards summary, out and err
+  std::map<std::string, size_t> up_to_date_per_stage;
+  std::atomic<bool> stop{false};
+  std::atomic<size_t> done{0};
+  std::vector<std::string> plan_lines(catalog.episodes.size());  // dry run, printed in id order
+  const double interval = ws_.config["make"]["progress_interval_s"].get<double>();
+  Progress progress(err, n_selected, options.tty_progress, interval, "episodes");
+
+  auto process = [&](size_t i) {
+    EpisodeState& ep = catalog.episodes[i];
+    runner.LoadRecord(ep);
+    const bool build = catalog.selected[i] && !dry;
+    for (const auto& plan : plans) {
+      if (plan.info->scope != StageScope::kPerEpisode) continue;
+      const std::string& name = plan.info->name;
+      Evaluation ev = runner.Evaluate(ep, plan, dry, catalog.selected[i]);
+      if (!catalog.selected[i]) {
+        ep.outcomes[name] = ev.outcome;
+        continue;
+      }
+      if (ev.outcome.state == ItemState::kFresh) {
+        ep.outcomes[name] = ev.outcome;
+        std::lock_guard<std::mutex> l(mu);
+        ++summary.up_to_date;
+        ++up_to_date_per_stage[name];
+        continue;
+      }
+      if (dry) {
+        ep.outcomes[name] = ev.outcome;
+        std::lock_guard<std::mutex> l(mu);
+        const std::string why = ev.outcome.reasons.empty() ? "" : ev.outcome.reasons.front();
+        if (ev.outcome.state == ItemState::kBlocked) {
+          ++summary.blocked;
+          plan_lines[i] += "blocked   " + name + " " + ep.ref->id + ": " + why + "\n";
+        } else {
+          ++summary.would_run;
+          std::string all;
+          for (const auto& r : ev.outcome.reasons) all += (all.empty() ? "" : "; ") + r;
+          plan_lines[i] += "would run " + name + " " + ep.ref->id + ": " + all + "\n";
+        }
+        continue;
+      }
+      if (!ev.can_run || stop.load()) {
+        // Blocked by a failed upstream, or an unreadable source (a failure of its own).
+        Outcome o = ev.outcome;
+        if (ev.outcome.state == ItemState::kFailed && build) {
+          ep.record = ep.record ? ep.record : EpisodeRecord{ep.ref->id, {}, {}};
+          StageRecord fr;
+          fr.ok = false;
+          fr.parts = ev.parts;
+          fr.fingerprint = ev.parts.Fingerprint();
+          fr.error = o.reasons.empty() ? "failed" : o.reasons.front();
+          fr.finished_at = NowUtcIso8601();
+          if (auto it = ep.record->stages.find(name); it != ep.record->stages.end()) {
+            fr.outputs = it->second.outputs;
+          }
+          ep.record->stages[name] = fr;
+          StoreEpisodeRecord(ws_.ManifestDir(), *ep.record).IgnoreError();
+        }
+        ep.outcomes[name] = o;
+        std::lock_guard<std::mutex> l(mu);
+        const std::string why = o.reasons.empty() ? "" : o.reasons.front();
+        if (o.state == ItemState::kFailed) {
+          ++summary.failed;
+          err << (options.tty_progress ? "\r\033[K" : "") << "FAILED " << name << " " << ep.ref->id
+              << ": " << why << "\n";
+          log.Write({{"stage", name}, {"episode", ep.ref->id}, {"decision", "failed"}, {"reason", why}});
+          if (!options.keep_going) stop = true;
+        } else if (o.state == ItemState::kBlocked) {
+          ++summary.blocked;
+          log.Write({{"stage", name}, {"episode", ep.ref->id}, {"decision", "blocked"}, {"reason", why}});
+        }
+        continue;
+      }
+      std::string reason;
+      for (const auto& r : ev.outcome.reasons) reason += (reason.empty() ? "" : "; ") + r;
+      Outcome o = runner.Execute(ep, plan, ev.parts);
+      ep.outcomes[name] = o;
+      const double dur = ep.record->stages[name].duration_s;
+      std::lock_guard<std::mutex> l(mu);
+      if (o.state == ItemState::kFresh) {
+        ++summary.built;
+        log.Write({{"stage", name}, {"episode", ep.ref->id}, {"decision", "run"}, {"reason", reason},
+                   {"duration_s", dur}});
+      } else {
+        ++summary.failed;
+        const std::string why = o.reasons.empty() ? "" : o.reasons.front();
+        err << (options.tty_progress ? "\r\033[K" : "") << "FAILED " << name << " " << ep.ref->id
+            << ": " << why << "\n";
+        log.Write({{"stage", name}, {"episode", ep.ref->id}, {"decision", "failed"}, {"reason", reason},
+                   {"error", why}, {"duration_s", dur}});
+        if (!options.keep_going) stop = true;
+      }
+    }
+    if (build) runner.StoreIfDirty(ep);
+    if (catalog.selected[i]) {
+      const size_t d = ++done;
+      size_t built, failed;
+      {
+        std::lock_guard<std::mutex> l(mu);
+        built = summary.built;
+        failed = summary.failed;
+      }
+      progress.Update(d, built, failed);
+    }
+  };
+  // Selected episodes first so progress and --keep-going stops apply to them; the rest are only
+  // checked, for the dataset stages.
+  std::vector<size_t> order;
+  for (size_t i = 0; i < catalog.episodes.size(); ++i) {
+    if (catalog.selected[i]) order.push_back(i);
+  }
+  const size_t n_first = order.size();
+  for (size_t i = 0; i < catalog.episodes.size(); ++i) {
+    if (!catalog.selected[i]) order.push_back(i);
+  }
+  ParallelFor(n_first, runner.jobs(), [&](size_t k) { process(order[k]); }, &stop);
+  const bool stopped = stop.load();
+  if (!stopped) {
+    ParallelFor(order.size() - n_first, runner.jobs(), [&](size_t k) { process(order[n_first + k]); });
+  }
+  progress.Finish();
+  for (const auto& lines : plan_lines) out << lines;
+
+  std::map<std::string, Outcome> dataset_outcomes;
+  for (const auto& plan : plans) {
+    if (plan.info->scope != StageScope::kDataset) continue;
+    const std::string& name = plan.info->name;
+    if (options.shard.active() || stopped) {
+      ++summary.waiting;
+      dataset_outcomes[name] = {ItemState::kWaiting, {}, "", true};
+      continue;
+    }
+    auto de = runner.EvaluateDataset(catalog.episodes, plan, dataset_outcomes, dry);
+    Outcome o = de.ev.outcome;
+    std::string reason;
+    for (const auto& r : o.reasons) reason += (reason.empty() ? "" : "; ") + r;
+    if (o.state == ItemState::kFresh) {
+      ++summary.up_to_date;
+      ++up_to_date_per_stage[name];
+    } else if (o.state == ItemState::kWaiting || !de.ev.can_run) {
+      ++summary.waiting;
+      out << "waiting   " << name << ": " << reason << "\n";
+    } else if (dry) {
+      ++summary.would_run;
+      out << "would run " << name << ": " << reason << "\n";
+    } else {
+      o = runner.ExecuteDataset(de, plan);
+      if (o.state == ItemState::kFresh) {
+        ++summary.built;
+        log.Write({{"stage", name}, {"decision", "run"}, {"reason", reason}});
+      } else {
+        ++summary.failed;
+        err << "FAILED " << name << ": " << o.reasons.front() << "\n";
+        log.Write({{"stage", name}, {"decision", "failed"}, {"reason", reason},
+                   {"error", o.reasons.front()}});
+      }
+    }
+    dataset_outcomes[name] = o;
+  }
+  for (const auto& [stage, n] : up_to_date_per_stage) {
+    log.Write({{"stage", stage}, {"decision", "up_to_date"}, {"count", n}});
+  }
+  summary.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  summary.run_log = log.path().string();
+  log.Write({{"event", "end"},
+             {"built", summary.built},
+             {"up_to_date", summary.up_to_date},
+             {"failed", summary.failed},
+             {"blocked", summary.blocked},
+             {"waiting", summary.waiting},
+             {"seconds", summary.seconds}});
+  return summary;
+}
+
+StatusOr<size_t> Engine::Clean(const std::vector<std::string>& stages,
+                               const std::vector<std::string>& episode_patterns,
+                               bool wait_for_lock) const {
+  for (const auto& s : stages) {
+    if (!registry_.FindStage(s)) return InvalidInput("clean " + s + ": no such stage");
+  }
+  GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> chosen, SelectEpisodes(ws_.episodes, episode_patterns));
+  std::error_code ec;
+  if (!fs::exists(ws_.state_dir, ec)) return size_t{0};
+  GP_ASSIGN_OR_RETURN(WorkspaceLock lock, WorkspaceLock::Acquire(ws_.state_dir, "", wait_for_lock));
+  auto wanted = [&](const std::string& s) {
+    return stages.empty() || std::find(stages.begin(), stages.end(), s) != stages.end();
+  };
+  size_t removed = 0;
+  for (const auto& e : chosen) {
+    auto rec = LoadEpisodeRecord(ws_.ManifestDir(), e.id);
+    if (!rec.ok()) {  // unreadable record: drop it, its outputs are re-derived on the next make
+      fs::remove(EpisodeRecordPath(ws_.ManifestDir(), e.id), ec);
+      continue;
+    }
+    if (!rec->has_value()) continue;
+    EpisodeRecord& r = **rec;
+    for (auto it = r.stages.begin(); it != r.stages.end();) {
+      if (!wanted(it->first)) {
+        ++it;
+        continue;
+      }
+      for (const auto& o : it->second.outputs) removed += fs::remove(ws_.output_dir / o.path, ec) ? 1 : 0;
+      it = r.stages.erase(it);
+    }
+    GP_RETURN_IF_ERROR(StoreEpisodeRecord(ws_.ManifestDir(), r));
+  }
+  if (episode_patterns.empty()) {
+    for (const Stage* s : registry_.TopoOrder()) {
+      if (s->Info().scope != StageScope::kDataset || !wanted(s->Info().name)) continue;
+      auto rec = LoadDatasetRecord(ws_.DatasetRecordDir(), s->Info().name);
+      if (rec.ok() && rec->has_value()) {
+        for (const auto& o : (*rec)->outputs) removed += fs::remove(ws_.output_dir / o.path, ec) ? 1 : 0;
+      }
+      fs::remove(ws_.DatasetRecordDir() / (s->Info().name + ".json"), ec);
+    }
+  }
+  return removed;
+}
+
+}  // namespace giftprep

@@ -1,0 +1,84 @@
+// The make-style engine (DESIGN §3): decides what is stale, runs it episode-parallel, commits
+// outputs atomically, records everything in the manifest, and explains every decision.
+#pragma once
+
+#include <iosfwd>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "pipeline/registry.h"
+#include "pipeline/selection.h"
+#include "pipeline/status.h"
+#include "pipeline/workspace.h"
+
+namespace giftprep {
+
+enum class ItemState {
+  kFresh,       // up to date
+  kStale,       // built once, something it depends on changed
+  kNeverBuilt,  // no record
+  kFailed,      // its last run failed
+  kBlocked,     // an upstream stage failed for this episode
+  kWaiting,     // dataset stage: some episodes are not built yet
+};
+const char* ItemStateName(ItemState s);
+
+struct ItemStatus {
+  std::string stage;
+  std::string episode;  // empty for dataset stages
+  ItemState state = ItemState::kNeverBuilt;
+  std::vector<std::string> reasons;
+};
+
+struct PlanOptions {
+  std::vector<std::string> targets;           // stage names; empty = all
+  std::vector<std::string> episode_patterns;  // see SelectEpisodes
+  Shard shard;
+  bool force_all = false;
+  std::set<std::string> force_stages;
+  int jobs = 0;  // 0 = the config's make.jobs, then one per core
+};
+
+struct MakeOptions : PlanOptions {
+  bool dry_run = false;
+  bool keep_going = false;
+  bool wait_for_lock = false;
+  bool tty_progress = false;
+  std::ostream* out = nullptr;  // summary, dry-run plan
+  std::ostream* err = nullptr;  // progress, failures
+};
+
+struct MakeSummary {
+  size_t built = 0;
+  size_t up_to_date = 0;
+  size_t failed = 0;
+  size_t blocked = 0;   // skipped because an upstream stage failed
+  size_t waiting = 0;   // dataset stages left for later (some episodes unbuilt, or --shard)
+  size_t would_run = 0; // dry run
+  double seconds = 0;
+  std::string run_log;
+};
+
+class Engine {
+ public:
+  Engine(const Workspace& ws, const Registry& registry) : ws_(ws), registry_(registry) {}
+
+  // Read-only: the state of every (stage, episode) in the plan, and of each dataset stage.
+  [[nodiscard]] StatusOr<std::vector<ItemStatus>> Status(const PlanOptions& options) const;
+
+  // Builds what is stale. A failed item is recorded and counted; the returned status is an
+  // error only when the run could not proceed (bad options, lock, unwritable workspace).
+  [[nodiscard]] StatusOr<MakeSummary> Make(const MakeOptions& options) const;
+
+  // Removes the outputs and records of `stages` (all if empty) for the selected episodes.
+  [[nodiscard]] StatusOr<size_t> Clean(const std::vector<std::string>& stages,
+                                       const std::vector<std::string>& episode_patterns,
+                                       bool wait_for_lock) const;
+
+ private:
+  const Workspace& ws_;
+  const Registry& registry_;
+};
+
+}  // namespace giftprep

@@ -1,0 +1,110 @@
+#include "pipeline/fs.h"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cerrno>
+#include <cstring>
+#include <system_error>
+
+namespace giftprep {
+
+namespace fs = std::filesystem;
+
+namespace {
+std::string Errno() { return std::strerror(errno); }
+}  // namespace
+
+FileStat StatFile(const fs::path& path) {
+  struct stat st {};
+  FileStat out;
+  if (::stat(path.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) return out;
+  out.exists = true;
+  out.size = static_cast<uint64_t>(st.st_size);
+  out.mtime_ns = static_cast<int64_t>(st.st_mtim.tv_sec) * 1000000000LL + st.st_mtim.tv_nsec;
+  out.inode = static_cast<uint64_t>(st.st_ino);
+  return out;
+}
+
+StatusOr<std::string> ReadFile(const fs::path& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) {
+    if (errno == ENOENT) return NotFound(path.string() + ": no such file");
+    return IoError(path.string() + ": cannot open: " + Errno());
+  }
+  std::string out;
+  struct stat st {};
+  if (::fstat(fd, &st) == 0 && st.st_size > 0) out.reserve(static_cast<size_t>(st.st_size));
+  char buf[65536];
+  while (true) {
+    const ssize_t n = ::read(fd, buf, sizeof(buf));
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      const std::string err = Errno();
+      ::close(fd);
+      return IoError(path.string() + ": read failed: " + err);
+    }
+    if (n == 0) break;
+    out.append(buf, static_cast<size_t>(n));
+  }
+  ::close(fd);
+  return out;
+}
+
+fs::path TempSibling(const fs::path& path) {
+  static std::atomic<uint64_t> counter{0};
+  return fs::path(path.string() + ".tmp-" + std::to_string(::getpid()) + "-" +
+                  std::to_string(counter.fetch_add(1)));
+}
+
+Status FsyncPath(const fs::path& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return IoError(path.string() + ": cannot open for fsync: " + Errno());
+  const int rc = ::fsync(fd);
+  const std::string err = rc != 0 ? Errno() : "";
+  ::close(fd);
+  if (rc != 0) return IoError(path.string() + ": fsync failed: " + err);
+  return Status::Ok();
+}
+
+Status MakeDirs(const fs::path& path) {
+  std::error_code ec;
+  fs::create_directories(path, ec);
+  if (ec) return IoError(path.string() + ": cannot create folder: " + ec.message());
+  return Status::Ok();
+}
+
+Status WriteFileAtomic(const fs::path& path, std::string_view bytes) {
+  const fs::path tmp = TempSibling(path);
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) return IoError(tmp.string() + ": cannot create: " + Errno());
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      const std::string err = Errno();
+      ::close(fd);
+      ::unlink(tmp.c_str());
+      return IoError(tmp.string() + ": write failed: " + err);
+    }
+    done += static_cast<size_t>(n);
+  }
+  if (::fsync(fd) != 0) {
+    const std::string err = Errno();
+    ::close(fd);
+    ::unlink(tmp.c_str());
+    return IoError(tmp.string() + ": fsync failed: " + err);
+  }
+  ::close(fd);
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const std::string err = Errno();
+    ::unlink(tmp.c_str());
+    return IoError(path.string() + ": rename failed: " + err);
+  }
+  return FsyncPath(path.parent_path().empty() ? fs::path(".") : path.parent_path());
+}
+
+}  // namespace giftprep

@@ -1,0 +1,39 @@
+// Filesystem helpers: stat identity, whole-file read, and the atomic commit of files and folders
+// (temp name, fsync, rename, fsync of the parent) that crash safety rests on (DESIGN §3).
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <string_view>
+
+#include "pipeline/status.h"
+
+namespace giftprep {
+
+// What the stat cache compares: a file whose size, mtime and inode are unchanged is assumed to
+// keep its digest; any difference forces a re-hash (never a rebuild on its own).
+struct FileStat {
+  bool exists = false;
+  uint64_t size = 0;
+  int64_t mtime_ns = 0;
+  uint64_t inode = 0;
+  bool SameIdentity(const FileStat& o) const {
+    return exists && o.exists && size == o.size && mtime_ns == o.mtime_ns && inode == o.inode;
+  }
+};
+
+FileStat StatFile(const std::filesystem::path& path);
+
+[[nodiscard]] StatusOr<std::string> ReadFile(const std::filesystem::path& path);
+
+// Writes bytes to `path.tmp-<pid>-<n>`, fsyncs, renames over `path`, fsyncs the folder.
+[[nodiscard]] Status WriteFileAtomic(const std::filesystem::path& path, std::string_view bytes);
+
+[[nodiscard]] Status FsyncPath(const std::filesystem::path& path);
+[[nodiscard]] Status MakeDirs(const std::filesystem::path& path);
+
+// A unique sibling name for temporary files and folders: "<name>.tmp-<pid>-<counter>".
+std::filesystem::path TempSibling(const std::filesystem::path& path);
+
+}  // namespace giftprep

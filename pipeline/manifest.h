@@ -1,0 +1,93 @@
+// The manifest: one small JSON record per episode (plus one per dataset stage) holding, for each
+// stage, the fingerprint and its parts, the outputs with their digests and stat identities,
+// timing, warnings and failures. Records are written atomically and after the outputs they
+// describe, so a crash leaves work stale, never falsely fresh (DESIGN §3).
+#pragma once
+
+#include <filesystem>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "pipeline/fs.h"
+#include "pipeline/status.h"
+
+namespace giftprep {
+
+inline constexpr char kManifestSchema[] = "giftprep.manifest/1";
+
+struct OutputRecord {
+  std::string path;  // relative to the workspace output folder
+  FileStat stat;
+  std::string digest;
+};
+
+// The inputs a fingerprint is made of, kept so `status --explain` can say which one changed.
+struct FingerprintParts {
+  std::string stage;
+  int code_version = 0;
+  std::string schema_version;
+  std::map<std::string, std::string> config;    // dotted key -> canonical JSON of its value
+  std::map<std::string, std::string> upstream;  // upstream stage -> its output digest
+  std::string source_digest;                    // empty unless the stage reads the source
+  std::string episodes_digest;                  // dataset stages: digest of all episode inputs
+
+  std::string Fingerprint() const;
+};
+
+struct StageRecord {
+  bool ok = true;  // false: the last run failed, `error` says why
+  std::string fingerprint;
+  FingerprintParts parts;
+  std::vector<OutputRecord> outputs;
+  std::string output_digest;
+  double duration_s = 0;
+  std::string finished_at;  // UTC, ISO 8601
+  std::vector<std::string> warnings;
+  std::string error;
+  // Dataset stages: per-episode input digests, to name the episodes whose inputs changed.
+  std::map<std::string, std::string> episode_inputs;
+};
+
+struct SourceRecord {
+  std::string path;
+  FileStat stat;
+  std::string digest;
+};
+
+struct EpisodeRecord {
+  std::string episode;
+  SourceRecord source;
+  std::map<std::string, StageRecord> stages;
+};
+
+// Combined digest of a stage's outputs: what downstream fingerprints see.
+std::string OutputDigest(const std::vector<OutputRecord>& outputs);
+
+// Reasons the current parts differ from the recorded ones, e.g. "config alpha.factor 3→4",
+// "upstream alpha changed", "code version 1→2", "source changed". Empty if none differ.
+std::vector<std::string> ExplainPartsChange(const FingerprintParts& recorded,
+                                            const FingerprintParts& current);
+
+std::filesystem::path EpisodeRecordPath(const std::filesystem::path& manifest_dir,
+                                        const std::string& episode_id);
+
+// Missing record -> nullopt; unreadable or corrupt record -> error naming the file.
+[[nodiscard]] StatusOr<std::optional<EpisodeRecord>> LoadEpisodeRecord(
+    const std::filesystem::path& manifest_dir, const std::string& episode_id);
+[[nodiscard]] Status StoreEpisodeRecord(const std::filesystem::path& manifest_dir,
+                                        const EpisodeRecord& record);
+
+[[nodiscard]] StatusOr<std::optional<StageRecord>> LoadDatasetRecord(
+    const std::filesystem::path& dataset_dir, const std::string& stage);
+[[nodiscard]] Status StoreDatasetRecord(const std::filesystem::path& dataset_dir,
+                                        const std::string& stage, const StageRecord& record);
+
+nlohmann::json ToJson(const StageRecord& r);
+nlohmann::json ToJson(const EpisodeRecord& r);
+
+std::string NowUtcIso8601();
+
+}  // namespace giftprep

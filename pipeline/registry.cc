@@ -1,0 +1,196 @@
+#include "pipeline/registry.h"
+
+#include <fnmatch.h>
+
+#include <algorithm>
+#include <map>
+#include <set>
+
+#include "pipeline/yaml_schema.h"
+
+extern const char kGiftprepConfigSchema[];
+
+namespace giftprep {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+class FilesSourceAdapter : public SourceAdapter {
+ public:
+  std::string Kind() const override { return "files"; }
+  json ExtraProperties() const override {
+    return {{"pattern",
+             {{"type", "string"},
+              {"default", "*"},
+              {"description", "glob on file names; each matching file is one episode"}}},
+            {"recursive",
+             {{"type", "boolean"}, {"default", false}, {"description", "descend into sub-folders"}}}};
+  }
+  StatusOr<std::vector<EpisodeRef>> List(const json& source, const fs::path& path,
+                                         const std::string& field) const override {
+    std::vector<EpisodeRef> out;
+    const std::string name = source["name"].get<std::string>();
+    const std::string pattern = source.value("pattern", "*");
+    std::error_code ec;
+    auto add = [&](const fs::path& file, const fs::path& rel) {
+      fs::path stem = rel;
+      stem.replace_extension();
+      out.push_back({name + "/" + stem.generic_string(), name, file, source});
+    };
+    if (fs::is_regular_file(path, ec)) {
+      add(path, path.filename());
+      return out;
+    }
+    if (!fs::is_directory(path, ec)) {
+      return NotFound(field + ".path: " + path.string() + " does not exist");
+    }
+    auto consider = [&](const fs::directory_entry& e) {
+      if (!e.is_regular_file()) return;
+      const std::string fname = e.path().filename().string();
+      if (fname.starts_with(".")) return;
+      if (::fnmatch(pattern.c_str(), fname.c_str(), 0) != 0) return;
+      add(e.path(), fs::relative(e.path(), path));
+    };
+    if (source.value("recursive", false)) {
+      for (auto it = fs::recursive_directory_iterator(path, ec); !ec && it != fs::end(it);
+           it.increment(ec)) {
+        consider(*it);
+      }
+    } else {
+      for (auto it = fs::directory_iterator(path, ec); !ec && it != fs::end(it); it.increment(ec)) {
+        consider(*it);
+      }
+    }
+    if (ec) return IoError(field + ".path: " + path.string() + ": cannot list: " + ec.message());
+    return out;
+  }
+};
+
+}  // namespace
+
+std::unique_ptr<SourceAdapter> MakeFilesSourceAdapter() {
+  return std::make_unique<FilesSourceAdapter>();
+}
+
+Registry::Registry() { AddSourceAdapter(MakeFilesSourceAdapter()); }
+
+Status Registry::AddStage(std::unique_ptr<Stage> stage) {
+  const std::string& name = stage->Info().name;
+  if (name.empty() || name.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_") != name.npos) {
+    return Internal("stage name '" + name + "' must be lower_snake_case");
+  }
+  if (FindStage(name)) return Internal("stage '" + name + "' registered twice");
+  stages_.push_back(std::move(stage));
+  return Status::Ok();
+}
+
+void Registry::AddSourceAdapter(std::unique_ptr<SourceAdapter> adapter) {
+  adapters_.push_back(std::move(adapter));
+}
+
+Stage* Registry::FindStage(const std::string& name) const {
+  for (const auto& s : stages_) {
+    if (s->Info().name == name) return s.get();
+  }
+  return nullptr;
+}
+
+const SourceAdapter* Registry::FindSourceAdapter(const std::string& kind) const {
+  for (const auto& a : adapters_) {
+    if (a->Kind() == kind) return a.get();
+  }
+  return nullptr;
+}
+
+std::vector<std::string> Registry::StageNames() const {
+  std::vector<std::string> names;
+  for (const Stage* s : order_) names.push_back(s->Info().name);
+  return names;
+}
+
+std::vector<std::string> Registry::SourceKinds() const {
+  std::vector<std::string> kinds;
+  for (const auto& a : adapters_) kinds.push_back(a->Kind());
+  return kinds;
+}
+
+Status Registry::Finalize() {
+  order_.clear();
+  std::map<std::string, int> state;  // 0 unvisited, 1 in progress, 2 done
+  std::function<Status(Stage*)> visit = [&](Stage* s) -> Status {
+    const StageInfo& info = s->Info();
+    int& st = state[info.name];
+    if (st == 2) return Status::Ok();
+    if (st == 1) return Internal("stage dependency cycle through '" + info.name + "'");
+    st = 1;
+    for (const auto& up : info.upstream) {
+      Stage* u = FindStage(up);
+      if (!u) return Internal("stage '" + info.name + "' names unknown upstream '" + up + "'");
+      if (info.scope == StageScope::kPerEpisode && u->Info().scope == StageScope::kDataset) {
+        return Internal("per-episode stage '" + info.name + "' cannot depend on dataset stage '" +
+                        up + "'");
+      }
+      GP_RETURN_IF_ERROR(visit(u));
+    }
+    state[info.name] = 2;
+    order_.push_back(s);
+    return Status::Ok();
+  };
+  for (const auto& s : stages_) GP_RETURN_IF_ERROR(visit(s.get()));
+  // Per-episode stages first (in dependency order), then dataset stages: the scheduler runs
+  // every episode's chain before the dataset stages.
+  std::stable_partition(order_.begin(), order_.end(),
+                        [](Stage* s) { return s->Info().scope == StageScope::kPerEpisode; });
+  return Status::Ok();
+}
+
+StatusOr<std::vector<Stage*>> Registry::Closure(const std::vector<std::string>& targets) const {
+  if (targets.empty()) return order_;
+  std::set<std::string> wanted;
+  std::function<void(const Stage*)> add = [&](const Stage* s) {
+    if (!wanted.insert(s->Info().name).second) return;
+    for (const auto& up : s->Info().upstream) add(FindStage(up));
+  };
+  for (const auto& t : targets) {
+    const Stage* s = FindStage(t);
+    if (!s) {
+      std::string msg = "unknown target '" + t + "'";
+      const std::string guess = ClosestMatch(t, StageNames());
+      if (!guess.empty()) msg += " (did you mean '" + guess + "'?)";
+      std::string all;
+      for (const auto& n : StageNames()) all += (all.empty() ? "" : ", ") + n;
+      msg += "; stages: " + (all.empty() ? std::string("(none registered)") : all);
+      return InvalidInput(msg);
+    }
+    add(s);
+  }
+  std::vector<Stage*> out;
+  for (Stage* s : order_) {
+    if (wanted.count(s->Info().name)) out.push_back(s);
+  }
+  return out;
+}
+
+json Registry::ConfigSchema() const {
+  json schema = json::parse(kGiftprepConfigSchema);
+  json variants = json::array();
+  const json common = schema["properties"]["sources"]["items"];
+  for (const auto& a : adapters_) {
+    json v = common;
+    v["properties"]["kind"] = {{"const", a->Kind()}, {"type", "string"}};
+    const json extra = a->ExtraProperties();  // keep alive: items() does not own it
+    for (const auto& [k, p] : extra.items()) v["properties"][k] = p;
+    variants.push_back(v);
+  }
+  schema["properties"]["sources"]["items"] = {{"anyOf", variants}};
+  for (const Stage* s : order_) {
+    if (!s->Info().options_schema.is_null()) {
+      schema["properties"][s->Info().name] = s->Info().options_schema;
+    }
+  }
+  return schema;
+}
+
+}  // namespace giftprep

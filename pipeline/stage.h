@@ -1,0 +1,95 @@
+// The stage interface (DESIGN §3). A stage declares what it reads; the engine decides when it runs.
+#pragma once
+
+#include <filesystem>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "pipeline/status.h"
+
+namespace giftprep {
+
+enum class StageScope { kPerEpisode, kDataset };
+
+struct StageInfo {
+  std::string name;
+  int code_version = 1;           // bump when the stage's output for the same input would change
+  std::string schema_version;     // version of the on-disk format it writes, e.g. "episode/1"
+  std::vector<std::string> config_keys;  // dotted paths into the resolved config it reads
+  std::vector<std::string> upstream;     // stages whose outputs it reads
+  StageScope scope = StageScope::kPerEpisode;
+  // Whether the source file's digest enters the fingerprint. Root stages (replay, ingest) read
+  // the source; later stages read only artifacts, so an unchanged artifact cuts rebuilds off.
+  bool reads_source = false;
+  // JSON Schema of the config section named after the stage (null: the stage has no section).
+  nlohmann::json options_schema;
+};
+
+struct EpisodeRef {
+  std::string id;           // "<source>/<demo>"
+  std::string source_name;  // the `sources[].name` it came from
+  std::filesystem::path source_path;
+  nlohmann::json source_config;  // the resolved `sources[]` entry
+};
+
+// What a stage sees of an upstream stage's committed outputs for one episode.
+struct UpstreamOutputs {
+  std::vector<std::filesystem::path> files;  // absolute paths
+  std::string digest;                        // combined digest of those files
+  // The committed file whose path ends with `name`, or an empty path.
+  std::filesystem::path Find(const std::string& name) const;
+};
+
+class OutputSink {
+ public:
+  virtual ~OutputSink() = default;
+  // A path to write an output to. `relative` is the final path under <output_dir>/<stage>/.
+  // The file is staged and only committed (fsync + rename) once the stage returns Ok.
+  virtual std::filesystem::path StagePath(const std::string& relative) = 0;
+  virtual void Warn(std::string message) = 0;
+};
+
+struct EpisodeContext {
+  const EpisodeRef& episode;
+  const nlohmann::json& config;  // resolved workspace config, defaults filled in
+  const std::map<std::string, UpstreamOutputs>& upstream;
+  OutputSink& sink;
+
+  // Path for output `name` of this episode: <stage>/<episode id>/<name>.
+  std::filesystem::path Output(const std::string& name) const {
+    return sink.StagePath(episode.id + "/" + name);
+  }
+  const nlohmann::json& Option(const std::string& dotted_key) const;
+};
+
+struct DatasetEpisode {
+  EpisodeRef episode;
+  bool ok = true;     // false: an upstream stage failed for it (error says why)
+  std::string error;
+  std::map<std::string, UpstreamOutputs> upstream;
+};
+
+struct DatasetContext {
+  const std::vector<DatasetEpisode>& episodes;  // every episode of the catalog, sorted by id
+  const nlohmann::json& config;
+  OutputSink& sink;
+  std::filesystem::path Output(const std::string& name) const { return sink.StagePath(name); }
+  const nlohmann::json& Option(const std::string& dotted_key) const;
+};
+
+class Stage {
+ public:
+  virtual ~Stage() = default;
+  virtual const StageInfo& Info() const = 0;
+  // Per-episode stages implement RunEpisode, dataset stages RunDataset. Exceptions thrown from
+  // dependencies are caught by the engine and reported as this stage's failure.
+  [[nodiscard]] virtual Status RunEpisode(EpisodeContext& ctx);
+  [[nodiscard]] virtual Status RunDataset(DatasetContext& ctx);
+};
+
+// Looks up "a.b.c" in a JSON object; returns a null json for a missing path.
+const nlohmann::json& LookupDotted(const nlohmann::json& root, const std::string& dotted_key);
+
+}  // namespace giftprep

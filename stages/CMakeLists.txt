@@ -1,0 +1,3 @@
+giftprep_library(giftprep_stages
+  SOURCES builtin.cc
+  PUBLIC_DEPS giftprep_pipeline)

@@ -1,0 +1,22 @@
+# Test support: test-only stages, the CLI built over them, and process helpers.
+giftprep_library(giftprep_test_support
+  SOURCES support/test_stages.cc support/process.cc
+  PUBLIC_DEPS giftprep_pipeline)
+
+add_executable(giftprep-testcli support/testcli_main.cc)
+target_link_libraries(giftprep-testcli PRIVATE giftprep_cli giftprep_test_support)
+set_target_properties(giftprep-testcli PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+
+set(engine_test_deps giftprep_test_support giftprep_pipeline)
+
+giftprep_test(pipeline/hash SOURCES pipeline/hash_test.cc DEPS ${engine_test_deps})
+giftprep_test(pipeline/yaml_schema SOURCES pipeline/yaml_schema_test.cc DEPS ${engine_test_deps})
+giftprep_test(pipeline/selection SOURCES pipeline/selection_test.cc DEPS ${engine_test_deps})
+giftprep_test(pipeline/manifest SOURCES pipeline/manifest_test.cc DEPS ${engine_test_deps})
+giftprep_test(pipeline/engine SOURCES pipeline/engine_test.cc DEPS ${engine_test_deps})
+
+# End-to-end through the CLI binary: staleness, bad input, crash safety, concurrency.
+foreach(t staleness bad_input crash_safety concurrency)
+  giftprep_test(tools/cli_${t} SOURCES tools/cli_${t}_test.cc DEPS ${engine_test_deps})
+  add_dependencies(test_tools_cli_${t} giftprep-testcli giftprep)
+endforeach()

@@ -1,0 +1,355 @@
+#include "tools/giftprep/cli.h"
+
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <map>
+#include <sstream>
+
+#include "pipeline/engine.h"
+#include "pipeline/fs.h"
+#include "pipeline/hash.h"
+#include "pipeline/manifest.h"
+#include "pipeline/workspace.h"
+
+#ifndef GIFTPREP_VERSION
+#define GIFTPREP_VERSION "0.0.0"
+#endif
+
+namespace giftprep {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+constexpr char kConfigTemplate[] = R"(# giftprep workspace file. `giftprep schema` prints every key with its rules and defaults.
+version: 1
+output_dir: out          # stage outputs, relative to this folder
+sources:
+  - name: demos          # episode ids are "demos/<file name without extension>"
+    kind: files          # one episode per file
+    path: {SOURCE}
+    pattern: "{PATTERN}"
+make:
+  jobs: 0                # episodes in parallel; 0 = one per CPU core
+)";
+
+int Report(const Status& s) {
+  if (s.ok()) return 0;
+  std::cerr << "giftprep: error: " << s.message() << "\n";
+  return ExitCodeFor(s);
+}
+
+std::string Join(const std::vector<std::string>& v, const std::string& sep) {
+  std::string out;
+  for (const auto& s : v) out += (out.empty() ? "" : sep) + s;
+  return out;
+}
+
+struct Common {
+  std::string workspace = ".";
+};
+
+struct MakeArgs {
+  std::vector<std::string> targets;
+  std::vector<std::string> episodes;
+  int jobs = 0;
+  bool dry_run = false;
+  std::vector<std::string> force;
+  bool keep_going = false;
+  std::string shard;
+  bool wait = false;
+  std::string progress = "auto";
+};
+
+struct StatusArgs {
+  std::vector<std::string> targets;
+  std::vector<std::string> episodes;
+  bool explain = false;
+  bool json = false;
+  std::string shard;
+};
+
+Status FillPlan(const std::vector<std::string>& targets, const std::vector<std::string>& episodes,
+                const std::string& shard, PlanOptions& plan) {
+  plan.targets = targets;
+  plan.episode_patterns = episodes;
+  if (!shard.empty()) {
+    GP_ASSIGN_OR_RETURN(plan.shard, ParseShard(shard));
+  }
+  return Status::Ok();
+}
+
+int CmdMake(const Common& common, const MakeArgs& a, bool force_given, Registry& registry) {
+  auto ws = OpenWorkspace(common.workspace, registry);
+  if (!ws.ok()) return Report(ws.status());
+  MakeOptions opt;
+  if (int rc = Report(FillPlan(a.targets, a.episodes, a.shard, opt)); rc) return rc;
+  opt.jobs = a.jobs;
+  opt.dry_run = a.dry_run;
+  opt.keep_going = a.keep_going;
+  opt.wait_for_lock = a.wait;
+  opt.force_all = force_given && a.force.empty();
+  opt.force_stages.insert(a.force.begin(), a.force.end());
+  opt.tty_progress = a.progress == "bar" || (a.progress == "auto" && ::isatty(2));
+  Engine engine(*ws, registry);
+  std::ostringstream null_progress;
+  if (a.progress == "none") opt.err = &std::cerr;
+  auto summary = engine.Make(opt);
+  if (!summary.ok()) return Report(summary.status());
+  const MakeSummary& s = *summary;
+  char secs[32];
+  std::snprintf(secs, sizeof(secs), "%.2f s", s.seconds);
+  std::cout << "make: ";
+  if (a.dry_run) {
+    std::cout << s.would_run << " would run, " << s.up_to_date << " up to date, " << s.blocked
+              << " blocked";
+    if (s.waiting) std::cout << ", " << s.waiting << " waiting";
+    std::cout << " (dry run, " << secs << ")\n";
+    return 0;
+  }
+  std::cout << s.built << " built, " << s.up_to_date << " up to date, " << s.failed << " failed";
+  if (s.blocked) std::cout << ", " << s.blocked << " blocked";
+  if (s.waiting) std::cout << ", " << s.waiting << " waiting";
+  std::cout << " (" << secs << ")";
+  if (!s.run_log.empty()) std::cout << "; log " << fs::relative(s.run_log, ws->root).string();
+  std::cout << "\n";
+  return s.failed > 0 ? 1 : 0;
+}
+
+int CmdStatus(const Common& common, const StatusArgs& a, Registry& registry) {
+  auto ws = OpenWorkspace(common.workspace, registry);
+  if (!ws.ok()) return Report(ws.status());
+  PlanOptions opt;
+  if (int rc = Report(FillPlan(a.targets, a.episodes, a.shard, opt)); rc) return rc;
+  Engine engine(*ws, registry);
+  auto items = engine.Status(opt);
+  if (!items.ok()) return Report(items.status());
+  if (a.json) {
+    std::string buf;
+    for (const auto& it : *items) {
+      json j = {{"stage", it.stage}, {"state", ItemStateName(it.state)}, {"reasons", it.reasons}};
+      j["episode"] = it.episode.empty() ? json() : json(it.episode);
+      buf += j.dump() + "\n";
+    }
+    std::cout << buf;
+    return 0;
+  }
+  // Per-stage counts, then (with --explain) one line per item that is not fresh.
+  std::vector<std::string> order;
+  std::map<std::string, std::map<ItemState, size_t>> counts;
+  for (const auto& it : *items) {
+    if (!counts.count(it.stage)) order.push_back(it.stage);
+    ++counts[it.stage][it.state];
+  }
+  std::cout << ws->episodes.size() << " episodes in " << ws->config_path.filename().string() << "\n";
+  for (const auto& stage : order) {
+    std::cout << "  " << stage << ":";
+    bool first = true;
+    for (const auto& [state, n] : counts[stage]) {
+      std::cout << (first ? " " : ", ") << n << " " << ItemStateName(state);
+      first = false;
+    }
+    std::cout << "\n";
+  }
+  if (a.explain) {
+    for (const auto& it : *items) {
+      if (it.state == ItemState::kFresh) continue;
+      std::cout << ItemStateName(it.state) << "  " << it.stage;
+      if (!it.episode.empty()) std::cout << " " << it.episode;
+      std::cout << ": " << Join(it.reasons, "; ") << "\n";
+    }
+  }
+  return 0;
+}
+
+int CmdInit(const std::string& dir, const std::string& source, const std::string& pattern, bool force,
+            Registry& registry) {
+  const fs::path root = dir.empty() ? fs::current_path() : fs::path(dir);
+  const fs::path cfg = root / kConfigFileName;
+  std::error_code ec;
+  if (fs::exists(cfg, ec) && !force) {
+    return Report(InvalidInput(cfg.string() + ": already exists (pass --force to overwrite)"));
+  }
+  std::string text = kConfigTemplate;
+  text.replace(text.find("{SOURCE}"), 8, source);
+  text.replace(text.find("{PATTERN}"), 9, pattern);
+  // Validate before writing, so `init` never leaves a file that `make` would reject.
+  auto valid = ValidateConfigText(text, cfg.string(), registry);
+  if (!valid.ok()) return Report(valid.status());
+  if (Status s = MakeDirs(root); !s.ok()) return Report(InvalidInput(s.message()));
+  if (Status s = WriteFileAtomic(cfg, text); !s.ok()) return Report(InvalidInput(s.message()));
+  std::cout << "wrote " << cfg.string() << "\n";
+  if (!fs::exists(root / source, ec)) {
+    std::cout << "note: source folder " << (root / source).string()
+              << " does not exist yet; put episodes there or edit sources[0].path\n";
+  }
+  return 0;
+}
+
+int CmdClean(const Common& common, const std::vector<std::string>& stages,
+             const std::vector<std::string>& episodes, bool all, bool wait, Registry& registry) {
+  auto ws = OpenWorkspace(common.workspace, registry);
+  if (!ws.ok()) return Report(ws.status());
+  Engine engine(*ws, registry);
+  auto removed = engine.Clean(stages, episodes, wait);
+  if (!removed.ok()) return Report(removed.status());
+  if (all && stages.empty() && episodes.empty()) {
+    std::error_code ec;
+    fs::remove_all(ws->state_dir, ec);
+    if (ec) return Report(IoError(ws->state_dir.string() + ": " + ec.message()));
+  }
+  std::cout << "clean: removed " << *removed << " output file(s)\n";
+  return 0;
+}
+
+int CmdInspect(const Common& common, const std::string& target, bool as_json, Registry& registry) {
+  std::error_code ec;
+  json j;
+  const fs::path p(target);
+  if (p.filename() == kConfigFileName || (fs::is_directory(p, ec) && fs::exists(p / kConfigFileName))) {
+    auto ws = OpenWorkspace(p, registry);
+    if (!ws.ok()) return Report(ws.status());
+    j = {{"kind", "workspace"}, {"config", ws->config}, {"episodes", ws->episodes.size()},
+         {"state_dir", ws->state_dir.string()}, {"output_dir", ws->output_dir.string()}};
+  } else if (fs::is_regular_file(p, ec)) {
+    auto digest = HashFile(p);
+    if (!digest.ok()) return Report(digest.status());
+    j = {{"kind", "file"}, {"path", fs::absolute(p).string()}, {"size", fs::file_size(p, ec)},
+         {"digest", *digest}};
+  } else {
+    // An episode id of the workspace: its manifest record.
+    auto ws = OpenWorkspace(common.workspace, registry);
+    if (!ws.ok()) return Report(ws.status());
+    auto rec = LoadEpisodeRecord(ws->ManifestDir(), target);
+    if (!rec.ok()) return Report(rec.status());
+    if (!rec->has_value()) {
+      bool known = false;
+      for (const auto& e : ws->episodes) known = known || e.id == target;
+      return Report(NotFound(target + (known ? ": episode has not been built yet"
+                                             : ": not a file, and not an episode of " +
+                                                   ws->config_path.string())));
+    }
+    j = ToJson(**rec);
+    j["kind"] = "episode record";
+  }
+  if (as_json) {
+    std::cout << j.dump(2) << "\n";
+  } else {
+    std::cout << j.dump(2) << "\n";  // human view: indented JSON until richer inspectors land
+  }
+  return 0;
+}
+
+}  // namespace
+
+int RunCli(int argc, char** argv, Registry& registry) {
+  if (Status s = registry.Finalize(); !s.ok()) return Report(s);
+  CLI::App app{"giftprep: training targets for GIFT from robot demonstrations (make-style)", "giftprep"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", std::string("giftprep ") + GIFTPREP_VERSION);
+  Common common;
+  app.add_option("-w,--workspace", common.workspace,
+                 "workspace folder (holding giftprep.yaml) or the file itself")
+      ->capture_default_str();
+  app.fallthrough();
+  app.footer(
+      "Exit codes: 0 ok, 1 an item failed, 2 bad input or usage, 3 workspace locked.\n"
+      "Run `giftprep COMMAND --help` for each command's options and examples.");
+
+  std::string init_dir, init_source = "data", init_pattern = "*";
+  bool init_force = false;
+  auto* init = app.add_subcommand("init", "create a workspace file (giftprep.yaml)");
+  init->add_option("dir", init_dir, "folder to create it in (default: current)");
+  init->add_option("--source", init_source, "folder of episodes, relative to the workspace")
+      ->capture_default_str();
+  init->add_option("--pattern", init_pattern, "glob of episode file names")->capture_default_str();
+  init->add_flag("--force", init_force, "overwrite an existing giftprep.yaml");
+  init->footer("Examples:\n  giftprep init ws --source demos --pattern '*.hdf5'\n  giftprep -w ws status");
+
+  MakeArgs make_args;
+  auto* make = app.add_subcommand("make", "build what is stale, episodes in parallel");
+  make->add_option("targets", make_args.targets, "stages to build (with their upstream); default all");
+  make->add_option("-e,--episodes", make_args.episodes,
+                   "episodes: ids, globs ('lift/*'), ranges ('lift/demo_{0..9}'), comma lists");
+  make->add_option("-j,--jobs", make_args.jobs, "episodes in parallel (default: make.jobs)");
+  make->add_flag("-n,--dry-run", make_args.dry_run, "print what would run and why; change nothing");
+  auto* force_opt = make->add_option("--force", make_args.force,
+                                     "rebuild even if fresh: all targets, or --force=STAGE[,STAGE]")
+                        ->expected(0, 1)
+                        ->delimiter(',');
+  make->add_flag("-k,--keep-going", make_args.keep_going,
+                 "record failed episodes and build the others (exit 1 at the end)");
+  make->add_option("--shard", make_args.shard,
+                   "I/N: build only this share of the episodes (Slurm arrays); dataset stages wait");
+  make->add_flag("--wait", make_args.wait, "wait for the workspace lock instead of exiting (code 3)");
+  make->add_option("--progress", make_args.progress, "auto | bar | plain")
+      ->check(CLI::IsMember({"auto", "bar", "plain"}))
+      ->capture_default_str();
+  make->footer(
+      "Examples:\n"
+      "  giftprep make                         # everything stale\n"
+      "  giftprep make -n                      # what would run, and why\n"
+      "  giftprep make -e 'lift/demo_{0..9}' -j 4\n"
+      "  giftprep make -e lift/demo_3 --force=affordance   # re-annotate one episode\n"
+      "  giftprep make -k --shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT");
+
+  StatusArgs status_args;
+  auto* status = app.add_subcommand("status", "what is fresh and what is stale");
+  status->add_option("targets", status_args.targets, "stages (with their upstream); default all");
+  status->add_option("-e,--episodes", status_args.episodes, "episodes, as for make");
+  status->add_flag("--explain", status_args.explain, "one line per stale item with the reason");
+  status->add_flag("--json", status_args.json, "one JSON record per (stage, episode)");
+  status->add_option("--shard", status_args.shard, "I/N, as for make");
+  status->footer(
+      "Examples:\n  giftprep status --explain\n  giftprep status --json | jq 'select(.state!=\"fresh\")'");
+
+  std::vector<std::string> clean_stages, clean_episodes;
+  bool clean_all = false, clean_wait = false;
+  auto* clean = app.add_subcommand("clean", "remove outputs and records (then they rebuild)");
+  clean->add_option("stages", clean_stages, "stages to clean; default all");
+  clean->add_option("-e,--episodes", clean_episodes, "episodes, as for make");
+  clean->add_flag("--all", clean_all, "also remove the .giftprep state folder");
+  clean->add_flag("--wait", clean_wait, "wait for the workspace lock");
+  clean->footer("Examples:\n  giftprep clean affordance -e 'lift/*'\n  giftprep clean --all");
+
+  std::string inspect_target;
+  bool inspect_json = false;
+  auto* inspect = app.add_subcommand("inspect", "describe a workspace, a file or an episode record");
+  inspect->add_option("target", inspect_target, "giftprep.yaml, a file, or an episode id")->required();
+  inspect->add_flag("--json", inspect_json, "machine-readable output");
+  inspect->footer("Examples:\n  giftprep inspect giftprep.yaml\n  giftprep inspect lift/demo_0");
+
+  auto* schema = app.add_subcommand("schema", "print the JSON Schema of giftprep.yaml");
+  schema->footer("Example:\n  giftprep schema > giftprep.schema.json   # for editor completion");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::cerr << "giftprep: error: " << e.what() << " (see --help)\n";
+    return 2;
+  }
+
+  if (*init) return CmdInit(init_dir, init_source, init_pattern, init_force, registry);
+  if (*make) return CmdMake(common, make_args, force_opt->count() > 0, registry);
+  if (*status) return CmdStatus(common, status_args, registry);
+  if (*clean) return CmdClean(common, clean_stages, clean_episodes, clean_all, clean_wait, registry);
+  if (*inspect) return CmdInspect(common, inspect_target, inspect_json, registry);
+  if (*schema) {
+    std::cout << registry.ConfigSchema().dump(2) << "\n";
+    return 0;
+  }
+  return 2;
+}
+
+}  // namespace giftprep
