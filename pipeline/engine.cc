@@ -429,9 +429,8 @@ class Runner {
           input.upstream[up] = std::move(u);
         } else if (!uo.pending) {  // failed or blocked: settled, passed on as a failure
           input.ok = false;
-          const std::string why = uo.reasons.empty() ? "failed" : uo.reasons.front();
-          if (input.error.empty()) input.error = up + ": " + why;
-          one.AddField(up).AddField("failed:" + why);
+          if (input.error.empty()) input.error = RootFailure(ep);
+          one.AddField(up).AddField("failed:" + input.error);
         } else {
           settled = false;
         }
@@ -483,6 +482,21 @@ class Runner {
     ev.outcome = {state, std::move(reasons), "", true};
     ev.can_run = true;
     return de;
+  }
+
+  // "stage: error" of the first failed stage of the episode, in dependency order. Taken from the
+  // record, so the text (and the dataset fingerprint) is the same in every later run.
+  std::string RootFailure(const EpisodeState& ep) const {
+    for (const auto& plan : plans_) {
+      auto it = ep.outcomes.find(plan.info->name);
+      if (it == ep.outcomes.end() || it->second.state != ItemState::kFailed) continue;
+      if (ep.record) {
+        auto rec = ep.record->stages.find(plan.info->name);
+        if (rec != ep.record->stages.end() && !rec->second.ok) return plan.info->name + ": " + rec->second.error;
+      }
+      return plan.info->name + ": " + (it->second.reasons.empty() ? "failed" : it->second.reasons.front());
+    }
+    return "failed";
   }
 
   static std::string DescribeEpisodeChanges(const std::map<std::string, std::string>& was,

@@ -1,6 +1,6 @@
 # Test support: test-only stages, the CLI built over them, and process helpers.
 giftprep_library(giftprep_test_support
-  SOURCES support/test_stages.cc support/process.cc
+  SOURCES support/test_stages.cc support/process.cc support/toy_workspace.cc
   PUBLIC_DEPS giftprep_pipeline)
 
 add_executable(giftprep-testcli support/testcli_main.cc)

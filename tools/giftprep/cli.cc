@@ -93,12 +93,12 @@ int CmdMake(const Common& common, const MakeArgs& a, bool force_given, Registry&
   opt.dry_run = a.dry_run;
   opt.keep_going = a.keep_going;
   opt.wait_for_lock = a.wait;
-  opt.force_all = force_given && a.force.empty();
-  opt.force_stages.insert(a.force.begin(), a.force.end());
+  for (const auto& f : a.force) {
+    if (!f.empty()) opt.force_stages.insert(f);  // a bare --force arrives as one empty value
+  }
+  opt.force_all = force_given && opt.force_stages.empty();
   opt.tty_progress = a.progress == "bar" || (a.progress == "auto" && ::isatty(2));
   Engine engine(*ws, registry);
-  std::ostringstream null_progress;
-  if (a.progress == "none") opt.err = &std::cerr;
   auto summary = engine.Make(opt);
   if (!summary.ok()) return Report(summary.status());
   const MakeSummary& s = *summary;
