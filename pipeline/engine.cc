@@ -148,7 +148,8 @@ class Runner {
     const fs::path& path = ep.ref->source_path;
     const FileStat st = StatFile(path);
     if (!st.exists) return NotFound(path.string() + ": source file is missing");
-    if (ep.record && ep.record->source.path == path.string() && ep.record->source.stat.SameIdentity(st)) {
+    if (ep.record && ep.record->source.path == path.string() &&
+        ep.record->source.stat.SameIdentity(st)) {
       return ep.record->source.digest;
     }
     std::string digest;
@@ -234,7 +235,8 @@ class Runner {
     ItemState state = ItemState::kStale;
     if (!rec) {
       state = ItemState::kNeverBuilt;
-      reasons.push_back(ep.load_error.empty() ? "never built" : "never built (" + ep.load_error + ")");
+      reasons.push_back(ep.load_error.empty() ? "never built"
+                                              : "never built (" + ep.load_error + ")");
     } else if (!rec->ok) {
       state = ItemState::kFailed;
       reasons.push_back("failed: " + rec->error);
@@ -242,7 +244,7 @@ class Runner {
       reasons = ExplainPartsChange(rec->parts, ev.parts);
       if (reasons.empty()) VerifyOutputs(*rec, reasons, ep.dirty);
     }
-    if (reasons.empty() && plan.forced && selected) reasons.push_back("forced");
+    if (reasons.empty() && plan.forced && selected) reasons.emplace_back("forced");
     if (reasons.empty()) {
       ev.outcome = {ItemState::kFresh, {}, rec->output_digest, false};
       return ev;
@@ -253,7 +255,8 @@ class Runner {
   }
 
   // Commits staged files into the output folder, hashing each; returns their records.
-  StatusOr<std::vector<OutputRecord>> Commit(const StagingSink& sink, const std::string& stage) const {
+  StatusOr<std::vector<OutputRecord>> Commit(const StagingSink& sink,
+                                             const std::string& stage) const {
     std::vector<OutputRecord> outputs;
     std::vector<fs::path> staged;
     std::error_code ec;
@@ -290,7 +293,7 @@ class Runner {
     std::set<std::string> keep;
     for (const auto& o : new_outputs) keep.insert(o.path);
     for (const auto& o : old_outputs) {
-      if (keep.count(o.path)) continue;
+      if (keep.contains(o.path)) continue;
       std::error_code ec;
       fs::remove(ws_.output_dir / o.path, ec);
     }
@@ -382,7 +385,8 @@ class Runner {
     std::optional<StageRecord> record;
   };
 
-  DatasetEvaluation EvaluateDataset(const std::vector<EpisodeState>& episodes, const StagePlan& plan,
+  DatasetEvaluation EvaluateDataset(const std::vector<EpisodeState>& episodes,
+                                    const StagePlan& plan,
                                     const std::map<std::string, Outcome>& dataset_outcomes,
                                     bool dry_run) const {
     DatasetEvaluation de;
@@ -424,7 +428,8 @@ class Runner {
         if (uo.state == ItemState::kFresh) {
           one.AddField(up).AddField(uo.output_digest);
           UpstreamOutputs u;
-          for (const auto& o : ep.record->stages.at(up).outputs) u.files.push_back(ws_.output_dir / o.path);
+          for (const auto& o : ep.record->stages.at(up).outputs)
+            u.files.push_back(ws_.output_dir / o.path);
           u.digest = uo.output_digest;
           input.upstream[up] = std::move(u);
         } else if (!uo.pending) {  // failed or blocked: settled, passed on as a failure
@@ -446,8 +451,8 @@ class Runner {
     }
     if (unsettled > 0) {
       ev.outcome = {ItemState::kWaiting,
-                    {std::to_string(unsettled) + " episode(s) not up to date (e.g. " + example + ")" +
-                     (dry_run ? "; they build first" : "")},
+                    {std::to_string(unsettled) + " episode(s) not up to date (e.g. " + example +
+                     ")" + (dry_run ? "; they build first" : "")},
                     "",
                     true};
       return de;
@@ -474,7 +479,7 @@ class Runner {
         StoreDatasetRecord(ws_.DatasetRecordDir(), info.name, *de.record).IgnoreError();
       }
     }
-    if (reasons.empty() && plan.forced) reasons.push_back("forced");
+    if (reasons.empty() && plan.forced) reasons.emplace_back("forced");
     if (reasons.empty()) {
       ev.outcome = {ItemState::kFresh, {}, de.record->output_digest, false};
       return de;
@@ -492,16 +497,20 @@ class Runner {
       if (it == ep.outcomes.end() || it->second.state != ItemState::kFailed) continue;
       if (ep.record) {
         auto rec = ep.record->stages.find(plan.info->name);
-        if (rec != ep.record->stages.end() && !rec->second.ok) return plan.info->name + ": " + rec->second.error;
+        if (rec != ep.record->stages.end() && !rec->second.ok)
+          return plan.info->name + ": " + rec->second.error;
       }
-      return plan.info->name + ": " + (it->second.reasons.empty() ? "failed" : it->second.reasons.front());
+      return plan.info->name + ": " +
+             (it->second.reasons.empty() ? "failed" : it->second.reasons.front());
     }
     return "failed";
   }
 
   static std::string DescribeEpisodeChanges(const std::map<std::string, std::string>& was,
                                             const std::map<std::string, std::string>& now) {
-    std::vector<std::string> changed, added, removed;
+    std::vector<std::string> changed;
+    std::vector<std::string> added;
+    std::vector<std::string> removed;
     for (const auto& [id, d] : now) {
       auto it = was.find(id);
       if (it == was.end()) {
@@ -511,7 +520,7 @@ class Runner {
       }
     }
     for (const auto& [id, d] : was) {
-      if (!now.count(id)) removed.push_back(id);
+      if (!now.contains(id)) removed.push_back(id);
     }
     auto list = [](const std::string& what, const std::vector<std::string>& ids) {
       std::string s = what + " " + std::to_string(ids.size()) + " (" + ids.front();
@@ -522,7 +531,8 @@ class Runner {
     std::string out;
     if (!changed.empty()) out += list("episodes changed", changed);
     if (!added.empty()) out += std::string(out.empty() ? "" : "; ") + list("episodes added", added);
-    if (!removed.empty()) out += std::string(out.empty() ? "" : "; ") + list("episodes removed", removed);
+    if (!removed.empty())
+      out += std::string(out.empty() ? "" : "; ") + list("episodes removed", removed);
     return out.empty() ? "episode inputs changed" : out;
   }
 
@@ -536,7 +546,8 @@ class Runner {
     if (de.record) old_outputs = de.record->outputs;
     if (!rec.ok) rec.outputs = old_outputs;
     Status stored = StoreDatasetRecord(ws_.DatasetRecordDir(), plan.info->name, rec);
-    if (!stored.ok()) return {ItemState::kFailed, {"cannot write record: " + stored.message()}, "", false};
+    if (!stored.ok())
+      return {ItemState::kFailed, {"cannot write record: " + stored.message()}, "", false};
     if (!rec.ok) return {ItemState::kFailed, {rec.error}, "", false};
     RemoveStaleOutputs(old_outputs, rec.outputs);
     return {ItemState::kFresh, {}, rec.output_digest, false};
@@ -555,7 +566,7 @@ int ResolveJobs(const Workspace& ws, int requested) {
   if (requested > 0) return requested;
   const int configured = ws.config["make"]["jobs"].get<int>();
   if (configured > 0) return configured;
-  return std::max(1u, std::thread::hardware_concurrency());
+  return static_cast<int>(std::max(1U, std::thread::hardware_concurrency()));
 }
 
 StatusOr<std::vector<StagePlan>> BuildPlans(const Workspace& ws, const Registry& registry,
@@ -563,8 +574,8 @@ StatusOr<std::vector<StagePlan>> BuildPlans(const Workspace& ws, const Registry&
   GP_ASSIGN_OR_RETURN(std::vector<Stage*> stages, registry.Closure(options.targets));
   for (const auto& f : options.force_stages) {
     if (!registry.FindStage(f)) return InvalidInput("--force=" + f + ": no such stage");
-    if (std::find_if(stages.begin(), stages.end(),
-                     [&](Stage* s) { return s->Info().name == f; }) == stages.end()) {
+    if (std::find_if(stages.begin(), stages.end(), [&](Stage* s) { return s->Info().name == f; }) ==
+        stages.end()) {
       return InvalidInput("--force=" + f + ": stage is not among the targets");
     }
   }
@@ -574,7 +585,7 @@ StatusOr<std::vector<StagePlan>> BuildPlans(const Workspace& ws, const Registry&
     p.stage = s;
     p.info = &s->Info();
     for (const auto& key : p.info->config_keys) p.config[key] = LookupDotted(ws.config, key).dump();
-    p.forced = options.force_all || options.force_stages.count(p.info->name) > 0;
+    p.forced = options.force_all || options.force_stages.contains(p.info->name);
     for (const auto& up : p.info->upstream) {
       if (registry.FindStage(up)->Info().scope == StageScope::kPerEpisode) {
         p.episode_upstream.push_back(up);
@@ -599,14 +610,15 @@ struct Catalog {
 };
 
 StatusOr<Catalog> PrepareCatalog(const Workspace& ws, const PlanOptions& options, bool need_all) {
-  GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> chosen, SelectEpisodes(ws.episodes, options.episode_patterns));
+  GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> chosen,
+                      SelectEpisodes(ws.episodes, options.episode_patterns));
   std::set<std::string> chosen_ids;
   for (const auto& e : chosen) {
     if (InShard(e.id, options.shard)) chosen_ids.insert(e.id);
   }
   Catalog c;
   for (const auto& e : ws.episodes) {
-    const bool sel = chosen_ids.count(e.id) > 0;
+    const bool sel = chosen_ids.contains(e.id);
     if (!sel && !need_all) continue;
     EpisodeState st;
     st.ref = &e;
@@ -669,13 +681,14 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
   if (!dry) {
     GP_RETURN_IF_ERROR(PrepareStateDirs(ws_));
     GP_ASSIGN_OR_RETURN(WorkspaceLock l,
-                        WorkspaceLock::Acquire(ws_.state_dir,
-                                               options.shard.active() ? options.shard.ToString() : "",
-                                               options.wait_for_lock));
+                        WorkspaceLock::Acquire(
+                            ws_.state_dir, options.shard.active() ? options.shard.ToString() : "",
+                            options.wait_for_lock));
     lock.emplace(std::move(l));
     if (lock->exclusive()) {  // nobody else can be staging now: leftovers are from crashes
       std::error_code ec;
-      for (const auto& e : fs::directory_iterator(ws_.StagingDir(), ec)) fs::remove_all(e.path(), ec);
+      for (const auto& e : fs::directory_iterator(ws_.StagingDir(), ec))
+        fs::remove_all(e.path(), ec);
     }
     std::string tag = options.shard.active() ? "-shard-" + std::to_string(options.shard.index) +
                                                    "-of-" + std::to_string(options.shard.count)
@@ -757,11 +770,13 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
           ++summary.failed;
           err << (options.tty_progress ? "\r\033[K" : "") << "FAILED " << name << " " << ep.ref->id
               << ": " << why << "\n";
-          log.Write({{"stage", name}, {"episode", ep.ref->id}, {"decision", "failed"}, {"reason", why}});
+          log.Write(
+              {{"stage", name}, {"episode", ep.ref->id}, {"decision", "failed"}, {"reason", why}});
           if (!options.keep_going) stop = true;
         } else if (o.state == ItemState::kBlocked) {
           ++summary.blocked;
-          log.Write({{"stage", name}, {"episode", ep.ref->id}, {"decision", "blocked"}, {"reason", why}});
+          log.Write(
+              {{"stage", name}, {"episode", ep.ref->id}, {"decision", "blocked"}, {"reason", why}});
         }
         continue;
       }
@@ -773,22 +788,30 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
       std::lock_guard<std::mutex> l(mu);
       if (o.state == ItemState::kFresh) {
         ++summary.built;
-        log.Write({{"stage", name}, {"episode", ep.ref->id}, {"decision", "run"}, {"reason", reason},
+        log.Write({{"stage", name},
+                   {"episode", ep.ref->id},
+                   {"decision", "run"},
+                   {"reason", reason},
                    {"duration_s", dur}});
       } else {
         ++summary.failed;
         const std::string why = o.reasons.empty() ? "" : o.reasons.front();
         err << (options.tty_progress ? "\r\033[K" : "") << "FAILED " << name << " " << ep.ref->id
             << ": " << why << "\n";
-        log.Write({{"stage", name}, {"episode", ep.ref->id}, {"decision", "failed"}, {"reason", reason},
-                   {"error", why}, {"duration_s", dur}});
+        log.Write({{"stage", name},
+                   {"episode", ep.ref->id},
+                   {"decision", "failed"},
+                   {"reason", reason},
+                   {"error", why},
+                   {"duration_s", dur}});
         if (!options.keep_going) stop = true;
       }
     }
     if (build) runner.StoreIfDirty(ep);
     if (catalog.selected[i]) {
       const size_t d = ++done;
-      size_t built, failed;
+      size_t built;
+      size_t failed;
       {
         std::lock_guard<std::mutex> l(mu);
         built = summary.built;
@@ -807,10 +830,12 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
   for (size_t i = 0; i < catalog.episodes.size(); ++i) {
     if (!catalog.selected[i]) order.push_back(i);
   }
-  ParallelFor(n_first, runner.jobs(), [&](size_t k) { process(order[k]); }, &stop);
+  ParallelFor(
+      n_first, runner.jobs(), [&](size_t k) { process(order[k]); }, &stop);
   const bool stopped = stop.load();
   if (!stopped) {
-    ParallelFor(order.size() - n_first, runner.jobs(), [&](size_t k) { process(order[n_first + k]); });
+    ParallelFor(order.size() - n_first, runner.jobs(),
+                [&](size_t k) { process(order[n_first + k]); });
   }
   progress.Finish();
   for (const auto& lines : plan_lines) out << lines;
@@ -845,7 +870,9 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
       } else {
         ++summary.failed;
         err << "FAILED " << name << ": " << o.reasons.front() << "\n";
-        log.Write({{"stage", name}, {"decision", "failed"}, {"reason", reason},
+        log.Write({{"stage", name},
+                   {"decision", "failed"},
+                   {"reason", reason},
                    {"error", o.reasons.front()}});
       }
     }
@@ -872,7 +899,8 @@ StatusOr<size_t> Engine::Clean(const std::vector<std::string>& stages,
   for (const auto& s : stages) {
     if (!registry_.FindStage(s)) return InvalidInput("clean " + s + ": no such stage");
   }
-  GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> chosen, SelectEpisodes(ws_.episodes, episode_patterns));
+  GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> chosen,
+                      SelectEpisodes(ws_.episodes, episode_patterns));
   std::error_code ec;
   if (!fs::exists(ws_.state_dir, ec)) return size_t{0};
   GP_ASSIGN_OR_RETURN(WorkspaceLock lock, WorkspaceLock::Acquire(ws_.state_dir, "", wait_for_lock));
@@ -893,7 +921,8 @@ StatusOr<size_t> Engine::Clean(const std::vector<std::string>& stages,
         ++it;
         continue;
       }
-      for (const auto& o : it->second.outputs) removed += fs::remove(ws_.output_dir / o.path, ec) ? 1 : 0;
+      for (const auto& o : it->second.outputs)
+        removed += fs::remove(ws_.output_dir / o.path, ec) ? 1 : 0;
       it = r.stages.erase(it);
     }
     GP_RETURN_IF_ERROR(StoreEpisodeRecord(ws_.ManifestDir(), r));
@@ -903,7 +932,8 @@ StatusOr<size_t> Engine::Clean(const std::vector<std::string>& stages,
       if (s->Info().scope != StageScope::kDataset || !wanted(s->Info().name)) continue;
       auto rec = LoadDatasetRecord(ws_.DatasetRecordDir(), s->Info().name);
       if (rec.ok() && rec->has_value()) {
-        for (const auto& o : (*rec)->outputs) removed += fs::remove(ws_.output_dir / o.path, ec) ? 1 : 0;
+        for (const auto& o : (*rec)->outputs)
+          removed += fs::remove(ws_.output_dir / o.path, ec) ? 1 : 0;
       }
       fs::remove(ws_.DatasetRecordDir() / (s->Info().name + ".json"), ec);
     }

@@ -53,9 +53,9 @@ struct MakeSummary {
   size_t built = 0;
   size_t up_to_date = 0;
   size_t failed = 0;
-  size_t blocked = 0;   // skipped because an upstream stage failed
-  size_t waiting = 0;   // dataset stages left for later (some episodes unbuilt, or --shard)
-  size_t would_run = 0; // dry run
+  size_t blocked = 0;    // skipped because an upstream stage failed
+  size_t waiting = 0;    // dataset stages left for later (some episodes unbuilt, or --shard)
+  size_t would_run = 0;  // dry run
   double seconds = 0;
   std::string run_log;
 };

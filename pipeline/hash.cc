@@ -16,7 +16,7 @@ std::string ToHex(XXH128_hash_t h) {
   XXH128_canonicalFromHash(&c, h);
   static constexpr char kDigits[] = "0123456789abcdef";
   std::string out(32, '0');
-  for (int i = 0; i < 16; ++i) {
+  for (size_t i = 0; i < 16; ++i) {
     out[2 * i] = kDigits[c.digest[i] >> 4];
     out[2 * i + 1] = kDigits[c.digest[i] & 15];
   }
@@ -24,7 +24,9 @@ std::string ToHex(XXH128_hash_t h) {
 }
 }  // namespace
 
-Hasher::Hasher() : state_(XXH3_createState()) { XXH3_128bits_reset(static_cast<XXH3_state_t*>(state_)); }
+Hasher::Hasher() : state_(XXH3_createState()) {
+  XXH3_128bits_reset(static_cast<XXH3_state_t*>(state_));
+}
 Hasher::~Hasher() { XXH3_freeState(static_cast<XXH3_state_t*>(state_)); }
 
 Hasher& Hasher::AddRaw(const void* data, size_t size) {
@@ -42,7 +44,9 @@ std::string Hasher::HexDigest() const {
   return ToHex(XXH3_128bits_digest(static_cast<XXH3_state_t*>(state_)));
 }
 
-std::string HashBytes(std::string_view bytes) { return ToHex(XXH3_128bits(bytes.data(), bytes.size())); }
+std::string HashBytes(std::string_view bytes) {
+  return ToHex(XXH3_128bits(bytes.data(), bytes.size()));
+}
 
 StatusOr<std::string> HashFile(const std::filesystem::path& path) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);

@@ -48,7 +48,8 @@ std::string Holder(const fs::path& path) {
 
 StatusOr<int> LockFile(const fs::path& path, int op, bool wait, const std::string& what) {
   const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
-  if (fd < 0) return InvalidInput(path.string() + ": cannot open lock file: " + std::strerror(errno));
+  if (fd < 0)
+    return InvalidInput(path.string() + ": cannot open lock file: " + std::strerror(errno));
   while (::flock(fd, op | (wait ? 0 : LOCK_NB)) != 0) {
     if (errno == EINTR) continue;
     const int err = errno;
@@ -85,7 +86,8 @@ StatusOr<WorkspaceLock> WorkspaceLock::Acquire(const fs::path& state_dir, const 
   }
   GP_ASSIGN_OR_RETURN(lock.main_fd_, LockFile(main, LOCK_SH, wait, what));
   const fs::path shard_path = state_dir / ("lock.shard-" + tag);
-  GP_ASSIGN_OR_RETURN(lock.shard_fd_, LockFile(shard_path, LOCK_EX, wait, what + " shard " + shard));
+  GP_ASSIGN_OR_RETURN(lock.shard_fd_,
+                      LockFile(shard_path, LOCK_EX, wait, what + " shard " + shard));
   WriteFileAtomic(shard_path.string() + ".holder", who + "\n").IgnoreError();
   return lock;
 }

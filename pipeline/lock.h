@@ -1,6 +1,6 @@
 // The workspace lock. A plain `make` (or `clean`) holds `.giftprep/lock` exclusively; a
-// `make --shard I/N` holds it shared plus `.giftprep/lock.shard-I-of-N` exclusively, so the shards of
-// one Slurm array run side by side while a plain make waits for all of them.
+// `make --shard I/N` holds it shared plus `.giftprep/lock.shard-I-of-N` exclusively, so the shards
+// of one Slurm array run side by side while a plain make waits for all of them.
 #pragma once
 
 #include <filesystem>

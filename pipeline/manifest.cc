@@ -32,7 +32,8 @@ namespace {
 std::string Shorten(const std::string& s) { return s.size() <= 40 ? s : s.substr(0, 37) + "..."; }
 }  // namespace
 
-std::vector<std::string> ExplainPartsChange(const FingerprintParts& was, const FingerprintParts& now) {
+std::vector<std::string> ExplainPartsChange(const FingerprintParts& was,
+                                            const FingerprintParts& now) {
   std::vector<std::string> reasons;
   if (was.code_version != now.code_version) {
     reasons.push_back("code version " + std::to_string(was.code_version) + "→" +
@@ -50,17 +51,18 @@ std::vector<std::string> ExplainPartsChange(const FingerprintParts& was, const F
     }
   }
   for (const auto& [k, v] : was.config) {
-    if (!now.config.count(k)) reasons.push_back("config " + k + " no longer read");
+    if (!now.config.contains(k)) reasons.push_back("config " + k + " no longer read");
   }
   for (const auto& [k, v] : now.upstream) {
     auto it = was.upstream.find(k);
-    if (it == was.upstream.end() || it->second != v) reasons.push_back("upstream " + k + " changed");
+    if (it == was.upstream.end() || it->second != v)
+      reasons.push_back("upstream " + k + " changed");
   }
   for (const auto& [k, v] : was.upstream) {
-    if (!now.upstream.count(k)) reasons.push_back("upstream " + k + " removed");
+    if (!now.upstream.contains(k)) reasons.push_back("upstream " + k + " removed");
   }
-  if (was.source_digest != now.source_digest) reasons.push_back("source changed");
-  if (was.episodes_digest != now.episodes_digest) reasons.push_back("episode inputs changed");
+  if (was.source_digest != now.source_digest) reasons.emplace_back("source changed");
+  if (was.episodes_digest != now.episodes_digest) reasons.emplace_back("episode inputs changed");
   return reasons;
 }
 
@@ -79,8 +81,10 @@ FileStat StatFromJson(const json& j) {
 }
 
 json PartsToJson(const FingerprintParts& p) {
-  json j = {{"code_version", p.code_version}, {"schema_version", p.schema_version},
-            {"config", p.config}, {"upstream", p.upstream}};
+  json j = {{"code_version", p.code_version},
+            {"schema_version", p.schema_version},
+            {"config", p.config},
+            {"upstream", p.upstream}};
   if (!p.source_digest.empty()) j["source_digest"] = p.source_digest;
   if (!p.episodes_digest.empty()) j["episodes_digest"] = p.episodes_digest;
   return j;
@@ -104,7 +108,8 @@ StageRecord StageFromJson(const std::string& stage, const json& j) {
   r.fingerprint = j.at("fingerprint").get<std::string>();
   r.parts = PartsFromJson(stage, j.at("parts"));
   for (const auto& o : j.at("outputs")) {
-    r.outputs.push_back({o.at("path").get<std::string>(), StatFromJson(o), o.at("digest").get<std::string>()});
+    r.outputs.push_back(
+        {o.at("path").get<std::string>(), StatFromJson(o), o.at("digest").get<std::string>()});
   }
   r.output_digest = j.at("output_digest").get<std::string>();
   r.duration_s = j.value("duration_s", 0.0);
@@ -127,7 +132,7 @@ json ToJson(const StageRecord& r) {
     oj["digest"] = o.digest;
     outs.push_back(std::move(oj));
   }
-  json j = {{"state", r.ok ? "ok" : "failed"}, {"fingerprint", r.fingerprint},
+  json j = {{"state", r.ok ? "ok" : "failed"},  {"fingerprint", r.fingerprint},
             {"parts", PartsToJson(r.parts)},    {"outputs", std::move(outs)},
             {"output_digest", r.output_digest}, {"duration_s", r.duration_s},
             {"finished_at", r.finished_at}};
@@ -143,7 +148,8 @@ json ToJson(const EpisodeRecord& r) {
   json source = StatToJson(r.source.stat);
   source["path"] = r.source.path;
   source["digest"] = r.source.digest;
-  return {{"schema", kManifestSchema}, {"episode", r.episode}, {"source", source}, {"stages", stages}};
+  return {
+      {"schema", kManifestSchema}, {"episode", r.episode}, {"source", source}, {"stages", stages}};
 }
 
 fs::path EpisodeRecordPath(const fs::path& manifest_dir, const std::string& episode_id) {

@@ -1,5 +1,7 @@
 #include "pipeline/progress.h"
 
+#include <cinttypes>
+#include <cmath>
 #include <cstdio>
 
 namespace giftprep {
@@ -17,12 +19,13 @@ Progress::Progress(std::ostream& out, size_t total, bool tty, double interval_s,
 
 std::string Progress::FormatDuration(double seconds) {
   if (seconds < 0 || seconds > 1e8) return "?";
-  const long s = static_cast<long>(seconds + 0.5);
+  const int64_t s = std::llround(seconds);
   char buf[32];
   if (s >= 3600) {
-    std::snprintf(buf, sizeof(buf), "%ld:%02ld:%02ld", s / 3600, (s / 60) % 60, s % 60);
+    std::snprintf(buf, sizeof(buf), "%" PRId64 ":%02" PRId64 ":%02" PRId64, s / 3600, (s / 60) % 60,
+                  s % 60);
   } else {
-    std::snprintf(buf, sizeof(buf), "%ld:%02ld", s / 60, s % 60);
+    std::snprintf(buf, sizeof(buf), "%" PRId64 ":%02" PRId64, s / 60, s % 60);
   }
   return buf;
 }

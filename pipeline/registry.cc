@@ -21,12 +21,13 @@ class FilesSourceAdapter : public SourceAdapter {
  public:
   std::string Kind() const override { return "files"; }
   json ExtraProperties() const override {
-    return {{"pattern",
-             {{"type", "string"},
-              {"default", "*"},
-              {"description", "glob on file names; each matching file is one episode"}}},
-            {"recursive",
-             {{"type", "boolean"}, {"default", false}, {"description", "descend into sub-folders"}}}};
+    return {
+        {"pattern",
+         {{"type", "string"},
+          {"default", "*"},
+          {"description", "glob on file names; each matching file is one episode"}}},
+        {"recursive",
+         {{"type", "boolean"}, {"default", false}, {"description", "descend into sub-folders"}}}};
   }
   StatusOr<std::vector<EpisodeRef>> List(const json& source, const fs::path& path,
                                          const std::string& field) const override {
@@ -78,7 +79,8 @@ Registry::Registry() { AddSourceAdapter(MakeFilesSourceAdapter()); }
 
 Status Registry::AddStage(std::unique_ptr<Stage> stage) {
   const std::string& name = stage->Info().name;
-  if (name.empty() || name.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_") != name.npos) {
+  if (name.empty() ||
+      name.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_") != std::string::npos) {
     return Internal("stage name '" + name + "' must be lower_snake_case");
   }
   if (FindStage(name)) return Internal("stage '" + name + "' registered twice");
@@ -168,7 +170,7 @@ StatusOr<std::vector<Stage*>> Registry::Closure(const std::vector<std::string>& 
   }
   std::vector<Stage*> out;
   for (Stage* s : order_) {
-    if (wanted.count(s->Info().name)) out.push_back(s);
+    if (wanted.contains(s->Info().name)) out.push_back(s);
   }
   return out;
 }

@@ -23,8 +23,8 @@ class SourceAdapter {
   // `source` is the validated entry; `path` is its `path` resolved against the workspace;
   // `field` names the entry in errors ("giftprep.yaml: sources[0]").
   [[nodiscard]] virtual StatusOr<std::vector<EpisodeRef>> List(const nlohmann::json& source,
-                                                              const std::filesystem::path& path,
-                                                              const std::string& field) const = 0;
+                                                               const std::filesystem::path& path,
+                                                               const std::string& field) const = 0;
 };
 
 // The built-in `files` kind: every file under `path` matching `pattern` is one episode, with id
@@ -47,7 +47,8 @@ class Registry {
   std::vector<std::string> SourceKinds() const;
 
   // `targets` plus everything upstream of them, in topological order (all stages if empty).
-  [[nodiscard]] StatusOr<std::vector<Stage*>> Closure(const std::vector<std::string>& targets) const;
+  [[nodiscard]] StatusOr<std::vector<Stage*>> Closure(
+      const std::vector<std::string>& targets) const;
 
   // The full workspace schema: schemas/config/giftprep.schema.json plus one section per stage.
   nlohmann::json ConfigSchema() const;

@@ -31,8 +31,10 @@ StatusOr<std::vector<std::string>> ExpandRange(const std::string& pattern) {
   static const std::regex kRange(R"(\{(\d+)\.\.(\d+)\})");
   std::smatch m;
   if (!std::regex_search(pattern, m, kRange)) return std::vector<std::string>{pattern};
-  const std::string a = m[1].str(), b = m[2].str();
-  uint64_t lo = 0, hi = 0;
+  const std::string a = m[1].str();
+  const std::string b = m[2].str();
+  uint64_t lo = 0;
+  uint64_t hi = 0;
   std::from_chars(a.data(), a.data() + a.size(), lo);
   std::from_chars(b.data(), b.data() + b.size(), hi);
   if (lo > hi) return InvalidInput("-e " + pattern + ": range {" + a + ".." + b + "} is empty");
@@ -80,7 +82,7 @@ StatusOr<std::vector<EpisodeRef>> SelectEpisodes(const std::vector<EpisodeRef>& 
   }
   std::vector<EpisodeRef> out;
   for (const auto& e : catalog) {
-    if (chosen.count(e.id)) out.push_back(e);
+    if (chosen.contains(e.id)) out.push_back(e);
   }
   return out;
 }

@@ -15,8 +15,8 @@ enum class StageScope { kPerEpisode, kDataset };
 
 struct StageInfo {
   std::string name;
-  int code_version = 1;           // bump when the stage's output for the same input would change
-  std::string schema_version;     // version of the on-disk format it writes, e.g. "episode/1"
+  int code_version = 1;        // bump when the stage's output for the same input would change
+  std::string schema_version;  // version of the on-disk format it writes, e.g. "episode/1"
   std::vector<std::string> config_keys;  // dotted paths into the resolved config it reads
   std::vector<std::string> upstream;     // stages whose outputs it reads
   StageScope scope = StageScope::kPerEpisode;
@@ -66,7 +66,7 @@ struct EpisodeContext {
 
 struct DatasetEpisode {
   EpisodeRef episode;
-  bool ok = true;     // false: an upstream stage failed for it (error says why)
+  bool ok = true;  // false: an upstream stage failed for it (error says why)
   std::string error;
   std::map<std::string, UpstreamOutputs> upstream;
 };

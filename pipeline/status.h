@@ -64,7 +64,7 @@ inline int ExitCodeFor(const Status& s) {
 template <typename T>
 class [[nodiscard]] StatusOr {
  public:
-  StatusOr(T value) : v_(std::move(value)) {}  // NOLINT(google-explicit-constructor)
+  StatusOr(T value) : v_(std::move(value)) {}         // NOLINT(google-explicit-constructor)
   StatusOr(Status status) : v_(std::move(status)) {}  // NOLINT(google-explicit-constructor)
 
   bool ok() const { return std::holds_alternative<T>(v_); }
@@ -84,12 +84,13 @@ class [[nodiscard]] StatusOr {
 #define GP_CONCAT_INNER(a, b) a##b
 #define GP_CONCAT(a, b) GP_CONCAT_INNER(a, b)
 
-#define GP_RETURN_IF_ERROR(expr)            \
-  do {                                      \
-    ::giftprep::Status gp_status_ = (expr); \
+#define GP_RETURN_IF_ERROR(expr)             \
+  do {                                       \
+    ::giftprep::Status gp_status_ = (expr);  \
     if (!gp_status_.ok()) return gp_status_; \
   } while (0)
 
+// NOLINTBEGIN(bugprone-macro-parentheses): `lhs` may be a declaration, it cannot be parenthesised.
 #define GP_ASSIGN_OR_RETURN_IMPL(tmp, lhs, expr) \
   auto tmp = (expr);                             \
   if (!tmp.ok()) return tmp.status();            \
@@ -97,5 +98,6 @@ class [[nodiscard]] StatusOr {
 
 #define GP_ASSIGN_OR_RETURN(lhs, expr) \
   GP_ASSIGN_OR_RETURN_IMPL(GP_CONCAT(gp_statusor_, __LINE__), lhs, expr)
+// NOLINTEND(bugprone-macro-parentheses)
 
 }  // namespace giftprep

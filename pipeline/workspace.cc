@@ -20,10 +20,10 @@ Status ValidateEpisodeId(const std::string& id) {
     const size_t slash = id.find('/', start);
     const std::string part = id.substr(start, slash == std::string::npos ? slash : slash - start);
     if (part.empty() || part == "." || part == ".." ||
-        part.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-") !=
+        part.find_first_not_of(
+            "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-") !=
             std::string::npos) {
-      return InvalidInput("episode id '" + id +
-                          "' is not a relative path of [A-Za-z0-9._-] parts");
+      return InvalidInput("episode id '" + id + "' is not a relative path of [A-Za-z0-9._-] parts");
     }
     if (slash == std::string::npos) break;
     start = slash + 1;
@@ -57,8 +57,8 @@ StatusOr<json> ValidateConfigText(const std::string& text, const std::string& fi
         return InvalidInput(file_label + ":" + std::to_string(sources[i].Mark().line + 1) + ": " +
                             field + ".kind: required key is missing");
       }
-      std::string msg = file_label + ":" + std::to_string(kind_node.Mark().line + 1) + ": " + field +
-                        ".kind: '" + kind + "' is not a known source kind";
+      std::string msg = file_label + ":" + std::to_string(kind_node.Mark().line + 1) + ": " +
+                        field + ".kind: '" + kind + "' is not a known source kind";
       const std::string guess = ClosestMatch(kind, registry.SourceKinds());
       if (!guess.empty()) msg += " (did you mean '" + guess + "'?)";
       std::string all;

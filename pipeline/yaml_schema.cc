@@ -14,12 +14,14 @@ using nlohmann::json;
 namespace {
 
 size_t EditDistance(const std::string& a, const std::string& b) {
-  std::vector<size_t> prev(b.size() + 1), cur(b.size() + 1);
+  std::vector<size_t> prev(b.size() + 1);
+  std::vector<size_t> cur(b.size() + 1);
   for (size_t j = 0; j <= b.size(); ++j) prev[j] = j;
   for (size_t i = 1; i <= a.size(); ++i) {
     cur[0] = i;
     for (size_t j = 1; j <= b.size(); ++j) {
-      cur[j] = std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] == b[j - 1] ? 0 : 1)});
+      cur[j] =
+          std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] == b[j - 1] ? 0 : 1)});
     }
     std::swap(prev, cur);
   }
@@ -39,7 +41,8 @@ class Validator {
 
   Status Fail(const YAML::Node& node, const std::string& path, const std::string& what) const {
     std::string where = file_;
-    if (node.IsDefined() && node.Mark().line >= 0) where += ":" + std::to_string(node.Mark().line + 1);
+    if (node.IsDefined() && node.Mark().line >= 0)
+      where += ":" + std::to_string(node.Mark().line + 1);
     return InvalidInput(where + ": " + (path.empty() ? "(document)" : path) + ": " + what);
   }
 
@@ -68,15 +71,16 @@ class Validator {
     return "\"" + node.Scalar() + "\"";
   }
 
-  StatusOr<json> ConvertObject(const YAML::Node& node, const json& schema, const std::string& path) {
+  StatusOr<json> ConvertObject(const YAML::Node& node, const json& schema,
+                               const std::string& path) {
     if (node.IsNull()) return SchemaDefaults(schema);  // "affordance:" with nothing under it
     if (!node.IsMap()) return Fail(node, path, "expected a mapping, got " + Describe(node));
     const json props = schema.value("properties", json::object());
-    const json additional = schema.contains("additionalProperties") ? schema["additionalProperties"]
-                                                                    : json(true);
+    const json additional =
+        schema.contains("additionalProperties") ? schema["additionalProperties"] : json(true);
     json out = json::object();
     for (const auto& kv : node) {
-      const std::string key = kv.first.as<std::string>();
+      const auto key = kv.first.as<std::string>();
       const std::string child_path = path.empty() ? key : path + "." + key;
       if (out.contains(key)) return Fail(kv.first, child_path, "key given twice");
       if (props.contains(key)) {
@@ -134,7 +138,7 @@ class Validator {
     if (node.IsMap()) {
       json out = json::object();
       for (const auto& kv : node) {
-        const std::string key = kv.first.as<std::string>();
+        const auto key = kv.first.as<std::string>();
         GP_ASSIGN_OR_RETURN(out[key], ConvertUntyped(kv.second, path + "." + key));
       }
       return out;
@@ -166,7 +170,7 @@ class Validator {
     if (s.empty()) return std::nullopt;
     errno = 0;
     char* end = nullptr;
-    const long long v = std::strtoll(s.c_str(), &end, 10);
+    const auto v = std::strtoll(s.c_str(), &end, 10);  // NOLINT(google-runtime-int): its API
     if (errno != 0 || *end != '\0') return std::nullopt;
     return static_cast<int64_t>(v);
   }
@@ -212,7 +216,8 @@ class Validator {
   Status CheckRange(const YAML::Node& node, const json& schema, const json& v,
                     const std::string& path) const {
     const double x = v.get<double>();
-    const bool has_min = schema.contains("minimum"), has_max = schema.contains("maximum");
+    const bool has_min = schema.contains("minimum");
+    const bool has_max = schema.contains("maximum");
     const bool below = has_min && x < schema["minimum"].get<double>();
     const bool above = has_max && x > schema["maximum"].get<double>();
     if (below || above) {
@@ -221,14 +226,15 @@ class Validator {
                     FormatNumber(v) + " is not in [" + FormatNumber(schema["minimum"]) + ", " +
                         FormatNumber(schema["maximum"]) + "]");
       }
-      return Fail(node, path,
-                  FormatNumber(v) + (below ? " is below the minimum " + FormatNumber(schema["minimum"])
-                                           : " is above the maximum " + FormatNumber(schema["maximum"])));
+      return Fail(
+          node, path,
+          FormatNumber(v) + (below ? " is below the minimum " + FormatNumber(schema["minimum"])
+                                   : " is above the maximum " + FormatNumber(schema["maximum"])));
     }
     if (schema.contains("exclusiveMinimum") && x <= schema["exclusiveMinimum"].get<double>()) {
-      return Fail(node, path,
-                  FormatNumber(v) + " must be greater than " +
-                      FormatNumber(schema["exclusiveMinimum"]));
+      return Fail(
+          node, path,
+          FormatNumber(v) + " must be greater than " + FormatNumber(schema["exclusiveMinimum"]));
     }
     return Status::Ok();
   }
@@ -257,8 +263,8 @@ class Validator {
 
 json SchemaDefaults(const json& schema) {
   if (schema.contains("default")) return schema["default"];
-  if (schema.value("type", "") != "object" || !schema.contains("properties")) return json();
-  if (!schema.value("required", json::array()).empty()) return json();
+  if (schema.value("type", "") != "object" || !schema.contains("properties")) return {};
+  if (!schema.value("required", json::array()).empty()) return {};
   json out = json::object();
   for (const auto& [key, sub] : schema["properties"].items()) {
     json d = SchemaDefaults(sub);
@@ -289,8 +295,8 @@ StatusOr<YAML::Node> ParseYaml(const std::string& text, const std::string& file_
   }
 }
 
-StatusOr<json> ValidateYaml(const YAML::Node& node, const json& schema, const std::string& file_label,
-                            const std::string& path_prefix) {
+StatusOr<json> ValidateYaml(const YAML::Node& node, const json& schema,
+                            const std::string& file_label, const std::string& path_prefix) {
   Validator v(file_label);
   try {
     return v.Convert(node, schema, path_prefix);

@@ -31,6 +31,7 @@ nlohmann::json SchemaDefaults(const nlohmann::json& schema);
 std::string ClosestMatch(const std::string& word, const std::vector<std::string>& candidates);
 
 // Loads YAML text; a syntax error becomes "FILE:LINE:COL: malformed YAML: ...".
-[[nodiscard]] StatusOr<YAML::Node> ParseYaml(const std::string& text, const std::string& file_label);
+[[nodiscard]] StatusOr<YAML::Node> ParseYaml(const std::string& text,
+                                             const std::string& file_label);
 
 }  // namespace giftprep

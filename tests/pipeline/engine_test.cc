@@ -147,7 +147,8 @@ TEST_F(EngineTest, DryRunChangesNothing) {
   EXPECT_EQ(s.would_run, 12u);
   EXPECT_EQ(s.built, 0u);
   EXPECT_FALSE(fs::exists(ws_->state_dir));
-  EXPECT_NE(out_.str().find("would run alpha demos/ep_00: never built"), std::string::npos) << out_.str();
+  EXPECT_NE(out_.str().find("would run alpha demos/ep_00: never built"), std::string::npos)
+      << out_.str();
   EXPECT_NE(out_.str().find("would run beta demos/ep_00: upstream alpha will rebuild"),
             std::string::npos);
 }

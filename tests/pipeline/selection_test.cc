@@ -31,7 +31,8 @@ TEST(SelectEpisodes, NoPatternSelectsAll) { EXPECT_EQ(Ids({}).size(), 7u); }
 TEST(SelectEpisodes, ExactGlobRangeAndLists) {
   EXPECT_EQ(Ids({"lift/demo_1"}), (std::set<std::string>{"lift/demo_1"}));
   EXPECT_EQ(Ids({"can/*"}), (std::set<std::string>{"can/demo_01", "can/demo_02", "can/demo_03"}));
-  EXPECT_EQ(Ids({"lift/demo_?"}), (std::set<std::string>{"lift/demo_0", "lift/demo_1", "lift/demo_2"}));
+  EXPECT_EQ(Ids({"lift/demo_?"}),
+            (std::set<std::string>{"lift/demo_0", "lift/demo_1", "lift/demo_2"}));
   EXPECT_EQ(Ids({"lift/demo_{1..10}"}),
             (std::set<std::string>{"lift/demo_1", "lift/demo_2", "lift/demo_10"}));
   EXPECT_EQ(Ids({"can/demo_{02..03}"}), (std::set<std::string>{"can/demo_02", "can/demo_03"}));

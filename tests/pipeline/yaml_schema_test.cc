@@ -58,7 +58,8 @@ TEST(YamlSchema, UnknownKeySuggestsTheClosest) {
   EXPECT_EQ(ErrorOf("version: 1\naffordance:\n  slot: 5\n"),
             "giftprep.yaml:3: affordance.slot: unknown key (did you mean 'slots'?)");
   const std::string far = ErrorOf("version: 1\nzzzzzzzz: 1\n");
-  EXPECT_NE(far.find("zzzzzzzz: unknown key; known keys: affordance, names, version"), std::string::npos)
+  EXPECT_NE(far.find("zzzzzzzz: unknown key; known keys: affordance, names, version"),
+            std::string::npos)
       << far;
 }
 
@@ -77,7 +78,8 @@ TEST(YamlSchema, EnumAndListRules) {
   EXPECT_EQ(ErrorOf("version: 1\naffordance:\n  layout: column\n"),
             "giftprep.yaml:3: affordance.layout: 'column' is not one of columns, "
             "columns_interleaved, rows (did you mean 'columns'?)");
-  EXPECT_EQ(ErrorOf("version: 1\nnames: []\n"), "giftprep.yaml:2: names: needs at least 1 entries, has 0");
+  EXPECT_EQ(ErrorOf("version: 1\nnames: []\n"),
+            "giftprep.yaml:2: names: needs at least 1 entries, has 0");
   EXPECT_EQ(ErrorOf("version: 1\nnames: [a, [b]]\n"),
             "giftprep.yaml:2: names[1]: expected a string, got a list");
 }

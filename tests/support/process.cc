@@ -13,8 +13,6 @@
 
 #include "pipeline/hash.h"
 
-extern char** environ;
-
 namespace giftprep::testing {
 
 namespace fs = std::filesystem;
@@ -64,15 +62,16 @@ int WaitProcess(pid_t pid) {
   return -1000;
 }
 
-pid_t SpawnCommand(const std::vector<std::string>& argv, const std::map<std::string, std::string>& env,
-                   const std::string& log_prefix) {
+pid_t SpawnCommand(const std::vector<std::string>& argv,
+                   const std::map<std::string, std::string>& env, const std::string& log_prefix) {
   return Spawn(argv, env, log_prefix + ".out", log_prefix + ".err");
 }
 
 CommandResult RunCommand(const std::vector<std::string>& argv,
                          const std::map<std::string, std::string>& env) {
   TempDir logs;
-  const std::string out = (logs.path() / "out").string(), err = (logs.path() / "err").string();
+  const std::string out = (logs.path() / "out").string();
+  const std::string err = (logs.path() / "err").string();
   CommandResult r;
   const pid_t pid = Spawn(argv, env, out, err);
   if (pid < 0) throw std::runtime_error("cannot start " + argv[0]);

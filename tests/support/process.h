@@ -22,8 +22,8 @@ CommandResult RunCommand(const std::vector<std::string>& argv,
                          const std::map<std::string, std::string>& env = {});
 
 // Starts a process in the background (stdout/stderr to files under `log_prefix`). Returns pid.
-pid_t SpawnCommand(const std::vector<std::string>& argv, const std::map<std::string, std::string>& env,
-                   const std::string& log_prefix);
+pid_t SpawnCommand(const std::vector<std::string>& argv,
+                   const std::map<std::string, std::string>& env, const std::string& log_prefix);
 int WaitProcess(pid_t pid);  // exit code, or -signal
 
 // A fresh folder under $TMPDIR, removed on destruction.

@@ -42,7 +42,8 @@ bool ShouldFail(const std::string& stage, const std::string& episode) {
 int CodeVersion(const std::string& stage) {
   const std::string spec = Env("GIFTPREP_TEST_CODE_VERSION");
   const size_t colon = spec.find(':');
-  if (colon != std::string::npos && spec.substr(0, colon) == stage) return std::stoi(spec.substr(colon + 1));
+  if (colon != std::string::npos && spec.substr(0, colon) == stage)
+    return std::stoi(spec.substr(colon + 1));
   return 1;
 }
 
@@ -79,7 +80,7 @@ class ChainStage : public Stage {
   Status RunEpisode(EpisodeContext& ctx) override {
     MaybeSleep();
     if (ShouldFail(info_.name, ctx.episode.id)) {
-      return Status(StatusCode::kStageFailed, "injected failure for " + ctx.episode.id);
+      return {StatusCode::kStageFailed, "injected failure for " + ctx.episode.id};
     }
     std::string input_digest;
     if (upstream_.empty()) {
@@ -113,7 +114,7 @@ class SummaryStage : public Stage {
   const StageInfo& Info() const override { return info_; }
   Status RunDataset(DatasetContext& ctx) override {
     MaybeSleep();
-    if (ShouldFail("summary", "dataset")) return Status(StatusCode::kStageFailed, "injected failure");
+    if (ShouldFail("summary", "dataset")) return {StatusCode::kStageFailed, "injected failure"};
     std::string text;
     for (const auto& e : ctx.episodes) {
       if (!e.ok) {
@@ -134,7 +135,8 @@ class SummaryStage : public Stage {
 json IntSection(const std::string& key, int def) {
   return {{"type", "object"},
           {"additionalProperties", false},
-          {"properties", {{key, {{"type", "integer"}, {"minimum", 0}, {"maximum", 100}, {"default", def}}}}}};
+          {"properties",
+           {{key, {{"type", "integer"}, {"minimum", 0}, {"maximum", 100}, {"default", def}}}}}};
 }
 
 }  // namespace

@@ -1,4 +1,5 @@
-// `giftprep-testcli`: the real CLI over the test stages, for end-to-end engine tests and benchmarks.
+// `giftprep-testcli`: the real CLI over the test stages, for end-to-end engine tests and
+// benchmarks.
 #include "tests/support/test_stages.h"
 #include "tools/giftprep/cli.h"
 

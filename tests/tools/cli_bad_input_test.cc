@@ -31,15 +31,18 @@ class BadInputTest : public ::testing::Test {
 
   // Runs the command, expects exit 2 with a single stderr line containing every `needles` entry,
   // and an unchanged workspace.
-  void ExpectRejected(const std::vector<std::string>& args, const std::vector<std::string>& needles) {
+  void ExpectRejected(const std::vector<std::string>& args,
+                      const std::vector<std::string>& needles) {
     const auto before = Snapshot(ws_.path());
-    std::vector<std::string> argv = {BinaryPath("giftprep-testcli").string(), "-w", ws_.path().string()};
+    std::vector<std::string> argv = {BinaryPath("giftprep-testcli").string(), "-w",
+                                     ws_.path().string()};
     argv.insert(argv.end(), args.begin(), args.end());
     CommandResult r = RunCommand(argv);
     EXPECT_EQ(r.exit_code, 2) << r.out << r.err;
     ASSERT_FALSE(r.err.empty());
     EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << "expected one line, got:\n" << r.err;
-    for (const auto& n : needles) EXPECT_NE(r.err.find(n), std::string::npos) << "missing '" << n << "' in " << r.err;
+    for (const auto& n : needles)
+      EXPECT_NE(r.err.find(n), std::string::npos) << "missing '" << n << "' in " << r.err;
     EXPECT_EQ(Snapshot(ws_.path()), before) << "the workspace changed";
   }
 
@@ -59,7 +62,8 @@ TEST_F(BadInputTest, MalformedYaml) {
 
 TEST_F(BadInputTest, UnknownKeyWithSuggestion) {
   Config(std::string(kSource) + "alpha:\n  factr: 3\n");
-  ExpectRejected({"make"}, {ConfigPath() + ":7: alpha.factr: unknown key (did you mean 'factor'?)"});
+  ExpectRejected({"make"},
+                 {ConfigPath() + ":7: alpha.factr: unknown key (did you mean 'factor'?)"});
   Config(std::string(kSource) + "alpah:\n  factor: 3\n");
   ExpectRejected({"make"}, {ConfigPath() + ":6: alpah: unknown key (did you mean 'alpha'?)"});
   Config(std::string(kSource) + "    patern: '*.txt'\n");

@@ -26,7 +26,8 @@ class StalenessTest : public ::testing::Test {
   }
 
   CommandResult Cli(std::vector<std::string> args, std::map<std::string, std::string> env = {}) {
-    std::vector<std::string> argv = {BinaryPath("giftprep-testcli").string(), "-w", ws_.path().string()};
+    std::vector<std::string> argv = {BinaryPath("giftprep-testcli").string(), "-w",
+                                     ws_.path().string()};
     argv.insert(argv.end(), args.begin(), args.end());
     return RunCommand(argv, env);
   }
@@ -47,7 +48,8 @@ class StalenessTest : public ::testing::Test {
     std::istringstream lines(ReadText(ws_.path() / m[1].str()));
     for (std::string line; std::getline(lines, line);) {
       const json j = json::parse(line);
-      if (j.value("decision", "") == "run") ran.insert(j["stage"].get<std::string>() + " " + j.value("episode", ""));
+      if (j.value("decision", "") == "run")
+        ran.insert(j["stage"].get<std::string>() + " " + j.value("episode", ""));
     }
     return ran;
   }
@@ -58,7 +60,8 @@ class StalenessTest : public ::testing::Test {
     return r.out;
   }
 
-  static std::set<std::string> Chain(const std::vector<std::string>& stages, const std::string& episode) {
+  static std::set<std::string> Chain(const std::vector<std::string>& stages,
+                                     const std::string& episode) {
     std::set<std::string> out;
     for (const auto& s : stages) out.insert(s + " " + episode);
     return out;
@@ -95,7 +98,8 @@ TEST_F(StalenessTest, ChangedSourceBytesRerunThatEpisodesChain) {
 TEST_F(StalenessTest, ConfigKeyRerunsItsStageAndDownstreamForEveryEpisode) {
   SetToyConfig(ws_.path(), "beta:\n  offset: 2\n");
   const std::string explain = Explain();
-  EXPECT_NE(explain.find("stale  beta demos/ep_00: config beta.offset 0→2"), std::string::npos) << explain;
+  EXPECT_NE(explain.find("stale  beta demos/ep_00: config beta.offset 0→2"), std::string::npos)
+      << explain;
   EXPECT_EQ(explain.find("alpha demos"), std::string::npos) << explain;
   std::set<std::string> expected = {"summary "};
   for (int i = 0; i < kEpisodes; ++i) {
@@ -135,7 +139,8 @@ TEST_F(StalenessTest, DeletedOrModifiedOutputReruns) {
 }
 
 TEST_F(StalenessTest, ForceOneStageForOneEpisodeRunsExactlyThat) {
-  EXPECT_EQ(Make({"--force=beta", "-e", "demos/ep_03"}), (std::set<std::string>{"beta demos/ep_03"}));
+  EXPECT_EQ(Make({"--force=beta", "-e", "demos/ep_03"}),
+            (std::set<std::string>{"beta demos/ep_03"}));
   EXPECT_EQ(Make({"--force", "-e", "demos/ep_0{1..2}"}).size(), 2u * 3 + 1);
 }
 

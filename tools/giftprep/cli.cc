@@ -26,7 +26,8 @@ using nlohmann::json;
 
 namespace {
 
-constexpr char kConfigTemplate[] = R"(# giftprep workspace file. `giftprep schema` prints every key with its rules and defaults.
+constexpr char kConfigTemplate[] =
+    R"(# giftprep workspace file. `giftprep schema` prints every key with its rules and defaults.
 version: 1
 output_dir: out          # stage outputs, relative to this folder
 sources:
@@ -143,10 +144,11 @@ int CmdStatus(const Common& common, const StatusArgs& a, Registry& registry) {
   std::vector<std::string> order;
   std::map<std::string, std::map<ItemState, size_t>> counts;
   for (const auto& it : *items) {
-    if (!counts.count(it.stage)) order.push_back(it.stage);
+    if (!counts.contains(it.stage)) order.push_back(it.stage);
     ++counts[it.stage][it.state];
   }
-  std::cout << ws->episodes.size() << " episodes in " << ws->config_path.filename().string() << "\n";
+  std::cout << ws->episodes.size() << " episodes in " << ws->config_path.filename().string()
+            << "\n";
   for (const auto& stage : order) {
     std::cout << "  " << stage << ":";
     bool first = true;
@@ -167,8 +169,8 @@ int CmdStatus(const Common& common, const StatusArgs& a, Registry& registry) {
   return 0;
 }
 
-int CmdInit(const std::string& dir, const std::string& source, const std::string& pattern, bool force,
-            Registry& registry) {
+int CmdInit(const std::string& dir, const std::string& source, const std::string& pattern,
+            bool force, Registry& registry) {
   const fs::path root = dir.empty() ? fs::current_path() : fs::path(dir);
   const fs::path cfg = root / kConfigFileName;
   std::error_code ec;
@@ -207,19 +209,39 @@ int CmdClean(const Common& common, const std::vector<std::string>& stages,
   return 0;
 }
 
+// "a.b[0].c: value" lines: greppable, and readable without a JSON viewer.
+std::string Flatten(const json& j, const std::string& prefix = "") {
+  std::string out;
+  if (j.is_object() && !j.empty()) {
+    for (const auto& [k, v] : j.items()) out += Flatten(v, prefix.empty() ? k : prefix + "." + k);
+  } else if (j.is_array() && !j.empty()) {
+    for (size_t i = 0; i < j.size(); ++i)
+      out += Flatten(j[i], prefix + "[" + std::to_string(i) + "]");
+  } else {
+    out += prefix + ": " + (j.is_string() ? j.get<std::string>() : j.dump()) + "\n";
+  }
+  return out;
+}
+
 int CmdInspect(const Common& common, const std::string& target, bool as_json, Registry& registry) {
   std::error_code ec;
   json j;
   const fs::path p(target);
-  if (p.filename() == kConfigFileName || (fs::is_directory(p, ec) && fs::exists(p / kConfigFileName))) {
+  if (p.filename() == kConfigFileName ||
+      (fs::is_directory(p, ec) && fs::exists(p / kConfigFileName))) {
     auto ws = OpenWorkspace(p, registry);
     if (!ws.ok()) return Report(ws.status());
-    j = {{"kind", "workspace"}, {"config", ws->config}, {"episodes", ws->episodes.size()},
-         {"state_dir", ws->state_dir.string()}, {"output_dir", ws->output_dir.string()}};
+    j = {{"kind", "workspace"},
+         {"config", ws->config},
+         {"episodes", ws->episodes.size()},
+         {"state_dir", ws->state_dir.string()},
+         {"output_dir", ws->output_dir.string()}};
   } else if (fs::is_regular_file(p, ec)) {
     auto digest = HashFile(p);
     if (!digest.ok()) return Report(digest.status());
-    j = {{"kind", "file"}, {"path", fs::absolute(p).string()}, {"size", fs::file_size(p, ec)},
+    j = {{"kind", "file"},
+         {"path", fs::absolute(p).string()},
+         {"size", fs::file_size(p, ec)},
          {"digest", *digest}};
   } else {
     // An episode id of the workspace: its manifest record.
@@ -230,9 +252,9 @@ int CmdInspect(const Common& common, const std::string& target, bool as_json, Re
     if (!rec->has_value()) {
       bool known = false;
       for (const auto& e : ws->episodes) known = known || e.id == target;
-      return Report(NotFound(target + (known ? ": episode has not been built yet"
-                                             : ": not a file, and not an episode of " +
-                                                   ws->config_path.string())));
+      return Report(NotFound(
+          target + (known ? ": episode has not been built yet"
+                          : ": not a file, and not an episode of " + ws->config_path.string())));
     }
     j = ToJson(**rec);
     j["kind"] = "episode record";
@@ -240,7 +262,7 @@ int CmdInspect(const Common& common, const std::string& target, bool as_json, Re
   if (as_json) {
     std::cout << j.dump(2) << "\n";
   } else {
-    std::cout << j.dump(2) << "\n";  // human view: indented JSON until richer inspectors land
+    std::cout << Flatten(j);
   }
   return 0;
 }
@@ -249,7 +271,8 @@ int CmdInspect(const Common& common, const std::string& target, bool as_json, Re
 
 int RunCli(int argc, char** argv, Registry& registry) {
   if (Status s = registry.Finalize(); !s.ok()) return Report(s);
-  CLI::App app{"giftprep: training targets for GIFT from robot demonstrations (make-style)", "giftprep"};
+  CLI::App app{"giftprep: training targets for GIFT from robot demonstrations (make-style)",
+               "giftprep"};
   app.require_subcommand(1);
   app.set_version_flag("--version", std::string("giftprep ") + GIFTPREP_VERSION);
   Common common;
@@ -261,7 +284,9 @@ int RunCli(int argc, char** argv, Registry& registry) {
       "Exit codes: 0 ok, 1 an item failed, 2 bad input or usage, 3 workspace locked.\n"
       "Run `giftprep COMMAND --help` for each command's options and examples.");
 
-  std::string init_dir, init_source = "data", init_pattern = "*";
+  std::string init_dir;
+  std::string init_source = "data";
+  std::string init_pattern = "*";
   bool init_force = false;
   auto* init = app.add_subcommand("init", "create a workspace file (giftprep.yaml)");
   init->add_option("dir", init_dir, "folder to create it in (default: current)");
@@ -269,11 +294,13 @@ int RunCli(int argc, char** argv, Registry& registry) {
       ->capture_default_str();
   init->add_option("--pattern", init_pattern, "glob of episode file names")->capture_default_str();
   init->add_flag("--force", init_force, "overwrite an existing giftprep.yaml");
-  init->footer("Examples:\n  giftprep init ws --source demos --pattern '*.hdf5'\n  giftprep -w ws status");
+  init->footer(
+      "Examples:\n  giftprep init ws --source demos --pattern '*.hdf5'\n  giftprep -w ws status");
 
   MakeArgs make_args;
   auto* make = app.add_subcommand("make", "build what is stale, episodes in parallel");
-  make->add_option("targets", make_args.targets, "stages to build (with their upstream); default all");
+  make->add_option("targets", make_args.targets,
+                   "stages to build (with their upstream); default all");
   make->add_option("-e,--episodes", make_args.episodes,
                    "episodes: ids, globs ('lift/*'), ranges ('lift/demo_{0..9}'), comma lists");
   make->add_option("-j,--jobs", make_args.jobs, "episodes in parallel (default: make.jobs)");
@@ -284,9 +311,11 @@ int RunCli(int argc, char** argv, Registry& registry) {
                         ->delimiter(',');
   make->add_flag("-k,--keep-going", make_args.keep_going,
                  "record failed episodes and build the others (exit 1 at the end)");
-  make->add_option("--shard", make_args.shard,
-                   "I/N: build only this share of the episodes (Slurm arrays); dataset stages wait");
-  make->add_flag("--wait", make_args.wait, "wait for the workspace lock instead of exiting (code 3)");
+  make->add_option(
+      "--shard", make_args.shard,
+      "I/N: build only this share of the episodes (Slurm arrays); dataset stages wait");
+  make->add_flag("--wait", make_args.wait,
+                 "wait for the workspace lock instead of exiting (code 3)");
   make->add_option("--progress", make_args.progress, "auto | bar | plain")
       ->check(CLI::IsMember({"auto", "bar", "plain"}))
       ->capture_default_str();
@@ -306,10 +335,13 @@ int RunCli(int argc, char** argv, Registry& registry) {
   status->add_flag("--json", status_args.json, "one JSON record per (stage, episode)");
   status->add_option("--shard", status_args.shard, "I/N, as for make");
   status->footer(
-      "Examples:\n  giftprep status --explain\n  giftprep status --json | jq 'select(.state!=\"fresh\")'");
+      "Examples:\n  giftprep status --explain\n  giftprep status --json | jq "
+      "'select(.state!=\"fresh\")'");
 
-  std::vector<std::string> clean_stages, clean_episodes;
-  bool clean_all = false, clean_wait = false;
+  std::vector<std::string> clean_stages;
+  std::vector<std::string> clean_episodes;
+  bool clean_all = false;
+  bool clean_wait = false;
   auto* clean = app.add_subcommand("clean", "remove outputs and records (then they rebuild)");
   clean->add_option("stages", clean_stages, "stages to clean; default all");
   clean->add_option("-e,--episodes", clean_episodes, "episodes, as for make");
@@ -319,8 +351,10 @@ int RunCli(int argc, char** argv, Registry& registry) {
 
   std::string inspect_target;
   bool inspect_json = false;
-  auto* inspect = app.add_subcommand("inspect", "describe a workspace, a file or an episode record");
-  inspect->add_option("target", inspect_target, "giftprep.yaml, a file, or an episode id")->required();
+  auto* inspect =
+      app.add_subcommand("inspect", "describe a workspace, a file or an episode record");
+  inspect->add_option("target", inspect_target, "giftprep.yaml, a file, or an episode id")
+      ->required();
   inspect->add_flag("--json", inspect_json, "machine-readable output");
   inspect->footer("Examples:\n  giftprep inspect giftprep.yaml\n  giftprep inspect lift/demo_0");
 
@@ -343,7 +377,8 @@ int RunCli(int argc, char** argv, Registry& registry) {
   if (*init) return CmdInit(init_dir, init_source, init_pattern, init_force, registry);
   if (*make) return CmdMake(common, make_args, force_opt->count() > 0, registry);
   if (*status) return CmdStatus(common, status_args, registry);
-  if (*clean) return CmdClean(common, clean_stages, clean_episodes, clean_all, clean_wait, registry);
+  if (*clean)
+    return CmdClean(common, clean_stages, clean_episodes, clean_all, clean_wait, registry);
   if (*inspect) return CmdInspect(common, inspect_target, inspect_json, registry);
   if (*schema) {
     std::cout << registry.ConfigSchema().dump(2) << "\n";
