@@ -13,6 +13,7 @@ giftprep_test(pipeline/hash SOURCES pipeline/hash_test.cc DEPS ${engine_test_dep
 giftprep_test(pipeline/yaml_schema SOURCES pipeline/yaml_schema_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/selection SOURCES pipeline/selection_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/manifest SOURCES pipeline/manifest_test.cc DEPS ${engine_test_deps})
+giftprep_test(pipeline/progress SOURCES pipeline/progress_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/engine SOURCES pipeline/engine_test.cc DEPS ${engine_test_deps})
 
 # End-to-end through the CLI binary: staleness, bad input, crash safety, concurrency.
