@@ -358,7 +358,7 @@ class Runner {
     std::vector<OutputRecord> old_outputs = slot.outputs;
     if (!rec.ok) rec.outputs = old_outputs;  // kept for `clean`; a failed record is never fresh
     slot = rec;
-    Status stored = StoreEpisodeRecord(ws_.ManifestDir(), *ep.record);
+    Status stored = StoreEpisodeRecord(ws_.ManifestDir(), *ep.record, ws_.RecordTempDir());
     if (!stored.ok()) {
       slot.ok = false;
       slot.error = "cannot write manifest record: " + stored.message();
@@ -372,7 +372,8 @@ class Runner {
 
   void StoreIfDirty(EpisodeState& ep) const {
     if (ep.dirty && ep.record) {
-      StoreEpisodeRecord(ws_.ManifestDir(), *ep.record).IgnoreError();  // only a cache refresh
+      StoreEpisodeRecord(ws_.ManifestDir(), *ep.record, ws_.RecordTempDir())
+          .IgnoreError();  // only a cache refresh
       ep.dirty = false;
     }
   }
@@ -476,7 +477,8 @@ class Runner {
       bool dirty = false;
       if (reasons.empty()) VerifyOutputs(*de.record, reasons, dirty);
       if (dirty && !dry_run) {
-        StoreDatasetRecord(ws_.DatasetRecordDir(), info.name, *de.record).IgnoreError();
+        StoreDatasetRecord(ws_.DatasetRecordDir(), info.name, *de.record, ws_.RecordTempDir())
+            .IgnoreError();
       }
     }
     if (reasons.empty() && plan.forced) reasons.emplace_back("forced");
@@ -545,7 +547,8 @@ class Runner {
     std::vector<OutputRecord> old_outputs;
     if (de.record) old_outputs = de.record->outputs;
     if (!rec.ok) rec.outputs = old_outputs;
-    Status stored = StoreDatasetRecord(ws_.DatasetRecordDir(), plan.info->name, rec);
+    Status stored =
+        StoreDatasetRecord(ws_.DatasetRecordDir(), plan.info->name, rec, ws_.RecordTempDir());
     if (!stored.ok())
       return {ItemState::kFailed, {"cannot write record: " + stored.message()}, "", false};
     if (!rec.ok) return {ItemState::kFailed, {rec.error}, "", false};
@@ -690,6 +693,7 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
       for (const auto& e : fs::directory_iterator(ws_.StagingDir(), ec))
         fs::remove_all(e.path(), ec);
     }
+    GP_RETURN_IF_ERROR(MakeDirs(ws_.RecordTempDir()));
     std::string tag = options.shard.active() ? "-shard-" + std::to_string(options.shard.index) +
                                                    "-of-" + std::to_string(options.shard.count)
                                              : "";
@@ -761,7 +765,7 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
             fr.outputs = it->second.outputs;
           }
           ep.record->stages[name] = fr;
-          StoreEpisodeRecord(ws_.ManifestDir(), *ep.record).IgnoreError();
+          StoreEpisodeRecord(ws_.ManifestDir(), *ep.record, ws_.RecordTempDir()).IgnoreError();
         }
         ep.outcomes[name] = o;
         std::lock_guard<std::mutex> l(mu);
@@ -904,6 +908,7 @@ StatusOr<size_t> Engine::Clean(const std::vector<std::string>& stages,
   std::error_code ec;
   if (!fs::exists(ws_.state_dir, ec)) return size_t{0};
   GP_ASSIGN_OR_RETURN(WorkspaceLock lock, WorkspaceLock::Acquire(ws_.state_dir, "", wait_for_lock));
+  GP_RETURN_IF_ERROR(MakeDirs(ws_.RecordTempDir()));
   auto wanted = [&](const std::string& s) {
     return stages.empty() || std::find(stages.begin(), stages.end(), s) != stages.end();
   };
@@ -925,7 +930,7 @@ StatusOr<size_t> Engine::Clean(const std::vector<std::string>& stages,
         removed += fs::remove(ws_.output_dir / o.path, ec) ? 1 : 0;
       it = r.stages.erase(it);
     }
-    GP_RETURN_IF_ERROR(StoreEpisodeRecord(ws_.ManifestDir(), r));
+    GP_RETURN_IF_ERROR(StoreEpisodeRecord(ws_.ManifestDir(), r, ws_.RecordTempDir()));
   }
   if (episode_patterns.empty()) {
     for (const Stage* s : registry_.TopoOrder()) {

@@ -55,7 +55,11 @@ StatusOr<std::string> ReadFile(const fs::path& path) {
 
 fs::path TempSibling(const fs::path& path) {
   static std::atomic<uint64_t> counter{0};
-  return fs::path(path.string() + ".tmp-" + std::to_string(::getpid()) + "-" +
+  static const std::string host = [] {
+    char buf[256] = {};
+    return ::gethostname(buf, sizeof(buf) - 1) == 0 ? std::string(buf) : std::string("host");
+  }();
+  return fs::path(path.string() + ".tmp-" + host + "-" + std::to_string(::getpid()) + "-" +
                   std::to_string(counter.fetch_add(1)));
 }
 
@@ -76,8 +80,9 @@ Status MakeDirs(const fs::path& path) {
   return Status::Ok();
 }
 
-Status WriteFileAtomic(const fs::path& path, std::string_view bytes) {
-  const fs::path tmp = TempSibling(path);
+Status WriteFileAtomic(const fs::path& path, std::string_view bytes, const fs::path& temp_dir) {
+  const fs::path tmp =
+      temp_dir.empty() ? TempSibling(path) : TempSibling(temp_dir / path.filename());
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd < 0) return IoError(tmp.string() + ": cannot create: " + Errno());
   size_t done = 0;

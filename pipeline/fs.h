@@ -27,13 +27,17 @@ FileStat StatFile(const std::filesystem::path& path);
 
 [[nodiscard]] StatusOr<std::string> ReadFile(const std::filesystem::path& path);
 
-// Writes bytes to `path.tmp-<pid>-<n>`, fsyncs, renames over `path`, fsyncs the folder.
-[[nodiscard]] Status WriteFileAtomic(const std::filesystem::path& path, std::string_view bytes);
+// Writes bytes to a temp file, fsyncs, renames over `path`, fsyncs the folder. The temp file is
+// `path.tmp-<host>-<pid>-<n>`, or a file of that name in `temp_dir` (same filesystem) so that a
+// killed writer's leftovers sit where the next exclusive run sweeps them.
+[[nodiscard]] Status WriteFileAtomic(const std::filesystem::path& path, std::string_view bytes,
+                                     const std::filesystem::path& temp_dir = {});
 
 [[nodiscard]] Status FsyncPath(const std::filesystem::path& path);
 [[nodiscard]] Status MakeDirs(const std::filesystem::path& path);
 
-// A unique sibling name for temporary files and folders: "<name>.tmp-<pid>-<counter>".
+// A unique sibling name for temporary files and folders: "<name>.tmp-<host>-<pid>-<counter>"
+// (the host keeps names unique when Slurm nodes share a filesystem).
 std::filesystem::path TempSibling(const std::filesystem::path& path);
 
 }  // namespace giftprep

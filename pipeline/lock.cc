@@ -5,7 +5,9 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <csignal>
 #include <cstring>
+#include <regex>
 
 #include "pipeline/fs.h"
 #include "pipeline/manifest.h"
@@ -14,42 +16,36 @@ namespace giftprep {
 
 namespace fs = std::filesystem;
 
-WorkspaceLock::WorkspaceLock(WorkspaceLock&& o) noexcept
-    : main_fd_(o.main_fd_), shard_fd_(o.shard_fd_), exclusive_(o.exclusive_) {
-  o.main_fd_ = o.shard_fd_ = -1;
-}
-
-WorkspaceLock& WorkspaceLock::operator=(WorkspaceLock&& o) noexcept {
-  if (this != &o) {
-    this->~WorkspaceLock();
-    main_fd_ = o.main_fd_;
-    shard_fd_ = o.shard_fd_;
-    exclusive_ = o.exclusive_;
-    o.main_fd_ = o.shard_fd_ = -1;
-  }
-  return *this;
-}
-
-WorkspaceLock::~WorkspaceLock() {
-  if (shard_fd_ >= 0) ::close(shard_fd_);
-  if (main_fd_ >= 0) ::close(main_fd_);
-  shard_fd_ = main_fd_ = -1;
-}
-
 namespace {
 
+// The holder describes itself inside the lock file it holds, and empties it on release; a holder
+// killed before that leaves its text behind, so a reader also checks that the named pid lives.
+void WriteHolder(int fd, const std::string& who) {
+  if (::ftruncate(fd, 0) != 0) return;
+  const std::string text = who + "\n";
+  (void)!::pwrite(fd, text.data(), text.size(), 0);
+}
+
+void ClearHolder(int fd) { (void)!::ftruncate(fd, 0); }
+
 std::string Holder(const fs::path& path) {
-  auto text = ReadFile(path.string() + ".holder");
+  auto text = ReadFile(path);
   if (!text.ok() || text->empty()) return "another giftprep process";
   std::string s = *text;
   while (!s.empty() && s.back() == '\n') s.pop_back();
+  static const std::regex kPid(R"(pid (\d+))");
+  std::smatch m;
+  if (!std::regex_search(s, m, kPid)) return "another giftprep process";
+  const pid_t pid = static_cast<pid_t>(std::stol(m[1].str()));
+  if (::kill(pid, 0) != 0 && errno == ESRCH) return "another giftprep process";
   return s;
 }
 
 StatusOr<int> LockFile(const fs::path& path, int op, bool wait, const std::string& what) {
   const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
-  if (fd < 0)
+  if (fd < 0) {
     return InvalidInput(path.string() + ": cannot open lock file: " + std::strerror(errno));
+  }
   while (::flock(fd, op | (wait ? 0 : LOCK_NB)) != 0) {
     if (errno == EINTR) continue;
     const int err = errno;
@@ -66,6 +62,36 @@ StatusOr<int> LockFile(const fs::path& path, int op, bool wait, const std::strin
 
 }  // namespace
 
+WorkspaceLock::WorkspaceLock(WorkspaceLock&& o) noexcept
+    : main_fd_(o.main_fd_), shard_fd_(o.shard_fd_), exclusive_(o.exclusive_) {
+  o.main_fd_ = o.shard_fd_ = -1;
+}
+
+WorkspaceLock& WorkspaceLock::operator=(WorkspaceLock&& o) noexcept {
+  if (this != &o) {
+    Release();
+    main_fd_ = o.main_fd_;
+    shard_fd_ = o.shard_fd_;
+    exclusive_ = o.exclusive_;
+    o.main_fd_ = o.shard_fd_ = -1;
+  }
+  return *this;
+}
+
+WorkspaceLock::~WorkspaceLock() { Release(); }
+
+void WorkspaceLock::Release() {
+  if (shard_fd_ >= 0) {
+    ClearHolder(shard_fd_);
+    ::close(shard_fd_);
+  }
+  if (main_fd_ >= 0) {
+    if (exclusive_) ClearHolder(main_fd_);
+    ::close(main_fd_);
+  }
+  shard_fd_ = main_fd_ = -1;
+}
+
 StatusOr<WorkspaceLock> WorkspaceLock::Acquire(const fs::path& state_dir, const std::string& shard,
                                                bool wait) {
   WorkspaceLock lock;
@@ -77,18 +103,19 @@ StatusOr<WorkspaceLock> WorkspaceLock::Acquire(const fs::path& state_dir, const 
   if (shard.empty()) {
     GP_ASSIGN_OR_RETURN(lock.main_fd_, LockFile(main, LOCK_EX, wait, what));
     lock.exclusive_ = true;
-    WriteFileAtomic(main.string() + ".holder", who + "\n").IgnoreError();  // for messages only
+    WriteHolder(lock.main_fd_, who);
     return lock;
   }
   std::string tag = shard;
   for (char& c : tag) {
     if (c == '/') c = '-';
   }
-  GP_ASSIGN_OR_RETURN(lock.main_fd_, LockFile(main, LOCK_SH, wait, what));
+  // Shared holders cannot all describe themselves in one file; each names itself in its shard's.
+  GP_ASSIGN_OR_RETURN(lock.main_fd_, LockFile(main, LOCK_SH, wait, what + " (shard runs)"));
   const fs::path shard_path = state_dir / ("lock.shard-" + tag);
   GP_ASSIGN_OR_RETURN(lock.shard_fd_,
                       LockFile(shard_path, LOCK_EX, wait, what + " shard " + shard));
-  WriteFileAtomic(shard_path.string() + ".holder", who + "\n").IgnoreError();
+  WriteHolder(lock.shard_fd_, who);
   return lock;
 }
 

@@ -20,12 +20,14 @@ class WorkspaceLock {
   ~WorkspaceLock();
 
   // `shard` empty: exclusive. `wait`: block until free; otherwise a kLocked error that says who
-  // holds it.
+  // holds it (the holder's text lives in the lock file it holds, and is emptied on release).
   [[nodiscard]] static StatusOr<WorkspaceLock> Acquire(const std::filesystem::path& state_dir,
                                                        const std::string& shard, bool wait);
   bool exclusive() const { return exclusive_; }
 
  private:
+  void Release();
+
   int main_fd_ = -1;
   int shard_fd_ = -1;
   bool exclusive_ = false;

@@ -182,10 +182,11 @@ StatusOr<std::optional<EpisodeRecord>> LoadEpisodeRecord(const fs::path& manifes
   }
 }
 
-Status StoreEpisodeRecord(const fs::path& manifest_dir, const EpisodeRecord& record) {
+Status StoreEpisodeRecord(const fs::path& manifest_dir, const EpisodeRecord& record,
+                          const fs::path& temp_dir) {
   const fs::path path = EpisodeRecordPath(manifest_dir, record.episode);
   GP_RETURN_IF_ERROR(MakeDirs(path.parent_path()));
-  return WriteFileAtomic(path, ToJson(record).dump(1));
+  return WriteFileAtomic(path, ToJson(record).dump(1), temp_dir);
 }
 
 StatusOr<std::optional<StageRecord>> LoadDatasetRecord(const fs::path& dataset_dir,
@@ -204,9 +205,9 @@ StatusOr<std::optional<StageRecord>> LoadDatasetRecord(const fs::path& dataset_d
 }
 
 Status StoreDatasetRecord(const fs::path& dataset_dir, const std::string& stage,
-                          const StageRecord& record) {
+                          const StageRecord& record, const fs::path& temp_dir) {
   GP_RETURN_IF_ERROR(MakeDirs(dataset_dir));
-  return WriteFileAtomic(dataset_dir / (stage + ".json"), ToJson(record).dump(1));
+  return WriteFileAtomic(dataset_dir / (stage + ".json"), ToJson(record).dump(1), temp_dir);
 }
 
 std::string NowUtcIso8601() {

@@ -77,13 +77,16 @@ std::filesystem::path EpisodeRecordPath(const std::filesystem::path& manifest_di
 // Missing record -> nullopt; unreadable or corrupt record -> error naming the file.
 [[nodiscard]] StatusOr<std::optional<EpisodeRecord>> LoadEpisodeRecord(
     const std::filesystem::path& manifest_dir, const std::string& episode_id);
+// `temp_dir`: where the temp file of the atomic write goes (see WriteFileAtomic).
 [[nodiscard]] Status StoreEpisodeRecord(const std::filesystem::path& manifest_dir,
-                                        const EpisodeRecord& record);
+                                        const EpisodeRecord& record,
+                                        const std::filesystem::path& temp_dir = {});
 
 [[nodiscard]] StatusOr<std::optional<StageRecord>> LoadDatasetRecord(
     const std::filesystem::path& dataset_dir, const std::string& stage);
 [[nodiscard]] Status StoreDatasetRecord(const std::filesystem::path& dataset_dir,
-                                        const std::string& stage, const StageRecord& record);
+                                        const std::string& stage, const StageRecord& record,
+                                        const std::filesystem::path& temp_dir = {});
 
 nlohmann::json ToJson(const StageRecord& r);
 nlohmann::json ToJson(const EpisodeRecord& r);

@@ -27,6 +27,8 @@ struct Workspace {
   std::filesystem::path DatasetRecordDir() const { return state_dir / "dataset"; }
   std::filesystem::path RunLogDir() const { return state_dir / "runs"; }
   std::filesystem::path StagingDir() const { return state_dir / "staging"; }
+  // Temp files of atomic record writes: swept with the staging folder by an exclusive make.
+  std::filesystem::path RecordTempDir() const { return StagingDir() / "records"; }
 };
 
 // Validates giftprep.yaml against the registry's schema and lists the episodes. Touches nothing

@@ -158,7 +158,9 @@ TEST_F(EngineTest, StageOutputsAreCommittedUnderStageAndEpisode) {
   const fs::path out = ws_->output_dir / "alpha" / "demos" / "ep_00" / "out.txt";
   ASSERT_TRUE(fs::exists(out));
   EXPECT_TRUE(testing::ReadText(out).starts_with("alpha v1 alpha.factor=3 in="));
-  EXPECT_TRUE(fs::is_empty(ws_->StagingDir()));
+  for (const auto& e : fs::recursive_directory_iterator(ws_->StagingDir())) {
+    EXPECT_FALSE(e.is_regular_file()) << "left in staging: " << e.path();
+  }
 }
 
 }  // namespace
