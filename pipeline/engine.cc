@@ -268,7 +268,7 @@ class Runner {
     std::sort(staged.begin(), staged.end());
     std::set<fs::path> parents;
     for (const auto& file : staged) {
-      const std::string rel = stage + "/" + fs::relative(file, sink.dir()).generic_string();
+      const std::string rel = stage + "/" + file.lexically_relative(sink.dir()).generic_string();
       const fs::path final_path = ws_.output_dir / rel;
       GP_ASSIGN_OR_RETURN(std::string digest, HashFile(file));
       GP_RETURN_IF_ERROR(FsyncPath(file));

@@ -1,5 +1,7 @@
 #include "pipeline/manifest.h"
 
+#include <simdjson.h>
+
 #include <ctime>
 
 #include "pipeline/hash.h"
@@ -68,18 +70,73 @@ std::vector<std::string> ExplainPartsChange(const FingerprintParts& was,
 
 namespace {
 
-json StatToJson(const FileStat& s) {
-  return {{"size", s.size}, {"mtime_ns", s.mtime_ns}, {"inode", s.inode}};
-}
-FileStat StatFromJson(const json& j) {
+// Records are read with simdjson (a no-op `make` over 10,000 episodes reads ~60k stage entries:
+// building nlohmann trees for them was 80% of its time) and written with nlohmann.
+using simdjson::dom::element;
+
+std::string Str(element e) { return std::string(std::string_view(e)); }
+
+FileStat StatFromDom(element e) {
   FileStat s;
   s.exists = true;
-  s.size = j.at("size").get<uint64_t>();
-  s.mtime_ns = j.at("mtime_ns").get<int64_t>();
-  s.inode = j.at("inode").get<uint64_t>();
+  s.size = uint64_t(e["size"]);
+  s.mtime_ns = int64_t(e["mtime_ns"]);
+  s.inode = uint64_t(e["inode"]);
   return s;
 }
 
+std::map<std::string, std::string> StringMap(element e) {
+  std::map<std::string, std::string> out;
+  for (auto [k, v] : simdjson::dom::object(e)) out.emplace(std::string(k), Str(v));
+  return out;
+}
+
+std::string OptionalStr(element e, const char* key) {
+  element v;
+  return e[key].get(v) == simdjson::SUCCESS ? Str(v) : std::string();
+}
+
+FingerprintParts PartsFromDom(const std::string& stage, element e) {
+  FingerprintParts p;
+  p.stage = stage;
+  p.code_version = static_cast<int>(int64_t(e["code_version"]));
+  p.schema_version = Str(e["schema_version"]);
+  p.config = StringMap(e["config"]);
+  p.upstream = StringMap(e["upstream"]);
+  p.source_digest = OptionalStr(e, "source_digest");
+  p.episodes_digest = OptionalStr(e, "episodes_digest");
+  return p;
+}
+
+StageRecord StageFromDom(const std::string& stage, element e) {
+  StageRecord r;
+  r.ok = std::string_view(e["state"]) == "ok";
+  r.fingerprint = Str(e["fingerprint"]);
+  r.parts = PartsFromDom(stage, e["parts"]);
+  for (element o : simdjson::dom::array(e["outputs"])) {
+    r.outputs.push_back({Str(o["path"]), StatFromDom(o), Str(o["digest"])});
+  }
+  r.output_digest = Str(e["output_digest"]);
+  element v;
+  if (e["duration_s"].get(v) == simdjson::SUCCESS) r.duration_s = double(v);
+  r.finished_at = OptionalStr(e, "finished_at");
+  if (e["warnings"].get(v) == simdjson::SUCCESS) {
+    for (element w : simdjson::dom::array(v)) r.warnings.push_back(Str(w));
+  }
+  r.error = OptionalStr(e, "error");
+  if (e["episode_inputs"].get(v) == simdjson::SUCCESS) r.episode_inputs = StringMap(v);
+  return r;
+}
+
+// One parser per thread: it keeps its buffers between records.
+simdjson::dom::parser& Parser() {
+  thread_local simdjson::dom::parser parser;
+  return parser;
+}
+
+json StatToJson(const FileStat& s) {
+  return {{"size", s.size}, {"mtime_ns", s.mtime_ns}, {"inode", s.inode}};
+}
 json PartsToJson(const FingerprintParts& p) {
   json j = {{"code_version", p.code_version},
             {"schema_version", p.schema_version},
@@ -88,38 +145,6 @@ json PartsToJson(const FingerprintParts& p) {
   if (!p.source_digest.empty()) j["source_digest"] = p.source_digest;
   if (!p.episodes_digest.empty()) j["episodes_digest"] = p.episodes_digest;
   return j;
-}
-
-FingerprintParts PartsFromJson(const std::string& stage, const json& j) {
-  FingerprintParts p;
-  p.stage = stage;
-  p.code_version = j.at("code_version").get<int>();
-  p.schema_version = j.at("schema_version").get<std::string>();
-  p.config = j.at("config").get<std::map<std::string, std::string>>();
-  p.upstream = j.at("upstream").get<std::map<std::string, std::string>>();
-  p.source_digest = j.value("source_digest", "");
-  p.episodes_digest = j.value("episodes_digest", "");
-  return p;
-}
-
-StageRecord StageFromJson(const std::string& stage, const json& j) {
-  StageRecord r;
-  r.ok = j.at("state").get<std::string>() == "ok";
-  r.fingerprint = j.at("fingerprint").get<std::string>();
-  r.parts = PartsFromJson(stage, j.at("parts"));
-  for (const auto& o : j.at("outputs")) {
-    r.outputs.push_back(
-        {o.at("path").get<std::string>(), StatFromJson(o), o.at("digest").get<std::string>()});
-  }
-  r.output_digest = j.at("output_digest").get<std::string>();
-  r.duration_s = j.value("duration_s", 0.0);
-  r.finished_at = j.value("finished_at", "");
-  r.warnings = j.value("warnings", std::vector<std::string>{});
-  r.error = j.value("error", "");
-  if (j.contains("episode_inputs")) {
-    r.episode_inputs = j["episode_inputs"].get<std::map<std::string, std::string>>();
-  }
-  return r;
 }
 
 }  // namespace
@@ -165,19 +190,22 @@ StatusOr<std::optional<EpisodeRecord>> LoadEpisodeRecord(const fs::path& manifes
     return text.status();
   }
   try {
-    const json j = json::parse(*text);
-    if (j.at("schema").get<std::string>() != kManifestSchema) {
+    const element j = Parser().parse(*text);
+    if (std::string_view(j["schema"]) != kManifestSchema) {
       return InvalidInput(path.string() + ": schema: expected " + kManifestSchema);
     }
     EpisodeRecord r;
-    r.episode = j.at("episode").get<std::string>();
-    const json& src = j.at("source");
-    r.source.path = src.at("path").get<std::string>();
-    r.source.digest = src.at("digest").get<std::string>();
-    r.source.stat = StatFromJson(src);
-    for (const auto& [name, sj] : j.at("stages").items()) r.stages[name] = StageFromJson(name, sj);
+    r.episode = Str(j["episode"]);
+    const element src = j["source"];
+    r.source.path = Str(src["path"]);
+    r.source.digest = Str(src["digest"]);
+    r.source.stat = StatFromDom(src);
+    for (auto [name, sj] : simdjson::dom::object(j["stages"])) {
+      const std::string stage(name);
+      r.stages[stage] = StageFromDom(stage, sj);
+    }
     return std::optional<EpisodeRecord>(std::move(r));
-  } catch (const json::exception& e) {
+  } catch (const simdjson::simdjson_error& e) {
     return InvalidInput(path.string() + ": corrupt manifest record: " + e.what());
   }
 }
@@ -186,7 +214,7 @@ Status StoreEpisodeRecord(const fs::path& manifest_dir, const EpisodeRecord& rec
                           const fs::path& temp_dir) {
   const fs::path path = EpisodeRecordPath(manifest_dir, record.episode);
   GP_RETURN_IF_ERROR(MakeDirs(path.parent_path()));
-  return WriteFileAtomic(path, ToJson(record).dump(1), temp_dir);
+  return WriteFileAtomic(path, ToJson(record).dump(), temp_dir);
 }
 
 StatusOr<std::optional<StageRecord>> LoadDatasetRecord(const fs::path& dataset_dir,
@@ -198,8 +226,8 @@ StatusOr<std::optional<StageRecord>> LoadDatasetRecord(const fs::path& dataset_d
     return text.status();
   }
   try {
-    return std::optional<StageRecord>(StageFromJson(stage, json::parse(*text)));
-  } catch (const json::exception& e) {
+    return std::optional<StageRecord>(StageFromDom(stage, Parser().parse(*text)));
+  } catch (const simdjson::simdjson_error& e) {
     return InvalidInput(path.string() + ": corrupt dataset record: " + e.what());
   }
 }
@@ -207,7 +235,7 @@ StatusOr<std::optional<StageRecord>> LoadDatasetRecord(const fs::path& dataset_d
 Status StoreDatasetRecord(const fs::path& dataset_dir, const std::string& stage,
                           const StageRecord& record, const fs::path& temp_dir) {
   GP_RETURN_IF_ERROR(MakeDirs(dataset_dir));
-  return WriteFileAtomic(dataset_dir / (stage + ".json"), ToJson(record).dump(1), temp_dir);
+  return WriteFileAtomic(dataset_dir / (stage + ".json"), ToJson(record).dump(), temp_dir);
 }
 
 std::string NowUtcIso8601() {

@@ -52,7 +52,7 @@ class FilesSourceAdapter : public SourceAdapter {
       const std::string fname = e.path().filename().string();
       if (fname.starts_with(".")) return;
       if (::fnmatch(pattern.c_str(), fname.c_str(), 0) != 0) return;
-      add(e.path(), fs::relative(e.path(), path));
+      add(e.path(), e.path().lexically_relative(path));  // no syscalls, unlike fs::relative
     };
     if (source.value("recursive", false)) {
       for (auto it = fs::recursive_directory_iterator(path, ec); !ec && it != fs::end(it);
