@@ -66,6 +66,7 @@ endif()
 
 add_subdirectory(pipeline)
 add_subdirectory(stages)
+add_subdirectory(samples)
 add_subdirectory(tools)
 if(GIFTPREP_BUILD_TESTS)
   add_subdirectory(tests)
