@@ -62,6 +62,22 @@ int WaitProcess(pid_t pid) {
   return -1000;
 }
 
+bool TryWaitProcess(pid_t pid, int& exit_code) {
+  int status = 0;
+  if (waitpid(pid, &status, WNOHANG) != pid) return false;
+  exit_code = WIFEXITED(status)     ? WEXITSTATUS(status)
+              : WIFSIGNALED(status) ? -WTERMSIG(status)
+                                    : -1000;
+  return true;
+}
+
+CommandResult RunTestCli(const fs::path& ws, const std::vector<std::string>& args,
+                         const std::map<std::string, std::string>& env) {
+  std::vector<std::string> argv = {BinaryPath("giftprep-testcli").string(), "-w", ws.string()};
+  argv.insert(argv.end(), args.begin(), args.end());
+  return RunCommand(argv, env);
+}
+
 pid_t SpawnCommand(const std::vector<std::string>& argv,
                    const std::map<std::string, std::string>& env, const std::string& log_prefix) {
   return Spawn(argv, env, log_prefix + ".out", log_prefix + ".err");

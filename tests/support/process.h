@@ -25,6 +25,12 @@ CommandResult RunCommand(const std::vector<std::string>& argv,
 pid_t SpawnCommand(const std::vector<std::string>& argv,
                    const std::map<std::string, std::string>& env, const std::string& log_prefix);
 int WaitProcess(pid_t pid);  // exit code, or -signal
+// Non-blocking: true if the process has exited (then reaped, `exit_code` = code or -signal).
+bool TryWaitProcess(pid_t pid, int& exit_code);
+
+// Runs `giftprep-testcli -w WS ARGS...` (the CLI over the test stages).
+CommandResult RunTestCli(const std::filesystem::path& ws, const std::vector<std::string>& args,
+                         const std::map<std::string, std::string>& env = {});
 
 // A fresh folder under $TMPDIR, removed on destruction.
 class TempDir {

@@ -48,13 +48,6 @@ std::vector<std::string> MakeArgv(const fs::path& ws, const std::vector<std::str
   return argv;
 }
 
-gt::CommandResult Giftprep(const fs::path& ws, const std::vector<std::string>& args,
-                           const std::map<std::string, std::string>& env = {}) {
-  std::vector<std::string> argv = {Cli(), "-w", ws.string()};
-  argv.insert(argv.end(), args.begin(), args.end());
-  return gt::RunCommand(argv, env);
-}
-
 double NowSeconds() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
@@ -99,15 +92,6 @@ struct RunLog {
   }
 };
 
-// Has the process exited? Reaps it and stores its exit code (or -signal) if so.
-bool Exited(pid_t pid, int& code) {
-  int st = 0;
-  const pid_t r = ::waitpid(pid, &st, WNOHANG);
-  if (r != pid) return false;
-  code = WIFEXITED(st) ? WEXITSTATUS(st) : WIFSIGNALED(st) ? -WTERMSIG(st) : -1000;
-  return true;
-}
-
 class ConcurrencyTest : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -121,7 +105,7 @@ class ConcurrencyTest : public ::testing::Test {
   void TearDown() override {
     for (pid_t pid : spawned_) {  // never leave a child behind after a failed assertion
       int code = 0;
-      if (!Exited(pid, code)) {
+      if (!gt::TryWaitProcess(pid, code)) {
         ::kill(pid, SIGKILL);
         gt::WaitProcess(pid);
       }
@@ -179,7 +163,7 @@ class ConcurrencyTest : public ::testing::Test {
   std::map<std::string, json> StatusItems(const std::vector<std::string>& extra = {}) {
     std::vector<std::string> args = {"status", "--json"};
     args.insert(args.end(), extra.begin(), extra.end());
-    auto r = Giftprep(ws_, args);
+    auto r = gt::RunTestCli(ws_, args);
     EXPECT_EQ(r.exit_code, 0) << r.err;
     std::map<std::string, json> items;
     for (auto& j : ReadJsonLines(r.out)) {
@@ -214,7 +198,7 @@ class ConcurrencyTest : public ::testing::Test {
     if (reference_.empty()) {
       const fs::path dir = root_.path() / "reference";
       CreateWorkspace(dir);
-      auto r = Giftprep(dir, {"make", "-j", "1"});
+      auto r = gt::RunTestCli(dir, {"make", "-j", "1"});
       EXPECT_EQ(r.exit_code, 0) << r.err;
       reference_ = gt::TreeDigests(dir / "out");
       EXPECT_EQ(reference_.size(), kItems);
@@ -271,13 +255,13 @@ TEST_F(ConcurrencyTest, RefusalNamesTheHolderAndStatusReadsWholeRecordsMeanwhile
   ASSERT_TRUE(WaitFor([&] { return gt::ReadText(holder).find(who) != std::string::npos; }))
       << "holder file: " << gt::ReadText(holder);
 
-  auto second = Giftprep(ws_, {"make"});
+  auto second = gt::RunTestCli(ws_, {"make"});
   EXPECT_EQ(second.exit_code, 3) << second.out << second.err;
   EXPECT_NE(second.err.find("is in use by " + who), std::string::npos) << second.err;
-  auto shard = Giftprep(ws_, {"make", "--shard", "0/2"});
+  auto shard = gt::RunTestCli(ws_, {"make", "--shard", "0/2"});
   EXPECT_EQ(shard.exit_code, 3) << shard.out << shard.err;
   EXPECT_NE(shard.err.find("is in use by " + who), std::string::npos) << shard.err;
-  auto clean = Giftprep(ws_, {"clean"});
+  auto clean = gt::RunTestCli(ws_, {"clean"});
   EXPECT_EQ(clean.exit_code, 3) << clean.out << clean.err;
   const double refused_at = NowSeconds();
 
@@ -285,7 +269,7 @@ TEST_F(ConcurrencyTest, RefusalNamesTheHolderAndStatusReadsWholeRecordsMeanwhile
   int rounds = 0;
   int code = -1;
   bool done = false;
-  while (!(done = Exited(a, code))) {
+  while (!(done = gt::TryWaitProcess(a, code))) {
     const auto items = StatusItems();
     EXPECT_EQ(items.size(), kItems);
     for (const auto& [key, j] : items) {
@@ -395,7 +379,7 @@ TEST_F(ConcurrencyTest, FourShardsSplitTheEpisodesThenAPlainMakeBuildsTheDataset
     EXPECT_EQ(State(j), key == "summary " ? "never built" : "fresh") << j.dump();
   }
 
-  auto plain = Giftprep(ws_, {"make"});
+  auto plain = gt::RunTestCli(ws_, {"make"});
   ASSERT_EQ(plain.exit_code, 0) << plain.err;
   const auto after = RunLogs();
   ASSERT_EQ(after.size(), 5u);
@@ -413,10 +397,10 @@ TEST_F(ConcurrencyTest, RunningShardsKeepOutAPlainMakeAndTheSameShard) {
   // A shard's run log appears once it holds its locks.
   ASSERT_TRUE(WaitFor([&] { return CountRunLogs() == 4; })) << CountRunLogs() << " shard logs";
 
-  auto plain = Giftprep(ws_, {"make"});
+  auto plain = gt::RunTestCli(ws_, {"make"});
   EXPECT_EQ(plain.exit_code, 3) << plain.out << plain.err;
   EXPECT_NE(plain.err.find("is in use by"), std::string::npos) << plain.err;
-  auto same = Giftprep(ws_, {"make", "--shard", "2/4"});
+  auto same = gt::RunTestCli(ws_, {"make", "--shard", "2/4"});
   EXPECT_EQ(same.exit_code, 3) << same.out << same.err;
   EXPECT_NE(same.err.find("shard 2/4 is in use by giftprep pid " + std::to_string(pids[2])),
             std::string::npos)
@@ -445,7 +429,7 @@ TEST_F(ConcurrencyTest, RunningShardsKeepOutAPlainMakeAndTheSameShard) {
 // A refused make must never name a holder that has finished: the holder's text lives in the lock
 // file it holds and is emptied on release (and a killed holder's pid is checked for life).
 TEST_F(ConcurrencyTest, RefusalNeverNamesAFinishedHolder) {
-  auto first = Giftprep(ws_, {"make"});
+  auto first = gt::RunTestCli(ws_, {"make"});
   ASSERT_EQ(first.exit_code, 0) << first.err;
   for (int round = 0; round < 5; ++round) {
     const std::string tag = "r" + std::to_string(round);

@@ -107,13 +107,6 @@ std::string OutPath(const std::string& stage, const std::string& id) {
 
 std::string Cli() { return gt::BinaryPath("giftprep-testcli").string(); }
 
-gt::CommandResult Giftprep(const fs::path& ws, const std::vector<std::string>& args,
-                           const std::map<std::string, std::string>& env = {}) {
-  std::vector<std::string> argv = {Cli(), "-w", ws.string()};
-  argv.insert(argv.end(), args.begin(), args.end());
-  return gt::RunCommand(argv, env);
-}
-
 // Every regular file under `root`, dot-names included, relative.
 std::set<std::string> AllFiles(const fs::path& root) {
   std::set<std::string> out;
@@ -123,14 +116,6 @@ std::set<std::string> AllFiles(const fs::path& root) {
     if (!e.is_directory()) out.insert(fs::relative(e.path(), root).generic_string());
   }
   return out;
-}
-
-// Has the process exited? Reaps it and stores its exit code (or -signal) if so.
-bool Exited(pid_t pid, int& code) {
-  int st = 0;
-  if (::waitpid(pid, &st, WNOHANG) != pid) return false;
-  code = WIFEXITED(st) ? WEXITSTATUS(st) : WIFSIGNALED(st) ? -WTERMSIG(st) : -1000;
-  return true;
 }
 
 // Items a run log reports as built so far.
@@ -203,7 +188,7 @@ class CrashSafetyTest : public ::testing::Test {
     const fs::path dir = root_.path() / ("ref" + std::to_string(c));
     CreateWorkspace(dir);
     SetConfig(dir, kConfigs[c]);
-    auto r = Giftprep(dir, {"make", "-j", "2"});
+    auto r = gt::RunTestCli(dir, {"make", "-j", "2"});
     EXPECT_EQ(r.exit_code, 0) << r.err;
     auto tree = gt::TreeDigests(dir / "out");
     EXPECT_EQ(tree.size(), 3u * kEpisodes + 1);
@@ -212,7 +197,7 @@ class CrashSafetyTest : public ::testing::Test {
   }
 
   std::map<std::string, json> StatusItems(const std::string& when) {
-    auto r = Giftprep(ws_, {"status", "--json"});
+    auto r = gt::RunTestCli(ws_, {"status", "--json"});
     EXPECT_EQ(r.exit_code, 0) << when << ": status failed: " << r.err;
     std::map<std::string, json> items;
     for (auto& j : ReadJsonLines(r.out)) {
@@ -371,7 +356,7 @@ class CrashSafetyTest : public ::testing::Test {
   void RecoverAndVerify(size_t c, const std::map<std::string, json>& before,
                         const std::string& when) {
     const Config& cfg = kConfigs[c];
-    auto r = Giftprep(ws_, {"make", "-j", "2"});
+    auto r = gt::RunTestCli(ws_, {"make", "-j", "2"});
     ASSERT_EQ(r.exit_code, 0) << when << ": recovering make failed:\n" << r.out << r.err;
     const size_t at = r.out.find("; log ");
     ASSERT_NE(at, std::string::npos) << r.out;
@@ -436,7 +421,7 @@ TEST_F(CrashSafetyTest, KilledMakeNeverLeavesFalselyFreshWorkAndRecovers) {
   const fs::path probe = root_.path() / "probe";
   ASSERT_NO_FATAL_FAILURE(CreateWorkspace(probe));
   const auto t0 = Clock::now();
-  auto full = Giftprep(probe, {"make", "-j", "2"}, sleep_env);
+  auto full = gt::RunTestCli(probe, {"make", "-j", "2"}, sleep_env);
   const auto full_ms =
       std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now() - t0).count();
   ASSERT_EQ(full.exit_code, 0) << full.err;
@@ -482,7 +467,7 @@ TEST_F(CrashSafetyTest, KilledMakeNeverLeavesFalselyFreshWorkAndRecovers) {
       if (!by_time) {
         const std::string suffix = "-" + std::to_string(pid) + ".jsonl";
         fs::path run_log;
-        while (!(exited = Exited(pid, rc))) {
+        while (!(exited = gt::TryWaitProcess(pid, rc))) {
           if (run_log.empty()) {
             std::error_code ec;
             for (const auto& e : fs::directory_iterator(ws_ / ".giftprep" / "runs", ec)) {

@@ -25,11 +25,9 @@ class StalenessTest : public ::testing::Test {
     ASSERT_EQ(Make().size(), kEpisodes * 3u + 1);
   }
 
-  CommandResult Cli(std::vector<std::string> args, std::map<std::string, std::string> env = {}) {
-    std::vector<std::string> argv = {BinaryPath("giftprep-testcli").string(), "-w",
-                                     ws_.path().string()};
-    argv.insert(argv.end(), args.begin(), args.end());
-    return RunCommand(argv, env);
+  CommandResult Cli(const std::vector<std::string>& args,
+                    const std::map<std::string, std::string>& env = {}) {
+    return RunTestCli(ws_.path(), args, env);
   }
 
   // Runs `make ARGS` and returns the (stage, episode) items it ran, read from its run log.
