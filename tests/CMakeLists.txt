@@ -21,3 +21,5 @@ foreach(t staleness bad_input crash_safety concurrency)
   giftprep_test(tools/cli_${t} SOURCES tools/cli_${t}_test.cc DEPS ${engine_test_deps})
   add_dependencies(test_tools_cli_${t} giftprep-testcli giftprep)
 endforeach()
+
+giftprep_test(stages/replay_bddl SOURCES stages/replay/bddl_test.cc DEPS giftprep_replay ${engine_test_deps})

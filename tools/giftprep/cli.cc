@@ -14,6 +14,7 @@
 #include "pipeline/hash.h"
 #include "pipeline/manifest.h"
 #include "pipeline/workspace.h"
+#include "stages/replay/bddl.h"
 
 #ifndef GIFTPREP_VERSION
 #define GIFTPREP_VERSION "0.0.0"
@@ -236,6 +237,27 @@ int CmdInspect(const Common& common, const std::string& target, bool as_json, Re
          {"episodes", ws->episodes.size()},
          {"state_dir", ws->state_dir.string()},
          {"output_dir", ws->output_dir.string()}};
+  } else if (fs::is_regular_file(p, ec) && p.extension() == ".bddl") {
+    auto text = ReadFile(p);
+    if (!text.ok()) return Report(text.status());
+    auto task = replay::ParseBddl(*text, p.string());
+    if (!task.ok()) return Report(task.status());
+    auto decls = [](const std::vector<replay::BddlDeclaration>& list) {
+      json out = json::array();
+      for (const auto& d : list) out.push_back({{"name", d.name}, {"type", d.type}});
+      return out;
+    };
+    json interest = json::array();
+    for (const auto& i : task->objects_of_interest) {
+      interest.push_back({{"name", i.name}, {"kind", i.kind}, {"entity", i.entity}});
+    }
+    j = {{"kind", "bddl"},
+         {"problem", task->problem},
+         {"language", task->language},
+         {"objects", decls(task->objects)},
+         {"fixtures", decls(task->fixtures)},
+         {"objects_of_interest", interest},
+         {"goal", task->goal}};
   } else if (fs::is_regular_file(p, ec)) {
     auto digest = HashFile(p);
     if (!digest.ok()) return Report(digest.status());
