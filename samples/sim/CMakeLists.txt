@@ -1,0 +1,34 @@
+# Simulation half of the sample world: MuJoCo scenes, scripted demos, headless renderer and
+# writers of the LIBERO / robomimic / robosuite HDF5 layouts. MuJoCo, HDF5 and OSMesa stay private.
+giftprep_find_mujoco()
+find_package(HDF5 REQUIRED COMPONENTS C)
+pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
+
+# Renderer on its own so other sample writers and the replay stage can reuse it.
+giftprep_library(giftprep_sim_render
+  SOURCES render.cc
+  PUBLIC_DEPS giftprep_pipeline
+  PRIVATE_DEPS mujoco::mujoco PkgConfig::OSMESA)
+
+giftprep_library(giftprep_samples_sim
+  SOURCES scene.cc demo.cc hdf5_writer.cc ground_truth.cc generator.cc
+  PUBLIC_DEPS giftprep_pipeline giftprep_sim_render
+  PRIVATE_DEPS mujoco::mujoco hdf5::hdf5 nlohmann_json::nlohmann_json)
+
+add_executable(giftprep-samples main.cc)
+target_compile_options(giftprep-samples PRIVATE ${GIFTPREP_WARNINGS})
+target_link_libraries(giftprep-samples PRIVATE giftprep_samples_sim)
+set_target_properties(giftprep-samples PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+
+if(GIFTPREP_BUILD_TESTS)
+  set(sim_test_deps giftprep_samples_sim giftprep_sim_render mujoco::mujoco hdf5::hdf5
+      nlohmann_json::nlohmann_json)
+  giftprep_test(samples/sim_scene SOURCES ${PROJECT_SOURCE_DIR}/tests/samples/sim_scene_test.cc
+    DEPS ${sim_test_deps})
+  giftprep_test(samples/sim_demo SOURCES ${PROJECT_SOURCE_DIR}/tests/samples/sim_demo_test.cc
+    DEPS ${sim_test_deps})
+  giftprep_test(samples/sim_render SOURCES ${PROJECT_SOURCE_DIR}/tests/samples/sim_render_test.cc
+    DEPS ${sim_test_deps})
+  giftprep_test(samples/sim_hdf5 SOURCES ${PROJECT_SOURCE_DIR}/tests/samples/sim_hdf5_test.cc
+    DEPS ${sim_test_deps})
+endif()

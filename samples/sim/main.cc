@@ -1,0 +1,73 @@
+// giftprep-samples OUT [--seed N] [--tasks a,b,c] [--demos N] [--no-images]
+// Generates the simulation half of the sample world (see samples/sim/generator.h).
+#include <cstdio>
+#include <cstdlib>
+#include <sstream>
+#include <string>
+
+#include "samples/sim/generator.h"
+
+namespace {
+
+int Usage(const char* why) {
+  std::fprintf(stderr,
+               "giftprep-samples: %s\nusage: giftprep-samples OUT [--seed N] [--tasks "
+               "pick_place,open_drawer,bimanual_insert] [--demos N] [--no-images]\n",
+               why);
+  return 2;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using giftprep::samples::GeneratorOptions;
+  GeneratorOptions options;
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    auto value = [&]() -> const char* { return i + 1 < argc ? argv[++i] : nullptr; };
+    if (arg == "--seed" || arg == "--demos" || arg == "--tasks") {
+      const char* v = value();
+      if (v == nullptr) return Usage((arg + " needs a value").c_str());
+      if (arg == "--tasks") {
+        options.tasks.clear();
+        std::stringstream ss(v);
+        for (std::string t; std::getline(ss, t, ',');) {
+          if (!t.empty()) options.tasks.push_back(t);
+        }
+        continue;
+      }
+      char* end = nullptr;
+      const unsigned long long n = std::strtoull(v, &end, 10);
+      if (end == v || *end != '\0') return Usage((arg + ": not a number: " + v).c_str());
+      if (arg == "--seed")
+        options.seed = n;
+      else
+        options.demos_per_task = static_cast<int>(n);
+    } else if (arg == "--no-images") {
+      options.render = false;
+    } else if (!arg.empty() && arg[0] == '-') {
+      return Usage(("unknown option " + arg).c_str());
+    } else if (options.out_dir.empty()) {
+      options.out_dir = arg;
+    } else {
+      return Usage("more than one output directory");
+    }
+  }
+  if (options.out_dir.empty()) return Usage("missing OUT");
+  auto result = giftprep::samples::Generate(options);
+  if (!result.ok()) {
+    std::fprintf(stderr, "giftprep-samples: %s\n", result.status().message().c_str());
+    return giftprep::ExitCodeFor(result.status());
+  }
+  for (const auto& task : *result) {
+    int ok = 0;
+    size_t frames = 0;
+    for (const auto& d : task.demos) {
+      ok += d.success;
+      frames += d.num_frames;
+    }
+    std::printf("%s: %zu demos (%d successful), %zu frames\n", task.scene.task.c_str(),
+                task.demos.size(), ok, frames);
+  }
+  return 0;
+}
