@@ -15,6 +15,7 @@
 #include "pipeline/manifest.h"
 #include "pipeline/workspace.h"
 #include "stages/replay/bddl.h"
+#include "stages/replay/hdf5_source.h"
 
 #ifndef GIFTPREP_VERSION
 #define GIFTPREP_VERSION "0.0.0"
@@ -258,6 +259,11 @@ int CmdInspect(const Common& common, const std::string& target, bool as_json, Re
          {"fixtures", decls(task->fixtures)},
          {"objects_of_interest", interest},
          {"goal", task->goal}};
+  } else if (fs::is_regular_file(p, ec) && (p.extension() == ".hdf5" || p.extension() == ".h5")) {
+    auto source = replay::OpenSource(p.string());
+    if (!source.ok()) return Report(source.status());
+    j = replay::DescribeSource(*source);
+    j["kind"] = "hdf5 source";
   } else if (fs::is_regular_file(p, ec)) {
     auto digest = HashFile(p);
     if (!digest.ok()) return Report(digest.status());

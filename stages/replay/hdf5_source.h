@@ -1,0 +1,103 @@
+// Readers for simulation demonstration files in HDF5 (issue C item 1): LIBERO (released and raw
+// collection layouts), robomimic, robosuite raw collection and the older robosuite layout whose
+// `model_file` attribute names a file in a `models/` folder beside the HDF5.
+//
+// HDF5 stays inside hdf5_source.cc: this header only has plain structs. Every error names the file
+// (the path as given) and the HDF5 path it is about, e.g.
+//   "demo.hdf5: /data/demo_2/states: missing dataset".
+//
+// Decisions:
+// - Each function opens the file, reads, and closes every handle before returning; nothing is
+//   kept open between calls. Calls are serialised by one process-wide mutex, because Debian's
+//   HDF5 is built without thread safety and the scheduler runs episodes in parallel.
+// - OpenSource checks the structure of every demo (states 2-D float64, actions 2-D with the same
+//   row count) and fails on the first bad one: a broken source file is reported before any work.
+// - Demo groups are the children of /data whose names start with "demo", in natural order
+//   (demo_2 before demo_10).
+// - `image_convention`: the file's `macros_image_convention` attribute where present; otherwise
+//   "opengl" (bottom-up) for LIBERO and robosuite, "upright" for robomimic (DESIGN §5).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "pipeline/status.h"
+
+namespace giftprep::replay {
+
+struct SourceDemo {
+  std::string name;        // e.g. "demo_1"
+  size_t frames = 0;       // rows of `states`
+  size_t state_width = 0;  // columns of `states` (1 + nq + nv for robosuite / LIBERO)
+  size_t action_width = 0;
+  bool has_dones = false;
+  bool has_rewards = false;
+  bool has_model_file = false;  // the demo carries a `model_file` attribute
+};
+
+struct SourceFile {
+  std::string path;    // as given to OpenSource
+  std::string layout;  // "libero" | "robomimic" | "robosuite_raw" | "robosuite_legacy"
+  std::string env_name;
+  std::string instruction;  // LIBERO: problem_info.language_instruction, else the BDDL language
+  std::string bddl_file_name;
+  std::string bddl_content;  // empty when the file embeds no BDDL
+  std::string image_convention;
+  std::vector<SourceDemo> demos;
+  // Cameras with stored observation images, from the first demo's obs/<cam>_rgb (LIBERO) or
+  // obs/<cam>_image (robomimic) datasets; `camera_obs_keys[i]` is the dataset name for cameras[i].
+  std::vector<std::string> cameras;
+  std::vector<std::string> camera_obs_keys;
+  // Attributes of /data: strings as read (UTF-8), numeric scalars as decimal text.
+  std::map<std::string, std::string> attributes;
+};
+
+// Row-major 2-D array of doubles.
+struct Matrix {
+  size_t rows = 0;
+  size_t cols = 0;
+  std::vector<double> data;
+  double at(size_t r, size_t c) const { return data[r * cols + c]; }
+};
+
+// uint8 images [frames, height, width, channels], row-major, as stored (no flip applied).
+struct ImageStack {
+  size_t frames = 0;
+  size_t height = 0;
+  size_t width = 0;
+  size_t channels = 0;
+  std::vector<uint8_t> data;
+};
+
+// Detects the layout and reads the file's metadata and every demo's shape.
+[[nodiscard]] StatusOr<SourceFile> OpenSource(const std::string& path);
+
+// /data/<demo>/states as float64 [T, W].
+[[nodiscard]] StatusOr<Matrix> ReadDemoStates(const std::string& path, const std::string& demo);
+// /data/<demo>/actions [T, A]; its row count must equal that of states.
+[[nodiscard]] StatusOr<Matrix> ReadDemoActions(const std::string& path, const std::string& demo);
+// The demo's MJCF: the `model_file` attribute when it holds XML, otherwise (legacy robosuite) the
+// file of that name in the `models/` folder beside the HDF5.
+[[nodiscard]] StatusOr<std::string> ReadModelXml(const std::string& path, const std::string& demo);
+// /data/<demo>/dones and /rewards as doubles (any stored numeric type); NotFound when absent.
+[[nodiscard]] StatusOr<std::vector<double>> ReadDones(const std::string& path,
+                                                      const std::string& demo);
+[[nodiscard]] StatusOr<std::vector<double>> ReadRewards(const std::string& path,
+                                                        const std::string& demo);
+// Stored observation images of `camera` (a name from SourceFile::cameras, or the obs key itself).
+[[nodiscard]] StatusOr<ImageStack> ReadObsImages(const std::string& path, const std::string& demo,
+                                                 const std::string& camera);
+
+// What `giftprep inspect PATH.hdf5 [--json]` shows: layout, env, instruction, image convention,
+// demos [{name, frames, state_width, action_width}], cameras, and, when a BDDL is embedded, its
+// objects, fixtures and objects of interest (or `bddl_error` when it does not parse).
+nlohmann::json DescribeSource(const SourceFile& source);
+
+// Natural order of names: digit runs compare by value ("demo_2" < "demo_10").
+bool NaturalLess(const std::string& a, const std::string& b);
+
+}  // namespace giftprep::replay

@@ -1,0 +1,504 @@
+#include "stages/replay/model_loader.h"
+
+#include <mujoco/mujoco.h>
+#include <tinyxml2.h>
+
+#include <cctype>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <map>
+#include <set>
+#include <sstream>
+#include <system_error>
+
+namespace giftprep::replay {
+namespace {
+
+namespace fs = std::filesystem;
+using tinyxml2::XMLDocument;
+using tinyxml2::XMLElement;
+
+constexpr const char* kFileAttrs[] = {"file",     "fileright", "fileleft", "fileup",
+                                      "filedown", "filefront", "fileback"};
+constexpr double kPi = 3.14159265358979323846;
+
+std::string Quote(const std::string& s) { return "\"" + s + "\""; }
+
+std::string ElementLabel(const XMLElement* el) {
+  std::string out = "<" + std::string(el->Name());
+  if (const char* name = el->Attribute("name")) out += " name=" + Quote(name);
+  return out + ">";
+}
+
+void CollectElements(XMLElement* el, std::vector<XMLElement*>* out) {
+  out->push_back(el);
+  for (XMLElement* c = el->FirstChildElement(); c != nullptr; c = c->NextSiblingElement()) {
+    CollectElements(c, out);
+  }
+}
+
+bool InsideDefault(const XMLElement* el) {
+  for (const tinyxml2::XMLNode* p = el->Parent(); p != nullptr; p = p->Parent()) {
+    const XMLElement* pe = p->ToElement();
+    if (pe != nullptr && std::strcmp(pe->Name(), "default") == 0) return true;
+  }
+  return false;
+}
+
+// True when `p` equals `root` or lies below it (both lexically normal and absolute).
+bool IsWithin(const fs::path& p, const fs::path& root) {
+  auto pi = p.begin();
+  for (const fs::path& r : root) {
+    if (r.empty()) continue;  // trailing separator
+    if (pi == p.end() || *pi != r) return false;
+    ++pi;
+  }
+  return true;
+}
+
+fs::path Canonical(const fs::path& p) {
+  std::error_code ec;
+  fs::path c = fs::weakly_canonical(p, ec);
+  return ec ? p : c.lexically_normal();
+}
+
+struct Root {
+  fs::path lexical;    // absolute, lexically normal
+  fs::path canonical;  // symlinks resolved
+};
+
+// The path relative to a root (rule 2 in the header); nullopt when no rule applies.
+std::optional<fs::path> RelativePart(const fs::path& normal) {
+  std::vector<fs::path> comps(normal.begin(), normal.end());
+  auto tail = [&](size_t from) {
+    fs::path rel;
+    for (size_t i = from; i < comps.size(); ++i) rel /= comps[i];
+    return rel;
+  };
+  for (size_t i = comps.size(); i-- > 1;) {
+    if (comps[i - 1] == "models" && comps[i] == "assets") return tail(i + 1);
+  }
+  for (size_t i = comps.size(); i-- > 0;) {
+    if (comps[i] == "robosuite" || comps[i] == "libero") return tail(i + 1);
+  }
+  if (normal.is_relative()) return normal;
+  return std::nullopt;
+}
+
+struct Resolution {
+  bool found = false;
+  fs::path path;
+  std::vector<std::string> tried;
+  std::string refused;  // non-empty: path escapes the roots
+};
+
+Resolution Resolve(const std::string& recorded, const std::string& dir,
+                   const std::vector<Root>& roots) {
+  Resolution r;
+  fs::path p(recorded);
+  if (p.is_relative() && !dir.empty()) p = fs::path(dir) / p;
+  fs::path normal = p.lexically_normal();
+  // Per root, the path relative to it; nullopt: an absolute path not inside this root.
+  std::vector<std::optional<fs::path>> rels;
+  if (std::optional<fs::path> rel = RelativePart(normal)) {
+    rels.assign(roots.size(), rel);
+  } else {
+    // Absolute, no marker: acceptable only inside a root.
+    bool any = false;
+    for (const Root& root : roots) {
+      const bool inside = IsWithin(normal, root.lexical);
+      any = any || inside;
+      rels.push_back(inside ? std::optional<fs::path>(normal.lexically_relative(root.lexical))
+                            : std::nullopt);
+    }
+    if (!any) {
+      r.refused = "path " + Quote(normal.string()) + " lies outside the configured asset roots";
+      return r;
+    }
+  }
+  for (size_t i = 0; i < roots.size(); ++i) {
+    if (!rels[i]) continue;
+    const fs::path rel = rels[i]->lexically_normal();
+    if (rel.empty() || *rel.begin() == ".." || rel.is_absolute()) {
+      r.refused = "path " + Quote(recorded) + " (relative part " + Quote(rel.string()) +
+                  ") escapes the configured asset roots";
+      return r;
+    }
+    const fs::path cand = (roots[i].lexical / rel).lexically_normal();
+    if (!IsWithin(cand, roots[i].lexical) || !IsWithin(Canonical(cand), roots[i].canonical)) {
+      r.refused = "path " + Quote(recorded) + " resolves to " + Quote(Canonical(cand).string()) +
+                  ", outside the asset root " + Quote(roots[i].lexical.string());
+      return r;
+    }
+    r.tried.push_back(cand.string());
+    std::error_code ec;
+    if (!r.found && fs::is_regular_file(cand, ec)) {
+      r.found = true;
+      r.path = cand;
+    }
+  }
+  return r;
+}
+
+std::vector<double> ParseNumbers(const char* text) {
+  std::vector<double> out;
+  if (text == nullptr) return out;
+  std::istringstream in(text);
+  for (double v; in >> v;) out.push_back(v);
+  return out;
+}
+
+std::string FormatNumber(double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.17g", v);
+  return buf;
+}
+
+// Second value of a 2-vector (or the only one).
+std::optional<double> YValue(const std::vector<double>& v) {
+  if (v.empty()) return std::nullopt;
+  return v.size() >= 2 ? v[1] : v[0];
+}
+
+void PatchCamera(XMLElement* cam, std::vector<std::string>* warnings) {
+  static const char* kIntrinsics[] = {"focal",          "focalpixel", "principal",
+                                      "principalpixel", "sensorsize", "resolution"};
+  bool any = false;
+  for (const char* a : kIntrinsics) any = any || cam->Attribute(a) != nullptr;
+  if (!any) return;
+  const std::string label = ElementLabel(cam);
+  const auto focal = YValue(ParseNumbers(cam->Attribute("focal")));
+  const auto focalpixel = YValue(ParseNumbers(cam->Attribute("focalpixel")));
+  const auto sensor = YValue(ParseNumbers(cam->Attribute("sensorsize")));
+  const auto res = YValue(ParseNumbers(cam->Attribute("resolution")));
+  std::optional<double> fovy;
+  if (focalpixel && res && *focalpixel > 0 && *res > 0) {
+    fovy = 2.0 * std::atan(*res / 2.0 / *focalpixel) * 180.0 / kPi;
+  } else if (focal && sensor && *focal > 0 && *sensor > 0) {
+    fovy = 2.0 * std::atan(*sensor / 2.0 / *focal) * 180.0 / kPi;
+  }
+  if (fovy) {
+    cam->SetAttribute("fovy", FormatNumber(*fovy).c_str());
+  } else {
+    warnings->push_back(label +
+                        ": camera intrinsics without focal + sensorsize or focalpixel + "
+                        "resolution cannot be converted; they were removed and fovy kept");
+  }
+  for (const char* a : {"principal", "principalpixel"}) {
+    for (double v : ParseNumbers(cam->Attribute(a))) {
+      if (v != 0.0) {
+        warnings->push_back(label + ": principal point offset " + Quote(cam->Attribute(a)) +
+                            " cannot be represented in MuJoCo 2.2.2 and was dropped");
+        break;
+      }
+    }
+  }
+  for (const char* a : kIntrinsics) cam->DeleteAttribute(a);
+}
+
+}  // namespace
+
+Status ModelLoadOptions::Validate() const {
+  if (asset_roots.empty()) {
+    return InvalidInput("model.asset_roots: empty; at least one asset root folder is required");
+  }
+  for (size_t i = 0; i < asset_roots.size(); ++i) {
+    if (asset_roots[i].empty()) {
+      return InvalidInput("model.asset_roots[" + std::to_string(i) + "]: empty path");
+    }
+  }
+  if (missing_assets != "error" && missing_assets != "drop_geoms") {
+    return InvalidInput("model.missing_assets: " + Quote(missing_assets) +
+                        " is not one of error | drop_geoms");
+  }
+  return Status::Ok();
+}
+
+StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOptions& options,
+                                        const std::string& source_label) {
+  GP_RETURN_IF_ERROR(options.Validate().WithContext(source_label));
+  const bool drop = options.missing_assets == "drop_geoms";
+  std::vector<Root> roots;
+  std::string roots_text;
+  for (const std::string& r : options.asset_roots) {
+    std::error_code ec;
+    fs::path abs = fs::absolute(fs::path(r), ec).lexically_normal();
+    if (ec) return InvalidInput(source_label + ": model.asset_roots: bad path " + Quote(r));
+    if (!fs::is_directory(abs, ec)) {
+      return NotFound(source_label + ": model.asset_roots: " + Quote(r) + " is not a folder");
+    }
+    roots.push_back({abs, Canonical(abs)});
+    roots_text += (roots_text.empty() ? "" : ", ") + abs.string();
+  }
+
+  XMLDocument doc;
+  if (doc.Parse(xml.data(), xml.size()) != tinyxml2::XML_SUCCESS) {
+    return InvalidInput(source_label + ": model XML does not parse: " +
+                        (doc.ErrorStr() ? doc.ErrorStr() : "unknown error"));
+  }
+  XMLElement* top = doc.RootElement();
+  if (top == nullptr || std::strcmp(top->Name(), "mujoco") != 0) {
+    return InvalidInput(source_label + ": model XML: the root element is not <mujoco>");
+  }
+
+  PatchedModelXml out;
+  // Compiler directories (the last one given wins, as in MuJoCo).
+  std::string meshdir;
+  std::string texturedir;
+  std::string assetdir;
+  std::vector<XMLElement*> compilers;
+  for (XMLElement* c = top->FirstChildElement("compiler"); c != nullptr;
+       c = c->NextSiblingElement("compiler")) {
+    compilers.push_back(c);
+    if (const char* v = c->Attribute("meshdir")) meshdir = v;
+    if (const char* v = c->Attribute("texturedir")) texturedir = v;
+    if (const char* v = c->Attribute("assetdir")) assetdir = v;
+  }
+  if (meshdir.empty()) meshdir = assetdir;
+  if (texturedir.empty()) texturedir = assetdir;
+
+  std::vector<XMLElement*> all;
+  CollectElements(top, &all);
+
+  std::vector<std::string> refused;
+  std::vector<std::string> missing_lines;
+  std::vector<std::string> fatal_missing;  // kinds drop_geoms cannot fix
+  std::set<std::string> missing_meshes;
+  std::set<std::string> missing_textures;
+  std::vector<XMLElement*> to_delete;
+  for (XMLElement* el : all) {
+    const std::string name = el->Name();
+    const bool is_mesh = name == "mesh";
+    const bool is_texture = name == "texture";
+    if (!is_mesh && !is_texture && name != "hfield" && name != "skin" && name != "include") {
+      continue;
+    }
+    const std::string& dir = (is_mesh || name == "skin")        ? meshdir
+                             : (is_texture || name == "hfield") ? texturedir
+                                                                : std::string();
+    bool el_missing = false;
+    for (const char* attr : kFileAttrs) {
+      const char* value = el->Attribute(attr);
+      if (value == nullptr || (!is_texture && std::strcmp(attr, "file") != 0)) continue;
+      Resolution r = Resolve(value, dir, roots);
+      if (!r.refused.empty()) {
+        refused.push_back(ElementLabel(el) + " " + attr + ": " + r.refused);
+        continue;
+      }
+      if (r.found) {
+        el->SetAttribute(attr, r.path.string().c_str());
+        continue;
+      }
+      std::string line = ElementLabel(el) + " " + attr + "=" + Quote(value) + " not found; tried:";
+      for (const std::string& t : r.tried) line += " " + t;
+      missing_lines.push_back(line);
+      el_missing = true;
+    }
+    if (!el_missing) continue;
+    std::string ref;
+    if (const char* n = el->Attribute("name")) {
+      ref = n;
+    } else if (const char* f = el->Attribute("file")) {
+      ref = fs::path(f).stem().string();  // MuJoCo's default asset name
+    }
+    if (is_mesh && !InsideDefault(el)) {
+      missing_meshes.insert(ref);
+    } else if (is_texture && !InsideDefault(el)) {
+      missing_textures.insert(ref);
+    } else {
+      fatal_missing.push_back(ElementLabel(el));
+    }
+    to_delete.push_back(el);
+  }
+  if (!refused.empty()) {
+    std::string msg = source_label + ": " + std::to_string(refused.size()) +
+                      " asset path(s) refused (asset roots: " + roots_text + "):";
+    for (const std::string& l : refused) msg += "\n  " + l;
+    return InvalidInput(msg);
+  }
+  if (!missing_lines.empty() && (!drop || !fatal_missing.empty())) {
+    std::string msg = source_label + ": " + std::to_string(missing_lines.size()) +
+                      " asset file(s) missing under the asset roots (" + roots_text + ")";
+    if (drop) msg += "; missing_assets: drop_geoms cannot drop hfield / skin / include files";
+    msg += ":";
+    for (const std::string& l : missing_lines) msg += "\n  " + l;
+    return NotFound(msg);
+  }
+
+  if (!to_delete.empty()) {
+    std::set<std::string> dropped_geom_set;
+    std::vector<XMLElement*> geoms_to_delete;
+    for (XMLElement* el : all) {
+      const std::string name = el->Name();
+      if (name == "geom") {
+        const char* mesh = el->Attribute("mesh");
+        if (mesh == nullptr || !missing_meshes.contains(mesh)) continue;
+        if (InsideDefault(el)) {
+          out.warnings.push_back("default geom: removed mesh=" + Quote(mesh) + " (missing)");
+          el->DeleteAttribute("mesh");
+          continue;
+        }
+        std::string gname = el->Attribute("name") ? el->Attribute("name") : "";
+        if (gname.empty()) {
+          const XMLElement* body = el->Parent() ? el->Parent()->ToElement() : nullptr;
+          gname = "(unnamed geom in " + (body ? ElementLabel(body) : std::string("?")) + ")";
+        } else {
+          dropped_geom_set.insert(gname);
+        }
+        out.dropped_geoms.push_back(gname);
+        geoms_to_delete.push_back(el);
+      } else if (name == "material") {
+        const char* tex = el->Attribute("texture");
+        if (tex != nullptr && missing_textures.contains(tex)) {
+          out.warnings.push_back(ElementLabel(el) + ": texture " + Quote(tex) +
+                                 " is missing; the material is kept untextured");
+          el->DeleteAttribute("texture");
+        }
+      }
+    }
+    for (XMLElement* el : all) {
+      if (std::strcmp(el->Name(), "pair") != 0) continue;
+      const char* g1 = el->Attribute("geom1");
+      const char* g2 = el->Attribute("geom2");
+      if ((g1 && dropped_geom_set.contains(g1)) || (g2 && dropped_geom_set.contains(g2))) {
+        out.warnings.push_back("dropped contact pair " + Quote(g1 ? g1 : "") + " / " +
+                               Quote(g2 ? g2 : "") + " (names a dropped geom)");
+        geoms_to_delete.push_back(el);
+      }
+    }
+    for (XMLElement* el : to_delete) {
+      out.dropped_assets.push_back(std::string(el->Name()) + " " +
+                                   (el->Attribute("name") ? el->Attribute("name") : "(unnamed)"));
+    }
+    std::string warning = "missing_assets: drop_geoms: dropped " +
+                          std::to_string(to_delete.size()) + " missing asset(s) [";
+    for (size_t i = 0; i < out.dropped_assets.size(); ++i) {
+      warning += (i ? ", " : "") + out.dropped_assets[i];
+    }
+    warning += "] and " + std::to_string(out.dropped_geoms.size()) + " geom(s) using them [";
+    for (size_t i = 0; i < out.dropped_geoms.size(); ++i) {
+      warning += (i ? ", " : "") + out.dropped_geoms[i];
+    }
+    out.warnings.insert(out.warnings.begin(), warning + "]");
+    for (XMLElement* el : geoms_to_delete) el->Parent()->DeleteChild(el);
+    for (XMLElement* el : to_delete) el->Parent()->DeleteChild(el);
+    all.clear();  // it held deleted elements
+    CollectElements(top, &all);
+  }
+
+  // Every rebased path is absolute: the compiler directories are no longer needed.
+  for (XMLElement* c : compilers) {
+    c->DeleteAttribute("meshdir");
+    c->DeleteAttribute("texturedir");
+    c->DeleteAttribute("assetdir");
+  }
+  // MuJoCo 3 defaults autolimits to true; 2.2.2 needs it spelled out.
+  bool has_autolimits = false;
+  for (XMLElement* c : compilers) has_autolimits = has_autolimits || c->Attribute("autolimits");
+  if (!has_autolimits) {
+    XMLElement* c = compilers.empty() ? nullptr : compilers.front();
+    if (c == nullptr) {
+      c = doc.NewElement("compiler");
+      top->InsertFirstChild(c);
+    }
+    c->SetAttribute("autolimits", "true");
+  }
+  for (XMLElement* el : all) {
+    if (std::strcmp(el->Name(), "camera") == 0) PatchCamera(el, &out.warnings);
+  }
+
+  tinyxml2::XMLPrinter printer;
+  doc.Print(&printer);
+  out.xml.assign(printer.CStr(), printer.CStrSize() > 0 ? printer.CStrSize() - 1 : 0);
+  return out;
+}
+
+LoadedModel::LoadedModel(LoadedModel&& o) noexcept
+    : model_(o.model_),
+      warnings_(std::move(o.warnings_)),
+      dropped_geoms_(std::move(o.dropped_geoms_)),
+      patched_xml_(std::move(o.patched_xml_)) {
+  o.model_ = nullptr;
+}
+
+LoadedModel& LoadedModel::operator=(LoadedModel&& o) noexcept {
+  if (this != &o) {
+    if (model_ != nullptr) mj_deleteModel(model_);
+    model_ = o.model_;
+    o.model_ = nullptr;
+    warnings_ = std::move(o.warnings_);
+    dropped_geoms_ = std::move(o.dropped_geoms_);
+    patched_xml_ = std::move(o.patched_xml_);
+  }
+  return *this;
+}
+
+LoadedModel::~LoadedModel() {
+  if (model_ != nullptr) mj_deleteModel(model_);
+}
+
+int LoadedModel::nq() const { return model_->nq; }
+int LoadedModel::nv() const { return model_->nv; }
+int LoadedModel::nu() const { return model_->nu; }
+int LoadedModel::ngeom() const { return model_->ngeom; }
+bool LoadedModel::HasBody(const std::string& name) const {
+  return mj_name2id(model_, mjOBJ_BODY, name.c_str()) >= 0;
+}
+bool LoadedModel::HasSite(const std::string& name) const {
+  return mj_name2id(model_, mjOBJ_SITE, name.c_str()) >= 0;
+}
+bool LoadedModel::HasJoint(const std::string& name) const {
+  return mj_name2id(model_, mjOBJ_JOINT, name.c_str()) >= 0;
+}
+bool LoadedModel::HasGeom(const std::string& name) const {
+  return mj_name2id(model_, mjOBJ_GEOM, name.c_str()) >= 0;
+}
+bool LoadedModel::HasCamera(const std::string& name) const {
+  return mj_name2id(model_, mjOBJ_CAMERA, name.c_str()) >= 0;
+}
+std::optional<double> LoadedModel::CameraFovyDegrees(const std::string& name) const {
+  const int id = mj_name2id(model_, mjOBJ_CAMERA, name.c_str());
+  if (id < 0) return std::nullopt;
+  return model_->cam_fovy[id];
+}
+
+StatusOr<LoadedModel> LoadModelFromPatchedXml(PatchedModelXml patched,
+                                              const std::string& source_label) {
+  // The XML goes to MuJoCo from memory through a VFS; asset paths are absolute, so MuJoCo reads
+  // the assets from disk (2.2.2 falls back to the filesystem for names not in the VFS).
+  constexpr const char* kVfsName = "giftprep_patched_model.xml";
+  auto vfs = std::make_unique<mjVFS>();
+  mj_defaultVFS(vfs.get());
+  const int size = static_cast<int>(patched.xml.size());
+  if (mj_makeEmptyFileVFS(vfs.get(), kVfsName, size) != 0) {
+    return Internal(source_label + ": could not create the MuJoCo VFS file");
+  }
+  const int index = mj_findFileVFS(vfs.get(), kVfsName);
+  std::memcpy(vfs->filedata[index], patched.xml.data(), patched.xml.size());
+  char error[1024] = "";
+  mjModel* m = mj_loadXML(kVfsName, vfs.get(), error, sizeof error);
+  mj_deleteVFS(vfs.get());
+  if (m == nullptr) {
+    std::string text = error;
+    while (!text.empty() && std::isspace(static_cast<unsigned char>(text.back()))) text.pop_back();
+    // MuJoCo's line numbers refer to the patched XML (LoadedModel::patched_xml on success; the
+    // caller can re-run PatchModelXml to see it).
+    return InvalidInput(source_label + ": MuJoCo 2.2.2 rejected the model: " + text);
+  }
+  LoadedModel out;
+  out.model_ = m;
+  out.warnings_ = std::move(patched.warnings);
+  out.dropped_geoms_ = std::move(patched.dropped_geoms);
+  out.patched_xml_ = std::move(patched.xml);
+  return out;
+}
+
+StatusOr<LoadedModel> LoadModel(std::string_view xml, const ModelLoadOptions& options,
+                                const std::string& source_label) {
+  GP_ASSIGN_OR_RETURN(PatchedModelXml patched, PatchModelXml(xml, options, source_label));
+  return LoadModelFromPatchedXml(std::move(patched), source_label);
+}
+
+}  // namespace giftprep::replay

@@ -1,0 +1,130 @@
+// Model loading for the replay stage (issue C item 2): take the MJCF XML a demonstration recorded
+// (robosuite / LIBERO `model_file`, written by MuJoCo on the recording machine), rebase its asset
+// paths onto configured asset roots, patch what MuJoCo 3 wrote that MuJoCo 2.2.2 rejects, and load
+// it with MuJoCo 2.2.2. MuJoCo and tinyxml2 stay inside model_loader.cc.
+//
+// Asset path rebasing (elements mesh, texture, hfield, skin, include; attributes `file` and the
+// cube-texture faces `fileright fileleft fileup filedown filefront fileback`):
+//   1. The `<compiler>` directory is prefixed as MuJoCo would (meshdir for mesh and skin,
+//   texturedir
+//      for texture and hfield, else assetdir) unless the file path is absolute; the compiler's
+//      meshdir / texturedir / assetdir are then removed, because every rebased path is absolute.
+//   2. The path is normalised lexically (`a/../b` -> `b`). Its path relative to a root is then, in
+//      order of preference:
+//        a. what follows the LAST `models/assets` component pair (robosuite: a root is a folder
+//           laid out as `robosuite/models/assets/`, e.g. ../shared/datasets/robosuite-lift/assets);
+//        b. else what follows the LAST `robosuite` or `libero` component (a root is then the python
+//           package folder, e.g. `.../libero/libero`, holding `assets/...`);
+//        c. else, for a relative path, the path itself; for an absolute path, the path relative to
+//           the root it already lies in (an absolute path outside every root is refused).
+//   3. Each root is tried in order; the first `root/relative` that is a regular file wins.
+//   4. A relative part that climbs out (`..` first after normalising), or a candidate whose
+//      symlink-resolved location (weakly_canonical) is outside its root, is refused: kInvalidInput
+//      naming the element and the path. This is checked for every candidate, before existence.
+// Every missing asset is reported in ONE message (element, name, attribute, recorded path, the
+// candidates tried). With `missing_assets: drop_geoms` a missing mesh is removed together with
+// every geom using it (and contact pairs naming those geoms); a missing texture is removed and the
+// materials using it lose their texture; the dropped items are listed in `warnings`. Missing
+// hfield / skin / include files are always an error.
+//
+// MuJoCo 3 -> 2.2.2 patches: `autolimits="true"` is added to `<compiler>` (created if absent) when
+// the attribute is absent; camera intrinsics (`focal`, `focalpixel`, `principal`, `principalpixel`,
+// `sensorsize`, `resolution`) become `fovy` in degrees:
+//   focal (length units) + sensorsize:   fovy = 2·atan(sensorsize_y / 2 / focal_y)
+//   focalpixel + resolution:             fovy = 2·atan(resolution_y / 2 / focalpixel_y)
+// (sensorsize cancels out when the focal length is in pixels). A principal point offset cannot be
+// represented in 2.2.2 and is dropped with a warning. Anything else MuJoCo 2.2.2 rejects fails with
+// MuJoCo's own message (it names the unknown element or attribute and its line), prefixed with the
+// source label.
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "pipeline/status.h"
+
+struct mjModel_;  // MuJoCo's model struct (`mjModel`), defined in <mujoco/mjmodel.h>.
+
+namespace giftprep::replay {
+
+struct ModelLoadOptions {
+  // Folders tried in order (see the rebasing rule above). Relative roots are taken relative to the
+  // current directory. At least one is required.
+  std::vector<std::string> asset_roots;
+  // "error" | "drop_geoms".
+  std::string missing_assets = "error";
+
+  // Names the offending field, value and rule, e.g.
+  // "model.missing_assets: \"skip\" is not one of error | drop_geoms".
+  [[nodiscard]] Status Validate() const;
+};
+
+// The result of rebasing and patching, before MuJoCo sees it.
+struct PatchedModelXml {
+  std::string xml;                    // asset paths absolute, inside the configured roots
+  std::vector<std::string> warnings;  // one line per dropped item or lossy patch
+  std::vector<std::string> dropped_geoms;
+  std::vector<std::string> dropped_assets;  // "mesh robot0_link5_vis_2", "texture texplane"
+};
+
+// Rebases and patches `xml` (no MuJoCo involved). `source_label` names the source in errors, e.g.
+// "demo.hdf5 data/demo_1 model_file".
+[[nodiscard]] StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml,
+                                                      const ModelLoadOptions& options,
+                                                      const std::string& source_label);
+
+// A MuJoCo 2.2.2 model; move-only, frees the mjModel on destruction.
+class LoadedModel {
+ public:
+  LoadedModel(LoadedModel&&) noexcept;
+  LoadedModel& operator=(LoadedModel&&) noexcept;
+  LoadedModel(const LoadedModel&) = delete;
+  LoadedModel& operator=(const LoadedModel&) = delete;
+  ~LoadedModel();
+
+  // The mjModel (for code inside giftprep_replay that includes <mujoco/mujoco.h>). Never null.
+  const mjModel_* model() const { return model_; }
+  mjModel_* mutable_model() { return model_; }
+
+  int nq() const;
+  int nv() const;
+  int nu() const;
+  int ngeom() const;
+  bool HasBody(const std::string& name) const;
+  bool HasSite(const std::string& name) const;
+  bool HasJoint(const std::string& name) const;
+  bool HasGeom(const std::string& name) const;
+  bool HasCamera(const std::string& name) const;
+  // The camera's vertical field of view in degrees, or nullopt for an unknown camera.
+  std::optional<double> CameraFovyDegrees(const std::string& name) const;
+
+  // Warnings from patching (dropped geoms, lossy camera conversions).
+  const std::vector<std::string>& warnings() const { return warnings_; }
+  const std::vector<std::string>& dropped_geoms() const { return dropped_geoms_; }
+  // The XML MuJoCo compiled.
+  const std::string& patched_xml() const { return patched_xml_; }
+
+ private:
+  friend StatusOr<LoadedModel> LoadModelFromPatchedXml(PatchedModelXml patched,
+                                                       const std::string& source_label);
+  LoadedModel() = default;
+
+  mjModel_* model_ = nullptr;
+  std::vector<std::string> warnings_;
+  std::vector<std::string> dropped_geoms_;
+  std::string patched_xml_;
+};
+
+// PatchModelXml + compile with MuJoCo 2.2.2 (from memory, through a MuJoCo VFS). Errors carry
+// `source_label` and, for compile errors, MuJoCo's message.
+[[nodiscard]] StatusOr<LoadedModel> LoadModel(std::string_view xml, const ModelLoadOptions& options,
+                                              const std::string& source_label);
+
+// Compiles an already patched XML.
+[[nodiscard]] StatusOr<LoadedModel> LoadModelFromPatchedXml(PatchedModelXml patched,
+                                                            const std::string& source_label);
+
+}  // namespace giftprep::replay

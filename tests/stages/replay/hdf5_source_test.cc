@@ -1,0 +1,565 @@
+// HDF5 source readers (issue C item 1): the real robosuite Lift demo, small files in each layout
+// written here with the HDF5 C API, and bad inputs.
+#include "stages/replay/hdf5_source.h"
+
+#include <gtest/gtest.h>
+
+// The test writes its fixtures with the HDF5 C API (it links hdf5::hdf5 itself).
+#include <hdf5.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+namespace giftprep::replay {
+namespace {
+
+namespace fs = std::filesystem;
+
+// ---- fixture writers -------------------------------------------------------------------------
+
+class H5Writer {
+ public:
+  explicit H5Writer(const fs::path& path) {
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+    file_ = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+    EXPECT_GE(file_, 0) << path;
+    lcpl_ = H5Pcreate(H5P_LINK_CREATE);
+    H5Pset_create_intermediate_group(lcpl_, 1);
+  }
+  ~H5Writer() {
+    H5Pclose(lcpl_);
+    H5Fclose(file_);
+  }
+
+  void Group(const std::string& path) {
+    if (H5Lexists(file_, path.c_str(), H5P_DEFAULT) > 0) return;
+    hid_t g = H5Gcreate2(file_, path.c_str(), lcpl_, H5P_DEFAULT, H5P_DEFAULT);
+    ASSERT_GE(g, 0) << path;
+    H5Gclose(g);
+  }
+
+  // h5py style: variable-length UTF-8; `vlen=false` gives a fixed-length ASCII string.
+  void StrAttr(const std::string& obj_path, const std::string& name, const std::string& value,
+               bool vlen = true) {
+    Group(obj_path);
+    hid_t obj = H5Oopen(file_, obj_path.c_str(), H5P_DEFAULT);
+    hid_t type = H5Tcopy(H5T_C_S1);
+    hid_t space = H5Screate(H5S_SCALAR);
+    if (vlen) {
+      H5Tset_size(type, H5T_VARIABLE);
+      H5Tset_cset(type, H5T_CSET_UTF8);
+    } else {
+      H5Tset_size(type, std::max<size_t>(1, value.size()));
+      H5Tset_cset(type, H5T_CSET_ASCII);
+      H5Tset_strpad(type, H5T_STR_NULLPAD);
+    }
+    hid_t attr = H5Acreate2(obj, name.c_str(), type, space, H5P_DEFAULT, H5P_DEFAULT);
+    ASSERT_GE(attr, 0) << obj_path << " " << name;
+    if (vlen) {
+      const char* p = value.c_str();
+      H5Awrite(attr, type, &p);
+    } else {
+      std::string buf = value.empty() ? std::string(1, '\0') : value;
+      H5Awrite(attr, type, buf.data());
+    }
+    H5Aclose(attr);
+    H5Sclose(space);
+    H5Tclose(type);
+    H5Oclose(obj);
+  }
+
+  void IntAttr(const std::string& obj_path, const std::string& name, long long value) {
+    Group(obj_path);
+    hid_t obj = H5Oopen(file_, obj_path.c_str(), H5P_DEFAULT);
+    hid_t space = H5Screate(H5S_SCALAR);
+    hid_t attr = H5Acreate2(obj, name.c_str(), H5T_STD_I64LE, space, H5P_DEFAULT, H5P_DEFAULT);
+    H5Awrite(attr, H5T_NATIVE_LLONG, &value);
+    H5Aclose(attr);
+    H5Sclose(space);
+    H5Oclose(obj);
+  }
+
+  template <typename T>
+  void Dataset(const std::string& path, const std::vector<hsize_t>& dims, const std::vector<T>& v,
+               hid_t file_type, hid_t mem_type) {
+    hid_t space = H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr);
+    hid_t d = H5Dcreate2(file_, path.c_str(), file_type, space, lcpl_, H5P_DEFAULT, H5P_DEFAULT);
+    ASSERT_GE(d, 0) << path;
+    if (!v.empty()) H5Dwrite(d, mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data());
+    H5Dclose(d);
+    H5Sclose(space);
+  }
+  void F64(const std::string& path, const std::vector<hsize_t>& dims,
+           const std::vector<double>& v) {
+    Dataset(path, dims, v, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE);
+  }
+  void F32(const std::string& path, const std::vector<hsize_t>& dims, const std::vector<float>& v) {
+    Dataset(path, dims, v, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT);
+  }
+  void U8(const std::string& path, const std::vector<hsize_t>& dims,
+          const std::vector<uint8_t>& v) {
+    Dataset(path, dims, v, H5T_STD_U8LE, H5T_NATIVE_UINT8);
+  }
+  void I64(const std::string& path, const std::vector<hsize_t>& dims,
+           const std::vector<long long>& v) {
+    Dataset(path, dims, v, H5T_STD_I64LE, H5T_NATIVE_LLONG);
+  }
+
+ private:
+  hid_t file_ = -1;
+  hid_t lcpl_ = -1;
+};
+
+std::vector<double> Ramp(size_t n, double start = 0) {
+  std::vector<double> v(n);
+  for (size_t i = 0; i < n; ++i) v[i] = start + static_cast<double>(i);
+  return v;
+}
+
+// A demo with states [T, W] and actions [T, A] (values encode row/col for checking).
+void WriteDemo(H5Writer& w, const std::string& demo, size_t t, size_t width, size_t actions,
+               const std::string& model = "<mujoco model=\"m\"><worldbody/></mujoco>") {
+  const std::string g = "/data/" + demo;
+  w.Group(g);
+  std::vector<double> states(t * width);
+  for (size_t r = 0; r < t; ++r) {
+    for (size_t c = 0; c < width; ++c) states[r * width + c] = static_cast<double>(r) + 0.01 * c;
+  }
+  w.F64(g + "/states", {t, width}, states);
+  w.F64(g + "/actions", {t, actions}, Ramp(t * actions));
+  if (!model.empty()) w.StrAttr(g, "model_file", model);
+}
+
+constexpr char kBddl[] = R"((define (problem LIBERO_Tabletop_Manipulation)
+  (:domain robosuite)
+  (:language put the bowl on the plate)
+  (:regions
+    (plate_region (:target main_table) (:ranges ((0.0 0.0 0.1 0.1))))
+  )
+  (:fixtures
+    main_table - table
+  )
+  (:objects
+    akita_black_bowl_1 - akita_black_bowl
+    plate_1 - plate
+  )
+  (:obj_of_interest
+    akita_black_bowl_1
+    plate_1
+  )
+  (:init
+    (On plate_1 main_table_plate_region)
+  )
+  (:goal
+    (And (On akita_black_bowl_1 plate_1))
+  )
+)
+)";
+
+class Hdf5SourceTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = fs::temp_directory_path() /
+           ("giftprep_hdf5_source_" + std::to_string(getpid()) + "_" + info->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  static std::string LiftPath() {
+    const char* root = std::getenv("GIFTPREP_SOURCE_DIR");
+    fs::path base = root != nullptr ? fs::path(root) : fs::current_path();
+    return (base / ".." / "shared" / "datasets" / "robosuite-lift" / "demo.hdf5").string();
+  }
+
+  std::string P(const std::string& name) const { return (dir_ / name).string(); }
+
+  fs::path dir_;
+};
+
+// Every reader closes what it opens: no HDF5 file stays open after a call returns.
+void ExpectNoOpenHdf5Objects() { EXPECT_EQ(H5Fget_obj_count(H5F_OBJ_ALL, H5F_OBJ_ALL), 0); }
+
+// ---- the real robosuite Lift demo ------------------------------------------------------------
+
+TEST_F(Hdf5SourceTest, RealRobosuiteLiftDemo) {
+  const std::string path = LiftPath();
+  ASSERT_TRUE(fs::exists(path)) << path;
+  auto src = OpenSource(path);
+  ASSERT_TRUE(src.ok()) << src.status().message();
+  EXPECT_EQ(src->layout, "robosuite_raw");
+  EXPECT_EQ(src->env_name, "Lift");
+  EXPECT_EQ(src->image_convention, "opengl");
+  EXPECT_TRUE(src->cameras.empty());
+  ASSERT_EQ(src->demos.size(), 3u);
+  const std::vector<std::string> names = {"demo_1", "demo_2", "demo_3"};
+  const std::vector<size_t> frames = {482, 510, 392};
+  for (size_t i = 0; i < 3; ++i) {
+    EXPECT_EQ(src->demos[i].name, names[i]);
+    EXPECT_EQ(src->demos[i].frames, frames[i]);
+    EXPECT_EQ(src->demos[i].state_width, 32u);  // 1 + nq(16) + nv(15)
+    EXPECT_EQ(src->demos[i].action_width, 7u);
+    EXPECT_TRUE(src->demos[i].has_model_file);
+    EXPECT_FALSE(src->demos[i].has_dones);
+  }
+  ASSERT_TRUE(src->attributes.count("env_info"));
+  EXPECT_FALSE(
+      nlohmann::json::parse(src->attributes.at("env_info"), nullptr, false).is_discarded());
+  EXPECT_TRUE(src->attributes.count("repository_version"));
+
+  auto xml = ReadModelXml(path, "demo_1");
+  ASSERT_TRUE(xml.ok()) << xml.status().message();
+  EXPECT_EQ(xml->rfind("<mujoco", 0), 0u) << xml->substr(0, 40);
+  EXPECT_NE(xml->find("cube_main"), std::string::npos);
+
+  auto states = ReadDemoStates(path, "demo_2");
+  ASSERT_TRUE(states.ok()) << states.status().message();
+  EXPECT_EQ(states->rows, 510u);
+  EXPECT_EQ(states->cols, 32u);
+  EXPECT_LT(states->at(0, 0), states->at(509, 0));  // column 0 is simulation time
+  auto actions = ReadDemoActions(path, "demo_3");
+  ASSERT_TRUE(actions.ok()) << actions.status().message();
+  EXPECT_EQ(actions->rows, 392u);
+  EXPECT_EQ(actions->cols, 7u);
+
+  auto dones = ReadDones(path, "demo_1");
+  ASSERT_FALSE(dones.ok());
+  EXPECT_EQ(dones.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(dones.status().message().find("/data/demo_1/dones"), std::string::npos);
+
+  nlohmann::json d = DescribeSource(*src);
+  EXPECT_EQ(d["layout"], "robosuite_raw");
+  EXPECT_EQ(d["env"], "Lift");
+  ASSERT_EQ(d["demos"].size(), 3u);
+  EXPECT_EQ(d["demos"][1]["name"], "demo_2");
+  EXPECT_EQ(d["demos"][1]["frames"], 510);
+  EXPECT_EQ(d["demos"][1]["state_width"], 32);
+  EXPECT_EQ(d["demos"][1]["action_width"], 7);
+  EXPECT_EQ(d["total_frames"], 482 + 510 + 392);
+  ExpectNoOpenHdf5Objects();
+}
+
+// ---- layouts ---------------------------------------------------------------------------------
+
+TEST_F(Hdf5SourceTest, LiberoReleasedLayout) {
+  const std::string path = P("libero.hdf5");
+  {
+    H5Writer w(path);
+    // demo_10 written first: the reader must order demo_2 before demo_10.
+    for (const std::string demo : {"demo_10", "demo_2"}) {
+      const size_t t = demo == "demo_2" ? 3 : 4;
+      WriteDemo(w, demo, t, 10, 7);
+      std::vector<uint8_t> rgb(t * 4 * 5 * 3);
+      for (size_t i = 0; i < rgb.size(); ++i) rgb[i] = static_cast<uint8_t>(i % 251);
+      w.U8("/data/" + demo + "/obs/agentview_rgb", {t, 4, 5, 3}, rgb);
+      w.F64("/data/" + demo + "/obs/joint_states", {t, 7}, Ramp(t * 7));
+      std::vector<uint8_t> dones(t, 0);
+      dones.back() = 1;
+      w.U8("/data/" + demo + "/dones", {t}, dones);
+      w.F64("/data/" + demo + "/rewards", {t}, std::vector<double>(t, 0.5));
+    }
+    w.StrAttr("/data", "env_name", "Libero_Tabletop_Manipulation");
+    w.StrAttr("/data", "problem_info",
+              R"({"problem_name": "libero_tabletop_manipulation", "domain_name": "robosuite", )"
+              R"("language_instruction": "put the bowl on the plate )"
+              "\xc3\xa9\"}");  // raw UTF-8 bytes in the attribute
+    w.StrAttr("/data", "bddl_file_name", "put_the_bowl_on_the_plate.bddl");
+    w.StrAttr("/data", "bddl_file_content", kBddl);
+    w.StrAttr("/data", "macros_image_convention", "opengl");
+    w.StrAttr("/data", "env_args", R"({"env_name": "Libero_Tabletop_Manipulation", "type": 1})");
+    w.IntAttr("/data", "num_demos", 2);
+  }
+  auto src = OpenSource(path);
+  ASSERT_TRUE(src.ok()) << src.status().message();
+  EXPECT_EQ(src->layout, "libero");
+  EXPECT_EQ(src->env_name, "Libero_Tabletop_Manipulation");
+  EXPECT_EQ(src->instruction, "put the bowl on the plate \xc3\xa9");  // UTF-8 survives
+  EXPECT_EQ(src->bddl_file_name, "put_the_bowl_on_the_plate.bddl");
+  EXPECT_EQ(src->bddl_content, kBddl);
+  EXPECT_EQ(src->image_convention, "opengl");
+  EXPECT_EQ(src->cameras, std::vector<std::string>{"agentview"});
+  EXPECT_EQ(src->camera_obs_keys, std::vector<std::string>{"agentview_rgb"});
+  EXPECT_EQ(src->attributes.at("num_demos"), "2");
+  ASSERT_EQ(src->demos.size(), 2u);
+  EXPECT_EQ(src->demos[0].name, "demo_2");
+  EXPECT_EQ(src->demos[0].frames, 3u);
+  EXPECT_EQ(src->demos[1].name, "demo_10");
+  EXPECT_EQ(src->demos[1].frames, 4u);
+  EXPECT_TRUE(src->demos[0].has_dones);
+  EXPECT_TRUE(src->demos[0].has_rewards);
+
+  auto img = ReadObsImages(path, "demo_10", "agentview");
+  ASSERT_TRUE(img.ok()) << img.status().message();
+  EXPECT_EQ(img->frames, 4u);
+  EXPECT_EQ(img->height, 4u);
+  EXPECT_EQ(img->width, 5u);
+  EXPECT_EQ(img->channels, 3u);
+  ASSERT_EQ(img->data.size(), 4u * 4 * 5 * 3);
+  EXPECT_EQ(img->data[200], 200);
+
+  auto dones = ReadDones(path, "demo_2");
+  ASSERT_TRUE(dones.ok()) << dones.status().message();
+  EXPECT_EQ(*dones, (std::vector<double>{0, 0, 1}));
+  auto rewards = ReadRewards(path, "demo_2");
+  ASSERT_TRUE(rewards.ok()) << rewards.status().message();
+  EXPECT_EQ(*rewards, (std::vector<double>{0.5, 0.5, 0.5}));
+
+  auto states = ReadDemoStates(path, "demo_2");
+  ASSERT_TRUE(states.ok()) << states.status().message();
+  EXPECT_DOUBLE_EQ(states->at(2, 3), 2.03);
+
+  auto unknown = ReadObsImages(path, "demo_2", "frontview");
+  ASSERT_FALSE(unknown.ok());
+  EXPECT_NE(unknown.status().message().find("frontview"), std::string::npos);
+  EXPECT_NE(unknown.status().message().find("agentview_rgb"), std::string::npos);
+  EXPECT_NE(unknown.status().message().find("/data/demo_2/obs"), std::string::npos);
+
+  nlohmann::json d = DescribeSource(*src);
+  EXPECT_EQ(d["layout"], "libero");
+  EXPECT_EQ(d["cameras"], nlohmann::json::array({"agentview"}));
+  EXPECT_EQ(d["image_convention"], "opengl");
+  ASSERT_TRUE(d.contains("objects_of_interest")) << d.dump(2);
+  ASSERT_EQ(d["objects_of_interest"].size(), 2u);
+  EXPECT_EQ(d["objects_of_interest"][0]["name"], "akita_black_bowl_1");
+  EXPECT_EQ(d["objects_of_interest"][1]["entity"], "plate_1");
+  EXPECT_EQ(d["objects"].size(), 2u);
+  EXPECT_EQ(d["fixtures"][0]["name"], "main_table");
+  ExpectNoOpenHdf5Objects();
+}
+
+TEST_F(Hdf5SourceTest, LiberoRawLayoutWithoutObsTakesInstructionFromBddl) {
+  const std::string path = P("libero_raw.hdf5");
+  {
+    H5Writer w(path);
+    WriteDemo(w, "demo_1", 5, 10, 7);
+    w.StrAttr("/data", "env", "Libero_Tabletop_Manipulation");
+    w.StrAttr("/data", "bddl_file_content", kBddl);
+  }
+  auto src = OpenSource(path);
+  ASSERT_TRUE(src.ok()) << src.status().message();
+  EXPECT_EQ(src->layout, "libero");
+  EXPECT_EQ(src->env_name, "Libero_Tabletop_Manipulation");
+  EXPECT_EQ(src->instruction, "put the bowl on the plate");
+  EXPECT_EQ(src->image_convention, "opengl");
+  EXPECT_TRUE(src->cameras.empty());
+}
+
+TEST_F(Hdf5SourceTest, RobomimicLayoutWithFixedLengthAsciiAttributes) {
+  const std::string path = P("robomimic.hdf5");
+  {
+    H5Writer w(path);
+    for (const std::string demo : {"demo_0", "demo_1"}) {
+      WriteDemo(w, demo, 2, 71, 7);
+      w.U8("/data/" + demo + "/obs/agentview_image", {2, 2, 2, 3}, std::vector<uint8_t>(24, 7));
+      w.U8("/data/" + demo + "/obs/robot0_eye_in_hand_image", {2, 2, 2, 3},
+           std::vector<uint8_t>(24, 9));
+      w.F64("/data/" + demo + "/obs/robot0_eef_pos", {2, 3}, Ramp(6));
+      w.I64("/data/" + demo + "/dones", {2}, {0, 1});
+    }
+    w.StrAttr("/data", "env_args",
+              R"({"env_name": "PickPlaceCan", "type": 1, "env_kwargs": {"has_renderer": false}})",
+              /*vlen=*/false);
+    w.IntAttr("/data", "total", 4);
+    w.Group("/mask");
+  }
+  auto src = OpenSource(path);
+  ASSERT_TRUE(src.ok()) << src.status().message();
+  EXPECT_EQ(src->layout, "robomimic");
+  EXPECT_EQ(src->env_name, "PickPlaceCan");
+  EXPECT_EQ(src->image_convention, "upright");
+  EXPECT_EQ(src->cameras, (std::vector<std::string>{"agentview", "robot0_eye_in_hand"}));
+  EXPECT_EQ(src->demos.size(), 2u);
+  EXPECT_EQ(src->demos[0].name, "demo_0");
+  EXPECT_EQ(src->demos[0].state_width, 71u);
+  EXPECT_EQ(src->attributes.at("total"), "4");
+  auto img = ReadObsImages(path, "demo_1", "robot0_eye_in_hand");
+  ASSERT_TRUE(img.ok()) << img.status().message();
+  EXPECT_EQ(img->data, std::vector<uint8_t>(24, 9));
+  auto dones = ReadDones(path, "demo_0");
+  ASSERT_TRUE(dones.ok()) << dones.status().message();
+  EXPECT_EQ(*dones, (std::vector<double>{0, 1}));
+}
+
+TEST_F(Hdf5SourceTest, LegacyRobosuiteLayoutReadsModelFromModelsFolder) {
+  const std::string path = P("demo.hdf5");
+  {
+    H5Writer w(path);
+    WriteDemo(w, "demo_1", 3, 20, 8, "model_1.xml");
+    WriteDemo(w, "demo_2", 4, 20, 8, "model_2.xml");
+    w.StrAttr("/data", "env", "SawyerLift", /*vlen=*/false);
+    w.StrAttr("/data", "repository_version", "0.3.0");
+  }
+  fs::create_directories(dir_ / "models");
+  const std::string xml = "<mujoco model=\"legacy\"><worldbody/></mujoco>\n";
+  std::ofstream(dir_ / "models" / "model_1.xml") << xml;
+
+  auto src = OpenSource(path);
+  ASSERT_TRUE(src.ok()) << src.status().message();
+  EXPECT_EQ(src->layout, "robosuite_legacy");
+  EXPECT_EQ(src->env_name, "SawyerLift");
+  auto got = ReadModelXml(path, "demo_1");
+  ASSERT_TRUE(got.ok()) << got.status().message();
+  EXPECT_EQ(*got, xml);
+
+  auto missing = ReadModelXml(path, "demo_2");
+  ASSERT_FALSE(missing.ok());
+  const std::string m = missing.status().message();
+  EXPECT_NE(m.find(path), std::string::npos) << m;
+  EXPECT_NE(m.find("/data/demo_2"), std::string::npos) << m;
+  EXPECT_NE(m.find((dir_ / "models" / "model_2.xml").string()), std::string::npos) << m;
+}
+
+TEST_F(Hdf5SourceTest, LegacyModelFileNameMayNotEscapeModelsFolder) {
+  const std::string path = P("escape.hdf5");
+  {
+    H5Writer w(path);
+    WriteDemo(w, "demo_1", 3, 20, 8, "../../etc/passwd");
+    w.StrAttr("/data", "env", "SawyerLift");
+  }
+  auto got = ReadModelXml(path, "demo_1");
+  ASSERT_FALSE(got.ok());
+  EXPECT_NE(got.status().message().find("not a plain file name"), std::string::npos)
+      << got.status().message();
+}
+
+// ---- bad inputs ------------------------------------------------------------------------------
+
+void ExpectError(const Status& s, const std::vector<std::string>& parts) {
+  ASSERT_FALSE(s.ok());
+  for (const std::string& p : parts) {
+    EXPECT_NE(s.message().find(p), std::string::npos) << "'" << p << "' not in: " << s.message();
+  }
+}
+
+TEST_F(Hdf5SourceTest, TruncatedFileIsNotReadable) {
+  const std::string path = P("truncated.hdf5");
+  {
+    std::ifstream in(LiftPath(), std::ios::binary);
+    ASSERT_TRUE(in);
+    std::vector<char> buf(4096);
+    in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
+    std::ofstream(path, std::ios::binary).write(buf.data(), in.gcount());
+  }
+  ExpectError(OpenSource(path).status(), {path, "not a readable HDF5 file"});
+  ExpectError(ReadDemoStates(path, "demo_1").status(), {path, "not a readable HDF5 file"});
+  ExpectError(ReadModelXml(path, "demo_1").status(), {path, "not a readable HDF5 file"});
+
+  const std::string text = P("text.hdf5");
+  std::ofstream(text) << "not hdf5 at all\n";
+  ExpectError(OpenSource(text).status(), {text, "not a readable HDF5 file"});
+
+  // Cut at other lengths too (past the superblock, mid-data, one byte short): an error, no crash.
+  const auto full = fs::file_size(LiftPath());
+  for (uintmax_t size : {uintmax_t{0}, uintmax_t{512}, uintmax_t{100000}, full / 2, full - 1}) {
+    std::ifstream in(LiftPath(), std::ios::binary);
+    std::vector<char> buf(size);
+    in.read(buf.data(), static_cast<std::streamsize>(size));
+    std::ofstream(path, std::ios::binary | std::ios::trunc).write(buf.data(), in.gcount());
+    ExpectError(OpenSource(path).status(), {path, "not a readable HDF5 file"});
+    ExpectError(ReadDemoActions(path, "demo_3").status(), {path, "not a readable HDF5 file"});
+  }
+
+  auto none = OpenSource(P("absent.hdf5"));
+  ExpectError(none.status(), {"absent.hdf5", "no such file"});
+  EXPECT_EQ(none.status().code(), StatusCode::kNotFound);
+  ExpectNoOpenHdf5Objects();
+}
+
+TEST_F(Hdf5SourceTest, MissingStatesDataset) {
+  const std::string path = P("nostates.hdf5");
+  {
+    H5Writer w(path);
+    WriteDemo(w, "demo_1", 3, 10, 7);
+    w.Group("/data/demo_2");
+    w.F64("/data/demo_2/actions", {3, 7}, Ramp(21));
+    w.StrAttr("/data", "env", "Lift");
+  }
+  ExpectError(OpenSource(path).status(), {path + ": /data/demo_2/states: missing dataset"});
+  ExpectError(ReadDemoStates(path, "demo_2").status(),
+              {path + ": /data/demo_2/states: missing dataset"});
+  ExpectError(ReadDemoStates(path, "demo_9").status(), {path + ": /data/demo_9: missing group"});
+  ExpectNoOpenHdf5Objects();
+}
+
+TEST_F(Hdf5SourceTest, WrongStateRankOrType) {
+  const std::string path = P("rank.hdf5");
+  {
+    H5Writer w(path);
+    w.F64("/data/demo_1/states", {30}, Ramp(30));
+    w.F64("/data/demo_1/actions", {30, 7}, Ramp(210));
+    w.F32("/data/demo_2/states", {3, 10}, std::vector<float>(30, 1.f));
+    w.F64("/data/demo_2/actions", {3, 7}, Ramp(21));
+    w.StrAttr("/data", "env", "Lift");
+  }
+  ExpectError(OpenSource(path).status(),
+              {path + ": /data/demo_1/states", "2-D float64", "found 1-D float64 [30]"});
+  ExpectError(ReadDemoStates(path, "demo_2").status(),
+              {path + ": /data/demo_2/states", "2-D float64", "found 2-D float32 [3, 10]"});
+}
+
+TEST_F(Hdf5SourceTest, ActionRowCountMismatch) {
+  const std::string path = P("mismatch.hdf5");
+  {
+    H5Writer w(path);
+    w.F64("/data/demo_1/states", {5, 10}, Ramp(50));
+    w.F64("/data/demo_1/actions", {4, 7}, Ramp(28));
+    w.StrAttr("/data", "env", "Lift");
+  }
+  const std::vector<std::string> parts = {path, "/data/demo_1/actions", "4 rows",
+                                          "/data/demo_1/states has 5"};
+  ExpectError(OpenSource(path).status(), parts);
+  ExpectError(ReadDemoActions(path, "demo_1").status(), parts);
+}
+
+TEST_F(Hdf5SourceTest, MissingModelFileAttribute) {
+  const std::string path = P("nomodel.hdf5");
+  {
+    H5Writer w(path);
+    WriteDemo(w, "demo_1", 3, 10, 7, /*model=*/"");
+    w.StrAttr("/data", "env", "Lift");
+  }
+  auto src = OpenSource(path);
+  ASSERT_TRUE(src.ok()) << src.status().message();
+  EXPECT_FALSE(src->demos[0].has_model_file);
+  ExpectError(ReadModelXml(path, "demo_1").status(),
+              {path + ": /data/demo_1: missing attribute model_file"});
+}
+
+TEST_F(Hdf5SourceTest, UnrecognisedLayoutAndNoDemos) {
+  const std::string a = P("nolayout.hdf5");
+  {
+    H5Writer w(a);
+    WriteDemo(w, "demo_1", 3, 10, 7);
+  }
+  ExpectError(OpenSource(a).status(), {a + ": /data: unrecognised layout"});
+  const std::string b = P("nodata.hdf5");
+  {
+    H5Writer w(b);
+    w.Group("/other");
+  }
+  ExpectError(OpenSource(b).status(), {b + ": /data: missing group"});
+  const std::string c = P("nodemos.hdf5");
+  {
+    H5Writer w(c);
+    w.StrAttr("/data", "env", "Lift");
+  }
+  ExpectError(OpenSource(c).status(), {c + ": /data: no demo groups"});
+}
+
+TEST(NaturalLessTest, OrdersDigitRunsByValue) {
+  std::vector<std::string> v = {"demo_10", "demo_2", "demo_1", "demo_100", "demo_02", "demo"};
+  std::sort(v.begin(), v.end(), NaturalLess);
+  EXPECT_EQ(
+      v, (std::vector<std::string>{"demo", "demo_1", "demo_2", "demo_02", "demo_10", "demo_100"}));
+  EXPECT_FALSE(NaturalLess("demo_2", "demo_2"));
+}
+
+}  // namespace
+}  // namespace giftprep::replay
