@@ -1,6 +1,4 @@
-# The sample world (issue B): the simulation generator (sim/) and the RGB-D "real robot"
-# writer (rgbd/).
+# The sample world (issue B): the RGB-D "real robot" writer (rgbd/) and the simulation generator
+# (sim/), which renders RGB-D episodes through it and so comes second.
+add_subdirectory(rgbd)
 add_subdirectory(sim)
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/rgbd/CMakeLists.txt)
-  add_subdirectory(rgbd)
-endif()

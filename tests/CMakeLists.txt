@@ -23,3 +23,9 @@ foreach(t staleness bad_input crash_safety concurrency)
 endforeach()
 
 giftprep_test(stages/replay_bddl SOURCES stages/replay/bddl_test.cc DEPS giftprep_replay ${engine_test_deps})
+find_package(HDF5 REQUIRED COMPONENTS C)
+giftprep_test(stages/replay_hdf5_source SOURCES stages/replay/hdf5_source_test.cc DEPS giftprep_replay hdf5::hdf5 ${engine_test_deps})
+giftprep_test(stages/replay_model_loader SOURCES stages/replay/model_loader_test.cc DEPS giftprep_replay hdf5::hdf5 ${engine_test_deps})
+
+giftprep_test(tools/cli_sample_world SOURCES tools/cli_sample_world_test.cc DEPS ${engine_test_deps})
+add_dependencies(test_tools_cli_sample_world giftprep giftprep-samples)

@@ -11,9 +11,9 @@ giftprep_library(giftprep_sim_render
   PRIVATE_DEPS mujoco::mujoco PkgConfig::OSMESA)
 
 giftprep_library(giftprep_samples_sim
-  SOURCES scene.cc demo.cc hdf5_writer.cc ground_truth.cc generator.cc
+  SOURCES scene.cc demo.cc hdf5_writer.cc ground_truth.cc rgbd_export.cc generator.cc
   PUBLIC_DEPS giftprep_pipeline giftprep_sim_render
-  PRIVATE_DEPS mujoco::mujoco hdf5::hdf5 nlohmann_json::nlohmann_json)
+  PRIVATE_DEPS giftprep_samples_rgbd mujoco::mujoco hdf5::hdf5 nlohmann_json::nlohmann_json)
 
 add_executable(giftprep-samples main.cc)
 target_compile_options(giftprep-samples PRIVATE ${GIFTPREP_WARNINGS})
@@ -31,4 +31,7 @@ if(GIFTPREP_BUILD_TESTS)
     DEPS ${sim_test_deps})
   giftprep_test(samples/sim_hdf5 SOURCES ${PROJECT_SOURCE_DIR}/tests/samples/sim_hdf5_test.cc
     DEPS ${sim_test_deps})
+  find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)  # imported targets are folder-scoped
+  giftprep_test(samples/sim_rgbd SOURCES ${PROJECT_SOURCE_DIR}/tests/samples/sim_rgbd_test.cc
+    DEPS ${sim_test_deps} giftprep_samples_rgbd opencv_core opencv_imgcodecs)
 endif()

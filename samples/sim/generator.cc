@@ -30,6 +30,11 @@ StatusOr<std::vector<TaskOutput>> Generate(const GeneratorOptions& options) {
       if (!demo.ok()) {
         return demo.status().WithContext("task " + task + " demo_" + std::to_string(i));
       }
+      if (options.rgbd && (options.rgbd_demos < 0 || i < options.rgbd_demos)) {
+        const std::string dir = options.out_dir + "/rgbd/" + task + "/demo_" + std::to_string(i);
+        GP_RETURN_IF_ERROR(WriteRgbdDemoEpisode(
+            dir, scene, *demo, RgbdEpisodeSeed(options.seed, task, i), options.rgbd_options));
+      }
       if (i == 0) out.scene = scene;
       out.demos.push_back(std::move(demo).value());
     }

@@ -1,5 +1,5 @@
 // The sample-world generator: for each task, scripted demos -> LIBERO, robomimic and robosuite
-// HDF5 files plus ground truth, deterministic for a seed.
+// HDF5 files plus ground truth and RGB-D episode folders, deterministic for a seed.
 #pragma once
 
 #include <cstdint>
@@ -8,6 +8,7 @@
 
 #include "pipeline/status.h"
 #include "samples/sim/demo.h"
+#include "samples/sim/rgbd_export.h"
 #include "samples/sim/scene.h"
 
 namespace giftprep::samples {
@@ -18,6 +19,10 @@ struct GeneratorOptions {
   std::vector<std::string> tasks = AllTasks();
   int demos_per_task = 4;  // the last one is a scripted failure when there are two or more
   bool render = true;
+  // RGB-D episode folders OUT/rgbd/<task>/demo_<i>/ (schemas/rgbd_episode/README.md).
+  bool rgbd = true;
+  int rgbd_demos = -1;  // the first N demos of each task get an episode; < 0 = all
+  RgbdExportOptions rgbd_options;
 };
 
 struct TaskOutput {

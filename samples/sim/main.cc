@@ -1,5 +1,7 @@
-// giftprep-samples OUT [--seed N] [--tasks a,b,c] [--demos N] [--no-images]
-// Generates the simulation half of the sample world (see samples/sim/generator.h).
+// giftprep-samples OUT [--seed N] [--tasks a,b,c] [--demos N] [--no-images] [--no-rgbd]
+//                      [--rgbd-demos N] [--rgbd-size WxH]
+// Generates the sample world (see samples/sim/generator.h): HDF5 demos, ground truth and RGB-D
+// episode folders OUT/rgbd/<task>/demo_<i>/.
 #include <cstdio>
 #include <cstdlib>
 #include <sstream>
@@ -12,7 +14,9 @@ namespace {
 int Usage(const char* why) {
   std::fprintf(stderr,
                "giftprep-samples: %s\nusage: giftprep-samples OUT [--seed N] [--tasks "
-               "pick_place,open_drawer,bimanual_insert] [--demos N] [--no-images]\n",
+               "pick_place,open_drawer,bimanual_insert] [--demos N] [--no-images]\n"
+               "       [--no-rgbd] [--rgbd-demos N (first N demos per task; default all)]\n"
+               "       [--rgbd-size WxH (default 320x240)]\n",
                why);
   return 2;
 }
@@ -25,7 +29,17 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     auto value = [&]() -> const char* { return i + 1 < argc ? argv[++i] : nullptr; };
-    if (arg == "--seed" || arg == "--demos" || arg == "--tasks") {
+    if (arg == "--rgbd-size") {
+      const char* v = value();
+      int w = 0, h = 0;
+      char tail = 0;
+      if (v == nullptr || std::sscanf(v, "%dx%d%c", &w, &h, &tail) != 2 || w <= 0 || h <= 0 ||
+          w > 4096 || h > 4096) {
+        return Usage("--rgbd-size needs WxH, e.g. 320x240");
+      }
+      options.rgbd_options.width = w;
+      options.rgbd_options.height = h;
+    } else if (arg == "--seed" || arg == "--demos" || arg == "--tasks" || arg == "--rgbd-demos") {
       const char* v = value();
       if (v == nullptr) return Usage((arg + " needs a value").c_str());
       if (arg == "--tasks") {
@@ -41,10 +55,14 @@ int main(int argc, char** argv) {
       if (end == v || *end != '\0') return Usage((arg + ": not a number: " + v).c_str());
       if (arg == "--seed")
         options.seed = n;
+      else if (arg == "--rgbd-demos")
+        options.rgbd_demos = static_cast<int>(n);
       else
         options.demos_per_task = static_cast<int>(n);
     } else if (arg == "--no-images") {
       options.render = false;
+    } else if (arg == "--no-rgbd") {
+      options.rgbd = false;
     } else if (!arg.empty() && arg[0] == '-') {
       return Usage(("unknown option " + arg).c_str());
     } else if (options.out_dir.empty()) {

@@ -35,6 +35,7 @@ class SimHdf5 : public testing::Test {
     options.seed = 42;
     options.tasks = {"pick_place", "bimanual_insert"};
     options.demos_per_task = 2;  // one successful, one scripted failure
+    options.rgbd = false;        // RGB-D episodes are tested in samples/sim_rgbd
     auto out = Generate(options);
     ASSERT_TRUE(out.ok()) << out.status().message();
   }
@@ -402,6 +403,7 @@ TEST(SimGenerator, SameSeedGivesIdenticalFiles) {
     options.tasks = {"open_drawer"};
     options.demos_per_task = 2;
     options.render = false;
+    options.rgbd = false;  // the RGB-D writer's determinism is tested in samples/rgbd_writer
     ASSERT_TRUE(Generate(options).ok());
   }
   int files = 0;

@@ -1,0 +1,35 @@
+// The sample workspace file (samples/configs/sample_world.yaml) fits what giftprep-samples writes:
+// it validates against the shipped CLI's schema and finds every generated source file.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+
+#include "tests/support/process.h"
+
+namespace giftprep::testing {
+namespace {
+
+namespace fs = std::filesystem;
+
+TEST(SampleWorld, SampleConfigFindsTheGeneratedSources) {
+  TempDir out;
+  const fs::path world = out.path() / "world";
+  CommandResult gen =
+      RunCommand({BinaryPath("giftprep-samples").string(), world.string(), "--tasks",
+                  "pick_place,open_drawer", "--demos", "2", "--no-images", "--no-rgbd"});
+  ASSERT_EQ(gen.exit_code, 0) << gen.out << gen.err;
+  const char* src = std::getenv("GIFTPREP_SOURCE_DIR");
+  fs::copy_file(fs::path(src ? src : ".") / "samples" / "configs" / "sample_world.yaml",
+                world / "giftprep.yaml");
+  CommandResult r = RunCommand(
+      {BinaryPath("giftprep").string(), "inspect", (world / "giftprep.yaml").string(), "--json"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["kind"], "workspace");
+  EXPECT_EQ(j["episodes"], 6);  // 2 tasks x (LIBERO file, robomimic file, robosuite demo.hdf5)
+  EXPECT_EQ(j["config"]["sources"].size(), 3u);
+}
+
+}  // namespace
+}  // namespace giftprep::testing
