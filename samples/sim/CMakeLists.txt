@@ -11,7 +11,7 @@ giftprep_library(giftprep_sim_render
   PRIVATE_DEPS mujoco::mujoco PkgConfig::OSMESA)
 
 giftprep_library(giftprep_samples_sim
-  SOURCES scene.cc demo.cc hdf5_writer.cc ground_truth.cc rgbd_export.cc generator.cc
+  SOURCES mjcf_load.cc scene.cc demo.cc hdf5_writer.cc ground_truth.cc rgbd_export.cc generator.cc
   PUBLIC_DEPS giftprep_pipeline giftprep_sim_render
   PRIVATE_DEPS giftprep_samples_rgbd mujoco::mujoco hdf5::hdf5 nlohmann_json::nlohmann_json)
 

@@ -12,80 +12,11 @@
 #include <mutex>
 #include <sstream>
 
+#include "samples/sim/mjcf_load.h"
 #include "samples/sim/render.h"
 
 namespace giftprep::samples {
 namespace {
-
-std::mutex& XmlMutex() {  // mj_loadXML / mj_saveLastXML share MuJoCo's global parser state
-  static std::mutex* mu = new std::mutex();
-  return *mu;
-}
-
-struct ModelDeleter {
-  void operator()(mjModel* m) const { mj_deleteModel(m); }
-};
-struct DataDeleter {
-  void operator()(mjData* d) const { mj_deleteData(d); }
-};
-using ModelPtr = std::unique_ptr<mjModel, ModelDeleter>;
-using DataPtr = std::unique_ptr<mjData, DataDeleter>;
-
-class TempDir {
- public:
-  TempDir() {
-    const char* base = std::getenv("TMPDIR");
-    std::string tmpl = std::string(base ? base : "/tmp") + "/giftprep-sim-XXXXXX";
-    std::vector<char> buf(tmpl.begin(), tmpl.end());
-    buf.push_back('\0');
-    if (mkdtemp(buf.data()) != nullptr) path_ = buf.data();
-  }
-  ~TempDir() {
-    if (path_.empty()) return;
-    std::remove((path_ + "/scene.xml").c_str());
-    std::remove((path_ + "/saved.xml").c_str());
-    rmdir(path_.c_str());
-  }
-  const std::string& path() const { return path_; }
-
- private:
-  std::string path_;
-};
-
-Status WriteText(const std::string& path, const std::string& text) {
-  std::ofstream f(path, std::ios::binary);
-  f << text;
-  f.close();
-  if (!f) return IoError(path + ": cannot write");
-  return Status::Ok();
-}
-
-StatusOr<std::string> ReadText(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) return IoError(path + ": cannot read");
-  std::ostringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
-
-// Loads the scene XML; returns the model and the mj_saveLastXML text.
-StatusOr<ModelPtr> LoadScene(const std::string& xml, std::string* saved_xml) {
-  TempDir dir;
-  if (dir.path().empty()) return IoError("cannot create a temporary directory");
-  const std::string in = dir.path() + "/scene.xml", out = dir.path() + "/saved.xml";
-  GP_RETURN_IF_ERROR(WriteText(in, xml));
-  std::lock_guard<std::mutex> lock(XmlMutex());
-  char err[1000] = "";
-  ModelPtr m(mj_loadXML(in.c_str(), nullptr, err, sizeof(err)));
-  if (!m) return InvalidInput("generated scene XML: " + std::string(err));
-  if (saved_xml != nullptr) {
-    if (!mj_saveLastXML(out.c_str(), m.get(), err, sizeof(err))) {
-      return Internal("mj_saveLastXML: " + std::string(err));
-    }
-    GP_ASSIGN_OR_RETURN(*saved_xml, ReadText(out));
-  }
-  return m;
-}
 
 struct Waypoint {
   std::array<double, 3> pos;  // grip-site target
@@ -197,7 +128,7 @@ bool Success(const Scene& s, const mjModel* m, const mjData* d) {
 
 StatusOr<std::string> CanonicalModelXml(const std::string& text) {
   std::string saved;
-  GP_ASSIGN_OR_RETURN(ModelPtr m, LoadScene(text, &saved));
+  GP_ASSIGN_OR_RETURN(ModelPtr m, LoadMjcfText(text, "model XML", &saved));
   return saved;
 }
 
@@ -206,7 +137,8 @@ StatusOr<DemoRecord> RunDemo(const Scene& scene, const DemoOptions& options) {
   rec.index = options.index;
   rec.scripted_failure = options.scripted_failure;
   rec.num_arms = scene.num_arms;
-  GP_ASSIGN_OR_RETURN(ModelPtr model, LoadScene(scene.xml, &rec.model_file));
+  GP_ASSIGN_OR_RETURN(ModelPtr model,
+                      LoadMjcfText(scene.xml, "generated scene XML", &rec.model_file));
   mjModel* m = model.get();
   DataPtr data(mj_makeData(m));
   mjData* d = data.get();

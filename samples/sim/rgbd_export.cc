@@ -16,50 +16,11 @@
 #include "samples/rgbd/depth_noise.h"
 #include "samples/rgbd/episode_writer.h"
 #include "samples/rgbd/mesh.h"
+#include "samples/sim/mjcf_load.h"
 #include "samples/sim/render.h"
 
 namespace giftprep::samples {
 namespace {
-
-struct ModelDeleter {
-  void operator()(mjModel* m) const { mj_deleteModel(m); }
-};
-struct DataDeleter {
-  void operator()(mjData* d) const { mj_deleteData(d); }
-};
-using ModelPtr = std::unique_ptr<mjModel, ModelDeleter>;
-using DataPtr = std::unique_ptr<mjData, DataDeleter>;
-
-// Loads MJCF text through a unique temporary file (mj_loadXML reads files only).
-StatusOr<ModelPtr> LoadModelText(const std::string& xml) {
-  static std::mutex* mu = new std::mutex();  // MuJoCo's XML parser has global state
-  const char* base = std::getenv("TMPDIR");
-  std::string tmpl = std::string(base ? base : "/tmp") + "/giftprep-rgbd-XXXXXX.xml";
-  std::vector<char> buf(tmpl.begin(), tmpl.end());
-  buf.push_back('\0');
-  const int fd = mkstemps(buf.data(), 4);
-  if (fd < 0) return IoError(tmpl + ": cannot create a temporary file");
-  close(fd);
-  const std::string path = buf.data();
-  {
-    std::ofstream f(path, std::ios::binary);
-    f << xml;
-    f.close();
-    if (!f) {
-      std::remove(path.c_str());
-      return IoError(path + ": cannot write");
-    }
-  }
-  char err[1000] = "";
-  ModelPtr m;
-  {
-    std::lock_guard<std::mutex> lock(*mu);
-    m.reset(mj_loadXML(path.c_str(), nullptr, err, sizeof(err)));
-  }
-  std::remove(path.c_str());
-  if (!m) return InvalidInput("demo model_file: " + std::string(err));
-  return m;
-}
 
 RigidTransform PoseFrom7(const double* p) {  // pos (3) + quat wxyz (4)
   RigidTransform t;
@@ -170,7 +131,7 @@ Status WriteRgbdDemoEpisode(const std::string& episode_dir, const Scene& scene,
   if (options.width <= 0 || options.height <= 0) {
     return InvalidInput(what + ": render size must be positive");
   }
-  GP_ASSIGN_OR_RETURN(ModelPtr model, LoadModelText(demo.model_file));
+  GP_ASSIGN_OR_RETURN(ModelPtr model, LoadMjcfText(demo.model_file, "demo model_file"));
   mjModel* m = model.get();
   if (demo.state_dim != 1 + m->nq + m->nv || demo.num_frames <= 0 ||
       demo.states.size() != static_cast<size_t>(demo.num_frames) * demo.state_dim) {
