@@ -28,18 +28,25 @@ FileStat StatFile(const fs::path& path) {
   return out;
 }
 
-StatusOr<std::string> ReadFile(const fs::path& path) {
+StatusOr<std::string> ReadFile(const fs::path& path, size_t spare_capacity) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) {
     if (errno == ENOENT) return NotFound(path.string() + ": no such file");
     return IoError(path.string() + ": cannot open: " + Errno());
   }
-  std::string out;
+  // Read straight into the string, sized by fstat, and stop at that size: one read() per small
+  // file, which matters when a no-op make reads 10,000 manifest records. Files read this way are
+  // replaced by rename, never grown in place; without a size, read until read() returns 0.
   struct stat st {};
-  if (::fstat(fd, &st) == 0 && st.st_size > 0) out.reserve(static_cast<size_t>(st.st_size));
-  char buf[65536];
+  const size_t expected =
+      ::fstat(fd, &st) == 0 && st.st_size > 0 ? static_cast<size_t>(st.st_size) : 0;
+  std::string out;
+  out.reserve(expected + spare_capacity);
+  out.resize(expected > 0 ? expected : 65536);
+  size_t filled = 0;
   while (true) {
-    const ssize_t n = ::read(fd, buf, sizeof(buf));
+    if (filled == out.size()) out.resize(out.size() * 2);
+    const ssize_t n = ::read(fd, out.data() + filled, out.size() - filled);
     if (n < 0) {
       if (errno == EINTR) continue;
       const std::string err = Errno();
@@ -47,9 +54,11 @@ StatusOr<std::string> ReadFile(const fs::path& path) {
       return IoError(path.string() + ": read failed: " + err);
     }
     if (n == 0) break;
-    out.append(buf, static_cast<size_t>(n));
+    filled += static_cast<size_t>(n);
+    if (expected > 0 && filled == expected) break;  // records are replaced by rename, not grown
   }
   ::close(fd);
+  out.resize(filled);
   return out;
 }
 

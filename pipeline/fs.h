@@ -25,7 +25,9 @@ struct FileStat {
 
 FileStat StatFile(const std::filesystem::path& path);
 
-[[nodiscard]] StatusOr<std::string> ReadFile(const std::filesystem::path& path);
+// `spare_capacity`: extra bytes reserved past the end (simdjson wants padding, saving a copy).
+[[nodiscard]] StatusOr<std::string> ReadFile(const std::filesystem::path& path,
+                                             size_t spare_capacity = 0);
 
 // Writes bytes to a temp file, fsyncs, renames over `path`, fsyncs the folder. The temp file is
 // `path.tmp-<host>-<pid>-<n>`, or a file of that name in `temp_dir` (same filesystem) so that a

@@ -184,7 +184,7 @@ fs::path EpisodeRecordPath(const fs::path& manifest_dir, const std::string& epis
 StatusOr<std::optional<EpisodeRecord>> LoadEpisodeRecord(const fs::path& manifest_dir,
                                                          const std::string& episode_id) {
   const fs::path path = EpisodeRecordPath(manifest_dir, episode_id);
-  auto text = ReadFile(path);
+  auto text = ReadFile(path, simdjson::SIMDJSON_PADDING);
   if (!text.ok()) {
     if (text.status().code() == StatusCode::kNotFound) return std::optional<EpisodeRecord>();
     return text.status();
@@ -220,7 +220,7 @@ Status StoreEpisodeRecord(const fs::path& manifest_dir, const EpisodeRecord& rec
 StatusOr<std::optional<StageRecord>> LoadDatasetRecord(const fs::path& dataset_dir,
                                                        const std::string& stage) {
   const fs::path path = dataset_dir / (stage + ".json");
-  auto text = ReadFile(path);
+  auto text = ReadFile(path, simdjson::SIMDJSON_PADDING);
   if (!text.ok()) {
     if (text.status().code() == StatusCode::kNotFound) return std::optional<StageRecord>();
     return text.status();
