@@ -198,6 +198,11 @@ class Runner {
     ev.parts.code_version = info.code_version;
     ev.parts.schema_version = info.schema_version;
     ev.parts.config = plan.config;
+    // A stage that reads the source also reads its `sources[]` entry (a per-source option such as
+    // an asset root changes its output), so the entry is part of its fingerprint.
+    if (info.reads_source) {
+      ev.parts.config["sources." + ep.ref->source_name] = ep.ref->source_config.dump();
+    }
     StageRecord* rec = nullptr;
     if (ep.record) {
       auto it = ep.record->stages.find(info.name);
@@ -350,8 +355,9 @@ class Runner {
       upstream[up] = std::move(u);
     }
     if (!ep.record) ep.record = EpisodeRecord{ep.ref->id, {}, {}};
+    const std::string source_digest = parts.source_digest;
     StageRecord rec = RunInto(plan.info->name, std::move(parts), [&](OutputSink& sink) {
-      EpisodeContext ctx{*ep.ref, ws_.config, upstream, sink};
+      EpisodeContext ctx{*ep.ref, ws_.config, upstream, sink, source_digest};
       return plan.stage->RunEpisode(ctx);
     });
     StageRecord& slot = ep.record->stages[plan.info->name];

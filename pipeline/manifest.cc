@@ -32,6 +32,26 @@ std::string OutputDigest(const std::vector<OutputRecord>& outputs) {
 
 namespace {
 std::string Shorten(const std::string& s) { return s.size() <= 40 ? s : s.substr(0, 37) + "..."; }
+
+// "config K a→b" reasons; when a key holds a whole section, one per changed leaf inside it
+// ("config replay.width 128→96" rather than two truncated section dumps).
+void ExplainConfigChange(const std::string& key, const json& was, const json& now,
+                         std::vector<std::string>* reasons) {
+  if (was.is_object() && now.is_object()) {
+    for (const auto& [k, v] : now.items()) {
+      if (!was.contains(k)) {
+        reasons->push_back("config " + key + "." + k + " added " + Shorten(v.dump()));
+      } else if (was[k] != v) {
+        ExplainConfigChange(key + "." + k, was[k], v, reasons);
+      }
+    }
+    for (const auto& [k, v] : was.items()) {
+      if (!now.contains(k)) reasons->push_back("config " + key + "." + k + " removed");
+    }
+    return;
+  }
+  reasons->push_back("config " + key + " " + Shorten(was.dump()) + "→" + Shorten(now.dump()));
+}
 }  // namespace
 
 std::vector<std::string> ExplainPartsChange(const FingerprintParts& was,
@@ -49,7 +69,13 @@ std::vector<std::string> ExplainPartsChange(const FingerprintParts& was,
     if (it == was.config.end()) {
       reasons.push_back("config " + k + " newly read");
     } else if (it->second != v) {
-      reasons.push_back("config " + k + " " + Shorten(it->second) + "→" + Shorten(v));
+      const json was_value = json::parse(it->second, nullptr, false);
+      const json now_value = json::parse(v, nullptr, false);
+      if (was_value.is_discarded() || now_value.is_discarded()) {
+        reasons.push_back("config " + k + " " + Shorten(it->second) + "→" + Shorten(v));
+      } else {
+        ExplainConfigChange(k, was_value, now_value, &reasons);
+      }
     }
   }
   for (const auto& [k, v] : was.config) {

@@ -32,6 +32,11 @@ struct EpisodeRef {
   std::string source_name;  // the `sources[].name` it came from
   std::filesystem::path source_path;
   nlohmann::json source_config;  // the resolved `sources[]` entry
+  // What the episode is inside `source_path` when a file holds several (an HDF5 demo group such
+  // as "demo_3"); empty when the file is the episode.
+  std::string item;
+  // The workspace folder: relative paths in `source_config` are taken relative to it.
+  std::filesystem::path workspace_root;
 };
 
 // What a stage sees of an upstream stage's committed outputs for one episode.
@@ -56,6 +61,7 @@ struct EpisodeContext {
   const nlohmann::json& config;  // resolved workspace config, defaults filled in
   const std::map<std::string, UpstreamOutputs>& upstream;
   OutputSink& sink;
+  std::string source_digest;  // the source file's digest; empty unless the stage reads the source
 
   // Path for output `name` of this episode: <stage>/<episode id>/<name>.
   std::filesystem::path Output(const std::string& name) const {

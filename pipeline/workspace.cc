@@ -113,6 +113,7 @@ StatusOr<Workspace> OpenWorkspace(const fs::path& dir_or_file, const Registry& r
     const fs::path path = (ws.root / source["path"].get<std::string>()).lexically_normal();
     GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> refs, adapter->List(source, path, field));
     for (auto& ref : refs) {
+      ref.workspace_root = ws.root;
       if (Status s = ValidateEpisodeId(ref.id); !s.ok()) {
         return InvalidInput(field + ": " + ref.source_path.string() + ": " + s.message());
       }
