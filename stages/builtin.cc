@@ -1,10 +1,13 @@
 #include "stages/builtin.h"
 
+#include "stages/replay/replay_stage.h"
+#include "stages/replay/sim_source.h"
+
 namespace giftprep {
 
-Status RegisterBuiltinStages(Registry& /*registry*/) {
-  // No production stage has landed yet (issues C–G); the engine is exercised by the test stages
-  // in tests/pipeline/.
+Status RegisterBuiltinStages(Registry& registry) {
+  registry.AddSourceAdapter(replay::MakeSimHdf5SourceAdapter());
+  GP_RETURN_IF_ERROR(registry.AddStage(replay::MakeReplayStage()));
   return Status::Ok();
 }
 

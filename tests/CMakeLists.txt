@@ -30,3 +30,12 @@ giftprep_test(stages/replay_model_loader SOURCES stages/replay/model_loader_test
 
 giftprep_test(tools/cli_sample_world SOURCES tools/cli_sample_world_test.cc DEPS ${engine_test_deps})
 add_dependencies(test_tools_cli_sample_world giftprep giftprep-samples)
+giftprep_find_mujoco()
+giftprep_test(stages/replay_stage SOURCES stages/replay/replay_stage_test.cc DEPS giftprep_replay hdf5::hdf5 mujoco::mujoco ${engine_test_deps})
+add_dependencies(test_stages_replay_stage giftprep giftprep-samples)
+
+# Benchmarks (print figures; never run as tests).
+add_executable(giftprep-replay-bench bench/replay_bench.cc)
+target_compile_options(giftprep-replay-bench PRIVATE ${GIFTPREP_WARNINGS})
+target_link_libraries(giftprep-replay-bench PRIVATE giftprep_replay giftprep_render mujoco::mujoco)
+set_target_properties(giftprep-replay-bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

@@ -2,24 +2,27 @@
 # build/sample-world/ (giftprep-samples) and copies this file there as giftprep.yaml, so the paths
 # below are relative to the generated folder.
 #
-# Until the replay and ingest stages land (issues C and E) the sources are plain `files`: each
-# HDF5 file is one item. Replay adds source kinds that list the demos inside each file
-# (episode ids "<source>/<task>/<demo>"), and ingest one for the RGB-D folders under rgbd/.
+# Source kind `sim_hdf5`: each demo inside the HDF5 files is one episode, id
+# "<source>/<task>/<demo>". The LIBERO files embed their BDDL, which names the entities; the
+# robomimic and robosuite layouts carry none, so their entities are listed (here for pick_place).
+# The RGB-D folders under rgbd/ get a source kind with the ingest stage (issue E).
 version: 1
 output_dir: out
 sources:
   - name: libero          # LIBERO released layout, images bottom-up ("opengl")
-    kind: files
+    kind: sim_hdf5
     path: libero
-    pattern: "*.hdf5"
   - name: robomimic       # robomimic layout, images upright
-    kind: files
-    path: robomimic
-    pattern: "*.hdf5"
+    kind: sim_hdf5
+    path: robomimic/pick_place.hdf5
+    entities: [red_cube_1, basket_1]
   - name: robosuite       # robosuite raw collection layout: states, actions, model_file
-    kind: files
-    path: robosuite
-    pattern: "demo.hdf5"
-    recursive: true
+    kind: sim_hdf5
+    path: robosuite/pick_place
+    entities: [red_cube_1, basket_1]
+replay:
+  cameras: [agentview, robot0_eye_in_hand]
+  width: 128
+  height: 128
 make:
   jobs: 0

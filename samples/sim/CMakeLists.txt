@@ -2,17 +2,11 @@
 # writers of the LIBERO / robomimic / robosuite HDF5 layouts. MuJoCo, HDF5 and OSMesa stay private.
 giftprep_find_mujoco()
 find_package(HDF5 REQUIRED COMPONENTS C)
-pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
-
-# Renderer on its own so other sample writers and the replay stage can reuse it.
-giftprep_library(giftprep_sim_render
-  SOURCES render.cc
-  PUBLIC_DEPS giftprep_pipeline
-  PRIVATE_DEPS mujoco::mujoco PkgConfig::OSMESA)
+# The headless renderer is the replay stage's (stages/replay/render.h, library giftprep_render).
 
 giftprep_library(giftprep_samples_sim
   SOURCES mjcf_load.cc scene.cc demo.cc hdf5_writer.cc ground_truth.cc rgbd_export.cc generator.cc
-  PUBLIC_DEPS giftprep_pipeline giftprep_sim_render
+  PUBLIC_DEPS giftprep_pipeline giftprep_render
   PRIVATE_DEPS giftprep_samples_rgbd mujoco::mujoco hdf5::hdf5 nlohmann_json::nlohmann_json)
 
 add_executable(giftprep-samples main.cc)
@@ -21,7 +15,7 @@ target_link_libraries(giftprep-samples PRIVATE giftprep_samples_sim)
 set_target_properties(giftprep-samples PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 
 if(GIFTPREP_BUILD_TESTS)
-  set(sim_test_deps giftprep_samples_sim giftprep_sim_render mujoco::mujoco hdf5::hdf5
+  set(sim_test_deps giftprep_samples_sim giftprep_render mujoco::mujoco hdf5::hdf5
       nlohmann_json::nlohmann_json)
   giftprep_test(samples/sim_scene SOURCES ${PROJECT_SOURCE_DIR}/tests/samples/sim_scene_test.cc
     DEPS ${sim_test_deps})

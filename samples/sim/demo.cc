@@ -13,7 +13,7 @@
 #include <sstream>
 
 #include "samples/sim/mjcf_load.h"
-#include "samples/sim/render.h"
+#include "stages/replay/render.h"
 
 namespace giftprep::samples {
 namespace {
@@ -137,8 +137,11 @@ StatusOr<DemoRecord> RunDemo(const Scene& scene, const DemoOptions& options) {
   rec.index = options.index;
   rec.scripted_failure = options.scripted_failure;
   rec.num_arms = scene.num_arms;
-  GP_ASSIGN_OR_RETURN(ModelPtr model,
-                      LoadMjcfText(scene.xml, "generated scene XML", &rec.model_file));
+  // Simulate on the model as the file stores it (mj_saveLastXML rounds numbers), so the ground
+  // truth describes exactly what a replay of the stored model_file sees.
+  std::string saved;
+  { GP_ASSIGN_OR_RETURN(ModelPtr first, LoadMjcfText(scene.xml, "generated scene XML", &saved)); }
+  GP_ASSIGN_OR_RETURN(ModelPtr model, LoadMjcfText(saved, "saved scene XML", &rec.model_file));
   mjModel* m = model.get();
   DataPtr data(mj_makeData(m));
   mjData* d = data.get();

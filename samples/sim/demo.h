@@ -20,10 +20,16 @@
 #include <vector>
 
 #include "pipeline/status.h"
-#include "samples/sim/render.h"
 #include "samples/sim/scene.h"
+#include "stages/replay/render.h"
 
 namespace giftprep::samples {
+
+using replay::CameraModel;
+using replay::GetCameraModel;
+using replay::RenderedView;
+using replay::Renderer;
+using replay::RenderRequest;
 
 inline constexpr double kControlDt = 0.05;  // 20 Hz
 inline constexpr int kSubsteps = 25;        // physics timestep 0.002 s

@@ -17,9 +17,15 @@
 #include "samples/rgbd/episode_writer.h"
 #include "samples/rgbd/mesh.h"
 #include "samples/sim/mjcf_load.h"
-#include "samples/sim/render.h"
+#include "stages/replay/render.h"
 
 namespace giftprep::samples {
+
+using replay::CameraModel;
+using replay::GetCameraModel;
+using replay::RenderedView;
+using replay::Renderer;
+using replay::RenderRequest;
 namespace {
 
 RigidTransform PoseFrom7(const double* p) {  // pos (3) + quat wxyz (4)

@@ -9,6 +9,7 @@
 #include <cstring>
 #include <filesystem>
 #include <map>
+#include <mutex>
 #include <set>
 #include <sstream>
 #include <system_error>
@@ -407,6 +408,15 @@ StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOpt
   }
   for (XMLElement* el : all) {
     if (std::strcmp(el->Name(), "camera") == 0) PatchCamera(el, &out.warnings);
+    if (std::strcmp(el->Name(), "size") == 0 && options.size_limit > 0) {
+      for (auto [attr, declared] :
+           {std::pair{"njmax", &out.declared_njmax}, std::pair{"nconmax", &out.declared_nconmax}}) {
+        const int value = el->IntAttribute(attr, -1);
+        if (value < 0) continue;
+        *declared = value;
+        if (value > options.size_limit) el->SetAttribute(attr, options.size_limit);
+      }
+    }
   }
 
   tinyxml2::XMLPrinter printer;
@@ -419,7 +429,9 @@ LoadedModel::LoadedModel(LoadedModel&& o) noexcept
     : model_(o.model_),
       warnings_(std::move(o.warnings_)),
       dropped_geoms_(std::move(o.dropped_geoms_)),
-      patched_xml_(std::move(o.patched_xml_)) {
+      patched_xml_(std::move(o.patched_xml_)),
+      declared_njmax_(o.declared_njmax_),
+      declared_nconmax_(o.declared_nconmax_) {
   o.model_ = nullptr;
 }
 
@@ -431,6 +443,8 @@ LoadedModel& LoadedModel::operator=(LoadedModel&& o) noexcept {
     warnings_ = std::move(o.warnings_);
     dropped_geoms_ = std::move(o.dropped_geoms_);
     patched_xml_ = std::move(o.patched_xml_);
+    declared_njmax_ = o.declared_njmax_;
+    declared_nconmax_ = o.declared_nconmax_;
   }
   return *this;
 }
@@ -478,7 +492,12 @@ StatusOr<LoadedModel> LoadModelFromPatchedXml(PatchedModelXml patched,
   const int index = mj_findFileVFS(vfs.get(), kVfsName);
   std::memcpy(vfs->filedata[index], patched.xml.data(), patched.xml.size());
   char error[1024] = "";
+  // MuJoCo 2.2.2's XML parser keeps global state (the last loaded spec, its error handler): one
+  // model compiles at a time, while the scheduler replays episodes in parallel.
+  static std::mutex* parser_mutex = new std::mutex();
+  std::unique_lock<std::mutex> parser_lock(*parser_mutex);
   mjModel* m = mj_loadXML(kVfsName, vfs.get(), error, sizeof error);
+  parser_lock.unlock();
   mj_deleteVFS(vfs.get());
   if (m == nullptr) {
     std::string text = error;
@@ -491,6 +510,8 @@ StatusOr<LoadedModel> LoadModelFromPatchedXml(PatchedModelXml patched,
   out.model_ = m;
   out.warnings_ = std::move(patched.warnings);
   out.dropped_geoms_ = std::move(patched.dropped_geoms);
+  out.declared_njmax_ = patched.declared_njmax;
+  out.declared_nconmax_ = patched.declared_nconmax;
   out.patched_xml_ = std::move(patched.xml);
   return out;
 }

@@ -56,6 +56,11 @@ struct ModelLoadOptions {
   std::vector<std::string> asset_roots;
   // "error" | "drop_geoms".
   std::string missing_assets = "error";
+  // > 0: `<size njmax/nconmax>` values above it are lowered to it (the declared values are kept in
+  // the result). MuJoCo 2.2.2 sizes mjData's stack as ~5·njmax², and the compiler itself makes an
+  // mjData: robosuite's njmax = 5000 costs ~1 GB and over a second per load. A replay that fills
+  // the lowered limits raises them back (replay_stage.cc).
+  int size_limit = 0;
 
   // Names the offending field, value and rule, e.g.
   // "model.missing_assets: \"skip\" is not one of error | drop_geoms".
@@ -68,6 +73,8 @@ struct PatchedModelXml {
   std::vector<std::string> warnings;  // one line per dropped item or lossy patch
   std::vector<std::string> dropped_geoms;
   std::vector<std::string> dropped_assets;  // "mesh robot0_link5_vis_2", "texture texplane"
+  int declared_njmax = -1;                  // <size> values before `size_limit` (-1: not given)
+  int declared_nconmax = -1;
 };
 
 // Rebases and patches `xml` (no MuJoCo involved). `source_label` names the source in errors, e.g.
@@ -106,6 +113,9 @@ class LoadedModel {
   const std::vector<std::string>& dropped_geoms() const { return dropped_geoms_; }
   // The XML MuJoCo compiled.
   const std::string& patched_xml() const { return patched_xml_; }
+  // `<size njmax nconmax>` as the XML declared them (-1: not given), before `size_limit`.
+  int declared_njmax() const { return declared_njmax_; }
+  int declared_nconmax() const { return declared_nconmax_; }
 
  private:
   friend StatusOr<LoadedModel> LoadModelFromPatchedXml(PatchedModelXml patched,
@@ -116,6 +126,8 @@ class LoadedModel {
   std::vector<std::string> warnings_;
   std::vector<std::string> dropped_geoms_;
   std::string patched_xml_;
+  int declared_njmax_ = -1;
+  int declared_nconmax_ = -1;
 };
 
 // PatchModelXml + compile with MuJoCo 2.2.2 (from memory, through a MuJoCo VFS). Errors carry

@@ -16,9 +16,15 @@
 #include <vector>
 
 #include "samples/sim/generator.h"
-#include "samples/sim/render.h"
+#include "stages/replay/render.h"
 
 namespace giftprep::samples {
+
+using replay::CameraModel;
+using replay::GetCameraModel;
+using replay::RenderedView;
+using replay::Renderer;
+using replay::RenderRequest;
 namespace {
 
 namespace fs = std::filesystem;

@@ -27,7 +27,8 @@ TEST(SampleWorld, SampleConfigFindsTheGeneratedSources) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto j = nlohmann::json::parse(r.out);
   EXPECT_EQ(j["kind"], "workspace");
-  EXPECT_EQ(j["episodes"], 6);  // 2 tasks x (LIBERO file, robomimic file, robosuite demo.hdf5)
+  // LIBERO: 2 tasks x 2 demos; robomimic and robosuite: pick_place's 2 demos each.
+  EXPECT_EQ(j["episodes"], 8);
   EXPECT_EQ(j["config"]["sources"].size(), 3u);
 }
 

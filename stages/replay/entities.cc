@@ -1,0 +1,185 @@
+#include "stages/replay/entities.h"
+
+#include <mujoco/mujoco.h>
+
+#include <algorithm>
+#include <cmath>
+#include <set>
+
+namespace giftprep::replay {
+namespace {
+
+std::string Name(const mjModel* m, int type, int id) {
+  const char* n = mj_id2name(m, type, id);
+  return n ? n : "";
+}
+
+// Index of the entity whose name `name` matches (longest match), or -1.
+int MatchEntity(const std::string& name, const std::vector<std::string>& names) {
+  int best = -1;
+  size_t best_len = 0;
+  for (size_t e = 0; e < names.size(); ++e) {
+    const std::string& x = names[e];
+    const bool match =
+        name == x || name == x + "_main" ||
+        (name.size() > x.size() + 1 && name.compare(0, x.size(), x) == 0 && name[x.size()] == '_');
+    if (match && x.size() > best_len) {
+      best = static_cast<int>(e);
+      best_len = x.size();
+    }
+  }
+  return best;
+}
+
+}  // namespace
+
+std::vector<EntitySpec> EntitiesFromBddl(const BddlTask& task) {
+  std::vector<EntitySpec> out;
+  std::set<std::string> seen;
+  auto category_of = [&](const std::string& name) -> std::pair<std::string, std::string> {
+    for (const auto& o : task.objects)
+      if (o.name == name) return {"object", o.type};
+    for (const auto& f : task.fixtures)
+      if (f.name == name) return {"fixture", f.type};
+    return {"object", ""};
+  };
+  for (const auto& interest : task.objects_of_interest) {
+    if (!seen.insert(interest.entity).second) continue;
+    auto [kind, category] = category_of(interest.entity);
+    out.push_back({interest.entity, kind, category, true, ""});
+  }
+  for (const auto& o : task.objects) {
+    if (seen.insert(o.name).second) out.push_back({o.name, "object", o.type, false, ""});
+  }
+  for (const auto& f : task.fixtures) {
+    if (seen.insert(f.name).second) out.push_back({f.name, "fixture", f.type, false, ""});
+  }
+  return out;
+}
+
+std::vector<EntitySpec> EntitiesFromList(const std::vector<std::string>& names) {
+  std::vector<EntitySpec> out;
+  out.reserve(names.size());
+  for (const auto& n : names) out.push_back({n, "object", "", true, ""});
+  return out;
+}
+
+std::vector<EndEffectorSpec> DefaultEndEffectors(const mjModel_* model) {
+  const mjModel* m = model;
+  std::vector<EndEffectorSpec> out;
+  for (int k = 0; k < 8; ++k) {
+    const std::string prefix = "gripper" + std::to_string(k);
+    if (mj_name2id(m, mjOBJ_SITE, (prefix + "_grip_site").c_str()) < 0) continue;
+    EndEffectorSpec ee;
+    ee.name = prefix;
+    ee.site = prefix + "_grip_site";
+    for (const char* j : {"_finger_joint1", "_finger_joint2"}) {
+      if (mj_name2id(m, mjOBJ_JOINT, (prefix + j).c_str()) >= 0)
+        ee.finger_joints.push_back(prefix + j);
+    }
+    ee.arm = k == 0 ? "right" : k == 1 ? "left" : "arm" + std::to_string(k);
+    out.push_back(std::move(ee));
+  }
+  return out;
+}
+
+StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpec> entities,
+                                    std::vector<EndEffectorSpec> end_effectors,
+                                    const std::string& label) {
+  const mjModel* m = model;
+  EntityIndex index;
+  // Scene entities: keep those with at least one matching body.
+  std::vector<std::string> all_names;
+  all_names.reserve(entities.size() + end_effectors.size());
+  for (const auto& e : entities) all_names.push_back(e.name);
+  for (const auto& ee : end_effectors) all_names.push_back(ee.name);
+  std::vector<int> body_match(m->nbody, -1);
+  for (int b = 1; b < m->nbody; ++b) body_match[b] = MatchEntity(Name(m, mjOBJ_BODY, b), all_names);
+
+  std::vector<int> remap(all_names.size(), -1);
+  for (size_t e = 0; e < entities.size(); ++e) {
+    const std::string& name = entities[e].name;
+    int pose_body = mj_name2id(m, mjOBJ_BODY, (name + "_main").c_str());
+    if (pose_body < 0) pose_body = mj_name2id(m, mjOBJ_BODY, name.c_str());
+    if (pose_body < 0) {
+      for (int b = 1; b < m->nbody && pose_body < 0; ++b) {
+        if (body_match[b] == static_cast<int>(e)) pose_body = b;  // the first (top-most) body
+      }
+    }
+    if (pose_body < 0) {
+      if (entities[e].relevant) {
+        return InvalidInput(label + ": entity '" + name + "' has no body '" + name + "_main', '" +
+                            name + "' or '" + name + "_*' in the model");
+      }
+      index.warnings.push_back("entity '" + name + "' is not in the model; dropped");
+      continue;
+    }
+    remap[e] = static_cast<int>(index.entities.size());
+    index.entities.push_back(entities[e]);
+    index.pose_body.push_back(pose_body);
+  }
+  index.num_scene_entities = index.entities.size();
+  for (size_t a = 0; a < end_effectors.size(); ++a) {
+    const EndEffectorSpec& ee = end_effectors[a];
+    const int site = mj_name2id(m, mjOBJ_SITE, ee.site.c_str());
+    if (site < 0) {
+      return InvalidInput(label + ": end effector '" + ee.name + "': site '" + ee.site +
+                          "' is not in the model");
+    }
+    std::vector<FingerJoint> fingers;
+    for (const auto& jn : ee.finger_joints) {
+      const int j = mj_name2id(m, mjOBJ_JOINT, jn.c_str());
+      if (j < 0) {
+        return InvalidInput(label + ": end effector '" + ee.name + "': finger joint '" + jn +
+                            "' is not in the model");
+      }
+      if ((m->jnt_type[j] != mjJNT_SLIDE && m->jnt_type[j] != mjJNT_HINGE) || !m->jnt_limited[j]) {
+        return InvalidInput(label + ": end effector '" + ee.name + "': finger joint '" + jn +
+                            "' must be a slide or hinge joint with a range");
+      }
+      const double lo = m->jnt_range[2 * static_cast<size_t>(j)];
+      const double hi = m->jnt_range[2 * static_cast<size_t>(j) + 1];
+      FingerJoint f;
+      f.qpos_address = m->jnt_qposadr[j];
+      const bool lo_closed = std::abs(lo) <= std::abs(hi);
+      f.closed = lo_closed ? lo : hi;
+      f.open = lo_closed ? hi : lo;
+      fingers.push_back(f);
+    }
+    remap[entities.size() + a] = static_cast<int>(index.entities.size());
+    index.ee_entity.push_back(static_cast<int>(index.entities.size()));
+    index.entities.push_back({ee.name, "end_effector", "gripper", false, ee.arm});
+    index.pose_body.push_back(m->site_bodyid[site]);
+    index.end_effectors.push_back(ee);
+    index.ee_site.push_back(site);
+    index.ee_fingers.push_back(std::move(fingers));
+  }
+  // Bodies: own match, else the parent's entity (parents have lower ids in MuJoCo).
+  std::vector<int> body_entity(m->nbody, -1);
+  for (int b = 1; b < m->nbody; ++b) {
+    const int own = body_match[b] >= 0 ? remap[body_match[b]] : -1;
+    body_entity[b] = own >= 0 ? own : body_entity[m->body_parentid[b]];
+  }
+  index.geom_entity.assign(m->ngeom, -1);
+  for (int g = 0; g < m->ngeom; ++g) {
+    int e = body_entity[m->geom_bodyid[g]];
+    if (e < 0) {
+      const int match = MatchEntity(Name(m, mjOBJ_GEOM, g), all_names);
+      if (match >= 0) e = remap[match];
+    }
+    index.geom_entity[g] = e;
+  }
+  return index;
+}
+
+double Closure(const std::vector<FingerJoint>& fingers, const double* qpos) {
+  if (fingers.empty()) return 0;
+  double travel = 0;
+  for (const auto& f : fingers) {
+    const double span = f.open - f.closed;
+    travel += span == 0 ? 0 : (qpos[f.qpos_address] - f.closed) / span;
+  }
+  return std::clamp(1.0 - travel / static_cast<double>(fingers.size()), 0.0, 1.0);
+}
+
+}  // namespace giftprep::replay

@@ -1,0 +1,77 @@
+// Entities of a replayed scene (issue C item 5): which model geoms belong to which task entity,
+// and the end effectors. MuJoCo stays in entities.cc.
+//
+// Naming rules (LIBERO / robosuite, ../shared/datasets/README.md): object `X` is root body
+// `X_main` (geoms `X_g0`, ...); fixtures keep their internal names under the prefix
+// (`wooden_cabinet_1_top_level`). A body belongs to entity X when its name is `X`, `X_main` or
+// starts with `X_` (the longest matching X wins, so `plate_10` is not `plate_1`); otherwise it
+// belongs to its parent's entity. A geom belongs to its body's entity, or, in a body of none, to
+// the entity its own name matches. An end effector `gripperK` owns the bodies named `gripperK_*`
+// and their descendants.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "pipeline/status.h"
+#include "stages/replay/bddl.h"
+
+struct mjModel_;
+
+namespace giftprep::replay {
+
+struct EntitySpec {
+  std::string name;
+  std::string kind;  // "object" | "fixture" | "end_effector"
+  std::string category;
+  bool relevant = false;  // instruction-relevant
+  std::string arm;        // designated arm ("left" / "right"), "" when not designated
+};
+
+struct EndEffectorSpec {
+  std::string name;  // e.g. gripper0; also the body-name prefix of its geoms
+  std::string site;  // grip site: world_from_ee
+  std::vector<std::string> finger_joints;
+  std::string arm;  // "right" | "left"
+};
+
+// Objects of interest first (in the BDDL's order), then the other objects, then fixtures.
+std::vector<EntitySpec> EntitiesFromBddl(const BddlTask& task);
+// An explicit list (sources without BDDL, e.g. robosuite Lift: `cube`): objects, all relevant.
+std::vector<EntitySpec> EntitiesFromList(const std::vector<std::string>& names);
+
+// `gripperK_grip_site` for every K the model has, with `gripperK_finger_joint1/2`; arm 0 is
+// "right" (a single arm is "right", DESIGN §5), arm 1 "left".
+std::vector<EndEffectorSpec> DefaultEndEffectors(const mjModel_* model);
+
+struct FingerJoint {
+  int qpos_address = -1;
+  double closed = 0;  // the range end nearer zero travel
+  double open = 0;    // the other end
+};
+
+struct EntityIndex {
+  // Scene entities then one entity per end effector; instance id = index + 1.
+  std::vector<EntitySpec> entities;
+  std::vector<int> pose_body;    // per scene entity: the body whose pose is world_from_entity
+  std::vector<int> geom_entity;  // per model geom: entity index or -1
+  std::vector<EndEffectorSpec> end_effectors;
+  std::vector<int> ee_entity;  // per end effector: its entity index
+  std::vector<int> ee_site;
+  std::vector<std::vector<FingerJoint>> ee_fingers;
+  std::vector<std::string> warnings;  // entities dropped because the model lacks them
+  size_t num_scene_entities = 0;
+};
+
+// Resolves the names against the model. A relevant entity or an end effector the model lacks is
+// an error naming `label` and the missing name; an irrelevant entity without bodies is dropped
+// with a warning. A finger joint must be a slide or hinge joint with a range.
+[[nodiscard]] StatusOr<EntityIndex> IndexEntities(const mjModel_* model,
+                                                  std::vector<EntitySpec> entities,
+                                                  std::vector<EndEffectorSpec> end_effectors,
+                                                  const std::string& label);
+
+// 0 open .. 1 closed: one minus the mean finger travel fraction from the closed end.
+double Closure(const std::vector<FingerJoint>& fingers, const double* qpos);
+
+}  // namespace giftprep::replay

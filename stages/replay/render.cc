@@ -1,0 +1,345 @@
+#include "stages/replay/render.h"
+
+#include <GL/osmesa.h>
+#include <mujoco/mujoco.h>
+
+#include <algorithm>
+#include <cmath>
+#include <mutex>
+#include <string>
+#include <thread>
+
+#include "pipeline/hash.h"
+
+namespace giftprep::replay {
+namespace {
+
+// One OSMesa context per process, shared by all renderers (MuJoCo's GL loader binds the GL
+// entry points once). It is sized to the largest offscreen buffer requested so far.
+struct GlContext {
+  std::mutex mu;
+  OSMesaContext ctx = nullptr;
+  std::vector<unsigned char> buffer;
+  int width = 0, height = 0;
+  // OSMesa's current context is per thread; re-binding it is not free (llvmpipe re-validates
+  // its framebuffer), so it is bound again only for another thread or a grown buffer.
+  std::thread::id bound_thread;
+  bool bound = false;
+};
+GlContext& Gl() {
+  static GlContext* gl = new GlContext();
+  return *gl;
+}
+
+Status MakeCurrent(int width, int height) {
+  GlContext& gl = Gl();
+  if (gl.ctx == nullptr) {
+    gl.ctx = OSMesaCreateContextExt(OSMESA_RGBA, 24, 8, 0, nullptr);
+    if (gl.ctx == nullptr) return Internal("OSMesaCreateContextExt failed");
+  }
+  if (width > gl.width || height > gl.height) {
+    gl.width = std::max(width, gl.width);
+    gl.height = std::max(height, gl.height);
+    gl.buffer.assign(static_cast<size_t>(gl.width) * gl.height * 4, 0);
+    gl.bound = false;
+  }
+  if (gl.bound && gl.bound_thread == std::this_thread::get_id()) return Status::Ok();
+  if (!OSMesaMakeCurrent(gl.ctx, gl.buffer.data(), GL_UNSIGNED_BYTE, gl.width, gl.height)) {
+    gl.bound = false;
+    return Internal("OSMesaMakeCurrent failed");
+  }
+  gl.bound = true;
+  gl.bound_thread = std::this_thread::get_id();
+  return Status::Ok();
+}
+
+}  // namespace
+
+struct Renderer::Impl {
+  mjvScene scene;
+  mjvCamera camera;
+  mjvOption option;
+  mjrContext context;
+  int width = 0, height = 0;
+  std::vector<unsigned char> rgb_buffer;  // reused across frames
+  std::vector<float> depth_buffer;
+  std::string signature;
+  std::vector<int32_t> scene_geom_id;
+};
+
+Renderer::Renderer(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+
+Renderer::~Renderer() {
+  std::lock_guard<std::mutex> lock(Gl().mu);
+  mjr_freeContext(&impl_->context);
+  mjv_freeScene(&impl_->scene);
+}
+
+int Renderer::width() const { return impl_->width; }
+const std::string& Renderer::signature() const { return impl_->signature; }
+
+std::string Renderer::Signature(const mjModel_* model, const RenderSettings& settings) {
+  const mjModel* m = model;
+  Hasher h;
+  auto add = [&](const void* p, size_t n) { h.AddRaw(p, n); };
+  const int counts[] = {m->nmesh,     m->nmeshvert,     m->nmeshtexvert, m->nmeshface,
+                        m->ntex,      m->ntexdata,      m->nhfield,      m->nhfielddata,
+                        m->nskin,     m->nskinvert,     m->nskintexvert, m->nskinface,
+                        m->nskinbone, m->nskinbonevert, m->nmat};
+  add(counts, sizeof counts);
+  add(m->mesh_vertadr, sizeof(int) * m->nmesh);
+  add(m->mesh_vertnum, sizeof(int) * m->nmesh);
+  add(m->mesh_faceadr, sizeof(int) * m->nmesh);
+  add(m->mesh_facenum, sizeof(int) * m->nmesh);
+  add(m->mesh_texcoordadr, sizeof(int) * m->nmesh);
+  add(m->mesh_vert, sizeof(float) * 3 * m->nmeshvert);
+  add(m->mesh_normal, sizeof(float) * 3 * m->nmeshvert);
+  add(m->mesh_texcoord, sizeof(float) * 2 * m->nmeshtexvert);
+  add(m->mesh_face, sizeof(int) * 3 * m->nmeshface);
+  add(m->tex_type, sizeof(int) * m->ntex);
+  add(m->tex_height, sizeof(int) * m->ntex);
+  add(m->tex_width, sizeof(int) * m->ntex);
+  add(m->tex_adr, sizeof(int) * m->ntex);
+  add(m->tex_rgb, m->ntexdata);
+  add(m->hfield_size, sizeof(mjtNum) * 4 * m->nhfield);
+  add(m->hfield_nrow, sizeof(int) * m->nhfield);
+  add(m->hfield_ncol, sizeof(int) * m->nhfield);
+  add(m->hfield_data, sizeof(float) * m->nhfielddata);
+  add(m->skin_vert, sizeof(float) * 3 * m->nskinvert);
+  add(m->skin_face, sizeof(int) * 3 * m->nskinface);
+  add(m->mat_texid, sizeof(int) * m->nmat);
+  add(m->mat_texuniform, m->nmat);
+  add(m->mat_texrepeat, sizeof(float) * 2 * m->nmat);
+  add(&m->vis, sizeof(m->vis));
+  add(&settings.multisamples, sizeof settings.multisamples);
+  add(settings.geom_groups.data(), settings.geom_groups.size());
+  add(&settings.draw_sites, sizeof settings.draw_sites);
+  return h.HexDigest();
+}
+
+StatusOr<std::unique_ptr<Renderer>> RendererPool::Acquire(const mjModel_* model,
+                                                          const RenderSettings& settings) {
+  const std::string signature = Renderer::Signature(model, settings);
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (auto it = idle_.begin(); it != idle_.end(); ++it) {
+      if ((*it)->signature() == signature) {
+        std::unique_ptr<Renderer> r = std::move(*it);
+        idle_.erase(it);
+        return r;
+      }
+    }
+  }
+  return Renderer::Create(model, settings);
+}
+
+void RendererPool::Release(std::unique_ptr<Renderer> renderer) {
+  if (!renderer) return;
+  std::unique_ptr<Renderer> evicted;
+  std::lock_guard<std::mutex> lock(mu_);
+  idle_.push_back(std::move(renderer));
+  if (idle_.size() > max_idle_) {
+    evicted = std::move(idle_.front());
+    idle_.erase(idle_.begin());
+  }
+}
+int Renderer::height() const { return impl_->height; }
+
+StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const mjModel_* model,
+                                                     const RenderSettings& settings) {
+  // mjr_makeContext only reads the model: a shallow copy carries the sample-count override.
+  mjModel shallow = *model;
+  if (settings.multisamples >= 0) shallow.vis.quality.offsamples = settings.multisamples;
+  const mjModel* m = &shallow;
+  auto impl = std::make_unique<Impl>();
+  impl->width = m->vis.global.offwidth;
+  impl->height = m->vis.global.offheight;
+  if (impl->width <= 0 || impl->height <= 0) {
+    return InvalidInput("model <visual><global offwidth/offheight> must be positive");
+  }
+  impl->signature = Signature(model, settings);
+  std::lock_guard<std::mutex> lock(Gl().mu);
+  GP_RETURN_IF_ERROR(MakeCurrent(impl->width, impl->height));
+  mjv_defaultScene(&impl->scene);
+  mjv_defaultCamera(&impl->camera);
+  mjv_defaultOption(&impl->option);
+  for (int g = 0; g < mjNGROUP; ++g) {
+    impl->option.geomgroup[g] = settings.geom_groups[g] ? 1 : 0;
+    if (!settings.draw_sites) impl->option.sitegroup[g] = 0;
+  }
+  mjr_defaultContext(&impl->context);
+  mjv_makeScene(m, &impl->scene, 2000);
+  mjr_makeContext(m, &impl->context, mjFONTSCALE_100);
+  mjr_setBuffer(mjFB_OFFSCREEN, &impl->context);
+  if (impl->context.currentBuffer != mjFB_OFFSCREEN) {
+    return Internal("MuJoCo offscreen buffer unavailable");
+  }
+  return std::unique_ptr<Renderer>(new Renderer(std::move(impl)));
+}
+
+StatusOr<RenderedView> Renderer::Render(const mjModel_* model, mjData_* data,
+                                        const RenderRequest& request) {
+  RenderedView out;
+  GP_RETURN_IF_ERROR(RenderInto(model, data, request, &out));
+  return out;
+}
+
+Status Renderer::RenderInto(const mjModel_* model, mjData_* data, const RenderRequest& request,
+                            RenderedView* view) {
+  const mjModel* m = model;
+  mjData* d = data;
+  const int cam_id = mj_name2id(m, mjOBJ_CAMERA, request.camera.c_str());
+  if (cam_id < 0) return NotFound("camera '" + request.camera + "' not in the model");
+  std::lock_guard<std::mutex> lock(Gl().mu);
+  GP_RETURN_IF_ERROR(MakeCurrent(impl_->width, impl_->height));
+  mjr_setBuffer(mjFB_OFFSCREEN, &impl_->context);
+  Impl& r = *impl_;
+  r.camera.type = mjCAMERA_FIXED;
+  r.camera.fixedcamid = cam_id;
+  const mjrRect viewport = {0, 0, r.width, r.height};
+  RenderedView& out = *view;
+  out.width = r.width;
+  out.height = r.height;
+  const size_t w = static_cast<size_t>(r.width);
+  const size_t h = static_cast<size_t>(r.height);
+  const size_t n = w * h;
+  std::vector<unsigned char>& buf = r.rgb_buffer;
+  std::vector<float>& zbuf = r.depth_buffer;
+  buf.resize(n * 3);
+  zbuf.resize(n);
+  // mjr_readPixels is bottom-up: output row y is buffer row h-1-y, flipped while converting.
+  if (request.rgb || request.depth) {
+    mjv_updateScene(m, d, &r.option, nullptr, &r.camera, mjCAT_ALL, &r.scene);
+    mjr_render(viewport, &r.scene, &r.context);
+    mjr_readPixels(request.rgb ? buf.data() : nullptr, request.depth ? zbuf.data() : nullptr,
+                   viewport, &r.context);
+  }
+  if (request.rgb) {
+    out.rgb.resize(n * 3);
+    for (size_t y = 0; y < h; ++y) {
+      std::copy_n(buf.data() + (h - 1 - y) * w * 3, w * 3, out.rgb.data() + y * w * 3);
+    }
+  } else {
+    out.rgb.clear();
+  }
+  if (request.depth) {
+    // OpenGL z-buffer -> metres (the near/far planes MuJoCo used for this render).
+    const double extent = m->stat.extent;
+    const double znear = m->vis.map.znear * extent;
+    const double zfar = m->vis.map.zfar * extent;
+    const double k = 1.0 - znear / zfar;
+    out.depth.resize(n);
+    for (size_t y = 0; y < h; ++y) {
+      const float* src = zbuf.data() + (h - 1 - y) * w;
+      float* dst = out.depth.data() + y * w;
+      for (size_t x = 0; x < w; ++x) {
+        dst[x] = static_cast<float>(znear / (1.0 - static_cast<double>(src[x]) * k));
+      }
+    }
+  } else {
+    out.depth.clear();
+  }
+  if (request.segmentation) {
+    r.scene.flags[mjRND_SEGMENT] = 1;
+    r.scene.flags[mjRND_IDCOLOR] = 1;
+    mjv_updateScene(m, d, &r.option, nullptr, &r.camera, mjCAT_ALL, &r.scene);
+    mjr_render(viewport, &r.scene, &r.context);
+    mjr_readPixels(buf.data(), nullptr, viewport, &r.context);
+    r.scene.flags[mjRND_SEGMENT] = 0;
+    r.scene.flags[mjRND_IDCOLOR] = 0;
+    // scene geom index -> model geom id (-1: background or not a geom).
+    r.scene_geom_id.assign(static_cast<size_t>(r.scene.ngeom) + 1, -1);
+    for (int i = 0; i < r.scene.ngeom; ++i) {
+      if (r.scene.geoms[i].objtype == mjOBJ_GEOM) r.scene_geom_id[i + 1] = r.scene.geoms[i].objid;
+    }
+    const int max_seg = r.scene.ngeom;
+    out.geom_id.resize(n);
+    for (size_t y = 0; y < h; ++y) {
+      const unsigned char* src = buf.data() + (h - 1 - y) * w * 3;
+      int32_t* dst = out.geom_id.data() + y * w;
+      for (size_t x = 0; x < w; ++x) {
+        const int seg = static_cast<int>(src[3 * x]) | (static_cast<int>(src[3 * x + 1]) << 8) |
+                        (static_cast<int>(src[3 * x + 2]) << 16);
+        dst[x] = seg <= max_seg ? r.scene_geom_id[seg] : -1;
+      }
+    }
+  } else {
+    out.geom_id.clear();
+  }
+  return Status::Ok();
+}
+
+Status Renderer::RenderRaw(const mjModel_* model, mjData_* data, const RenderRequest& request) {
+  const mjModel* m = model;
+  const int cam_id = mj_name2id(m, mjOBJ_CAMERA, request.camera.c_str());
+  if (cam_id < 0) return NotFound("camera '" + request.camera + "' not in the model");
+  std::lock_guard<std::mutex> lock(Gl().mu);
+  GP_RETURN_IF_ERROR(MakeCurrent(impl_->width, impl_->height));
+  mjr_setBuffer(mjFB_OFFSCREEN, &impl_->context);
+  Impl& r = *impl_;
+  r.camera.type = mjCAMERA_FIXED;
+  r.camera.fixedcamid = cam_id;
+  const mjrRect viewport = {0, 0, r.width, r.height};
+  const size_t n = static_cast<size_t>(r.width) * r.height;
+  r.rgb_buffer.resize(n * 3);
+  r.depth_buffer.resize(n);
+  if (request.rgb || request.depth) {
+    mjv_updateScene(m, data, &r.option, nullptr, &r.camera, mjCAT_ALL, &r.scene);
+    mjr_render(viewport, &r.scene, &r.context);
+    mjr_readPixels(request.rgb ? r.rgb_buffer.data() : nullptr,
+                   request.depth ? r.depth_buffer.data() : nullptr, viewport, &r.context);
+  }
+  if (request.segmentation) {
+    r.scene.flags[mjRND_SEGMENT] = 1;
+    r.scene.flags[mjRND_IDCOLOR] = 1;
+    mjv_updateScene(m, data, &r.option, nullptr, &r.camera, mjCAT_ALL, &r.scene);
+    mjr_render(viewport, &r.scene, &r.context);
+    mjr_readPixels(r.rgb_buffer.data(), nullptr, viewport, &r.context);
+    r.scene.flags[mjRND_SEGMENT] = 0;
+    r.scene.flags[mjRND_IDCOLOR] = 0;
+  }
+  return Status::Ok();
+}
+
+bool CameraModel::Project(const double world[3], double* u, double* v) const {
+  double c[3];
+  for (int i = 0; i < 3; ++i) {
+    c[i] = cam_from_world_translation[i];
+    for (int j = 0; j < 3; ++j) c[i] += cam_from_world_rotation[3 * i + j] * world[j];
+  }
+  if (c[2] <= 0) return false;
+  *u = fx * c[0] / c[2] + cx;
+  *v = fy * c[1] / c[2] + cy;
+  return true;
+}
+
+StatusOr<CameraModel> GetCameraModel(const mjModel_* model, const mjData_* data,
+                                     const std::string& camera) {
+  const mjModel* m = model;
+  const mjData* d = data;
+  const int id = mj_name2id(m, mjOBJ_CAMERA, camera.c_str());
+  if (id < 0) return NotFound("camera '" + camera + "' not in the model");
+  CameraModel cam;
+  cam.width = m->vis.global.offwidth;
+  cam.height = m->vis.global.offheight;
+  const double f = 0.5 * cam.height / std::tan(m->cam_fovy[id] * M_PI / 360.0);
+  cam.fx = cam.fy = f;
+  cam.cx = cam.width / 2.0;
+  cam.cy = cam.height / 2.0;
+  // MuJoCo cam_xmat columns are the camera axes in world (x right, y up, z backward). OpenCV
+  // axes: x right, y down, z forward -> flip y and z. R_cw = diag(1,-1,-1) * R_wc^T.
+  const mjtNum* R = d->cam_xmat + 9 * id;  // row-major world_from_cam_gl
+  const mjtNum* p = d->cam_xpos + 3 * id;
+  const double sign[3] = {1, -1, -1};
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) cam.cam_from_world_rotation[3 * i + j] = sign[i] * R[3 * j + i];
+  }
+  for (int i = 0; i < 3; ++i) {
+    double t = 0;
+    for (int j = 0; j < 3; ++j) t -= cam.cam_from_world_rotation[3 * i + j] * p[j];
+    cam.cam_from_world_translation[i] = t;
+  }
+  return cam;
+}
+
+}  // namespace giftprep::replay

@@ -1,0 +1,128 @@
+#include "stages/replay/sim_source.h"
+
+#include <fnmatch.h>
+
+#include <algorithm>
+#include <filesystem>
+
+#include "stages/replay/hdf5_source.h"
+
+namespace giftprep::replay {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+std::string TaskName(const fs::path& file, const fs::path& relative) {
+  fs::path rel = relative;
+  rel.replace_extension();
+  if (rel.filename() == "demo") {
+    // robosuite collections are <task>/demo.hdf5: the folder names the task, even when the
+    // source path points into it.
+    rel = rel.has_parent_path() ? rel.parent_path() : file.parent_path().filename();
+  }
+  std::string task = rel.generic_string();
+  if (task.size() > 5 && task.ends_with("_demo")) task.resize(task.size() - 5);
+  return task;
+}
+
+class SimHdf5SourceAdapter : public SourceAdapter {
+ public:
+  std::string Kind() const override { return "sim_hdf5"; }
+
+  json ExtraProperties() const override {
+    const json strings = {{"type", "array"}, {"items", {{"type", "string"}}}};
+    auto with = [](json schema, json dflt, const std::string& description) {
+      schema["default"] = std::move(dflt);
+      schema["description"] = description;
+      return schema;
+    };
+    return {
+        {"pattern",
+         {{"type", "string"}, {"default", "*.hdf5"}, {"description", "glob on file names"}}},
+        {"recursive",
+         {{"type", "boolean"}, {"default", true}, {"description", "descend into sub-folders"}}},
+        {"asset_roots",
+         with(strings, json::array(),
+              "Folders holding the meshes and textures the recorded model_file references "
+              "(robosuite: a folder laid out as robosuite/models/assets/; LIBERO: the libero "
+              "package folder). Relative to the workspace. Empty: the HDF5 file's folder.")},
+        {"missing_assets",
+         {{"type", "string"},
+          {"enum", {"error", "drop_geoms"}},
+          {"default", "error"},
+          {"description",
+           "A referenced asset file that is absent: fail, or drop the geoms using it (warned)."}}},
+        {"entities",
+         with(strings, json::array(),
+              "Entity names for sources without a BDDL (robosuite Lift: [cube]); all are "
+              "instruction-relevant objects. Overrides the BDDL when given.")},
+        {"instruction",
+         {{"type", "string"},
+          {"default", ""},
+          {"description", "Instruction for sources that store none (overrides the file's)."}}},
+        {"cameras", with(strings, json::array(),
+                         "Cameras to render for this source (overrides replay.cameras).")},
+        {"image_convention",
+         {{"type", "string"},
+          {"enum", {"auto", "opengl", "upright", "rotate180"}},
+          {"default", "auto"},
+          {"description",
+           "Orientation of the stored observation images: auto = the file's attribute, else "
+           "opengl (bottom-up) for LIBERO / robosuite, upright for robomimic."}}}};
+  }
+
+  StatusOr<std::vector<EpisodeRef>> List(const json& source, const fs::path& path,
+                                         const std::string& field) const override {
+    const std::string name = source["name"].get<std::string>();
+    const std::string pattern = source.value("pattern", "*.hdf5");
+    std::vector<std::pair<fs::path, fs::path>> files;  // absolute, relative
+    std::error_code ec;
+    if (fs::is_regular_file(path, ec)) {
+      files.emplace_back(path, path.filename());
+    } else if (fs::is_directory(path, ec)) {
+      auto consider = [&](const fs::directory_entry& e) {
+        if (!e.is_regular_file()) return;
+        const std::string fname = e.path().filename().string();
+        if (fname.starts_with(".") || ::fnmatch(pattern.c_str(), fname.c_str(), 0) != 0) return;
+        files.emplace_back(e.path(), e.path().lexically_relative(path));
+      };
+      if (source.value("recursive", true)) {
+        for (auto it = fs::recursive_directory_iterator(path, ec); !ec && it != fs::end(it);
+             it.increment(ec)) {
+          consider(*it);
+        }
+      } else {
+        for (auto it = fs::directory_iterator(path, ec); !ec && it != fs::end(it);
+             it.increment(ec)) {
+          consider(*it);
+        }
+      }
+      if (ec) return IoError(field + ".path: " + path.string() + ": cannot list: " + ec.message());
+    } else {
+      return NotFound(field + ".path: " + path.string() + " does not exist");
+    }
+    std::sort(files.begin(), files.end());
+    std::vector<EpisodeRef> out;
+    for (const auto& [file, rel] : files) {
+      const std::string task = TaskName(file, rel);
+      auto opened = OpenSource(file.string());
+      if (!opened.ok() || opened->demos.empty()) {
+        out.push_back({name + "/" + task, name, file, source, "", {}});
+        continue;
+      }
+      for (const SourceDemo& demo : opened->demos) {
+        out.push_back({name + "/" + task + "/" + demo.name, name, file, source, demo.name, {}});
+      }
+    }
+    return out;
+  }
+};
+
+}  // namespace
+
+std::unique_ptr<SourceAdapter> MakeSimHdf5SourceAdapter() {
+  return std::make_unique<SimHdf5SourceAdapter>();
+}
+
+}  // namespace giftprep::replay

@@ -1,0 +1,561 @@
+// The replay stage through the shipped CLI (issue C "Must show"): the generated samples against
+// their ground truth, the real robosuite Lift demo, the frame filters, and bad inputs.
+#include <gtest/gtest.h>
+#include <mujoco/mujoco.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "pipeline/tensor_file.h"
+#include "stages/replay/entities.h"
+#include "stages/replay/frame_filter.h"
+#include "stages/replay/model_loader.h"
+#include "tests/support/h5_writer.h"
+#include "tests/support/process.h"
+
+namespace giftprep::testing {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+fs::path SharedData() {
+  const char* src = std::getenv("GIFTPREP_SOURCE_DIR");
+  return (fs::path(src ? src : ".") / ".." / "shared" / "datasets").lexically_normal();
+}
+
+CommandResult Giftprep(const fs::path& ws, const std::vector<std::string>& args) {
+  std::vector<std::string> argv = {BinaryPath("giftprep").string(), "-w", ws.string()};
+  argv.insert(argv.end(), args.begin(), args.end());
+  return RunCommand(argv);
+}
+
+json ReadJson(const fs::path& p) { return json::parse(ReadText(p)); }
+
+// numpy .npy (format 1.0, |u1, C order) payload.
+std::vector<uint8_t> ReadNpyU8(const fs::path& p) {
+  const std::string bytes = ReadText(p);
+  const size_t header = static_cast<uint8_t>(bytes[8]) | (static_cast<uint8_t>(bytes[9]) << 8);
+  return std::vector<uint8_t>(bytes.begin() + 10 + header, bytes.end());
+}
+
+template <class T>
+std::vector<T> Tensor(const SafetensorsFile& f, const std::string& name) {
+  auto v = f.Read<T>(name);
+  EXPECT_TRUE(v.ok()) << v.status().message();
+  return v.ok() ? *v : std::vector<T>{};
+}
+
+// ---- the generated sample world ------------------------------------------------------------
+
+class SampleReplay : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new TempDir();
+    world_ = dir_->path() / "world";
+    CommandResult gen =
+        RunCommand({BinaryPath("giftprep-samples").string(), world_.string(), "--tasks",
+                    "pick_place,bimanual_insert", "--demos", "2", "--no-rgbd"});
+    ASSERT_EQ(gen.exit_code, 0) << gen.out << gen.err;
+    WriteText(world_ / "giftprep.yaml",
+              "version: 1\n"
+              "sources:\n"
+              "  - {name: libero, kind: sim_hdf5, path: libero}\n"
+              "replay:\n"
+              "  cameras: [agentview, robot0_eye_in_hand]\n");
+    make_ = new CommandResult(Giftprep(world_, {"make", "replay"}));
+  }
+  static void TearDownTestSuite() {
+    delete make_;
+    delete dir_;
+  }
+  static TempDir* dir_;
+  static fs::path world_;
+  static CommandResult* make_;
+};
+TempDir* SampleReplay::dir_ = nullptr;
+fs::path SampleReplay::world_;
+CommandResult* SampleReplay::make_ = nullptr;
+
+TEST_F(SampleReplay, InstanceMasksPosesAndCamerasMatchTheGroundTruth) {
+  ASSERT_EQ(make_->exit_code, 0) << make_->out << make_->err;
+  int episodes = 0;
+  for (const std::string task : {"pick_place", "bimanual_insert"}) {
+    const json gt = ReadJson(world_ / "ground_truth" / (task + ".json"));
+    for (const json& gd : gt["demos"]) {
+      SCOPED_TRACE(task + " " + gd["name"].get<std::string>());
+      const fs::path ep =
+          world_ / "out" / "replay" / "libero" / task / gd["name"].get<std::string>();
+      const json doc = ReadJson(ep / "episode.json");
+      ++episodes;
+      EXPECT_EQ(doc["instruction"], gt["instruction"]);
+      EXPECT_EQ(doc["success"], gd["success"]);
+      const int T = gd["num_frames"];
+      ASSERT_EQ(doc["filters"]["kept_frames"], T);
+      // Entities by name; the replayed instance ids index doc["entities"].
+      std::vector<int> relevant_ids;
+      std::map<std::string, size_t> replay_index;
+      for (size_t e = 0; e < doc["entities"].size(); ++e) {
+        const json& ent = doc["entities"][e];
+        EXPECT_EQ(ent["instance_id"], e + 1);
+        replay_index[ent["name"]] = e;
+        if (ent["relevant"]) relevant_ids.push_back(static_cast<int>(e) + 1);
+      }
+      for (const json& ge : gt["entities"]) {
+        ASSERT_TRUE(replay_index.contains(ge["name"])) << ge["name"];
+        EXPECT_EQ(doc["entities"][replay_index[ge["name"]]]["relevant"], ge["relevant"]);
+      }
+      // First contact = the ground truth's anchor.
+      if (gd["first_contact"]["frame"] == -1) {
+        EXPECT_TRUE(doc["first_contact"].is_null());
+      } else {
+        ASSERT_FALSE(doc["first_contact"].is_null());
+        EXPECT_EQ(doc["first_contact"]["entity"], gd["first_contact"]["entity"]);
+        EXPECT_EQ(doc["first_contact"]["frame"], gd["first_contact"]["frame"]);
+      }
+
+      auto frames = SafetensorsFile::Open(ep / "frames.safetensors");
+      ASSERT_TRUE(frames.ok()) << frames.status().message();
+      const auto wfe = Tensor<double>(*frames, "world_from_entity");
+      const size_t E = doc["entities"].size() - doc["end_effectors"].size();
+      for (size_t ge = 0; ge < gt["entities"].size(); ++ge) {
+        const size_t e = replay_index[gt["entities"][ge]["name"]];
+        for (int t = 0; t < T; t += 7) {
+          for (int k = 0; k < 7; ++k) {
+            EXPECT_NEAR(wfe[(t * E + e) * 7 + k],
+                        gd["frames"]["world_from_entity"][t][ge][k].get<double>(), 1e-9);
+          }
+        }
+      }
+      const auto wee = Tensor<double>(*frames, "world_from_ee");
+      const auto closure = Tensor<float>(*frames, "closure");
+      const size_t A = doc["end_effectors"].size();
+      ASSERT_EQ(A, gt["end_effectors"].size());
+      for (int t = 0; t < T; ++t) {
+        for (size_t a = 0; a < A; ++a) {
+          for (int k = 0; k < 7; ++k) {
+            EXPECT_NEAR(wee[(t * A + a) * 7 + k],
+                        gd["frames"]["world_from_ee"][t][a][k].get<double>(), 1e-9);
+          }
+          EXPECT_NEAR(closure[t * A + a], gd["frames"]["closure"][t][a][0].get<double>(), 1e-6);
+        }
+      }
+
+      auto views = SafetensorsFile::Open(ep / "views.safetensors");
+      ASSERT_TRUE(views.ok()) << views.status().message();
+      const auto cfw = Tensor<double>(*frames, "cam_from_world");
+      const auto K = Tensor<double>(*frames, "intrinsics");
+      for (size_t v = 0; v < 2; ++v) {
+        const json& gcam = gd["cameras"][v];
+        const std::string cam = gcam["name"];
+        ASSERT_EQ(doc["cameras"][v]["name"], cam);
+        EXPECT_NEAR(K[v * 9 + 0], gcam["fx"].get<double>(), 1e-9);
+        EXPECT_NEAR(K[v * 9 + 2], gcam["cx"].get<double>(), 1e-9);
+        EXPECT_NEAR(K[v * 9 + 5], gcam["cy"].get<double>(), 1e-9);
+        for (int t = 0; t < T; ++t) {
+          for (int r = 0; r < 3; ++r) {
+            for (int c = 0; c < 3; ++c) {
+              EXPECT_NEAR(cfw[(t * 2 + v) * 12 + r * 4 + c],
+                          gd["frames"]["cam_from_world"][t][v][r * 3 + c].get<double>(), 1e-9);
+            }
+            EXPECT_NEAR(cfw[(t * 2 + v) * 12 + r * 4 + 3],
+                        gd["frames"]["cam_from_world"][t][v][9 + r].get<double>(), 1e-9);
+          }
+        }
+        // Goal masks from the instance image vs the generator's: IoU >= 0.99 per view and frame.
+        const auto instance = Tensor<uint16_t>(*views, cam + "/instance");
+        const auto truth =
+            ReadNpyU8(world_ / "ground_truth" / gcam["goal_mask_file"].get<std::string>());
+        const int H = gcam["height"], W = gcam["width"];
+        ASSERT_EQ(instance.size(), static_cast<size_t>(T) * H * W);
+        ASSERT_EQ(truth.size(), instance.size());
+        double worst = 1;
+        for (int t = 0; t < T; ++t) {
+          size_t inter = 0, uni = 0;
+          for (size_t p = static_cast<size_t>(t) * H * W; p < static_cast<size_t>(t + 1) * H * W;
+               ++p) {
+            const bool mine = std::find(relevant_ids.begin(), relevant_ids.end(), instance[p]) !=
+                              relevant_ids.end();
+            const bool theirs = truth[p] != 0;
+            inter += mine && theirs;
+            uni += mine || theirs;
+          }
+          worst = std::min(worst, uni == 0 ? 1.0 : static_cast<double>(inter) / uni);
+        }
+        EXPECT_GE(worst, 0.99) << cam;
+        // The stored LIBERO images (bottom-up) equal the re-render once flipped.
+        const json& check = doc["cameras"][v]["image_check"];
+        EXPECT_EQ(check["frame_offset"], 0) << check.dump();
+        EXPECT_GE(check["mean_psnr_db"].get<double>(), 40.0) << check.dump();
+        const auto depth = Tensor<float>(*views, cam + "/depth");
+        ASSERT_EQ(depth.size(), instance.size());
+        for (size_t p = 0; p < depth.size(); p += 97) EXPECT_GT(depth[p], 0.0f);
+      }
+    }
+  }
+  EXPECT_EQ(episodes, 4);
+}
+
+TEST_F(SampleReplay, RerunIsANoopAndASourceEntryChangeRebuildsThatSource) {
+  ASSERT_EQ(make_->exit_code, 0);
+  const auto before = TreeDigests(world_ / "out");
+  CommandResult again = Giftprep(world_, {"make", "replay"});
+  ASSERT_EQ(again.exit_code, 0) << again.err;
+  EXPECT_EQ(TreeDigests(world_ / "out"), before);
+  CommandResult st = Giftprep(world_, {"status", "--explain"});
+  EXPECT_EQ(st.out.find("stale"), std::string::npos) << st.out;
+  // A replay option or a source entry is part of the fingerprint, named by its leaf key.
+  const std::string config = ReadText(world_ / "giftprep.yaml");
+  WriteText(world_ / "giftprep.yaml", config + "  width: 96\n");
+  st = Giftprep(world_, {"status", "--explain"});
+  EXPECT_NE(st.out.find("config replay.width 128→96"), std::string::npos) << st.out;
+  std::string changed = config;
+  changed.replace(changed.find("path: libero}"), 13, "path: libero, instruction: do it}");
+  WriteText(world_ / "giftprep.yaml", changed);
+  st = Giftprep(world_, {"status", "--explain"});
+  EXPECT_NE(st.out.find("config sources.libero.instruction \"\"→\"do it\""), std::string::npos)
+      << st.out;
+  WriteText(world_ / "giftprep.yaml", config);
+  st = Giftprep(world_, {"status", "--explain"});
+  EXPECT_EQ(st.out.find("stale"), std::string::npos) << st.out;
+}
+
+TEST_F(SampleReplay, FiltersKeepTheSuccessfulNonNoopFrames) {
+  const fs::path ws = dir_->path() / "filtered";
+  fs::create_directories(ws);
+  WriteText(ws / "giftprep.yaml",
+            "version: 1\n"
+            "sources:\n"
+            "  - {name: libero, kind: sim_hdf5, path: " +
+                (world_ / "libero").string() +
+                "}\n"
+                "replay:\n"
+                "  cameras: [agentview]\n"
+                "  width: 32\n"
+                "  height: 32\n"
+                "  drop_unsuccessful: true\n"
+                "  drop_noops: true\n");
+  CommandResult r = Giftprep(ws, {"make", "replay", "-e", "libero/pick_place/*"});
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  const json gt = ReadJson(world_ / "ground_truth" / "pick_place.json");
+  int excluded = 0;
+  for (const json& gd : gt["demos"]) {
+    const fs::path ep =
+        ws / "out" / "replay" / "libero" / "pick_place" / gd["name"].get<std::string>();
+    const json doc = ReadJson(ep / "episode.json");
+    auto frames = SafetensorsFile::Open(ep / "frames.safetensors");
+    ASSERT_TRUE(frames.ok());
+    const auto index = Tensor<int64_t>(*frames, "frame_index");
+    if (!gd["success"].get<bool>()) {
+      ++excluded;
+      EXPECT_FALSE(doc["excluded"].is_null());
+      EXPECT_TRUE(index.empty());
+      continue;
+    }
+    EXPECT_TRUE(doc["excluded"].is_null());
+    // Kept rows are those the ground truth does not mark as no-ops (the sample's no-ops repeat the
+    // gripper command, so OpenVLA's rule and the generator's agree).
+    std::vector<int64_t> expected;
+    for (size_t t = 0; t < gd["noop"].size(); ++t) {
+      if (gd["noop"][t] == 0) expected.push_back(static_cast<int64_t>(t));
+    }
+    EXPECT_LT(expected.size(), gd["noop"].size()) << "the sample demo should have no-ops";
+    EXPECT_EQ(index, expected);
+    // Each kept frame carries the state of its source row.
+    const auto wfe = Tensor<double>(*frames, "world_from_entity");
+    const size_t E = doc["entities"].size() - doc["end_effectors"].size();
+    for (size_t t = 0; t < index.size(); ++t) {
+      EXPECT_NEAR(wfe[t * E * 7], gd["frames"]["world_from_entity"][index[t]][0][0].get<double>(),
+                  1e-9);
+    }
+  }
+  EXPECT_EQ(excluded, 1);  // the scripted failure
+}
+
+// ---- frame filters (unit) -------------------------------------------------------------------
+
+TEST(FrameFilter, OpenVlaNoopRuleComparesWithTheLastKeptGripper) {
+  // rows: move, still (same gripper), still (gripper changes), still (same), move
+  const std::vector<double> a = {0.1, 0, 0, 0, 0,   0,    -1,  //
+                                 0,   0, 0, 0, 0,   0,    -1,  //
+                                 0,   0, 0, 0, 0,   0,    1,   //
+                                 0,   0, 0, 0, 0,   5e-5, 1,   //
+                                 0,   0, 0, 0, 0.2, 0,    1};
+  auto kept = replay::KeepNonNoopFrames(a, 5, 7, 7, 1e-4);
+  ASSERT_TRUE(kept.ok());
+  EXPECT_EQ(*kept, (std::vector<int64_t>{0, 2, 4}));
+  // The first frame is judged on motion alone.
+  auto first = replay::KeepNonNoopFrames({0, 0, 0, 0, 0, 0, 1}, 1, 7, 7, 1e-4);
+  ASSERT_TRUE(first.ok());
+  EXPECT_TRUE(first->empty());
+  // Bimanual: a frame is a no-op only when both arms are.
+  auto two = replay::KeepNonNoopFrames({0.5, 0, 0, 0, 0, 0, 1, 0,   0, 0, 0, 0, 0, 1,  //
+                                        0,   0, 0, 0, 0, 0, 1, 0.3, 0, 0, 0, 0, 0, 1},
+                                       2, 14, 7, 1e-4);
+  ASSERT_TRUE(two.ok());
+  EXPECT_EQ(*two, (std::vector<int64_t>{0, 1}));
+  EXPECT_FALSE(replay::KeepNonNoopFrames({0, 0, 0, 0, 0}, 1, 5, 7, 1e-4).ok());
+}
+
+TEST(FrameFilter, SuccessEvidence) {
+  replay::SuccessEvidence ev;
+  ev.rewards = {0, 0, 1};
+  ev.dones = {0, 0, 0};
+  EXPECT_EQ(replay::DecideSuccess(ev, "auto")->success, true);
+  EXPECT_EQ(replay::DecideSuccess(ev, "dones")->success, false);
+  ev.rewards = {0, 1, 0};
+  EXPECT_EQ(replay::DecideSuccess(ev, "rewards")->success, false);
+  EXPECT_FALSE(replay::DecideSuccess(ev, "none")->success.has_value());
+  replay::SuccessEvidence empty;
+  EXPECT_FALSE(replay::DecideSuccess(empty, "auto")->success.has_value());
+  EXPECT_FALSE(replay::DecideSuccess(empty, "rewards").ok());
+}
+
+// ---- entities (unit) --------------------------------------------------------------------------
+
+TEST(Entities, BodiesAndGeomsMapByRootAndLongestPrefix) {
+  const char* xml = R"(<mujoco>
+  <worldbody>
+    <body name="plate_1_main"><freejoint/><geom name="plate_1_g0" size="0.05"/></body>
+    <body name="plate_10_main"><freejoint/><geom name="plate_10_g0" size="0.05"/></body>
+    <body name="wooden_cabinet_1_main" pos="1 0 0">
+      <geom name="wooden_cabinet_1_g0" type="box" size="0.1 0.1 0.1"/>
+      <body name="wooden_cabinet_1_top_level"><joint name="drawer" type="slide"/>
+        <geom name="top_handle" type="box" size="0.01 0.01 0.01"/></body>
+    </body>
+    <body name="table"><geom name="table_visual" type="box" size="1 1 0.01"/></body>
+    <body name="gripper0_base" pos="0 0 1"><joint type="slide" axis="0 0 1"/>
+      <geom name="palm" type="box" size="0.01 0.01 0.01"/>
+      <site name="gripper0_grip_site"/>
+      <body name="gripper0_finger1"><joint name="gripper0_finger_joint1" type="slide" range="0 0.04"/>
+        <geom name="pad1" type="box" size="0.01 0.01 0.01"/></body>
+      <body name="gripper0_finger2"><joint name="gripper0_finger_joint2" type="slide" range="-0.04 0"/>
+        <geom name="pad2" type="box" size="0.01 0.01 0.01"/></body>
+    </body>
+  </worldbody>
+</mujoco>)";
+  auto model = replay::LoadModel(xml, {{"."}, "error"}, "tiny");
+  ASSERT_TRUE(model.ok()) << model.status().message();
+  const mjModel* m = model->model();
+  std::vector<replay::EntitySpec> specs = {{"plate_1", "object", "plate", true, ""},
+                                           {"plate_10", "object", "plate", false, ""},
+                                           {"wooden_cabinet_1", "fixture", "cabinet", false, ""},
+                                           {"ghost_1", "object", "", false, ""}};
+  auto index = replay::IndexEntities(m, specs, replay::DefaultEndEffectors(m), "tiny");
+  ASSERT_TRUE(index.ok()) << index.status().message();
+  ASSERT_EQ(index->entities.size(), 4u);  // ghost_1 dropped, gripper0 appended
+  ASSERT_EQ(index->warnings.size(), 1u);
+  EXPECT_NE(index->warnings[0].find("ghost_1"), std::string::npos);
+  auto entity_of = [&](const char* geom) {
+    const int e = index->geom_entity[mj_name2id(m, mjOBJ_GEOM, geom)];
+    return e < 0 ? std::string("-") : index->entities[e].name;
+  };
+  EXPECT_EQ(entity_of("plate_1_g0"), "plate_1");
+  EXPECT_EQ(entity_of("plate_10_g0"), "plate_10");
+  EXPECT_EQ(entity_of("top_handle"), "wooden_cabinet_1");  // child body of the fixture's root
+  EXPECT_EQ(entity_of("table_visual"), "-");
+  EXPECT_EQ(entity_of("pad1"), "gripper0");
+  EXPECT_EQ(entity_of("palm"), "gripper0");
+  EXPECT_EQ(index->end_effectors[0].arm, "right");
+  ASSERT_EQ(index->ee_fingers[0].size(), 2u);
+  std::vector<double> qpos(m->nq, 0.0);
+  qpos[index->ee_fingers[0][0].qpos_address] = 0.04;
+  qpos[index->ee_fingers[0][1].qpos_address] = -0.04;
+  EXPECT_DOUBLE_EQ(replay::Closure(index->ee_fingers[0], qpos.data()), 0.0);  // fully open
+  qpos[index->ee_fingers[0][0].qpos_address] = 0.01;
+  qpos[index->ee_fingers[0][1].qpos_address] = -0.01;
+  EXPECT_DOUBLE_EQ(replay::Closure(index->ee_fingers[0], qpos.data()), 0.75);
+  // A relevant entity the model lacks is an error naming it.
+  specs[0].name = "plate_2";
+  auto missing = replay::IndexEntities(m, specs, {}, "tiny");
+  ASSERT_FALSE(missing.ok());
+  EXPECT_NE(missing.status().message().find("plate_2"), std::string::npos);
+}
+
+// ---- the real robosuite Lift demo -------------------------------------------------------------
+
+std::string LiftConfig(const std::string& policy, const std::string& extra = "") {
+  const fs::path lift = SharedData() / "robosuite-lift";
+  return "version: 1\n"
+         "sources:\n"
+         "  - name: lift\n"
+         "    kind: sim_hdf5\n"
+         "    path: " +
+         (lift / "demo.hdf5").string() +
+         "\n"
+         "    asset_roots: [" +
+         (lift / "assets").string() +
+         "]\n"
+         "    missing_assets: " +
+         policy +
+         "\n"
+         "    entities: [cube]\n"
+         "replay:\n"
+         "  cameras: [agentview]\n" +
+         extra;
+}
+
+TEST(LiftReplay, AllDemosReplayWithTheMissingMeshesDropped) {
+  TempDir ws;
+  WriteText(ws.path() / "giftprep.yaml", LiftConfig("drop_geoms"));
+  CommandResult r = Giftprep(ws.path(), {"make", "replay"});
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  for (const std::string demo : {"demo_1", "demo_2", "demo_3"}) {
+    SCOPED_TRACE(demo);
+    const fs::path ep = ws.path() / "out" / "replay" / "lift" / "robosuite-lift" / demo;
+    const json doc = ReadJson(ep / "episode.json");
+    EXPECT_EQ(doc["source"]["layout"], "robosuite_raw");
+    EXPECT_EQ(doc["model"]["dropped_geoms"].size(), 2u) << doc["model"].dump();
+    ASSERT_EQ(doc["entities"][0]["name"], "cube");
+    EXPECT_EQ(doc["end_effectors"][0]["name"], "gripper0");
+    auto frames = SafetensorsFile::Open(ep / "frames.safetensors");
+    auto views = SafetensorsFile::Open(ep / "views.safetensors");
+    ASSERT_TRUE(frames.ok() && views.ok());
+    const auto instance = Tensor<uint16_t>(*views, "agentview/instance");
+    const size_t T = doc["filters"]["kept_frames"], HW = 128 * 128;
+    ASSERT_EQ(instance.size(), T * HW);
+    size_t min_pixels = HW;
+    for (size_t t = 0; t < T; ++t) {
+      min_pixels = std::min<size_t>(
+          min_pixels, std::count(instance.begin() + t * HW, instance.begin() + (t + 1) * HW, 1));
+    }
+    EXPECT_GT(min_pixels, 10u) << "the cube is visible in agentview in every frame";
+    ASSERT_FALSE(doc["first_contact"].is_null());
+    EXPECT_EQ(doc["first_contact"]["entity"], "cube");
+    EXPECT_EQ(doc["first_contact"]["end_effector"], "gripper0");
+    const auto wfe = Tensor<double>(*frames, "world_from_entity");
+    const size_t E = doc["entities"].size() - doc["end_effectors"].size();
+    EXPECT_GE(wfe[((T - 1) * E) * 7 + 2] - wfe[2], 0.04) << "the cube is lifted 4 cm";
+    // The gripper is commanded open at the start and closed at the end (holding the cube).
+    const auto command = Tensor<float>(*frames, "gripper_command");
+    ASSERT_EQ(command.size(), T);
+    EXPECT_LT(command[0], 0.0f);
+    EXPECT_GT(command[T - 1], 0.0f);
+    // Closure comes from finger travel: both fingers rest on the 4 cm cube at the end.
+    const auto closure = Tensor<float>(*frames, "closure");
+    EXPECT_GT(closure[T - 1], 0.3f);
+    EXPECT_LT(closure[T - 1], 0.7f);
+  }
+}
+
+TEST(LiftReplay, MissingAssetsUnderErrorNameBothMeshesAndWriteNothing) {
+  TempDir ws;
+  WriteText(ws.path() / "giftprep.yaml", LiftConfig("error"));
+  CommandResult r = Giftprep(ws.path(), {"make", "replay", "-e", "lift/robosuite-lift/demo_1"});
+  EXPECT_EQ(r.exit_code, 1);
+  const std::string all = r.out + r.err;
+  EXPECT_NE(all.find("link5_vis_2.obj"), std::string::npos) << all;
+  EXPECT_NE(all.find("link6_vis_16.obj"), std::string::npos) << all;
+  EXPECT_FALSE(fs::exists(ws.path() / "out" / "replay" / "lift" / "robosuite-lift" / "demo_1"));
+}
+
+// ---- bad inputs ---------------------------------------------------------------------------------
+
+const char* kTinyModel = R"(<mujoco model="tiny">
+  <visual><global offwidth="64" offheight="64"/></visual>
+  <worldbody>
+    <camera name="agentview" pos="0 -1 0.5" xyaxes="1 0 0 0 0.4 1"/>
+    <body name="cube_main"><freejoint name="cube_joint0"/><geom name="cube_g0" type="box" size="0.02 0.02 0.02"/></body>
+  </worldbody>
+</mujoco>)";
+
+// A robosuite raw file with one demo: states [5, width], actions [5, 7].
+void WriteRawFile(const fs::path& path, size_t width, const std::string& model_xml) {
+  H5Writer w(path);
+  w.StrAttr("data", "env", "Tiny");
+  w.StrAttr("data", "repository_version", "1.4.0");
+  w.Group("data/demo_1");
+  if (!model_xml.empty()) w.StrAttr("data/demo_1", "model_file", model_xml);
+  std::vector<double> states(5 * width, 0.0);
+  for (size_t t = 0; t < 5; ++t) {
+    if (width > 4) states[t * width + 3] = 0.1;  // cube z
+    if (width > 4) states[t * width + 4] = 1.0;  // qw
+  }
+  w.F64("data/demo_1/states", {5, width}, states);
+  w.F64("data/demo_1/actions", {5, 7}, std::vector<double>(35, 0.0));
+}
+
+struct BadCase {
+  std::string name;
+  std::string expect;  // in the failure message
+};
+
+TEST(ReplayBadInput, ClearErrorsAndNoPartialArtifact) {
+  TempDir dir;
+  const fs::path src = dir.path() / "src";
+  fs::create_directories(src / "good");
+  fs::create_directories(src / "width");
+  fs::create_directories(src / "nomodel");
+  fs::create_directories(src / "escape");
+  fs::create_directories(src / "truncated");
+  WriteRawFile(src / "good" / "demo.hdf5", 1 + 7 + 6, kTinyModel);
+  WriteRawFile(src / "width" / "demo.hdf5", 1 + 7 + 5, kTinyModel);
+  WriteRawFile(src / "nomodel" / "demo.hdf5", 1 + 7 + 6, "");
+  std::string escaping = kTinyModel;
+  escaping.replace(escaping.find("<worldbody>"), 0,
+                   "<asset><mesh name=\"m\" file=\"/etc/giftprep_outside.stl\"/></asset>\n");
+  WriteRawFile(src / "escape" / "demo.hdf5", 1 + 7 + 6, escaping);
+  {
+    const std::string good = ReadText(src / "good" / "demo.hdf5");
+    std::ofstream(src / "truncated" / "demo.hdf5", std::ios::binary)
+        .write(good.data(), static_cast<std::streamsize>(good.size() / 2));
+  }
+  const fs::path ws = dir.path() / "ws";
+  fs::create_directories(ws);
+  WriteText(ws / "giftprep.yaml",
+            "version: 1\n"
+            "sources:\n"
+            "  - {name: s, kind: sim_hdf5, path: " +
+                src.string() +
+                ", entities: [cube]}\n"
+                "replay: {cameras: [agentview], width: 32, height: 32}\n");
+  CommandResult r = Giftprep(ws, {"make", "replay", "-k"});
+  EXPECT_EQ(r.exit_code, 1) << r.out << r.err;
+  // The good episode is built; each bad one fails with its reason and leaves no folder.
+  EXPECT_TRUE(fs::exists(ws / "out" / "replay" / "s" / "good" / "demo_1" / "episode.json"))
+      << r.err;
+  CommandResult st = Giftprep(ws, {"status", "--json"});
+  std::map<std::string, std::string> errors;
+  std::istringstream lines(st.out);
+  for (std::string line; std::getline(lines, line);) {
+    if (line.empty()) continue;
+    const json j = json::parse(line);
+    if (j.value("state", "") == "failed") errors[j["episode"]] = j.dump();
+  }
+  const std::vector<BadCase> cases = {
+      {"s/width/demo_1", "width 13, the model needs 1 + nq 7 + nv 6 = 14"},
+      {"s/nomodel/demo_1", "model_file"},
+      {"s/escape/demo_1", "giftprep_outside.stl"},
+      {"s/truncated", "truncated/demo.hdf5"}};
+  for (const BadCase& c : cases) {
+    SCOPED_TRACE(c.name);
+    ASSERT_TRUE(errors.contains(c.name)) << st.out;
+    EXPECT_NE(errors[c.name].find(c.expect), std::string::npos) << errors[c.name];
+    EXPECT_FALSE(fs::exists(ws / "out" / "replay" / c.name));
+  }
+  // An unknown camera names the config field and the cameras the model has.
+  WriteText(ws / "giftprep.yaml",
+            "version: 1\n"
+            "sources:\n"
+            "  - {name: s, kind: sim_hdf5, path: " +
+                (src / "good").string() +
+                ", entities: [cube]}\n"
+                "replay: {cameras: [frontview], width: 32, height: 32}\n");
+  CommandResult cam = Giftprep(ws, {"make", "replay"});
+  EXPECT_EQ(cam.exit_code, 1);
+  EXPECT_NE((cam.out + cam.err).find("replay.cameras: camera 'frontview' is not in the model"),
+            std::string::npos)
+      << cam.out << cam.err;
+  EXPECT_NE((cam.out + cam.err).find("agentview"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace giftprep::testing
