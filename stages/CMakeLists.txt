@@ -1,5 +1,6 @@
 add_subdirectory(replay)
+add_subdirectory(goal_masks)
 
 giftprep_library(giftprep_stages
   SOURCES builtin.cc
-  PUBLIC_DEPS giftprep_pipeline giftprep_replay)
+  PUBLIC_DEPS giftprep_pipeline giftprep_replay giftprep_goal_masks)

@@ -1,5 +1,6 @@
 #include "stages/builtin.h"
 
+#include "stages/goal_masks/goal_masks_stage.h"
 #include "stages/replay/replay_stage.h"
 #include "stages/replay/sim_source.h"
 
@@ -8,6 +9,7 @@ namespace giftprep {
 Status RegisterBuiltinStages(Registry& registry) {
   registry.AddSourceAdapter(replay::MakeSimHdf5SourceAdapter());
   GP_RETURN_IF_ERROR(registry.AddStage(replay::MakeReplayStage()));
+  GP_RETURN_IF_ERROR(registry.AddStage(goal_masks::MakeGoalMasksStage()));
   return Status::Ok();
 }
 

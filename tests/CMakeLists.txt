@@ -39,3 +39,6 @@ add_executable(giftprep-replay-bench bench/replay_bench.cc)
 target_compile_options(giftprep-replay-bench PRIVATE ${GIFTPREP_WARNINGS})
 target_link_libraries(giftprep-replay-bench PRIVATE giftprep_replay giftprep_render mujoco::mujoco)
 set_target_properties(giftprep-replay-bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+
+giftprep_test(stages/goal_masks SOURCES stages/goal_masks/goal_masks_test.cc DEPS giftprep_goal_masks ${engine_test_deps})
+add_dependencies(test_stages_goal_masks giftprep giftprep-samples)

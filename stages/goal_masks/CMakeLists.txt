@@ -1,0 +1,5 @@
+# goal_masks stage (issue D item 1): union of the instruction-relevant entities' masks per view.
+giftprep_library(giftprep_goal_masks
+  SOURCES area_downsample.cc goal_masks_stage.cc
+  PUBLIC_DEPS giftprep_pipeline
+  PRIVATE_DEPS nlohmann_json::nlohmann_json)

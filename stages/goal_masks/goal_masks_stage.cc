@@ -1,0 +1,178 @@
+#include "stages/goal_masks/goal_masks_stage.h"
+
+#include <algorithm>
+#include <filesystem>
+#include <map>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "pipeline/fs.h"
+#include "pipeline/tensor_file.h"
+#include "stages/goal_masks/area_downsample.h"
+
+namespace giftprep::goal_masks {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+class GoalMasksStage : public Stage {
+ public:
+  GoalMasksStage() {
+    info_.name = "goal_masks";
+    info_.code_version = kGoalMasksCodeVersion;
+    info_.schema_version = "goal_masks/1";
+    info_.config_keys = {"goal_masks"};
+    info_.upstream = {"replay"};
+    info_.options_schema = GoalMasksOptionsSchema();
+  }
+  const StageInfo& Info() const override { return info_; }
+  Status RunEpisode(EpisodeContext& ctx) override;
+
+ private:
+  StageInfo info_;
+};
+
+Status GoalMasksStage::RunEpisode(EpisodeContext& ctx) {
+  const UpstreamOutputs& replay = ctx.upstream.at("replay");
+  const fs::path doc_path = replay.Find("episode.json");
+  // No artifact: the episode is not replay's (another source kind); nothing to mask.
+  if (doc_path.empty()) return Status::Ok();
+  const fs::path views_path = replay.Find("views.safetensors");
+  if (views_path.empty()) return NotFound(doc_path.string() + ": views.safetensors is missing");
+  const json& opt = ctx.Option("goal_masks");
+  const auto grid_h = opt.at("grid_height").get<size_t>();
+  const auto grid_w = opt.at("grid_width").get<size_t>();
+  const double threshold = opt.at("binary_threshold").get<double>();
+
+  GP_ASSIGN_OR_RETURN(std::string text, ReadFile(doc_path));
+  const json doc = json::parse(text, nullptr, false);
+  if (doc.is_discarded() || !doc.contains("entities") || !doc.contains("cameras")) {
+    return InvalidInput(doc_path.string() + ": not an episode document (entities, cameras)");
+  }
+  // Relevant entities by instance id.
+  std::vector<uint8_t> relevant_id(65536, 0);
+  json relevant = json::array();
+  for (const json& e : doc["entities"]) {
+    if (!e.value("relevant", false)) continue;
+    const int id = e.at("instance_id").get<int>();
+    if (id <= 0 || id > 65535) {
+      return InvalidInput(doc_path.string() + ": entities[" + e.value("name", "?") +
+                          "].instance_id " + std::to_string(id) + " is not in [1, 65535]");
+    }
+    relevant_id[id] = 1;
+    relevant.push_back({{"name", e.at("name")}, {"instance_id", id}});
+  }
+  GP_ASSIGN_OR_RETURN(SafetensorsFile views, SafetensorsFile::Open(views_path));
+  const int64_t T = doc.at("filters").at("kept_frames").get<int64_t>();
+
+  std::vector<TensorSpec> specs;
+  std::vector<std::string> cameras;
+  std::map<std::string, std::pair<int64_t, int64_t>> sizes;
+  for (const json& c : doc["cameras"]) {
+    const std::string cam = c.at("name");
+    const int64_t H = c.at("height").get<int64_t>(), W = c.at("width").get<int64_t>();
+    if (grid_h > static_cast<size_t>(H) || grid_w > static_cast<size_t>(W)) {
+      return InvalidInput("goal_masks.grid_height/grid_width: " + std::to_string(grid_h) + "x" +
+                          std::to_string(grid_w) + " is finer than camera '" + cam + "' (" +
+                          std::to_string(H) + "x" + std::to_string(W) + ")");
+    }
+    cameras.push_back(cam);
+    sizes[cam] = {H, W};
+    specs.push_back({cam + "/full", DType::kU8, {T, H, W}});
+    specs.push_back({cam + "/grid",
+                     DType::kU8,
+                     {T, static_cast<int64_t>(grid_h), static_cast<int64_t>(grid_w)}});
+    if (threshold > 0) {
+      specs.push_back({cam + "/grid_binary",
+                       DType::kU8,
+                       {T, static_cast<int64_t>(grid_h), static_cast<int64_t>(grid_w)}});
+    }
+  }
+  const json conventions = {
+      {"full", "u8 [T,H,W], 1 where the pixel shows an instruction-relevant entity (upright)"},
+      {"grid", "u8 [T,h,w] = round(255 * covered fraction), bins of adaptive_avg_pool2d"},
+      {"grid_binary", "u8 [T,h,w], 1 where the fraction >= binary_threshold (when > 0)"},
+      {"views", "in episode.json camera order"}};
+  json meta_doc = {{"schema", "giftprep.goal_masks"},
+                   {"schema_version", 1},
+                   {"episode_id", ctx.episode.id},
+                   {"views", cameras},
+                   {"grid", {grid_h, grid_w}},
+                   {"binary_threshold", threshold > 0 ? json(threshold) : json(nullptr)},
+                   {"relevant_entities", relevant},
+                   {"conventions", conventions}};
+  GP_ASSIGN_OR_RETURN(auto writer,
+                      SafetensorsStreamWriter::Create(ctx.Output("goal_masks.safetensors"), specs,
+                                                      {{"schema", "giftprep.goal_masks"},
+                                                       {"schema_version", "1"},
+                                                       {"episode_id", ctx.episode.id},
+                                                       {"metadata", meta_doc.dump()}}));
+  json per_view = json::object();
+  for (const std::string& cam : cameras) {
+    const auto [H, W] = sizes[cam];
+    GP_ASSIGN_OR_RETURN(auto instance, views.Bytes(cam + "/instance", DType::kU16, {T, H, W}));
+    const auto* ids = reinterpret_cast<const uint16_t*>(instance.data());
+    const size_t pixels = static_cast<size_t>(H) * static_cast<size_t>(W);
+    const size_t cells = grid_h * grid_w;
+    std::vector<uint8_t> full(pixels), soft(cells), binary(cells);
+    size_t empty_frames = 0;
+    std::vector<double> area(static_cast<size_t>(T));
+    for (int64_t t = 0; t < T; ++t) {
+      const uint16_t* frame = ids + static_cast<size_t>(t) * pixels;
+      size_t covered = 0;
+      for (size_t p = 0; p < pixels; ++p) {
+        full[p] = relevant_id[frame[p]];
+        covered += full[p];
+      }
+      empty_frames += covered == 0;
+      area[static_cast<size_t>(t)] = static_cast<double>(covered) / static_cast<double>(pixels);
+      const std::vector<float> frac = AreaFractions(full.data(), static_cast<size_t>(H),
+                                                    static_cast<size_t>(W), grid_h, grid_w);
+      for (size_t c = 0; c < cells; ++c) {
+        soft[c] = SoftU8(frac[c]);
+        binary[c] = frac[c] >= threshold ? 1 : 0;
+      }
+      const auto tt = static_cast<uint64_t>(t);
+      GP_RETURN_IF_ERROR(writer->Write(cam + "/full", tt * pixels, full.data(), pixels));
+      GP_RETURN_IF_ERROR(writer->Write(cam + "/grid", tt * cells, soft.data(), cells));
+      if (threshold > 0) {
+        GP_RETURN_IF_ERROR(writer->Write(cam + "/grid_binary", tt * cells, binary.data(), cells));
+      }
+    }
+    per_view[cam] = {{"empty_frames", empty_frames}, {"area_fraction", area}};
+  }
+  GP_RETURN_IF_ERROR(writer->Finish());
+  meta_doc["per_view"] = per_view;
+  meta_doc["frames"] = T;
+  const fs::path out = ctx.Output("goal_masks.json");
+  return WriteFileAtomic(out, meta_doc.dump(1) + "\n", out.parent_path());
+}
+
+}  // namespace
+
+json GoalMasksOptionsSchema() {
+  return {
+      {"type", "object"},
+      {"additionalProperties", false},
+      {"description", "Goal masks: the instruction-relevant entities' pixels per view."},
+      {"properties",
+       {{"grid_height",
+         {{"type", "integer"},
+          {"minimum", 1},
+          {"maximum", 1024},
+          {"default", 16},
+          {"description", "Decoder grid rows (16: PaliGemma / OpenVLA at 224; 8: Qwen3-VL)."}}},
+        {"grid_width", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1024}, {"default", 16}}},
+        {"binary_threshold",
+         {{"type", "number"},
+          {"minimum", 0},
+          {"maximum", 1},
+          {"default", 0},
+          {"description", "> 0: also store grid_binary = fraction >= threshold."}}}}}};
+}
+
+std::unique_ptr<Stage> MakeGoalMasksStage() { return std::make_unique<GoalMasksStage>(); }
+
+}  // namespace giftprep::goal_masks
