@@ -1,5 +1,6 @@
 #include "stages/builtin.h"
 
+#include "stages/affordance/affordance_stage.h"
 #include "stages/goal_masks/goal_masks_stage.h"
 #include "stages/replay/replay_stage.h"
 #include "stages/replay/sim_source.h"
@@ -10,6 +11,8 @@ Status RegisterBuiltinStages(Registry& registry) {
   registry.AddSourceAdapter(replay::MakeSimHdf5SourceAdapter());
   GP_RETURN_IF_ERROR(registry.AddStage(replay::MakeReplayStage()));
   GP_RETURN_IF_ERROR(registry.AddStage(goal_masks::MakeGoalMasksStage()));
+  GP_RETURN_IF_ERROR(registry.AddStage(affordance::MakeAffordanceStage()));
+  GP_RETURN_IF_ERROR(registry.AddStage(affordance::MakeAffordanceStatsStage()));
   return Status::Ok();
 }
 

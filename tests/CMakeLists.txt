@@ -42,3 +42,5 @@ set_target_properties(giftprep-replay-bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY 
 
 giftprep_test(stages/goal_masks SOURCES stages/goal_masks/goal_masks_test.cc DEPS giftprep_goal_masks ${engine_test_deps})
 add_dependencies(test_stages_goal_masks giftprep giftprep-samples)
+giftprep_test(stages/affordance SOURCES stages/affordance/affordance_test.cc DEPS giftprep_affordance ${engine_test_deps})
+add_dependencies(test_stages_affordance giftprep giftprep-samples)

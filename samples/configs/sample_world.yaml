@@ -24,5 +24,7 @@ replay:
   cameras: [agentview, robot0_eye_in_hand]
   width: 128
   height: 128
+affordance:
+  slots: 5                # the bimanual task has 3 relevant entities and 2 grippers
 make:
   jobs: 0

@@ -72,7 +72,8 @@ Status GoalMasksStage::RunEpisode(EpisodeContext& ctx) {
   std::map<std::string, std::pair<int64_t, int64_t>> sizes;
   for (const json& c : doc["cameras"]) {
     const std::string cam = c.at("name");
-    const int64_t H = c.at("height").get<int64_t>(), W = c.at("width").get<int64_t>();
+    const auto H = c.at("height").get<int64_t>();
+    const auto W = c.at("width").get<int64_t>();
     if (grid_h > static_cast<size_t>(H) || grid_w > static_cast<size_t>(W)) {
       return InvalidInput("goal_masks.grid_height/grid_width: " + std::to_string(grid_h) + "x" +
                           std::to_string(grid_w) + " is finer than camera '" + cam + "' (" +
@@ -116,7 +117,9 @@ Status GoalMasksStage::RunEpisode(EpisodeContext& ctx) {
     const auto* ids = reinterpret_cast<const uint16_t*>(instance.data());
     const size_t pixels = static_cast<size_t>(H) * static_cast<size_t>(W);
     const size_t cells = grid_h * grid_w;
-    std::vector<uint8_t> full(pixels), soft(cells), binary(cells);
+    std::vector<uint8_t> full(pixels);
+    std::vector<uint8_t> soft(cells);
+    std::vector<uint8_t> binary(cells);
     size_t empty_frames = 0;
     std::vector<double> area(static_cast<size_t>(T));
     for (int64_t t = 0; t < T; ++t) {

@@ -403,10 +403,11 @@ std::string LiftConfig(const std::string& policy, const std::string& extra = "")
          extra;
 }
 
-TEST(LiftReplay, AllDemosReplayWithTheMissingMeshesDropped) {
+// Also builds the affordance stage (issue D) over the same replay, so Lift is replayed once.
+TEST(LiftReplay, AllDemosReplayWithTheMissingMeshesDroppedAndTheAnchorIsTheCube) {
   TempDir ws;
   WriteText(ws.path() / "giftprep.yaml", LiftConfig("drop_geoms"));
-  CommandResult r = Giftprep(ws.path(), {"make", "replay"});
+  CommandResult r = Giftprep(ws.path(), {"make", "replay", "affordance"});
   ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
   for (const std::string demo : {"demo_1", "demo_2", "demo_3"}) {
     SCOPED_TRACE(demo);
@@ -443,6 +444,25 @@ TEST(LiftReplay, AllDemosReplayWithTheMissingMeshesDropped) {
     const auto closure = Tensor<float>(*frames, "closure");
     EXPECT_GT(closure[T - 1], 0.3f);
     EXPECT_LT(closure[T - 1], 0.7f);
+
+    // Affordance: the anchor is the cube; at the grasp (the first closed frame after the first
+    // contact) the end effector is within 3 cm of the cube's origin.
+    const fs::path aff = ws.path() / "out" / "affordance" / "lift" / "robosuite-lift" / demo;
+    const json adoc = ReadJson(aff / "affordance.json");
+    EXPECT_EQ(adoc["anchor"]["entity"], "cube");
+    auto afile = SafetensorsFile::Open(aff / "affordance.safetensors");
+    ASSERT_TRUE(afile.ok()) << afile.status().message();
+    const auto tokens = Tensor<float>(*afile, "tokens");
+    const auto closed = Tensor<uint8_t>(*afile, "closure_binary");
+    const size_t K = adoc["slots"];
+    ASSERT_EQ(tokens.size(), T * K * 20);
+    size_t grasp = adoc["anchor"]["frame"].get<size_t>();
+    while (grasp < T && closed[grasp] == 0) ++grasp;
+    ASSERT_LT(grasp, T) << "the gripper never closes after the first contact";
+    const float* ee_in_cube = &tokens[(grasp * K + 0) * 20 + 10];
+    const double dist = std::sqrt(ee_in_cube[0] * ee_in_cube[0] + ee_in_cube[1] * ee_in_cube[1] +
+                                  ee_in_cube[2] * ee_in_cube[2]);
+    EXPECT_LT(dist, 0.03) << "frame " << grasp;
   }
 }
 
