@@ -87,6 +87,11 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
   GP_ASSIGN_OR_RETURN(auto travel, frames.Read<float>("closure", {Ti, static_cast<int64_t>(A)}));
   GP_ASSIGN_OR_RETURN(auto command,
                       frames.Read<float>("gripper_command", {Ti, static_cast<int64_t>(A)}));
+  std::vector<float> fingertips(T * A, std::nanf(""));
+  if (frames.Has("fingertip_distance")) {
+    GP_ASSIGN_OR_RETURN(fingertips,
+                        frames.Read<float>("fingertip_distance", {Ti, static_cast<int64_t>(A)}));
+  }
   for (double v : wfe) {
     if (!std::isfinite(v))
       return InvalidInput(fpath + ": world_from_entity has a non-finite value");
@@ -95,23 +100,36 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
     if (!std::isfinite(v)) return InvalidInput(fpath + ": world_from_ee has a non-finite value");
   }
 
-  // ---- binary closure per end effector: the recorded command where there is one (finger travel
-  // cannot tell a half-open Panda from one closed on a cube), else the finger travel.
+  // ---- binary closure per end effector. A dexterous hand: the thumb-index fingertip distance
+  // (closed below hand_closed_below, open above hand_open_above). A parallel gripper: the
+  // recorded command where there is one (finger travel cannot tell a half-open Panda from one
+  // closed on a cube), else the finger travel.
   std::vector<std::vector<uint8_t>> closed(A);
   std::vector<std::string> closure_from(A);
   for (size_t a = 0; a < A; ++a) {
     std::vector<float> cmd(T);
     std::vector<float> trav(T);
+    std::vector<float> neg_tip(T);
     bool has_command = T > 0;
+    bool has_tips = T > 0;
     for (size_t t = 0; t < T; ++t) {
       cmd[t] = command[t * A + a];
       trav[t] = travel[t * A + a];
+      neg_tip[t] = -fingertips[t * A + a];
       has_command = has_command && std::isfinite(cmd[t]);
+      has_tips = has_tips && std::isfinite(neg_tip[t]);
     }
-    closed[a] = has_command
-                    ? Hysteresis(cmd, hyst.at("command_close_above"), hyst.at("command_open_below"))
-                    : Hysteresis(trav, hyst.at("travel_close_above"), hyst.at("travel_open_below"));
-    closure_from[a] = has_command ? "gripper_command" : "finger_travel";
+    if (has_tips) {
+      closed[a] = Hysteresis(neg_tip, -hyst.at("hand_closed_below").get<double>(),
+                             -hyst.at("hand_open_above").get<double>());
+      closure_from[a] = "fingertip_distance";
+    } else if (has_command) {
+      closed[a] = Hysteresis(cmd, hyst.at("command_close_above"), hyst.at("command_open_below"));
+      closure_from[a] = "gripper_command";
+    } else {
+      closed[a] = Hysteresis(trav, hyst.at("travel_close_above"), hyst.at("travel_open_below"));
+      closure_from[a] = "finger_travel";
+    }
   }
 
   // ---- entities
@@ -386,7 +404,10 @@ json AffordanceOptionsSchema() {
            {{"command_close_above", number(0.5, "gripper command hysteresis: closes above")},
             {"command_open_below", number(-0.5, "opens below")},
             {"travel_close_above", number(0.6, "finger travel (no command): closes above")},
-            {"travel_open_below", number(0.4, "opens below")}}}}}}}};
+            {"travel_open_below", number(0.4, "opens below")},
+            {"hand_closed_below",
+             number(0.03, "dexterous hand: closed when the thumb-index distance (m) is below")},
+            {"hand_open_above", number(0.05, "open when it is above")}}}}}}}};
 }
 
 std::unique_ptr<Stage> MakeAffordanceStage() { return std::make_unique<AffordanceStage>(); }

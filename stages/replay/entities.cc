@@ -153,6 +153,19 @@ StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpe
     index.end_effectors.push_back(ee);
     index.ee_site.push_back(site);
     index.ee_fingers.push_back(std::move(fingers));
+    std::array<int, 2> tips = {-1, -1};
+    if (!ee.thumb_site.empty() || !ee.index_site.empty()) {
+      for (int k = 0; k < 2; ++k) {
+        const std::string& name = k == 0 ? ee.thumb_site : ee.index_site;
+        tips[k] = mj_name2id(m, mjOBJ_SITE, name.c_str());
+        if (tips[k] < 0) {
+          return InvalidInput(label + ": end effector '" + ee.name +
+                              "': " + (k == 0 ? "thumb_site '" : "index_site '") + name +
+                              "' is not in the model");
+        }
+      }
+    }
+    index.ee_fingertips.push_back(tips);
   }
   // Bodies: own match, else the parent's entity (parents have lower ids in MuJoCo).
   std::vector<int> body_entity(m->nbody, -1);

@@ -10,6 +10,7 @@
 // and their descendants.
 #pragma once
 
+#include <array>
 #include <string>
 #include <vector>
 
@@ -33,6 +34,10 @@ struct EndEffectorSpec {
   std::string site;  // grip site: world_from_ee
   std::vector<std::string> finger_joints;
   std::string arm;  // "right" | "left"
+  // Dexterous hands: the thumb and index fingertip sites, whose distance gives the closure in
+  // the affordance stage ("" = a parallel gripper).
+  std::string thumb_site;
+  std::string index_site;
 };
 
 // Objects of interest first (in the BDDL's order), then the other objects, then fixtures.
@@ -59,7 +64,8 @@ struct EntityIndex {
   std::vector<int> ee_entity;  // per end effector: its entity index
   std::vector<int> ee_site;
   std::vector<std::vector<FingerJoint>> ee_fingers;
-  std::vector<std::string> warnings;  // entities dropped because the model lacks them
+  std::vector<std::array<int, 2>> ee_fingertips;  // thumb, index site ids; -1 = none
+  std::vector<std::string> warnings;              // entities dropped because the model lacks them
   size_t num_scene_entities = 0;
 };
 

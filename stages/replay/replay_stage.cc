@@ -42,7 +42,13 @@ json ReplayOptionsSchema() {
        {{"name", {{"type", "string"}, {"description", "entity name, e.g. gripper0"}}},
         {"site", {{"type", "string"}, {"description", "grip site: world_from_ee"}}},
         {"arm", {{"type", "string"}, {"enum", {"right", "left"}}, {"default", "right"}}},
-        {"finger_joints", Strings()}}}};
+        {"finger_joints", Strings()},
+        {"thumb_site",
+         {{"type", "string"}, {"default", ""}, {"description", "dexterous hand: thumb tip site"}}},
+        {"index_site",
+         {{"type", "string"},
+          {"default", ""},
+          {"description", "dexterous hand: index tip site"}}}}}};
   json cameras = Strings();
   cameras["description"] =
       "Cameras to render. Empty: the cameras whose images the source stores, else agentview.";
@@ -113,7 +119,8 @@ StatusOr<ReplayOptions> ReplayOptions::FromJson(const json& j) {
     for (const auto& e : j.at("end_effectors")) {
       o.end_effectors.push_back({e.at("name").get<std::string>(), e.at("site").get<std::string>(),
                                  e.value("arm", "right"),
-                                 e.value("finger_joints", std::vector<std::string>{})});
+                                 e.value("finger_joints", std::vector<std::string>{}),
+                                 e.value("thumb_site", ""), e.value("index_site", "")});
     }
     o.geom_groups = j.at("render").at("geom_groups").get<std::vector<int>>();
     o.draw_sites = j.at("render").at("sites").get<bool>();
@@ -296,7 +303,7 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
   }
   std::vector<EndEffectorSpec> ee_specs;
   for (const auto& e : opt.end_effectors)
-    ee_specs.push_back({e.name, e.site, e.finger_joints, e.arm});
+    ee_specs.push_back({e.name, e.site, e.finger_joints, e.arm, e.thumb_site, e.index_site});
   if (ee_specs.empty()) ee_specs = DefaultEndEffectors(m);
   GP_ASSIGN_OR_RETURN(EntityIndex entities, IndexEntities(m, specs, ee_specs, label));
   for (const auto& w : entities.warnings) ctx.sink.Warn(w);
@@ -456,6 +463,8 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
   // cube" (the Panda starts half open), so the affordance stage reads both.
   std::vector<float> gripper_command(T * A, std::nanf(""));
   const bool per_arm_actions = actions.cols == 7 * A && A > 0;
+  // Dexterous hands: thumb-index fingertip distance (NaN for parallel grippers).
+  std::vector<float> fingertip_distance(T * A, std::nanf(""));
   std::vector<uint8_t> contact(T * A * E, 0);
   std::vector<double> cam_from_world(T * V * 12);
   std::vector<double> intrinsics(V * 9, 0);
@@ -530,6 +539,12 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
       closure[t * A + a] = static_cast<float>(Closure(entities.ee_fingers[a], d->qpos));
       if (per_arm_actions) {
         gripper_command[t * A + a] = static_cast<float>(actions.at(row, 7 * a + 6));
+      }
+      const auto& tips = entities.ee_fingertips[a];
+      if (tips[0] >= 0) {
+        fingertip_distance[t * A + a] =
+            static_cast<float>(mju_dist3(d->site_xpos + 3 * static_cast<size_t>(tips[0]),
+                                         d->site_xpos + 3 * static_cast<size_t>(tips[1])));
       }
     }
     for (int i = 0; i < d->ncon; ++i) {
@@ -636,6 +651,7 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
       MakeTensorView("world_from_ee", world_from_ee, {Ti, Ai, 7}),
       MakeTensorView("closure", closure, {Ti, Ai}),
       MakeTensorView("gripper_command", gripper_command, {Ti, Ai}),
+      MakeTensorView("fingertip_distance", fingertip_distance, {Ti, Ai}),
       MakeTensorView("contact", contact, {Ti, Ai, Ei}),
       MakeTensorView("cam_from_world", cam_from_world, {Ti, Vi, 3, 4}),
       MakeTensorView("intrinsics", intrinsics, {Vi, 3, 3}),
@@ -692,6 +708,8 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
                    {"arm", s.arm},
                    {"site", s.site},
                    {"finger_joints", s.finger_joints},
+                   {"thumb_site", s.thumb_site},
+                   {"index_site", s.index_site},
                    {"entity_index", entities.ee_entity[a]},
                    {"closure", "0 open .. 1 closed: 1 - mean finger travel from the closed end"}});
   }

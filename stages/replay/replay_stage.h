@@ -34,6 +34,7 @@ struct ReplayOptions {
   struct EndEffector {
     std::string name, site, arm;
     std::vector<std::string> finger_joints;
+    std::string thumb_site, index_site;  // dexterous hands: fingertip sites ("" = none)
   };
   std::vector<EndEffector> end_effectors;  // empty: gripperK_grip_site for each K in the model
   std::vector<int> geom_groups;            // empty: auto (see replay_stage.cc)

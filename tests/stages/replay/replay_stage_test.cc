@@ -577,5 +577,87 @@ TEST(ReplayBadInput, ClearErrorsAndNoPartialArtifact) {
   EXPECT_NE((cam.out + cam.err).find("agentview"), std::string::npos);
 }
 
+// A dexterous hand (issue D): replay records the thumb-index fingertip distance and the
+// affordance closure follows it with hysteresis (closed below 3 cm, open above 5 cm).
+TEST(DexterousHand, ClosureFollowsTheFingertipDistanceWithHysteresis) {
+  const char* model = R"(<mujoco model="hand">
+  <visual><global offwidth="32" offheight="32"/></visual>
+  <worldbody>
+    <camera name="agentview" pos="0 -1 0.5" xyaxes="1 0 0 0 0.4 1"/>
+    <body name="cube_main"><freejoint name="cube_joint0"/><geom name="cube_g0" type="box" size="0.02 0.02 0.02"/></body>
+    <body name="hand0_palm" pos="0 0 0.3">
+      <site name="hand0_grip_site"/>
+      <body name="hand0_thumb"><joint name="thumb" type="slide" axis="1 0 0" range="-0.1 0.1"/>
+        <geom size="0.005"/><site name="thumb_tip"/></body>
+      <body name="hand0_index" pos="0.1 0 0"><joint name="index" type="slide" axis="1 0 0" range="-0.1 0.1"/>
+        <geom size="0.005"/><site name="index_tip"/></body>
+    </body>
+  </worldbody>
+</mujoco>)";
+  TempDir dir;
+  const fs::path src = dir.path() / "hand";
+  fs::create_directories(src);
+  const std::vector<double> distance = {0.10, 0.06, 0.04, 0.02, 0.04, 0.06, 0.02};
+  const size_t T = distance.size(), width = 1 + 9 + 8;
+  {
+    H5Writer w(src / "demo.hdf5");
+    w.StrAttr("data", "env", "Hand");
+    w.StrAttr("data", "repository_version", "1.4.0");
+    w.StrAttr("data/demo_1", "model_file", model);
+    std::vector<double> states(T * width, 0.0);
+    for (size_t t = 0; t < T; ++t) {
+      states[t * width + 0] = 0.05 * static_cast<double>(t);
+      states[t * width + 4] = 1.0;                // cube qw
+      states[t * width + 9] = distance[t] - 0.1;  // index slide: tips 0.1 m apart at 0
+    }
+    w.F64("data/demo_1/states", {T, width}, states);
+    w.F64("data/demo_1/actions", {T, 7}, std::vector<double>(T * 7, 0.0));
+  }
+  WriteText(
+      dir.path() / "giftprep.yaml",
+      "version: 1\n"
+      "sources:\n"
+      "  - {name: s, kind: sim_hdf5, path: hand, entities: [cube]}\n"
+      "replay:\n"
+      "  cameras: [agentview]\n"
+      "  width: 32\n"
+      "  height: 32\n"
+      "  end_effectors:\n"
+      "    - {name: hand0, site: hand0_grip_site, thumb_site: thumb_tip, index_site: index_tip}\n");
+  CommandResult r = Giftprep(dir.path(), {"make", "affordance"});
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  auto frames = SafetensorsFile::Open(dir.path() / "out/replay/s/hand/demo_1/frames.safetensors");
+  ASSERT_TRUE(frames.ok());
+  const auto tips = Tensor<float>(*frames, "fingertip_distance");
+  ASSERT_EQ(tips.size(), T);
+  for (size_t t = 0; t < T; ++t) EXPECT_NEAR(tips[t], distance[t], 1e-6);
+  const fs::path aff = dir.path() / "out/affordance/s/hand/demo_1";
+  const json doc = ReadJson(aff / "affordance.json");
+  EXPECT_EQ(doc["closure_from"][0], "fingertip_distance");
+  auto file = SafetensorsFile::Open(aff / "affordance.safetensors");
+  ASSERT_TRUE(file.ok());
+  EXPECT_EQ(Tensor<uint8_t>(*file, "closure_binary"), (std::vector<uint8_t>{0, 0, 0, 1, 1, 0, 1}));
+  // The end-effector slot carries the closure in f.
+  const auto tokens = Tensor<float>(*file, "tokens");
+  const size_t K = doc["slots"];
+  EXPECT_EQ(tokens[(3 * K + 1) * 20 + 19], 1.0f);
+  EXPECT_EQ(tokens[(5 * K + 1) * 20 + 19], 0.0f);
+  // A fingertip site the model lacks is an error naming it.
+  WriteText(
+      dir.path() / "giftprep.yaml",
+      "version: 1\n"
+      "sources:\n"
+      "  - {name: s, kind: sim_hdf5, path: hand, entities: [cube]}\n"
+      "replay:\n"
+      "  cameras: [agentview]\n"
+      "  end_effectors:\n"
+      "    - {name: hand0, site: hand0_grip_site, thumb_site: pinky_tip, index_site: index_tip}\n");
+  CommandResult bad = Giftprep(dir.path(), {"make", "replay"});
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE((bad.out + bad.err).find("thumb_site 'pinky_tip' is not in the model"),
+            std::string::npos)
+      << bad.out << bad.err;
+}
+
 }  // namespace
 }  // namespace giftprep::testing
