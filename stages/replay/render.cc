@@ -63,6 +63,7 @@ struct Renderer::Impl {
   int width = 0, height = 0;
   std::vector<unsigned char> rgb_buffer;  // reused across frames
   std::vector<float> depth_buffer;
+  std::vector<unsigned char> seg_buffer;
   std::string signature;
   std::vector<int32_t> scene_geom_id;
 };
@@ -184,40 +185,62 @@ StatusOr<RenderedView> Renderer::Render(const mjModel_* model, mjData_* data,
   return out;
 }
 
-Status Renderer::RenderInto(const mjModel_* model, mjData_* data, const RenderRequest& request,
-                            RenderedView* view) {
+// The GL passes every render makes (under the GL lock): RGB + depth into rgb_buffer /
+// depth_buffer, segmentation into seg_buffer, all bottom-up as mjr_readPixels leaves them.
+Status Renderer::Passes(const mjModel_* model, mjData_* data, const RenderRequest& request) {
   const mjModel* m = model;
-  mjData* d = data;
   const int cam_id = mj_name2id(m, mjOBJ_CAMERA, request.camera.c_str());
   if (cam_id < 0) return NotFound("camera '" + request.camera + "' not in the model");
-  std::lock_guard<std::mutex> lock(Gl().mu);
   GP_RETURN_IF_ERROR(MakeCurrent(impl_->width, impl_->height));
   mjr_setBuffer(mjFB_OFFSCREEN, &impl_->context);
   Impl& r = *impl_;
   r.camera.type = mjCAMERA_FIXED;
   r.camera.fixedcamid = cam_id;
   const mjrRect viewport = {0, 0, r.width, r.height};
+  const size_t n = static_cast<size_t>(r.width) * static_cast<size_t>(r.height);
+  r.rgb_buffer.resize(n * 3);
+  r.depth_buffer.resize(n);
+  r.seg_buffer.resize(n * 3);
+  if (request.rgb || request.depth) {
+    mjv_updateScene(m, data, &r.option, nullptr, &r.camera, mjCAT_ALL, &r.scene);
+    mjr_render(viewport, &r.scene, &r.context);
+    mjr_readPixels(request.rgb ? r.rgb_buffer.data() : nullptr,
+                   request.depth ? r.depth_buffer.data() : nullptr, viewport, &r.context);
+  }
+  if (request.segmentation) {
+    r.scene.flags[mjRND_SEGMENT] = 1;
+    r.scene.flags[mjRND_IDCOLOR] = 1;
+    mjv_updateScene(m, data, &r.option, nullptr, &r.camera, mjCAT_ALL, &r.scene);
+    mjr_render(viewport, &r.scene, &r.context);
+    mjr_readPixels(r.seg_buffer.data(), nullptr, viewport, &r.context);
+    r.scene.flags[mjRND_SEGMENT] = 0;
+    r.scene.flags[mjRND_IDCOLOR] = 0;
+  }
+  return Status::Ok();
+}
+
+Status Renderer::RenderRaw(const mjModel_* model, mjData_* data, const RenderRequest& request) {
+  std::lock_guard<std::mutex> lock(Gl().mu);
+  return Passes(model, data, request);
+}
+
+Status Renderer::RenderInto(const mjModel_* model, mjData_* data, const RenderRequest& request,
+                            RenderedView* view) {
+  const mjModel* m = model;
+  std::lock_guard<std::mutex> lock(Gl().mu);
+  GP_RETURN_IF_ERROR(Passes(model, data, request));
+  Impl& r = *impl_;
   RenderedView& out = *view;
   out.width = r.width;
   out.height = r.height;
-  const size_t w = static_cast<size_t>(r.width);
-  const size_t h = static_cast<size_t>(r.height);
+  const auto w = static_cast<size_t>(r.width);
+  const auto h = static_cast<size_t>(r.height);
   const size_t n = w * h;
-  std::vector<unsigned char>& buf = r.rgb_buffer;
-  std::vector<float>& zbuf = r.depth_buffer;
-  buf.resize(n * 3);
-  zbuf.resize(n);
   // mjr_readPixels is bottom-up: output row y is buffer row h-1-y, flipped while converting.
-  if (request.rgb || request.depth) {
-    mjv_updateScene(m, d, &r.option, nullptr, &r.camera, mjCAT_ALL, &r.scene);
-    mjr_render(viewport, &r.scene, &r.context);
-    mjr_readPixels(request.rgb ? buf.data() : nullptr, request.depth ? zbuf.data() : nullptr,
-                   viewport, &r.context);
-  }
   if (request.rgb) {
     out.rgb.resize(n * 3);
     for (size_t y = 0; y < h; ++y) {
-      std::copy_n(buf.data() + (h - 1 - y) * w * 3, w * 3, out.rgb.data() + y * w * 3);
+      std::copy_n(r.rgb_buffer.data() + (h - 1 - y) * w * 3, w * 3, out.rgb.data() + y * w * 3);
     }
   } else {
     out.rgb.clear();
@@ -230,7 +253,7 @@ Status Renderer::RenderInto(const mjModel_* model, mjData_* data, const RenderRe
     const double k = 1.0 - znear / zfar;
     out.depth.resize(n);
     for (size_t y = 0; y < h; ++y) {
-      const float* src = zbuf.data() + (h - 1 - y) * w;
+      const float* src = r.depth_buffer.data() + (h - 1 - y) * w;
       float* dst = out.depth.data() + y * w;
       for (size_t x = 0; x < w; ++x) {
         dst[x] = static_cast<float>(znear / (1.0 - static_cast<double>(src[x]) * k));
@@ -240,14 +263,7 @@ Status Renderer::RenderInto(const mjModel_* model, mjData_* data, const RenderRe
     out.depth.clear();
   }
   if (request.segmentation) {
-    r.scene.flags[mjRND_SEGMENT] = 1;
-    r.scene.flags[mjRND_IDCOLOR] = 1;
-    mjv_updateScene(m, d, &r.option, nullptr, &r.camera, mjCAT_ALL, &r.scene);
-    mjr_render(viewport, &r.scene, &r.context);
-    mjr_readPixels(buf.data(), nullptr, viewport, &r.context);
-    r.scene.flags[mjRND_SEGMENT] = 0;
-    r.scene.flags[mjRND_IDCOLOR] = 0;
-    // scene geom index -> model geom id (-1: background or not a geom).
+    // scene geom index + 1 (the id colour) -> model geom id (-1: background or not a geom).
     r.scene_geom_id.assign(static_cast<size_t>(r.scene.ngeom) + 1, -1);
     for (int i = 0; i < r.scene.ngeom; ++i) {
       if (r.scene.geoms[i].objtype == mjOBJ_GEOM) r.scene_geom_id[i + 1] = r.scene.geoms[i].objid;
@@ -255,7 +271,7 @@ Status Renderer::RenderInto(const mjModel_* model, mjData_* data, const RenderRe
     const int max_seg = r.scene.ngeom;
     out.geom_id.resize(n);
     for (size_t y = 0; y < h; ++y) {
-      const unsigned char* src = buf.data() + (h - 1 - y) * w * 3;
+      const unsigned char* src = r.seg_buffer.data() + (h - 1 - y) * w * 3;
       int32_t* dst = out.geom_id.data() + y * w;
       for (size_t x = 0; x < w; ++x) {
         const int seg = static_cast<int>(src[3 * x]) | (static_cast<int>(src[3 * x + 1]) << 8) |
@@ -265,38 +281,6 @@ Status Renderer::RenderInto(const mjModel_* model, mjData_* data, const RenderRe
     }
   } else {
     out.geom_id.clear();
-  }
-  return Status::Ok();
-}
-
-Status Renderer::RenderRaw(const mjModel_* model, mjData_* data, const RenderRequest& request) {
-  const mjModel* m = model;
-  const int cam_id = mj_name2id(m, mjOBJ_CAMERA, request.camera.c_str());
-  if (cam_id < 0) return NotFound("camera '" + request.camera + "' not in the model");
-  std::lock_guard<std::mutex> lock(Gl().mu);
-  GP_RETURN_IF_ERROR(MakeCurrent(impl_->width, impl_->height));
-  mjr_setBuffer(mjFB_OFFSCREEN, &impl_->context);
-  Impl& r = *impl_;
-  r.camera.type = mjCAMERA_FIXED;
-  r.camera.fixedcamid = cam_id;
-  const mjrRect viewport = {0, 0, r.width, r.height};
-  const size_t n = static_cast<size_t>(r.width) * r.height;
-  r.rgb_buffer.resize(n * 3);
-  r.depth_buffer.resize(n);
-  if (request.rgb || request.depth) {
-    mjv_updateScene(m, data, &r.option, nullptr, &r.camera, mjCAT_ALL, &r.scene);
-    mjr_render(viewport, &r.scene, &r.context);
-    mjr_readPixels(request.rgb ? r.rgb_buffer.data() : nullptr,
-                   request.depth ? r.depth_buffer.data() : nullptr, viewport, &r.context);
-  }
-  if (request.segmentation) {
-    r.scene.flags[mjRND_SEGMENT] = 1;
-    r.scene.flags[mjRND_IDCOLOR] = 1;
-    mjv_updateScene(m, data, &r.option, nullptr, &r.camera, mjCAT_ALL, &r.scene);
-    mjr_render(viewport, &r.scene, &r.context);
-    mjr_readPixels(r.rgb_buffer.data(), nullptr, viewport, &r.context);
-    r.scene.flags[mjRND_SEGMENT] = 0;
-    r.scene.flags[mjRND_IDCOLOR] = 0;
   }
   return Status::Ok();
 }

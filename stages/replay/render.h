@@ -91,6 +91,7 @@ class Renderer {
  private:
   struct Impl;
   explicit Renderer(std::unique_ptr<Impl> impl);
+  [[nodiscard]] Status Passes(const mjModel_* model, mjData_* data, const RenderRequest& request);
   std::unique_ptr<Impl> impl_;
 };
 
