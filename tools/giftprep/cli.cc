@@ -33,8 +33,8 @@ constexpr char kConfigTemplate[] =
 version: 1
 output_dir: out          # stage outputs, relative to this folder
 sources:
-  - name: demos          # episode ids are "demos/<file name without extension>"
-    kind: files          # one episode per file
+  - name: demos
+    kind: {KIND}
     path: {SOURCE}
     pattern: "{PATTERN}"
 make:
@@ -180,6 +180,14 @@ int CmdInit(const std::string& dir, const std::string& source, const std::string
     return Report(InvalidInput(cfg.string() + ": already exists (pass --force to overwrite)"));
   }
   std::string text = kConfigTemplate;
+  // HDF5 demo files get the kind that lists the demos inside them (when this binary has it);
+  // anything else is one episode per file.
+  const bool hdf5 = pattern.ends_with(".hdf5") || pattern.ends_with(".h5");
+  const bool demos = hdf5 && registry.FindSourceAdapter("sim_hdf5") != nullptr;
+  const std::string kind =
+      demos ? "sim_hdf5        # every demo inside the HDF5 files, id \"demos/<task>/<demo>\""
+            : "files           # one episode per file, id \"demos/<file name without extension>\"";
+  text.replace(text.find("{KIND}"), 6, kind);
   text.replace(text.find("{SOURCE}"), 8, source);
   text.replace(text.find("{PATTERN}"), 9, pattern);
   // Validate before writing, so `init` never leaves a file that `make` would reject.
