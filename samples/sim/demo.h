@@ -25,6 +25,7 @@
 
 namespace giftprep::samples {
 
+// The replay stage's renderer, under the samples' names (demos, RGB-D export and their tests).
 using replay::CameraModel;
 using replay::GetCameraModel;
 using replay::RenderedView;

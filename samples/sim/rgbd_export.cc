@@ -16,16 +16,11 @@
 #include "samples/rgbd/depth_noise.h"
 #include "samples/rgbd/episode_writer.h"
 #include "samples/rgbd/mesh.h"
+#include "samples/sim/demo.h"
 #include "samples/sim/mjcf_load.h"
 #include "stages/replay/render.h"
 
 namespace giftprep::samples {
-
-using replay::CameraModel;
-using replay::GetCameraModel;
-using replay::RenderedView;
-using replay::Renderer;
-using replay::RenderRequest;
 namespace {
 
 RigidTransform PoseFrom7(const double* p) {  // pos (3) + quat wxyz (4)

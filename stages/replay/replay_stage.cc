@@ -157,8 +157,7 @@ Status ReplayOptions::Validate() const {
 
 namespace {
 
-// Per-view frame buffers of the artifact, streamed into views.safetensors frame by frame so memory
-// does not grow with the episode.
+// A rendered camera and the source's stored images of it, if any.
 struct ViewLayout {
   std::string camera;
   std::string stored_key;  // obs dataset of the source's stored images, "" when none
@@ -639,7 +638,6 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
   }
 
   // ---- frames file
-  std::vector<uint8_t> no_data;
   const auto Ti = static_cast<int64_t>(T);
   const auto Ei = static_cast<int64_t>(E);
   const auto Ai = static_cast<int64_t>(A);

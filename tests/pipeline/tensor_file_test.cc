@@ -587,9 +587,9 @@ print("numpy ok")
 )PY";
 
 TEST_F(TensorFileTest, NumpyReadsAndWritesBySpec) {
-  if (std::system("/usr/bin/python3 -c 'import numpy' >/dev/null 2>&1") != 0) {
-    GTEST_SKIP() << "/usr/bin/python3 with numpy is not available";
-  }
+  // tools/bootstrap installs python3-numpy: its absence is a set-up error, not a reason to skip.
+  ASSERT_EQ(std::system("/usr/bin/python3 -c 'import numpy' >/dev/null 2>&1"), 0)
+      << "/usr/bin/python3 cannot import numpy (Debian python3-numpy; tools/bootstrap installs it)";
   const Fixture fx;
   const fs::path ours = dir_ / "ours.safetensors";
   const fs::path theirs = dir_ / "theirs.safetensors";

@@ -15,16 +15,11 @@
 #include <string>
 #include <vector>
 
+#include "samples/sim/demo.h"
 #include "samples/sim/generator.h"
 #include "stages/replay/render.h"
 
 namespace giftprep::samples {
-
-using replay::CameraModel;
-using replay::GetCameraModel;
-using replay::RenderedView;
-using replay::Renderer;
-using replay::RenderRequest;
 namespace {
 
 namespace fs = std::filesystem;

@@ -8,16 +8,11 @@
 #include <fstream>
 #include <string>
 
+#include "samples/sim/demo.h"
 #include "samples/sim/scene.h"
 #include "stages/replay/render.h"
 
 namespace giftprep::samples {
-
-using replay::CameraModel;
-using replay::GetCameraModel;
-using replay::RenderedView;
-using replay::Renderer;
-using replay::RenderRequest;
 namespace {
 
 TEST(SimRender, DepthAndSegmentationMatchRayCasting) {
