@@ -236,6 +236,32 @@ class Runner {
       auto it = ep.record->stages.find(info.name);
       if (it != ep.record->stages.end()) rec = &it->second;
     }
+    for (const fs::path& path : plan.stage->ExtraInputs(*ep.ref, ws_.config)) {
+      const std::string key = path.string();
+      const FileStat st = StatFile(path);
+      if (!st.exists) {
+        ev.outcome = {ItemState::kFailed,
+                      {key + ": input file is missing (read by " + info.name + ")"},
+                      "",
+                      false};
+        return ev;
+      }
+      std::string digest;
+      if (rec) {
+        auto it = rec->parts.inputs.find(key);
+        if (it != rec->parts.inputs.end() && it->second.stat.SameIdentity(st))
+          digest = it->second.digest;
+      }
+      if (digest.empty()) {
+        auto hashed = HashFile(path);
+        if (!hashed.ok()) {
+          ev.outcome = {ItemState::kFailed, {hashed.status().message()}, "", false};
+          return ev;
+        }
+        digest = std::move(*hashed);
+      }
+      ev.parts.inputs[key] = {key, st, std::move(digest)};
+    }
     std::vector<std::string> reasons;
     ItemState state = ItemState::kStale;
     if (!rec) {
@@ -251,6 +277,14 @@ class Runner {
     }
     if (reasons.empty() && plan.forced && selected) reasons.emplace_back("forced");
     if (reasons.empty()) {
+      // A touched input with unchanged content: remember its new stat to skip the re-hash.
+      for (const auto& [key, in] : ev.parts.inputs) {
+        OutputRecord& known = rec->parts.inputs[key];
+        if (!known.stat.SameIdentity(in.stat)) {
+          known = in;
+          ep.dirty = true;
+        }
+      }
       ev.outcome = {ItemState::kFresh, {}, rec->output_digest, false};
       return ev;
     }
@@ -305,7 +339,7 @@ class Runner {
   }
 
   // Runs `stage_body` into a staging folder and turns the result into a record.
-  StageRecord RunInto(const std::string& stage_name, FingerprintParts parts,
+  StageRecord RunInto(const std::string& output_folder, FingerprintParts parts,
                       const std::function<Status(OutputSink&)>& stage_body) const {
     StageRecord rec;
     rec.fingerprint = parts.Fingerprint();
@@ -326,7 +360,7 @@ class Runner {
       s = Internal("stage asked for output path '" + sink.bad_path() + "' outside its folder");
     }
     if (s.ok()) {
-      auto outputs = Commit(sink, stage_name);
+      auto outputs = Commit(sink, output_folder);
       if (outputs.ok()) {
         rec.outputs = std::move(*outputs);
       } else {
@@ -350,13 +384,16 @@ class Runner {
     for (const auto& up : plan.episode_upstream) {
       const StageRecord& ur = ep.record->stages.at(up);
       UpstreamOutputs u;
-      for (const auto& o : ur.outputs) u.files.push_back(ws_.output_dir / o.path);
+      for (const auto& o : ur.outputs) {
+        u.files.push_back(ws_.output_dir / o.path);
+        u.file_digests.push_back(o.digest);
+      }
       u.digest = ur.output_digest;
       upstream[up] = std::move(u);
     }
     if (!ep.record) ep.record = EpisodeRecord{ep.ref->id, {}, {}};
     const std::string source_digest = parts.source_digest;
-    StageRecord rec = RunInto(plan.info->name, std::move(parts), [&](OutputSink& sink) {
+    StageRecord rec = RunInto(plan.info->OutputFolder(), std::move(parts), [&](OutputSink& sink) {
       EpisodeContext ctx{*ep.ref, ws_.config, upstream, sink, source_digest};
       return plan.stage->RunEpisode(ctx);
     });
@@ -435,8 +472,10 @@ class Runner {
         if (uo.state == ItemState::kFresh) {
           one.AddField(up).AddField(uo.output_digest);
           UpstreamOutputs u;
-          for (const auto& o : ep.record->stages.at(up).outputs)
+          for (const auto& o : ep.record->stages.at(up).outputs) {
             u.files.push_back(ws_.output_dir / o.path);
+            u.file_digests.push_back(o.digest);
+          }
           u.digest = uo.output_digest;
           input.upstream[up] = std::move(u);
         } else if (!uo.pending) {  // failed or blocked: settled, passed on as a failure
@@ -545,7 +584,7 @@ class Runner {
   }
 
   Outcome ExecuteDataset(DatasetEvaluation& de, const StagePlan& plan) const {
-    StageRecord rec = RunInto(plan.info->name, de.ev.parts, [&](OutputSink& sink) {
+    StageRecord rec = RunInto(plan.info->OutputFolder(), de.ev.parts, [&](OutputSink& sink) {
       DatasetContext ctx{de.inputs, ws_.config, sink};
       return plan.stage->RunDataset(ctx);
     });
@@ -798,11 +837,19 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
       std::lock_guard<std::mutex> l(mu);
       if (o.state == ItemState::kFresh) {
         ++summary.built;
-        log.Write({{"stage", name},
-                   {"episode", ep.ref->id},
-                   {"decision", "run"},
-                   {"reason", reason},
-                   {"duration_s", dur}});
+        const std::vector<std::string>& warnings = ep.record->stages[name].warnings;
+        // Shown once, when the work is done; the record keeps them for `status` and the report.
+        for (const std::string& w : warnings) {
+          err << (options.tty_progress ? "\r\033[K" : "") << "warning: " << name << " "
+              << ep.ref->id << ": " << w << "\n";
+        }
+        nlohmann::json entry = {{"stage", name},
+                                {"episode", ep.ref->id},
+                                {"decision", "run"},
+                                {"reason", reason},
+                                {"duration_s", dur}};
+        if (!warnings.empty()) entry["warnings"] = warnings;
+        log.Write(entry);
       } else {
         ++summary.failed;
         const std::string why = o.reasons.empty() ? "" : o.reasons.front();

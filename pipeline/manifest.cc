@@ -20,6 +20,11 @@ std::string FingerprintParts::Fingerprint() const {
   h.AddField("upstream").AddField(std::to_string(upstream.size()));
   for (const auto& [k, v] : upstream) h.AddField(k).AddField(v);
   h.AddField(source_digest).AddField(episodes_digest);
+  // Added only when present, so the fingerprints of stages without extra inputs are unchanged.
+  if (!inputs.empty()) {
+    h.AddField("inputs").AddField(std::to_string(inputs.size()));
+    for (const auto& [path, in] : inputs) h.AddField(path).AddField(in.digest);
+  }
   return h.HexDigest();
 }
 
@@ -90,6 +95,17 @@ std::vector<std::string> ExplainPartsChange(const FingerprintParts& was,
     if (!now.upstream.contains(k)) reasons.push_back("upstream " + k + " removed");
   }
   if (was.source_digest != now.source_digest) reasons.emplace_back("source changed");
+  for (const auto& [path, in] : now.inputs) {
+    auto it = was.inputs.find(path);
+    if (it == was.inputs.end()) {
+      reasons.push_back("input " + path + " newly read");
+    } else if (it->second.digest != in.digest) {
+      reasons.push_back("input " + path + " changed");
+    }
+  }
+  for (const auto& [path, in] : was.inputs) {
+    if (!now.inputs.contains(path)) reasons.push_back("input " + path + " no longer read");
+  }
   if (was.episodes_digest != now.episodes_digest) reasons.emplace_back("episode inputs changed");
   return reasons;
 }
@@ -131,6 +147,13 @@ FingerprintParts PartsFromDom(const std::string& stage, element e) {
   p.upstream = StringMap(e["upstream"]);
   p.source_digest = OptionalStr(e, "source_digest");
   p.episodes_digest = OptionalStr(e, "episodes_digest");
+  element inputs;
+  if (e["inputs"].get(inputs) == simdjson::SUCCESS) {
+    for (auto [k, v] : simdjson::dom::object(inputs)) {
+      const std::string path(k);
+      p.inputs[path] = {path, StatFromDom(v), Str(v["digest"])};
+    }
+  }
   return p;
 }
 
@@ -170,6 +193,15 @@ json PartsToJson(const FingerprintParts& p) {
             {"upstream", p.upstream}};
   if (!p.source_digest.empty()) j["source_digest"] = p.source_digest;
   if (!p.episodes_digest.empty()) j["episodes_digest"] = p.episodes_digest;
+  if (!p.inputs.empty()) {
+    json inputs = json::object();
+    for (const auto& [path, in] : p.inputs) {
+      json ij = StatToJson(in.stat);
+      ij["digest"] = in.digest;
+      inputs[path] = std::move(ij);
+    }
+    j["inputs"] = std::move(inputs);
+  }
   return j;
 }
 

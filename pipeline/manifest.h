@@ -33,6 +33,9 @@ struct FingerprintParts {
   std::map<std::string, std::string> upstream;  // upstream stage -> its output digest
   std::string source_digest;                    // empty unless the stage reads the source
   std::string episodes_digest;                  // dataset stages: digest of all episode inputs
+  // Files outside the workspace's artifacts that the stage reads (Stage::ExtraInputs), by path.
+  // Only path and digest enter the fingerprint; the stat lets the next run skip re-hashing.
+  std::map<std::string, OutputRecord> inputs;
 
   std::string Fingerprint() const;
 };

@@ -25,6 +25,10 @@ struct StageInfo {
   bool reads_source = false;
   // JSON Schema of the config section named after the stage (null: the stage has no section).
   nlohmann::json options_schema;
+  // Folder under <output_dir> its outputs go to; empty = the stage's name. Two stages may share
+  // one (the cache's episode files and its index) as long as their file names differ.
+  std::string output_folder;
+  const std::string& OutputFolder() const { return output_folder.empty() ? name : output_folder; }
 };
 
 struct EpisodeRef {
@@ -42,6 +46,7 @@ struct EpisodeRef {
 // What a stage sees of an upstream stage's committed outputs for one episode.
 struct UpstreamOutputs {
   std::vector<std::filesystem::path> files;  // absolute paths
+  std::vector<std::string> file_digests;     // XXH3-128 of each file, as committed
   std::string digest;                        // combined digest of those files
   // The committed file whose path ends with `name`, or an empty path.
   std::filesystem::path Find(const std::string& name) const;
@@ -63,7 +68,7 @@ struct EpisodeContext {
   OutputSink& sink;
   std::string source_digest;  // the source file's digest; empty unless the stage reads the source
 
-  // Path for output `name` of this episode: <stage>/<episode id>/<name>.
+  // Path for output `name` of this episode: <output folder>/<episode id>/<name>.
   std::filesystem::path Output(const std::string& name) const {
     return sink.StagePath(episode.id + "/" + name);
   }
@@ -93,6 +98,13 @@ class Stage {
   // dependencies are caught by the engine and reported as this stage's failure.
   [[nodiscard]] virtual Status RunEpisode(EpisodeContext& ctx);
   [[nodiscard]] virtual Status RunDataset(DatasetContext& ctx);
+  // Files a per-episode stage reads besides upstream artifacts (a precomputed feature file, a
+  // mesh): their content digests enter the fingerprint, so editing one reruns the stage. A file
+  // that is missing fails the stage for that episode, naming it.
+  virtual std::vector<std::filesystem::path> ExtraInputs(const EpisodeRef& /*episode*/,
+                                                         const nlohmann::json& /*config*/) const {
+    return {};
+  }
 };
 
 // Looks up "a.b.c" in a JSON object; returns a null json for a missing path.

@@ -39,8 +39,27 @@ add_executable(giftprep-replay-bench bench/replay_bench.cc)
 target_compile_options(giftprep-replay-bench PRIVATE ${GIFTPREP_WARNINGS})
 target_link_libraries(giftprep-replay-bench PRIVATE giftprep_replay giftprep_render mujoco::mujoco)
 set_target_properties(giftprep-replay-bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+add_executable(giftprep-teacher-bench bench/teacher_bench.cc)
+target_compile_options(giftprep-teacher-bench PRIVATE ${GIFTPREP_WARNINGS})
+target_link_libraries(giftprep-teacher-bench PRIVATE giftprep_teacher_features)
+set_target_properties(giftprep-teacher-bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 
 giftprep_test(stages/goal_masks SOURCES stages/goal_masks/goal_masks_test.cc DEPS giftprep_goal_masks ${engine_test_deps})
 add_dependencies(test_stages_goal_masks giftprep giftprep-samples)
 giftprep_test(stages/affordance SOURCES stages/affordance/affordance_test.cc DEPS giftprep_affordance ${engine_test_deps})
 add_dependencies(test_stages_affordance giftprep giftprep-samples)
+giftprep_test(stages/teacher_resample SOURCES stages/teacher_features/resample_test.cc DEPS giftprep_teacher_features ${engine_test_deps})
+giftprep_test(stages/teacher_features SOURCES stages/teacher_features/teacher_features_test.cc DEPS giftprep_teacher_features giftprep_cache ${engine_test_deps})
+add_dependencies(test_stages_teacher_features giftprep giftprep-samples)
+
+# The Python cache reader (tools/python/giftprep_cache): numpy + torch from Debian's python3.
+add_test(NAME python/cache_reader COMMAND /usr/bin/python3 -m unittest discover -s ${PROJECT_SOURCE_DIR}/tests/python -p "test_*.py" -v)
+set_tests_properties(python/cache_reader PROPERTIES ENVIRONMENT "PYTHONPATH=${PROJECT_SOURCE_DIR}/tools/python")
+
+# The external teacher client against tools/teachers/numpy_teacher.py; the teachers compile.
+giftprep_test(stages/teacher_external SOURCES stages/teacher_features/external_teacher_test.cc DEPS giftprep_teacher_features ${engine_test_deps})
+add_test(NAME tools/teachers_compile COMMAND /usr/bin/python3 -m py_compile
+  ${PROJECT_SOURCE_DIR}/tools/teachers/giftprep_teacher.py
+  ${PROJECT_SOURCE_DIR}/tools/teachers/numpy_teacher.py
+  ${PROJECT_SOURCE_DIR}/tools/teachers/vggt_teacher.py)
+set_tests_properties(tools/teachers_compile PROPERTIES ENVIRONMENT "PYTHONPYCACHEPREFIX=${PROJECT_BINARY_DIR}/pycache")

@@ -663,12 +663,16 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
   doc["schema"] = "giftprep.episode";
   doc["schema_version"] = 1;
   doc["episode_id"] = ep.id;
-  doc["source"] = {{"path", path},
-                   {"digest", ctx.source_digest},
-                   {"layout", src.layout},
-                   {"demo", demo},
-                   {"env", src.env_name},
-                   {"frames", states.rows},
+  // Relative to the workspace when inside it, so the artifact (and everything built from it)
+  // does not depend on where the workspace lives: two checkouts build identical bytes.
+  std::string recorded_path = path;
+  if (!ep.workspace_root.empty()) {
+    const fs::path rel = ep.source_path.lexically_relative(ep.workspace_root);
+    if (!rel.empty() && *rel.begin() != "..") recorded_path = rel.generic_string();
+  }
+  doc["source"] = {{"path", recorded_path},         {"digest", ctx.source_digest},
+                   {"layout", src.layout},          {"demo", demo},
+                   {"env", src.env_name},           {"frames", states.rows},
                    {"image_convention", convention}};
   doc["fps"] = ParseFps(src);
   doc["success"] = success.success ? json(*success.success) : json(nullptr);

@@ -15,7 +15,7 @@
 
 namespace giftprep::replay {
 
-inline constexpr int kReplayCodeVersion = 1;
+inline constexpr int kReplayCodeVersion = 2;  // 2: source.path relative to the workspace
 inline constexpr const char* kEpisodeSchemaVersion = "episode/1";
 
 // The `replay:` config section, as a plain struct (the schema fills the defaults; Validate checks

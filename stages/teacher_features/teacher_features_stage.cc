@@ -1,0 +1,477 @@
+#include "stages/teacher_features/teacher_features_stage.h"
+
+#include <algorithm>
+#include <cmath>
+#include <condition_variable>
+#include <filesystem>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "pipeline/fs.h"
+#include "pipeline/half.h"
+#include "pipeline/tensor_file.h"
+#include "stages/teacher_features/builtin_teacher.h"
+#include "stages/teacher_features/external_teacher.h"
+#include "stages/teacher_features/precomputed_teacher.h"
+#include "stages/teacher_features/resample.h"
+
+namespace giftprep::teacher_features {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+// External teacher processes live as long as the stage (one `make`), shared by the episode
+// workers: at most `max_processes` of them, since each may hold a GPU model.
+class ExternalTeacherPool {
+ public:
+  StatusOr<std::unique_ptr<ExternalTeacher>> Acquire(const ExternalTeacherOptions& options,
+                                                     int max_processes) {
+    std::unique_lock<std::mutex> lock(mu_);
+    cv_.wait(lock, [&] { return !idle_.empty() || live_ < max_processes; });
+    if (!idle_.empty()) {
+      auto teacher = std::move(idle_.back());
+      idle_.pop_back();
+      return teacher;
+    }
+    ++live_;
+    lock.unlock();
+    auto started = ExternalTeacher::Start(options);
+    if (!started.ok()) {
+      Drop();
+      return started.status();
+    }
+    return std::move(*started);
+  }
+  // A teacher that failed (crash, timeout, bad reply) is dropped; a fresh one starts next time.
+  void Release(std::unique_ptr<ExternalTeacher> teacher) {
+    if (!teacher->usable()) {
+      teacher.reset();
+      Drop();
+      return;
+    }
+    std::lock_guard<std::mutex> lock(mu_);
+    idle_.push_back(std::move(teacher));
+    cv_.notify_one();
+  }
+
+ private:
+  void Drop() {
+    std::lock_guard<std::mutex> lock(mu_);
+    --live_;
+    cv_.notify_one();
+  }
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::vector<std::unique_ptr<ExternalTeacher>> idle_;
+  int live_ = 0;
+};
+
+struct Options {
+  std::string teacher;
+  std::vector<std::string> views;  // empty: the artifact's camera order
+  int64_t grid_height = 16, grid_width = 16;
+  ResampleMode mode = ResampleMode::kBilinearAlignCorners;
+  BuiltinTeacherOptions builtin;
+  ExternalTeacherOptions external;
+  int external_max_processes = 1;
+  PrecomputedTeacherOptions precomputed;
+};
+
+StatusOr<Options> ParseOptions(const json& opt, const fs::path& workspace_root) {
+  Options o;
+  o.teacher = opt.at("teacher").get<std::string>();
+  o.views = opt.at("views").get<std::vector<std::string>>();
+  o.grid_height = opt.at("grid_height").get<int64_t>();
+  o.grid_width = opt.at("grid_width").get<int64_t>();
+  GP_ASSIGN_OR_RETURN(o.mode, ParseResampleMode(opt.at("resample").get<std::string>(),
+                                                "teacher_features.resample"));
+  const json& b = opt.at("builtin");
+  o.builtin.grid_height = b.at("grid_height").get<int64_t>();
+  o.builtin.grid_width = b.at("grid_width").get<int64_t>();
+  o.builtin.max_depth = b.at("max_depth").get<double>();
+  o.builtin.min_valid_fraction = b.at("min_valid_fraction").get<double>();
+  const json& e = opt.at("external");
+  o.external.command = e.at("command").get<std::vector<std::string>>();
+  o.external.working_dir = workspace_root;
+  o.external.startup_timeout_s = e.at("startup_timeout_s").get<double>();
+  o.external.frame_timeout_s = e.at("frame_timeout_s").get<double>();
+  o.external_max_processes = e.at("max_processes").get<int>();
+  o.precomputed.path_template = opt.at("precomputed").at("path").get<std::string>();
+  o.precomputed.workspace_root = workspace_root;
+  if (o.teacher == "builtin") GP_RETURN_IF_ERROR(o.builtin.Validate());
+  if (o.teacher == "external") GP_RETURN_IF_ERROR(o.external.Validate());
+  if (o.teacher == "precomputed") GP_RETURN_IF_ERROR(o.precomputed.Validate());
+  return o;
+}
+
+// One view's inputs in the artifact, mapped.
+struct ViewSource {
+  std::string name;
+  int64_t height = 0, width = 0;
+  const uint8_t* rgb = nullptr;
+  const float* depth = nullptr;
+  std::array<double, 9> intrinsics{};
+  size_t camera_index = 0;  // in the artifact's camera order (cam_from_world's second axis)
+};
+
+class TeacherFeaturesStage : public Stage {
+ public:
+  TeacherFeaturesStage() {
+    info_.name = "teacher_features";
+    info_.code_version = kTeacherFeaturesCodeVersion;
+    info_.schema_version = "teacher_features/1";
+    info_.config_keys = {"teacher_features"};
+    info_.upstream = {"replay"};
+    info_.options_schema = TeacherFeaturesOptionsSchema();
+  }
+  const StageInfo& Info() const override { return info_; }
+  std::vector<fs::path> ExtraInputs(const EpisodeRef& episode, const json& config) const override {
+    const json& opt = LookupDotted(config, "teacher_features");
+    if (!opt.is_object() || opt.value("teacher", "") != "precomputed") return {};
+    PrecomputedTeacherOptions p;
+    p.path_template = opt.at("precomputed").at("path").get<std::string>();
+    p.workspace_root = episode.workspace_root;
+    return {p.PathFor(episode.id)};
+  }
+  Status RunEpisode(EpisodeContext& ctx) override;
+
+ private:
+  // Runs the teacher over the episode and writes the feature file; `bf16` selects the storage
+  // dtype. Sets `overflow` (and returns Ok without finishing the file) when fp16 storage would
+  // overflow, so the caller can redo the episode in bf16.
+  Status Produce(EpisodeContext& ctx, const Options& o, Teacher& teacher,
+                 const std::vector<ViewSource>& views, const SafetensorsFile& frames, int64_t T,
+                 bool bf16, bool& overflow, json& doc) const;
+
+  StageInfo info_;
+  mutable ExternalTeacherPool pool_;
+};
+
+Status TeacherFeaturesStage::RunEpisode(EpisodeContext& ctx) {
+  const UpstreamOutputs& replay = ctx.upstream.at("replay");
+  const fs::path doc_path = replay.Find("episode.json");
+  if (doc_path.empty()) return Status::Ok();  // not a replayed episode
+  GP_ASSIGN_OR_RETURN(Options o,
+                      ParseOptions(ctx.Option("teacher_features"), ctx.episode.workspace_root));
+  GP_ASSIGN_OR_RETURN(std::string text, ReadFile(doc_path));
+  const json episode = json::parse(text, nullptr, false);
+  if (episode.is_discarded() || !episode.contains("cameras")) {
+    return InvalidInput(doc_path.string() + ": not an episode document (cameras)");
+  }
+  const int64_t T = episode.at("filters").at("kept_frames").get<int64_t>();
+  GP_ASSIGN_OR_RETURN(SafetensorsFile frames,
+                      SafetensorsFile::Open(replay.Find("frames.safetensors")));
+  GP_ASSIGN_OR_RETURN(SafetensorsFile images,
+                      SafetensorsFile::Open(replay.Find("views.safetensors")));
+
+  std::vector<std::string> camera_names;
+  for (const json& c : episode["cameras"]) camera_names.push_back(c.at("name"));
+  const std::vector<std::string> order = o.views.empty() ? camera_names : o.views;
+  GP_ASSIGN_OR_RETURN(
+      std::vector<double> K_all,
+      frames.Read<double>("intrinsics", {static_cast<int64_t>(camera_names.size()), 3, 3}));
+  std::vector<ViewSource> views;
+  for (const std::string& name : order) {
+    auto it = std::find(camera_names.begin(), camera_names.end(), name);
+    if (it == camera_names.end()) {
+      return InvalidInput("teacher_features.views: '" + name + "' is not a camera of episode " +
+                          ctx.episode.id + " (it has: " + json(camera_names).dump() + ")");
+    }
+    const auto index = static_cast<size_t>(it - camera_names.begin());
+    const json& cam = episode["cameras"][index];
+    ViewSource v;
+    v.name = name;
+    v.height = cam.at("height").get<int64_t>();
+    v.width = cam.at("width").get<int64_t>();
+    GP_ASSIGN_OR_RETURN(auto rgb,
+                        images.Bytes(name + "/rgb", DType::kU8, {T, v.height, v.width, 3}));
+    v.rgb = reinterpret_cast<const uint8_t*>(rgb.data());
+    if (images.Has(name + "/depth")) {
+      GP_ASSIGN_OR_RETURN(auto depth,
+                          images.Bytes(name + "/depth", DType::kF32, {T, v.height, v.width}));
+      v.depth = reinterpret_cast<const float*>(depth.data());
+    }
+    std::copy_n(K_all.begin() + static_cast<std::ptrdiff_t>(index * 9), 9, v.intrinsics.begin());
+    v.camera_index = index;
+    views.push_back(std::move(v));
+  }
+
+  json doc;
+  auto run = [&](Teacher& teacher) -> Status {
+    bool overflow = false;
+    GP_RETURN_IF_ERROR(Produce(ctx, o, teacher, views, frames, T, false, overflow, doc));
+    if (!overflow) return Status::Ok();
+    ctx.sink.Warn("teacher_features: episode " + ctx.episode.id + ": " +
+                  doc["fp16_overflow"].dump() + "; stored as BF16");
+    const json overflow_record = doc["fp16_overflow"];
+    GP_RETURN_IF_ERROR(Produce(ctx, o, teacher, views, frames, T, true, overflow, doc));
+    doc["fp16_overflow"] = overflow_record;
+    return Status::Ok();
+  };
+  if (o.teacher == "external") {
+    GP_ASSIGN_OR_RETURN(auto teacher, pool_.Acquire(o.external, o.external_max_processes));
+    Status s = run(*teacher);
+    pool_.Release(std::move(teacher));
+    GP_RETURN_IF_ERROR(s);
+  } else if (o.teacher == "precomputed") {
+    auto teacher = MakePrecomputedTeacher(o.precomputed);
+    GP_RETURN_IF_ERROR(run(*teacher));
+  } else {
+    auto teacher = MakeBuiltinTeacher(o.builtin);
+    GP_RETURN_IF_ERROR(run(*teacher));
+  }
+  const fs::path out = ctx.Output("features.json");
+  return WriteFileAtomic(out, doc.dump(1) + "\n", out.parent_path());
+}
+
+Status TeacherFeaturesStage::Produce(EpisodeContext& ctx, const Options& o, Teacher& teacher,
+                                     const std::vector<ViewSource>& views,
+                                     const SafetensorsFile& frames, int64_t T, bool bf16,
+                                     bool& overflow, json& doc) const {
+  overflow = false;
+  const std::string& id = ctx.episode.id;
+  const auto V = static_cast<int64_t>(views.size());
+  std::vector<TeacherView> meta(views.size());
+  for (size_t v = 0; v < views.size(); ++v) {
+    meta[v].name = views[v].name;
+    meta[v].height = views[v].height;
+    meta[v].width = views[v].width;
+    meta[v].intrinsics = views[v].intrinsics;
+  }
+  GP_RETURN_IF_ERROR(teacher.BeginEpisode(id, T, meta));
+  const TeacherDescription desc = teacher.Description();
+  const int64_t gh = desc.grid_height, gw = desc.grid_width, D = desc.dim;
+  const int64_t h = o.grid_height, w = o.grid_width;
+  if (desc.needs_depth) {
+    for (const ViewSource& v : views) {
+      if (v.depth == nullptr) {
+        return InvalidInput("teacher_features: teacher " + desc.teacher_id +
+                            " needs depth and episode " + id + " view '" + v.name +
+                            "' has none (replay.depth: false?)");
+      }
+    }
+  }
+  GP_ASSIGN_OR_RETURN(std::vector<int64_t> frame_index, frames.Read<int64_t>("frame_index", {T}));
+  GP_ASSIGN_OR_RETURN(std::vector<double> cam_from_world,
+                      frames.Read<double>("cam_from_world", {T, -1, 3, 4}));
+  const size_t cameras = T == 0 ? 0 : cam_from_world.size() / (static_cast<size_t>(T) * 12);
+
+  const Resampler resampler(o.mode, gh, gw, h, w, D);
+  const DType storage = bf16 ? DType::kBF16 : DType::kF16;
+  json view_names = json::array();
+  for (const ViewSource& v : views) view_names.push_back(v.name);
+  doc = {{"schema", "giftprep.teacher_features"},
+         {"schema_version", 1},
+         {"episode_id", id},
+         {"teacher_id", desc.teacher_id},
+         {"teacher", o.teacher},
+         {"teacher_grid", {gh, gw}},
+         {"dim", D},
+         {"grid", {h, w}},
+         {"views", view_names},
+         {"resample", ResampleModeName(o.mode)},
+         {"dtype", std::string(DTypeName(storage))},
+         {"frames", T},
+         {"conventions",
+          {{"features", "[T,V,h,w,D] row-major, views in `views` order (primary first)"},
+           {"valid", "[T,V,h,w] 1 where every teacher patch with a non-zero weight was valid"},
+           {"resample",
+            "fp32; bilinear = F.interpolate(align_corners=True), area = "
+            "adaptive_avg_pool2d, straight from the teacher grid"}}}};
+  const std::map<std::string, std::string> metadata = {{"schema", "giftprep.teacher_features"},
+                                                       {"schema_version", "1"},
+                                                       {"episode_id", id},
+                                                       {"teacher_id", desc.teacher_id},
+                                                       {"dtype", std::string(DTypeName(storage))},
+                                                       {"views", view_names.dump()},
+                                                       {"grid", json({h, w}).dump()},
+                                                       {"metadata", doc.dump()}};
+  GP_ASSIGN_OR_RETURN(auto writer,
+                      SafetensorsStreamWriter::Create(ctx.Output("features.safetensors"),
+                                                      {{"features", storage, {T, V, h, w, D}},
+                                                       {"valid", DType::kU8, {T, V, h, w}},
+                                                       {"frame_index", DType::kI64, {T}}},
+                                                      metadata));
+  GP_RETURN_IF_ERROR(
+      writer->Write("frame_index", 0, frame_index.data(), frame_index.size() * sizeof(int64_t)));
+  const size_t teacher_cells = static_cast<size_t>(gh * gw);
+  const size_t student_cells = static_cast<size_t>(h * w);
+  const size_t per_view_out = student_cells * static_cast<size_t>(D);
+  std::vector<float> resampled(static_cast<size_t>(V) * per_view_out);
+  std::vector<uint8_t> valid(static_cast<size_t>(V) * student_cells);
+  std::vector<uint16_t> stored(resampled.size());
+  std::vector<size_t> invalid_tokens(views.size(), 0);
+  float max_abs = 0;
+  TeacherOutput out;
+  TeacherFrame frame;
+  frame.episode_id = id;
+  frame.views.resize(views.size());
+  for (int64_t t = 0; t < T; ++t) {
+    frame.frame = t;
+    frame.source_frame = frame_index[static_cast<size_t>(t)];
+    for (size_t v = 0; v < views.size(); ++v) {
+      TeacherView& tv = frame.views[v];
+      tv = meta[v];
+      const auto pixels = static_cast<size_t>(views[v].height * views[v].width);
+      tv.rgb = views[v].rgb + static_cast<size_t>(t) * pixels * 3;
+      tv.depth = views[v].depth ? views[v].depth + static_cast<size_t>(t) * pixels : nullptr;
+      std::copy_n(cam_from_world.begin() +
+                      static_cast<std::ptrdiff_t>(
+                          (static_cast<size_t>(t) * cameras + views[v].camera_index) * 12),
+                  12, tv.cam_from_world.begin());
+    }
+    out.features.clear();
+    out.valid.clear();
+    GP_RETURN_IF_ERROR(teacher.Infer(frame, out));
+    const std::string where = "episode " + id + " frame " + std::to_string(t);
+    if (out.features.size() != static_cast<size_t>(V) * teacher_cells * static_cast<size_t>(D)) {
+      return InvalidInput("teacher_features: teacher " + desc.teacher_id + " returned " +
+                          std::to_string(out.features.size()) + " values for " + where +
+                          ", expected [V " + std::to_string(V) + ", Hg " + std::to_string(gh) +
+                          ", Wg " + std::to_string(gw) + ", D " + std::to_string(D) + "]");
+    }
+    if (out.valid.empty()) out.valid.assign(static_cast<size_t>(V) * teacher_cells, 1);
+    if (out.valid.size() != static_cast<size_t>(V) * teacher_cells) {
+      return InvalidInput("teacher_features: teacher " + desc.teacher_id + " returned " +
+                          std::to_string(out.valid.size()) + " validity flags for " + where +
+                          ", expected " + std::to_string(V * gh * gw));
+    }
+    for (size_t i = 0; i < out.features.size(); ++i) {
+      if (!std::isfinite(out.features[i])) {
+        const size_t cell = i / static_cast<size_t>(D);
+        return InvalidInput("teacher_features: teacher " + desc.teacher_id + " gave " +
+                            (std::isnan(out.features[i]) ? "NaN" : "Inf") + " at " + where +
+                            " view '" + views[cell / teacher_cells].name + "' patch (" +
+                            std::to_string((cell % teacher_cells) / static_cast<size_t>(gw)) +
+                            ", " + std::to_string(cell % static_cast<size_t>(gw)) + ") channel " +
+                            std::to_string(i % static_cast<size_t>(D)));
+      }
+    }
+    for (size_t v = 0; v < views.size(); ++v) {
+      resampler.Run(out.features.data() + v * teacher_cells * static_cast<size_t>(D),
+                    out.valid.data() + v * teacher_cells, resampled.data() + v * per_view_out,
+                    valid.data() + v * student_cells);
+      for (size_t c = 0; c < student_cells; ++c)
+        invalid_tokens[v] += valid[v * student_cells + c] == 0;
+    }
+    uint16_t* bits = stored.data();
+    if (bf16) {
+      FloatsToBfloat16s(resampled.data(), bits, resampled.size());
+      for (float x : resampled) max_abs = std::max(max_abs, std::fabs(x));
+    } else {
+      const float frame_max = FloatsToHalves(resampled.data(), bits, resampled.size());
+      max_abs = std::max(max_abs, frame_max);
+      if (frame_max > kHalfMax) {
+        overflow = true;
+        doc["fp16_overflow"] = {{"frame", t}, {"max_abs", frame_max}};
+        return Status::Ok();  // the writer's destructor removes the unfinished file
+      }
+    }
+    // Written synchronously: a background writer thread (and sync_file_range) measured no
+    // faster on the 2-core machine (tests/bench/teacher_bench.cc, issue F note).
+    const auto tt = static_cast<uint64_t>(t);
+    GP_RETURN_IF_ERROR(
+        writer->Write("features", tt * stored.size() * 2, stored.data(), stored.size() * 2));
+    GP_RETURN_IF_ERROR(writer->Write("valid", tt * valid.size(), valid.data(), valid.size()));
+  }
+  GP_RETURN_IF_ERROR(writer->Finish());
+  json per_view = json::object();
+  for (size_t v = 0; v < views.size(); ++v) {
+    per_view[views[v].name] = {
+        {"invalid_tokens", invalid_tokens[v]},
+        {"invalid_fraction",
+         T == 0 ? 0.0
+                : static_cast<double>(invalid_tokens[v]) /
+                      static_cast<double>(static_cast<size_t>(T) * student_cells)}};
+  }
+  doc["per_view"] = per_view;
+  doc["max_abs"] = max_abs;
+  doc["fp16_overflow"] = nullptr;
+  return Status::Ok();
+}
+
+}  // namespace
+
+json TeacherFeaturesOptionsSchema() {
+  auto positive = [](double default_value) {
+    return json{{"type", "number"}, {"exclusiveMinimum", 0}, {"default", default_value}};
+  };
+  return {
+      {"type", "object"},
+      {"additionalProperties", false},
+      {"description",
+       "Geometry-teacher features per frame, resampled to the student token grid (DESIGN §7)."},
+      {"properties",
+       {{"teacher",
+         {{"enum", {"builtin", "external", "precomputed"}},
+          {"default", "builtin"},
+          {"description",
+           "builtin: from depth (any machine); external: a process speaking "
+           "schemas/teacher_protocol (e.g. tools/teachers/vggt_teacher.py); "
+           "precomputed: per-episode files."}}},
+        {"views",
+         {{"type", "array"},
+          {"items", {{"type", "string"}}},
+          {"default", json::array()},
+          {"description",
+           "View order given to the teacher, primary first (empty: the "
+           "episode's camera order)."}}},
+        {"grid_height",
+         {{"type", "integer"},
+          {"minimum", 1},
+          {"maximum", 1024},
+          {"default", 16},
+          {"description",
+           "Student token grid rows per view (16: PaliGemma / OpenVLA at 224; "
+           "8: Qwen3-VL; 7: Qwen3-VL at a true 224)."}}},
+        {"grid_width", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1024}, {"default", 16}}},
+        {"resample",
+         {{"enum", {"bilinear", "area"}},
+          {"default", "bilinear"},
+          {"description", "bilinear: align_corners=True; area: adaptive average pooling."}}},
+        {"builtin",
+         {{"type", "object"},
+          {"additionalProperties", false},
+          {"properties",
+           {{"grid_height", {{"type", "integer"}, {"minimum", 1}, {"default", 37}}},
+            {"grid_width", {{"type", "integer"}, {"minimum", 1}, {"default", 37}}},
+            {"max_depth", {{"type", "number"}, {"exclusiveMinimum", 0}, {"default", 10.0}}},
+            {"min_valid_fraction",
+             {{"type", "number"}, {"exclusiveMinimum", 0}, {"maximum", 1}, {"default", 0.5}}}}}}},
+        {"external",
+         {{"type", "object"},
+          {"additionalProperties", false},
+          {"properties",
+           {{"command",
+             {{"type", "array"},
+              {"items", {{"type", "string"}}},
+              {"default", json::array()},
+              {"description", "argv of the teacher process (no shell), run in the workspace."}}},
+            {"startup_timeout_s", positive(600)},
+            {"frame_timeout_s", positive(300)},
+            {"max_processes",
+             {{"type", "integer"},
+              {"minimum", 1},
+              {"default", 1},
+              {"description",
+               "Teacher processes alive at once (each may hold a GPU model); "
+               "episode workers beyond it wait."}}}}}}},
+        {"precomputed",
+         {{"type", "object"},
+          {"additionalProperties", false},
+          {"properties",
+           {{"path",
+             {{"type", "string"},
+              {"default", "features/{episode}.safetensors"},
+              {"description",
+               "Per-episode file ({episode} = the episode id), relative to "
+               "the workspace."}}}}}}}}}};
+}
+
+std::unique_ptr<Stage> MakeTeacherFeaturesStage() {
+  return std::make_unique<TeacherFeaturesStage>();
+}
+
+}  // namespace giftprep::teacher_features
