@@ -10,6 +10,7 @@
 #include <map>
 #include <mutex>
 #include <optional>
+#include <random>
 #include <thread>
 
 #include "pipeline/fs.h"
@@ -237,11 +238,14 @@ class Runner {
       if (it != ep.record->stages.end()) rec = &it->second;
     }
     for (const fs::path& path : plan.stage->ExtraInputs(*ep.ref, ws_.config)) {
-      const std::string key = path.string();
+      // Keyed relative to the workspace, so the same workspace mounted elsewhere stays fresh.
+      const fs::path rel = path.lexically_relative(ws_.root);
+      const std::string key =
+          !rel.empty() && *rel.begin() != ".." ? rel.generic_string() : path.string();
       const FileStat st = StatFile(path);
       if (!st.exists) {
         ev.outcome = {ItemState::kFailed,
-                      {key + ": input file is missing (read by " + info.name + ")"},
+                      {path.string() + ": input file is missing (read by " + info.name + ")"},
                       "",
                       false};
         return ev;
@@ -321,10 +325,25 @@ class Runner {
     return outputs;
   }
 
+  // A staging folder this process has just created, never one left by another run: host and pid
+  // repeat (pid reuse; every Slurm job may be pid 1 in its own namespace), so the name carries a
+  // per-process random token and the folder is claimed by a create_directory that must succeed.
   fs::path NewStagingDir() const {
     static std::atomic<uint64_t> counter{0};
-    return ws_.StagingDir() /
-           (HostName() + "-" + std::to_string(::getpid()) + "-" + std::to_string(counter++));
+    static const std::string token = [] {
+      std::random_device rd;
+      char buf[17];
+      std::snprintf(buf, sizeof(buf), "%08x%08x", rd(), rd());
+      return std::string(buf);
+    }();
+    std::error_code ec;
+    fs::create_directories(ws_.StagingDir(), ec);
+    while (true) {
+      const fs::path dir = ws_.StagingDir() / (HostName() + "-" + std::to_string(::getpid()) + "-" +
+                                               token + "-" + std::to_string(counter++));
+      if (fs::create_directory(dir, ec)) return dir;
+      if (ec) return dir;  // MakeDirs in RunInto reports the filesystem's refusal
+    }
   }
 
   void RemoveStaleOutputs(const std::vector<OutputRecord>& old_outputs,
@@ -584,8 +603,26 @@ class Runner {
   }
 
   Outcome ExecuteDataset(DatasetEvaluation& de, const StagePlan& plan) const {
+    auto outputs_of = [&](const StageRecord& r) {
+      UpstreamOutputs u;
+      for (const auto& o : r.outputs) {
+        u.files.push_back(ws_.output_dir / o.path);
+        u.file_digests.push_back(o.digest);
+      }
+      u.digest = r.output_digest;
+      return u;
+    };
+    std::map<std::string, UpstreamOutputs> dataset_upstream;
+    for (const auto& up : plan.dataset_upstream) {
+      // Fresh (EvaluateDataset checked), so its record was stored before this stage runs.
+      auto loaded = LoadDatasetRecord(ws_.DatasetRecordDir(), up);
+      if (loaded.ok() && loaded->has_value()) dataset_upstream[up] = outputs_of(**loaded);
+    }
+    // A failed last run keeps the outputs of the run before it, which are still on disk.
+    UpstreamOutputs previous = de.record ? outputs_of(*de.record) : UpstreamOutputs{};
     StageRecord rec = RunInto(plan.info->OutputFolder(), de.ev.parts, [&](OutputSink& sink) {
-      DatasetContext ctx{de.inputs, ws_.config, sink};
+      DatasetContext ctx{de.inputs, ws_.config, sink, std::move(dataset_upstream),
+                         std::move(previous)};
       return plan.stage->RunDataset(ctx);
     });
     rec.episode_inputs = de.episode_inputs;

@@ -17,6 +17,15 @@ const nlohmann::json& LookupDotted(const nlohmann::json& root, const std::string
   return *cur;
 }
 
+const UpstreamOutputs& RootArtifact(const std::map<std::string, UpstreamOutputs>& upstream) {
+  static const UpstreamOutputs kNone;
+  for (const std::string& stage : kRootStages) {
+    auto it = upstream.find(stage);
+    if (it != upstream.end() && !it->second.Find("episode.json").empty()) return it->second;
+  }
+  return kNone;
+}
+
 std::filesystem::path UpstreamOutputs::Find(const std::string& name) const {
   for (const auto& f : files) {
     const std::string s = f.string();

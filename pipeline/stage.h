@@ -52,6 +52,11 @@ struct UpstreamOutputs {
   std::filesystem::path Find(const std::string& name) const;
 };
 
+// The episode artifact (schemas/episode) comes from replay (simulation) or ingest (recordings):
+// the upstream entry, among those two, that holds `episode.json`; an empty one when neither does.
+const UpstreamOutputs& RootArtifact(const std::map<std::string, UpstreamOutputs>& upstream);
+inline const std::vector<std::string> kRootStages = {"replay", "ingest"};
+
 class OutputSink {
  public:
   virtual ~OutputSink() = default;
@@ -86,6 +91,11 @@ struct DatasetContext {
   const std::vector<DatasetEpisode>& episodes;  // every episode of the catalog, sorted by id
   const nlohmann::json& config;
   OutputSink& sink;
+  // The committed outputs of the dataset stages named in `upstream` (cache_index: index.json).
+  std::map<std::string, UpstreamOutputs> dataset_upstream = {};
+  // This stage's own committed outputs from its last run, still in place while it runs (empty
+  // when never built): what a stage that reports changes compares against (the report's drift).
+  UpstreamOutputs previous = {};
   std::filesystem::path Output(const std::string& name) const { return sink.StagePath(name); }
   const nlohmann::json& Option(const std::string& dotted_key) const;
 };

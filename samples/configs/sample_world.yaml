@@ -5,7 +5,9 @@
 # Source kind `sim_hdf5`: each demo inside the HDF5 files is one episode, id
 # "<source>/<task>/<demo>". The LIBERO files embed their BDDL, which names the entities; the
 # robomimic and robosuite layouts carry none, so their entities are listed (here for pick_place).
-# The RGB-D folders under rgbd/ get a source kind with the ingest stage (issue E).
+# The RGB-D episode folders under rgbd/ are the "real robot" path (source kind `rgbd_episode`:
+# ingest, then object_poses estimates the object poses from masked depth); the demo uses the
+# pick_place ones.
 version: 1
 output_dir: out
 sources:
@@ -20,6 +22,9 @@ sources:
     kind: sim_hdf5
     path: robosuite/pick_place
     entities: [red_cube_1, basket_1]
+  - name: real            # RGB-D episode folders: D435-like depth noise, palette masks, meshes
+    kind: rgbd_episode
+    path: rgbd/pick_place
 replay:
   cameras: [agentview, robot0_eye_in_hand]
   width: 128

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -35,7 +36,7 @@ class AffordanceStage : public Stage {
     info_.code_version = kAffordanceCodeVersion;
     info_.schema_version = "affordance/1";
     info_.config_keys = {"affordance"};
-    info_.upstream = {"replay"};
+    info_.upstream = {"replay", "ingest", "object_poses"};
     info_.options_schema = AffordanceOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
@@ -60,9 +61,9 @@ std::vector<uint8_t> Hysteresis(const std::vector<float>& signal, double close_a
 }
 
 Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
-  const UpstreamOutputs& replay = ctx.upstream.at("replay");
+  const UpstreamOutputs& replay = RootArtifact(ctx.upstream);
   const fs::path doc_path = replay.Find("episode.json");
-  if (doc_path.empty()) return Status::Ok();  // not a replayed episode
+  if (doc_path.empty()) return Status::Ok();  // no episode artifact
   const json& opt = ctx.Option("affordance");
   const auto K = opt.at("slots").get<size_t>();
   GP_ASSIGN_OR_RETURN(Rot6dLayout layout,
@@ -80,8 +81,22 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
   const size_t E = doc.at("entities").size() - A;
   const auto T = static_cast<size_t>(doc.at("filters").at("kept_frames").get<int64_t>());
   const auto Ti = static_cast<int64_t>(T);
+  // A recording knows no object poses: they come from the object_poses stage's estimate.
+  std::optional<SafetensorsFile> estimated;
+  if (doc.value("poses_from", "") == "object_poses") {
+    auto up = ctx.upstream.find("object_poses");
+    const fs::path poses =
+        up == ctx.upstream.end() ? fs::path() : up->second.Find("poses.safetensors");
+    if (poses.empty()) {
+      return NotFound("affordance: episode " + ctx.episode.id +
+                      " takes its object poses from object_poses, which wrote none");
+    }
+    GP_ASSIGN_OR_RETURN(SafetensorsFile opened, SafetensorsFile::Open(poses));
+    estimated.emplace(std::move(opened));
+  }
   GP_ASSIGN_OR_RETURN(auto wfe,
-                      frames.Read<double>("world_from_entity", {Ti, static_cast<int64_t>(E), 7}));
+                      (estimated ? *estimated : frames)
+                          .Read<double>("world_from_entity", {Ti, static_cast<int64_t>(E), 7}));
   GP_ASSIGN_OR_RETURN(auto wee,
                       frames.Read<double>("world_from_ee", {Ti, static_cast<int64_t>(A), 7}));
   GP_ASSIGN_OR_RETURN(auto travel, frames.Read<float>("closure", {Ti, static_cast<int64_t>(A)}));
@@ -91,10 +106,6 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
   if (frames.Has("fingertip_distance")) {
     GP_ASSIGN_OR_RETURN(fingertips,
                         frames.Read<float>("fingertip_distance", {Ti, static_cast<int64_t>(A)}));
-  }
-  for (double v : wfe) {
-    if (!std::isfinite(v))
-      return InvalidInput(fpath + ": world_from_entity has a non-finite value");
   }
   for (double v : wee) {
     if (!std::isfinite(v)) return InvalidInput(fpath + ": world_from_ee has a non-finite value");
@@ -191,6 +202,21 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
     anchor_from = "none: first relevant entity";
   }
   if (anchor < 0) return InvalidInput(doc_path.string() + ": no instruction-relevant entity");
+  // The tokens use the anchor's and the relevant entities' poses: those must be known in every
+  // frame (an estimated pose of an object never seen is NaN; one that is not used may stay so).
+  std::vector<int> used = relevant;
+  used.push_back(anchor);
+  for (int e : used) {
+    for (size_t t = 0; t < T; ++t) {
+      for (int k = 0; k < 7; ++k) {
+        if (!std::isfinite(wfe[(t * E + static_cast<size_t>(e)) * 7 + static_cast<size_t>(k)])) {
+          return InvalidInput((estimated ? estimated->path().string() : fpath) +
+                              ": world_from_entity of '" + ents[e].value("name", "?") +
+                              "' is not finite at frame " + std::to_string(t));
+        }
+      }
+    }
+  }
 
   // ---- slots: anchor, other relevant entities in instruction order, end effectors (left, right)
   std::vector<size_t> ee_order(A);
@@ -204,7 +230,10 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
   // e(k): the designated arm's end effector, else the one that touched it first, else the only
   // one, else the nearest at the first frame.
   auto associated_ee = [&](int e) {
-    const std::string arm = ents[e].value("arm", "");
+    // No designated arm: absent, null (recordings) or empty.
+    const std::string arm = ents[e].contains("arm") && ents[e]["arm"].is_string()
+                                ? ents[e]["arm"].get<std::string>()
+                                : "";
     for (size_t a = 0; a < A && !arm.empty(); ++a) {
       if (doc["end_effectors"][a].value("arm", "") == arm) return static_cast<int>(a);
     }

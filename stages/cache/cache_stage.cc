@@ -42,7 +42,7 @@ class CacheStage : public Stage {
     info_.code_version = kCacheCodeVersion;
     info_.schema_version = "cache/1";
     info_.config_keys = {"cache"};
-    info_.upstream = {"replay", "goal_masks", "affordance", "teacher_features"};
+    info_.upstream = {"replay", "ingest", "goal_masks", "affordance", "teacher_features"};
     info_.options_schema = CacheOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
@@ -54,7 +54,8 @@ class CacheStage : public Stage {
 
 Status CacheStage::RunEpisode(EpisodeContext& ctx) {
   const std::string& id = ctx.episode.id;
-  const fs::path episode_path = ctx.upstream.at("replay").Find("episode.json");
+  const UpstreamOutputs& root = RootArtifact(ctx.upstream);
+  const fs::path episode_path = root.Find("episode.json");
   if (episode_path.empty()) return Status::Ok();  // not an episode of any root stage
   GP_ASSIGN_OR_RETURN(json episode, ReadJson(episode_path));
   if (!episode.value("excluded", json()).is_null()) return Status::Ok();  // no training frames
@@ -74,7 +75,7 @@ Status CacheStage::RunEpisode(EpisodeContext& ctx) {
   GP_ASSIGN_OR_RETURN(json aff_doc, ReadJson(aff_doc_path));
   GP_ASSIGN_OR_RETURN(json feat_doc, ReadJson(feat_doc_path));
   GP_ASSIGN_OR_RETURN(SafetensorsFile frames,
-                      SafetensorsFile::Open(ctx.upstream.at("replay").Find("frames.safetensors")));
+                      SafetensorsFile::Open(root.Find("frames.safetensors")));
   GP_ASSIGN_OR_RETURN(SafetensorsFile goal, SafetensorsFile::Open(goal_path));
   GP_ASSIGN_OR_RETURN(SafetensorsFile aff, SafetensorsFile::Open(aff_path));
   GP_ASSIGN_OR_RETURN(SafetensorsFile feat, SafetensorsFile::Open(feat_path));
@@ -103,7 +104,7 @@ Status CacheStage::RunEpisode(EpisodeContext& ctx) {
                                    {"geometry/valid", DType::kU8, {T, V, h, w}}};
   if (binary) specs.push_back({"goal/mask_binary", DType::kU8, {T, V, hm, wm}});
 
-  const json upstream_digests = {{"replay", ctx.upstream.at("replay").digest},
+  const json upstream_digests = {{"episode", root.digest},
                                  {"goal_masks", ctx.upstream.at("goal_masks").digest},
                                  {"affordance", ctx.upstream.at("affordance").digest},
                                  {"teacher_features", ctx.upstream.at("teacher_features").digest}};

@@ -24,7 +24,7 @@ class GoalMasksStage : public Stage {
     info_.code_version = kGoalMasksCodeVersion;
     info_.schema_version = "goal_masks/1";
     info_.config_keys = {"goal_masks"};
-    info_.upstream = {"replay"};
+    info_.upstream = {"replay", "ingest"};
     info_.options_schema = GoalMasksOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
@@ -35,7 +35,7 @@ class GoalMasksStage : public Stage {
 };
 
 Status GoalMasksStage::RunEpisode(EpisodeContext& ctx) {
-  const UpstreamOutputs& replay = ctx.upstream.at("replay");
+  const UpstreamOutputs& replay = RootArtifact(ctx.upstream);
   const fs::path doc_path = replay.Find("episode.json");
   // No artifact: the episode is not replay's (another source kind); nothing to mask.
   if (doc_path.empty()) return Status::Ok();

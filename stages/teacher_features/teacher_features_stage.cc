@@ -123,7 +123,7 @@ class TeacherFeaturesStage : public Stage {
     info_.code_version = kTeacherFeaturesCodeVersion;
     info_.schema_version = "teacher_features/1";
     info_.config_keys = {"teacher_features"};
-    info_.upstream = {"replay"};
+    info_.upstream = {"replay", "ingest"};
     info_.options_schema = TeacherFeaturesOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
@@ -150,7 +150,7 @@ class TeacherFeaturesStage : public Stage {
 };
 
 Status TeacherFeaturesStage::RunEpisode(EpisodeContext& ctx) {
-  const UpstreamOutputs& replay = ctx.upstream.at("replay");
+  const UpstreamOutputs& replay = RootArtifact(ctx.upstream);
   const fs::path doc_path = replay.Find("episode.json");
   if (doc_path.empty()) return Status::Ok();  // not a replayed episode
   GP_ASSIGN_OR_RETURN(Options o,

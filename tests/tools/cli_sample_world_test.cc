@@ -17,7 +17,7 @@ TEST(SampleWorld, SampleConfigFindsTheGeneratedSources) {
   const fs::path world = out.path() / "world";
   CommandResult gen =
       RunCommand({BinaryPath("giftprep-samples").string(), world.string(), "--tasks",
-                  "pick_place,open_drawer", "--demos", "2", "--no-images", "--no-rgbd"});
+                  "pick_place,open_drawer", "--demos", "2", "--no-images"});
   ASSERT_EQ(gen.exit_code, 0) << gen.out << gen.err;
   const char* src = std::getenv("GIFTPREP_SOURCE_DIR");
   fs::copy_file(fs::path(src ? src : ".") / "samples" / "configs" / "sample_world.yaml",
@@ -27,9 +27,9 @@ TEST(SampleWorld, SampleConfigFindsTheGeneratedSources) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto j = nlohmann::json::parse(r.out);
   EXPECT_EQ(j["kind"], "workspace");
-  // LIBERO: 2 tasks x 2 demos; robomimic and robosuite: pick_place's 2 demos each.
-  EXPECT_EQ(j["episodes"], 8);
-  EXPECT_EQ(j["config"]["sources"].size(), 3u);
+  // LIBERO: 2 tasks x 2 demos; robomimic, robosuite and the RGB-D folders: pick_place's 2 each.
+  EXPECT_EQ(j["episodes"], 10);
+  EXPECT_EQ(j["config"]["sources"].size(), 4u);
 }
 
 }  // namespace

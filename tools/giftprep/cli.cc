@@ -16,6 +16,7 @@
 #include "pipeline/workspace.h"
 #include "stages/replay/bddl.h"
 #include "stages/replay/hdf5_source.h"
+#include "stages/report/report_options.h"
 
 #ifndef GIFTPREP_VERSION
 #define GIFTPREP_VERSION "0.0.0"
@@ -219,6 +220,116 @@ int CmdClean(const Common& common, const std::vector<std::string>& stages,
   return 0;
 }
 
+struct ReportArgs {
+  std::string fail_on;  // "", "warning" or "error"
+  int jobs = 0;
+  bool wait = false;
+  std::string progress = "auto";
+};
+
+// Exit code when a check of at least --fail-on severity fails (the report itself was written).
+constexpr int kReportFindingsExit = 4;
+
+// `giftprep report`: builds what the report needs (like `make report`, with -k so one bad
+// episode becomes a finding instead of stopping the run), always reruns the report itself (it
+// re-hashes every committed file), then prints one screen from report.json.
+int CmdReport(const Common& common, const ReportArgs& a, Registry& registry) {
+  const Stage* stage = registry.FindStage("report");
+  if (!stage) return Report(InvalidInput("report: this giftprep binary has no report stage"));
+  auto ws = OpenWorkspace(common.workspace, registry);
+  if (!ws.ok()) return Report(ws.status());
+  // Thresholds the schema cannot check (one field against another) are refused before any build.
+  if (auto o = report::ParseReportOptions(LookupDotted(ws->config, "report")); !o.ok())
+    return Report(InvalidInput(ws->config_path.string() + ": " + o.status().message()));
+  Engine engine(*ws, registry);
+  // Outputs whose size, mtime or inode changed and whose content differs are rebuilt by the make
+  // below, before the report reads them; name them, since the report then finds them intact.
+  PlanOptions plan;
+  plan.targets = {"report"};
+  std::vector<std::string> rebuilt;
+  if (auto items = engine.Status(plan); items.ok()) {
+    for (const auto& it : *items) {
+      for (const auto& r : it.reasons) {
+        if (r.starts_with("output modified") || r.starts_with("output missing"))
+          rebuilt.push_back(it.stage + (it.episode.empty() ? "" : " " + it.episode) + ": " + r);
+      }
+    }
+  }
+  MakeOptions opt;
+  opt.targets = {"report"};
+  opt.force_stages = {"report"};
+  opt.keep_going = true;
+  opt.jobs = a.jobs;
+  opt.wait_for_lock = a.wait;
+  opt.tty_progress = a.progress == "bar" || (a.progress == "auto" && ::isatty(2));
+  opt.out = &std::cerr;  // make's plan lines; stdout is the summary
+  auto made = engine.Make(opt);
+  if (!made.ok()) return Report(made.status());
+  auto rec = LoadDatasetRecord(ws->DatasetRecordDir(), "report");
+  if (made->waiting > 0 || !rec.ok() || !rec->has_value()) {
+    return Report(Internal("report: not built (an upstream dataset stage failed or is waiting; "
+                           "see `giftprep status --explain report`)"));
+  }
+  if (!(*rec)->ok) return Report(Internal("report: " + (*rec)->error));
+  const fs::path dir = ws->output_dir / stage->Info().OutputFolder();
+  auto text = ReadFile(dir / "report.json");
+  if (!text.ok()) return Report(text.status());
+  const json r = json::parse(*text, nullptr, false);
+  if (r.is_discarded() || !r.contains("summary") || !r.contains("checks"))
+    return Report(Internal((dir / "report.json").string() + ": not a report"));
+
+  const json& s = r["summary"];
+  std::cout << "report: " << s.value("episodes", 0) << " episodes (" << s.value("checked", 0)
+            << " checked, " << s.value("failed", 0) << " failed to build, "
+            << s.value("excluded", 0) << " excluded), " << s.value("frames", 0.0) << " frames: "
+            << (s.value("passed", false) ? "PASS" : "FAIL") << "\n";
+  for (size_t i = 0; i < rebuilt.size() && i < 5; ++i)
+    std::cout << "  rebuilt first (changed on disk): " << rebuilt[i] << "\n";
+  if (rebuilt.size() > 5) std::cout << "  ... and " << rebuilt.size() - 5 << " more rebuilt\n";
+  bool fails = false;
+  for (const json& c : r["checks"]) {
+    const std::string status = c.value("status", ""), severity = c.value("severity", "");
+    const bool failed = status == "fail";
+    if (failed && (a.fail_on == "warning" || (a.fail_on == "error" && severity == "error")))
+      fails = true;
+    char line[160];
+    std::snprintf(line, sizeof(line), "  %-4s  %-7s  %-25s %6lld / %lld",
+                  failed ? "FAIL" : status == "pass" ? "ok" : "n/a", severity.c_str(),
+                  c.value("name", "").c_str(), static_cast<long long>(c.value("failing", 0)),
+                  static_cast<long long>(c.value("checked", 0)));
+    std::cout << line;
+    if (status == "not_applicable") std::cout << "  " << c.value("reason", "").substr(0, 70);
+    std::cout << "\n";
+    if (failed) {
+      // The first failing episode's first finding of this check, or a dataset-level one.
+      std::string first;
+      for (const json& e : r.value("episodes", json::array())) {
+        for (const json& f : e.value("findings", json::array())) {
+          if (first.empty() && f.value("check", "") == c.value("name", ""))
+            first = e.value("episode_id", "") + ": " + f.value("message", "");
+        }
+        if (!first.empty()) break;
+      }
+      if (first.empty() && !c.value("dataset_findings", json::array()).empty())
+        first = c["dataset_findings"][0].get<std::string>();
+      if (first.size() > 150) first = first.substr(0, 147) + "...";
+      std::cout << "          " << first << "\n";
+    }
+  }
+  const json& d = r.value("drift", json::object());
+  std::cout << "drift: ";
+  if (!d.value("previous", json::object()).value("found", false)) {
+    std::cout << d.value("previous", json::object()).value("reason", "no previous report") << "\n";
+  } else {
+    std::cout << d.value("newly_failing", json::array()).size() << " newly failing, "
+              << d.value("no_longer_failing", json::array()).size() << " no longer failing, "
+              << d.value("episodes_added", json::array()).size() << " added, "
+              << d.value("episodes_removed", json::array()).size() << " removed\n";
+  }
+  std::cout << "html: " << (dir / "report.html").string() << "\n";
+  return fails ? kReportFindingsExit : 0;
+}
+
 // "a.b[0].c: value" lines: greppable, and readable without a JSON viewer.
 std::string Flatten(const json& j, const std::string& prefix = "") {
   std::string out;
@@ -394,6 +505,23 @@ int RunCli(int argc, char** argv, Registry& registry) {
   inspect->add_flag("--json", inspect_json, "machine-readable output");
   inspect->footer("Examples:\n  giftprep inspect giftprep.yaml\n  giftprep inspect lift/demo_0");
 
+  ReportArgs report_args;
+  auto* report = app.add_subcommand("report", "build and print the dataset validation report");
+  report->add_option("--fail-on", report_args.fail_on,
+                     "exit 4 when a check of this severity or worse fails (default: never)")
+      ->check(CLI::IsMember({"warning", "error"}));
+  report->add_option("-j,--jobs", report_args.jobs, "episodes in parallel (default: make.jobs)");
+  report->add_flag("--wait", report_args.wait, "wait for the workspace lock");
+  report->add_option("--progress", report_args.progress, "auto | bar | plain")
+      ->check(CLI::IsMember({"auto", "bar", "plain"}))
+      ->capture_default_str();
+  report->footer(
+      "Builds what the report needs (like `make -k report`), reruns the report (it re-hashes\n"
+      "every committed file), prints a summary and the path of report.html.\n"
+      "Exit codes: 0 the report was written (and no check at --fail-on fails), 1 it could not\n"
+      "be built, 2 bad input, 3 workspace locked, 4 a check of at least --fail-on fails.\n"
+      "Examples:\n  giftprep report\n  giftprep report --fail-on error   # in CI, before training");
+
   auto* schema = app.add_subcommand("schema", "print the JSON Schema of giftprep.yaml");
   schema->footer("Example:\n  giftprep schema > giftprep.schema.json   # for editor completion");
 
@@ -416,6 +544,7 @@ int RunCli(int argc, char** argv, Registry& registry) {
   if (*clean)
     return CmdClean(common, clean_stages, clean_episodes, clean_all, clean_wait, registry);
   if (*inspect) return CmdInspect(common, inspect_target, inspect_json, registry);
+  if (*report) return CmdReport(common, report_args, registry);
   if (*schema) {
     std::cout << registry.ConfigSchema().dump(2) << "\n";
     return 0;

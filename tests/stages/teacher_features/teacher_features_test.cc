@@ -462,10 +462,9 @@ TEST_F(TeacherCache, PrecomputedFilesAreFingerprintedAndOverflowFallsBackToBf16)
   WritePrecomputed(ws / "features" / "libero/pick_place/demo_0.safetensors",
                    source_frames["libero/pick_place/demo_0"], 1.0f);
   CommandResult st = Giftprep(ws, {"status", "--explain"});
-  EXPECT_NE(
-      st.out.find("input " + (ws / "features" / "libero/pick_place/demo_0.safetensors").string() +
-                  " changed"),
-      std::string::npos)
+  // Keyed relative to the workspace: the same workspace mounted elsewhere stays fresh.
+  EXPECT_NE(st.out.find("input features/libero/pick_place/demo_0.safetensors changed"),
+            std::string::npos)
       << st.out;
   EXPECT_EQ(st.out.find("demo_0.safetensors changed"), st.out.rfind("demo_0.safetensors changed"));
   // A missing file fails its episode, naming the file.

@@ -1,0 +1,618 @@
+#include "stages/ingest/ingest_stage.h"
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "pipeline/fs.h"
+#include "pipeline/hash.h"
+#include "pipeline/tensor_file.h"
+#include "stages/ingest/masks.h"
+
+namespace giftprep::ingest {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+constexpr const char* kEpisodeSchema = "giftprep.rgbd_episode";
+
+std::string FrameName(int64_t frame, const char* fmt) {
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), fmt, static_cast<long long>(frame));
+  return buf;
+}
+
+// "%06d.png" as episode.json writes it, with the integer conversion widened for snprintf.
+std::string LongFormat(const std::string& fmt) {
+  std::string out = fmt;
+  const size_t d = out.find('d');
+  if (d != std::string::npos && out.find('%') < d) out.replace(d, 1, "lld");
+  return out;
+}
+
+StatusOr<json> ReadJsonFile(const fs::path& path) {
+  GP_ASSIGN_OR_RETURN(std::string text, ReadFile(path));
+  json doc = json::parse(text, nullptr, false);
+  if (doc.is_discarded()) return InvalidInput(path.string() + ": not valid JSON");
+  return doc;
+}
+
+// {"translation_m": [..], "rotation_wxyz": [..]} -> isometry; errors name `field`.
+StatusOr<Eigen::Isometry3d> ParseTransform(const json& j, const std::string& field) {
+  if (!j.is_object() || !j.contains("translation_m") || !j.contains("rotation_wxyz")) {
+    return InvalidInput(field + ": expected {translation_m: [x,y,z], rotation_wxyz: [w,x,y,z]}");
+  }
+  const json& t = j["translation_m"];
+  const json& q = j["rotation_wxyz"];
+  if (!t.is_array() || t.size() != 3 || !q.is_array() || q.size() != 4) {
+    return InvalidInput(field + ": translation_m needs 3 values and rotation_wxyz 4");
+  }
+  double v[7];
+  for (int i = 0; i < 3; ++i) {
+    if (!t[i].is_number() || !std::isfinite(t[i].get<double>())) {
+      return InvalidInput(field + ".translation_m[" + std::to_string(i) + "] is not finite");
+    }
+    v[i] = t[i].get<double>();
+  }
+  for (int i = 0; i < 4; ++i) {
+    if (!q[i].is_number() || !std::isfinite(q[i].get<double>())) {
+      return InvalidInput(field + ".rotation_wxyz[" + std::to_string(i) + "] is not finite");
+    }
+    v[3 + i] = q[i].get<double>();
+  }
+  Eigen::Quaterniond quat(v[3], v[4], v[5], v[6]);
+  if (std::abs(quat.norm() - 1.0) > 1e-3) {
+    return InvalidInput(field + ".rotation_wxyz: norm " + std::to_string(quat.norm()) +
+                        " is not 1 (|norm - 1| must be <= 1e-3)");
+  }
+  Eigen::Isometry3d out = Eigen::Isometry3d::Identity();
+  out.linear() = quat.normalized().toRotationMatrix();
+  out.translation() = Eigen::Vector3d(v[0], v[1], v[2]);
+  return out;
+}
+
+void PutPose(const Eigen::Isometry3d& x, double* out7) {
+  Eigen::Quaterniond q(x.linear());
+  if (q.w() < 0) q.coeffs() *= -1;
+  out7[0] = x.translation().x();
+  out7[1] = x.translation().y();
+  out7[2] = x.translation().z();
+  out7[3] = q.w();
+  out7[4] = q.x();
+  out7[5] = q.y();
+  out7[6] = q.z();
+}
+
+// Everything ingest reads from one folder, parsed and checked.
+struct Folder {
+  fs::path dir;
+  json episode, camera;
+  int64_t frames = 0;
+  int width = 0, height = 0;
+  double depth_scale = 0;
+  int depth_invalid = 0;
+  std::string rgb_dir, depth_dir, name_format;
+  std::vector<Eigen::Isometry3d> world_from_cam;  // per frame
+  bool camera_moves = false;
+  std::vector<std::string> ee_names, ee_arms;
+  std::vector<std::vector<Eigen::Isometry3d>> world_from_ee;  // [frame][ee]
+  std::vector<std::vector<float>> closure;                    // [frame][ee]
+  std::vector<double> timestamps;
+  std::vector<MaskObject> objects;
+  std::vector<fs::path> meshes;  // absolute, empty when none
+};
+
+StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
+  Folder f;
+  f.dir = episode_json.parent_path();
+  const std::string where = episode_json.string();
+  GP_ASSIGN_OR_RETURN(f.episode, ReadJsonFile(episode_json));
+  const json& e = f.episode;
+  if (e.value("schema", "") != kEpisodeSchema) {
+    return InvalidInput(where + ": schema: expected \"" + std::string(kEpisodeSchema) + "\"");
+  }
+  if (!e.contains("num_frames") || !e["num_frames"].is_number_integer() ||
+      e["num_frames"].get<int64_t>() < 1) {
+    return InvalidInput(where + ": num_frames: expected an integer >= 1");
+  }
+  f.frames = e["num_frames"].get<int64_t>();
+  f.name_format = LongFormat(e.value("frame_name_format", "%06d.png"));
+  const json depth = e.value("depth", json::object());
+  double scale = 0;
+  if (depth.contains("depth_scale") && depth["depth_scale"].is_number()) {
+    scale = depth["depth_scale"].get<double>();
+  } else if (source.contains("depth_scale") && source["depth_scale"].is_number()) {
+    scale = source["depth_scale"].get<double>();
+  } else {
+    return InvalidInput(where +
+                        ": depth.depth_scale is required (metres per stored unit: "
+                        "RealSense D435 0.001, D405 0.0001), or set sources[].depth_scale");
+  }
+  if (!(scale > 0) || !std::isfinite(scale)) {
+    return InvalidInput(where + ": depth.depth_scale " + std::to_string(scale) + " must be > 0");
+  }
+  f.depth_scale = scale;
+  f.depth_invalid = depth.value("invalid_value", 0);
+  f.depth_dir = depth.value("dir", "depth");
+  f.rgb_dir = e.value("rgb", json::object()).value("dir", "rgb");
+
+  const fs::path camera_path = f.dir / e.value("camera", "camera.json");
+  GP_ASSIGN_OR_RETURN(f.camera, ReadJsonFile(camera_path));
+  const json& c = f.camera;
+  const std::string cw = camera_path.string();
+  f.width = c.value("width", 0);
+  f.height = c.value("height", 0);
+  if (f.width <= 0 || f.height <= 0) return InvalidInput(cw + ": width and height must be > 0");
+  const json in = c.value("intrinsics", json::object());
+  for (const char* k : {"fx", "fy", "cx", "cy"}) {
+    if (!in.contains(k) || !in[k].is_number() || !std::isfinite(in[k].get<double>())) {
+      return InvalidInput(cw + ": intrinsics." + k + " must be a finite number");
+    }
+  }
+  if (!(in["fx"].get<double>() > 0 && in["fy"].get<double>() > 0)) {
+    return InvalidInput(cw + ": intrinsics.fx and fy must be > 0");
+  }
+  const json coeffs = c.value("distortion", json::object()).value("coeffs", json::array());
+  const size_t nd = coeffs.size();
+  if (nd != 0 && nd != 4 && nd != 5 && nd != 8 && nd != 12 && nd != 14) {
+    return InvalidInput(cw + ": distortion.coeffs has " + std::to_string(nd) +
+                        " values (OpenCV takes 4, 5, 8, 12 or 14)");
+  }
+  const json ext = c.value("extrinsics", json::object());
+  const std::string mode = ext.value("mode", "");
+  if (mode == "static") {
+    GP_ASSIGN_OR_RETURN(Eigen::Isometry3d w, ParseTransform(ext.value("world_from_cam", json()),
+                                                            cw + ": extrinsics.world_from_cam"));
+    f.world_from_cam.assign(static_cast<size_t>(f.frames), w);
+  } else if (mode == "per_frame") {
+    f.camera_moves = true;
+    const fs::path ep = f.dir / ext.value("file", "extrinsics.jsonl");
+    std::ifstream lines(ep);
+    if (!lines)
+      return NotFound(ep.string() + ": missing (camera.json extrinsics.mode = per_frame)");
+    std::string line;
+    f.world_from_cam.resize(static_cast<size_t>(f.frames));
+    int64_t n = 0;
+    while (std::getline(lines, line)) {
+      if (line.empty()) continue;
+      const json j = json::parse(line, nullptr, false);
+      const std::string lw = ep.string() + ": line " + std::to_string(n + 1);
+      if (j.is_discarded() || j.value("frame", -1) != n) {
+        return InvalidInput(lw + ": expected {\"frame\": " + std::to_string(n) +
+                            ", \"world_from_cam\": ...}");
+      }
+      if (n >= f.frames)
+        return InvalidInput(ep.string() + ": more lines than num_frames " +
+                            std::to_string(f.frames));
+      GP_ASSIGN_OR_RETURN(
+          f.world_from_cam[static_cast<size_t>(n)],
+          ParseTransform(j.value("world_from_cam", json()), lw + ": world_from_cam"));
+      ++n;
+    }
+    if (n != f.frames) {
+      return InvalidInput(ep.string() + ": " + std::to_string(n) + " lines for num_frames " +
+                          std::to_string(f.frames));
+    }
+  } else {
+    return InvalidInput(cw + ": extrinsics.mode: '" + mode + "' is not static or per_frame");
+  }
+
+  for (const json& ee : e.value("end_effectors", json::array())) {
+    f.ee_names.push_back(ee.value("name", ""));
+    f.ee_arms.push_back(ee.value("arm", "right"));
+  }
+  if (f.ee_names.empty()) return InvalidInput(where + ": end_effectors: at least one is needed");
+  const fs::path robot_path = f.dir / e.value("robot", "robot.jsonl");
+  std::ifstream robot(robot_path);
+  if (!robot) return NotFound(robot_path.string() + ": missing (episode.json robot)");
+  std::string line;
+  int64_t n = 0;
+  while (std::getline(robot, line)) {
+    if (line.empty()) continue;
+    const std::string lw = robot_path.string() + ": frame " + std::to_string(n);
+    const json j = json::parse(line, nullptr, false);
+    if (j.is_discarded() || j.value("frame", -1) != n) {
+      return InvalidInput(lw + ": expected a JSON line with \"frame\": " + std::to_string(n));
+    }
+    if (n >= f.frames) {
+      return InvalidInput(robot_path.string() + ": more lines than num_frames " +
+                          std::to_string(f.frames));
+    }
+    f.timestamps.push_back(j.value("timestamp_s", static_cast<double>(n) / e.value("fps", 20.0)));
+    std::vector<Eigen::Isometry3d> poses;
+    std::vector<float> closures;
+    for (const std::string& name : f.ee_names) {
+      const json ee = j.value("end_effectors", json::object()).value(name, json());
+      const std::string ew = lw + " end_effectors['" + name + "']";
+      if (!ee.is_object()) return InvalidInput(ew + " is missing");
+      GP_ASSIGN_OR_RETURN(Eigen::Isometry3d p,
+                          ParseTransform(ee.value("world_from_ee", json()), ew + ".world_from_ee"));
+      const double g = ee.value("gripper_closure", -1.0);
+      if (!(g >= 0 && g <= 1)) return InvalidInput(ew + ".gripper_closure must be in [0, 1]");
+      poses.push_back(p);
+      closures.push_back(static_cast<float>(g));
+    }
+    f.world_from_ee.push_back(std::move(poses));
+    f.closure.push_back(std::move(closures));
+    ++n;
+  }
+  if (n != f.frames) {
+    return InvalidInput(robot_path.string() + ": " + std::to_string(n) + " lines for num_frames " +
+                        std::to_string(f.frames));
+  }
+  for (const json& o : e.value("objects", json::array())) {
+    MaskObject m{o.value("name", ""), o.value("id", 0)};
+    if (m.name.empty() || m.id < 1 || m.id > 65535) {
+      return InvalidInput(where + ": objects[]: every object needs a name and an id in 1..65535");
+    }
+    f.objects.push_back(m);
+    fs::path mesh;
+    if (o.contains("mesh") && o["mesh"].is_object()) mesh = f.dir / o["mesh"].value("path", "");
+    f.meshes.push_back(mesh);
+  }
+  if (f.objects.empty()) return InvalidInput(where + ": objects: at least one is needed");
+  // Every frame has its colour and depth image; a count mismatch is named up front.
+  for (const auto& [dir, what] : {std::pair{f.rgb_dir, "rgb"}, std::pair{f.depth_dir, "depth"}}) {
+    for (int64_t t = 0; t < f.frames; ++t) {
+      const fs::path p = f.dir / dir / FrameName(t, f.name_format.c_str());
+      if (!fs::exists(p)) {
+        return InvalidInput(p.string() + " is missing: " + what +
+                            " must have one image per frame (num_frames " +
+                            std::to_string(f.frames) + ")");
+      }
+    }
+  }
+  return f;
+}
+
+// The role hints that make an object instruction-relevant.
+bool Relevant(const json& object) {
+  for (const json& h : object.value("role_hints", json::array())) {
+    if (h == "instruction_relevant" || h == "anchor" || h == "target") return true;
+  }
+  return false;
+}
+
+class RgbdSourceAdapter : public SourceAdapter {
+ public:
+  std::string Kind() const override { return "rgbd_episode"; }
+  json ExtraProperties() const override {
+    return {{"depth_scale",
+             {{"type", "number"},
+              {"exclusiveMinimum", 0},
+              {"description",
+               "Metres per depth unit for folders whose episode.json has none "
+               "(RealSense D435 0.001, D405 0.0001)."}}},
+            {"instruction",
+             {{"type", "string"},
+              {"default", ""},
+              {"description", "Instruction for folders that store none (overrides theirs)."}}}};
+  }
+  StatusOr<std::vector<EpisodeRef>> List(const json& source, const fs::path& path,
+                                         const std::string& field) const override {
+    const std::string name = source["name"].get<std::string>();
+    std::error_code ec;
+    if (!fs::is_directory(path, ec))
+      return NotFound(field + ".path: " + path.string() + " is not a folder");
+    std::vector<fs::path> found;
+    if (fs::exists(path / "episode.json")) found.push_back(path / "episode.json");
+    for (auto it = fs::recursive_directory_iterator(path, ec); !ec && it != fs::end(it);
+         it.increment(ec)) {
+      if (it->is_directory() && fs::exists(it->path() / "episode.json")) {
+        found.push_back(it->path() / "episode.json");
+        it.disable_recursion_pending();  // an episode's own folders hold no episodes
+      }
+    }
+    if (ec) return IoError(field + ".path: " + path.string() + ": cannot list: " + ec.message());
+    std::sort(found.begin(), found.end());
+    std::vector<EpisodeRef> out;
+    for (const fs::path& file : found) {
+      const fs::path rel = file.parent_path().lexically_relative(path);
+      const std::string id = rel == "." ? name : name + "/" + rel.generic_string();
+      out.push_back({id, name, file, source, "", {}});
+    }
+    return out;
+  }
+};
+
+class IngestStage : public Stage {
+ public:
+  IngestStage() {
+    info_.name = "ingest";
+    info_.code_version = kIngestCodeVersion;
+    info_.schema_version = "episode/1";
+    info_.config_keys = {"ingest"};
+    info_.reads_source = true;
+    info_.options_schema = IngestOptionsSchema();
+  }
+  const StageInfo& Info() const override { return info_; }
+  // Every file of the folder it reads: editing a mask or a depth image reruns the episode.
+  std::vector<fs::path> ExtraInputs(const EpisodeRef& episode, const json&) const override {
+    if (episode.source_config.value("kind", "") != "rgbd_episode") return {};
+    std::vector<fs::path> files;
+    std::error_code ec;
+    const fs::path dir = episode.source_path.parent_path();
+    for (auto it = fs::recursive_directory_iterator(dir, ec); !ec && it != fs::end(it);
+         it.increment(ec)) {
+      const fs::path rel = it->path().lexically_relative(dir);
+      if (it->is_directory() && rel == "ground_truth") {
+        it.disable_recursion_pending();  // the sample world's answers are not an input
+        continue;
+      }
+      if (it->is_regular_file() && it->path() != episode.source_path) files.push_back(it->path());
+    }
+    std::sort(files.begin(), files.end());
+    return files;
+  }
+  Status RunEpisode(EpisodeContext& ctx) override;
+
+ private:
+  StageInfo info_;
+};
+
+Status IngestStage::RunEpisode(EpisodeContext& ctx) {
+  const EpisodeRef& ep = ctx.episode;
+  if (ep.source_config.value("kind", "") != "rgbd_episode") return Status::Ok();  // replay's
+  GP_ASSIGN_OR_RETURN(Folder f, ReadFolder(ep.source_path, ep.source_config));
+  const std::string where = ep.source_path.string();
+  GP_ASSIGN_OR_RETURN(auto masks,
+                      OpenMaskReader(f.dir, f.episode.value("masks", json::object()), f.objects,
+                                     f.frames, f.width, f.height, where + ": masks"));
+  const int64_t T = f.frames;
+  const auto E = static_cast<int64_t>(f.objects.size());
+  const auto A = static_cast<int64_t>(f.ee_names.size());
+  const int64_t H = f.height, W = f.width;
+  const std::string cam = f.camera.value("name", "camera");
+  // Object id in the masks -> instance id (entity index + 1), as replay numbers entities.
+  std::vector<uint16_t> instance_of(65536, 0);
+  for (size_t i = 0; i < f.objects.size(); ++i)
+    instance_of[static_cast<size_t>(f.objects[i].id)] = static_cast<uint16_t>(i + 1);
+
+  GP_ASSIGN_OR_RETURN(
+      auto views,
+      SafetensorsStreamWriter::Create(
+          ctx.Output("views.safetensors"),
+          {{cam + "/rgb", DType::kU8, {T, H, W, 3}},
+           {cam + "/depth", DType::kF32, {T, H, W}},
+           {cam + "/instance", DType::kU16, {T, H, W}}},
+          {{"schema", "giftprep.episode.views"}, {"schema_version", "1"}, {"episode_id", ep.id}}));
+  const size_t pixels = static_cast<size_t>(H * W);
+  std::vector<uint8_t> rgb(pixels * 3);
+  std::vector<float> depth(pixels);
+  std::vector<uint16_t> ids, instance(pixels);
+  std::vector<int64_t> visible_frames(static_cast<size_t>(E), 0);
+  int64_t holes = 0;
+  for (int64_t t = 0; t < T; ++t) {
+    const fs::path rgb_path = f.dir / f.rgb_dir / FrameName(t, f.name_format.c_str());
+    const cv::Mat bgr = cv::imread(rgb_path.string(), cv::IMREAD_COLOR);
+    if (bgr.empty()) return InvalidInput(rgb_path.string() + ": not a readable colour image");
+    if (bgr.cols != W || bgr.rows != H) {
+      return InvalidInput(rgb_path.string() + ": size " + std::to_string(bgr.cols) + "x" +
+                          std::to_string(bgr.rows) + " differs from camera.json " +
+                          std::to_string(W) + "x" + std::to_string(H));
+    }
+    for (int64_t y = 0; y < H; ++y) {
+      const auto* row = bgr.ptr<uint8_t>(static_cast<int>(y));
+      for (int64_t x = 0; x < W; ++x) {
+        const size_t p = static_cast<size_t>(y * W + x) * 3;
+        rgb[p] = row[x * 3 + 2];
+        rgb[p + 1] = row[x * 3 + 1];
+        rgb[p + 2] = row[x * 3];
+      }
+    }
+    const fs::path depth_path = f.dir / f.depth_dir / FrameName(t, f.name_format.c_str());
+    const cv::Mat d = cv::imread(depth_path.string(), cv::IMREAD_UNCHANGED);
+    if (d.empty() || d.type() != CV_16UC1) {
+      return InvalidInput(depth_path.string() + ": depth must be a 16-bit single-channel PNG");
+    }
+    if (d.cols != W || d.rows != H) {
+      return InvalidInput(depth_path.string() + ": size " + std::to_string(d.cols) + "x" +
+                          std::to_string(d.rows) + " differs from camera.json " +
+                          std::to_string(W) + "x" + std::to_string(H));
+    }
+    for (int64_t y = 0; y < H; ++y) {
+      const auto* row = d.ptr<uint16_t>(static_cast<int>(y));
+      for (int64_t x = 0; x < W; ++x) {
+        const uint16_t v = row[x];
+        const bool hole = v == f.depth_invalid;
+        holes += hole;
+        depth[static_cast<size_t>(y * W + x)] =
+            hole ? std::nanf("") : static_cast<float>(v * f.depth_scale);
+      }
+    }
+    GP_RETURN_IF_ERROR(masks->Read(t, ids));
+    std::vector<uint8_t> seen(static_cast<size_t>(E) + 1, 0);
+    for (size_t p = 0; p < pixels; ++p) {
+      instance[p] = instance_of[ids[p]];
+      seen[instance[p]] = 1;
+    }
+    for (int64_t e = 0; e < E; ++e)
+      visible_frames[static_cast<size_t>(e)] += seen[static_cast<size_t>(e) + 1];
+    const auto tt = static_cast<uint64_t>(t);
+    GP_RETURN_IF_ERROR(views->Write(cam + "/rgb", tt * pixels * 3, rgb.data(), rgb.size()));
+    GP_RETURN_IF_ERROR(views->Write(cam + "/depth", tt * pixels * 4, depth.data(), pixels * 4));
+    GP_RETURN_IF_ERROR(
+        views->Write(cam + "/instance", tt * pixels * 2, instance.data(), pixels * 2));
+  }
+  GP_RETURN_IF_ERROR(views->Finish());
+
+  // Per-frame state in replay's layout.
+  std::vector<int64_t> frame_index(static_cast<size_t>(T));
+  std::vector<double> time(static_cast<size_t>(T));
+  std::vector<double> world_from_entity(static_cast<size_t>(T * E * 7), std::nan(""));
+  std::vector<double> world_from_ee(static_cast<size_t>(T * A * 7));
+  std::vector<float> closure(static_cast<size_t>(T * A));
+  std::vector<float> nan_ta(static_cast<size_t>(T * A), std::nanf(""));
+  std::vector<uint8_t> contact(static_cast<size_t>(T * A * E), 0);
+  std::vector<double> cam_from_world(static_cast<size_t>(T * 12));
+  std::vector<float> psnr(static_cast<size_t>(T), std::nanf(""));
+  for (int64_t t = 0; t < T; ++t) {
+    const auto ts = static_cast<size_t>(t);
+    frame_index[ts] = t;
+    time[ts] = f.timestamps[ts];
+    for (int64_t a = 0; a < A; ++a) {
+      PutPose(f.world_from_ee[ts][static_cast<size_t>(a)],
+              &world_from_ee[static_cast<size_t>((t * A + a) * 7)]);
+      closure[static_cast<size_t>(t * A + a)] = f.closure[ts][static_cast<size_t>(a)];
+    }
+    const Eigen::Isometry3d cam_from_world_t = f.world_from_cam[ts].inverse();
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 4; ++c)
+        cam_from_world[ts * 12 + static_cast<size_t>(r * 4 + c)] = cam_from_world_t.matrix()(r, c);
+  }
+  const json& in = f.camera["intrinsics"];
+  const std::vector<double> K = {in["fx"].get<double>(),
+                                 0,
+                                 in["cx"].get<double>(),
+                                 0,
+                                 in["fy"].get<double>(),
+                                 in["cy"].get<double>(),
+                                 0,
+                                 0,
+                                 1};
+  GP_RETURN_IF_ERROR(WriteSafetensors(
+      ctx.Output("frames.safetensors"),
+      {MakeTensorView("frame_index", frame_index, {T}), MakeTensorView("time", time, {T}),
+       MakeTensorView("world_from_entity", world_from_entity, {T, E, 7}),
+       MakeTensorView("world_from_ee", world_from_ee, {T, A, 7}),
+       MakeTensorView("closure", closure, {T, A}),
+       MakeTensorView("gripper_command", nan_ta, {T, A}),
+       MakeTensorView("fingertip_distance", nan_ta, {T, A}),
+       MakeTensorView("contact", contact, {T, A, E}),
+       MakeTensorView("cam_from_world", cam_from_world, {T, 1, 3, 4}),
+       MakeTensorView("intrinsics", K, {1, 3, 3}), MakeTensorView("psnr", psnr, {T, 1})},
+      {{"schema", "giftprep.episode.frames"}, {"schema_version", "1"}, {"episode_id", ep.id}}));
+
+  // ---- episode document, in replay's shape (schemas/episode)
+  const json& e = f.episode;
+  std::string instruction = ep.source_config.value("instruction", "");
+  if (instruction.empty()) instruction = e.value("instruction", "");
+  bool any_relevant = false;
+  for (const json& o : e["objects"]) any_relevant |= Relevant(o);
+  json entities = json::array();
+  for (size_t i = 0; i < f.objects.size(); ++i) {
+    const json& o = e["objects"][i];
+    json mesh = nullptr;
+    json mesh_digest = nullptr;
+    if (!f.meshes[i].empty()) {
+      if (auto digest = HashFile(f.meshes[i]); digest.ok()) mesh_digest = *digest;
+      // Relative to the workspace (artifacts do not depend on where the workspace lives).
+      const fs::path rel = f.meshes[i].lexically_relative(ep.workspace_root);
+      mesh = (!rel.empty() && *rel.begin() != "..") ? rel.generic_string() : f.meshes[i].string();
+    }
+    entities.push_back(
+        {{"name", f.objects[i].name},
+         {"kind", o.value("kind", "object")},
+         {"instance_id", i + 1},
+         {"mask_id", f.objects[i].id},
+         // Without role hints, every non-fixture object is taken as relevant.
+         {"relevant", any_relevant ? Relevant(o) : o.value("kind", "object") != "fixture"},
+         {"category", ""},
+         {"arm", o.value("arm", json())},
+         {"mesh", mesh},
+         // A changed mesh must change the artifact, so object_poses reruns.
+         {"mesh_digest", mesh_digest},
+         {"symmetry", o.value("symmetry", json{{"type", "none"}})},
+         {"role_hints", o.value("role_hints", json::array())},
+         {"pose_body", nullptr},
+         {"first_contact", nullptr},
+         {"visible_frames", visible_frames[i]}});
+  }
+  json end_effectors = json::array();
+  for (size_t a = 0; a < f.ee_names.size(); ++a) {
+    const json& src = e["end_effectors"][a];
+    end_effectors.push_back({{"name", f.ee_names[a]},
+                             {"arm", f.ee_arms[a]},
+                             {"gripper", src.value("gripper", "parallel")},
+                             {"site", ""},
+                             {"finger_joints", json::array()},
+                             {"thumb_site", ""},
+                             {"index_site", ""},
+                             {"entity_index", f.objects.size() + a}});
+    entities.push_back({{"name", f.ee_names[a]},
+                        {"kind", "end_effector"},
+                        {"instance_id", f.objects.size() + a + 1},
+                        {"relevant", false},
+                        {"arm", f.ee_arms[a]},
+                        {"mesh", nullptr},
+                        {"symmetry", {{"type", "none"}}}});
+  }
+  std::string recorded_path = ep.source_path.string();
+  const fs::path rel = ep.source_path.lexically_relative(ep.workspace_root);
+  if (!rel.empty() && *rel.begin() != "..") recorded_path = rel.generic_string();
+  json doc = {
+      {"schema", "giftprep.episode"},
+      {"schema_version", 1},
+      {"episode_id", ep.id},
+      {"source",
+       {{"path", recorded_path},
+        {"digest", ctx.source_digest},
+        {"layout", "rgbd_episode"},
+        {"demo", e.value("episode_name", "")},
+        {"frames", T},
+        {"image_convention", "upright"}}},
+      {"fps", e.value("fps", 20.0)},
+      {"success", nullptr},
+      {"success_from", "none"},
+      {"excluded", nullptr},
+      {"filters",
+       {{"kept_frames", T},
+        {"source_frames", T},
+        {"drop_unsuccessful", false},
+        {"drop_noops", false}}},
+      {"instruction", instruction},
+      {"entities_from", "episode.json objects"},
+      {"entities", entities},
+      {"end_effectors", end_effectors},
+      {"first_contact", nullptr},
+      {"contacts_known", false},
+      {"poses_from", "object_poses"},
+      {"cameras",
+       {{{"name", cam},
+         {"width", W},
+         {"height", H},
+         {"K", {{K[0], 0, K[2]}, {0, K[4], K[5]}, {0, 0, 1}}},
+         {"distortion",
+          f.camera.value("distortion", json::object()).value("coeffs", json::array())},
+         {"pixel_centres", "integer (OpenCV)"},
+         {"moves", f.camera_moves},
+         {"image_check", {{"skipped", "a recording has no reference images to compare with"}}}}}},
+      {"depth",
+       {{"depth_scale", f.depth_scale},
+        {"hole_fraction", static_cast<double>(holes) / static_cast<double>(T * H * W)}}},
+      {"mask_overlaps", masks->overlaps()},
+      {"model", nullptr},
+      {"files", {"frames.safetensors", "views.safetensors"}},
+      {"conventions",
+       {{"units", "metres, radians, seconds"},
+        {"quaternions", "wxyz"},
+        {"cam_from_world", "OpenCV camera axes (+z forward, y down)"},
+        {"images", "upright; depth F32 z-depth in metres, NaN = hole; instance = entity index + 1"},
+        {"world_from_entity", "NaN here: estimated by the object_poses stage"}}}};
+  const fs::path out = ctx.Output("episode.json");
+  return WriteFileAtomic(out, doc.dump(1) + "\n", out.parent_path());
+}
+
+}  // namespace
+
+json IngestOptionsSchema() {
+  return {{"type", "object"},
+          {"additionalProperties", false},
+          {"description", "Ingest of RGB-D episode folders (schemas/rgbd_episode)."},
+          {"properties", json::object()}};
+}
+
+std::unique_ptr<SourceAdapter> MakeRgbdSourceAdapter() {
+  return std::make_unique<RgbdSourceAdapter>();
+}
+std::unique_ptr<Stage> MakeIngestStage() { return std::make_unique<IngestStage>(); }
+
+}  // namespace giftprep::ingest

@@ -1,0 +1,507 @@
+#include "stages/object_poses/estimator.h"
+
+#include <Eigen/Eigenvalues>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include "stages/object_poses/cloud_ops.h"
+#include "stages/object_poses/geometry.h"
+#include "stages/object_poses/observation.h"
+#include "stages/object_poses/registration.h"
+#include "stages/object_poses/smoother.h"
+
+namespace giftprep::object_poses {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// How far past the mask's bounding box the silhouette distance map reaches.
+constexpr int kSilhouetteMarginPx = 40;
+// Frame-to-frame motion (metres at the object's radius) above which an object counts as moving.
+constexpr double kMovingM = 0.003;
+
+double Speed(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b, double radius) {
+  return (b.translation() - a.translation()).norm() + radius * RotationAngle(a.linear(), b.linear());
+}
+
+double MsSince(Clock::time_point start) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
+}
+
+std::string Num(double v) {
+  std::ostringstream s;
+  s << v;
+  return s.str();
+}
+
+// Collects the first failed check; messages read "prefix.field: value rule".
+class Checker {
+ public:
+  explicit Checker(std::string prefix) : prefix_(std::move(prefix)) {}
+
+  void InRange(const std::string& field, double v, double lo, double hi) {
+    if (!(v >= lo && v <= hi)) Fail(field, Num(v) + " is not in [" + Num(lo) + ", " + Num(hi) + "]");
+  }
+  void Positive(const std::string& field, double v) {
+    if (!(v > 0) || !std::isfinite(v)) Fail(field, Num(v) + " must be finite and > 0");
+  }
+  void NonNegative(const std::string& field, double v) {
+    if (!(v >= 0) || !std::isfinite(v)) Fail(field, Num(v) + " must be finite and >= 0");
+  }
+  void Finite(const std::string& field, const Eigen::Vector3d& v) {
+    if (!v.allFinite()) Fail(field, "is not finite");
+  }
+  void Fail(const std::string& field, const std::string& rule) {
+    if (status_.ok()) status_ = InvalidInput(prefix_ + (prefix_.empty() ? "" : ".") + field + ": " + rule);
+  }
+  Status status() const { return status_; }
+
+ private:
+  std::string prefix_;
+  Status status_;
+};
+
+// Symmetry-relabelled measurement (R' = R·S): its information in the new body frame.
+Matrix6d RotateInformation(const Matrix6d& information, const Eigen::Matrix3d& s) {
+  Matrix6d b = Matrix6d::Zero();
+  b.topLeftCorner<3, 3>() = s.transpose();
+  b.bottomRightCorner<3, 3>() = s.transpose();
+  return b * information * b.transpose();
+}
+
+// The model-free object frame: centroid, principal axes (z = least spread, towards the camera;
+// x = most spread), and the cloud in that frame with normals facing the camera.
+struct ModelFreeFrame {
+  Eigen::Isometry3d world_from_object = Eigen::Isometry3d::Identity();
+  PointCloud model;
+};
+
+ModelFreeFrame BuildModelFreeFrame(const Points& world, const Eigen::Vector3d& camera_world) {
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  for (const auto& p : world) centroid += p.cast<double>();
+  centroid /= static_cast<double>(world.size());
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  for (const auto& p : world) {
+    const Eigen::Vector3d d = p.cast<double>() - centroid;
+    covariance += d * d.transpose();
+  }
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen(covariance);
+  Eigen::Vector3d z = eigen.eigenvectors().col(0), x = eigen.eigenvectors().col(2);
+  if (z.dot(camera_world - centroid) < 0) z = -z;
+  if (x.dot(Eigen::Vector3d::UnitX()) < 0) x = -x;
+  ModelFreeFrame out;
+  out.world_from_object.linear() << x, z.cross(x), z;
+  out.world_from_object.translation() = centroid;
+  const Eigen::Isometry3f object_from_world = out.world_from_object.inverse().cast<float>();
+  out.model.points.reserve(world.size());
+  for (const auto& p : world) out.model.points.push_back(object_from_world * p);
+  out.model.normals = EstimateNormals(out.model.points, 16,
+                                      (out.world_from_object.inverse() * camera_world).cast<float>());
+  return out;
+}
+
+struct ObjectContext {
+  const EpisodeInput& input;
+  const EstimatorOptions& options;
+  const std::vector<Eigen::Vector2f>& rays;
+};
+
+// The closest closed gripper within reach of `object_center` at frame k, or -1.
+int HoldingGripper(const EpisodeInput& input, const EstimatorOptions& options, int k,
+                   const Eigen::Vector3d& object_center) {
+  if (input.robot.empty()) return -1;
+  const RobotFrame& robot = input.robot[k];
+  int best = -1;
+  double best_distance = options.grasp.max_ee_distance_m;
+  for (size_t e = 0; e < robot.world_from_ee.size(); ++e) {
+    if (robot.gripper_closure[e] < options.grasp.closure_threshold) continue;
+    const double d = (robot.world_from_ee[e].translation() - object_center).norm();
+    if (d <= best_distance) {
+      best_distance = d;
+      best = static_cast<int>(e);
+    }
+  }
+  return best;
+}
+
+StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec& spec) {
+  const EpisodeInput& input = ctx.input;
+  const EstimatorOptions& options = ctx.options;
+  const int n = static_cast<int>(input.frames.size());
+  ObjectTrack track;
+  track.name = spec.name;
+  track.model_based = spec.mesh.has_value();
+  track.world_from_object.assign(n, NanIsometry());
+  track.world_from_object_raw.assign(n, NanIsometry());
+  track.quality.assign(n, FrameQuality{});
+
+  std::unique_ptr<ModelIndex> model;
+  if (spec.mesh) {
+    GP_ASSIGN_OR_RETURN(MeshModel mesh, LoadMeshModel(*spec.mesh));
+    model = std::make_unique<ModelIndex>(BuildModelCloud(mesh, options.model));
+  }
+
+  // Clean-up of every frame first: the counts decide which frames get measured.
+  auto start = Clock::now();
+  std::vector<Points> clouds(n);
+  for (int k = 0; k < n; ++k) {
+    CleanupCounts counts;
+    clouds[k] = CleanObservation(input.camera, ctx.rays, input.frames[k], spec.instance_id,
+                                 options.cleanup, &counts)
+                    .points;
+    FrameQuality& q = track.quality[k];
+    q.mask_pixels = counts.mask_pixels;
+    q.visible_points = counts.points;
+    q.measurement = counts.mask_pixels == 0                        ? PoseFlag::kNoMask
+                    : counts.points < options.min_visible_points ? PoseFlag::kFewPoints
+                                                                   : PoseFlag::kOk;
+  }
+  track.cleanup_ms = MsSince(start);
+
+  // Registration, frame by frame. `current` is the best guess of every frame from the first
+  // measurement on: the measurement, or the prediction where there is none.
+  std::vector<std::optional<Matrix6d>> information(n);
+  std::vector<Eigen::Isometry3d> current(n, NanIsometry());
+  std::vector<int> holder(n, -1);
+  int last = -1, before_last = -1;  // the two latest measured frames
+  const auto center_of = [&](const Eigen::Isometry3d& world_from_object) {
+    return model ? Eigen::Vector3d(world_from_object * model->center())
+                 : Eigen::Vector3d(world_from_object.translation());
+  };
+  double object_radius = model ? model->radius() : 0.05;
+  for (int k = 0; k < n; ++k) {
+    FrameQuality& q = track.quality[k];
+    const Eigen::Vector3d camera = input.frames[k].world_from_cam.translation();
+    if (model) object_radius = model->radius();
+    // Prediction from the latest measurement: the gripper's motion while it holds the object,
+    // else constant velocity over consecutive measured frames, else constant pose.
+    Eigen::Isometry3d prediction = NanIsometry();
+    std::optional<Eigen::Isometry3d> alternative;
+    if (last >= 0) {
+      const Eigen::Isometry3d& previous = current[k - 1];
+      const int e = holder[k - 1];
+      if (e >= 0 && !input.robot.empty()) {
+        prediction = input.robot[k].world_from_ee[e] * input.robot[k - 1].world_from_ee[e].inverse() *
+                     previous;
+      } else if (last == k - 1 && before_last == k - 2 &&
+                 Speed(current[before_last], current[last], object_radius) > kMovingM) {
+        // Constant velocity only for an object that is clearly moving: extrapolating the noise of
+        // a still object walks it along its least constrained direction. The still guess is
+        // tried too (a re-initialised track "moves" by its correction, once).
+        prediction = current[last] * (current[before_last].inverse() * current[last]);
+        alternative = previous;
+      } else {
+        prediction = previous;
+      }
+      if (!IsValidIsometry(prediction, 1e-4)) prediction = current[last];
+    }
+
+    if (q.measurement == PoseFlag::kOk) {
+      const Points& points = clouds[k];
+      const Silhouette silhouette_data =
+          BuildSilhouette(input.camera, input.frames[k], spec.instance_id, kSilhouetteMarginPx);
+      const Silhouette* silhouette = &silhouette_data;
+      RegistrationResult fit;
+      auto t0 = Clock::now();
+      const bool initial = last < 0;
+      if (initial) {
+        if (!model) {
+          ModelFreeFrame frame = BuildModelFreeFrame(points, camera);
+          model = std::make_unique<ModelIndex>(std::move(frame.model));
+          track.first_observed_frame = k;
+          fit = RegisterPointToPlane(*model, points, camera, frame.world_from_object, options.icp,
+                                     options.icp.max_iterations, silhouette);
+        } else {
+          fit = InitializePose(*model, points, camera, options, silhouette, spec.symmetry);
+        }
+        track.init_ms += MsSince(t0);
+      } else {
+        fit = RegisterPointToPlane(*model, points, camera, prediction, options.icp,
+                                   options.icp.max_iterations, silhouette);
+        if (alternative) {
+          RegistrationResult still = RegisterPointToPlane(*model, points, camera, *alternative,
+                                                          options.icp, options.icp.max_iterations,
+                                                          silhouette);
+          if (still.score < fit.score) fit = still;
+        }
+        if (fit.inlier_ratio < options.icp.min_inlier_ratio) {
+          // Lost: start again from every hypothesis.
+          RegistrationResult again = InitializePose(*model, points, camera, options, silhouette, spec.symmetry);
+          if (again.inlier_ratio > fit.inlier_ratio) fit = again;
+        }
+        track.track_ms += MsSince(t0);
+      }
+      q.inlier_ratio = fit.inlier_ratio;
+      q.rmse_m = fit.rmse_m;
+      if (fit.inlier_ratio >= options.icp.min_inlier_ratio && IsValidIsometry(fit.world_from_object, 1e-4)) {
+        Eigen::Isometry3d pose = fit.world_from_object;
+        Matrix6d info = fit.information;
+        if (!initial) {
+          // One representative of a symmetric object's poses: the one nearest the prediction.
+          const Eigen::Isometry3d relabelled =
+              ClosestSymmetricEquivalent(pose, prediction, spec.symmetry);
+          info = RotateInformation(info, pose.linear().transpose() * relabelled.linear());
+          pose = relabelled;
+        }
+        track.world_from_object_raw[k] = pose;
+        information[k] = info;
+        current[k] = pose;
+        before_last = last;
+        last = k;
+      } else {
+        q.measurement = PoseFlag::kIcpDiverged;
+      }
+    }
+    if (last >= 0 && !information[k]) current[k] = prediction;
+    if (last >= 0) {
+      holder[k] = HoldingGripper(input, options, k, center_of(current[k]));
+      q.held = holder[k] >= 0;
+    }
+  }
+
+  int first = -1;
+  for (int k = 0; k < n; ++k) {
+    if (information[k]) {
+      if (first < 0) first = k;
+      ++track.observed_frames;
+      track.quality[k].flag = PoseFlag::kOk;
+    } else {
+      track.quality[k].flag = track.quality[k].measurement;
+    }
+  }
+  if (first < 0) return track;  // never measured: NaN poses, every frame flagged with its reason
+
+  // Starting values in [first, last]: measurements; gaps carried by the gripper while it holds
+  // the object, else interpolated between the measurements around them.
+  std::vector<SmootherFrame> frames(last - first + 1);
+  for (int k = first; k <= last; ++k) {
+    SmootherFrame& f = frames[k - first];
+    if (information[k]) {
+      f.measurement = TrackMeasurement{track.world_from_object_raw[k],
+                                       MeasurementSqrtInformation(*information[k], options.smoothing)};
+      f.initial = track.world_from_object_raw[k];
+    } else if (holder[k] >= 0) {
+      f.initial = current[k];
+    } else {
+      int prev = k, next = k;
+      while (!information[prev]) --prev;
+      while (!information[next]) ++next;
+      f.initial = Interpolate(current[prev], current[next], double(k - prev) / (next - prev));
+    }
+    if (k < last && holder[k] >= 0 && holder[k] == holder[k + 1]) {
+      f.latch_to_next = std::make_pair(input.robot[k].world_from_ee[holder[k]],
+                                       input.robot[k + 1].world_from_ee[holder[k]]);
+    }
+  }
+  start = Clock::now();
+  std::vector<Eigen::Isometry3d> smoothed;
+  if (options.smoothing.enabled) {
+    GP_ASSIGN_OR_RETURN(smoothed, SmoothTrack(frames, options.smoothing));
+  } else {
+    for (const auto& f : frames) smoothed.push_back(f.initial);
+  }
+  track.smooth_ms = MsSince(start);
+  for (int k = first; k <= last; ++k) track.world_from_object[k] = smoothed[k - first];
+  // Outside the measured span: held still, or carried by the gripper that holds the object.
+  for (int k = first - 1; k >= 0; --k) track.world_from_object[k] = track.world_from_object[k + 1];
+  for (int k = last + 1; k < n; ++k) {
+    const int e = holder[k - 1];
+    track.world_from_object[k] =
+        e >= 0 && e == holder[k]
+            ? input.robot[k].world_from_ee[e] * input.robot[k - 1].world_from_ee[e].inverse() *
+                  track.world_from_object[k - 1]
+            : track.world_from_object[k - 1];
+  }
+  for (int k = 0; k < n; ++k) {
+    if (track.quality[k].flag != PoseFlag::kOk) track.quality[k].flag = PoseFlag::kInterpolated;
+  }
+  return track;
+}
+
+Status ValidateInput(const EpisodeInput& input) {
+  GP_RETURN_IF_ERROR(ValidateCamera(input.camera));
+  if (input.frames.empty()) return InvalidInput("the episode has no frames");
+  for (size_t k = 0; k < input.frames.size(); ++k) {
+    const FrameObservation& f = input.frames[k];
+    const std::string where = "frame " + std::to_string(k) + " ";
+    if (f.depth_m == nullptr) return InvalidInput(where + "depth_m is missing");
+    if (f.instance == nullptr) return InvalidInput(where + "instance is missing");
+    if (!f.world_from_cam.matrix().allFinite()) {
+      return InvalidInput(where + "world_from_cam is not finite");
+    }
+    if (!IsValidIsometry(f.world_from_cam, 1e-4)) {
+      return InvalidInput(where + "world_from_cam is not a rigid transform (rotation not orthonormal)");
+    }
+  }
+  if (!input.robot.empty()) {
+    if (input.robot.size() != input.frames.size()) {
+      return InvalidInput("robot has " + std::to_string(input.robot.size()) +
+                          " frames, the observations " + std::to_string(input.frames.size()));
+    }
+    const size_t arms = input.robot[0].world_from_ee.size();
+    for (size_t k = 0; k < input.robot.size(); ++k) {
+      const RobotFrame& r = input.robot[k];
+      const std::string where = "frame " + std::to_string(k) + " robot ";
+      if (r.world_from_ee.size() != arms || r.gripper_closure.size() != arms) {
+        return InvalidInput(where + "end-effector count differs from frame 0 (" + std::to_string(arms) + ")");
+      }
+      for (size_t e = 0; e < arms; ++e) {
+        const std::string ee = "[" + std::to_string(e) + "]";
+        if (!IsValidIsometry(r.world_from_ee[e], 1e-4)) {
+          return InvalidInput(where + "world_from_ee" + ee + " is not a finite rigid transform");
+        }
+        if (!(r.gripper_closure[e] >= 0 && r.gripper_closure[e] <= 1)) {
+          return InvalidInput(where + "gripper_closure" + ee + ": " + Num(r.gripper_closure[e]) +
+                              " is not in [0, 1]");
+        }
+      }
+    }
+  }
+  std::set<std::string> names;
+  std::set<uint16_t> ids;
+  for (const ObjectSpec& o : input.objects) {
+    const std::string where = "object '" + o.name + "' ";
+    if (o.name.empty()) return InvalidInput("an object has an empty name");
+    if (!names.insert(o.name).second) return InvalidInput(where + "is listed twice");
+    if (o.instance_id == 0) return InvalidInput(where + "instance_id: 0 is the background");
+    if (!ids.insert(o.instance_id).second) {
+      return InvalidInput(where + "instance_id: " + std::to_string(o.instance_id) +
+                          " is used by another object");
+    }
+    if (o.symmetry.kind != Symmetry::Kind::kNone &&
+        (!o.symmetry.axis.allFinite() || o.symmetry.axis.norm() < 1e-9)) {
+      return InvalidInput(where + "symmetry.axis is not a finite non-zero vector");
+    }
+    if (o.symmetry.kind == Symmetry::Kind::kDiscrete && o.symmetry.order < 1) {
+      return InvalidInput(where + "symmetry.order: " + std::to_string(o.symmetry.order) +
+                          " must be >= 1");
+    }
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+Status ValidateCamera(const CameraModel& camera) {
+  Checker c("camera");
+  c.InRange("width", camera.width, 1, 1 << 15);
+  c.InRange("height", camera.height, 1, 1 << 15);
+  c.Positive("fx", camera.fx);
+  c.Positive("fy", camera.fy);
+  if (!std::isfinite(camera.cx)) c.Fail("cx", "is not finite");
+  if (!std::isfinite(camera.cy)) c.Fail("cy", "is not finite");
+  const size_t d = camera.distortion.size();
+  if (d != 0 && d != 4 && d != 5 && d != 8 && d != 12 && d != 14) {
+    c.Fail("distortion", std::to_string(d) + " coefficients; OpenCV takes 4, 5, 8, 12 or 14");
+  }
+  for (size_t i = 0; i < d; ++i) {
+    if (!std::isfinite(camera.distortion[i])) c.Fail("distortion[" + std::to_string(i) + "]", "is not finite");
+  }
+  return c.status();
+}
+
+StatusOr<RobustLoss> ParseRobustLoss(const std::string& name, const std::string& field) {
+  static const std::map<std::string, RobustLoss> kNames = {{"none", RobustLoss::kNone},
+                                                           {"huber", RobustLoss::kHuber},
+                                                           {"cauchy", RobustLoss::kCauchy},
+                                                           {"tukey", RobustLoss::kTukey}};
+  const auto it = kNames.find(name);
+  if (it == kNames.end()) {
+    return InvalidInput(field + ": '" + name + "' is not one of none, huber, cauchy, tukey");
+  }
+  return it->second;
+}
+
+const char* RobustLossName(RobustLoss loss) {
+  switch (loss) {
+    case RobustLoss::kNone:
+      return "none";
+    case RobustLoss::kHuber:
+      return "huber";
+    case RobustLoss::kCauchy:
+      return "cauchy";
+    case RobustLoss::kTukey:
+      return "tukey";
+  }
+  return "?";
+}
+
+const char* PoseFlagName(PoseFlag flag) {
+  switch (flag) {
+    case PoseFlag::kOk:
+      return "ok";
+    case PoseFlag::kFewPoints:
+      return "few_points";
+    case PoseFlag::kNoMask:
+      return "no_mask";
+    case PoseFlag::kIcpDiverged:
+      return "icp_diverged";
+    case PoseFlag::kInterpolated:
+      return "interpolated";
+  }
+  return "?";
+}
+
+Status EstimatorOptions::Validate(const std::string& prefix) const {
+  Checker c(prefix);
+  c.InRange("cleanup.mask_erosion_px", cleanup.mask_erosion_px, 0, 50);
+  c.NonNegative("cleanup.flying_pixel_threshold_m", cleanup.flying_pixel_threshold_m);
+  c.NonNegative("cleanup.min_depth_m", cleanup.min_depth_m);
+  c.Positive("cleanup.max_depth_m", cleanup.max_depth_m);
+  if (cleanup.min_depth_m >= cleanup.max_depth_m) {
+    c.Fail("cleanup.min_depth_m", Num(cleanup.min_depth_m) + " must be < cleanup.max_depth_m (" +
+                                      Num(cleanup.max_depth_m) + ")");
+  }
+  c.InRange("cleanup.voxel_size_m", cleanup.voxel_size_m, 0, 0.1);
+  c.InRange("cleanup.max_points", cleanup.max_points, 10, 1e7);
+  c.InRange("cleanup.outlier_k", cleanup.outlier_k, 0, 1000);
+  c.Positive("cleanup.outlier_std", cleanup.outlier_std);
+  c.InRange("model.sample_spacing_m", model.sample_spacing_m, 1e-4, 0.1);
+  c.InRange("model.max_sample_points", model.max_sample_points, 200, 1e7);
+  c.InRange("icp.max_iterations", icp.max_iterations, 1, 1000);
+  c.Positive("icp.loss_scale_m", icp.loss_scale_m);
+  c.Positive("icp.max_correspondence_m", icp.max_correspondence_m);
+  c.Positive("icp.convergence_m", icp.convergence_m);
+  c.Positive("icp.inlier_threshold_m", icp.inlier_threshold_m);
+  c.InRange("icp.min_inlier_ratio", icp.min_inlier_ratio, 0, 1);
+  c.NonNegative("icp.silhouette_weight", icp.silhouette_weight);
+  c.NonNegative("icp.free_space_margin_m", icp.free_space_margin_m);
+  c.InRange("init.hypotheses", init.hypotheses, 1, 10000);
+  c.Finite("init.up_world", init.up_world);
+  c.NonNegative("init.tie_tolerance", init.tie_tolerance);
+  c.Positive("smoothing.measurement_weight", smoothing.measurement_weight);
+  c.Positive("smoothing.measurement_loss_scale", smoothing.measurement_loss_scale);
+  c.Positive("smoothing.measurement_floor_sigma_m", smoothing.measurement_floor_sigma_m);
+  c.Positive("smoothing.measurement_floor_sigma_rad", smoothing.measurement_floor_sigma_rad);
+  c.Positive("smoothing.constant_velocity_sigma_m", smoothing.constant_velocity_sigma_m);
+  c.Positive("smoothing.constant_velocity_sigma_rad", smoothing.constant_velocity_sigma_rad);
+  c.Positive("smoothing.grasp_latch_sigma_m", smoothing.grasp_latch_sigma_m);
+  c.Positive("smoothing.grasp_latch_sigma_rad", smoothing.grasp_latch_sigma_rad);
+  c.InRange("smoothing.max_iterations", smoothing.max_iterations, 1, 10000);
+  c.InRange("grasp.closure_threshold", grasp.closure_threshold, 0, 1);
+  c.NonNegative("grasp.max_ee_distance_m", grasp.max_ee_distance_m);
+  c.InRange("min_visible_points", min_visible_points, 6, 1e7);
+  return c.status();
+}
+
+StatusOr<EpisodeResult> EstimateEpisode(const EpisodeInput& input,
+                                        const EstimatorOptions& options) {
+  const auto start = Clock::now();
+  GP_RETURN_IF_ERROR(options.Validate());
+  GP_RETURN_IF_ERROR(ValidateInput(input));
+  GP_ASSIGN_OR_RETURN(const std::vector<Eigen::Vector2f> rays, ComputePixelRays(input.camera));
+  EpisodeResult result;
+  const ObjectContext ctx{input, options, rays};
+  for (const ObjectSpec& spec : input.objects) {
+    auto track = EstimateObject(ctx, spec);
+    if (!track.ok()) return track.status().WithContext("object '" + spec.name + "'");
+    result.objects.push_back(std::move(track).value());
+  }
+  result.total_ms = MsSince(start);
+  return result;
+}
+
+}  // namespace giftprep::object_poses

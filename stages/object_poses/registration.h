@@ -1,0 +1,108 @@
+// Robust point-to-plane ICP of an observed world cloud against an object-frame model cloud
+// (Gauss-Newton with IRLS weights, PCL kd-tree correspondences), and the multi-hypothesis
+// initialisation of the first frame.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <vector>
+
+#include "stages/object_poses/cloud_ops.h"
+#include "stages/object_poses/estimator.h"
+
+namespace giftprep::object_poses {
+
+// The model cloud (object frame, unit outward normals) with its kd-tree.
+class ModelIndex {
+ public:
+  explicit ModelIndex(PointCloud cloud);
+  const PointCloud& cloud() const { return cloud_; }
+  const NearestNeighbors& tree() const { return tree_; }
+  const Eigen::Vector3d& center() const { return center_; }  // bounding-box centre
+  double radius() const { return radius_; }                   // half the box diagonal
+  double spacing() const { return spacing_; }  // mean distance between neighbouring samples
+
+ private:
+  PointCloud cloud_;
+  NearestNeighbors tree_;
+  Eigen::Vector3d center_;
+  double radius_ = 0;
+  double spacing_ = 0;
+};
+
+using Matrix6d = Eigen::Matrix<double, 6, 6>;
+
+// The object's silhouette in one frame, for the free-space term of the registration: a model
+// point that projects outside the object's mask onto a pixel whose measured depth lies behind it
+// (the camera sees through where the model claims a surface) is pulled back towards the mask.
+// This constrains what point-to-plane alone cannot: sliding along large flat faces.
+struct Silhouette {
+  CameraModel camera;
+  Eigen::Isometry3d cam_from_world = Eigen::Isometry3d::Identity();
+  int u0 = 0, v0 = 0, width = 0, height = 0;  // region of `distance_px` in the image
+  std::vector<float> distance_px;              // to the nearest mask pixel, 0 on the mask
+  // Depth over the same region, holes filled with the farther of the nearest valid depths left
+  // and right in the row: the stereo shadow beside an object's edge has no depth, but what lies
+  // there is the background (the mask says it is not the object).
+  std::vector<float> depth_m;
+  Eigen::Vector2d mask_center_px = Eigen::Vector2d::Zero();
+};
+
+struct RegistrationResult {
+  Eigen::Isometry3d world_from_object = Eigen::Isometry3d::Identity();
+  int iterations = 0;
+  bool converged = false;
+  int points = 0;           // observed points
+  int correspondences = 0;  // matched within max_correspondence_m to a camera-facing model point
+  int inliers = 0;          // ... with |point-to-plane residual| < inlier_threshold_m
+  double inlier_ratio = 0;  // inliers / points
+  double rmse_m = 0;        // of the inliers' point-to-plane residuals
+  // Mean over the observed points of min(r², τ²) / τ² (r = point-to-plane residual of the match,
+  // τ = inlier_threshold_m; unmatched = 1), plus the fraction of camera-facing model points seen
+  // through (silhouette): lower is better, for ranking hypotheses.
+  double score = 1;
+  // Information (inverse covariance) of the right perturbation of world_from_object,
+  // R' = R·Exp(δω), t' = t + R·δt, ordered (δω, δt): Gauss-Newton Hessian over the IRLS residual
+  // variance. Near-zero along unobservable directions (a cylinder's spin).
+  Matrix6d information = Matrix6d::Zero();
+  int silhouette_violations = 0;  // camera-facing model points seen through (free space)
+};
+
+// Runs up to `max_iterations` Gauss-Newton steps from `initial`. `camera_world` is the camera
+// centre: model points whose normals face away from it are not matched (back faces).
+RegistrationResult RegisterPointToPlane(const ModelIndex& model, const Points& observed_world,
+                                        const Eigen::Vector3d& camera_world,
+                                        const Eigen::Isometry3d& initial,
+                                        const EstimatorOptions::Icp& options, int max_iterations,
+                                        const Silhouette* silhouette = nullptr);
+
+// The statistics of `world_from_object` without moving it.
+RegistrationResult EvaluatePose(const ModelIndex& model, const Points& observed_world,
+                                const Eigen::Vector3d& camera_world,
+                                const Eigen::Isometry3d& world_from_object,
+                                const EstimatorOptions::Icp& options,
+                                const Silhouette* silhouette = nullptr);
+
+// Coarse-to-fine registration from a rough guess: correspondence gates shrinking from half the
+// model's size to max_correspondence_m, point-to-point until the last (point-to-plane) stage.
+RegistrationResult RegisterCoarseToFine(const ModelIndex& model, const Points& observed_world,
+                                        const Eigen::Vector3d& camera_world,
+                                        const Eigen::Isometry3d& initial,
+                                        const EstimatorOptions::Icp& options,
+                                        int iterations_per_stage,
+                                        const Silhouette* silhouette = nullptr);
+
+// First-frame initialisation: `options.init.hypotheses` rotations, each with the translation that
+// puts the model's camera-facing surface centroid on the observed centroid (the centroid pushed
+// back along the view ray), a short coarse-to-fine ICP on a subsample, the distinct (modulo
+// `symmetry`) best ones refined, the best by score — or a more upright pose the model cannot
+// tell from it (see EstimatorOptions::Init) — then a full ICP.
+RegistrationResult InitializePose(const ModelIndex& model, const Points& observed_world,
+                                  const Eigen::Vector3d& camera_world,
+                                  const EstimatorOptions& options,
+                                  const Silhouette* silhouette = nullptr,
+                                  const Symmetry& symmetry = {});
+
+// An even stride of at most `count` points.
+Points Subsample(const Points& points, int count);
+
+}  // namespace giftprep::object_poses

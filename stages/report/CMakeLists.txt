@@ -1,0 +1,8 @@
+# report_episode + report stages (issue G): the dataset validation report (schemas/report).
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+giftprep_library(giftprep_report
+  SOURCES report_options.cc measure.cc checks.cc html.cc thumbnail.cc report_html.cc
+    report_stage.cc
+  PUBLIC_DEPS giftprep_pipeline
+  PRIVATE_DEPS nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs
+    Threads::Threads)

@@ -1,0 +1,375 @@
+// object_poses estimator (issue E): accuracy on the generated RGB-D samples (D435-like noise,
+// gripper occlusion) against their ground truth, model-based and model-free, and bad inputs.
+//
+// Errors, per object and frame, over every frame of every sample episode:
+// - model-based: translation ‖t_est − t_gt‖; rotation = the geodesic angle for the non-symmetric
+//   object (wooden_cabinet_1), modulo the object's symmetry for the others (discrete: minimum
+//   over the 2π/order rotations about the axis; continuous: angle between the symmetry axes).
+// - model-free: the tracking error of the first-frame centroid point c0 (the estimate's
+//   object-frame origin): ‖est(t)·c0 − gt(t)·gt(0)⁻¹·est(0)·c0‖.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <numbers>
+#include <string>
+#include <vector>
+
+#include "stages/object_poses/estimator.h"
+#include "tests/stages/object_poses/sample_episode.h"
+#include "tests/support/process.h"
+
+namespace giftprep::testing {
+namespace {
+
+namespace fs = std::filesystem;
+namespace op = object_poses;
+
+constexpr double kDeg = 180.0 / std::numbers::pi;
+
+// The sample world, generated once per test binary (GIFTPREP_POSES_SAMPLE_WORLD: an already
+// generated one, to iterate quickly).
+const fs::path& World() {
+  static TempDir dir;
+  static const fs::path world = [] {
+    if (const char* given = std::getenv("GIFTPREP_POSES_SAMPLE_WORLD")) return fs::path(given);
+    const fs::path w = dir.path() / "world";
+    CommandResult gen = RunCommand({BinaryPath("giftprep-samples").string(), w.string(), "--tasks",
+                                    "pick_place,open_drawer,bimanual_insert", "--demos", "2"});
+    EXPECT_EQ(gen.exit_code, 0) << gen.err;
+    return w;
+  }();
+  return world;
+}
+
+std::vector<fs::path> EpisodeDirs() {
+  std::vector<fs::path> out;
+  for (const char* task : {"pick_place", "open_drawer", "bimanual_insert"}) {
+    for (int d = 0; d < 2; ++d) out.push_back(World() / "rgbd" / task / ("demo_" + std::to_string(d)));
+  }
+  return out;
+}
+
+double Percentile(std::vector<double> v, double p) {
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  const double pos = p * (v.size() - 1);
+  const size_t i = static_cast<size_t>(pos);
+  const double f = pos - i;
+  return i + 1 < v.size() ? v[i] * (1 - f) + v[i + 1] * f : v[i];
+}
+
+struct Errors {
+  std::vector<double> translation_m, rotation_rad;
+  void Append(const Errors& o) {
+    translation_m.insert(translation_m.end(), o.translation_m.begin(), o.translation_m.end());
+    rotation_rad.insert(rotation_rad.end(), o.rotation_rad.begin(), o.rotation_rad.end());
+  }
+};
+
+Errors ModelBasedErrors(const SampleEpisode& ep, const op::ObjectTrack& track,
+                        const op::Symmetry& symmetry) {
+  Errors e;
+  for (int k = 0; k < ep.num_frames(); ++k) {
+    const Eigen::Isometry3d& gt = ep.truth[k].at(track.name);
+    const Eigen::Isometry3d& est = track.world_from_object[k];
+    e.translation_m.push_back((est.translation() - gt.translation()).norm());
+    e.rotation_rad.push_back(op::RotationErrorModuloSymmetry(est.linear(), gt.linear(), symmetry));
+  }
+  return e;
+}
+
+std::vector<double> CentroidTrackingErrors(const SampleEpisode& ep, const op::ObjectTrack& track) {
+  std::vector<double> out;
+  const Eigen::Vector3d c0 = Eigen::Vector3d::Zero();  // the estimate's object-frame origin
+  const Eigen::Isometry3d& gt0 = ep.truth[0].at(track.name);
+  const Eigen::Vector3d point_world0 = track.world_from_object[0] * c0;
+  for (int k = 0; k < ep.num_frames(); ++k) {
+    const Eigen::Vector3d est = track.world_from_object[k] * c0;
+    const Eigen::Vector3d want = ep.truth[k].at(track.name) * (gt0.inverse() * point_world0);
+    out.push_back((est - want).norm());
+  }
+  return out;
+}
+
+const op::ObjectSpec& Spec(const SampleEpisode& ep, const std::string& name) {
+  for (const auto& o : ep.objects) {
+    if (o.name == name) return o;
+  }
+  ADD_FAILURE() << "no object " << name;
+  return ep.objects.front();
+}
+
+int CountFlag(const op::ObjectTrack& t, op::PoseFlag f) {
+  return static_cast<int>(std::count_if(t.quality.begin(), t.quality.end(),
+                                        [&](const op::FrameQuality& q) { return q.flag == f; }));
+}
+
+TEST(ObjectPosesEstimator, ModelBasedMeetsTheAccuracyTargetsOnTheSamples) {
+  Errors all, cabinet, symmetric;
+  double frames_ms = 0;
+  int object_frames = 0;
+  for (const fs::path& dir : EpisodeDirs()) {
+    auto ep = LoadSampleEpisode(dir);
+    ASSERT_TRUE(ep.ok()) << ep.status().message();
+    auto result = op::EstimateEpisode(ep->Input(/*with_meshes=*/true), op::EstimatorOptions{});
+    ASSERT_TRUE(result.ok()) << result.status().message();
+    for (const op::ObjectTrack& track : result->objects) {
+      const op::ObjectSpec& spec = Spec(*ep, track.name);
+      EXPECT_TRUE(track.model_based);
+      const Errors e = ModelBasedErrors(*ep, track, spec.symmetry);
+      std::printf("  %-32s %-18s frames %3d ok %3d interp %3d | t med %5.2f p95 %5.2f max %6.2f mm"
+                  " | r med %5.2f p95 %5.2f max %6.2f deg | %.1f ms/frame\n",
+                  dir.parent_path().filename().string().append("/").append(dir.filename().string()).c_str(),
+                  track.name.c_str(), ep->num_frames(), track.observed_frames,
+                  CountFlag(track, op::PoseFlag::kInterpolated),
+                  1e3 * Percentile(e.translation_m, 0.5), 1e3 * Percentile(e.translation_m, 0.95),
+                  1e3 * Percentile(e.translation_m, 1.0), kDeg * Percentile(e.rotation_rad, 0.5),
+                  kDeg * Percentile(e.rotation_rad, 0.95), kDeg * Percentile(e.rotation_rad, 1.0),
+                  (track.cleanup_ms + track.init_ms + track.track_ms + track.smooth_ms) /
+                      ep->num_frames());
+      all.Append(e);
+      (spec.symmetry.kind == op::Symmetry::Kind::kNone ? cabinet : symmetric).Append(e);
+      frames_ms += track.cleanup_ms + track.init_ms + track.track_ms + track.smooth_ms;
+      object_frames += ep->num_frames();
+      for (const auto& p : track.world_from_object) EXPECT_TRUE(p.matrix().allFinite()) << track.name;
+    }
+  }
+  const auto report = [](const char* what, const Errors& e) {
+    std::printf("%-34s n %4zu | translation median %.2f mm p95 %.2f mm | rotation median %.2f deg "
+                "p95 %.2f deg\n",
+                what, e.translation_m.size(), 1e3 * Percentile(e.translation_m, 0.5),
+                1e3 * Percentile(e.translation_m, 0.95), kDeg * Percentile(e.rotation_rad, 0.5),
+                kDeg * Percentile(e.rotation_rad, 0.95));
+  };
+  report("non-symmetric (wooden_cabinet_1)", cabinet);
+  report("symmetric (modulo symmetry)", symmetric);
+  report("all objects", all);
+  std::printf("estimator time %.1f ms per object-frame (all stages)\n", frames_ms / object_frames);
+  // The issue's targets are for non-symmetric objects: the samples' only one is the cabinet.
+  // Symmetric objects are printed, not asserted: some tracks flip 180 degrees about an axis
+  // perpendicular to the symmetry axis (a tube upside down), which is the open problem noted in
+  // issue E.
+  EXPECT_LE(Percentile(cabinet.translation_m, 0.5), 0.002);
+  EXPECT_LE(Percentile(cabinet.translation_m, 0.95), 0.005);
+  EXPECT_LE(Percentile(cabinet.rotation_rad, 0.5) * kDeg, 1.0);
+  EXPECT_LE(Percentile(cabinet.rotation_rad, 0.95) * kDeg, 3.0);
+  EXPECT_LE(Percentile(symmetric.translation_m, 0.5), 0.002);  // translation holds for all
+}
+
+TEST(ObjectPosesEstimator, ModelFreeTracksTheFirstFrameCentroid) {
+  std::vector<double> all;
+  for (const fs::path& dir : EpisodeDirs()) {
+    auto ep = LoadSampleEpisode(dir);
+    ASSERT_TRUE(ep.ok()) << ep.status().message();
+    auto result = op::EstimateEpisode(ep->Input(/*with_meshes=*/false), op::EstimatorOptions{});
+    ASSERT_TRUE(result.ok()) << result.status().message();
+    for (const op::ObjectTrack& track : result->objects) {
+      EXPECT_FALSE(track.model_based);
+      const std::vector<double> e = CentroidTrackingErrors(*ep, track);
+      std::printf("  %-32s %-18s ok %3d | centroid tracking med %5.2f p95 %5.2f max %6.2f mm\n",
+                  dir.parent_path().filename().string().append("/").append(dir.filename().string()).c_str(),
+                  track.name.c_str(), track.observed_frames, 1e3 * Percentile(e, 0.5),
+                  1e3 * Percentile(e, 0.95), 1e3 * Percentile(e, 1.0));
+      all.insert(all.end(), e.begin(), e.end());
+    }
+  }
+  std::printf("model-free centroid tracking error: n %zu median %.2f mm p95 %.2f mm\n", all.size(),
+              1e3 * Percentile(all, 0.5), 1e3 * Percentile(all, 0.95));
+  EXPECT_LE(Percentile(all, 0.5), 0.003);
+}
+
+// A mask missing in a long stretch of frames: those frames are flagged (no_mask, filled by the
+// smoother = interpolated), their poses finite and near the truth, never garbage.
+TEST(ObjectPosesEstimator, EmptyMaskInManyFramesIsFlaggedAndInterpolated) {
+  auto ep = LoadSampleEpisode(World() / "rgbd" / "pick_place" / "demo_0");
+  ASSERT_TRUE(ep.ok()) << ep.status().message();
+  const op::ObjectSpec& cube = Spec(*ep, "red_cube_1");  // the object that is picked
+  const op::ObjectSpec& still = Spec(*ep, "blue_cube_1");  // a distractor that stays put
+  const int gap_begin = 15, gap_end = 45;
+  for (int k = gap_begin; k < gap_end; ++k) {
+    for (uint16_t& id : ep->instance[k]) {
+      if (id == cube.instance_id || id == still.instance_id) id = 0;
+    }
+  }
+  // And one object never seen at all.
+  op::EpisodeInput input = ep->Input(true);
+  input.objects.push_back({"ghost", 200, std::nullopt, op::Symmetry::None()});
+  auto result = op::EstimateEpisode(input, op::EstimatorOptions{});
+  ASSERT_TRUE(result.ok()) << result.status().message();
+  for (const op::ObjectTrack& track : result->objects) {
+    if (track.name == "ghost") {
+      EXPECT_EQ(track.observed_frames, 0);
+      for (const auto& q : track.quality) EXPECT_EQ(q.flag, op::PoseFlag::kNoMask);
+      // Never measured: NaN (never a made-up pose), flagged on every frame.
+      EXPECT_FALSE(track.world_from_object[0].matrix().allFinite());
+      continue;
+    }
+    for (int k = 0; k < ep->num_frames(); ++k) {
+      const op::FrameQuality& q = track.quality[k];
+      EXPECT_TRUE(track.world_from_object[k].matrix().allFinite()) << track.name << " frame " << k;
+      if (q.flag == op::PoseFlag::kOk) {
+        EXPECT_EQ(q.measurement, op::PoseFlag::kOk);
+      } else {
+        EXPECT_EQ(q.flag, op::PoseFlag::kInterpolated);
+        EXPECT_NE(q.measurement, op::PoseFlag::kOk);
+      }
+    }
+    if (track.name != cube.name && track.name != still.name) continue;
+    double worst = 0;
+    for (int k = gap_begin; k < gap_end; ++k) {
+      EXPECT_EQ(track.quality[k].flag, op::PoseFlag::kInterpolated) << track.name << " frame " << k;
+      EXPECT_EQ(track.quality[k].measurement, op::PoseFlag::kNoMask) << track.name << " frame " << k;
+      EXPECT_EQ(track.quality[k].mask_pixels, 0);
+      worst = std::max(worst, (track.world_from_object[k].translation() -
+                               ep->truth[k].at(track.name).translation())
+                                  .norm());
+    }
+    std::printf("%s: worst translation error over the %d-frame gap %.1f mm\n", track.name.c_str(),
+                gap_end - gap_begin, 1e3 * worst);
+    // The still object is interpolated between equal poses; the picked one is carried by the
+    // gripper (grasp latch) or interpolated between its measurements.
+    EXPECT_LE(worst, track.name == still.name ? 0.003 : 0.03) << track.name;
+  }
+}
+
+TEST(ObjectPosesEstimator, AMeshThatFailsToLoadNamesTheFile) {
+  TempDir dir;
+  const fs::path garbage = dir.path() / "broken_mesh.obj";
+  WriteText(garbage, "this is not a mesh\nf 1 2 3\n");
+  auto missing = op::LoadMeshModel(dir.path() / "missing.ply");
+  ASSERT_FALSE(missing.ok());
+  EXPECT_NE(missing.status().message().find("mesh fails to load"), std::string::npos);
+  EXPECT_NE(missing.status().message().find("missing.ply"), std::string::npos)
+      << missing.status().message();
+  auto bad = op::LoadMeshModel(garbage);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("broken_mesh.obj"), std::string::npos)
+      << bad.status().message();
+
+  // Through the estimator: the object and the file are named.
+  auto ep = LoadSampleEpisode(World() / "rgbd" / "open_drawer" / "demo_0");
+  ASSERT_TRUE(ep.ok()) << ep.status().message();
+  op::EpisodeInput input = ep->Input(true);
+  input.objects[0].mesh = garbage;
+  auto result = op::EstimateEpisode(input, op::EstimatorOptions{});
+  ASSERT_FALSE(result.ok());
+  EXPECT_EQ(result.status().code(), StatusCode::kInvalidInput);
+  EXPECT_NE(result.status().message().find(input.objects[0].name), std::string::npos);
+  EXPECT_NE(result.status().message().find("broken_mesh.obj"), std::string::npos)
+      << result.status().message();
+}
+
+TEST(ObjectPosesEstimator, MeshFormatsLoadWithAssimp) {
+  TempDir dir;
+  // The same unit square (two triangles) as OBJ, ASCII PLY and ASCII STL.
+  WriteText(dir.path() / "sq.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n");
+  WriteText(dir.path() / "sq.ply",
+            "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+            "property float z\nelement face 2\nproperty list uchar int vertex_indices\nend_header\n"
+            "0 0 0\n1 0 0\n1 1 0\n0 1 0\n3 0 1 2\n3 0 2 3\n");
+  WriteText(dir.path() / "sq.stl",
+            "solid sq\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 1 1 0\n"
+            "endloop\nendfacet\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 1 0\n"
+            "vertex 0 1 0\nendloop\nendfacet\nendsolid sq\n");
+  for (const char* name : {"sq.obj", "sq.ply", "sq.stl"}) {
+    auto mesh = op::LoadMeshModel(dir.path() / name);
+    ASSERT_TRUE(mesh.ok()) << mesh.status().message();
+    EXPECT_EQ(mesh->triangles.size(), 2u) << name;
+    const op::PointCloud a = op::SampleMeshSurface(*mesh, 0.05, 10000, 7);
+    const op::PointCloud b = op::SampleMeshSurface(*mesh, 0.05, 10000, 7);
+    EXPECT_NEAR(static_cast<double>(a.points.size()), 400.0, 1.0) << name;  // 1 m² / (5 cm)²
+    ASSERT_EQ(a.points.size(), b.points.size());
+    for (size_t i = 0; i < a.points.size(); ++i) {
+      EXPECT_EQ(a.points[i], b.points[i]) << "deterministic for a seed";
+      EXPECT_NEAR(a.points[i].z(), 0, 1e-6);
+      EXPECT_NEAR(a.normals[i].z(), 1, 1e-6) << "counter-clockwise = +z";
+    }
+  }
+}
+
+TEST(ObjectPosesEstimator, BadInputsNameTheField) {
+  auto ep = LoadSampleEpisode(World() / "rgbd" / "open_drawer" / "demo_0");
+  ASSERT_TRUE(ep.ok()) << ep.status().message();
+  {
+    op::EpisodeInput input = ep->Input(true);
+    input.frames[3].world_from_cam.translation().x() = std::nan("");
+    auto r = op::EstimateEpisode(input, op::EstimatorOptions{});
+    ASSERT_FALSE(r.ok());
+    EXPECT_EQ(r.status().message(), "frame 3 world_from_cam is not finite");
+  }
+  {
+    op::EpisodeInput input = ep->Input(true);
+    input.frames[2].world_from_cam.linear() *= 2;
+    auto r = op::EstimateEpisode(input, op::EstimatorOptions{});
+    ASSERT_FALSE(r.ok());
+    EXPECT_NE(r.status().message().find("frame 2 world_from_cam is not a rigid transform"),
+              std::string::npos);
+  }
+  {
+    op::EstimatorOptions options;
+    options.icp.max_iterations = 0;
+    auto r = op::EstimateEpisode(ep->Input(true), options);
+    ASSERT_FALSE(r.ok());
+    EXPECT_EQ(r.status().message(), "object_poses.icp.max_iterations: 0 is not in [1, 1000]");
+  }
+  {
+    op::EstimatorOptions options;
+    options.cleanup.min_depth_m = 4;
+    EXPECT_EQ(options.Validate().message(),
+              "object_poses.cleanup.min_depth_m: 4 must be < cleanup.max_depth_m (3)");
+    options = {};
+    options.smoothing.grasp_latch_sigma_m = std::nan("");
+    EXPECT_EQ(options.Validate().message(),
+              "object_poses.smoothing.grasp_latch_sigma_m: nan must be finite and > 0");
+    options = {};
+    options.icp.min_inlier_ratio = 1.5;
+    EXPECT_EQ(options.Validate("cfg").message(), "cfg.icp.min_inlier_ratio: 1.5 is not in [0, 1]");
+  }
+  {
+    op::EpisodeInput input = ep->Input(true);
+    input.camera.distortion = {0, 0, 0};
+    auto r = op::EstimateEpisode(input, op::EstimatorOptions{});
+    ASSERT_FALSE(r.ok());
+    EXPECT_EQ(r.status().message(),
+              "camera.distortion: 3 coefficients; OpenCV takes 4, 5, 8, 12 or 14");
+  }
+  {
+    op::EpisodeInput input = ep->Input(true);
+    input.robot[5].gripper_closure[0] = 1.5;
+    auto r = op::EstimateEpisode(input, op::EstimatorOptions{});
+    ASSERT_FALSE(r.ok());
+    EXPECT_EQ(r.status().message(), "frame 5 robot gripper_closure[0]: 1.5 is not in [0, 1]");
+  }
+  {
+    op::EpisodeInput input = ep->Input(true);
+    input.robot.pop_back();
+    auto r = op::EstimateEpisode(input, op::EstimatorOptions{});
+    ASSERT_FALSE(r.ok());
+    EXPECT_NE(r.status().message().find("robot has"), std::string::npos) << r.status().message();
+  }
+  EXPECT_EQ(op::ParseRobustLoss("welsch", "object_poses.icp.loss").status().message(),
+            "object_poses.icp.loss: 'welsch' is not one of none, huber, cauchy, tukey");
+}
+
+TEST(ObjectPosesEstimator, RotationErrorModuloSymmetry) {
+  const Eigen::Matrix3d a = Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  const auto about_z = [](double angle) {
+    return Eigen::AngleAxisd(angle, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  };
+  const op::Symmetry none = op::Symmetry::None();
+  const op::Symmetry four = op::Symmetry::Discrete(Eigen::Vector3d::UnitZ(), 4);
+  const op::Symmetry spin = op::Symmetry::Continuous(Eigen::Vector3d::UnitZ());
+  const double quarter = std::numbers::pi / 2;
+  EXPECT_NEAR(op::RotationErrorModuloSymmetry(a, a * about_z(quarter), none), quarter, 1e-9);
+  EXPECT_NEAR(op::RotationErrorModuloSymmetry(a, a * about_z(quarter), four), 0, 1e-9);
+  EXPECT_NEAR(op::RotationErrorModuloSymmetry(a, a * about_z(quarter + 0.01), four), 0.01, 1e-9);
+  EXPECT_NEAR(op::RotationErrorModuloSymmetry(a, a * about_z(1.234), spin), 0, 1e-9);
+  const Eigen::Matrix3d tilt = Eigen::AngleAxisd(0.2, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  EXPECT_NEAR(op::RotationErrorModuloSymmetry(a, a * tilt * about_z(1.0), spin), 0.2, 1e-9);
+}
+
+}  // namespace
+}  // namespace giftprep::testing
