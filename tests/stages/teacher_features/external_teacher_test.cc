@@ -814,8 +814,9 @@ class VGGT(torch.nn.Module):
 )py";
 
 TEST_F(ExternalTeacherTest, VggtTeacherRunsOnAStandInVggtPackage) {
+  // tools/bootstrap installs python3-torch: its absence is a broken set-up, not a reason to skip.
   if (RunCommand({kPython, "-c", "import torch"}).exit_code != 0)
-    GTEST_SKIP() << "torch is not installed for " << kPython;
+    FAIL() << "torch is not installed for " << kPython << " (tools/bootstrap installs python3-torch)";
   TempDir dir;
   fs::create_directories(dir.path() / "vggt" / "models");
   WriteText(dir.path() / "vggt" / "__init__.py", "");
