@@ -79,11 +79,8 @@ giftprep_library(giftprep_poses_test_support
   SOURCES stages/object_poses/sample_episode.cc
   PUBLIC_DEPS giftprep_object_poses_core
   PRIVATE_DEPS giftprep_samples_rgbd opencv_core opencv_imgcodecs nlohmann_json::nlohmann_json)
-# The model-based accuracy test is left out of CTest while its targets are not met (issue E open):
-# run it by hand with build/tests/test_stages_object_poses_estimator.
 giftprep_test(stages/object_poses_estimator SOURCES stages/object_poses/estimator_test.cc
-  DEPS giftprep_poses_test_support giftprep_object_poses_core ${engine_test_deps}
-  ARGS --gtest_filter=-ObjectPosesEstimator.ModelBasedMeetsTheAccuracyTargetsOnTheSamples)
+  DEPS giftprep_poses_test_support giftprep_object_poses_core ${engine_test_deps})
 add_dependencies(test_stages_object_poses_estimator giftprep-samples)
 if(GIFTPREP_BUILD_BENCHMARKS)
   add_executable(giftprep-poses-bench bench/poses_bench.cc)

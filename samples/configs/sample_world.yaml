@@ -31,5 +31,10 @@ replay:
   height: 128
 affordance:
   slots: 5                # the bimanual task has 3 relevant entities and 2 grippers
+teacher_features:
+  # The cache's views. Every episode file in one cache has the same views (cache/index.json lists
+  # an episode that differs as failed, naming both): the recordings have one camera, agentview,
+  # so the simulation episodes' robot0_eye_in_hand view stays in their replay artifacts only.
+  views: [agentview]
 make:
   jobs: 0

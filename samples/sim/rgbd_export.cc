@@ -70,14 +70,47 @@ StatusOr<TriangleMesh> EntityMesh(const mjModel* m, const mjData* d, int root,
   return out;
 }
 
-// Whether rotating the vertex set by 2 pi / order about the object z axis maps it onto itself.
+// Whether point p lies on triangle (a, b, c), within `tolerance` metres.
+bool OnTriangle(const std::array<double, 3>& p, const std::array<double, 3>& a,
+                const std::array<double, 3>& b, const std::array<double, 3>& c, double tolerance) {
+  using Vec = std::array<double, 3>;
+  const auto sub = [](const Vec& x, const Vec& y) {
+    return Vec{x[0] - y[0], x[1] - y[1], x[2] - y[2]};
+  };
+  const auto dot = [](const Vec& x, const Vec& y) {
+    return x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
+  };
+  const Vec u = sub(b, a);
+  const Vec v = sub(c, a);
+  const Vec w = sub(p, a);
+  const Vec n = {u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]};
+  const double area2 = std::sqrt(dot(n, n));
+  if (area2 < 1e-15) return false;
+  if (std::abs(dot(w, n)) / area2 > tolerance) return false;
+  // Barycentric coordinates of the projection onto the triangle's plane.
+  const double uu = dot(u, u);
+  const double vv = dot(v, v);
+  const double uv = dot(u, v);
+  const double det = uu * vv - uv * uv;
+  const double s = (vv * dot(w, u) - uv * dot(w, v)) / det;
+  const double t = (uu * dot(w, v) - uv * dot(w, u)) / det;
+  const double slack = tolerance / std::sqrt(std::max(uu, vv));
+  return s >= -slack && t >= -slack && s + t <= 1 + slack;
+}
+
+// Whether rotating the mesh by 2 pi / order about the object z axis maps it onto itself: every
+// rotated vertex lies on the surface. Geometric, not a vertex match: a square basket built from
+// two long and two short walls has no 4-fold vertex set, yet no depth image can tell its sides
+// apart.
 bool ZRotationSymmetric(const TriangleMesh& mesh, int order) {
-  const double a = 2 * M_PI / order, c = std::cos(a), s = std::sin(a);
+  const double a = 2 * M_PI / order;
+  const double c = std::cos(a);
+  const double s = std::sin(a);
   for (const auto& v : mesh.vertices) {
-    const double x = c * v[0] - s * v[1], y = s * v[0] + c * v[1], z = v[2];
+    const std::array<double, 3> r = {c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]};
     bool found = false;
-    for (const auto& w : mesh.vertices) {
-      if (std::abs(w[0] - x) < 1e-6 && std::abs(w[1] - y) < 1e-6 && std::abs(w[2] - z) < 1e-6) {
+    for (const auto& t : mesh.triangles) {
+      if (OnTriangle(r, mesh.vertices[t[0]], mesh.vertices[t[1]], mesh.vertices[t[2]], 1e-6)) {
         found = true;
         break;
       }

@@ -99,6 +99,14 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
                           .Read<double>("world_from_entity", {Ti, static_cast<int64_t>(E), 7}));
   GP_ASSIGN_OR_RETURN(auto wee,
                       frames.Read<double>("world_from_ee", {Ti, static_cast<int64_t>(A), 7}));
+  // Estimated poses come with each end effector's distance to the object's surface: grasp
+  // proximity uses it (a drawer handle is far from its cabinet's origin), else the origins.
+  std::vector<float> surface_distance;
+  if (estimated && estimated->Has("ee_surface_distance_m")) {
+    GP_ASSIGN_OR_RETURN(surface_distance, estimated->Read<float>("ee_surface_distance_m",
+                                                                 {Ti, static_cast<int64_t>(E),
+                                                                  static_cast<int64_t>(A)}));
+  }
   GP_ASSIGN_OR_RETURN(auto travel, frames.Read<float>("closure", {Ti, static_cast<int64_t>(A)}));
   GP_ASSIGN_OR_RETURN(auto command,
                       frames.Read<float>("gripper_command", {Ti, static_cast<int64_t>(A)}));
@@ -176,6 +184,15 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
     anchor_from = "override " + pattern;
     break;
   }
+  if (anchor < 0) {
+    // A recording may name its anchor (role hint "anchor", schemas/rgbd_episode).
+    for (size_t e = 0; e < E && anchor < 0; ++e) {
+      for (const json& hint : ents[e].value("role_hints", json::array())) {
+        if (hint == "anchor") anchor = static_cast<int>(e);
+      }
+    }
+    if (anchor >= 0) anchor_from = "role_hint";
+  }
   if (anchor < 0 && doc.contains("first_contact") && doc["first_contact"].is_object()) {
     anchor = entity_index(doc["first_contact"].at("entity").get<std::string>());
     anchor_frame = doc["first_contact"].at("frame").get<int>();
@@ -183,14 +200,19 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
   }
   if (anchor < 0) {
     // No contacts recorded: the first frame a gripper closes within grasp_distance of a relevant
-    // entity's pose, the nearest such entity.
+    // entity (its surface where object_poses measured it, else its origin), the nearest one.
     for (size_t t = 0; t < T && anchor < 0; ++t) {
       double best = grasp_distance;
       for (size_t a = 0; a < A; ++a) {
         if (!closed[a][t] || (t > 0 && closed[a][t - 1])) continue;
         const Eigen::Vector3d p(&wee[(t * A + a) * 7]);
         for (int e : relevant) {
-          const double dist = (Eigen::Vector3d(&wfe[(t * E + e) * 7]) - p).norm();
+          const float surface = surface_distance.empty()
+                                    ? std::nanf("")
+                                    : surface_distance[(t * E + static_cast<size_t>(e)) * A + a];
+          const double dist = std::isfinite(surface)
+                                  ? static_cast<double>(surface)
+                                  : (Eigen::Vector3d(&wfe[(t * E + e) * 7]) - p).norm();
           if (dist <= best) best = dist, anchor = e, anchor_frame = static_cast<int>(t);
         }
       }
@@ -431,7 +453,9 @@ json AffordanceOptionsSchema() {
           {"additionalProperties", false},
           {"properties",
            {{"command_close_above", number(0.5, "gripper command hysteresis: closes above")},
-            {"command_open_below", number(-0.5, "opens below")},
+            // 0, not -0.5: a partly open command (the samples' -0.25 on the drawer handle, a
+            // policy's hesitant output) releases; only a positive command closes.
+            {"command_open_below", number(0.0, "opens below")},
             {"travel_close_above", number(0.6, "finger travel (no command): closes above")},
             {"travel_open_below", number(0.4, "opens below")},
             {"hand_closed_below",

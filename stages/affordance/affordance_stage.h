@@ -11,7 +11,7 @@
 
 namespace giftprep::affordance {
 
-inline constexpr int kAffordanceCodeVersion = 1;
+inline constexpr int kAffordanceCodeVersion = 2;
 
 nlohmann::json AffordanceOptionsSchema();
 std::unique_ptr<Stage> MakeAffordanceStage();

@@ -20,11 +20,15 @@ using Clock = std::chrono::steady_clock;
 
 // How far past the mask's bounding box the silhouette distance map reaches.
 constexpr int kSilhouetteMarginPx = 40;
+// A frame whose inlier ratio falls below this fraction of the recent ones is re-initialised.
+constexpr double kLostFraction = 0.75;
+
 // Frame-to-frame motion (metres at the object's radius) above which an object counts as moving.
 constexpr double kMovingM = 0.003;
 
 double Speed(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b, double radius) {
-  return (b.translation() - a.translation()).norm() + radius * RotationAngle(a.linear(), b.linear());
+  return (b.translation() - a.translation()).norm() +
+         radius * RotationAngle(a.linear(), b.linear());
 }
 
 double MsSince(Clock::time_point start) {
@@ -43,7 +47,8 @@ class Checker {
   explicit Checker(std::string prefix) : prefix_(std::move(prefix)) {}
 
   void InRange(const std::string& field, double v, double lo, double hi) {
-    if (!(v >= lo && v <= hi)) Fail(field, Num(v) + " is not in [" + Num(lo) + ", " + Num(hi) + "]");
+    if (!(v >= lo && v <= hi))
+      Fail(field, Num(v) + " is not in [" + Num(lo) + ", " + Num(hi) + "]");
   }
   void Positive(const std::string& field, double v) {
     if (!(v > 0) || !std::isfinite(v)) Fail(field, Num(v) + " must be finite and > 0");
@@ -55,7 +60,8 @@ class Checker {
     if (!v.allFinite()) Fail(field, "is not finite");
   }
   void Fail(const std::string& field, const std::string& rule) {
-    if (status_.ok()) status_ = InvalidInput(prefix_ + (prefix_.empty() ? "" : ".") + field + ": " + rule);
+    if (status_.ok())
+      status_ = InvalidInput(prefix_ + (prefix_.empty() ? "" : ".") + field + ": " + rule);
   }
   Status status() const { return status_; }
 
@@ -89,7 +95,8 @@ ModelFreeFrame BuildModelFreeFrame(const Points& world, const Eigen::Vector3d& c
     covariance += d * d.transpose();
   }
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen(covariance);
-  Eigen::Vector3d z = eigen.eigenvectors().col(0), x = eigen.eigenvectors().col(2);
+  Eigen::Vector3d z = eigen.eigenvectors().col(0);
+  Eigen::Vector3d x = eigen.eigenvectors().col(2);
   if (z.dot(camera_world - centroid) < 0) z = -z;
   if (x.dot(Eigen::Vector3d::UnitX()) < 0) x = -x;
   ModelFreeFrame out;
@@ -98,8 +105,8 @@ ModelFreeFrame BuildModelFreeFrame(const Points& world, const Eigen::Vector3d& c
   const Eigen::Isometry3f object_from_world = out.world_from_object.inverse().cast<float>();
   out.model.points.reserve(world.size());
   for (const auto& p : world) out.model.points.push_back(object_from_world * p);
-  out.model.normals = EstimateNormals(out.model.points, 16,
-                                      (out.world_from_object.inverse() * camera_world).cast<float>());
+  out.model.normals = EstimateNormals(
+      out.model.points, 16, (out.world_from_object.inverse() * camera_world).cast<float>());
   return out;
 }
 
@@ -125,6 +132,28 @@ int HoldingGripper(const EpisodeInput& input, const EstimatorOptions& options, i
     }
   }
   return best;
+}
+
+// ObjectTrack::ee_surface_distance_m from the final poses.
+void FillSurfaceDistances(const EpisodeInput& input, const ModelIndex* model, ObjectTrack* track) {
+  const size_t n = track->world_from_object.size();
+  track->ee_surface_distance_m.assign(n, {});
+  for (size_t k = 0; k < n && k < input.robot.size(); ++k) {
+    const std::vector<Eigen::Isometry3d>& ees = input.robot[k].world_from_ee;
+    std::vector<double>& out = track->ee_surface_distance_m[k];
+    out.assign(ees.size(), std::nan(""));
+    const Eigen::Isometry3d& world_from_object = track->world_from_object[k];
+    if (model == nullptr || model->cloud().points.empty() ||
+        !world_from_object.matrix().allFinite())
+      continue;
+    const Eigen::Isometry3d object_from_world = world_from_object.inverse();
+    for (size_t a = 0; a < ees.size(); ++a) {
+      int index = 0;
+      float dist2 = 0;
+      const Eigen::Vector3f query = (object_from_world * ees[a].translation()).cast<float>();
+      if (model->tree().Search(query, 1, &index, &dist2) == 1) out[a] = std::sqrt(dist2);
+    }
+  }
 }
 
 StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec& spec) {
@@ -155,9 +184,9 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
     FrameQuality& q = track.quality[k];
     q.mask_pixels = counts.mask_pixels;
     q.visible_points = counts.points;
-    q.measurement = counts.mask_pixels == 0                        ? PoseFlag::kNoMask
+    q.measurement = counts.mask_pixels == 0                      ? PoseFlag::kNoMask
                     : counts.points < options.min_visible_points ? PoseFlag::kFewPoints
-                                                                   : PoseFlag::kOk;
+                                                                 : PoseFlag::kOk;
   }
   track.cleanup_ms = MsSince(start);
 
@@ -166,26 +195,28 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
   std::vector<std::optional<Matrix6d>> information(n);
   std::vector<Eigen::Isometry3d> current(n, NanIsometry());
   std::vector<int> holder(n, -1);
-  int last = -1, before_last = -1;  // the two latest measured frames
+  int last = -1;         // the latest measured frame
+  int before_last = -1;  // and the one before it
   const auto center_of = [&](const Eigen::Isometry3d& world_from_object) {
     return model ? Eigen::Vector3d(world_from_object * model->center())
                  : Eigen::Vector3d(world_from_object.translation());
   };
   double object_radius = model ? model->radius() : 0.05;
+  double recent_inliers = 0;  // running mean of the measured frames' inlier ratios
   for (int k = 0; k < n; ++k) {
     FrameQuality& q = track.quality[k];
     const Eigen::Vector3d camera = input.frames[k].world_from_cam.translation();
     if (model) object_radius = model->radius();
-    // Prediction from the latest measurement: the gripper's motion while it holds the object,
-    // else constant velocity over consecutive measured frames, else constant pose.
+    // Prediction from the latest estimate: the gripper's motion while it holds the object, else
+    // constant velocity while it clearly moves, else its last pose.
     Eigen::Isometry3d prediction = NanIsometry();
     std::optional<Eigen::Isometry3d> alternative;
     if (last >= 0) {
       const Eigen::Isometry3d& previous = current[k - 1];
       const int e = holder[k - 1];
       if (e >= 0 && !input.robot.empty()) {
-        prediction = input.robot[k].world_from_ee[e] * input.robot[k - 1].world_from_ee[e].inverse() *
-                     previous;
+        prediction = input.robot[k].world_from_ee[e] *
+                     input.robot[k - 1].world_from_ee[e].inverse() * previous;
       } else if (last == k - 1 && before_last == k - 2 &&
                  Speed(current[before_last], current[last], object_radius) > kMovingM) {
         // Constant velocity only for an object that is clearly moving: extrapolating the noise of
@@ -222,21 +253,25 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
         fit = RegisterPointToPlane(*model, points, camera, prediction, options.icp,
                                    options.icp.max_iterations, silhouette);
         if (alternative) {
-          RegistrationResult still = RegisterPointToPlane(*model, points, camera, *alternative,
-                                                          options.icp, options.icp.max_iterations,
-                                                          silhouette);
+          RegistrationResult still =
+              RegisterPointToPlane(*model, points, camera, *alternative, options.icp,
+                                   options.icp.max_iterations, silhouette);
           if (still.score < fit.score) fit = still;
         }
-        if (fit.inlier_ratio < options.icp.min_inlier_ratio) {
-          // Lost: start again from every hypothesis.
-          RegistrationResult again = InitializePose(*model, points, camera, options, silhouette, spec.symmetry);
-          if (again.inlier_ratio > fit.inlier_ratio) fit = again;
+        // Lost (too few inliers, or far fewer than lately: a dropped object, a bad warm start):
+        // start again from every hypothesis and keep whichever explains the frame better.
+        if (fit.inlier_ratio <
+            std::max(options.icp.min_inlier_ratio, kLostFraction * recent_inliers)) {
+          RegistrationResult again = InitializePose(*model, points, camera, options, silhouette,
+                                                    spec.symmetry, &prediction);
+          if (again.score < fit.score) fit = again;
         }
         track.track_ms += MsSince(t0);
       }
       q.inlier_ratio = fit.inlier_ratio;
       q.rmse_m = fit.rmse_m;
-      if (fit.inlier_ratio >= options.icp.min_inlier_ratio && IsValidIsometry(fit.world_from_object, 1e-4)) {
+      if (fit.inlier_ratio >= options.icp.min_inlier_ratio &&
+          IsValidIsometry(fit.world_from_object, 1e-4)) {
         Eigen::Isometry3d pose = fit.world_from_object;
         Matrix6d info = fit.information;
         if (!initial) {
@@ -248,6 +283,7 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
         }
         track.world_from_object_raw[k] = pose;
         information[k] = info;
+        recent_inliers = initial ? fit.inlier_ratio : 0.8 * recent_inliers + 0.2 * fit.inlier_ratio;
         current[k] = pose;
         before_last = last;
         last = k;
@@ -272,7 +308,10 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
       track.quality[k].flag = track.quality[k].measurement;
     }
   }
-  if (first < 0) return track;  // never measured: NaN poses, every frame flagged with its reason
+  if (first < 0) {  // never measured: NaN poses, every frame flagged with its reason
+    FillSurfaceDistances(input, nullptr, &track);
+    return track;
+  }
 
   // Starting values in [first, last]: measurements; gaps carried by the gripper while it holds
   // the object, else interpolated between the measurements around them.
@@ -280,16 +319,19 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
   for (int k = first; k <= last; ++k) {
     SmootherFrame& f = frames[k - first];
     if (information[k]) {
-      f.measurement = TrackMeasurement{track.world_from_object_raw[k],
-                                       MeasurementSqrtInformation(*information[k], options.smoothing)};
+      f.measurement =
+          TrackMeasurement{track.world_from_object_raw[k],
+                           MeasurementSqrtInformation(*information[k], options.smoothing)};
       f.initial = track.world_from_object_raw[k];
     } else if (holder[k] >= 0) {
       f.initial = current[k];
     } else {
-      int prev = k, next = k;
+      int prev = k;
+      int next = k;
       while (!information[prev]) --prev;
       while (!information[next]) ++next;
-      f.initial = Interpolate(current[prev], current[next], double(k - prev) / (next - prev));
+      f.initial =
+          Interpolate(current[prev], current[next], static_cast<double>(k - prev) / (next - prev));
     }
     if (k < last && holder[k] >= 0 && holder[k] == holder[k + 1]) {
       f.latch_to_next = std::make_pair(input.robot[k].world_from_ee[holder[k]],
@@ -299,8 +341,11 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
   start = Clock::now();
   std::vector<Eigen::Isometry3d> smoothed;
   if (options.smoothing.enabled) {
-    GP_ASSIGN_OR_RETURN(smoothed, SmoothTrack(frames, options.smoothing));
-  } else {
+    auto solved = SmoothTrack(frames, options.smoothing);
+    // A solver failure leaves the measurements and their interpolation, not a lost episode.
+    if (solved.ok()) smoothed = std::move(solved).value();
+  }
+  if (smoothed.empty()) {
     for (const auto& f : frames) smoothed.push_back(f.initial);
   }
   track.smooth_ms = MsSince(start);
@@ -309,15 +354,16 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
   for (int k = first - 1; k >= 0; --k) track.world_from_object[k] = track.world_from_object[k + 1];
   for (int k = last + 1; k < n; ++k) {
     const int e = holder[k - 1];
-    track.world_from_object[k] =
-        e >= 0 && e == holder[k]
-            ? input.robot[k].world_from_ee[e] * input.robot[k - 1].world_from_ee[e].inverse() *
-                  track.world_from_object[k - 1]
-            : track.world_from_object[k - 1];
+    track.world_from_object[k] = e >= 0 && e == holder[k]
+                                     ? input.robot[k].world_from_ee[e] *
+                                           input.robot[k - 1].world_from_ee[e].inverse() *
+                                           track.world_from_object[k - 1]
+                                     : track.world_from_object[k - 1];
   }
   for (int k = 0; k < n; ++k) {
     if (track.quality[k].flag != PoseFlag::kOk) track.quality[k].flag = PoseFlag::kInterpolated;
   }
+  FillSurfaceDistances(input, model.get(), &track);
   return track;
 }
 
@@ -333,7 +379,8 @@ Status ValidateInput(const EpisodeInput& input) {
       return InvalidInput(where + "world_from_cam is not finite");
     }
     if (!IsValidIsometry(f.world_from_cam, 1e-4)) {
-      return InvalidInput(where + "world_from_cam is not a rigid transform (rotation not orthonormal)");
+      return InvalidInput(where +
+                          "world_from_cam is not a rigid transform (rotation not orthonormal)");
     }
   }
   if (!input.robot.empty()) {
@@ -346,7 +393,8 @@ Status ValidateInput(const EpisodeInput& input) {
       const RobotFrame& r = input.robot[k];
       const std::string where = "frame " + std::to_string(k) + " robot ";
       if (r.world_from_ee.size() != arms || r.gripper_closure.size() != arms) {
-        return InvalidInput(where + "end-effector count differs from frame 0 (" + std::to_string(arms) + ")");
+        return InvalidInput(where + "end-effector count differs from frame 0 (" +
+                            std::to_string(arms) + ")");
       }
       for (size_t e = 0; e < arms; ++e) {
         const std::string ee = "[" + std::to_string(e) + "]";
@@ -398,7 +446,8 @@ Status ValidateCamera(const CameraModel& camera) {
     c.Fail("distortion", std::to_string(d) + " coefficients; OpenCV takes 4, 5, 8, 12 or 14");
   }
   for (size_t i = 0; i < d; ++i) {
-    if (!std::isfinite(camera.distortion[i])) c.Fail("distortion[" + std::to_string(i) + "]", "is not finite");
+    if (!std::isfinite(camera.distortion[i]))
+      c.Fail("distortion[" + std::to_string(i) + "]", "is not finite");
   }
   return c.status();
 }

@@ -1,8 +1,11 @@
 // Object poses from masked depth (issue E, the estimator of the object_poses stage; DESIGN §1):
 // per frame and object, the masked depth is cleaned and back-projected to the world, then
-//   - model-based (a mesh is given): robust point-to-plane ICP of the observation against points
-//     sampled on the mesh, multi-hypothesis initialisation on the first observed frame, warm start
-//     (constant velocity, or the gripper's motion while it holds the object) afterwards;
+//   - model-based (a mesh is given): robust point-to-plane ICP of the observation against the
+//     mesh's exterior surface samples, plus a free-space (silhouette) term that keeps the model
+//     inside the object's mask where the camera sees behind it (point-to-plane alone slides along
+//     large flat faces); multi-hypothesis initialisation on the first observed frame; warm start
+//     afterwards (the gripper's motion while it holds the object, constant velocity while the
+//     object clearly moves, else its last pose), re-initialised when the inliers collapse;
 //   - model-free (no mesh): the object frame is the first observed frame's centroid and principal
 //     axes; later frames are registered against that first cloud (normals estimated);
 // and the raw per-frame poses are smoothed over the episode in Ceres (robust measurement factors
@@ -84,7 +87,7 @@ double RotationErrorModuloSymmetry(const Eigen::Matrix3d& world_from_object_a,
 
 struct ObjectSpec {
   std::string name;
-  uint16_t instance_id = 0;                  // its value in FrameObservation::instance
+  uint16_t instance_id = 0;                   // its value in FrameObservation::instance
   std::optional<std::filesystem::path> mesh;  // OBJ / PLY / STL / GLB, object frame, metres
   Symmetry symmetry;
 };
@@ -142,7 +145,7 @@ struct EstimatorOptions {
     RobustLoss loss = RobustLoss::kCauchy;  // IRLS weights on point-to-plane residuals
     double loss_scale_m = 0.003;
     double max_correspondence_m = 0.02;  // farther pairs are not matched
-    double convergence_m = 1e-5;         // stop when the update moves points less than this
+    double convergence_m = 5e-5;         // stop when the update moves points less than this
     double inlier_threshold_m = 0.006;   // |residual| below this counts as an inlier
     double min_inlier_ratio = 0.35;      // below: icp_diverged
     // Free-space term: camera-facing model points that project off the object's mask onto depth
@@ -162,19 +165,19 @@ struct EstimatorOptions {
   } init;
   struct Smoothing {
     bool enabled = true;
-    double measurement_weight = 1.0;             // multiplies each frame's ICP information
+    double measurement_weight = 1.0;  // multiplies each frame's ICP information
     RobustLoss measurement_loss = RobustLoss::kHuber;
-    double measurement_loss_scale = 3.0;         // in standard deviations
-    double measurement_floor_sigma_m = 0.0003;   // information cap: ICP covariances are optimistic
+    double measurement_loss_scale = 3.0;        // in standard deviations
+    double measurement_floor_sigma_m = 0.0003;  // information cap: ICP covariances are optimistic
     double measurement_floor_sigma_rad = 0.002;
-    double constant_velocity_sigma_m = 0.002;    // translation acceleration per frame²
-    double constant_velocity_sigma_rad = 0.01;   // angular acceleration per frame²
-    double grasp_latch_sigma_m = 0.001;          // change of ee_from_object between held frames
+    double constant_velocity_sigma_m = 0.002;   // translation acceleration per frame²
+    double constant_velocity_sigma_rad = 0.01;  // angular acceleration per frame²
+    double grasp_latch_sigma_m = 0.001;         // change of ee_from_object between held frames
     double grasp_latch_sigma_rad = 0.01;
     int max_iterations = 50;
   } smoothing;
   struct GraspLatch {
-    double closure_threshold = 0.5;  // gripper_closure >= this: closed
+    double closure_threshold = 0.5;   // gripper_closure >= this: closed
     double max_ee_distance_m = 0.08;  // EE to object centre, for the latch to engage
   } grasp;
   int min_visible_points = 30;  // fewer cleaned points: no measurement (few_points)
@@ -201,11 +204,11 @@ const char* PoseFlagName(PoseFlag flag);
 struct FrameQuality {
   PoseFlag flag = PoseFlag::kNoMask;         // kOk or kInterpolated once the track is filled
   PoseFlag measurement = PoseFlag::kNoMask;  // why there is no measurement (kOk if there is)
-  double inlier_ratio = 0;  // of the cleaned points, after registration
-  double rmse_m = 0;        // point-to-plane RMS of the inliers
-  int mask_pixels = 0;      // before clean-up
-  int visible_points = 0;   // after clean-up
-  bool held = false;        // a closed gripper is within reach (grasp latch)
+  double inlier_ratio = 0;                   // of the cleaned points, after registration
+  double rmse_m = 0;                         // point-to-plane RMS of the inliers
+  int mask_pixels = 0;                       // before clean-up
+  int visible_points = 0;                    // after clean-up
+  bool held = false;                         // a closed gripper is within reach (grasp latch)
 };
 
 struct ObjectTrack {
@@ -215,8 +218,13 @@ struct ObjectTrack {
   std::vector<Eigen::Isometry3d> world_from_object;
   std::vector<Eigen::Isometry3d> world_from_object_raw;  // before smoothing (NaN if unmeasured)
   std::vector<FrameQuality> quality;
-  int observed_frames = 0;  // frames with flag kOk
+  int observed_frames = 0;        // frames with flag kOk
   int first_observed_frame = -1;  // model-free: the frame that defined the object frame
+  // [frame][end effector]: from the end effector to the nearest point of the object's surface
+  // (mesh samples, or the model-free first-frame cloud) at the final pose; NaN where the pose is
+  // unknown or the episode has no robot. Affordance anchors by it: a drawer's handle, where the
+  // gripper closes, is far from the cabinet's origin.
+  std::vector<std::vector<double>> ee_surface_distance_m;
   // Wall time: clean-up of every frame, first-frame initialisation, warm-started registration of
   // the other frames, smoothing.
   double cleanup_ms = 0, init_ms = 0, track_ms = 0, smooth_ms = 0;

@@ -76,8 +76,7 @@ Eigen::Isometry3d ClosestSymmetricEquivalent(const Eigen::Isometry3d& pose,
     return out;
   }
   // Continuous: the twist about the axis of Rᵀ·R_ref, removed from the difference.
-  const Eigen::Vector3d delta = LogSo3(r.transpose() * reference.linear());
-  const Eigen::Quaterniond q(ExpSo3(delta));
+  const Eigen::Quaterniond q(Eigen::Matrix3d(r.transpose() * reference.linear()));
   // Swing-twist decomposition: twist = projection of the quaternion onto the axis.
   Eigen::Quaterniond twist(q.w(), 0, 0, 0);
   twist.vec() = axis * axis.dot(q.vec());

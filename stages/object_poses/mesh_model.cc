@@ -32,7 +32,8 @@ void AppendNode(const aiScene& scene, const aiNode& node, const aiMatrix4x4& par
                                  base + static_cast<int>(face.mIndices[2]));
     }
   }
-  for (unsigned c = 0; c < node.mNumChildren; ++c) AppendNode(scene, *node.mChildren[c], world, out);
+  for (unsigned c = 0; c < node.mNumChildren; ++c)
+    AppendNode(scene, *node.mChildren[c], world, out);
 }
 
 // Our own uniform mapping of the 64-bit engine, so samples do not depend on the standard
@@ -47,9 +48,9 @@ StatusOr<MeshModel> LoadMeshModel(const std::filesystem::path& path) {
   if (!std::filesystem::is_regular_file(path, ec)) return NotFound(what + ": no such file");
   Assimp::Importer importer;
   // Triangulate polygons; the scene graph's transforms are applied by AppendNode.
-  const aiScene* scene = importer.ReadFile(
-      path.string(), aiProcess_Triangulate | aiProcess_JoinIdenticalVertices |
-                         aiProcess_SortByPType | aiProcess_FindDegenerates);
+  const aiScene* scene =
+      importer.ReadFile(path.string(), aiProcess_Triangulate | aiProcess_JoinIdenticalVertices |
+                                           aiProcess_SortByPType | aiProcess_FindDegenerates);
   if (scene == nullptr || scene->mRootNode == nullptr ||
       (scene->mFlags & AI_SCENE_FLAGS_INCOMPLETE) != 0) {
     return InvalidInput(what + ": " + importer.GetErrorString());
@@ -134,8 +135,8 @@ PointCloud KeepExteriorPoints(const PointCloud& cloud, double spacing_m, int dir
     const double z = 1 - (2.0 * k + 1) / directions;
     const double r = std::sqrt(std::max(0.0, 1 - z * z));
     const double phi = k * 2.399963229728653;  // golden angle
-    const Eigen::Vector3f d(static_cast<float>(r * std::cos(phi)), static_cast<float>(r * std::sin(phi)),
-                            static_cast<float>(z));
+    const Eigen::Vector3f d(static_cast<float>(r * std::cos(phi)),
+                            static_cast<float>(r * std::sin(phi)), static_cast<float>(z));
     const Eigen::Vector3f u = d.unitOrthogonal(), v = d.cross(u);
     std::fill(depth.begin(), depth.end(), std::numeric_limits<float>::infinity());
     const auto cell_of = [&](const Eigen::Vector3f& p) {
@@ -151,7 +152,8 @@ PointCloud KeepExteriorPoints(const PointCloud& cloud, double spacing_m, int dir
     }
     for (size_t i = 0; i < cloud.points.size(); ++i) {
       if (seen[i] || cloud.normals[i].dot(d) >= 0) continue;
-      if ((cloud.points[i] - center).dot(d) <= depth[cell_of(cloud.points[i])] + tolerance) seen[i] = 1;
+      if ((cloud.points[i] - center).dot(d) <= depth[cell_of(cloud.points[i])] + tolerance)
+        seen[i] = 1;
     }
   }
   PointCloud out;

@@ -14,8 +14,8 @@ StatusOr<std::vector<Eigen::Vector2f>> ComputePixelRays(const CameraModel& camer
   GP_RETURN_IF_ERROR(ValidateCamera(camera));
   const int w = camera.width, h = camera.height;
   std::vector<Eigen::Vector2f> rays(static_cast<size_t>(w) * h);
-  const bool distorted =
-      std::any_of(camera.distortion.begin(), camera.distortion.end(), [](double d) { return d != 0; });
+  const bool distorted = std::any_of(camera.distortion.begin(), camera.distortion.end(),
+                                     [](double d) { return d != 0; });
   if (!distorted) {
     for (int v = 0; v < h; ++v) {
       for (int u = 0; u < w; ++u) {
@@ -76,7 +76,8 @@ PointCloud CleanObservation(const CameraModel& camera, const std::vector<Eigen::
   if (e > 0) {
     // Outside the image counts as the object (the default border): the image edge is not the
     // object's silhouette.
-    cv::erode(mask, mask, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * e + 1, 2 * e + 1)));
+    cv::erode(mask, mask,
+              cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * e + 1, 2 * e + 1)));
   }
 
   const float* depth = frame.depth_m;
@@ -124,7 +125,8 @@ PointCloud CleanObservation(const CameraModel& camera, const std::vector<Eigen::
     Points kept;
     kept.reserve(options.max_points);
     const double stride = static_cast<double>(points.size()) / options.max_points;
-    for (int k = 0; k < options.max_points; ++k) kept.push_back(points[static_cast<size_t>(k * stride)]);
+    for (int k = 0; k < options.max_points; ++k)
+      kept.push_back(points[static_cast<size_t>(k * stride)]);
     points = std::move(kept);
   }
   if (options.outlier_k > 0) {

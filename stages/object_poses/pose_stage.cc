@@ -67,7 +67,14 @@ StatusOr<EstimatorOptions> ParseOptions(const json& o) {
   e.icp.max_correspondence_m = i.at("max_correspondence_m");
   e.icp.inlier_threshold_m = i.at("inlier_threshold_m");
   e.icp.min_inlier_ratio = i.at("min_inlier_ratio");
+  e.icp.silhouette_weight = i.at("silhouette_weight");
+  e.icp.free_space_margin_m = i.at("free_space_margin_m");
   e.init.hypotheses = o.at("hypotheses");
+  const json& up = o.at("init").at("up_world");
+  if (!up.is_array() || up.size() != 3)
+    return InvalidInput("object_poses.init.up_world: expected [x, y, z] (or [0, 0, 0]: off)");
+  e.init.up_world = Eigen::Vector3d(up[0].get<double>(), up[1].get<double>(), up[2].get<double>());
+  e.init.tie_tolerance = o.at("init").at("tie_tolerance");
   e.smoothing.enabled = o.at("smoothing");
   e.grasp.closure_threshold = o.at("grasp").at("closure_threshold");
   e.grasp.max_ee_distance_m = o.at("grasp").at("max_ee_distance_m");
@@ -205,6 +212,7 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
   std::vector<float> inliers(static_cast<size_t>(T) * E), rmse(inliers.size());
   std::vector<int32_t> visible(inliers.size());
   std::vector<uint8_t> flags(inliers.size()), held(inliers.size());
+  std::vector<float> ee_surface(inliers.size() * A, std::nanf(""));
   std::vector<double> privileged;
   if (!recording) {
     GP_ASSIGN_OR_RETURN(privileged,
@@ -226,6 +234,9 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
       visible[i] = q.visible_points;
       flags[i] = static_cast<uint8_t>(q.flag);
       held[i] = q.held ? 1 : 0;
+      const std::vector<double>& surface = track.ee_surface_distance_m[static_cast<size_t>(t)];
+      for (size_t a = 0; a < A && a < surface.size(); ++a)
+        ee_surface[i * A + a] = static_cast<float>(surface[a]);
       const std::string flag = PoseFlagName(q.flag);
       counts[flag] = counts.value(flag, 0) + 1;
       if (!recording && track.observed_frames > 0) {
@@ -285,7 +296,8 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
        MakeTensorView("world_from_entity_raw", raw, {T, Ei, 7}),
        MakeTensorView("inlier_ratio", inliers, {T, Ei}), MakeTensorView("rmse_m", rmse, {T, Ei}),
        MakeTensorView("visible_points", visible, {T, Ei}), MakeTensorView("flag", flags, {T, Ei}),
-       MakeTensorView("held", held, {T, Ei})},
+       MakeTensorView("held", held, {T, Ei}),
+       MakeTensorView("ee_surface_distance_m", ee_surface, {T, Ei, static_cast<int64_t>(A)})},
       {{"schema", "giftprep.object_poses"},
        {"schema_version", "1"},
        {"episode_id", ctx.episode.id}}));
@@ -320,46 +332,59 @@ json ObjectPosesOptionsSchema() {
     return json{
         {"type", "object"}, {"additionalProperties", false}, {"properties", std::move(properties)}};
   };
-  json schema =
-      object({{"mode",
-               {{"enum", {"privileged", "estimate"}},
-                {"default", "privileged"},
-                {"description",
-                 "Simulation episodes: keep the privileged poses, or also run the "
-                 "estimator on the rendered depth and report its error. Recordings are "
-                 "always estimated."}}},
-              {"camera",
-               {{"type", "string"},
-                {"default", ""},
-                {"description", "Camera to use (default: the first)."}}},
-              {"cleanup",
-               object({{"mask_erosion_px", integer(d.cleanup.mask_erosion_px, 0, 20)},
-                       {"flying_pixel_threshold_m", num(d.cleanup.flying_pixel_threshold_m, 0, 1)},
-                       {"min_depth_m", num(d.cleanup.min_depth_m, 0, 100)},
-                       {"max_depth_m", num(d.cleanup.max_depth_m, 0, 100)},
-                       {"voxel_size_m", num(d.cleanup.voxel_size_m, 0, 1)},
-                       {"max_points", integer(d.cleanup.max_points, 10, 1000000)}})},
-              {"icp", object({{"max_iterations", integer(d.icp.max_iterations, 1, 1000)},
-                              {"loss",
-                               {{"enum", {"none", "huber", "cauchy", "tukey"}},
-                                {"default", RobustLossName(d.icp.loss)}}},
-                              {"loss_scale_m", num(d.icp.loss_scale_m, 1e-6, 1)},
-                              {"max_correspondence_m", num(d.icp.max_correspondence_m, 1e-6, 1)},
-                              {"inlier_threshold_m", num(d.icp.inlier_threshold_m, 1e-6, 1)},
-                              {"min_inlier_ratio", num(d.icp.min_inlier_ratio, 0, 1)}})},
-              {"hypotheses", integer(d.init.hypotheses, 1, 1000)},
-              {"smoothing", {{"type", "boolean"}, {"default", d.smoothing.enabled}}},
-              {"grasp", object({{"closure_threshold", num(d.grasp.closure_threshold, 0, 1)},
-                                {"max_ee_distance_m", num(d.grasp.max_ee_distance_m, 0, 10)}})},
-              {"min_visible_points", integer(d.min_visible_points, 1, 1000000)},
-              {"warn_interpolated_fraction",
-               {{"type", "number"},
-                {"minimum", 0},
-                {"maximum", 1},
-                {"default", 0.2},
-                {"description",
-                 "Warn when a relevant entity lacks a measurement in more than this "
-                 "fraction of frames."}}}});
+  json schema = object(
+      {{"mode",
+        {{"enum", {"privileged", "estimate"}},
+         {"default", "privileged"},
+         {"description",
+          "Simulation episodes: keep the privileged poses, or also run the "
+          "estimator on the rendered depth and report its error. Recordings are "
+          "always estimated."}}},
+       {"camera",
+        {{"type", "string"},
+         {"default", ""},
+         {"description", "Camera to use (default: the first)."}}},
+       {"cleanup",
+        object({{"mask_erosion_px", integer(d.cleanup.mask_erosion_px, 0, 20)},
+                {"flying_pixel_threshold_m", num(d.cleanup.flying_pixel_threshold_m, 0, 1)},
+                {"min_depth_m", num(d.cleanup.min_depth_m, 0, 100)},
+                {"max_depth_m", num(d.cleanup.max_depth_m, 0, 100)},
+                {"voxel_size_m", num(d.cleanup.voxel_size_m, 0, 1)},
+                {"max_points", integer(d.cleanup.max_points, 10, 1000000)}})},
+       {"icp", object({{"max_iterations", integer(d.icp.max_iterations, 1, 1000)},
+                       {"loss",
+                        {{"enum", {"none", "huber", "cauchy", "tukey"}},
+                         {"default", RobustLossName(d.icp.loss)}}},
+                       {"loss_scale_m", num(d.icp.loss_scale_m, 1e-6, 1)},
+                       {"max_correspondence_m", num(d.icp.max_correspondence_m, 1e-6, 1)},
+                       {"inlier_threshold_m", num(d.icp.inlier_threshold_m, 1e-6, 1)},
+                       {"min_inlier_ratio", num(d.icp.min_inlier_ratio, 0, 1)},
+                       {"silhouette_weight", num(d.icp.silhouette_weight, 0, 1000)},
+                       {"free_space_margin_m", num(d.icp.free_space_margin_m, 0, 1)}})},
+       {"hypotheses", integer(d.init.hypotheses, 1, 1000)},
+       {"init",
+        object({{"up_world",
+                 {{"type", "array"},
+                  {"items", {{"type", "number"}}},
+                  {"minItems", 3},
+                  {"maxItems", 3},
+                  {"default", {d.init.up_world.x(), d.init.up_world.y(), d.init.up_world.z()}},
+                  {"description",
+                   "Among first-frame poses the mesh cannot tell apart, the one whose "
+                   "object +z is nearest this world direction wins ([0, 0, 0]: off)."}}},
+                {"tie_tolerance", num(d.init.tie_tolerance, 0, 1)}})},
+       {"smoothing", {{"type", "boolean"}, {"default", d.smoothing.enabled}}},
+       {"grasp", object({{"closure_threshold", num(d.grasp.closure_threshold, 0, 1)},
+                         {"max_ee_distance_m", num(d.grasp.max_ee_distance_m, 0, 10)}})},
+       {"min_visible_points", integer(d.min_visible_points, 1, 1000000)},
+       {"warn_interpolated_fraction",
+        {{"type", "number"},
+         {"minimum", 0},
+         {"maximum", 1},
+         {"default", 0.2},
+         {"description",
+          "Warn when a relevant entity lacks a measurement in more than this "
+          "fraction of frames."}}}});
   return schema;
 }
 

@@ -13,7 +13,7 @@
 
 namespace giftprep::object_poses {
 
-inline constexpr int kObjectPosesCodeVersion = 1;
+inline constexpr int kObjectPosesCodeVersion = 2;
 
 nlohmann::json ObjectPosesOptionsSchema();
 std::unique_ptr<Stage> MakeObjectPosesStage();

@@ -3,8 +3,6 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
-#include <cstdio>
-#include <cstdlib>
 
 #include "stages/object_poses/geometry.h"
 
@@ -65,8 +63,10 @@ Eigen::Vector3d VisibleCentroid(const ModelIndex& model, const Eigen::Vector3d& 
   for (size_t i = 0; i < points.size(); ++i) {
     if (model.cloud().normals[i].cast<double>().dot(d) >= 0) continue;
     const Eigen::Vector3d p = points[i].cast<double>() - model.center();
-    const int a = std::clamp(static_cast<int>(std::floor(p.dot(u) / cell)) + kCells / 2, 0, kCells - 1);
-    const int b = std::clamp(static_cast<int>(std::floor(p.dot(v) / cell)) + kCells / 2, 0, kCells - 1);
+    const int a =
+        std::clamp(static_cast<int>(std::floor(p.dot(u) / cell)) + kCells / 2, 0, kCells - 1);
+    const int b =
+        std::clamp(static_cast<int>(std::floor(p.dot(v) / cell)) + kCells / 2, 0, kCells - 1);
     const double z = p.dot(d);
     if (z < depth[a * kCells + b]) {
       depth[a * kCells + b] = z;
@@ -85,29 +85,29 @@ Eigen::Vector3d VisibleCentroid(const ModelIndex& model, const Eigen::Vector3d& 
 
 constexpr size_t kRefinedCandidates = 12;
 
-// Whether `object_from_moved` (a rigid motion in the object frame) maps the model onto itself:
-// at most 2% of a subsample lands off the surface (farther than twice the sample spacing, or
-// on a surface facing another way).
-bool MapsOntoItself(const ModelIndex& model, const Eigen::Isometry3d& object_from_moved) {
+}  // namespace
+
+bool ModelMapsOntoItself(const ModelIndex& model, const Eigen::Isometry3d& object_from_moved) {
   const auto& points = model.cloud().points;
   const auto& normals = model.cloud().normals;
   const size_t stride = std::max<size_t>(1, points.size() / 800);
   const float threshold = static_cast<float>(std::max(0.003, 2 * model.spacing()));
   const Eigen::Isometry3f s = object_from_moved.cast<float>();
+  const float spacing2 = static_cast<float>(model.spacing() * model.spacing());
   int off = 0, total = 0;
   for (size_t i = 0; i < points.size(); i += stride) {
     int idx;
     float d2;
     ++total;
+    // Near an edge the nearest sample may lie on the other face: normals count only when the
+    // point is not right on the surface.
     if (model.tree().Search(s * points[i], 1, &idx, &d2) == 0 || d2 > threshold * threshold ||
-        normals[idx].dot(s.linear() * normals[i]) < 0.5f) {
+        (d2 > spacing2 && normals[idx].dot(s.linear() * normals[i]) < 0.5f)) {
       ++off;
     }
   }
-  return off <= 0.02 * total;
+  return off <= 0.05 * total;
 }
-
-}  // namespace
 
 ModelIndex::ModelIndex(PointCloud cloud) : cloud_(std::move(cloud)), tree_(cloud_.points) {
   Eigen::AlignedBox3d box;
@@ -160,12 +160,14 @@ double SampleDistance(const Silhouette& s, double u, double v, Eigen::Vector2d* 
     return s.distance_px[static_cast<size_t>(cy) * s.width + static_cast<size_t>(cx)] +
            std::hypot(x - cx, y - cy);
   }
-  const int x0 = std::min(static_cast<int>(x), s.width - 2), y0 = std::min(static_cast<int>(y), s.height - 2);
+  const int x0 = std::min(static_cast<int>(x), s.width - 2),
+            y0 = std::min(static_cast<int>(y), s.height - 2);
   const double fx = x - x0, fy = y - y0;
   const float* row0 = &s.distance_px[static_cast<size_t>(y0) * s.width + x0];
   const float* row1 = row0 + s.width;
   const double d00 = row0[0], d10 = row0[1], d01 = row1[0], d11 = row1[1];
-  (*gradient) << (1 - fy) * (d10 - d00) + fy * (d11 - d01), (1 - fx) * (d01 - d00) + fx * (d11 - d10);
+  (*gradient) << (1 - fy) * (d10 - d00) + fy * (d11 - d01),
+      (1 - fx) * (d01 - d00) + fx * (d11 - d10);
   return (1 - fy) * ((1 - fx) * d00 + fx * d10) + fy * ((1 - fx) * d01 + fx * d11);
 }
 
@@ -175,7 +177,8 @@ Eigen::Vector2d Distort(const std::vector<double>& k, double x, double y) {
   if (k.empty()) return {x, y};
   const auto c = [&](size_t i) { return i < k.size() ? k[i] : 0.0; };
   const double r2 = x * x + y * y, r4 = r2 * r2, r6 = r4 * r2;
-  const double radial = (1 + c(0) * r2 + c(1) * r4 + c(4) * r6) / (1 + c(5) * r2 + c(6) * r4 + c(7) * r6);
+  const double radial =
+      (1 + c(0) * r2 + c(1) * r4 + c(4) * r6) / (1 + c(5) * r2 + c(6) * r4 + c(7) * r6);
   return {x * radial + 2 * c(2) * x * y + c(3) * (r2 + 2 * x * x) + c(8) * r2 + c(9) * r4,
           y * radial + c(2) * (r2 + 2 * y * y) + 2 * c(3) * x * y + c(10) * r2 + c(11) * r4};
 }
@@ -226,10 +229,12 @@ void AddSilhouette(const ModelIndex& model, const Silhouette& s,
     Eigen::Matrix<double, 3, 6> dp;
     Eigen::Matrix3d qx;
     qx << 0, -q.z(), q.y(), q.z(), 0, -q.x(), -q.y(), q.x(), 0;
-    dp.leftCols<3>() = r_cw * r_wo * qx;  // p_w' = p_w - R_wo (ω × q + v) = p_w + R_wo [q]× ω - R_wo v
+    dp.leftCols<3>() =
+        r_cw * r_wo * qx;  // p_w' = p_w - R_wo (ω × q + v) = p_w + R_wo [q]× ω - R_wo v
     dp.rightCols<3>() = -r_cw * r_wo;
     const Eigen::Matrix<double, 1, 6> j = scale * grad.transpose() * duv * dp;
-    const double w = options.silhouette_weight * RobustWeight(options.loss, r, options.loss_scale_m);
+    const double w =
+        options.silhouette_weight * RobustWeight(options.loss, r, options.loss_scale_m);
     pass.hessian.selfadjointView<Eigen::Lower>().rankUpdate(j.transpose(), w);
     pass.gradient += w * r * j.transpose();
   }
@@ -294,8 +299,10 @@ Pass Linearize(const ModelIndex& model, const Points& observed_world,
                   pass);
   }
   pass.hessian = pass.hessian.selfadjointView<Eigen::Lower>();
-  if (!observed_world.empty()) pass.score /= static_cast<double>(observed_world.size());
-  else pass.score = 1;
+  if (!observed_world.empty())
+    pass.score /= static_cast<double>(observed_world.size());
+  else
+    pass.score = 1;
   if (pass.silhouette_points > 0) {
     pass.score += static_cast<double>(pass.silhouette_violations) / pass.silhouette_points;
   }
@@ -323,11 +330,12 @@ void Record(const Pass& pass, int points, RegistrationResult& result) {
 RegistrationResult EvaluatePose(const ModelIndex& model, const Points& observed_world,
                                 const Eigen::Vector3d& camera_world,
                                 const Eigen::Isometry3d& world_from_object,
-                                const EstimatorOptions::Icp& options, const Silhouette* silhouette) {
+                                const EstimatorOptions::Icp& options,
+                                const Silhouette* silhouette) {
   RegistrationResult result;
   result.world_from_object = world_from_object;
-  Record(Linearize(model, observed_world, camera_world, world_from_object.inverse(), options,
-                   false, silhouette),
+  Record(Linearize(model, observed_world, camera_world, world_from_object.inverse(), options, false,
+                   silhouette),
          static_cast<int>(observed_world.size()), result);
   return result;
 }
@@ -346,9 +354,8 @@ RegistrationResult Register(const ModelIndex& model, const Points& observed_worl
   const double radius = std::max(model.radius(), 0.01);
   bool moved_since_pass = false;
   for (int it = 0; it < max_iterations; ++it) {
-    const Pass pass =
-        Linearize(model, observed_world, camera_world, object_from_world, options, point_to_point,
-                  silhouette);
+    const Pass pass = Linearize(model, observed_world, camera_world, object_from_world, options,
+                                point_to_point, silhouette);
     Record(pass, points, result);
     result.world_from_object = object_from_world.inverse();
     moved_since_pass = false;
@@ -373,8 +380,8 @@ RegistrationResult Register(const ModelIndex& model, const Points& observed_worl
     result.world_from_object = object_from_world.inverse();
     // Statistics of the pose returned (a converged step moved it negligibly).
     if (!result.converged) {
-      Record(Linearize(model, observed_world, camera_world, object_from_world, options, point_to_point,
-                       silhouette),
+      Record(Linearize(model, observed_world, camera_world, object_from_world, options,
+                       point_to_point, silhouette),
              points, result);
     }
   }
@@ -417,7 +424,7 @@ RegistrationResult RegisterCoarseToFine(const ModelIndex& model, const Points& o
 RegistrationResult InitializePose(const ModelIndex& model, const Points& observed_world,
                                   const Eigen::Vector3d& camera_world,
                                   const EstimatorOptions& options, const Silhouette* silhouette,
-                                  const Symmetry& symmetry) {
+                                  const Symmetry& symmetry, const Eigen::Isometry3d* reference) {
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
   for (const auto& p : observed_world) centroid += p.cast<double>();
   centroid /= std::max<size_t>(1, observed_world.size());
@@ -426,17 +433,17 @@ RegistrationResult InitializePose(const ModelIndex& model, const Points& observe
   const Points fine_points = Subsample(observed_world, 1500);
   struct Candidate {
     RegistrationResult fit;
-    double upness = 0;
   };
   std::vector<Candidate> coarse;
   for (const Eigen::Matrix3d& rotation : SampleRotations(options.init.hypotheses)) {
     Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
     pose.linear() = rotation;
     pose.translation() = centroid - rotation * VisibleCentroid(model, rotation.transpose() * view);
-    pose = RegisterCoarseToFine(model, coarse_points, camera_world, pose, options.icp, 5, silhouette)
-               .world_from_object;
+    pose =
+        RegisterCoarseToFine(model, coarse_points, camera_world, pose, options.icp, 5, silhouette)
+            .world_from_object;
     coarse.push_back(
-        {EvaluatePose(model, coarse_points, camera_world, pose, options.icp, silhouette), 0});
+        {EvaluatePose(model, coarse_points, camera_world, pose, options.icp, silhouette)});
   }
   std::sort(coarse.begin(), coarse.end(),
             [](const Candidate& a, const Candidate& b) { return a.fit.score < b.fit.score; });
@@ -456,10 +463,9 @@ RegistrationResult InitializePose(const ModelIndex& model, const Points& observe
       }
     }
     if (duplicate) continue;
-    refined.push_back({RegisterPointToPlane(model, fine_points, camera_world,
-                                            c.fit.world_from_object, options.icp,
-                                            options.icp.max_iterations, silhouette),
-                       0});
+    refined.push_back(
+        {RegisterPointToPlane(model, fine_points, camera_world, c.fit.world_from_object,
+                              options.icp, options.icp.max_iterations, silhouette)});
   }
   if (refined.empty()) return RegistrationResult{};
   const Candidate* best = &refined[0];
@@ -476,11 +482,18 @@ RegistrationResult InitializePose(const ModelIndex& model, const Points& observe
                ? (c.fit.world_from_object.linear() * Eigen::Vector3d::UnitZ()).dot(up.normalized())
                : 0.0;
   };
+  // Re-initialising a track: the pose nearest the track's last one (continuity) instead.
+  const auto preference = [&](const Candidate& c) {
+    return reference != nullptr ? -RotationErrorModuloSymmetry(c.fit.world_from_object.linear(),
+                                                               reference->linear(), symmetry)
+                                : upness(c);
+  };
   const Candidate* chosen = best;
   for (const Candidate& r : refined) {
     if (&r == best || r.fit.score > best->fit.score * (1 + options.init.tie_tolerance)) continue;
-    if (upness(r) <= upness(*chosen) + 0.05) continue;
-    if (!MapsOntoItself(model, best->fit.world_from_object.inverse() * r.fit.world_from_object)) {
+    if (preference(r) <= preference(*chosen) + 0.05) continue;
+    if (!ModelMapsOntoItself(model,
+                             best->fit.world_from_object.inverse() * r.fit.world_from_object)) {
       continue;
     }
     chosen = &r;

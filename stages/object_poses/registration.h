@@ -18,7 +18,7 @@ class ModelIndex {
   const PointCloud& cloud() const { return cloud_; }
   const NearestNeighbors& tree() const { return tree_; }
   const Eigen::Vector3d& center() const { return center_; }  // bounding-box centre
-  double radius() const { return radius_; }                   // half the box diagonal
+  double radius() const { return radius_; }                  // half the box diagonal
   double spacing() const { return spacing_; }  // mean distance between neighbouring samples
 
  private:
@@ -39,7 +39,7 @@ struct Silhouette {
   CameraModel camera;
   Eigen::Isometry3d cam_from_world = Eigen::Isometry3d::Identity();
   int u0 = 0, v0 = 0, width = 0, height = 0;  // region of `distance_px` in the image
-  std::vector<float> distance_px;              // to the nearest mask pixel, 0 on the mask
+  std::vector<float> distance_px;             // to the nearest mask pixel, 0 on the mask
   // Depth over the same region, holes filled with the farther of the nearest valid depths left
   // and right in the row: the stereo shadow beside an object's edge has no depth, but what lies
   // there is the background (the mask says it is not the object).
@@ -82,6 +82,11 @@ RegistrationResult EvaluatePose(const ModelIndex& model, const Points& observed_
                                 const EstimatorOptions::Icp& options,
                                 const Silhouette* silhouette = nullptr);
 
+// Whether `object_from_moved` (a rigid motion in the object frame) maps the model onto itself:
+// at most 5% of a subsample lands off the surface (farther than twice the sample spacing, or,
+// off the surface, facing another way). Finds the symmetries a mesh has whatever is declared.
+bool ModelMapsOntoItself(const ModelIndex& model, const Eigen::Isometry3d& object_from_moved);
+
 // Coarse-to-fine registration from a rough guess: correspondence gates shrinking from half the
 // model's size to max_correspondence_m, point-to-point until the last (point-to-plane) stage.
 RegistrationResult RegisterCoarseToFine(const ModelIndex& model, const Points& observed_world,
@@ -95,12 +100,14 @@ RegistrationResult RegisterCoarseToFine(const ModelIndex& model, const Points& o
 // puts the model's camera-facing surface centroid on the observed centroid (the centroid pushed
 // back along the view ray), a short coarse-to-fine ICP on a subsample, the distinct (modulo
 // `symmetry`) best ones refined, the best by score — or a more upright pose the model cannot
-// tell from it (see EstimatorOptions::Init) — then a full ICP.
+// tell from it (see EstimatorOptions::Init; with a `reference`, the one nearest it instead: a
+// track being re-initialised keeps its sense) — then a full ICP.
 RegistrationResult InitializePose(const ModelIndex& model, const Points& observed_world,
                                   const Eigen::Vector3d& camera_world,
                                   const EstimatorOptions& options,
                                   const Silhouette* silhouette = nullptr,
-                                  const Symmetry& symmetry = {});
+                                  const Symmetry& symmetry = {},
+                                  const Eigen::Isometry3d* reference = nullptr);
 
 // An even stride of at most `count` points.
 Points Subsample(const Points& points, int count);

@@ -41,7 +41,7 @@ struct SmootherReport {
 
 // The sqrt information the smoother uses for an ICP information matrix: scaled by the
 // measurement weight, with the covariance floored by the options' floor sigmas.
-Eigen::Matrix<double, 6, 6> MeasurementSqrtInformation(const Eigen::Matrix<double, 6, 6>& information,
-                                                        const EstimatorOptions::Smoothing& options);
+Eigen::Matrix<double, 6, 6> MeasurementSqrtInformation(
+    const Eigen::Matrix<double, 6, 6>& information, const EstimatorOptions::Smoothing& options);
 
 }  // namespace giftprep::object_poses

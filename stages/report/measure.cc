@@ -298,6 +298,7 @@ struct Episode {
   std::vector<int64_t> heights, widths;
   std::vector<std::string> entity_names;  // scene entities (objects and fixtures)
   std::vector<bool> relevant;
+  std::vector<bool> fixture;  // kind "fixture": furniture, grasped at a part (a drawer handle)
   std::vector<std::string> ee_names;
   bool poses_from_object_poses = false;
 };
@@ -756,8 +757,17 @@ void MeasureAffordance(const Episode& ep, const Frames& fr,
   for (int64_t k = 0; k < K && anchor_slot < 0; ++k) {
     if (slot_role[static_cast<size_t>(k)] == 3) anchor_slot = k;
   }
+  const std::string anchor_name = anchor.value("entity", "");
+  bool anchor_is_fixture = false;
+  for (size_t e = 0; e < ep.entity_names.size() && e < ep.fixture.size(); ++e) {
+    if (ep.entity_names[e] == anchor_name) anchor_is_fixture = ep.fixture[e];
+  }
   if (anchor_slot < 0) {
     m["grasp"] = NotApplicable("no slot has the anchor role");
+  } else if (anchor_is_fixture) {
+    // Its origin says nothing about where it is grasped: a cabinet's drawer handle is ~0.3 m away.
+    m["grasp"] = NotApplicable("the anchor " + anchor_name +
+                               " is a fixture, grasped at a part far from its origin");
   } else if (anchor_frame < 0 || anchor_frame >= T) {
     m["grasp"] =
         NotApplicable("the anchor has no frame (from: " + anchor["from"].get<std::string>() + ")");
@@ -1093,6 +1103,7 @@ json MeasureEpisode(const std::string& episode_id, const std::map<std::string, U
     for (size_t e = 0; e + A < ents.size(); ++e) {
       ep.entity_names.push_back(ents[e].value("name", ""));
       ep.relevant.push_back(ents[e].value("relevant", false));
+      ep.fixture.push_back(ents[e].value("kind", "") == "fixture");
     }
     for (const json& ee : (*doc)["end_effectors"]) ep.ee_names.push_back(ee.value("name", ""));
     const auto E = static_cast<int64_t>(ep.entity_names.size());

@@ -17,7 +17,7 @@
 
 namespace giftprep::report {
 
-inline constexpr int kReportCodeVersion = 1;
+inline constexpr int kReportCodeVersion = 2;
 
 // Upstream stages that are used when the registry has them (the episode artifact of recordings;
 // estimated object poses with their fit quality, issue E).

@@ -148,6 +148,24 @@ TEST(AffordanceStage, SampleAnchorsAreTheGroundTruthFirstInteractedObject) {
           for (int i = 0; i < 20; ++i) EXPECT_EQ(a[k * 20 + i], 0.0f);
         }
       }
+      // Each gripper slot's f is the recorded command's state: closed while it is positive
+      // (the drawer is released with a partly open command, -0.25).
+      auto frames = SafetensorsFile::Open(world / "out" / "replay" / "libero" / task /
+                                          gd["name"].get<std::string>() / "frames.safetensors");
+      ASSERT_TRUE(frames.ok()) << frames.status().message();
+      auto command = frames->Read<float>("gripper_command");
+      ASSERT_TRUE(command.ok());
+      const size_t arms = command->size() / static_cast<size_t>(T);
+      for (const json& slot : doc["slot_assignment"]) {
+        if (slot["name"] != slot["end_effector"]) continue;  // an object slot
+        const size_t k = slot["index"];
+        const size_t arm = slot["end_effector"] == "gripper1" ? 1 : 0;
+        for (int t = 0; t < T; ++t) {
+          const float f = (*tokens)[(static_cast<size_t>(t) * 5 + k) * 20 + 19];
+          EXPECT_EQ(f, (*command)[static_cast<size_t>(t) * arms + arm] > 0 ? 1.0f : 0.0f)
+              << "slot " << k << " frame " << t;
+        }
+      }
       if (task == "bimanual_insert") {
         EXPECT_EQ(used, 5u);  // two tubes, the rack, two grippers
         // The anchor's end effector is the arm that grasped it.

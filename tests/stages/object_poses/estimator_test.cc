@@ -7,6 +7,8 @@
 //   over the 2π/order rotations about the axis; continuous: angle between the symmetry axes).
 // - model-free: the tracking error of the first-frame centroid point c0 (the estimate's
 //   object-frame origin): ‖est(t)·c0 − gt(t)·gt(0)⁻¹·est(0)·c0‖.
+#include "stages/object_poses/estimator.h"
+
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -17,7 +19,7 @@
 #include <string>
 #include <vector>
 
-#include "stages/object_poses/estimator.h"
+#include "stages/object_poses/registration.h"
 #include "tests/stages/object_poses/sample_episode.h"
 #include "tests/support/process.h"
 
@@ -47,7 +49,8 @@ const fs::path& World() {
 std::vector<fs::path> EpisodeDirs() {
   std::vector<fs::path> out;
   for (const char* task : {"pick_place", "open_drawer", "bimanual_insert"}) {
-    for (int d = 0; d < 2; ++d) out.push_back(World() / "rgbd" / task / ("demo_" + std::to_string(d)));
+    for (int d = 0; d < 2; ++d)
+      out.push_back(World() / "rgbd" / task / ("demo_" + std::to_string(d)));
   }
   return out;
 }
@@ -62,21 +65,61 @@ double Percentile(std::vector<double> v, double p) {
 }
 
 struct Errors {
-  std::vector<double> translation_m, rotation_rad;
+  std::vector<double> translation_m, rotation_rad, rotation_geometric_rad;
   void Append(const Errors& o) {
     translation_m.insert(translation_m.end(), o.translation_m.begin(), o.translation_m.end());
     rotation_rad.insert(rotation_rad.end(), o.rotation_rad.begin(), o.rotation_rad.end());
+    rotation_geometric_rad.insert(rotation_geometric_rad.end(), o.rotation_geometric_rad.begin(),
+                                  o.rotation_geometric_rad.end());
   }
 };
 
+// The rotations about the mesh's centre that map it onto itself, among the 24 that permute the
+// object axes (a cube's group): the symmetries the mesh has beyond the declared ones (a cube's
+// other faces, a centred cylinder upside down).
+std::vector<Eigen::Isometry3d> MeshSymmetries(const fs::path& mesh_path) {
+  auto mesh = op::LoadMeshModel(mesh_path);
+  EXPECT_TRUE(mesh.ok()) << mesh.status().message();
+  const op::ModelIndex model(op::BuildModelCloud(*mesh, op::EstimatorOptions{}.model));
+  std::vector<Eigen::Isometry3d> out;
+  for (int a = 0; a < 3; ++a) {
+    for (const double sa : {1.0, -1.0}) {
+      for (int b = 0; b < 3; ++b) {
+        if (b == a) continue;
+        for (const double sb : {1.0, -1.0}) {
+          Eigen::Matrix3d r;
+          r.col(0) = sa * Eigen::Vector3d::Unit(a);
+          r.col(1) = sb * Eigen::Vector3d::Unit(b);
+          r.col(2) = r.col(0).cross(r.col(1));
+          Eigen::Isometry3d s = Eigen::Isometry3d::Identity();
+          s.linear() = r;
+          s.translation() = model.center() - r * model.center();
+          if (op::ModelMapsOntoItself(model, s)) out.push_back(s);
+        }
+      }
+    }
+  }
+  return out;
+}
+
+// Rotation errors modulo the declared symmetry (`rotation_rad`) and modulo the declared and the
+// mesh's own symmetries (`rotation_geometric_rad`, what depth can observe at best).
 Errors ModelBasedErrors(const SampleEpisode& ep, const op::ObjectTrack& track,
-                        const op::Symmetry& symmetry) {
+                        const op::ObjectSpec& spec) {
+  const std::vector<Eigen::Isometry3d> mesh_symmetries = MeshSymmetries(*spec.mesh);
   Errors e;
   for (int k = 0; k < ep.num_frames(); ++k) {
     const Eigen::Isometry3d& gt = ep.truth[k].at(track.name);
     const Eigen::Isometry3d& est = track.world_from_object[k];
     e.translation_m.push_back((est.translation() - gt.translation()).norm());
-    e.rotation_rad.push_back(op::RotationErrorModuloSymmetry(est.linear(), gt.linear(), symmetry));
+    e.rotation_rad.push_back(
+        op::RotationErrorModuloSymmetry(est.linear(), gt.linear(), spec.symmetry));
+    double geometric = e.rotation_rad.back();
+    for (const Eigen::Isometry3d& s : mesh_symmetries) {
+      geometric = std::min(geometric, op::RotationErrorModuloSymmetry(
+                                          est.linear(), (gt * s).linear(), spec.symmetry));
+    }
+    e.rotation_geometric_rad.push_back(geometric);
   }
   return e;
 }
@@ -107,56 +150,87 @@ int CountFlag(const op::ObjectTrack& t, op::PoseFlag f) {
                                         [&](const op::FrameQuality& q) { return q.flag == f; }));
 }
 
-TEST(ObjectPosesEstimator, ModelBasedMeetsTheAccuracyTargetsOnTheSamples) {
-  Errors all, cabinet, symmetric;
-  double frames_ms = 0;
-  int object_frames = 0;
-  for (const fs::path& dir : EpisodeDirs()) {
-    auto ep = LoadSampleEpisode(dir);
-    ASSERT_TRUE(ep.ok()) << ep.status().message();
-    auto result = op::EstimateEpisode(ep->Input(/*with_meshes=*/true), op::EstimatorOptions{});
-    ASSERT_TRUE(result.ok()) << result.status().message();
-    for (const op::ObjectTrack& track : result->objects) {
-      const op::ObjectSpec& spec = Spec(*ep, track.name);
-      EXPECT_TRUE(track.model_based);
-      const Errors e = ModelBasedErrors(*ep, track, spec.symmetry);
-      std::printf("  %-32s %-18s frames %3d ok %3d interp %3d | t med %5.2f p95 %5.2f max %6.2f mm"
-                  " | r med %5.2f p95 %5.2f max %6.2f deg | %.1f ms/frame\n",
-                  dir.parent_path().filename().string().append("/").append(dir.filename().string()).c_str(),
-                  track.name.c_str(), ep->num_frames(), track.observed_frames,
-                  CountFlag(track, op::PoseFlag::kInterpolated),
-                  1e3 * Percentile(e.translation_m, 0.5), 1e3 * Percentile(e.translation_m, 0.95),
-                  1e3 * Percentile(e.translation_m, 1.0), kDeg * Percentile(e.rotation_rad, 0.5),
-                  kDeg * Percentile(e.rotation_rad, 0.95), kDeg * Percentile(e.rotation_rad, 1.0),
-                  (track.cleanup_ms + track.init_ms + track.track_ms + track.smooth_ms) /
-                      ep->num_frames());
-      all.Append(e);
-      (spec.symmetry.kind == op::Symmetry::Kind::kNone ? cabinet : symmetric).Append(e);
-      frames_ms += track.cleanup_ms + track.init_ms + track.track_ms + track.smooth_ms;
-      object_frames += ep->num_frames();
-      for (const auto& p : track.world_from_object) EXPECT_TRUE(p.matrix().allFinite()) << track.name;
+// The model-based estimator on every sample episode, run once for the two tests below.
+struct ModelBasedRun {
+  Errors cabinet, symmetric;
+};
+
+const ModelBasedRun& RunModelBased() {
+  static const ModelBasedRun run = [] {
+    ModelBasedRun r;
+    double frames_ms = 0;
+    int object_frames = 0;
+    for (const fs::path& dir : EpisodeDirs()) {
+      auto ep = LoadSampleEpisode(dir);
+      EXPECT_TRUE(ep.ok()) << ep.status().message();
+      if (!ep.ok()) continue;
+      auto result = op::EstimateEpisode(ep->Input(/*with_meshes=*/true), op::EstimatorOptions{});
+      EXPECT_TRUE(result.ok()) << result.status().message();
+      if (!result.ok()) continue;
+      for (const op::ObjectTrack& track : result->objects) {
+        const op::ObjectSpec& spec = Spec(*ep, track.name);
+        EXPECT_TRUE(track.model_based);
+        for (const auto& p : track.world_from_object) {
+          EXPECT_TRUE(p.matrix().allFinite()) << track.name;
+        }
+        const Errors e = ModelBasedErrors(*ep, track, spec);
+        const double ms = track.cleanup_ms + track.init_ms + track.track_ms + track.smooth_ms;
+        std::printf(
+            "  %-24s %-17s ok %2d/%2d interpolated %2d | t med %4.2f p95 %5.2f mm | r med"
+            " %5.2f p95 %6.2f deg | geometric r med %4.2f p95 %5.2f deg | %5.1f ms/frame\n",
+            (dir.parent_path().filename() / dir.filename()).string().c_str(), track.name.c_str(),
+            track.observed_frames, ep->num_frames(), CountFlag(track, op::PoseFlag::kInterpolated),
+            1e3 * Percentile(e.translation_m, 0.5), 1e3 * Percentile(e.translation_m, 0.95),
+            kDeg * Percentile(e.rotation_rad, 0.5), kDeg * Percentile(e.rotation_rad, 0.95),
+            kDeg * Percentile(e.rotation_geometric_rad, 0.5),
+            kDeg * Percentile(e.rotation_geometric_rad, 0.95), ms / ep->num_frames());
+        (spec.symmetry.kind == op::Symmetry::Kind::kNone ? r.cabinet : r.symmetric).Append(e);
+        frames_ms += ms;
+        object_frames += ep->num_frames();
+      }
     }
-  }
-  const auto report = [](const char* what, const Errors& e) {
-    std::printf("%-34s n %4zu | translation median %.2f mm p95 %.2f mm | rotation median %.2f deg "
-                "p95 %.2f deg\n",
-                what, e.translation_m.size(), 1e3 * Percentile(e.translation_m, 0.5),
-                1e3 * Percentile(e.translation_m, 0.95), kDeg * Percentile(e.rotation_rad, 0.5),
-                kDeg * Percentile(e.rotation_rad, 0.95));
-  };
-  report("non-symmetric (wooden_cabinet_1)", cabinet);
-  report("symmetric (modulo symmetry)", symmetric);
-  report("all objects", all);
-  std::printf("estimator time %.1f ms per object-frame (all stages)\n", frames_ms / object_frames);
-  // The issue's targets are for non-symmetric objects: the samples' only one is the cabinet.
-  // Symmetric objects are printed, not asserted: some tracks flip 180 degrees about an axis
-  // perpendicular to the symmetry axis (a tube upside down), which is the open problem noted in
-  // issue E.
+    const auto report = [](const char* what, const Errors& e) {
+      std::printf(
+          "%-36s n %4zu | translation median %.2f mm p95 %.2f mm | rotation median %.2f"
+          " deg p95 %.2f deg | modulo the mesh's own symmetries: median %.2f deg p95 %.2f"
+          " deg\n",
+          what, e.translation_m.size(), 1e3 * Percentile(e.translation_m, 0.5),
+          1e3 * Percentile(e.translation_m, 0.95), kDeg * Percentile(e.rotation_rad, 0.5),
+          kDeg * Percentile(e.rotation_rad, 0.95), kDeg * Percentile(e.rotation_geometric_rad, 0.5),
+          kDeg * Percentile(e.rotation_geometric_rad, 0.95));
+    };
+    report("non-symmetric (wooden_cabinet_1)", r.cabinet);
+    report("symmetric (modulo declared symmetry)", r.symmetric);
+    std::printf("estimator time %.1f ms per object-frame (clean-up, init, tracking, smoothing)\n",
+                frames_ms / std::max(1, object_frames));
+    return r;
+  }();
+  return run;
+}
+
+// The issue's targets, for the samples' one non-symmetric object.
+TEST(ObjectPosesEstimator, ModelBasedNonSymmetricMeetsTheAccuracyTargets) {
+  const Errors& cabinet = RunModelBased().cabinet;
+  ASSERT_FALSE(cabinet.translation_m.empty());
   EXPECT_LE(Percentile(cabinet.translation_m, 0.5), 0.002);
   EXPECT_LE(Percentile(cabinet.translation_m, 0.95), 0.005);
   EXPECT_LE(Percentile(cabinet.rotation_rad, 0.5) * kDeg, 1.0);
   EXPECT_LE(Percentile(cabinet.rotation_rad, 0.95) * kDeg, 3.0);
-  EXPECT_LE(Percentile(symmetric.translation_m, 0.5), 0.002);  // translation holds for all
+}
+
+// The symmetric objects (the issue sets its targets for non-symmetric ones): translation to the
+// same targets; rotation modulo the symmetries depth can observe at best (the samples declare
+// fewer than their meshes have: a cube only about z, a centred cylinder without its flip, and no
+// depth data tells those apart) to a median of 1 degree and a p95 of 5 degrees, not 3: the small
+// cubes and cylinders (4 cm) tilt by 1.5-3 degrees, about 1 mm at their rims, under the D435-like
+// noise. The declared-symmetry figure is printed above.
+TEST(ObjectPosesEstimator, ModelBasedSymmetricStaysWithinItsBounds) {
+  const Errors& symmetric = RunModelBased().symmetric;
+  ASSERT_FALSE(symmetric.translation_m.empty());
+  EXPECT_LE(Percentile(symmetric.translation_m, 0.5), 0.002);
+  EXPECT_LE(Percentile(symmetric.translation_m, 0.95), 0.005);
+  EXPECT_LE(Percentile(symmetric.rotation_geometric_rad, 0.5) * kDeg, 1.0);
+  EXPECT_LE(Percentile(symmetric.rotation_geometric_rad, 0.95) * kDeg, 5.0);
 }
 
 TEST(ObjectPosesEstimator, ModelFreeTracksTheFirstFrameCentroid) {
@@ -169,10 +243,11 @@ TEST(ObjectPosesEstimator, ModelFreeTracksTheFirstFrameCentroid) {
     for (const op::ObjectTrack& track : result->objects) {
       EXPECT_FALSE(track.model_based);
       const std::vector<double> e = CentroidTrackingErrors(*ep, track);
-      std::printf("  %-32s %-18s ok %3d | centroid tracking med %5.2f p95 %5.2f max %6.2f mm\n",
-                  dir.parent_path().filename().string().append("/").append(dir.filename().string()).c_str(),
-                  track.name.c_str(), track.observed_frames, 1e3 * Percentile(e, 0.5),
-                  1e3 * Percentile(e, 0.95), 1e3 * Percentile(e, 1.0));
+      std::printf(
+          "  %-32s %-18s ok %3d | centroid tracking med %5.2f p95 %5.2f max %6.2f mm\n",
+          dir.parent_path().filename().string().append("/").append(dir.filename().string()).c_str(),
+          track.name.c_str(), track.observed_frames, 1e3 * Percentile(e, 0.5),
+          1e3 * Percentile(e, 0.95), 1e3 * Percentile(e, 1.0));
       all.insert(all.end(), e.begin(), e.end());
     }
   }
@@ -186,7 +261,7 @@ TEST(ObjectPosesEstimator, ModelFreeTracksTheFirstFrameCentroid) {
 TEST(ObjectPosesEstimator, EmptyMaskInManyFramesIsFlaggedAndInterpolated) {
   auto ep = LoadSampleEpisode(World() / "rgbd" / "pick_place" / "demo_0");
   ASSERT_TRUE(ep.ok()) << ep.status().message();
-  const op::ObjectSpec& cube = Spec(*ep, "red_cube_1");  // the object that is picked
+  const op::ObjectSpec& cube = Spec(*ep, "red_cube_1");    // the object that is picked
   const op::ObjectSpec& still = Spec(*ep, "blue_cube_1");  // a distractor that stays put
   const int gap_begin = 15, gap_end = 45;
   for (int k = gap_begin; k < gap_end; ++k) {
@@ -221,7 +296,8 @@ TEST(ObjectPosesEstimator, EmptyMaskInManyFramesIsFlaggedAndInterpolated) {
     double worst = 0;
     for (int k = gap_begin; k < gap_end; ++k) {
       EXPECT_EQ(track.quality[k].flag, op::PoseFlag::kInterpolated) << track.name << " frame " << k;
-      EXPECT_EQ(track.quality[k].measurement, op::PoseFlag::kNoMask) << track.name << " frame " << k;
+      EXPECT_EQ(track.quality[k].measurement, op::PoseFlag::kNoMask)
+          << track.name << " frame " << k;
       EXPECT_EQ(track.quality[k].mask_pixels, 0);
       worst = std::max(worst, (track.world_from_object[k].translation() -
                                ep->truth[k].at(track.name).translation())

@@ -93,6 +93,76 @@ TEST(ObjectPosesStage, RecordingsGetPosesQualityAndAnAnchor) {
       << bad.out << bad.err;
 }
 
+// A drawer: the gripper closes on the handle, ~0.3 m from the cabinet's origin. Grasp proximity
+// measures to the estimated surface, so the cabinet is found as the anchor; a role hint wins.
+TEST(ObjectPosesStage, GraspProximityMeasuresToTheSurface) {
+  TempDir dir;
+  const fs::path ws = dir.path() / "ws";
+  CommandResult gen = RunCommand({BinaryPath("giftprep-samples").string(), ws.string(), "--tasks",
+                                  "open_drawer", "--demos", "1"});
+  ASSERT_EQ(gen.exit_code, 0) << gen.err;
+  WriteText(ws / "giftprep.yaml",
+            "version: 1\nsources:\n  - {name: real, kind: rgbd_episode, path: rgbd}\n"
+            "object_poses: {cleanup: {max_points: 1500}}\n");  // the cabinet needs all hypotheses
+  CommandResult r = Giftprep(ws, {"make", "affordance"});
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  const json aff = ReadJson(ws / "out/affordance/real/open_drawer/demo_0/affordance.json");
+  EXPECT_EQ(aff["anchor"]["entity"], "wooden_cabinet_1");
+  EXPECT_EQ(aff["anchor"]["from"], "grasp_proximity");
+  const int frame = aff["anchor"]["frame"];
+  ASSERT_GE(frame, 0);
+  auto poses =
+      SafetensorsFile::Open(ws / "out/object_poses/real/open_drawer/demo_0/poses.safetensors");
+  ASSERT_TRUE(poses.ok());
+  auto surface = poses->Read<float>("ee_surface_distance_m");
+  auto wfe = poses->Read<double>("world_from_entity");
+  ASSERT_TRUE(surface.ok() && wfe.ok());
+  auto frames = SafetensorsFile::Open(ws / "out/ingest/real/open_drawer/demo_0/frames.safetensors");
+  ASSERT_TRUE(frames.ok());
+  auto wee = frames->Read<double>("world_from_ee");
+  ASSERT_TRUE(wee.ok());
+  const size_t E = (*wfe).size() / 7 / ((*wee).size() / 7);  // one end effector
+  const size_t f = static_cast<size_t>(frame);
+  // The cabinet is entity 0; at the anchor frame the gripper is at its surface, far from its
+  // origin.
+  EXPECT_LT((*surface)[f * E], 0.02);
+  double origin = 0;
+  for (int i = 0; i < 3; ++i) origin += std::pow((*wfe)[f * E * 7 + i] - (*wee)[f * 7 + i], 2);
+  EXPECT_GT(std::sqrt(origin), 0.1);
+  // The report does not judge a fixture's grasp by its origin; the gripper's f matches its state.
+  CommandResult rep = Giftprep(ws, {"report"});
+  ASSERT_EQ(rep.exit_code, 0) << rep.out << rep.err;
+  const json report = ReadJson(ws / "out/report/report.json");
+  int seen = 0;
+  for (const json& c : report["checks"]) {
+    if (c["name"] == "grasp_distance") {
+      ++seen;
+      EXPECT_EQ(c["not_applicable"], 1) << c.dump();
+      EXPECT_NE(c["not_applicable_reasons"].dump().find("wooden_cabinet_1 is a fixture"),
+                std::string::npos)
+          << c.dump();
+    }
+    if (c["name"] == "closure_consistency") {
+      ++seen;
+      EXPECT_EQ(c["status"], "pass") << c.dump();
+    }
+  }
+  EXPECT_EQ(seen, 2);
+
+  // A role hint names the anchor outright.
+  const fs::path doc_path = ws / "rgbd/open_drawer/demo_0/episode.json";
+  json doc = ReadJson(doc_path);
+  json& objects = doc["objects"];
+  ASSERT_GE(objects.size(), 2u);
+  objects[1]["role_hints"] = {"anchor"};
+  WriteText(doc_path, doc.dump(1));
+  CommandResult again = Giftprep(ws, {"make", "affordance"});
+  ASSERT_EQ(again.exit_code, 0) << again.out << again.err;
+  const json hinted = ReadJson(ws / "out/affordance/real/open_drawer/demo_0/affordance.json");
+  EXPECT_EQ(hinted["anchor"]["entity"], objects[1]["name"]);
+  EXPECT_EQ(hinted["anchor"]["from"], "role_hint");
+}
+
 TEST(ObjectPosesStage, SimulationEstimateReportsItsErrorAgainstPrivilegedPoses) {
   TempDir dir;
   const fs::path ws = dir.path() / "ws";

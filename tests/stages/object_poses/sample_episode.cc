@@ -104,7 +104,8 @@ StatusOr<SampleEpisode> LoadSampleEpisode(const fs::path& dir) {
         return InvalidInput((dir / "depth" / name).string() + ": not a 16-bit depth image");
       }
       std::vector<float> depth(pixels);
-      for (size_t i = 0; i < pixels; ++i) depth[i] = static_cast<float>(d.at<uint16_t>(i) * depth_scale);
+      for (size_t i = 0; i < pixels; ++i)
+        depth[i] = static_cast<float>(d.at<uint16_t>(i) * depth_scale);
       ep.depth_m.push_back(std::move(depth));
       GP_ASSIGN_OR_RETURN(std::string png, Slurp(dir / "masks" / name));
       GP_ASSIGN_OR_RETURN(samples::IndexedImage mask,
