@@ -83,6 +83,17 @@ void AddCube(XmlBuilder& b, const std::string& name, const std::array<double, 3>
   b.EndBody();
 }
 
+// L-shaped block (6 x 5 x 3 cm): a bar and a foot at one end, so no rotation maps it onto
+// itself: the samples' small non-symmetric object (issue E's accuracy targets).
+void AddLBlock(XmlBuilder& b, const std::string& name, const std::array<double, 3>& pos, double yaw,
+               const std::string& rgba) {
+  const std::string extra = std::string(kObjectContact) + " mass=\"0.08\"";
+  b.BeginEntity(name, pos, yaw, true);
+  b.Geom("box", "0 0 0", "0.03 0.01 0.015", rgba, extra);
+  b.Geom("box", V3(0.02, 0.025, 0), "0.01 0.015 0.015", rgba, extra);
+  b.EndBody();
+}
+
 void AddCylinder(XmlBuilder& b, const std::string& name, const std::array<double, 3>& pos,
                  double radius, double half_length, const std::string& rgba) {
   b.BeginEntity(name, pos, 0, true);
@@ -324,15 +335,20 @@ Scene OpenDrawer(Rng& rng) {
   s.instruction = "open the top drawer of the cabinet";
   s.entities = {{"wooden_cabinet_1", "wooden_cabinet", EntityKind::kFixture, true, ""},
                 {"blue_cube_1", "blue_cube", EntityKind::kObject, false, ""},
+                {"yellow_block_1", "yellow_block", EntityKind::kObject, false, ""},
                 {"main_table", "table", EntityKind::kFixture, false, ""}};
   const std::vector<Region> regions = {{"cabinet_region", -0.2, -0.04, -0.16, 0.04},
-                                       {"blue_cube_region", 0.1, 0.2, 0.18, 0.28}};
+                                       {"blue_cube_region", 0.1, 0.2, 0.18, 0.28},
+                                       {"yellow_block_region", 0.08, -0.26, 0.16, -0.18}};
   const auto cabinet = Sample(rng, regions[0], kTableZ);
   const auto blue = Sample(rng, regions[1], kTableZ + 0.02);
   XmlBuilder b;
   AddTable(b);
   AddCabinet(b, "wooden_cabinet_1", cabinet);
   AddCube(b, "blue_cube_1", blue, rng.Uniform(-0.8, 0.8), "0.1 0.2 0.85 1");
+  // Drawn after the others: their placements stay those of earlier sample worlds.
+  const auto block = Sample(rng, regions[2], kTableZ + 0.015);
+  AddLBlock(b, "yellow_block_1", block, rng.Uniform(-3.0, 3.0), "0.9 0.8 0.15 1");
   AddGripper(b.os(), 0, {0.15, 0, kTableZ + 0.4});
   std::ostringstream act, contacts;
   AddGripperActuators(act, 0);
@@ -346,7 +362,8 @@ Scene OpenDrawer(Rng& rng) {
                        "    (bottom_region\n        (:target wooden_cabinet_1)\n    )\n",
                        "    wooden_cabinet_1_top_region\n",
                        "    (On wooden_cabinet_1 main_table_cabinet_region)\n"
-                       "    (On blue_cube_1 main_table_blue_cube_region)\n",
+                       "    (On blue_cube_1 main_table_blue_cube_region)\n"
+                       "    (On yellow_block_1 main_table_yellow_block_region)\n",
                        "(And (Open wooden_cabinet_1_top_region))");
   return s;
 }

@@ -7,6 +7,8 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <tuple>
+#include <utility>
 #include <vector>
 
 #include "pipeline/fs.h"
@@ -70,6 +72,15 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
                       ParseRot6dLayout(opt.at("rotation_layout").get<std::string>()));
   const double grasp_distance = opt.at("grasp_distance").get<double>();
   const json& hyst = opt.at("closure");
+  for (const auto& [low, high] :
+       {std::pair<const char*, const char*>{"command_open_below", "command_close_above"},
+        {"travel_open_below", "travel_close_above"},
+        {"hand_closed_below", "hand_open_above"}}) {
+    if (hyst.at(low).get<double>() > hyst.at(high).get<double>()) {
+      return InvalidInput("affordance.closure." + std::string(low) + ": " + hyst.at(low).dump() +
+                          " must be <= closure." + high + " (" + hyst.at(high).dump() + ")");
+    }
+  }
 
   GP_ASSIGN_OR_RETURN(std::string text, ReadFile(doc_path));
   const json doc = json::parse(text, nullptr, false);
@@ -184,14 +195,42 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
     anchor_from = "override " + pattern;
     break;
   }
+  // The first frame a gripper closes within grasp_distance of one of `candidates` (its surface
+  // where object_poses measured it, else its origin): {entity, frame}, or {-1, -1}.
+  const auto first_grasp = [&](const std::vector<int>& candidates) {
+    for (size_t t = 0; t < T; ++t) {
+      double best = grasp_distance;
+      int found = -1;
+      for (size_t a = 0; a < A; ++a) {
+        if (!closed[a][t] || (t > 0 && closed[a][t - 1])) continue;
+        const Eigen::Vector3d p(&wee[(t * A + a) * 7]);
+        for (int e : candidates) {
+          const double origin = (Eigen::Vector3d(&wfe[(t * E + e) * 7]) - p).norm();
+          const float surface = surface_distance.empty()
+                                    ? std::nanf("")
+                                    : surface_distance[(t * E + static_cast<size_t>(e)) * A + a];
+          // The nearer of the two: a gripper inside a thick object is near its origin.
+          const double dist =
+              std::isfinite(surface) && !(origin < surface) ? static_cast<double>(surface) : origin;
+          if (dist <= best) best = dist, found = e;
+        }
+      }
+      if (found >= 0) return std::make_pair(found, static_cast<int>(t));
+    }
+    return std::make_pair(-1, -1);
+  };
   if (anchor < 0) {
-    // A recording may name its anchor (role hint "anchor", schemas/rgbd_episode).
+    // A recording may name its anchor (role hint "anchor", schemas/rgbd_episode); its frame is
+    // its first grasp, if any.
     for (size_t e = 0; e < E && anchor < 0; ++e) {
       for (const json& hint : ents[e].value("role_hints", json::array())) {
         if (hint == "anchor") anchor = static_cast<int>(e);
       }
     }
-    if (anchor >= 0) anchor_from = "role_hint";
+    if (anchor >= 0) {
+      anchor_from = "role_hint";
+      anchor_frame = first_grasp({anchor}).second;
+    }
   }
   if (anchor < 0 && doc.contains("first_contact") && doc["first_contact"].is_object()) {
     anchor = entity_index(doc["first_contact"].at("entity").get<std::string>());
@@ -199,24 +238,8 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
     anchor_from = "first_contact";
   }
   if (anchor < 0) {
-    // No contacts recorded: the first frame a gripper closes within grasp_distance of a relevant
-    // entity (its surface where object_poses measured it, else its origin), the nearest one.
-    for (size_t t = 0; t < T && anchor < 0; ++t) {
-      double best = grasp_distance;
-      for (size_t a = 0; a < A; ++a) {
-        if (!closed[a][t] || (t > 0 && closed[a][t - 1])) continue;
-        const Eigen::Vector3d p(&wee[(t * A + a) * 7]);
-        for (int e : relevant) {
-          const float surface = surface_distance.empty()
-                                    ? std::nanf("")
-                                    : surface_distance[(t * E + static_cast<size_t>(e)) * A + a];
-          const double dist = std::isfinite(surface)
-                                  ? static_cast<double>(surface)
-                                  : (Eigen::Vector3d(&wfe[(t * E + e) * 7]) - p).norm();
-          if (dist <= best) best = dist, anchor = e, anchor_frame = static_cast<int>(t);
-        }
-      }
-    }
+    // No contacts recorded: the nearest relevant entity at the first grasp.
+    std::tie(anchor, anchor_frame) = first_grasp(relevant);
     if (anchor >= 0) anchor_from = "grasp_proximity";
   }
   if (anchor < 0 && !relevant.empty()) {
@@ -454,7 +477,7 @@ json AffordanceOptionsSchema() {
           {"properties",
            {{"command_close_above", number(0.5, "gripper command hysteresis: closes above")},
             // 0, not -0.5: a partly open command (the samples' -0.25 on the drawer handle, a
-            // policy's hesitant output) releases; only a positive command closes.
+            // policy's hesitant output) releases; [0, close_above] keeps the state.
             {"command_open_below", number(0.0, "opens below")},
             {"travel_close_above", number(0.6, "finger travel (no command): closes above")},
             {"travel_open_below", number(0.4, "opens below")},

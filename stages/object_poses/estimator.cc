@@ -151,7 +151,13 @@ void FillSurfaceDistances(const EpisodeInput& input, const ModelIndex* model, Ob
       int index = 0;
       float dist2 = 0;
       const Eigen::Vector3f query = (object_from_world * ees[a].translation()).cast<float>();
-      if (model->tree().Search(query, 1, &index, &dist2) == 1) out[a] = std::sqrt(dist2);
+      if (model->tree().Search(query, 1, &index, &dist2) != 1) continue;
+      // Behind the nearest surface point (against its outward normal) and within the object's
+      // reach: inside, as a gripper closed round a thick object is.
+      const Eigen::Vector3f offset = query - model->cloud().points[static_cast<size_t>(index)];
+      const bool inside = offset.dot(model->cloud().normals[static_cast<size_t>(index)]) < 0 &&
+                          std::sqrt(dist2) < model->radius();
+      out[a] = inside ? 0.0 : std::sqrt(dist2);
     }
   }
 }
@@ -245,6 +251,11 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
           track.first_observed_frame = k;
           fit = RegisterPointToPlane(*model, points, camera, frame.world_from_object, options.icp,
                                      options.icp.max_iterations, silhouette);
+          if (fit.inlier_ratio < options.icp.min_inlier_ratio) {
+            // Not a usable object frame: the next measured frame defines it afresh.
+            model.reset();
+            track.first_observed_frame = -1;
+          }
         } else {
           fit = InitializePose(*model, points, camera, options, silhouette, spec.symmetry);
         }
@@ -342,8 +353,13 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
   std::vector<Eigen::Isometry3d> smoothed;
   if (options.smoothing.enabled) {
     auto solved = SmoothTrack(frames, options.smoothing);
-    // A solver failure leaves the measurements and their interpolation, not a lost episode.
-    if (solved.ok()) smoothed = std::move(solved).value();
+    // A solver failure leaves the measurements and their interpolation, not a lost episode; the
+    // stage warns and records it.
+    if (solved.ok()) {
+      smoothed = std::move(solved).value();
+    } else {
+      track.smoothing_error = solved.status().message();
+    }
   }
   if (smoothed.empty()) {
     for (const auto& f : frames) smoothed.push_back(f.initial);

@@ -225,6 +225,8 @@ struct ObjectTrack {
   // unknown or the episode has no robot. Affordance anchors by it: a drawer's handle, where the
   // gripper closes, is far from the cabinet's origin.
   std::vector<std::vector<double>> ee_surface_distance_m;
+  // Non-empty when the smoother failed: the poses are the unsmoothed measurements, interpolated.
+  std::string smoothing_error;
   // Wall time: clean-up of every frame, first-frame initialisation, warm-started registration of
   // the other frames, smoothing.
   double cleanup_ms = 0, init_ms = 0, track_ms = 0, smooth_ms = 0;

@@ -279,6 +279,11 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
              {{"median", Percentile(c_err, 0.5)}, {"p95", Percentile(c_err, 0.95)}}}};
       }
     }
+    if (!track.smoothing_error.empty()) {
+      entry["smoothing_error"] = track.smoothing_error;
+      ctx.sink.Warn("object_poses: " + track.name + ": smoothing failed (" + track.smoothing_error +
+                    "); its poses are the unsmoothed measurements");
+    }
     const int64_t unmeasured = T - track.observed_frames;
     const bool relevant = ents[e].value("relevant", false);
     if (relevant && T > 0 &&

@@ -792,6 +792,9 @@ class CliTest(TempDirTest):
         text = "\n".join(summary["problems"])
         self.assertIn(bad_file, text)
         self.assertIn("'geometry/valid' has values outside {0,1}", text)
+        if xxhash_available():  # bootstrap installs python3-xxhash: both problems are reported
+            self.assertIn(f"{bad_file}: XXH3-128 is ", text)
+            self.assertTrue(summary["digests_checked"])
         self.assertIn(truncated, text)
         self.assertEqual(summary["episodes"], len(EPISODES))
 

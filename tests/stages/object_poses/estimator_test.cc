@@ -3,7 +3,8 @@
 //
 // Errors, per object and frame, over every frame of every sample episode:
 // - model-based: translation ‖t_est − t_gt‖; rotation = the geodesic angle for the non-symmetric
-//   object (wooden_cabinet_1), modulo the object's symmetry for the others (discrete: minimum
+//   objects (wooden_cabinet_1, large; yellow_block_1, a 6 cm L), modulo the object's symmetry
+//   for the others (discrete: minimum
 //   over the 2π/order rotations about the axis; continuous: angle between the symmetry axes).
 // - model-free: the tracking error of the first-frame centroid point c0 (the estimate's
 //   object-frame origin): ‖est(t)·c0 − gt(t)·gt(0)⁻¹·est(0)·c0‖.
@@ -15,6 +16,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <map>
 #include <numbers>
 #include <string>
 #include <vector>
@@ -152,7 +154,8 @@ int CountFlag(const op::ObjectTrack& t, op::PoseFlag f) {
 
 // The model-based estimator on every sample episode, run once for the two tests below.
 struct ModelBasedRun {
-  Errors cabinet, symmetric;
+  Errors non_symmetric, symmetric;
+  std::map<std::string, Errors> per_non_symmetric_object;
 };
 
 const ModelBasedRun& RunModelBased() {
@@ -184,7 +187,12 @@ const ModelBasedRun& RunModelBased() {
             kDeg * Percentile(e.rotation_rad, 0.5), kDeg * Percentile(e.rotation_rad, 0.95),
             kDeg * Percentile(e.rotation_geometric_rad, 0.5),
             kDeg * Percentile(e.rotation_geometric_rad, 0.95), ms / ep->num_frames());
-        (spec.symmetry.kind == op::Symmetry::Kind::kNone ? r.cabinet : r.symmetric).Append(e);
+        if (spec.symmetry.kind == op::Symmetry::Kind::kNone) {
+          r.non_symmetric.Append(e);
+          r.per_non_symmetric_object[track.name].Append(e);
+        } else {
+          r.symmetric.Append(e);
+        }
         frames_ms += ms;
         object_frames += ep->num_frames();
       }
@@ -199,7 +207,8 @@ const ModelBasedRun& RunModelBased() {
           kDeg * Percentile(e.rotation_rad, 0.95), kDeg * Percentile(e.rotation_geometric_rad, 0.5),
           kDeg * Percentile(e.rotation_geometric_rad, 0.95));
     };
-    report("non-symmetric (wooden_cabinet_1)", r.cabinet);
+    for (const auto& [name, e] : r.per_non_symmetric_object) report(name.c_str(), e);
+    report("non-symmetric (all)", r.non_symmetric);
     report("symmetric (modulo declared symmetry)", r.symmetric);
     std::printf("estimator time %.1f ms per object-frame (clean-up, init, tracking, smoothing)\n",
                 frames_ms / std::max(1, object_frames));
@@ -208,14 +217,22 @@ const ModelBasedRun& RunModelBased() {
   return run;
 }
 
-// The issue's targets, for the samples' one non-symmetric object.
+// The issue's targets, for the non-symmetric sample objects.
 TEST(ObjectPosesEstimator, ModelBasedNonSymmetricMeetsTheAccuracyTargets) {
-  const Errors& cabinet = RunModelBased().cabinet;
-  ASSERT_FALSE(cabinet.translation_m.empty());
-  EXPECT_LE(Percentile(cabinet.translation_m, 0.5), 0.002);
-  EXPECT_LE(Percentile(cabinet.translation_m, 0.95), 0.005);
-  EXPECT_LE(Percentile(cabinet.rotation_rad, 0.5) * kDeg, 1.0);
-  EXPECT_LE(Percentile(cabinet.rotation_rad, 0.95) * kDeg, 3.0);
+  const ModelBasedRun& run = RunModelBased();
+  // Both sample objects without symmetry, each on its own and together: a large cabinet and a
+  // small L-shaped block.
+  EXPECT_EQ(run.per_non_symmetric_object.size(), 2u);
+  std::vector<std::pair<std::string, const Errors*>> groups = {{"all", &run.non_symmetric}};
+  for (const auto& [name, e] : run.per_non_symmetric_object) groups.emplace_back(name, &e);
+  for (const auto& [name, e] : groups) {
+    SCOPED_TRACE(name);
+    ASSERT_FALSE(e->translation_m.empty());
+    EXPECT_LE(Percentile(e->translation_m, 0.5), 0.002);
+    EXPECT_LE(Percentile(e->translation_m, 0.95), 0.005);
+    EXPECT_LE(Percentile(e->rotation_rad, 0.5) * kDeg, 1.0);
+    EXPECT_LE(Percentile(e->rotation_rad, 0.95) * kDeg, 3.0);
+  }
 }
 
 // The symmetric objects (the issue sets its targets for non-symmetric ones): translation to the
@@ -309,6 +326,41 @@ TEST(ObjectPosesEstimator, EmptyMaskInManyFramesIsFlaggedAndInterpolated) {
     // gripper (grasp latch) or interpolated between its measurements.
     EXPECT_LE(worst, track.name == still.name ? 0.003 : 0.03) << track.name;
   }
+}
+
+// The end effector's distance to the object's surface: the gap to the nearest face from
+// outside, 0 while the gripper is closed round it (inside the cube).
+TEST(ObjectPosesEstimator, SurfaceDistanceFromTheEndEffector) {
+  auto ep = LoadSampleEpisode(World() / "rgbd" / "pick_place" / "demo_0");
+  ASSERT_TRUE(ep.ok()) << ep.status().message();
+  auto result = op::EstimateEpisode(ep->Input(true), op::EstimatorOptions{});
+  ASSERT_TRUE(result.ok()) << result.status().message();
+  const op::ObjectTrack* cube = nullptr;
+  for (const op::ObjectTrack& t : result->objects) {
+    if (t.name == "red_cube_1") cube = &t;
+  }
+  ASSERT_NE(cube, nullptr);
+  ASSERT_EQ(cube->ee_surface_distance_m.size(), static_cast<size_t>(ep->num_frames()));
+  const double half = 0.02;  // the 4 cm cube
+  int held = 0;
+  for (int k = 0; k < ep->num_frames(); ++k) {
+    ASSERT_EQ(cube->ee_surface_distance_m[k].size(), 1u);
+    const double d = cube->ee_surface_distance_m[k][0];
+    ASSERT_TRUE(std::isfinite(d)) << k;
+    // From outside, between the distance to the centre less the half-diagonal and less the
+    // half-side (plus the estimate's error and the surface sampling).
+    const Eigen::Vector3d ee_in_cube =
+        ep->truth[k].at("red_cube_1").inverse() * ep->robot[k].world_from_ee[0].translation();
+    const double to_centre = ee_in_cube.norm();
+    if (ee_in_cube.cwiseAbs().maxCoeff() > half + 0.01) {
+      EXPECT_GE(d, to_centre - std::sqrt(3.0) * half - 0.004) << k;
+      EXPECT_LE(d, to_centre - half + 0.004) << k;
+    } else if (ee_in_cube.cwiseAbs().maxCoeff() < half - 0.005) {
+      EXPECT_EQ(d, 0.0) << "inside, frame " << k;
+      ++held;
+    }
+  }
+  EXPECT_GT(held, 5);  // the grasp and the carry
 }
 
 TEST(ObjectPosesEstimator, AMeshThatFailsToLoadNamesTheFile) {

@@ -149,18 +149,34 @@ TEST(ObjectPosesStage, GraspProximityMeasuresToTheSurface) {
   }
   EXPECT_EQ(seen, 2);
 
-  // A role hint names the anchor outright.
+  // A role hint names the anchor outright; its frame is its first grasp, if any.
   const fs::path doc_path = ws / "rgbd/open_drawer/demo_0/episode.json";
-  json doc = ReadJson(doc_path);
-  json& objects = doc["objects"];
-  ASSERT_GE(objects.size(), 2u);
-  objects[1]["role_hints"] = {"anchor"};
-  WriteText(doc_path, doc.dump(1));
-  CommandResult again = Giftprep(ws, {"make", "affordance"});
-  ASSERT_EQ(again.exit_code, 0) << again.out << again.err;
-  const json hinted = ReadJson(ws / "out/affordance/real/open_drawer/demo_0/affordance.json");
-  EXPECT_EQ(hinted["anchor"]["entity"], objects[1]["name"]);
-  EXPECT_EQ(hinted["anchor"]["from"], "role_hint");
+  const json original = ReadJson(doc_path);
+  ASSERT_GE(original["objects"].size(), 2u);
+  for (const int hinted_object : {0, 1}) {  // the cabinet (grasped), the cube (never touched)
+    json doc = original;
+    doc["objects"][hinted_object]["role_hints"].push_back("anchor");
+    WriteText(doc_path, doc.dump(1));
+    CommandResult again = Giftprep(ws, {"make", "affordance"});
+    ASSERT_EQ(again.exit_code, 0) << again.out << again.err;
+    const json hinted = ReadJson(ws / "out/affordance/real/open_drawer/demo_0/affordance.json");
+    EXPECT_EQ(hinted["anchor"]["entity"], doc["objects"][hinted_object]["name"]);
+    EXPECT_EQ(hinted["anchor"]["from"], "role_hint");
+    EXPECT_EQ(hinted["anchor"]["frame"], hinted_object == 0 ? frame : -1);
+  }
+
+  // Closure thresholds the wrong way round are refused, naming the field.
+  WriteText(ws / "giftprep.yaml",
+            "version: 1\nsources:\n  - {name: real, kind: rgbd_episode, path: rgbd}\n"
+            "object_poses: {cleanup: {max_points: 1500}}\n"
+            "affordance: {closure: {travel_open_below: 0.7}}\n");
+  CommandResult bad = Giftprep(ws, {"make", "affordance"});
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE((bad.out + bad.err)
+                .find("affordance.closure.travel_open_below: 0.7 must be <= "
+                      "closure.travel_close_above (0.6)"),
+            std::string::npos)
+      << bad.out << bad.err;
 }
 
 TEST(ObjectPosesStage, SimulationEstimateReportsItsErrorAgainstPrivilegedPoses) {

@@ -19,7 +19,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .cache import CacheError, CacheIndex, EpisodeFile, xxhash_available
+from .cache import (CacheError, CacheIndex, EpisodeFile, xxh3_128_file_hexdigest,
+                    xxhash_available)
 
 EXIT_OK, EXIT_PROBLEMS, EXIT_BAD_INDEX = 0, 1, 2
 
@@ -150,11 +151,25 @@ def verify(index_path: str, digest: str = "auto") -> tuple[dict[str, Any], int]:
     bad_episodes: set[int] = set()
     for position in range(len(index)):
         before = len(problems)
+        opened = False
         try:
-            with index.open(position, verify_digest=check_digest) as ep:
+            with index.open(position) as ep:
+                opened = True
                 _check_episode_values(ep, problems)
         except CacheError as e:
             problems.append(str(e))
+        # The digest apart from the checks above, so a file that differs from its record still
+        # gets its values checked (every problem of a file is reported, not only the first).
+        if check_digest and opened:
+            entry = index.episodes[position]
+            path = index.file_path(entry)
+            try:
+                actual = xxh3_128_file_hexdigest(path)
+            except (CacheError, OSError) as e:
+                problems.append(f"{path}: {e}")
+            else:
+                if actual != entry.digest:
+                    problems.append(f"{path}: XXH3-128 is {actual}, the index says {entry.digest}")
         if len(problems) != before:
             bad_episodes.add(position)
 
