@@ -294,8 +294,10 @@ Pass Linearize(const ModelIndex& model, const Points& observed_world,
     pass.weight_sum += w;
   }
   if (silhouette != nullptr && silhouette->width > 0 && options.silhouette_weight > 0) {
-    // Coarse (point-to-point) passes make do with fewer silhouette samples.
-    AddSilhouette(model, *silhouette, object_from_world, options, point_to_point ? 2000 : 16000,
+    // Coarse (point-to-point) passes make do with fewer silhouette samples; fine ones take a few
+    // per observed point (a small, sparsely seen object need not pay for its whole model).
+    const size_t fine = std::clamp<size_t>(4 * observed_world.size(), 1000, 16000);
+    AddSilhouette(model, *silhouette, object_from_world, options, point_to_point ? 2000 : fine,
                   pass);
   }
   pass.hessian = pass.hessian.selfadjointView<Eigen::Lower>();
