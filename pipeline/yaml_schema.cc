@@ -131,6 +131,11 @@ class Validator {
                   "needs at least " + schema["minItems"].dump() + " entries, has " +
                       std::to_string(out.size()));
     }
+    if (schema.contains("maxItems") && out.size() > schema["maxItems"].get<size_t>()) {
+      return Fail(node, path,
+                  "takes at most " + schema["maxItems"].dump() + " entries, has " +
+                      std::to_string(out.size()));
+    }
     return out;
   }
 

@@ -757,16 +757,12 @@ void MeasureAffordance(const Episode& ep, const Frames& fr,
   for (int64_t k = 0; k < K && anchor_slot < 0; ++k) {
     if (slot_role[static_cast<size_t>(k)] == 3) anchor_slot = k;
   }
-  const std::string anchor_name = anchor.value("entity", "");
-  bool anchor_is_fixture = false;
-  for (size_t e = 0; e < ep.entity_names.size() && e < ep.fixture.size(); ++e) {
-    if (ep.entity_names[e] == anchor_name) anchor_is_fixture = ep.fixture[e];
-  }
+  const bool anchor_is_fixture = anchor_index >= 0 && ep.fixture[static_cast<size_t>(anchor_index)];
   if (anchor_slot < 0) {
     m["grasp"] = NotApplicable("no slot has the anchor role");
   } else if (anchor_is_fixture) {
     // Its origin says nothing about where it is grasped: a cabinet's drawer handle is ~0.3 m away.
-    m["grasp"] = NotApplicable("the anchor " + anchor_name +
+    m["grasp"] = NotApplicable("the anchor " + anchor_entity +
                                " is a fixture, grasped at a part far from its origin");
   } else if (anchor_frame < 0 || anchor_frame >= T) {
     m["grasp"] =

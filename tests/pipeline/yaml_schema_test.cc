@@ -17,7 +17,7 @@ const json kSchema = json::parse(R"({
                  "default": "columns"},
       "threshold": {"type": "number", "exclusiveMinimum": 0, "default": 0.5},
       "symmetric": {"type": "boolean", "default": false}}},
-    "names": {"type": "array", "minItems": 1, "items": {"type": "string"}}
+    "names": {"type": "array", "minItems": 1, "maxItems": 3, "items": {"type": "string"}}
   }})");
 
 StatusOr<json> Validate(const std::string& yaml) {
@@ -80,6 +80,8 @@ TEST(YamlSchema, EnumAndListRules) {
             "columns_interleaved, rows (did you mean 'columns'?)");
   EXPECT_EQ(ErrorOf("version: 1\nnames: []\n"),
             "giftprep.yaml:2: names: needs at least 1 entries, has 0");
+  EXPECT_EQ(ErrorOf("version: 1\nnames: [a, b, c, d]\n"),
+            "giftprep.yaml:2: names: takes at most 3 entries, has 4");
   EXPECT_EQ(ErrorOf("version: 1\nnames: [a, [b]]\n"),
             "giftprep.yaml:2: names[1]: expected a string, got a list");
 }

@@ -177,6 +177,16 @@ TEST(ObjectPosesStage, GraspProximityMeasuresToTheSurface) {
                       "closure.travel_close_above (0.6)"),
             std::string::npos)
       << bad.out << bad.err;
+  // A four-component up direction is refused when the config is read, naming line and field.
+  WriteText(ws / "giftprep.yaml",
+            "version: 1\nsources:\n  - {name: real, kind: rgbd_episode, path: rgbd}\n"
+            "object_poses:\n  init: {up_world: [0, 0, 1, 0]}\n");
+  CommandResult up = Giftprep(ws, {"make", "affordance"});
+  EXPECT_EQ(up.exit_code, 2);
+  EXPECT_NE(up.err.find("giftprep.yaml:5: object_poses.init.up_world: takes at most 3 entries, "
+                        "has 4"),
+            std::string::npos)
+      << up.err;
 }
 
 TEST(ObjectPosesStage, SimulationEstimateReportsItsErrorAgainstPrivilegedPoses) {
