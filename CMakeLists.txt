@@ -44,23 +44,11 @@ function(giftprep_test test_name)
   target_link_libraries(${exe} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main)
   add_test(NAME ${test_name} COMMAND ${exe} ${ARG_ARGS} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
   set_tests_properties(${test_name} PROPERTIES ENVIRONMENT
-    "GIFTPREP_SOURCE_DIR=${PROJECT_SOURCE_DIR};GIFTPREP_BINARY_DIR=${PROJECT_BINARY_DIR}")
+    "GIFTPREP_SOURCE_DIR=${PROJECT_SOURCE_DIR};GIFTPREP_BINARY_DIR=${PROJECT_BINARY_DIR};GIFTPREP_PYTHON=${GIFTPREP_PYTHON}")
 endfunction()
 
-# giftprep_find_mujoco(): find_package(mujoco) for the calling folder (imported targets are
-# folder-scoped). Debian's libmujoco-dev 2.2.2 config lists /usr/include/libqhull_r/ (not shipped)
-# among the target's include folders, which CMake rejects; the missing entries are dropped.
-macro(giftprep_find_mujoco)
-  find_package(mujoco REQUIRED)
-  get_target_property(_gp_mujoco_inc mujoco::mujoco INTERFACE_INCLUDE_DIRECTORIES)
-  set(_gp_mujoco_inc_ok "")
-  foreach(_gp_dir IN LISTS _gp_mujoco_inc)
-    if(EXISTS "${_gp_dir}")
-      list(APPEND _gp_mujoco_inc_ok "${_gp_dir}")
-    endif()
-  endforeach()
-  set_target_properties(mujoco::mujoco PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_gp_mujoco_inc_ok}")
-endmacro()
+# MuJoCo 3 comes from the project's Python environment (the official wheel); see the module.
+include(tools/cmake/mujoco_from_venv.cmake)
 
 # giftprep_embed(OUT_VAR SYMBOL FILE): generates a .cc defining
 # `extern const char SYMBOL[]` with FILE's bytes, so schemas ship inside the binary.

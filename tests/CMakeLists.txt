@@ -15,7 +15,7 @@ giftprep_test(pipeline/selection SOURCES pipeline/selection_test.cc DEPS ${engin
 giftprep_test(pipeline/manifest SOURCES pipeline/manifest_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/progress SOURCES pipeline/progress_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/engine SOURCES pipeline/engine_test.cc DEPS ${engine_test_deps})
-giftprep_test(pipeline/tensor_file SOURCES pipeline/tensor_file_test.cc DEPS giftprep_pipeline)
+giftprep_test(pipeline/tensor_file SOURCES pipeline/tensor_file_test.cc DEPS giftprep_pipeline giftprep_test_support)
 
 # End-to-end through the CLI binary: staleness, bad input, crash safety, concurrency.
 foreach(t staleness bad_input crash_safety concurrency)
@@ -30,9 +30,11 @@ giftprep_test(stages/replay_model_loader SOURCES stages/replay/model_loader_test
 
 giftprep_test(tools/cli_sample_world SOURCES tools/cli_sample_world_test.cc DEPS ${engine_test_deps})
 add_dependencies(test_tools_cli_sample_world giftprep giftprep-samples)
-giftprep_find_mujoco()
-giftprep_test(stages/replay_stage SOURCES stages/replay/replay_stage_test.cc DEPS giftprep_replay hdf5::hdf5 mujoco::mujoco ${engine_test_deps})
+find_package(ZLIB REQUIRED)
+giftprep_test(stages/replay_stage SOURCES stages/replay/replay_stage_test.cc DEPS giftprep_replay hdf5::hdf5 mujoco::mujoco ZLIB::ZLIB ${engine_test_deps})
 add_dependencies(test_stages_replay_stage giftprep giftprep-samples)
+giftprep_test(stages/replay_mujoco3 SOURCES stages/replay/mujoco3_test.cc DEPS giftprep_replay giftprep_render hdf5::hdf5 mujoco::mujoco ZLIB::ZLIB ${engine_test_deps})
+add_dependencies(test_stages_replay_mujoco3 giftprep)
 
 # Benchmarks (print figures; never run as tests).
 add_executable(giftprep-replay-bench bench/replay_bench.cc)
@@ -61,13 +63,18 @@ add_dependencies(test_stages_ingest giftprep giftprep-samples)
 giftprep_test(stages/object_poses_stage SOURCES stages/object_poses/pose_stage_test.cc DEPS giftprep_samples_rgbd ${engine_test_deps})
 add_dependencies(test_stages_object_poses_stage giftprep giftprep-samples)
 
-# The Python cache reader (tools/python/giftprep_cache): numpy + torch from Debian's python3.
-add_test(NAME python/cache_reader COMMAND /usr/bin/python3 -m unittest discover -s ${PROJECT_SOURCE_DIR}/tests/python -p "test_*.py" -v)
-set_tests_properties(python/cache_reader PROPERTIES ENVIRONMENT "PYTHONPATH=${PROJECT_SOURCE_DIR}/tools/python")
+# The Python side runs in the project environment (.venv: the pinned PyPI packages, Debian's numpy
+# and torch). The cache reader (tools/python/giftprep_cache):
+add_test(NAME python/cache_reader COMMAND ${GIFTPREP_PYTHON} -m unittest discover -s ${PROJECT_SOURCE_DIR}/tests/python -p "test_cache_reader.py" -v)
+set_tests_properties(python/cache_reader PROPERTIES ENVIRONMENT "PYTHONPATH=${PROJECT_SOURCE_DIR}/tools/python;GIFTPREP_PYTHON=${GIFTPREP_PYTHON}")
+# Hugging Face's safetensors library opens every file a sample-world build writes.
+add_test(NAME python/safetensors_interop COMMAND ${GIFTPREP_PYTHON} -m unittest discover -s ${PROJECT_SOURCE_DIR}/tests/python -p "test_safetensors_interop.py" -v)
+set_tests_properties(python/safetensors_interop PROPERTIES ENVIRONMENT
+  "GIFTPREP_SOURCE_DIR=${PROJECT_SOURCE_DIR};GIFTPREP_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPYCACHEPREFIX=${PROJECT_BINARY_DIR}/pycache")
 
 # The external teacher client against tools/teachers/numpy_teacher.py; the teachers compile.
 giftprep_test(stages/teacher_external SOURCES stages/teacher_features/external_teacher_test.cc DEPS giftprep_teacher_features ${engine_test_deps})
-add_test(NAME tools/teachers_compile COMMAND /usr/bin/python3 -m py_compile
+add_test(NAME tools/teachers_compile COMMAND ${GIFTPREP_PYTHON} -m py_compile
   ${PROJECT_SOURCE_DIR}/tools/teachers/giftprep_teacher.py
   ${PROJECT_SOURCE_DIR}/tools/teachers/numpy_teacher.py
   ${PROJECT_SOURCE_DIR}/tools/teachers/vggt_teacher.py)

@@ -1,6 +1,7 @@
 #include "samples/sim/hdf5_writer.h"
 
 #include <hdf5.h>
+#include <mujoco/mujoco.h>
 
 #include <cstdio>
 #include <filesystem>
@@ -242,7 +243,11 @@ std::string EnvArgs(const Scene& scene) {
         {"arm_order",
          scene.num_arms == 2 ? nlohmann::json{"right", "left"} : nlohmann::json{"right"}}}},
       {"bddl_file_name", scene.bddl_file_name}};
-  nlohmann::json j = {{"env_name", EnvName(scene)}, {"type", 1}, {"env_kwargs", kwargs}};
+  // The MuJoCo that simulated the demos, as robomimic-style files may say.
+  nlohmann::json j = {{"env_name", EnvName(scene)},
+                      {"type", 1},
+                      {"env_kwargs", kwargs},
+                      {"mujoco_version", mj_versionString()}};
   return j.dump();
 }
 

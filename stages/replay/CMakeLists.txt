@@ -1,15 +1,17 @@
-# Replay stage (issue C): simulation demos to episode artifacts.
-# HDF5, MuJoCo, OSMesa and tinyxml2 stay private to these libraries.
+# Replay stage: simulation demos to episode artifacts.
+# HDF5, MuJoCo, EGL / OSMesa and tinyxml2 stay private to these libraries.
 find_package(HDF5 REQUIRED COMPONENTS C)
-giftprep_find_mujoco()
 find_package(tinyxml2 REQUIRED)
-pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET osmesa)
+# EGL and OSMesa are opened at run time (gl_context.h): only their headers are needed here.
+find_path(GIFTPREP_EGL_INCLUDE EGL/egl.h REQUIRED DOC "EGL headers (Debian libegl-dev)")
+find_path(GIFTPREP_OSMESA_INCLUDE GL/osmesa.h REQUIRED DOC "OSMesa headers (Debian libosmesa6-dev)")
 
 # The headless renderer on its own: the sample generator reuses it.
 giftprep_library(giftprep_render
-  SOURCES render.cc
+  SOURCES render.cc gl_context.cc
   PUBLIC_DEPS giftprep_pipeline
-  PRIVATE_DEPS mujoco::mujoco PkgConfig::OSMESA)
+  PRIVATE_DEPS mujoco::mujoco Threads::Threads ${CMAKE_DL_LIBS})
+target_include_directories(giftprep_render PRIVATE ${GIFTPREP_EGL_INCLUDE} ${GIFTPREP_OSMESA_INCLUDE})
 
 giftprep_library(giftprep_replay
   SOURCES bddl.cc hdf5_source.cc model_loader.cc entities.cc frame_filter.cc sim_source.cc

@@ -359,6 +359,44 @@ bool EndsWith(const std::string& s, const std::string& suffix) {
          s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
+// Which MuJoCo recorded the file, from what the file says: a mujoco_version attribute or
+// env_args / env_info key; else the robosuite version (repository_version, env_args.env_version)
+// gives the major version: robosuite < 1.4 ran mujoco-py (MuJoCo 2.0 / 2.1), 1.4 MuJoCo 2.3,
+// 1.5 and later MuJoCo 3.
+RecordedMujoco RecordedMujocoOf(const std::map<std::string, std::string>& attrs,
+                                const nlohmann::json& env_args) {
+  RecordedMujoco out;
+  auto json_string = [](const nlohmann::json& j, const char* key) -> std::string {
+    if (!j.is_object() || !j.contains(key)) return "";
+    return j[key].is_string() ? j[key].get<std::string>() : "";
+  };
+  nlohmann::json env_info = nlohmann::json::parse(Get(attrs, "env_info"), nullptr, false);
+  if (const std::string v = Get(attrs, "mujoco_version"); !v.empty()) {
+    return {v, "/data attribute mujoco_version"};
+  }
+  if (const std::string v = json_string(env_args, "mujoco_version"); !v.empty()) {
+    return {v, "/data attribute env_args mujoco_version"};
+  }
+  if (const std::string v = json_string(env_info, "mujoco_version"); !v.empty()) {
+    return {v, "/data attribute env_info mujoco_version"};
+  }
+  std::string robosuite = Get(attrs, "repository_version");
+  std::string from = "/data attribute repository_version";
+  if (robosuite.empty()) {
+    robosuite = json_string(env_args, "env_version");
+    from = "/data attribute env_args env_version";
+  }
+  if (robosuite.empty()) return out;
+  int major = 0, minor = 0;
+  if (std::sscanf(robosuite.c_str(), "%d.%d", &major, &minor) != 2) return out;
+  const bool three = major > 1 || (major == 1 && minor >= 5);
+  const bool twothree = major == 1 && minor == 4;
+  out.version = three ? "3" : (twothree ? "2.3" : "2");
+  out.from = from + " (robosuite " + robosuite + " runs MuJoCo " +
+             (three ? "3" : (twothree ? "2.3" : "2.0 / 2.1 through mujoco-py")) + ")";
+  return out;
+}
+
 }  // namespace
 
 bool NaturalLess(const std::string& a, const std::string& b) {
@@ -454,6 +492,8 @@ StatusOr<SourceFile> OpenSource(const std::string& path) {
     if (task.ok()) src.instruction = task->language;
   }
 
+  src.recorded_mujoco = RecordedMujocoOf(attrs, env_args);
+
   // Image convention.
   src.image_convention = Get(attrs, "macros_image_convention");
   if (src.image_convention.empty()) {
@@ -493,7 +533,7 @@ StatusOr<Matrix> ReadDemoActions(const std::string& path, const std::string& dem
   return ReadMatrix(actions, path, DemoPath(demo) + "/actions");
 }
 
-StatusOr<std::string> ReadModelXml(const std::string& path, const std::string& demo) {
+StatusOr<ModelXml> ReadDemoModel(const std::string& path, const std::string& demo) {
   std::string model;
   {
     std::lock_guard<std::mutex> lock(Hdf5Mutex());
@@ -501,7 +541,7 @@ StatusOr<std::string> ReadModelXml(const std::string& path, const std::string& d
     GP_ASSIGN_OR_RETURN(Hid group, OpenObject(file.get(), path, DemoPath(demo), true));
     GP_ASSIGN_OR_RETURN(model, ReadStringAttr(group.get(), "model_file", path, DemoPath(demo)));
   }
-  if (LooksLikeXml(model)) return model;
+  if (LooksLikeXml(model)) return ModelXml{model, path + ": " + DemoPath(demo) + " model_file"};
   // Legacy robosuite: the attribute names a file in models/ beside the HDF5.
   const std::string where = DemoPath(demo) + " attribute model_file";
   if (model.empty()) return Bad(path, where, "is empty");
@@ -518,7 +558,12 @@ StatusOr<std::string> ReadModelXml(const std::string& path, const std::string& d
   }
   std::ostringstream ss;
   ss << in.rdbuf();
-  return ss.str();
+  return ModelXml{ss.str(), file.string()};
+}
+
+StatusOr<std::string> ReadModelXml(const std::string& path, const std::string& demo) {
+  GP_ASSIGN_OR_RETURN(ModelXml model, ReadDemoModel(path, demo));
+  return std::move(model.xml);
 }
 
 StatusOr<std::vector<double>> ReadDones(const std::string& path, const std::string& demo) {

@@ -39,6 +39,12 @@ struct SourceDemo {
   bool has_model_file = false;  // the demo carries a `model_file` attribute
 };
 
+// The MuJoCo that recorded a file, as far as the file says.
+struct RecordedMujoco {
+  std::string version;  // "2.3.7"; a major only ("2", "2.3", "3") when inferred; "" unknown
+  std::string from;     // which attribute said so
+};
+
 struct SourceFile {
   std::string path;    // as given to OpenSource
   std::string layout;  // "libero" | "robomimic" | "robosuite_raw" | "robosuite_legacy"
@@ -52,6 +58,7 @@ struct SourceFile {
   // obs/<cam>_image (robomimic) datasets; `camera_obs_keys[i]` is the dataset name for cameras[i].
   std::vector<std::string> cameras;
   std::vector<std::string> camera_obs_keys;
+  RecordedMujoco recorded_mujoco;
   // Attributes of /data: strings as read (UTF-8), numeric scalars as decimal text.
   std::map<std::string, std::string> attributes;
 };
@@ -82,6 +89,14 @@ struct ImageStack {
 [[nodiscard]] StatusOr<Matrix> ReadDemoActions(const std::string& path, const std::string& demo);
 // The demo's MJCF: the `model_file` attribute when it holds XML, otherwise (legacy robosuite) the
 // file of that name in the `models/` folder beside the HDF5.
+struct ModelXml {
+  std::string xml;
+  // Where the XML was read, for errors: "demo.hdf5: /data/demo_1 model_file", or the
+  // models/*.xml file's path.
+  std::string origin;
+};
+[[nodiscard]] StatusOr<ModelXml> ReadDemoModel(const std::string& path, const std::string& demo);
+// ReadDemoModel's XML alone.
 [[nodiscard]] StatusOr<std::string> ReadModelXml(const std::string& path, const std::string& demo);
 // /data/<demo>/dones and /rewards as doubles (any stored numeric type); NotFound when absent.
 [[nodiscard]] StatusOr<std::vector<double>> ReadDones(const std::string& path,

@@ -4,8 +4,7 @@
 #include <tinyxml2.h>
 
 #include <cctype>
-#include <cmath>
-#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <map>
@@ -23,7 +22,6 @@ using tinyxml2::XMLElement;
 
 constexpr const char* kFileAttrs[] = {"file",     "fileright", "fileleft", "fileup",
                                       "filedown", "filefront", "fileback"};
-constexpr double kPi = 3.14159265358979323846;
 
 std::string Quote(const std::string& s) { return "\"" + s + "\""; }
 
@@ -143,60 +141,104 @@ Resolution Resolve(const std::string& recorded, const std::string& dir,
   return r;
 }
 
-std::vector<double> ParseNumbers(const char* text) {
-  std::vector<double> out;
-  if (text == nullptr) return out;
-  std::istringstream in(text);
-  for (double v; in >> v;) out.push_back(v);
+// robosuite 1.0 wrote some attribute values with Python's list repr: pos="[0, 0, 0.005]".
+// Returns the MJCF form ("0 0 0.005") of such a value: brackets around comma-separated numbers.
+std::optional<std::string> MjcfFromPythonList(std::string_view value) {
+  size_t b = 0, e = value.size();
+  while (b < e && std::isspace(static_cast<unsigned char>(value[b]))) ++b;
+  while (e > b && std::isspace(static_cast<unsigned char>(value[e - 1]))) --e;
+  if (e - b < 2 || value[b] != '[' || value[e - 1] != ']') return std::nullopt;
+  std::string out;
+  std::string_view inner = value.substr(b + 1, e - b - 2);
+  size_t at = 0;
+  while (at <= inner.size()) {
+    size_t comma = inner.find(',', at);
+    if (comma == std::string_view::npos) comma = inner.size();
+    std::string item(inner.substr(at, comma - at));
+    item.erase(0, item.find_first_not_of(" \t\n\r"));
+    item.erase(item.find_last_not_of(" \t\n\r") + 1);
+    char* end = nullptr;
+    if (item.empty()) return std::nullopt;
+    (void)std::strtod(item.c_str(), &end);
+    if (end != item.c_str() + item.size()) return std::nullopt;
+    out += (out.empty() ? "" : " ") + item;
+    at = comma + 1;
+  }
   return out;
 }
 
-std::string FormatNumber(double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.17g", v);
-  return buf;
-}
-
-// Second value of a 2-vector (or the only one).
-std::optional<double> YValue(const std::vector<double>& v) {
-  if (v.empty()) return std::nullopt;
-  return v.size() >= 2 ? v[1] : v[0];
-}
-
-void PatchCamera(XMLElement* cam, std::vector<std::string>* warnings) {
-  static const char* kIntrinsics[] = {"focal",          "focalpixel", "principal",
-                                      "principalpixel", "sensorsize", "resolution"};
-  bool any = false;
-  for (const char* a : kIntrinsics) any = any || cam->Attribute(a) != nullptr;
-  if (!any) return;
-  const std::string label = ElementLabel(cam);
-  const auto focal = YValue(ParseNumbers(cam->Attribute("focal")));
-  const auto focalpixel = YValue(ParseNumbers(cam->Attribute("focalpixel")));
-  const auto sensor = YValue(ParseNumbers(cam->Attribute("sensorsize")));
-  const auto res = YValue(ParseNumbers(cam->Attribute("resolution")));
-  std::optional<double> fovy;
-  if (focalpixel && res && *focalpixel > 0 && *res > 0) {
-    fovy = 2.0 * std::atan(*res / 2.0 / *focalpixel) * 180.0 / kPi;
-  } else if (focal && sensor && *focal > 0 && *sensor > 0) {
-    fovy = 2.0 * std::atan(*sensor / 2.0 / *focal) * 180.0 / kPi;
-  }
-  if (fovy) {
-    cam->SetAttribute("fovy", FormatNumber(*fovy).c_str());
-  } else {
-    warnings->push_back(label +
-                        ": camera intrinsics without focal + sensorsize or focalpixel + "
-                        "resolution cannot be converted; they were removed and fovy kept");
-  }
-  for (const char* a : {"principal", "principalpixel"}) {
-    for (double v : ParseNumbers(cam->Attribute(a))) {
-      if (v != 0.0) {
-        warnings->push_back(label + ": principal point offset " + Quote(cam->Attribute(a)) +
-                            " cannot be represented in MuJoCo 2.2.2 and was dropped");
-        break;
+// Rewrites every list-valued attribute; one warning per attribute name with a count and an
+// example, since a robosuite 1.0 model has hundreds of them.
+void ConvertPythonLists(const std::vector<XMLElement*>& all, std::vector<std::string>* warnings) {
+  struct Seen {
+    int count = 0;
+    std::string example;
+  };
+  std::map<std::string, Seen> seen;
+  for (XMLElement* el : all) {
+    for (const tinyxml2::XMLAttribute* a = el->FirstAttribute(); a != nullptr; a = a->Next()) {
+      std::optional<std::string> mjcf = MjcfFromPythonList(a->Value());
+      if (!mjcf) continue;
+      Seen& s = seen[std::string(el->Name()) + " " + a->Name()];
+      if (s.count++ == 0) {
+        s.example = ElementLabel(el) + " line " + std::to_string(el->GetLineNum()) + ": " +
+                    a->Name() + "=" + Quote(a->Value()) + " -> " + Quote(*mjcf);
       }
+      // SetAttribute keeps the attribute's place; the iteration goes on over the same node.
+      const_cast<tinyxml2::XMLAttribute*>(a)->SetAttribute(mjcf->c_str());
     }
   }
-  for (const char* a : kIntrinsics) cam->DeleteAttribute(a);
+  for (const auto& [what, s] : seen) {
+    warnings->push_back("converted " + std::to_string(s.count) + " list-valued " + what +
+                        " attribute(s) written as Python lists (robosuite 1.0) to MJCF numbers, "
+                        "e.g. " +
+                        s.example);
+  }
+}
+
+// Patched line -> original line (0: an element giftprep added), from the elements of the
+// patched document `doc` (whose nodes keep their parse lines) and of its printout.
+std::vector<int> LineMap(XMLDocument& doc, const std::string& printed) {
+  std::vector<XMLElement*> original;
+  CollectElements(doc.RootElement(), &original);
+  XMLDocument reparsed;
+  std::vector<int> map;
+  if (reparsed.Parse(printed.data(), printed.size()) != tinyxml2::XML_SUCCESS) return map;
+  std::vector<XMLElement*> patched;
+  CollectElements(reparsed.RootElement(), &patched);
+  if (patched.size() != original.size()) return map;
+  for (size_t i = 0; i < patched.size(); ++i) {
+    const int line = patched[i]->GetLineNum();
+    if (line >= static_cast<int>(map.size())) map.resize(static_cast<size_t>(line) + 1, 0);
+    map[static_cast<size_t>(line)] = original[i]->GetLineNum();
+  }
+  return map;
+}
+
+// MuJoCo's message names lines of the XML it compiled; they are rewritten to the lines of the
+// XML the source recorded.
+std::string WithOriginalLines(const std::string& message, const std::vector<int>& line_map) {
+  std::string out;
+  size_t at = 0;
+  for (size_t hit; (hit = message.find("line ", at)) != std::string::npos;) {
+    size_t digits = hit + 5;
+    size_t end = digits;
+    while (end < message.size() && std::isdigit(static_cast<unsigned char>(message[end]))) ++end;
+    out.append(message, at, digits - at);
+    if (end == digits) {
+      at = digits;
+      continue;
+    }
+    const long patched = std::strtol(message.substr(digits, end - digits).c_str(), nullptr, 10);
+    const int original = patched >= 0 && patched < static_cast<long>(line_map.size())
+                             ? line_map[static_cast<size_t>(patched)]
+                             : -1;
+    out += original > 0 ? std::to_string(original)
+                        : message.substr(digits, end - digits) + " (of the rebased copy)";
+    at = end;
+  }
+  out.append(message, at, std::string::npos);
+  return out;
 }
 
 }  // namespace
@@ -395,19 +437,8 @@ StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOpt
     c->DeleteAttribute("texturedir");
     c->DeleteAttribute("assetdir");
   }
-  // MuJoCo 3 defaults autolimits to true; 2.2.2 needs it spelled out.
-  bool has_autolimits = false;
-  for (XMLElement* c : compilers) has_autolimits = has_autolimits || c->Attribute("autolimits");
-  if (!has_autolimits) {
-    XMLElement* c = compilers.empty() ? nullptr : compilers.front();
-    if (c == nullptr) {
-      c = doc.NewElement("compiler");
-      top->InsertFirstChild(c);
-    }
-    c->SetAttribute("autolimits", "true");
-  }
+  ConvertPythonLists(all, &out.warnings);
   for (XMLElement* el : all) {
-    if (std::strcmp(el->Name(), "camera") == 0) PatchCamera(el, &out.warnings);
     if (std::strcmp(el->Name(), "size") == 0 && options.size_limit > 0) {
       for (auto [attr, declared] :
            {std::pair{"njmax", &out.declared_njmax}, std::pair{"nconmax", &out.declared_nconmax}}) {
@@ -422,6 +453,7 @@ StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOpt
   tinyxml2::XMLPrinter printer;
   doc.Print(&printer);
   out.xml.assign(printer.CStr(), printer.CStrSize() > 0 ? printer.CStrSize() - 1 : 0);
+  out.original_line = LineMap(doc, out.xml);
   return out;
 }
 
@@ -481,19 +513,18 @@ std::optional<double> LoadedModel::CameraFovyDegrees(const std::string& name) co
 StatusOr<LoadedModel> LoadModelFromPatchedXml(PatchedModelXml patched,
                                               const std::string& source_label) {
   // The XML goes to MuJoCo from memory through a VFS; asset paths are absolute, so MuJoCo reads
-  // the assets from disk (2.2.2 falls back to the filesystem for names not in the VFS).
-  constexpr const char* kVfsName = "giftprep_patched_model.xml";
+  // the assets from disk (names not in the VFS fall through to the filesystem).
+  constexpr const char* kVfsName = "giftprep_rebased_model.xml";
   auto vfs = std::make_unique<mjVFS>();
   mj_defaultVFS(vfs.get());
-  const int size = static_cast<int>(patched.xml.size());
-  if (mj_makeEmptyFileVFS(vfs.get(), kVfsName, size) != 0) {
+  if (mj_addBufferVFS(vfs.get(), kVfsName, patched.xml.data(),
+                      static_cast<int>(patched.xml.size())) != 0) {
+    mj_deleteVFS(vfs.get());
     return Internal(source_label + ": could not create the MuJoCo VFS file");
   }
-  const int index = mj_findFileVFS(vfs.get(), kVfsName);
-  std::memcpy(vfs->filedata[index], patched.xml.data(), patched.xml.size());
-  char error[1024] = "";
-  // MuJoCo 2.2.2's XML parser keeps global state (the last loaded spec, its error handler): one
-  // model compiles at a time, while the scheduler replays episodes in parallel.
+  char error[2048] = "";
+  // One model compiles at a time, as in the sample generator: MuJoCo's XML front end has shared
+  // state (its error and warning handlers) across calls.
   static std::mutex* parser_mutex = new std::mutex();
   std::unique_lock<std::mutex> parser_lock(*parser_mutex);
   mjModel* m = mj_loadXML(kVfsName, vfs.get(), error, sizeof error);
@@ -502,9 +533,14 @@ StatusOr<LoadedModel> LoadModelFromPatchedXml(PatchedModelXml patched,
   if (m == nullptr) {
     std::string text = error;
     while (!text.empty() && std::isspace(static_cast<unsigned char>(text.back()))) text.pop_back();
-    // MuJoCo's line numbers refer to the patched XML (LoadedModel::patched_xml on success; the
-    // caller can re-run PatchModelXml to see it).
-    return InvalidInput(source_label + ": MuJoCo 2.2.2 rejected the model: " + text);
+    for (size_t at; (at = text.find(kVfsName)) != std::string::npos;) {
+      text.replace(at, std::strlen(kVfsName), "the model XML");
+    }
+    for (char& c : text) {
+      if (c == '\n') c = ' ';
+    }
+    return InvalidInput(source_label + ": MuJoCo " + mj_versionString() +
+                        " rejected the model: " + WithOriginalLines(text, patched.original_line));
   }
   LoadedModel out;
   out.model_ = m;

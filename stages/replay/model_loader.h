@@ -1,7 +1,8 @@
-// Model loading for the replay stage (issue C item 2): take the MJCF XML a demonstration recorded
-// (robosuite / LIBERO `model_file`, written by MuJoCo on the recording machine), rebase its asset
-// paths onto configured asset roots, patch what MuJoCo 3 wrote that MuJoCo 2.2.2 rejects, and load
-// it with MuJoCo 2.2.2. MuJoCo and tinyxml2 stay inside model_loader.cc.
+// Model loading for the replay stage: take the MJCF XML a demonstration recorded (robosuite /
+// LIBERO `model_file`, written by MuJoCo 2.x or 3.x on the recording machine), rebase its asset
+// paths onto configured asset roots, convert what real files hold that no MuJoCo parses, and load
+// it with MuJoCo 3 (the version the build links; MuJoCo 3 reads 2.x XML natively). MuJoCo and
+// tinyxml2 stay inside model_loader.cc.
 //
 // Asset path rebasing (elements mesh, texture, hfield, skin, include; attributes `file` and the
 // cube-texture faces `fileright fileleft fileup filedown filefront fileback`):
@@ -27,15 +28,14 @@
 // materials using it lose their texture; the dropped items are listed in `warnings`. Missing
 // hfield / skin / include files are always an error.
 //
-// MuJoCo 3 -> 2.2.2 patches: `autolimits="true"` is added to `<compiler>` (created if absent) when
-// the attribute is absent; camera intrinsics (`focal`, `focalpixel`, `principal`, `principalpixel`,
-// `sensorsize`, `resolution`) become `fovy` in degrees:
-//   focal (length units) + sensorsize:   fovy = 2·atan(sensorsize_y / 2 / focal_y)
-//   focalpixel + resolution:             fovy = 2·atan(resolution_y / 2 / focalpixel_y)
-// (sensorsize cancels out when the focal length is in pixels). A principal point offset cannot be
-// represented in 2.2.2 and is dropped with a warning. Anything else MuJoCo 2.2.2 rejects fails with
-// MuJoCo's own message (it names the unknown element or attribute and its line), prefixed with the
-// source label.
+// Conversions, each needed by real files and warned about (one line per attribute kind):
+//   robosuite 1.0 wrote Python lists as attribute values (`pos="[0, 0, 0.005]"`, on ~100 sites of
+//   its Wipe model); they become MJCF number lists ("0 0 0.005").
+// Nothing else is rewritten: MuJoCo 3 reads autolimits, camera intrinsics (focal, focalpixel,
+// principal, sensorsize, resolution), material layers, actuatorfrcrange and the rest natively.
+// What MuJoCo rejects fails with MuJoCo's own message (it names the element or attribute and its
+// line), prefixed with the source label; its line numbers are mapped back to the lines of the
+// recorded XML, never those of the rebased copy MuJoCo compiled.
 #pragma once
 
 #include <memory>
@@ -57,9 +57,9 @@ struct ModelLoadOptions {
   // "error" | "drop_geoms".
   std::string missing_assets = "error";
   // > 0: `<size njmax/nconmax>` values above it are lowered to it (the declared values are kept in
-  // the result). MuJoCo 2.2.2 sizes mjData's stack as ~5·njmax², and the compiler itself makes an
-  // mjData: robosuite's njmax = 5000 costs ~1 GB and over a second per load. A replay that fills
-  // the lowered limits raises them back (replay_stage.cc).
+  // the result). MuJoCo sizes mjData's arena as ~5·njmax² numbers when `memory` is not given, and
+  // the compiler itself makes an mjData: robosuite's njmax = 5000 costs ~1 GB and over a second
+  // per load. A replay that fills the lowered limits raises them back (replay_stage.cc).
   int size_limit = 0;
 
   // Names the offending field, value and rule, e.g.
@@ -75,6 +75,8 @@ struct PatchedModelXml {
   std::vector<std::string> dropped_assets;  // "mesh robot0_link5_vis_2", "texture texplane"
   int declared_njmax = -1;                  // <size> values before `size_limit` (-1: not given)
   int declared_nconmax = -1;
+  // original_line[l]: the line in the recorded XML of the element on line l of `xml` (0: none).
+  std::vector<int> original_line;
 };
 
 // Rebases and patches `xml` (no MuJoCo involved). `source_label` names the source in errors, e.g.
@@ -83,7 +85,7 @@ struct PatchedModelXml {
                                                       const ModelLoadOptions& options,
                                                       const std::string& source_label);
 
-// A MuJoCo 2.2.2 model; move-only, frees the mjModel on destruction.
+// A compiled MuJoCo model; move-only, frees the mjModel on destruction.
 class LoadedModel {
  public:
   LoadedModel(LoadedModel&&) noexcept;
@@ -108,7 +110,7 @@ class LoadedModel {
   // The camera's vertical field of view in degrees, or nullopt for an unknown camera.
   std::optional<double> CameraFovyDegrees(const std::string& name) const;
 
-  // Warnings from patching (dropped geoms, lossy camera conversions).
+  // Warnings from patching (dropped geoms, converted attribute values).
   const std::vector<std::string>& warnings() const { return warnings_; }
   const std::vector<std::string>& dropped_geoms() const { return dropped_geoms_; }
   // The XML MuJoCo compiled.
@@ -130,8 +132,8 @@ class LoadedModel {
   int declared_nconmax_ = -1;
 };
 
-// PatchModelXml + compile with MuJoCo 2.2.2 (from memory, through a MuJoCo VFS). Errors carry
-// `source_label` and, for compile errors, MuJoCo's message.
+// PatchModelXml + compile with MuJoCo (from memory, through a MuJoCo VFS). Errors carry
+// `source_label` and, for compile errors, MuJoCo's message with the recorded XML's line numbers.
 [[nodiscard]] StatusOr<LoadedModel> LoadModel(std::string_view xml, const ModelLoadOptions& options,
                                               const std::string& source_label);
 

@@ -1,59 +1,16 @@
 #include "stages/replay/render.h"
 
-#include <GL/osmesa.h>
 #include <mujoco/mujoco.h>
 
 #include <algorithm>
 #include <cmath>
 #include <mutex>
 #include <string>
-#include <thread>
 
 #include "pipeline/hash.h"
+#include "stages/replay/gl_context.h"
 
 namespace giftprep::replay {
-namespace {
-
-// One OSMesa context per process, shared by all renderers (MuJoCo's GL loader binds the GL
-// entry points once). It is sized to the largest offscreen buffer requested so far.
-struct GlContext {
-  std::mutex mu;
-  OSMesaContext ctx = nullptr;
-  std::vector<unsigned char> buffer;
-  int width = 0, height = 0;
-  // OSMesa's current context is per thread; re-binding it is not free (llvmpipe re-validates
-  // its framebuffer), so it is bound again only for another thread or a grown buffer.
-  std::thread::id bound_thread;
-  bool bound = false;
-};
-GlContext& Gl() {
-  static GlContext* gl = new GlContext();
-  return *gl;
-}
-
-Status MakeCurrent(int width, int height) {
-  GlContext& gl = Gl();
-  if (gl.ctx == nullptr) {
-    gl.ctx = OSMesaCreateContextExt(OSMESA_RGBA, 24, 8, 0, nullptr);
-    if (gl.ctx == nullptr) return Internal("OSMesaCreateContextExt failed");
-  }
-  if (width > gl.width || height > gl.height) {
-    gl.width = std::max(width, gl.width);
-    gl.height = std::max(height, gl.height);
-    gl.buffer.assign(static_cast<size_t>(gl.width) * gl.height * 4, 0);
-    gl.bound = false;
-  }
-  if (gl.bound && gl.bound_thread == std::this_thread::get_id()) return Status::Ok();
-  if (!OSMesaMakeCurrent(gl.ctx, gl.buffer.data(), GL_UNSIGNED_BYTE, gl.width, gl.height)) {
-    gl.bound = false;
-    return Internal("OSMesaMakeCurrent failed");
-  }
-  gl.bound = true;
-  gl.bound_thread = std::this_thread::get_id();
-  return Status::Ok();
-}
-
-}  // namespace
 
 struct Renderer::Impl {
   mjvScene scene;
@@ -66,49 +23,58 @@ struct Renderer::Impl {
   std::vector<unsigned char> seg_buffer;
   std::string signature;
   std::vector<int32_t> scene_geom_id;
+  GlContextInfo gl;
 };
 
 Renderer::Renderer(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 
 Renderer::~Renderer() {
-  std::lock_guard<std::mutex> lock(Gl().mu);
-  mjr_freeContext(&impl_->context);
-  mjv_freeScene(&impl_->scene);
+  // The GL objects belong to the GL thread's context; a failure here has nobody to report to.
+  (void)RunOnGlThread(0, 0, [this] {
+    mjr_freeContext(&impl_->context);
+    mjv_freeScene(&impl_->scene);
+    return Status::Ok();
+  });
 }
 
 int Renderer::width() const { return impl_->width; }
+const GlContextInfo& Renderer::gl_context() const { return impl_->gl; }
 const std::string& Renderer::signature() const { return impl_->signature; }
 
 std::string Renderer::Signature(const mjModel_* model, const RenderSettings& settings) {
   const mjModel* m = model;
   Hasher h;
   auto add = [&](const void* p, size_t n) { h.AddRaw(p, n); };
-  const int counts[] = {m->nmesh,     m->nmeshvert,     m->nmeshtexvert, m->nmeshface,
-                        m->ntex,      m->ntexdata,      m->nhfield,      m->nhfielddata,
-                        m->nskin,     m->nskinvert,     m->nskintexvert, m->nskinface,
-                        m->nskinbone, m->nskinbonevert, m->nmat};
+  const int counts[] = {
+      m->nmesh,     m->nmeshvert, m->nmeshnormal,   m->nmeshtexcoord, m->nmeshface, m->ntex,
+      m->ntexdata,  m->nhfield,   m->nhfielddata,   m->nskin,         m->nskinvert, m->nskintexvert,
+      m->nskinface, m->nskinbone, m->nskinbonevert, m->nmat,          m->nflex,     m->nflexvert};
   add(counts, sizeof counts);
   add(m->mesh_vertadr, sizeof(int) * m->nmesh);
   add(m->mesh_vertnum, sizeof(int) * m->nmesh);
+  add(m->mesh_normaladr, sizeof(int) * m->nmesh);
+  add(m->mesh_texcoordadr, sizeof(int) * m->nmesh);
   add(m->mesh_faceadr, sizeof(int) * m->nmesh);
   add(m->mesh_facenum, sizeof(int) * m->nmesh);
-  add(m->mesh_texcoordadr, sizeof(int) * m->nmesh);
   add(m->mesh_vert, sizeof(float) * 3 * m->nmeshvert);
-  add(m->mesh_normal, sizeof(float) * 3 * m->nmeshvert);
-  add(m->mesh_texcoord, sizeof(float) * 2 * m->nmeshtexvert);
+  add(m->mesh_normal, sizeof(float) * 3 * m->nmeshnormal);
+  add(m->mesh_texcoord, sizeof(float) * 2 * m->nmeshtexcoord);
   add(m->mesh_face, sizeof(int) * 3 * m->nmeshface);
+  add(m->mesh_facenormal, sizeof(int) * 3 * m->nmeshface);
+  add(m->mesh_facetexcoord, sizeof(int) * 3 * m->nmeshface);
   add(m->tex_type, sizeof(int) * m->ntex);
   add(m->tex_height, sizeof(int) * m->ntex);
   add(m->tex_width, sizeof(int) * m->ntex);
+  add(m->tex_nchannel, sizeof(int) * m->ntex);
   add(m->tex_adr, sizeof(int) * m->ntex);
-  add(m->tex_rgb, m->ntexdata);
+  add(m->tex_data, m->ntexdata);
   add(m->hfield_size, sizeof(mjtNum) * 4 * m->nhfield);
   add(m->hfield_nrow, sizeof(int) * m->nhfield);
   add(m->hfield_ncol, sizeof(int) * m->nhfield);
   add(m->hfield_data, sizeof(float) * m->nhfielddata);
   add(m->skin_vert, sizeof(float) * 3 * m->nskinvert);
   add(m->skin_face, sizeof(int) * 3 * m->nskinface);
-  add(m->mat_texid, sizeof(int) * m->nmat);
+  add(m->mat_texid, sizeof(int) * mjNTEXROLE * m->nmat);
   add(m->mat_texuniform, m->nmat);
   add(m->mat_texrepeat, sizeof(float) * 2 * m->nmat);
   add(&m->vis, sizeof(m->vis));
@@ -159,22 +125,27 @@ StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const mjModel_* model,
     return InvalidInput("model <visual><global offwidth/offheight> must be positive");
   }
   impl->signature = Signature(model, settings);
-  std::lock_guard<std::mutex> lock(Gl().mu);
-  GP_RETURN_IF_ERROR(MakeCurrent(impl->width, impl->height));
-  mjv_defaultScene(&impl->scene);
-  mjv_defaultCamera(&impl->camera);
-  mjv_defaultOption(&impl->option);
-  for (int g = 0; g < mjNGROUP; ++g) {
-    impl->option.geomgroup[g] = settings.geom_groups[g] ? 1 : 0;
-    if (!settings.draw_sites) impl->option.sitegroup[g] = 0;
-  }
-  mjr_defaultContext(&impl->context);
-  mjv_makeScene(m, &impl->scene, 2000);
-  mjr_makeContext(m, &impl->context, mjFONTSCALE_100);
-  mjr_setBuffer(mjFB_OFFSCREEN, &impl->context);
-  if (impl->context.currentBuffer != mjFB_OFFSCREEN) {
-    return Internal("MuJoCo offscreen buffer unavailable");
-  }
+  GP_ASSIGN_OR_RETURN(impl->gl, EnsureGlContext(settings.backend));
+  Impl* r = impl.get();
+  GP_RETURN_IF_ERROR(RunOnGlThread(r->width, r->height, [&] {
+    mjv_defaultScene(&r->scene);
+    mjv_defaultCamera(&r->camera);
+    mjv_defaultOption(&r->option);
+    for (int g = 0; g < mjNGROUP; ++g) {
+      r->option.geomgroup[g] = settings.geom_groups[g] ? 1 : 0;
+      if (!settings.draw_sites) r->option.sitegroup[g] = 0;
+    }
+    mjr_defaultContext(&r->context);
+    mjv_makeScene(m, &r->scene, 2000);
+    mjr_makeContext(m, &r->context, mjFONTSCALE_100);
+    mjr_setBuffer(mjFB_OFFSCREEN, &r->context);
+    if (r->context.currentBuffer != mjFB_OFFSCREEN) {
+      mjr_freeContext(&r->context);
+      mjv_freeScene(&r->scene);
+      return Internal("MuJoCo offscreen buffer unavailable");
+    }
+    return Status::Ok();
+  }));
   return std::unique_ptr<Renderer>(new Renderer(std::move(impl)));
 }
 
@@ -191,7 +162,6 @@ Status Renderer::Passes(const mjModel_* model, mjData_* data, const RenderReques
   const mjModel* m = model;
   const int cam_id = mj_name2id(m, mjOBJ_CAMERA, request.camera.c_str());
   if (cam_id < 0) return NotFound("camera '" + request.camera + "' not in the model");
-  GP_RETURN_IF_ERROR(MakeCurrent(impl_->width, impl_->height));
   mjr_setBuffer(mjFB_OFFSCREEN, &impl_->context);
   Impl& r = *impl_;
   r.camera.type = mjCAMERA_FIXED;
@@ -220,15 +190,14 @@ Status Renderer::Passes(const mjModel_* model, mjData_* data, const RenderReques
 }
 
 Status Renderer::RenderRaw(const mjModel_* model, mjData_* data, const RenderRequest& request) {
-  std::lock_guard<std::mutex> lock(Gl().mu);
-  return Passes(model, data, request);
+  return RunOnGlThread(impl_->width, impl_->height, [&] { return Passes(model, data, request); });
 }
 
 Status Renderer::RenderInto(const mjModel_* model, mjData_* data, const RenderRequest& request,
                             RenderedView* view) {
   const mjModel* m = model;
-  std::lock_guard<std::mutex> lock(Gl().mu);
-  GP_RETURN_IF_ERROR(Passes(model, data, request));
+  GP_RETURN_IF_ERROR(
+      RunOnGlThread(impl_->width, impl_->height, [&] { return Passes(model, data, request); }));
   Impl& r = *impl_;
   RenderedView& out = *view;
   out.width = r.width;
@@ -263,10 +232,14 @@ Status Renderer::RenderInto(const mjModel_* model, mjData_* data, const RenderRe
     out.depth.clear();
   }
   if (request.segmentation) {
-    // scene geom index + 1 (the id colour) -> model geom id (-1: background or not a geom).
+    // The id colour is the scene geom's segid + 1 (0: background) -> model geom id (-1:
+    // background or a scene element that is not a model geom).
     r.scene_geom_id.assign(static_cast<size_t>(r.scene.ngeom) + 1, -1);
     for (int i = 0; i < r.scene.ngeom; ++i) {
-      if (r.scene.geoms[i].objtype == mjOBJ_GEOM) r.scene_geom_id[i + 1] = r.scene.geoms[i].objid;
+      const mjvGeom& g = r.scene.geoms[i];
+      if (g.objtype == mjOBJ_GEOM && g.segid >= 0 && g.segid < r.scene.ngeom) {
+        r.scene_geom_id[static_cast<size_t>(g.segid) + 1] = g.objid;
+      }
     }
     const int max_seg = r.scene.ngeom;
     out.geom_id.resize(n);
@@ -306,10 +279,22 @@ StatusOr<CameraModel> GetCameraModel(const mjModel_* model, const mjData_* data,
   CameraModel cam;
   cam.width = m->vis.global.offwidth;
   cam.height = m->vis.global.offheight;
-  const double f = 0.5 * cam.height / std::tan(m->cam_fovy[id] * M_PI / 360.0);
-  cam.fx = cam.fy = f;
-  cam.cx = cam.width / 2.0;
-  cam.cy = cam.height / 2.0;
+  if (m->cam_sensorsize[2 * id + 1] > 0) {
+    // MuJoCo 3 camera intrinsics (focal + sensorsize, or focalpixel + resolution): the frustum
+    // spans the sensor (x: sensorsize[0] / focal[0], whatever the image's aspect), shifted by the
+    // principal point (mjv_updateCamera, mjr_render's glFrustum).
+    const float* sensor = m->cam_sensorsize + 2 * id;
+    const float* k = m->cam_intrinsic + 4 * id;  // focal x, y; principal x, y (length units)
+    cam.fx = k[0] * cam.width / sensor[0];
+    cam.fy = k[1] * cam.height / sensor[1];
+    cam.cx = cam.width / 2.0 - k[2] * cam.width / sensor[0];
+    cam.cy = cam.height / 2.0 + k[3] * cam.height / sensor[1];
+  } else {
+    const double f = 0.5 * cam.height / std::tan(m->cam_fovy[id] * M_PI / 360.0);
+    cam.fx = cam.fy = f;
+    cam.cx = cam.width / 2.0;
+    cam.cy = cam.height / 2.0;
+  }
   // MuJoCo cam_xmat columns are the camera axes in world (x right, y up, z backward). OpenCV
   // axes: x right, y down, z forward -> flip y and z. R_cw = diag(1,-1,-1) * R_wc^T.
   const mjtNum* R = d->cam_xmat + 9 * id;  // row-major world_from_cam_gl

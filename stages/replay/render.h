@@ -1,7 +1,7 @@
-// Headless MuJoCo renderer on OSMesa: RGB, linear depth in metres and per-pixel geom ids for a
-// named camera. Reusable by the sample generator, the RGB-D sample writer and the replay stage.
-// MuJoCo's and OSMesa's headers stay in render.cc; the model and data are passed as MuJoCo's own
-// struct types, forward-declared here.
+// Headless MuJoCo renderer (EGL or OSMesa, gl_context.h): RGB, linear depth in metres and
+// per-pixel geom ids for a named camera. Reusable by the sample generator, the RGB-D sample writer
+// and the replay stage. MuJoCo's headers stay in render.cc; the model and data are passed as
+// MuJoCo's own struct types, forward-declared here.
 #pragma once
 
 #include <array>
@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "pipeline/status.h"
+#include "stages/replay/gl_context.h"
 
 struct mjModel_;
 struct mjData_;
@@ -55,6 +56,8 @@ struct RenderSettings {
   // group 0, its collision geoms.
   std::array<bool, 6> geom_groups = {true, true, true, false, false, false};
   bool draw_sites = true;  // MuJoCo draws sites of groups 0-2 by default; robosuite hides them
+  // The process's GL backend is fixed by its first renderer (gl_context.h).
+  RenderBackend backend = RenderBackend::kAuto;
 };
 
 class Renderer {
@@ -81,6 +84,8 @@ class Renderer {
 
   int width() const;
   int height() const;
+  // The GL context it renders on (backend, GL renderer string).
+  const GlContextInfo& gl_context() const;
 
   // What the GPU-side context depends on: the model's meshes, textures, height fields, skins and
   // visual settings, the offscreen size, and `settings`. Models with the same signature can share
@@ -96,7 +101,7 @@ class Renderer {
 };
 
 // Renderers kept for reuse across episodes: making a MuJoCo GL context (mjr_makeContext uploads
-// every mesh and texture) costs about a second on the robosuite Panda under OSMesa.
+// every mesh and texture) costs about a second on the robosuite Panda under llvmpipe.
 class RendererPool {
  public:
   explicit RendererPool(size_t max_idle = 2) : max_idle_(max_idle) {}

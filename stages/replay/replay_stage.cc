@@ -27,6 +27,25 @@ using nlohmann::json;
 constexpr double kPsnrCapDb = 100.0;
 constexpr int kReplaySizeLimit = 1000;  // identical images: PSNR is infinite; JSON needs a number
 
+// Which MuJoCo replayed the episode and which recorded it (as far as the source says), and the
+// GL context the views were rendered on. The report warns when the major versions differ.
+json SimulatorDoc(const RecordedMujoco& recorded, const Renderer* renderer) {
+  json doc = {
+      {"mujoco_replayed", mj_versionString()},
+      {"mujoco_recorded", recorded.version.empty() ? json(nullptr) : json(recorded.version)},
+      {"mujoco_recorded_from", recorded.from.empty() ? json(nullptr) : json(recorded.from)},
+      {"renderer", nullptr}};
+  if (renderer != nullptr) {
+    const GlContextInfo& gl = renderer->gl_context();
+    doc["renderer"] = {{"backend", gl.backend},
+                       {"platform", gl.platform},
+                       {"gl_vendor", gl.gl_vendor},
+                       {"gl_renderer", gl.gl_renderer},
+                       {"gl_version", gl.gl_version}};
+  }
+  return doc;
+}
+
 json Strings() {
   return {{"type", "array"}, {"items", {{"type", "string"}}}, {"default", json::array()}};
 }
@@ -92,7 +111,14 @@ json ReplayOptionsSchema() {
          {{"type", "object"},
           {"additionalProperties", false},
           {"properties",
-           {{"backend", {{"type", "string"}, {"enum", {"osmesa"}}, {"default", "osmesa"}}},
+           {{"backend",
+             {{"type", "string"},
+              {"enum", {"auto", "egl", "osmesa"}},
+              {"default", "auto"},
+              {"description",
+               "Headless OpenGL: egl (a GPU through EGL devices, else Mesa's surfaceless "
+               "llvmpipe), osmesa (Mesa's software rasteriser), auto (egl when the machine has "
+               "a GPU, else osmesa). One backend per process."}}},
             {"geom_groups",
              {{"type", "array"},
               {"items", {{"type", "integer"}, {"minimum", 0}, {"maximum", 5}}},
@@ -124,6 +150,8 @@ StatusOr<ReplayOptions> ReplayOptions::FromJson(const json& j) {
     }
     o.geom_groups = j.at("render").at("geom_groups").get<std::vector<int>>();
     o.draw_sites = j.at("render").at("sites").get<bool>();
+    GP_ASSIGN_OR_RETURN(o.render_backend,
+                        ParseRenderBackend(j.at("render").at("backend").get<std::string>()));
   } catch (const json::exception& e) {
     return InvalidInput(std::string("replay: ") + e.what());
   }
@@ -258,7 +286,7 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
   const std::string label = path + " " + demo;
   GP_ASSIGN_OR_RETURN(Matrix states, ReadDemoStates(path, demo));
   GP_ASSIGN_OR_RETURN(Matrix actions, ReadDemoActions(path, demo));
-  GP_ASSIGN_OR_RETURN(std::string model_xml, ReadModelXml(path, demo));
+  GP_ASSIGN_OR_RETURN(ModelXml model_xml, ReadDemoModel(path, demo));
 
   // ---- model
   ModelLoadOptions load;
@@ -269,8 +297,7 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
   load.missing_assets = src_cfg.value("missing_assets", "error");
   load.size_limit = kReplaySizeLimit;
   GP_RETURN_IF_ERROR(load.Validate().WithContext(src_field));
-  GP_ASSIGN_OR_RETURN(LoadedModel model,
-                      LoadModel(model_xml, load, path + ": /data/" + demo + " model_file"));
+  GP_ASSIGN_OR_RETURN(LoadedModel model, LoadModel(model_xml.xml, load, model_xml.origin));
   for (const auto& w : model.warnings()) ctx.sink.Warn(w);
   mjModel* m = model.mutable_model();
   const size_t width = 1 + static_cast<size_t>(m->nq) + static_cast<size_t>(m->nv);
@@ -398,6 +425,7 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
     settings.geom_groups = {!visual_group1, true, true, false, false, false};
   }
   settings.draw_sites = opt.draw_sites;
+  settings.backend = opt.render_backend;
   std::unique_ptr<Renderer> renderer;
   if (T > 0) {
     GP_ASSIGN_OR_RETURN(renderer, renderers_.Acquire(m, settings));
@@ -474,10 +502,10 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
   std::vector<uint16_t> instance(pixels);
   RenderedView img;
   // The model was compiled with <size njmax/nconmax> capped at kReplaySizeLimit (robosuite
-  // declares 5000, which makes MuJoCo 2.2.2 size mjData at ~1 GB and zero it for a second, while a
-  // replayed state has tens of contacts). Should a frame fill the capped limits (MuJoCo's
-  // CONTACTFULL / CNSTRFULL warnings), it is redone with the declared limits (the stack scaled as
-  // MuJoCo scales it, ~njmax²), so no contact is lost.
+  // declares 5000, which makes MuJoCo size mjData's arena at ~1 GB and zero it for a second, while
+  // a replayed state has tens of contacts). Should a frame fill the capped limits (MuJoCo's
+  // CONTACTFULL / CNSTRFULL warnings), it is redone with the declared limits (the arena scaled as
+  // MuJoCo sizes it, ~njmax²), so no contact is lost.
   const bool capped = model.declared_njmax() > m->njmax || model.declared_nconmax() > m->nconmax;
   bool raised = false;
   std::unique_ptr<mjData, void (*)(mjData*)> data(mj_makeData(m), mj_deleteData);
@@ -508,7 +536,8 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
       const double scale = static_cast<double>(njmax) / std::max(1, m->njmax);
       m->njmax = njmax;
       m->nconmax = std::max(m->nconmax, model.declared_nconmax());
-      m->nstack = static_cast<int>(std::min(2e9, m->nstack * scale * scale));
+      m->narena =
+          static_cast<size_t>(std::min(16e9, static_cast<double>(m->narena) * scale * scale));
       data.reset(mj_makeData(m));
       if (!data) return Internal(label + ": mj_makeData failed");
       d = data.get();
@@ -758,6 +787,7 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
                      return g;
                    }()},
                   {"sites_drawn", settings.draw_sites}};
+  doc["simulator"] = SimulatorDoc(src.recorded_mujoco, renderer.get());
   doc["files"] = {{"frames", "frames.safetensors"}, {"views", "views.safetensors"}};
   doc["conventions"] = {
       {"units", "metres, radians, seconds"},
@@ -765,7 +795,10 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
       {"world_from_entity", "[T,E,7] x y z qw qx qy qz of the entity's pose body in world"},
       {"world_from_ee", "[T,A,7] grip site in world"},
       {"cam_from_world", "[T,V,3,4] [R|t], OpenCV camera axes (+z forward, y down, x right)"},
-      {"intrinsics", "K per view: f = 0.5*H/tan(fovy*pi/360), cx = W/2, cy = H/2 (DESIGN §5)"},
+      {"intrinsics",
+       "K per view, pixel centres at half-integers: f = 0.5*H/tan(fovy*pi/360), cx = W/2, "
+       "cy = H/2 for fovy cameras; from focal, sensorsize and principal for MuJoCo 3 intrinsics "
+       "cameras (schemas/episode)"},
       {"images", "upright (row 0 = top)"},
       {"frame_index", "row of the source's states for each kept frame"},
       {"instance", "0 background, else entities[i] with instance_id i + 1"}};

@@ -1,4 +1,4 @@
-// The replay stage (issue C, DESIGN §1 and §4): each simulation demo becomes an episode artifact.
+// The replay stage: each simulation demo becomes an episode artifact.
 // For every kept frame the recorded state [time, qpos, qvel] is set and mj_forward runs (no
 // re-simulation); every configured camera is rendered headless (RGB, linear depth in metres,
 // instance ids); privileged entity and end-effector poses, gripper closure and contacts are read.
@@ -12,10 +12,13 @@
 
 #include "pipeline/stage.h"
 #include "pipeline/status.h"
+#include "stages/replay/gl_context.h"
 
 namespace giftprep::replay {
 
-inline constexpr int kReplayCodeVersion = 2;  // 2: source.path relative to the workspace
+// 2: source.path relative to the workspace; 3: MuJoCo 3, the replaying and recording MuJoCo
+// versions and the GL renderer recorded.
+inline constexpr int kReplayCodeVersion = 3;
 inline constexpr const char* kEpisodeSchemaVersion = "episode/1";
 
 // The `replay:` config section, as a plain struct (the schema fills the defaults; Validate checks
@@ -39,6 +42,7 @@ struct ReplayOptions {
   std::vector<EndEffector> end_effectors;  // empty: gripperK_grip_site for each K in the model
   std::vector<int> geom_groups;            // empty: auto (see replay_stage.cc)
   bool draw_sites = false;
+  RenderBackend render_backend = RenderBackend::kAuto;
 
   [[nodiscard]] static StatusOr<ReplayOptions> FromJson(const nlohmann::json& j);
   [[nodiscard]] Status Validate() const;

@@ -256,6 +256,35 @@ void Features(const ReportOptions& o, const json& m, EpisodeResult& r) {
   }
 }
 
+// The leading integer of a version string ("2.3.7" -> 2), or -1.
+int MajorVersion(const std::string& version) {
+  int major = -1;
+  if (std::sscanf(version.c_str(), "%d", &major) != 1) return -1;
+  return major;
+}
+
+void SimulatorVersion(const json& m, EpisodeResult& r) {
+  const json sim = m.value("simulator", json());
+  if (!sim.is_object()) {
+    r.NotApplicable("simulator_version", "not a replayed simulation episode");
+    return;
+  }
+  const json recorded = sim.value("mujoco_recorded", json());
+  const json replayed = sim.value("mujoco_replayed", json());
+  if (!recorded.is_string() || !replayed.is_string()) {
+    r.NotApplicable("simulator_version", "the source does not say which MuJoCo recorded it");
+    return;
+  }
+  r.Ran("simulator_version");
+  const int a = MajorVersion(recorded.get<std::string>());
+  const int b = MajorVersion(replayed.get<std::string>());
+  if (a != b) {
+    r.Add("simulator_version", "recorded with MuJoCo " + recorded.get<std::string>() + " (" +
+                                   sim.value("mujoco_recorded_from", "") +
+                                   "), replayed with MuJoCo " + replayed.get<std::string>());
+  }
+}
+
 }  // namespace
 
 const char* SeverityName(Severity s) { return s == Severity::kError ? "error" : "warning"; }
@@ -294,6 +323,9 @@ const std::vector<CheckDef>& Checks() {
        "a teacher feature is NaN or Inf (the teacher_features stage rejects such episodes)"},
       {"features_fp16_saturation", "Features fp16 saturation", Severity::kWarning,
        "feature values at the edge of fp16's range, or stored as BF16 after an overflow"},
+      {"simulator_version", "Replayed by another MuJoCo major version", Severity::kWarning,
+       "the MuJoCo that replayed a simulation episode has another major version than the one "
+       "that recorded it: contacts and rendering may differ from the recording"},
   };
   return kChecks;
 }
@@ -328,6 +360,7 @@ void EvaluateMeasurements(const ReportOptions& o, EpisodeResult& r) {
   Closure(o, m, r);
   Poses(o, m, r);
   Features(o, m, r);
+  SimulatorVersion(m, r);
 }
 
 void EvaluateFailure(EpisodeResult& r) {

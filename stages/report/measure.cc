@@ -1071,6 +1071,7 @@ json MeasureEpisode(const std::string& episode_id, const std::map<std::string, U
                                      p);
     m["instruction"] = doc->value("instruction", json(""));
     m["excluded"] = doc->value("excluded", json());
+    m["simulator"] = doc->value("simulator", json());
     if (!keys_ok) return finish();
     if (!(*doc)["excluded"].is_null()) return finish();  // no frames: nothing else to measure
     Episode ep;

@@ -123,7 +123,7 @@ TEST(LiftModelTest, MissingAssetsErrorListsBothFilesInOneMessage) {
       << msg;
 }
 
-TEST(LiftModelTest, DropGeomsLoadsInMujoco222) {
+TEST(LiftModelTest, DropGeomsLoadsInMujoco3) {
   ASSERT_FALSE(LiftModelXml().empty());
   StatusOr<LoadedModel> m =
       LoadModel(LiftModelXml(), LiftOptions("drop_geoms"), "demo.hdf5 demo_1");
@@ -289,70 +289,114 @@ TEST_F(ScratchRoot, DropGeomsAlsoDropsContactPairsAndTextures) {
   EXPECT_NE(m->patched_xml().find("geom1=\"keep\""), std::string::npos);
 }
 
-TEST(ModelPatchTest, MujocoThreeCameraBecomesFovyAndAutolimitsIsAdded) {
+// Features RoboCasa's models use that MuJoCo 2.2.2 refused: joint actuatorfrcrange, body
+// gravcomp, material <layer>, mesh maxhullvert, camera intrinsics; all load as written.
+TEST(ModelPatchTest, MujocoThreeOnlyFeaturesLoadWithoutAnyPatch) {
+  const std::string xml =
+      "<mujoco>\n"
+      "  <asset>\n"
+      "    <texture name=\"t\" type=\"2d\" builtin=\"checker\" width=\"8\" height=\"8\"/>\n"
+      "    <material name=\"m\"><layer texture=\"t\" role=\"rgb\"/></material>\n"
+      "    <mesh name=\"tet\" vertex=\"0 0 0 1 0 0 0 1 0 0 0 1\" maxhullvert=\"4\"/>\n"
+      "  </asset>\n"
+      "  <worldbody>\n"
+      "    <camera name=\"c1\" focal=\"0.02 0.025\" sensorsize=\"0.036 0.024\"\n"
+      "            resolution=\"640 480\" principal=\"0.001 0\"/>\n"
+      "    <camera name=\"c2\" focalpixel=\"500 400\" sensorsize=\"0.01 0.01\" resolution=\"640 "
+      "480\"/>\n"
+      "    <body gravcomp=\"1\">\n"
+      "      <joint type=\"hinge\" range=\"-1 1\" actuatorfrcrange=\"-5 5\"/>\n"
+      "      <geom type=\"mesh\" mesh=\"tet\" material=\"m\"/>\n"
+      "    </body>\n"
+      "  </worldbody>\n"
+      "</mujoco>\n";
+  ModelLoadOptions o;
+  o.asset_roots = {fs::temp_directory_path().string()};
+  StatusOr<PatchedModelXml> p = PatchModelXml(xml, o, "robocasa.xml");
+  ASSERT_TRUE(p.ok()) << p.status().message();
+  EXPECT_TRUE(p->warnings.empty());
+  for (const char* a : {"focal=", "focalpixel=", "sensorsize=", "resolution=", "principal=",
+                        "actuatorfrcrange=", "gravcomp=", "maxhullvert=", "<layer"}) {
+    EXPECT_NE(p->xml.find(a), std::string::npos) << a << " was rewritten:\n" << p->xml;
+  }
+  EXPECT_EQ(p->xml.find("autolimits"), std::string::npos) << "MuJoCo 3 defaults it to true";
+  StatusOr<LoadedModel> m = LoadModelFromPatchedXml(*p, "robocasa.xml");
+  ASSERT_TRUE(m.ok()) << m.status().message();
+  EXPECT_EQ(m->nq(), 1);
+  // MuJoCo's fovy for intrinsics cameras (principal point ignored): atan2(sensor_y / 2, focal_y).
+  EXPECT_NEAR(*m->CameraFovyDegrees("c1"), 2.0 * std::atan(0.012 / 0.025) * 180.0 / kPi, 1e-4);
+  EXPECT_NEAR(*m->CameraFovyDegrees("c2"), 2.0 * std::atan(240.0 / 400.0) * 180.0 / kPi, 1e-4);
+}
+
+// robosuite 1.0 wrote Python lists as attribute values; they become MJCF numbers, with one
+// warning per attribute kind that counts them.
+TEST(ModelPatchTest, PythonListAttributesAreConvertedAndCounted) {
   const std::string xml =
       "<mujoco><worldbody>"
-      "<camera name=\"c1\" focal=\"0.02 0.025\" sensorsize=\"0.036 0.024\" resolution=\"640 480\""
-      " principal=\"0 0\"/>"
-      "<camera name=\"c2\" focalpixel=\"500 400\" sensorsize=\"0.01 0.01\" resolution=\"640 480\"/>"
-      "<body><joint type=\"hinge\" range=\"-1 1\"/><geom size=\"0.1\"/></body>"
+      "<site name=\"s1\" pos=\"[0, 0, 0.005]\"/>"
+      "<site name=\"s2\" pos=\"[0.1, -2e-3, 1]\" size=\"[0.01]\"/>"
+      "<site name=\"s3\" pos=\"0 0 1\"/>"
+      "<body name=\"b\"><geom size=\"0.1\" rgba=\"[1, 0, 0, 1]\"/></body>"
       "</worldbody></mujoco>";
   ModelLoadOptions o;
   o.asset_roots = {fs::temp_directory_path().string()};
-  StatusOr<PatchedModelXml> p = PatchModelXml(xml, o, "cam.xml");
+  StatusOr<PatchedModelXml> p = PatchModelXml(xml, o, "wipe.xml");
   ASSERT_TRUE(p.ok()) << p.status().message();
-  EXPECT_NE(p->xml.find("autolimits=\"true\""), std::string::npos) << p->xml;
-  for (const char* a : {"focal", "sensorsize", "resolution", "principal"}) {
-    EXPECT_EQ(p->xml.find(std::string(a) + "="), std::string::npos) << a << "\n" << p->xml;
-  }
-  StatusOr<LoadedModel> m = LoadModelFromPatchedXml(*p, "cam.xml");
+  EXPECT_NE(p->xml.find("pos=\"0 0 0.005\""), std::string::npos) << p->xml;
+  EXPECT_NE(p->xml.find("pos=\"0.1 -2e-3 1\""), std::string::npos) << p->xml;
+  EXPECT_NE(p->xml.find("rgba=\"1 0 0 1\""), std::string::npos) << p->xml;
+  EXPECT_EQ(p->xml.find('['), std::string::npos) << p->xml;
+  ASSERT_EQ(p->warnings.size(), 3u);  // geom rgba, site pos, site size
+  std::string all;
+  for (const auto& w : p->warnings) all += w + "\n";
+  EXPECT_NE(all.find("converted 2 list-valued site pos"), std::string::npos) << all;
+  EXPECT_NE(all.find("converted 1 list-valued site size"), std::string::npos) << all;
+  EXPECT_NE(all.find("robosuite 1.0"), std::string::npos) << all;
+  StatusOr<LoadedModel> m = LoadModelFromPatchedXml(*p, "wipe.xml");
   ASSERT_TRUE(m.ok()) << m.status().message();
-  const double want1 = 2.0 * std::atan(0.024 / 2.0 / 0.025) * 180.0 / kPi;
-  const double want2 = 2.0 * std::atan(480 / 2.0 / 400.0) * 180.0 / kPi;
-  EXPECT_NEAR(*m->CameraFovyDegrees("c1"), want1, 1e-9);
-  EXPECT_NEAR(*m->CameraFovyDegrees("c2"), want2, 1e-9);
-  EXPECT_EQ(m->nq(), 1);
-  // Control: unpatched, MuJoCo 2.2.2 rejects both the camera attributes and the joint range.
-  StatusOr<LoadedModel> raw = LoadModelFromPatchedXml({xml, {}, {}, {}}, "cam.xml");
-  ASSERT_FALSE(raw.ok());
-  EXPECT_NE(raw.status().message().find("focal"), std::string::npos) << raw.status().message();
-  const std::string range_only =
-      "<mujoco><worldbody><body><joint type=\"hinge\" range=\"-1 1\"/><geom size=\"0.1\"/>"
-      "</body></worldbody></mujoco>";
-  EXPECT_FALSE(LoadModelFromPatchedXml({range_only, {}, {}, {}}, "r.xml").ok());
-  EXPECT_TRUE(LoadModel(range_only, o, "r.xml").ok());
+  // Control: MuJoCo itself rejects the list form.
+  EXPECT_FALSE(LoadModelFromPatchedXml({xml, {}, {}, {}, {}, {}}, "wipe.xml").ok());
+  // Not a list of numbers: left alone (MuJoCo's error then names it).
+  StatusOr<PatchedModelXml> q = PatchModelXml(
+      "<mujoco><worldbody><site name=\"s\" pos=\"[a, b]\"/></worldbody></mujoco>", o, "q.xml");
+  ASSERT_TRUE(q.ok());
+  EXPECT_NE(q->xml.find("[a, b]"), std::string::npos);
 }
 
-TEST(ModelPatchTest, PrincipalOffsetIsWarnedAbout) {
+// MuJoCo compiles a rebased printout of the XML; its line numbers are mapped back.
+TEST(ModelPatchTest, CompileErrorsNameTheLineOfTheRecordedXml) {
+  const std::string xml =
+      "<mujoco>\n"
+      "  <compiler angle=\"radian\"\n"
+      "            meshdir=\"meshes/\"/>\n"
+      "\n"
+      "  <worldbody>\n"
+      "    <!-- a comment -->\n"
+      "    <body name=\"b\">\n"
+      "      <geom size=\"0.1\"\n"
+      "            frobnicate=\"1\"/>\n"
+      "    </body>\n"
+      "  </worldbody>\n"
+      "</mujoco>\n";
   ModelLoadOptions o;
   o.asset_roots = {fs::temp_directory_path().string()};
-  StatusOr<PatchedModelXml> p = PatchModelXml(
-      "<mujoco><worldbody><camera name=\"c\" focal=\"1 1\" sensorsize=\"1 1\" "
-      "principal=\"0.1 0\"/></worldbody></mujoco>",
-      o, "p.xml");
-  ASSERT_TRUE(p.ok()) << p.status().message();
-  ASSERT_EQ(p->warnings.size(), 1u);
-  EXPECT_NE(p->warnings[0].find("principal point"), std::string::npos) << p->warnings[0];
-}
-
-TEST(ModelPatchTest, ExistingAutolimitsIsKept) {
-  ModelLoadOptions o;
-  o.asset_roots = {fs::temp_directory_path().string()};
-  StatusOr<PatchedModelXml> p =
-      PatchModelXml("<mujoco><compiler autolimits=\"false\"/><worldbody/></mujoco>", o, "a.xml");
-  ASSERT_TRUE(p.ok()) << p.status().message();
-  EXPECT_NE(p->xml.find("autolimits=\"false\""), std::string::npos) << p->xml;
-  EXPECT_EQ(p->xml.find("autolimits=\"true\""), std::string::npos) << p->xml;
+  StatusOr<LoadedModel> m = LoadModel(xml, o, "demo.hdf5: /data/demo_2 model_file");
+  ASSERT_FALSE(m.ok());
+  const std::string msg = m.status().message();
+  EXPECT_NE(msg.find("demo.hdf5: /data/demo_2 model_file"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("frobnicate"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("line 8"), std::string::npos) << msg;  // the <geom> element starts there
+  EXPECT_EQ(msg.find("giftprep_rebased_model"), std::string::npos) << msg;
 }
 
 TEST(ModelPatchTest, UnknownElementIsNamedByMujocosError) {
   ModelLoadOptions o;
   o.asset_roots = {fs::temp_directory_path().string()};
   StatusOr<LoadedModel> m = LoadModel(
-      "<mujoco><worldbody><flexcomp name=\"f\"/></worldbody></mujoco>", o, "demo.hdf5 demo_7");
+      "<mujoco><worldbody><frobcomp name=\"f\"/></worldbody></mujoco>", o, "demo.hdf5 demo_7");
   ASSERT_FALSE(m.ok());
   EXPECT_NE(m.status().message().find("demo.hdf5 demo_7"), std::string::npos);
-  EXPECT_NE(m.status().message().find("flexcomp"), std::string::npos) << m.status().message();
+  EXPECT_NE(m.status().message().find("frobcomp"), std::string::npos) << m.status().message();
 }
 
 TEST(ModelPatchTest, MalformedXmlIsAnError) {

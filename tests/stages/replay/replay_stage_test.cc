@@ -18,6 +18,7 @@
 #include "stages/replay/entities.h"
 #include "stages/replay/frame_filter.h"
 #include "stages/replay/model_loader.h"
+#include "tests/stages/replay/lift_reference.h"
 #include "tests/support/h5_writer.h"
 #include "tests/support/process.h"
 
@@ -382,7 +383,8 @@ TEST(Entities, BodiesAndGeomsMapByRootAndLongestPrefix) {
 
 // ---- the real robosuite Lift demo -------------------------------------------------------------
 
-std::string LiftConfig(const std::string& policy, const std::string& extra = "") {
+std::string LiftConfig(const std::string& policy, const std::string& extra = "",
+                       const std::string& cameras = "agentview") {
   const fs::path lift = SharedData() / "robosuite-lift";
   return "version: 1\n"
          "sources:\n"
@@ -399,14 +401,17 @@ std::string LiftConfig(const std::string& policy, const std::string& extra = "")
          "\n"
          "    entities: [cube]\n"
          "replay:\n"
-         "  cameras: [agentview]\n" +
-         extra;
+         "  cameras: [" +
+         cameras + "]\n" + extra;
 }
 
-// Also builds the affordance stage (issue D) over the same replay, so Lift is replayed once.
+// Also builds the affordance stage over the same replay, so Lift is replayed once; and compares
+// it with what MuJoCo 2.2.2 gave (lift_reference.h): the same poses, the same instance ids but
+// for rasterisation ties on silhouettes.
 TEST(LiftReplay, AllDemosReplayWithTheMissingMeshesDroppedAndTheAnchorIsTheCube) {
   TempDir ws;
-  WriteText(ws.path() / "giftprep.yaml", LiftConfig("drop_geoms"));
+  WriteText(ws.path() / "giftprep.yaml",
+            LiftConfig("drop_geoms", "  render: {backend: osmesa}\n", "agentview, frontview"));
   CommandResult r = Giftprep(ws.path(), {"make", "replay", "affordance"});
   ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
   for (const std::string demo : {"demo_1", "demo_2", "demo_3"}) {
@@ -420,6 +425,14 @@ TEST(LiftReplay, AllDemosReplayWithTheMissingMeshesDroppedAndTheAnchorIsTheCube)
     auto frames = SafetensorsFile::Open(ep / "frames.safetensors");
     auto views = SafetensorsFile::Open(ep / "views.safetensors");
     ASSERT_TRUE(frames.ok() && views.ok());
+    lift_reference::ExpectSameAsMujoco222(*frames, *views, demo, {"agentview", "frontview"});
+    const json& sim = doc["simulator"];
+    EXPECT_EQ(sim["mujoco_replayed"], mj_versionString());
+    EXPECT_EQ(sim["mujoco_recorded"], "2.3") << sim.dump();
+    EXPECT_NE(sim["mujoco_recorded_from"].get<std::string>().find("repository_version"),
+              std::string::npos);
+    EXPECT_EQ(sim["renderer"]["backend"], "osmesa");
+    EXPECT_FALSE(sim["renderer"]["gl_renderer"].get<std::string>().empty());
     const auto instance = Tensor<uint16_t>(*views, "agentview/instance");
     const size_t T = doc["filters"]["kept_frames"], HW = 128 * 128;
     ASSERT_EQ(instance.size(), T * HW);
