@@ -11,6 +11,8 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "tests/support/process.h"
+
 namespace giftprep {
 namespace {
 
@@ -588,8 +590,10 @@ print("numpy ok")
 
 TEST_F(TensorFileTest, NumpyReadsAndWritesBySpec) {
   // tools/bootstrap installs python3-numpy: its absence is a set-up error, not a reason to skip.
-  ASSERT_EQ(std::system("/usr/bin/python3 -c 'import numpy' >/dev/null 2>&1"), 0)
-      << "/usr/bin/python3 cannot import numpy (Debian python3-numpy; tools/bootstrap installs it)";
+  ASSERT_EQ(std::system((testing::ProjectPython() + " -c 'import numpy' >/dev/null 2>&1").c_str()),
+            0)
+      << testing::ProjectPython()
+      << " cannot import numpy (Debian python3-numpy; tools/bootstrap installs it)";
   const Fixture fx;
   const fs::path ours = dir_ / "ours.safetensors";
   const fs::path theirs = dir_ / "theirs.safetensors";
@@ -597,8 +601,9 @@ TEST_F(TensorFileTest, NumpyReadsAndWritesBySpec) {
   const fs::path log = dir_ / "check.log";
   ASSERT_TRUE(WriteSafetensors(ours, fx.Views(), kMeta).ok());
   WriteAll(script, kNumpyScript);
-  const std::string cmd = "/usr/bin/python3 '" + script.string() + "' '" + ours.string() + "' '" +
-                          theirs.string() + "' >'" + log.string() + "' 2>&1";
+  const std::string cmd = testing::ProjectPython() + " '" + script.string() + "' '" +
+                          ours.string() + "' '" + theirs.string() + "' >'" + log.string() +
+                          "' 2>&1";
   const int rc = std::system(cmd.c_str());
   ASSERT_EQ(rc, 0) << ReadAll(log);
   EXPECT_NE(ReadAll(log).find("numpy ok"), std::string::npos) << ReadAll(log);

@@ -5,7 +5,7 @@ specification independently of the reader (u64 LE header length, JSON header pad
 to a multiple of 8, tensors sorted by descending dtype size then name, contiguous from 0), and
 builds small caches (episode files + index.json, schemas/cache/README.md) in a temp folder.
 
-Run: PYTHONPATH=tools/python /usr/bin/python3 -m unittest discover -s tests/python -v
+Run: PYTHONPATH=tools/python .venv/bin/python -m unittest tests/python/test_cache_reader.py -v
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import os
 import pickle
 import struct
 import subprocess
+import sys
 import tempfile
 import unittest
 from typing import Any
@@ -32,7 +33,7 @@ try:
 except ImportError:  # the numpy part is still tested
     torch = None  # type: ignore[assignment]
 
-PYTHON = "/usr/bin/python3"
+PYTHON = os.environ.get("GIFTPREP_PYTHON", sys.executable)
 PACKAGE_DIR = os.path.normpath(os.path.join(os.path.dirname(__file__), "..", "..", "tools",
                                             "python"))
 

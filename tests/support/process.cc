@@ -142,4 +142,10 @@ fs::path BinaryPath(const std::string& name) {
   return fs::path(dir ? dir : "build") / name;
 }
 
+std::string ProjectPython() {
+  if (const char* python = std::getenv("GIFTPREP_PYTHON")) return python;
+  const char* src = std::getenv("GIFTPREP_SOURCE_DIR");
+  return (fs::path(src ? src : ".") / ".venv" / "bin" / "python").string();
+}
+
 }  // namespace giftprep::testing

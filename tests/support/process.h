@@ -52,4 +52,8 @@ std::map<std::string, std::string> TreeDigests(const std::filesystem::path& root
 // Path of a built binary (GIFTPREP_BINARY_DIR is set by CTest).
 std::filesystem::path BinaryPath(const std::string& name);
 
+// The project environment's interpreter (.venv/bin/python, made by tools/bootstrap; CTest sets
+// GIFTPREP_PYTHON): the pinned PyPI packages plus Debian's numpy and torch.
+std::string ProjectPython();
+
 }  // namespace giftprep::testing

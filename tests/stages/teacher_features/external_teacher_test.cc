@@ -33,7 +33,8 @@ using teacher_features::TeacherOutput;
 using teacher_features::TeacherView;
 using Clock = std::chrono::steady_clock;
 
-constexpr char kPython[] = "/usr/bin/python3";
+// The project environment's interpreter (numpy and torch from Debian, seen through it).
+const std::string kPython = ProjectPython();
 
 double SecondsSince(Clock::time_point start) {
   return std::chrono::duration<double>(Clock::now() - start).count();
@@ -816,7 +817,8 @@ class VGGT(torch.nn.Module):
 TEST_F(ExternalTeacherTest, VggtTeacherRunsOnAStandInVggtPackage) {
   // tools/bootstrap installs python3-torch: its absence is a broken set-up, not a reason to skip.
   if (RunCommand({kPython, "-c", "import torch"}).exit_code != 0)
-    FAIL() << "torch is not installed for " << kPython << " (tools/bootstrap installs python3-torch)";
+    FAIL() << "torch is not installed for " << kPython
+           << " (tools/bootstrap installs python3-torch)";
   TempDir dir;
   fs::create_directories(dir.path() / "vggt" / "models");
   WriteText(dir.path() / "vggt" / "__init__.py", "");

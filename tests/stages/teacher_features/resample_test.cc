@@ -246,7 +246,7 @@ TEST(Resample, EqualsTorchInFp32) {
   const std::string source =
       std::getenv("GIFTPREP_SOURCE_DIR") ? std::getenv("GIFTPREP_SOURCE_DIR") : ".";
   const CommandResult r =
-      RunCommand({"/usr/bin/python3", source + "/tests/stages/teacher_features/torch_parity.py",
+      RunCommand({ProjectPython(), source + "/tests/stages/teacher_features/torch_parity.py",
                   file.string(), source + "/tools/python"});
   EXPECT_EQ(r.exit_code, 0) << r.out << r.err;
   EXPECT_NE(r.out.find("\"failures\": []"), std::string::npos) << r.out;

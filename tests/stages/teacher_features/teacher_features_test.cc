@@ -219,7 +219,7 @@ TEST_F(TeacherCache, BuiltinCacheHoldsItsInputsAndReadsInNumpyAndPython) {
 
   // The repository's Python reader (numpy + torch Dataset) verifies the whole cache.
   const std::string index_path = (out / "cache" / "index.json").string();
-  CommandResult py = RunCommand({"/usr/bin/python3", "-m", "giftprep_cache", "verify", index_path},
+  CommandResult py = RunCommand({ProjectPython(), "-m", "giftprep_cache", "verify", index_path},
                                 {{"PYTHONPATH", SourceDir() + "/tools/python"}});
   ASSERT_EQ(py.exit_code, 0) << py.out << py.err;
   const json summary = json::parse(py.out);
@@ -245,7 +245,7 @@ TEST_F(TeacherCache, BuiltinCacheHoldsItsInputsAndReadsInNumpyAndPython) {
   WriteText(dir_.path() / "bare.py", script);
   const fs::path first = out / "cache" / index["episodes"][2]["path"].get<std::string>();
   CommandResult bare =
-      RunCommand({"/usr/bin/python3", (dir_.path() / "bare.py").string(), first.string()});
+      RunCommand({ProjectPython(), (dir_.path() / "bare.py").string(), first.string()});
   ASSERT_EQ(bare.exit_code, 0) << bare.err;
   const json sums = json::parse(bare.out);
   auto cache = SafetensorsFile::Open(first);
@@ -346,10 +346,9 @@ TEST_F(TeacherCache, ReannotatingOneEpisodeRewritesOnlyItsFileAndEntryAndEqualsA
 }
 
 std::string ExternalConfig(const std::string& teacher_args) {
-  return Config(
-      "teacher_features:\n  teacher: external\n  external:\n    command: [/usr/bin/python3, " +
-      SourceDir() + "/tools/teachers/numpy_teacher.py" + teacher_args +
-      "]\n    frame_timeout_s: 20\n");
+  return Config("teacher_features:\n  teacher: external\n  external:\n    command: [" +
+                ProjectPython() + ", " + SourceDir() + "/tools/teachers/numpy_teacher.py" +
+                teacher_args + "]\n    frame_timeout_s: 20\n");
 }
 
 TEST_F(TeacherCache, ExternalTeacherFaultsFailOnlyTheirEpisode) {
