@@ -1,5 +1,5 @@
 # Simulation half of the sample world: MuJoCo scenes, scripted demos, headless renderer and
-# writers of the LIBERO / robomimic / robosuite HDF5 layouts. MuJoCo, HDF5 and OSMesa stay private.
+# writers of the LIBERO / robomimic / robosuite HDF5 layouts. MuJoCo and HDF5 stay private.
 find_package(HDF5 REQUIRED COMPONENTS C)
 # The headless renderer is the replay stage's (stages/replay/render.h, library giftprep_render).
 

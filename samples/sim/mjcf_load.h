@@ -1,4 +1,4 @@
-// Loading MJCF text in MuJoCo 2.2.2, shared by the demo simulator and the RGB-D export. Internal to
+// Loading MJCF text in MuJoCo, shared by the demo simulator and the RGB-D export. Internal to
 // the sim library (it includes MuJoCo); public headers only forward-declare MuJoCo types.
 #pragma once
 

@@ -21,7 +21,7 @@ class Reader {
   StatusOr<SExpr> Document() {
     SkipSpace();
     if (pos_ >= text_.size()) return InvalidInput(file_ + ": empty file");
-    GP_ASSIGN_OR_RETURN(SExpr root, Expr());
+    GP_ASSIGN_OR_RETURN(SExpr root, Expr(0));
     SkipSpace();
     if (pos_ < text_.size()) return Error("unexpected text after the closing ')'");
     return root;
@@ -46,9 +46,13 @@ class Reader {
     }
   }
 
-  StatusOr<SExpr> Expr() {
+  StatusOr<SExpr> Expr(int depth) {
     SkipSpace();
     if (pos_ >= text_.size()) return Error("unexpected end of file (a '(' is not closed)");
+    // The parser recurses per level: a bound keeps hostile input from overflowing the stack.
+    if (depth > kMaxBddlDepth) {
+      return Error("lists nested deeper than " + std::to_string(kMaxBddlDepth) + " levels");
+    }
     SExpr e;
     e.line = line_;
     if (text_[pos_] == ')') return Error("unexpected ')'");
@@ -72,7 +76,7 @@ class Reader {
         ++pos_;
         return e;
       }
-      GP_ASSIGN_OR_RETURN(SExpr child, Expr());
+      GP_ASSIGN_OR_RETURN(SExpr child, Expr(depth + 1));
       e.children.push_back(std::move(child));
     }
   }

@@ -19,6 +19,9 @@ struct SExpr {
   std::string ToString() const;
 };
 
+// Lists nest at most this deep (LIBERO's tasks use 6); deeper input is refused, naming the line.
+inline constexpr int kMaxBddlDepth = 64;
+
 [[nodiscard]] StatusOr<SExpr> ParseSExpr(std::string_view text, const std::string& file_label);
 
 struct BddlDeclaration {

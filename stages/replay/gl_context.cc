@@ -5,7 +5,11 @@
 #include <GL/osmesa.h>
 #include <dlfcn.h>
 
+#include <algorithm>
 #include <condition_variable>
+#include <cstdio>
+#include <cstdlib>
+#include <exception>
 #include <filesystem>
 #include <mutex>
 #include <string>
@@ -26,12 +30,17 @@ using GlGetStringFn = const unsigned char* (*)(unsigned);
 
 // ---- one thread for every GL call -------------------------------------------------------------
 
+// True on the GL thread: a task that calls back in (a renderer freed inside a GL task) runs
+// inline instead of waiting for itself.
+thread_local bool on_gl_thread = false;
+
 class GlThread {
  public:
-  // Runs `fn` on the GL thread and waits for it. Serialised: one task at a time.
+  // Runs `fn` on the GL thread and waits for it. Serialised: one task at a time. An exception
+  // thrown by `fn` (bad_alloc) is rethrown here rather than ending the process on the GL thread.
   void Run(const std::function<void()>& fn) {
-    if (started_ && std::this_thread::get_id() == thread_.get_id()) {
-      fn();  // already on the GL thread (a task that calls back in)
+    if (on_gl_thread) {
+      fn();
       return;
     }
     std::lock_guard<std::mutex> serial(serial_mu_);
@@ -39,26 +48,34 @@ class GlThread {
     if (!started_) {
       // Never joined: the thread lives as long as the process (GL state has no orderly teardown
       // at exit, and a static destructor joining it could run after the GL libraries are gone).
-      thread_ = std::thread([this] { Loop(); });
-      thread_.detach();
+      std::thread([this] { Loop(); }).detach();
       started_ = true;
     }
     task_ = &fn;
+    error_ = nullptr;
     done_ = false;
     cv_.notify_all();
     cv_.wait(lock, [this] { return done_; });
+    if (error_) std::rethrow_exception(error_);
   }
 
  private:
   void Loop() {
+    on_gl_thread = true;
     std::unique_lock<std::mutex> lock(mu_);
     for (;;) {
       cv_.wait(lock, [this] { return task_ != nullptr; });
       const std::function<void()>* task = task_;
       lock.unlock();
-      (*task)();
+      std::exception_ptr error;
+      try {
+        (*task)();
+      } catch (...) {
+        error = std::current_exception();
+      }
       lock.lock();
       task_ = nullptr;
+      error_ = error;
       done_ = true;
       cv_.notify_all();
     }
@@ -68,9 +85,9 @@ class GlThread {
   std::mutex mu_;
   std::condition_variable cv_;
   const std::function<void()>* task_ = nullptr;
+  std::exception_ptr error_;
   bool done_ = false;
   bool started_ = false;
-  std::thread thread_;
 };
 
 // ---- the backends ---------------------------------------------------------------------------
@@ -98,6 +115,8 @@ struct EglApi {
 struct GlState {
   std::mutex mu;  // guards everything below (the GL thread runs under it too)
   bool created = false;
+  bool attempted = false;
+  Status failure = Status::Ok();  // why the first creation failed; repeated to later callers
   GlContextInfo info;
   RenderBackend backend = RenderBackend::kAuto;
   GlGetStringFn get_string = nullptr;
@@ -113,11 +132,11 @@ struct GlState {
 };
 
 GlState& State() {
-  static GlState* state = new GlState();  // never destroyed, like the GL thread
+  static auto* state = new GlState();  // never destroyed, like the GL thread
   return *state;
 }
 GlThread& Thread() {
-  static GlThread* thread = new GlThread();
+  static auto* thread = new GlThread();
   return *thread;
 }
 
@@ -148,9 +167,10 @@ bool HasToken(const char* list, std::string_view token) {
   return false;
 }
 
-// Loads libEGL and its entry points. `global`: make its symbols visible to MuJoCo's GL loader.
-Status LoadEgl(bool global, EglApi* api, void** handle) {
-  void* lib = dlopen(kEglLibrary, RTLD_NOW | (global ? RTLD_GLOBAL : RTLD_LOCAL));
+// Loads libEGL and its entry points, privately: its symbols become visible to MuJoCo's GL loader
+// only once a context works (PromoteEgl).
+Status LoadEgl(EglApi* api) {
+  void* lib = dlopen(kEglLibrary, RTLD_NOW | RTLD_LOCAL);
   if (lib == nullptr) {
     return NotFound(std::string("replay.render.backend egl: cannot open ") + kEglLibrary + ": " +
                     DlError() + " (Debian packages libegl1, libegl-mesa0, libgl1-mesa-dri)");
@@ -170,7 +190,14 @@ Status LoadEgl(bool global, EglApi* api, void** handle) {
       api->get_proc_address("eglQueryDeviceStringEXT"));
   api->get_platform_display = reinterpret_cast<PFNEGLGETPLATFORMDISPLAYEXTPROC>(
       api->get_proc_address("eglGetPlatformDisplayEXT"));
-  *handle = lib;
+  return Status::Ok();
+}
+
+// Makes the loaded libEGL's symbols global, so that MuJoCo binds OpenGL through eglGetProcAddress.
+Status PromoteEgl() {
+  if (dlopen(kEglLibrary, RTLD_NOW | RTLD_NOLOAD | RTLD_GLOBAL) == nullptr) {
+    return Internal(std::string("cannot make ") + kEglLibrary + " global: " + DlError());
+  }
   return Status::Ok();
 }
 
@@ -193,10 +220,10 @@ std::vector<EGLDeviceEXT> HardwareDevices(const EglApi& api) {
 bool MayHaveGpu() {
   std::error_code ec;
   if (std::filesystem::exists("/dev/nvidiactl", ec)) return true;
-  for (const auto& e : std::filesystem::directory_iterator("/dev/dri", ec)) {
-    if (e.path().filename().string().rfind("renderD", 0) == 0) return true;
-  }
-  return false;
+  return std::ranges::any_of(std::filesystem::directory_iterator("/dev/dri", ec),
+                             [](const std::filesystem::directory_entry& e) {
+                               return e.path().filename().string().starts_with("renderD");
+                             });
 }
 
 std::string EglErrorText(const EglApi& api) {
@@ -205,36 +232,18 @@ std::string EglErrorText(const EglApi& api) {
   return buf;
 }
 
-// On the GL thread: an EGL display (a GPU device, else Mesa's surfaceless platform), a desktop
-// OpenGL compatibility context (MuJoCo's renderer uses the fixed-function pipeline), current
-// without a surface (MuJoCo renders into its own framebuffer object).
-Status CreateEgl(GlState* s, bool device_known) {
+// On the GL thread: a desktop OpenGL compatibility context (MuJoCo's renderer uses the
+// fixed-function pipeline) on `display`, current without a surface (MuJoCo renders into its own
+// framebuffer object).
+Status ContextOn(GlState* s, EGLDisplay display) {
   EglApi& api = s->egl;
-  if (api.get_platform_display == nullptr) {
-    return NotFound("replay.render.backend egl: eglGetPlatformDisplayEXT is unavailable");
+  if (display == EGL_NO_DISPLAY) {
+    return Internal("eglGetPlatformDisplayEXT failed (" + EglErrorText(api) + ")");
   }
-  std::vector<EGLDeviceEXT> gpus =
-      device_known ? HardwareDevices(api) : std::vector<EGLDeviceEXT>{};
-  const char* client_ext = api.query_string(EGL_NO_DISPLAY, EGL_EXTENSIONS);
-  if (!gpus.empty()) {
-    s->egl_display = api.get_platform_display(EGL_PLATFORM_DEVICE_EXT, gpus.front(), nullptr);
-    s->info.platform = "device";
-  } else if (HasToken(client_ext, "EGL_MESA_platform_surfaceless")) {
-    s->egl_display =
-        api.get_platform_display(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, nullptr);
-    s->info.platform = "surfaceless";
-  } else {
-    return NotFound(
-        "replay.render.backend egl: no EGL GPU device and no EGL_MESA_platform_surfaceless "
-        "(client extensions: " +
-        std::string(client_ext != nullptr ? client_ext : "none") + ")");
-  }
-  if (s->egl_display == EGL_NO_DISPLAY) {
-    return Internal("EGL: eglGetPlatformDisplayEXT failed (" + EglErrorText(api) + ")");
-  }
-  EGLint major = 0, minor = 0;
-  if (!api.initialize(s->egl_display, &major, &minor)) {
-    return Internal("EGL: eglInitialize failed (" + EglErrorText(api) + ")");
+  EGLint major = 0;
+  EGLint minor = 0;
+  if (!api.initialize(display, &major, &minor)) {
+    return Internal("eglInitialize failed (" + EglErrorText(api) + ")");
   }
   EGLConfig config = nullptr;
   EGLint count = 0;
@@ -256,21 +265,64 @@ Status CreateEgl(GlState* s, bool device_known) {
                               EGL_RENDERABLE_TYPE,
                               EGL_OPENGL_BIT,
                               EGL_NONE};
-    if (api.choose_config(s->egl_display, attribs, &config, 1, &count) && count > 0) break;
+    if (api.choose_config(display, attribs, &config, 1, &count) && count > 0) break;
   }
-  if (count < 1) return Internal("EGL: no RGBA8 / depth 24 / stencil 8 OpenGL config");
+  if (count < 1) return Internal("no RGBA8 / depth 24 / stencil 8 OpenGL config");
   if (!api.bind_api(EGL_OPENGL_API)) {
-    return Internal("EGL: eglBindAPI(EGL_OPENGL_API) failed (" + EglErrorText(api) + ")");
+    return Internal("eglBindAPI(EGL_OPENGL_API) failed (" + EglErrorText(api) + ")");
   }
-  s->egl_context = api.create_context(s->egl_display, config, EGL_NO_CONTEXT, nullptr);
-  if (s->egl_context == EGL_NO_CONTEXT) {
-    return Internal("EGL: eglCreateContext failed (" + EglErrorText(api) + ")");
+  EGLContext context = api.create_context(display, config, EGL_NO_CONTEXT, nullptr);
+  if (context == EGL_NO_CONTEXT) {
+    return Internal("eglCreateContext failed (" + EglErrorText(api) + ")");
   }
-  if (!api.make_current(s->egl_display, EGL_NO_SURFACE, EGL_NO_SURFACE, s->egl_context)) {
-    return Internal("EGL: eglMakeCurrent without a surface failed (" + EglErrorText(api) + ")");
+  if (!api.make_current(display, EGL_NO_SURFACE, EGL_NO_SURFACE, context)) {
+    return Internal("eglMakeCurrent without a surface failed (" + EglErrorText(api) + ")");
   }
+  s->egl_display = display;
+  s->egl_context = context;
   s->get_string = reinterpret_cast<GlGetStringFn>(api.get_proc_address("glGetString"));
   return Status::Ok();
+}
+
+// On the GL thread: a context on a GPU (MUJOCO_EGL_DEVICE_ID picks one, as in MuJoCo's Python
+// bindings; otherwise each is tried in order), else, when allowed, on Mesa's surfaceless
+// platform (llvmpipe).
+Status CreateEgl(GlState* s, bool look_for_gpus, bool allow_surfaceless) {
+  EglApi& api = s->egl;
+  if (api.get_platform_display == nullptr) {
+    return NotFound("eglGetPlatformDisplayEXT is unavailable");
+  }
+  std::vector<EGLDeviceEXT> gpus =
+      look_for_gpus ? HardwareDevices(api) : std::vector<EGLDeviceEXT>{};
+  std::string tried;
+  if (const char* id = std::getenv("MUJOCO_EGL_DEVICE_ID"); id != nullptr && !gpus.empty()) {
+    char* end = nullptr;
+    const int64_t index = std::strtoll(id, &end, 10);
+    if (end == id || *end != '\0' || index < 0 || index >= static_cast<int64_t>(gpus.size())) {
+      return InvalidInput("MUJOCO_EGL_DEVICE_ID=" + std::string(id) + ": not one of the " +
+                          std::to_string(gpus.size()) + " EGL GPU device(s) 0.." +
+                          std::to_string(gpus.size() - 1));
+    }
+    gpus = {gpus[static_cast<size_t>(index)]};
+  }
+  for (size_t i = 0; i < gpus.size(); ++i) {
+    Status st = ContextOn(s, api.get_platform_display(EGL_PLATFORM_DEVICE_EXT, gpus[i], nullptr));
+    if (st.ok()) {
+      s->info.platform = "device";
+      return st;
+    }
+    tried += "; GPU device " + std::to_string(i) + ": " + st.message();
+  }
+  if (!allow_surfaceless) return NotFound("no usable EGL GPU device" + tried);
+  const char* client_ext = api.query_string(EGL_NO_DISPLAY, EGL_EXTENSIONS);
+  if (!HasToken(client_ext, "EGL_MESA_platform_surfaceless")) {
+    return NotFound("no usable EGL GPU device and no EGL_MESA_platform_surfaceless" + tried);
+  }
+  Status st = ContextOn(
+      s, api.get_platform_display(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, nullptr));
+  if (!st.ok()) return Internal("EGL surfaceless: " + st.message() + tried);
+  s->info.platform = "surfaceless";
+  return st;
 }
 
 Status LoadOsmesa(OsmesaApi* api) {
@@ -292,57 +344,69 @@ Status OsmesaBuffer(GlState* s, int width, int height) {
   if (s->osmesa_context != nullptr && width <= s->buffer_width && height <= s->buffer_height) {
     return Status::Ok();
   }
-  s->buffer_width = std::max({width, s->buffer_width, 1});
-  s->buffer_height = std::max({height, s->buffer_height, 1});
-  s->osmesa_buffer.assign(static_cast<size_t>(s->buffer_width) * s->buffer_height * 4, 0);
+  const int w = std::max({width, s->buffer_width, 1});
+  const int h = std::max({height, s->buffer_height, 1});
+  std::vector<unsigned char> buffer(static_cast<size_t>(w) * static_cast<size_t>(h) * 4, 0);
   if (s->osmesa_context == nullptr) {
     s->osmesa_context = s->osmesa.create_context_ext(OSMESA_RGBA, 24, 8, 0, nullptr);
     if (s->osmesa_context == nullptr) return Internal("OSMesaCreateContextExt failed");
   }
-  if (!s->osmesa.make_current(s->osmesa_context, s->osmesa_buffer.data(), GL_UNSIGNED_BYTE,
-                              s->buffer_width, s->buffer_height)) {
-    return Internal("OSMesaMakeCurrent failed");
+  // The context is re-bound before the old buffer is freed, so it never points at freed memory.
+  if (!s->osmesa.make_current(s->osmesa_context, buffer.data(), GL_UNSIGNED_BYTE, w, h)) {
+    return Internal("OSMesaMakeCurrent failed for a " + std::to_string(w) + "x" +
+                    std::to_string(h) + " buffer");
   }
+  s->osmesa_buffer.swap(buffer);
+  s->buffer_width = w;
+  s->buffer_height = h;
+  return Status::Ok();
+}
+
+Status CreateOsmesa(GlState* s) {
+  GP_RETURN_IF_ERROR(LoadOsmesa(&s->osmesa));
+  // MuJoCo's loader prefers eglGetProcAddress when it is visible: it must not be.
+  if (dlsym(RTLD_DEFAULT, "eglGetProcAddress") != nullptr) {
+    return Internal(
+        "replay.render.backend osmesa: libEGL is linked into this process, so MuJoCo would bind "
+        "OpenGL through EGL; use backend egl");
+  }
+  Status status = Status::Ok();
+  Thread().Run([&] {
+    status = OsmesaBuffer(s, 64, 64);
+    s->get_string = reinterpret_cast<GlGetStringFn>(s->osmesa.get_proc_address("glGetString"));
+  });
+  GP_RETURN_IF_ERROR(status);
+  s->info.platform = "osmesa";
+  s->backend = RenderBackend::kOsmesa;
+  return Status::Ok();
+}
+
+// EGL with its library private until a context works; then MuJoCo may see it.
+Status TryEgl(GlState* s, bool look_for_gpus, bool allow_surfaceless) {
+  GP_RETURN_IF_ERROR(LoadEgl(&s->egl));
+  Status status = Status::Ok();
+  Thread().Run([&] { status = CreateEgl(s, look_for_gpus, allow_surfaceless); });
+  GP_RETURN_IF_ERROR(status);
+  GP_RETURN_IF_ERROR(PromoteEgl());
+  s->backend = RenderBackend::kEgl;
   return Status::Ok();
 }
 
 Status Create(GlState* s, RenderBackend requested) {
-  RenderBackend backend = requested;
-  bool device_known = false;
-  void* egl_lib = nullptr;
-  if (requested == RenderBackend::kAuto) {
-    backend = RenderBackend::kOsmesa;
-    if (MayHaveGpu()) {
-      EglApi probe;
-      if (LoadEgl(/*global=*/false, &probe, &egl_lib).ok() && !HardwareDevices(probe).empty()) {
-        backend = RenderBackend::kEgl;
-        device_known = true;
-      }
+  if (requested == RenderBackend::kEgl) {
+    Status st = TryEgl(s, MayHaveGpu(), /*allow_surfaceless=*/true);
+    if (!st.ok()) return st.WithContext("replay.render.backend egl");
+  } else if (requested == RenderBackend::kAuto && MayHaveGpu()) {
+    // A GPU, if EGL reaches one; a failure (no device, a broken driver) leaves OSMesa.
+    EglApi probe;
+    bool gpu = LoadEgl(&probe).ok() && !HardwareDevices(probe).empty();
+    if (!gpu || !TryEgl(s, /*look_for_gpus=*/true, /*allow_surfaceless=*/false).ok()) {
+      GP_RETURN_IF_ERROR(CreateOsmesa(s));
     }
-  } else if (requested == RenderBackend::kEgl) {
-    device_known = MayHaveGpu();
-  }
-  Status status = Status::Ok();
-  if (backend == RenderBackend::kEgl) {
-    GP_RETURN_IF_ERROR(LoadEgl(/*global=*/true, &s->egl, &egl_lib));
-    Thread().Run([&] { status = CreateEgl(s, device_known); });
   } else {
-    GP_RETURN_IF_ERROR(LoadOsmesa(&s->osmesa));
-    // MuJoCo's loader prefers eglGetProcAddress when it is visible: it must not be.
-    if (dlsym(RTLD_DEFAULT, "eglGetProcAddress") != nullptr) {
-      return Internal(
-          "replay.render.backend osmesa: libEGL is linked into this process, so MuJoCo would bind "
-          "OpenGL through EGL; use backend egl");
-    }
-    s->info.platform = "osmesa";
-    Thread().Run([&] {
-      status = OsmesaBuffer(s, 64, 64);
-      s->get_string = reinterpret_cast<GlGetStringFn>(s->osmesa.get_proc_address("glGetString"));
-    });
+    GP_RETURN_IF_ERROR(CreateOsmesa(s));
   }
-  GP_RETURN_IF_ERROR(status);
-  s->backend = backend;
-  s->info.backend = std::string(RenderBackendName(backend));
+  s->info.backend = std::string(RenderBackendName(s->backend));
   Thread().Run([&] {
     s->info.gl_vendor = GlString(s->get_string, kGlVendor);
     s->info.gl_renderer = GlString(s->get_string, kGlRenderer);
@@ -377,9 +441,12 @@ std::string_view RenderBackendName(RenderBackend backend) {
 StatusOr<GlContextInfo> EnsureGlContext(RenderBackend requested) {
   GlState& s = State();
   std::lock_guard<std::mutex> lock(s.mu);
-  if (!s.created) {
-    GP_RETURN_IF_ERROR(Create(&s, requested));
-  } else if (requested != RenderBackend::kAuto && requested != s.backend) {
+  if (!s.attempted) {
+    s.attempted = true;
+    s.failure = Create(&s, requested);
+  }
+  if (!s.created) return s.failure;
+  if (requested != RenderBackend::kAuto && requested != s.backend) {
     return InvalidInput("replay.render.backend: " + std::string(RenderBackendName(requested)) +
                         " was asked for, but this process already renders with " + s.info.backend +
                         " (one backend per process)");
@@ -389,6 +456,8 @@ StatusOr<GlContextInfo> EnsureGlContext(RenderBackend requested) {
 
 Status RunOnGlThread(int width, int height, const std::function<Status()>& fn) {
   GlState& s = State();
+  // From inside a GL task (its caller holds the lock and waits): run inline.
+  if (on_gl_thread) return fn();
   std::lock_guard<std::mutex> lock(s.mu);
   if (!s.created) return Internal("no GL context: EnsureGlContext was not called");
   Status status = Status::Ok();

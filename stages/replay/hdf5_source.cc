@@ -361,8 +361,8 @@ bool EndsWith(const std::string& s, const std::string& suffix) {
 
 // Which MuJoCo recorded the file, from what the file says: a mujoco_version attribute or
 // env_args / env_info key; else the robosuite version (repository_version, env_args.env_version)
-// gives the major version: robosuite < 1.4 ran mujoco-py (MuJoCo 2.0 / 2.1), 1.4 MuJoCo 2.3,
-// 1.5 and later MuJoCo 3.
+// gives the major version: robosuite 0.x ran mujoco-py 1.50 (MuJoCo 1.5), 1.0-1.3 mujoco-py 2.x
+// (MuJoCo 2.0 / 2.1), 1.4 MuJoCo 2.3, 1.5 and later MuJoCo 3.
 RecordedMujoco RecordedMujocoOf(const std::map<std::string, std::string>& attrs,
                                 const nlohmann::json& env_args) {
   RecordedMujoco out;
@@ -389,11 +389,16 @@ RecordedMujoco RecordedMujocoOf(const std::map<std::string, std::string>& attrs,
   if (robosuite.empty()) return out;
   int major = 0, minor = 0;
   if (std::sscanf(robosuite.c_str(), "%d.%d", &major, &minor) != 2) return out;
-  const bool three = major > 1 || (major == 1 && minor >= 5);
-  const bool twothree = major == 1 && minor == 4;
-  out.version = three ? "3" : (twothree ? "2.3" : "2");
-  out.from = from + " (robosuite " + robosuite + " runs MuJoCo " +
-             (three ? "3" : (twothree ? "2.3" : "2.0 / 2.1 through mujoco-py")) + ")";
+  if (major == 0) {
+    out = {"1.5", "MuJoCo 1.5 through mujoco-py 1.50"};
+  } else if (major == 1 && minor <= 3) {
+    out = {"2", "MuJoCo 2.0 / 2.1 through mujoco-py"};
+  } else if (major == 1 && minor == 4) {
+    out = {"2.3", "MuJoCo 2.3"};
+  } else {
+    out = {"3", "MuJoCo 3"};
+  }
+  out.from = from + " (robosuite " + robosuite + " runs " + out.from + ")";
   return out;
 }
 

@@ -144,7 +144,8 @@ Resolution Resolve(const std::string& recorded, const std::string& dir,
 // robosuite 1.0 wrote some attribute values with Python's list repr: pos="[0, 0, 0.005]".
 // Returns the MJCF form ("0 0 0.005") of such a value: brackets around comma-separated numbers.
 std::optional<std::string> MjcfFromPythonList(std::string_view value) {
-  size_t b = 0, e = value.size();
+  size_t b = 0;
+  size_t e = value.size();
   while (b < e && std::isspace(static_cast<unsigned char>(value[b]))) ++b;
   while (e > b && std::isspace(static_cast<unsigned char>(value[e - 1]))) --e;
   if (e - b < 2 || value[b] != '[' || value[e - 1] != ']') return std::nullopt;
@@ -225,12 +226,13 @@ std::string WithOriginalLines(const std::string& message, const std::vector<int>
     size_t end = digits;
     while (end < message.size() && std::isdigit(static_cast<unsigned char>(message[end]))) ++end;
     out.append(message, at, digits - at);
-    if (end == digits) {
+    const bool word = hit == 0 || !std::isalpha(static_cast<unsigned char>(message[hit - 1]));
+    if (end == digits || !word) {  // not "line N" ("spline 3", "line of")
       at = digits;
       continue;
     }
-    const long patched = std::strtol(message.substr(digits, end - digits).c_str(), nullptr, 10);
-    const int original = patched >= 0 && patched < static_cast<long>(line_map.size())
+    const int64_t patched = std::strtoll(message.substr(digits, end - digits).c_str(), nullptr, 10);
+    const int original = patched >= 0 && patched < static_cast<int64_t>(line_map.size())
                              ? line_map[static_cast<size_t>(patched)]
                              : -1;
     out += original > 0 ? std::to_string(original)
@@ -525,7 +527,7 @@ StatusOr<LoadedModel> LoadModelFromPatchedXml(PatchedModelXml patched,
   char error[2048] = "";
   // One model compiles at a time, as in the sample generator: MuJoCo's XML front end has shared
   // state (its error and warning handlers) across calls.
-  static std::mutex* parser_mutex = new std::mutex();
+  static auto* parser_mutex = new std::mutex();
   std::unique_lock<std::mutex> parser_lock(*parser_mutex);
   mjModel* m = mj_loadXML(kVfsName, vfs.get(), error, sizeof error);
   parser_lock.unlock();

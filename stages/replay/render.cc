@@ -283,12 +283,15 @@ StatusOr<CameraModel> GetCameraModel(const mjModel_* model, const mjData_* data,
     // MuJoCo 3 camera intrinsics (focal + sensorsize, or focalpixel + resolution): the frustum
     // spans the sensor (x: sensorsize[0] / focal[0], whatever the image's aspect), shifted by the
     // principal point (mjv_updateCamera, mjr_render's glFrustum).
-    const float* sensor = m->cam_sensorsize + 2 * id;
-    const float* k = m->cam_intrinsic + 4 * id;  // focal x, y; principal x, y (length units)
-    cam.fx = k[0] * cam.width / sensor[0];
-    cam.fy = k[1] * cam.height / sensor[1];
-    cam.cx = cam.width / 2.0 - k[2] * cam.width / sensor[0];
-    cam.cy = cam.height / 2.0 + k[3] * cam.height / sensor[1];
+    const float* sensor = m->cam_sensorsize + 2 * static_cast<ptrdiff_t>(id);
+    // Focal x, y, then principal x, y, in length units.
+    const float* k = m->cam_intrinsic + 4 * static_cast<ptrdiff_t>(id);
+    const double w = cam.width;
+    const double h = cam.height;
+    cam.fx = k[0] * w / sensor[0];
+    cam.fy = k[1] * h / sensor[1];
+    cam.cx = w / 2.0 - k[2] * w / sensor[0];
+    cam.cy = h / 2.0 + k[3] * h / sensor[1];
   } else {
     const double f = 0.5 * cam.height / std::tan(m->cam_fovy[id] * M_PI / 360.0);
     cam.fx = cam.fy = f;

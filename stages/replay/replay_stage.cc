@@ -532,12 +532,17 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
     forward(s);
     if (full() && capped && !raised) {
       raised = true;
+      // The arena grows as MuJoCo sizes it: with njmax² and with nconmax. -1 (not declared)
+      // counts as MuJoCo's defaults, 500 constraints and 100 contacts.
       const int njmax = std::max(m->njmax, model.declared_njmax());
-      const double scale = static_cast<double>(njmax) / std::max(1, m->njmax);
+      const int nconmax = std::max(m->nconmax, model.declared_nconmax());
+      const double j_scale = static_cast<double>(std::max(njmax, 500)) / std::max(500, m->njmax);
+      const double c_scale =
+          static_cast<double>(std::max(nconmax, 100)) / std::max(100, m->nconmax);
       m->njmax = njmax;
-      m->nconmax = std::max(m->nconmax, model.declared_nconmax());
-      m->narena =
-          static_cast<size_t>(std::min(16e9, static_cast<double>(m->narena) * scale * scale));
+      m->nconmax = nconmax;
+      m->narena = static_cast<size_t>(
+          std::min(16e9, static_cast<double>(m->narena) * std::max(j_scale * j_scale, c_scale)));
       data.reset(mj_makeData(m));
       if (!data) return Internal(label + ": mj_makeData failed");
       d = data.get();

@@ -1,4 +1,4 @@
-// The reusable OSMesa renderer: depth (linearised z-buffer) and segmentation agree with MuJoCo's
+// The reusable headless renderer: depth (linearised z-buffer) and segmentation agree with MuJoCo's
 // own ray casting through the same pixels, and the camera model's projection is consistent.
 #include <gtest/gtest.h>
 #include <mujoco/mujoco.h>
