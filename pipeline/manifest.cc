@@ -268,11 +268,15 @@ StatusOr<std::optional<EpisodeRecord>> LoadEpisodeRecord(const fs::path& manifes
   }
 }
 
+// Records hold error messages, which quote data (a file name, an attribute value) that need not
+// be UTF-8: invalid bytes are written as U+FFFD instead of failing the dump (and the engine).
 Status StoreEpisodeRecord(const fs::path& manifest_dir, const EpisodeRecord& record,
                           const fs::path& temp_dir) {
   const fs::path path = EpisodeRecordPath(manifest_dir, record.episode);
   GP_RETURN_IF_ERROR(MakeDirs(path.parent_path()));
-  return WriteFileAtomic(path, ToJson(record).dump(), temp_dir);
+  return WriteFileAtomic(
+      path, ToJson(record).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace),
+      temp_dir);
 }
 
 StatusOr<std::optional<StageRecord>> LoadDatasetRecord(const fs::path& dataset_dir,
@@ -293,7 +297,9 @@ StatusOr<std::optional<StageRecord>> LoadDatasetRecord(const fs::path& dataset_d
 Status StoreDatasetRecord(const fs::path& dataset_dir, const std::string& stage,
                           const StageRecord& record, const fs::path& temp_dir) {
   GP_RETURN_IF_ERROR(MakeDirs(dataset_dir));
-  return WriteFileAtomic(dataset_dir / (stage + ".json"), ToJson(record).dump(), temp_dir);
+  return WriteFileAtomic(
+      dataset_dir / (stage + ".json"),
+      ToJson(record).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace), temp_dir);
 }
 
 std::string NowUtcIso8601() {

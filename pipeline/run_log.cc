@@ -29,7 +29,9 @@ void RunLog::Write(nlohmann::json record) {
   if (!file_) return;
   const auto now = std::chrono::system_clock::now().time_since_epoch();
   record["t"] = std::chrono::duration<double>(now).count();
-  const std::string line = record.dump() + "\n";
+  // Messages quote data that need not be UTF-8: invalid bytes become U+FFFD.
+  const std::string line =
+      record.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
   std::lock_guard<std::mutex> lock(mu_);
   std::fwrite(line.data(), 1, line.size(), file_);
   std::fflush(file_);

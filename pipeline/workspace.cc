@@ -31,9 +31,16 @@ Status ValidateEpisodeId(const std::string& id) {
   return Status::Ok();
 }
 
-StatusOr<json> ValidateConfigText(const std::string& text, const std::string& file_label,
-                                  const Registry& registry) {
-  GP_ASSIGN_OR_RETURN(YAML::Node doc, ParseYaml(text, file_label));
+namespace {
+
+StatusOr<json> ValidateConfigDocument(const YAML::Node& doc, const std::string& file_label,
+                                      const Registry& registry) {
+  if (!doc.IsMap()) {
+    return InvalidInput(file_label + ": " +
+                        (doc.IsNull() ? std::string("is empty") : std::string("is not a mapping")) +
+                        "; a workspace file holds at least `version: 1` and `sources:` "
+                        "(`giftprep init` writes one)");
+  }
   json schema = registry.ConfigSchema();
   // Source entries differ per kind: the first pass takes them as they are, the second validates
   // each against its kind's schema so errors still point at the right line.
@@ -47,7 +54,9 @@ StatusOr<json> ValidateConfigText(const std::string& text, const std::string& fi
   for (size_t i = 0; i < sources.size(); ++i) {
     const std::string field = "sources[" + std::to_string(i) + "]";
     const YAML::Node kind_node = sources[i]["kind"];
-    const std::string kind = kind_node.IsScalar() ? kind_node.Scalar() : "";
+    // An absent key is an invalid node: asking it anything but IsDefined() throws.
+    const std::string kind =
+        kind_node.IsDefined() && kind_node.IsScalar() ? kind_node.Scalar() : "";
     json variant;
     for (const auto& v : item_variants) {
       if (v["properties"]["kind"]["const"] == kind) variant = v;
@@ -80,6 +89,22 @@ StatusOr<json> ValidateConfigText(const std::string& text, const std::string& fi
     }
   }
   return config;
+}
+
+}  // namespace
+
+StatusOr<json> ValidateConfigText(const std::string& text, const std::string& file_label,
+                                  const Registry& registry) {
+  GP_ASSIGN_OR_RETURN(YAML::Node doc, ParseYaml(text, file_label));
+  // The checks above name the line and key; this is the guard for a shape they did not foresee,
+  // so that no document aborts the process.
+  try {
+    return ValidateConfigDocument(doc, file_label, registry);
+  } catch (const YAML::Exception& e) {
+    return InvalidInput(file_label + ": unexpected document structure: " + e.what());
+  } catch (const json::exception& e) {
+    return InvalidInput(file_label + ": unexpected document structure: " + e.what());
+  }
 }
 
 StatusOr<Workspace> OpenWorkspace(const fs::path& dir_or_file, const Registry& registry) {

@@ -14,6 +14,8 @@
 #include "pipeline/fs.h"
 #include "pipeline/hash.h"
 #include "pipeline/tensor_file.h"
+#include "stages/ingest/folder_paths.h"
+#include "stages/ingest/frame_names.h"
 #include "stages/ingest/masks.h"
 
 namespace giftprep::ingest {
@@ -24,18 +26,14 @@ using nlohmann::json;
 
 constexpr const char* kEpisodeSchema = "giftprep.rgbd_episode";
 
-std::string FrameName(int64_t frame, const char* fmt) {
-  char buf[64];
-  std::snprintf(buf, sizeof(buf), fmt, static_cast<long long>(frame));
-  return buf;
-}
-
-// "%06d.png" as episode.json writes it, with the integer conversion widened for snprintf.
-std::string LongFormat(const std::string& fmt) {
-  std::string out = fmt;
-  const size_t d = out.find('d');
-  if (d != std::string::npos && out.find('%') < d) out.replace(d, 1, "lld");
-  return out;
+// obj[key] as a string (`fallback` when absent); InvalidInput naming `field` for another type.
+StatusOr<std::string> StringField(const json& obj, const char* key, const std::string& fallback,
+                                  const std::string& field) {
+  if (!obj.is_object() || !obj.contains(key)) return fallback;
+  if (!obj[key].is_string()) {
+    return InvalidInput(field + "." + key + ": expected a string, got " + obj[key].type_name());
+  }
+  return obj[key].get<std::string>();
 }
 
 StatusOr<json> ReadJsonFile(const fs::path& path) {
@@ -99,7 +97,8 @@ struct Folder {
   int width = 0, height = 0;
   double depth_scale = 0;
   int depth_invalid = 0;
-  std::string rgb_dir, depth_dir, name_format;
+  std::string rgb_dir, depth_dir;
+  FrameNamePattern frame_names;
   std::vector<Eigen::Isometry3d> world_from_cam;  // per frame
   bool camera_moves = false;
   std::vector<std::string> ee_names, ee_arms;
@@ -124,7 +123,12 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
     return InvalidInput(where + ": num_frames: expected an integer >= 1");
   }
   f.frames = e["num_frames"].get<int64_t>();
-  f.name_format = LongFormat(e.value("frame_name_format", "%06d.png"));
+  if (e.contains("frame_name_format") && !e["frame_name_format"].is_string()) {
+    return InvalidInput(where + ": frame_name_format: expected a string such as \"%06d.png\"");
+  }
+  auto names = ParseFrameNamePattern(e.value("frame_name_format", "%06d.png"));
+  if (!names.ok()) return names.status().WithContext(where + ": frame_name_format");
+  f.frame_names = *std::move(names);
   const json depth = e.value("depth", json::object());
   double scale = 0;
   if (depth.contains("depth_scale") && depth["depth_scale"].is_number()) {
@@ -141,10 +145,16 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
   }
   f.depth_scale = scale;
   f.depth_invalid = depth.value("invalid_value", 0);
-  f.depth_dir = depth.value("dir", "depth");
-  f.rgb_dir = e.value("rgb", json::object()).value("dir", "rgb");
+  GP_ASSIGN_OR_RETURN(f.depth_dir, StringField(depth, "dir", "depth", where + ": depth"));
+  GP_ASSIGN_OR_RETURN(f.rgb_dir,
+                      StringField(e.value("rgb", json::object()), "dir", "rgb", where + ": rgb"));
+  GP_RETURN_IF_ERROR(PathInFolder(f.dir, f.depth_dir, where + ": depth.dir").status());
+  GP_RETURN_IF_ERROR(PathInFolder(f.dir, f.rgb_dir, where + ": rgb.dir").status());
 
-  const fs::path camera_path = f.dir / e.value("camera", "camera.json");
+  GP_ASSIGN_OR_RETURN(const std::string camera_name,
+                      StringField(e, "camera", "camera.json", where));
+  GP_ASSIGN_OR_RETURN(const fs::path camera_path,
+                      FileInFolder(f.dir, camera_name, where + ": camera"));
   GP_ASSIGN_OR_RETURN(f.camera, ReadJsonFile(camera_path));
   const json& c = f.camera;
   const std::string cw = camera_path.string();
@@ -174,7 +184,9 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
     f.world_from_cam.assign(static_cast<size_t>(f.frames), w);
   } else if (mode == "per_frame") {
     f.camera_moves = true;
-    const fs::path ep = f.dir / ext.value("file", "extrinsics.jsonl");
+    GP_ASSIGN_OR_RETURN(const std::string ext_name,
+                        StringField(ext, "file", "extrinsics.jsonl", cw + ": extrinsics"));
+    GP_ASSIGN_OR_RETURN(const fs::path ep, FileInFolder(f.dir, ext_name, cw + ": extrinsics.file"));
     std::ifstream lines(ep);
     if (!lines)
       return NotFound(ep.string() + ": missing (camera.json extrinsics.mode = per_frame)");
@@ -210,7 +222,9 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
     f.ee_arms.push_back(ee.value("arm", "right"));
   }
   if (f.ee_names.empty()) return InvalidInput(where + ": end_effectors: at least one is needed");
-  const fs::path robot_path = f.dir / e.value("robot", "robot.jsonl");
+  GP_ASSIGN_OR_RETURN(const std::string robot_name, StringField(e, "robot", "robot.jsonl", where));
+  GP_ASSIGN_OR_RETURN(const fs::path robot_path,
+                      FileInFolder(f.dir, robot_name, where + ": robot"));
   std::ifstream robot(robot_path);
   if (!robot) return NotFound(robot_path.string() + ": missing (episode.json robot)");
   std::string line;
@@ -248,21 +262,37 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
     return InvalidInput(robot_path.string() + ": " + std::to_string(n) + " lines for num_frames " +
                         std::to_string(f.frames));
   }
-  for (const json& o : e.value("objects", json::array())) {
-    MaskObject m{o.value("name", ""), o.value("id", 0)};
-    if (m.name.empty() || m.id < 1 || m.id > 65535) {
-      return InvalidInput(where + ": objects[]: every object needs a name and an id in 1..65535");
+  const json objects = e.value("objects", json::array());
+  if (!objects.is_array()) return InvalidInput(where + ": objects: expected a list");
+  for (size_t i = 0; i < objects.size(); ++i) {
+    const json& o = objects[i];
+    const std::string field = where + ": objects[" + std::to_string(i) + "]";
+    if (!o.is_object() || !o.contains("name") || !o["name"].is_string() || !o.contains("id") ||
+        !o["id"].is_number_integer()) {
+      return InvalidInput(field + ": every object needs a name (string) and an id in 1..65535");
     }
-    f.objects.push_back(m);
+    const int64_t id = o["id"].get<int64_t>();
+    if (o["name"].get<std::string>().empty() || id < 1 || id > 65535) {
+      return InvalidInput(field + ": every object needs a name and an id in 1..65535");
+    }
+    f.objects.push_back(MaskObject{o["name"].get<std::string>(), static_cast<int>(id)});
     fs::path mesh;
-    if (o.contains("mesh") && o["mesh"].is_object()) mesh = f.dir / o["mesh"].value("path", "");
+    if (o.contains("mesh") && o["mesh"].is_object()) {
+      GP_ASSIGN_OR_RETURN(const std::string mesh_name,
+                          StringField(o["mesh"], "path", "", field + ".mesh"));
+      GP_ASSIGN_OR_RETURN(mesh, FileInFolder(f.dir, mesh_name, field + ".mesh.path"));
+    }
     f.meshes.push_back(mesh);
   }
   if (f.objects.empty()) return InvalidInput(where + ": objects: at least one is needed");
   // Every frame has its colour and depth image; a count mismatch is named up front.
   for (const auto& [dir, what] : {std::pair{f.rgb_dir, "rgb"}, std::pair{f.depth_dir, "depth"}}) {
     for (int64_t t = 0; t < f.frames; ++t) {
-      const fs::path p = f.dir / dir / FrameName(t, f.name_format.c_str());
+      const fs::path p = f.dir / dir / f.frame_names.Name(t);
+      // A regular file: a device (a symlink to /dev/zero, say) would hang the image reader.
+      if (fs::exists(p) && !fs::is_regular_file(p)) {
+        return InvalidInput(p.string() + ": " + what + " image is not a regular file");
+      }
       if (!fs::exists(p)) {
         return InvalidInput(p.string() + " is missing: " + what +
                             " must have one image per frame (num_frames " +
@@ -391,7 +421,7 @@ Status IngestStage::RunEpisode(EpisodeContext& ctx) {
   std::vector<int64_t> visible_frames(static_cast<size_t>(E), 0);
   int64_t holes = 0;
   for (int64_t t = 0; t < T; ++t) {
-    const fs::path rgb_path = f.dir / f.rgb_dir / FrameName(t, f.name_format.c_str());
+    const fs::path rgb_path = f.dir / f.rgb_dir / f.frame_names.Name(t);
     const cv::Mat bgr = cv::imread(rgb_path.string(), cv::IMREAD_COLOR);
     if (bgr.empty()) return InvalidInput(rgb_path.string() + ": not a readable colour image");
     if (bgr.cols != W || bgr.rows != H) {
@@ -408,7 +438,7 @@ Status IngestStage::RunEpisode(EpisodeContext& ctx) {
         rgb[p + 2] = row[x * 3];
       }
     }
-    const fs::path depth_path = f.dir / f.depth_dir / FrameName(t, f.name_format.c_str());
+    const fs::path depth_path = f.dir / f.depth_dir / f.frame_names.Name(t);
     const cv::Mat d = cv::imread(depth_path.string(), cv::IMREAD_UNCHANGED);
     if (d.empty() || d.type() != CV_16UC1) {
       return InvalidInput(depth_path.string() + ": depth must be a 16-bit single-channel PNG");

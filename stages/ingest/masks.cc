@@ -6,10 +6,12 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <opencv2/imgcodecs.hpp>
 
 #include "pipeline/fs.h"
+#include "stages/ingest/folder_paths.h"
 
 namespace giftprep::ingest {
 namespace {
@@ -122,6 +124,7 @@ class PerObjectPngReader : public MaskReader {
     for (const MaskObject& o : objects_) {
       const fs::path p = dir_ / o.name / FrameName(frame, ".png");
       if (!fs::exists(p)) continue;  // not visible in this frame
+      if (!fs::is_regular_file(p)) return InvalidInput(p.string() + ": not a regular file");
       const cv::Mat m = cv::imread(p.string(), cv::IMREAD_GRAYSCALE);
       if (m.empty()) return InvalidInput(p.string() + ": not a readable PNG");
       if (m.cols != w_ || m.rows != h_) {
@@ -163,8 +166,10 @@ class PerObjectPngReader : public MaskReader {
 
 class NpyReader : public MaskReader {
  public:
-  NpyReader(fs::path dir, int64_t frames, int w, int h)
-      : dir_(std::move(dir)), frames_(frames), w_(w), h_(h) {}
+  NpyReader(fs::path dir, int64_t frames, int w, int h, const std::vector<int>& known_ids)
+      : dir_(std::move(dir)), frames_(frames), w_(w), h_(h), known_(65536, 0) {
+    for (int id : known_ids) known_[static_cast<size_t>(id)] = 1;
+  }
   Status Read(int64_t frame, std::vector<uint16_t>& ids) override {
     const fs::path p = dir_ / FrameName(frame, ".npy");
     GP_ASSIGN_OR_RETURN(std::string bytes, ReadFile(p));
@@ -205,6 +210,13 @@ class NpyReader : public MaskReader {
     }
     ids.resize(pixels);
     std::memcpy(ids.data(), bytes.data() + start + header_len, pixels * 2);
+    // An id no object carries would otherwise pass as a real object or as background.
+    for (uint16_t v : ids) {
+      if (v != 0 && !known_[v]) {
+        return InvalidInput(p.string() + ": mask value " + std::to_string(v) +
+                            " is not an object id in episode.json objects");
+      }
+    }
     return Status::Ok();
   }
   std::vector<fs::path> Files() const override {
@@ -217,12 +229,16 @@ class NpyReader : public MaskReader {
   fs::path dir_;
   int64_t frames_;
   int w_, h_;
+  std::vector<uint8_t> known_;
 };
 
 class CocoRleReader : public MaskReader {
  public:
-  CocoRleReader(fs::path file, std::map<int64_t, json> frames, int w, int h)
-      : file_(std::move(file)), frames_(std::move(frames)), w_(w), h_(h) {}
+  CocoRleReader(fs::path file, std::map<int64_t, json> frames, int w, int h,
+                const std::vector<int>& known_ids)
+      : file_(std::move(file)), frames_(std::move(frames)), w_(w), h_(h), known_(65536, 0) {
+    for (int id : known_ids) known_[static_cast<size_t>(id)] = 1;
+  }
   Status Read(int64_t frame, std::vector<uint16_t>& ids) override {
     const size_t pixels = static_cast<size_t>(w_) * static_cast<size_t>(h_);
     ids.assign(pixels, 0);
@@ -230,8 +246,15 @@ class CocoRleReader : public MaskReader {
     if (it == frames_.end()) return Status::Ok();  // nothing visible in this frame
     const std::string where = file_.string() + ": frame " + std::to_string(frame);
     for (const json& o : it->second.value("objects", json::array())) {
-      if (!o.contains("id") || !o["id"].is_number_integer() || !o.contains("segmentation")) {
+      if (!o.is_object() || !o.contains("id") || !o["id"].is_number_integer() ||
+          !o.contains("segmentation") || !o["segmentation"].is_object()) {
         return InvalidInput(where + ": an object entry needs an integer id and a segmentation");
+      }
+      // An id above 65535 would wrap onto another object; one no object carries would pass.
+      const int64_t raw_id = o["id"].get<int64_t>();
+      if (raw_id < 1 || raw_id > 65535 || !known_[static_cast<size_t>(raw_id)]) {
+        return InvalidInput(where + ": id " + std::to_string(raw_id) +
+                            " is not an object id in episode.json objects");
       }
       const json& seg = o["segmentation"];
       const json size = seg.value("size", json::array());
@@ -241,19 +264,26 @@ class CocoRleReader : public MaskReader {
                             std::to_string(w_) + "]");
       }
       std::vector<uint32_t> counts;
-      if (seg["counts"].is_string()) {
+      if (!seg.contains("counts")) {
+        return InvalidInput(where + ": segmentation.counts is missing");
+      } else if (seg["counts"].is_string()) {
         auto decoded = DecodeCocoRleString(seg["counts"].get<std::string>());
         if (!decoded.ok()) return decoded.status().WithContext(where);
         counts = std::move(*decoded);
       } else if (seg["counts"].is_array()) {
-        counts = seg["counts"].get<std::vector<uint32_t>>();
+        for (const json& c : seg["counts"]) {
+          if (!c.is_number_unsigned() || c.get<uint64_t>() > std::numeric_limits<uint32_t>::max()) {
+            return InvalidInput(where + ": segmentation.counts must hold run lengths >= 0");
+          }
+          counts.push_back(c.get<uint32_t>());
+        }
       } else {
         return InvalidInput(where + ": segmentation.counts must be a string or a list");
       }
       // Column-major runs, starting with background.
       size_t pos = 0;
       bool on = false;
-      const auto id = static_cast<uint16_t>(o["id"].get<int>());
+      const auto id = static_cast<uint16_t>(raw_id);
       for (uint32_t run : counts) {
         if (pos + run > pixels)
           return InvalidInput(where + ": RLE runs exceed " + std::to_string(pixels) + " pixels");
@@ -279,6 +309,7 @@ class CocoRleReader : public MaskReader {
   fs::path file_;
   std::map<int64_t, json> frames_;
   int w_, h_;
+  std::vector<uint8_t> known_;
 };
 
 }  // namespace
@@ -318,12 +349,19 @@ StatusOr<std::unique_ptr<MaskReader>> OpenMaskReader(const fs::path& folder, con
                                                      int64_t frames, int width, int height,
                                                      const std::string& field) {
   const std::string format = masks.value("format", "palette_png");
-  const fs::path dir = folder / masks.value("dir", "masks");
+  if (masks.contains("dir") && !masks["dir"].is_string()) {
+    return InvalidInput(field + ".dir: expected a string");
+  }
+  GP_ASSIGN_OR_RETURN(const fs::path dir,
+                      PathInFolder(folder, masks.value("dir", "masks"), field + ".dir"));
   std::vector<int> ids;
   for (const MaskObject& o : objects) ids.push_back(o.id);
   if (format == "palette_png") {
     if (masks.contains("labels")) {
-      const fs::path labels_path = folder / masks["labels"].get<std::string>();
+      if (!masks["labels"].is_string()) return InvalidInput(field + ".labels: expected a string");
+      GP_ASSIGN_OR_RETURN(
+          const fs::path labels_path,
+          FileInFolder(folder, masks["labels"].get<std::string>(), field + ".labels"));
       GP_ASSIGN_OR_RETURN(std::string text, ReadFile(labels_path));
       const json labels = json::parse(text, nullptr, false);
       if (labels.is_discarded() || !labels.contains("labels") || !labels["labels"].is_object()) {
@@ -340,7 +378,7 @@ StatusOr<std::unique_ptr<MaskReader>> OpenMaskReader(const fs::path& folder, con
     }
     auto reader = std::make_unique<PalettePngReader>(dir, frames, width, height, ids);
     for (const fs::path& f : reader->Files()) {
-      if (!fs::exists(f)) {
+      if (!fs::is_regular_file(f)) {  // a device would hang the reader
         return InvalidInput(field + ": " + f.string() +
                             " is missing: masks must have one file per frame (" +
                             std::to_string(frames) + " frames)");
@@ -357,6 +395,8 @@ StatusOr<std::unique_ptr<MaskReader>> OpenMaskReader(const fs::path& folder, con
   }
   if (format == "per_object_png") {
     for (const MaskObject& o : objects) {
+      // Each object's masks are in a folder of its name.
+      GP_RETURN_IF_ERROR(CheckComponentName(o.name, field + ": object name"));
       if (!fs::is_directory(dir / o.name)) {
         return InvalidInput(field + ": " + (dir / o.name).string() +
                             " is missing (per_object_png: one folder per object)");
@@ -366,9 +406,9 @@ StatusOr<std::unique_ptr<MaskReader>> OpenMaskReader(const fs::path& folder, con
         std::make_unique<PerObjectPngReader>(dir, objects, frames, width, height));
   }
   if (format == "npy") {
-    auto reader = std::make_unique<NpyReader>(dir, frames, width, height);
+    auto reader = std::make_unique<NpyReader>(dir, frames, width, height, ids);
     for (const fs::path& f : reader->Files()) {
-      if (!fs::exists(f)) {
+      if (!fs::is_regular_file(f)) {  // a device would hang the reader
         return InvalidInput(field + ": " + f.string() +
                             " is missing: masks must have one file per frame (" +
                             std::to_string(frames) + " frames)");
@@ -377,9 +417,15 @@ StatusOr<std::unique_ptr<MaskReader>> OpenMaskReader(const fs::path& folder, con
     return std::unique_ptr<MaskReader>(std::move(reader));
   }
   if (format == "coco_rle") {
-    const fs::path file =
-        folder /
-        masks.value("file", (fs::path(masks.value("dir", "masks")) / "masks.json").string());
+    if (masks.contains("file") && !masks["file"].is_string()) {
+      return InvalidInput(field + ".file: expected a string");
+    }
+    GP_ASSIGN_OR_RETURN(
+        const fs::path file,
+        FileInFolder(
+            folder,
+            masks.value("file", (fs::path(masks.value("dir", "masks")) / "masks.json").string()),
+            field + ".file"));
     GP_ASSIGN_OR_RETURN(std::string text, ReadFile(file));
     const json doc = json::parse(text, nullptr, false);
     if (doc.is_discarded() || !doc.contains("frames") || !doc["frames"].is_array()) {
@@ -399,7 +445,7 @@ StatusOr<std::unique_ptr<MaskReader>> OpenMaskReader(const fs::path& folder, con
       by_frame[t] = f;
     }
     return std::unique_ptr<MaskReader>(
-        std::make_unique<CocoRleReader>(file, std::move(by_frame), width, height));
+        std::make_unique<CocoRleReader>(file, std::move(by_frame), width, height, ids));
   }
   return InvalidInput(field + ".format: '" + format +
                       "' is not one of palette_png, per_object_png, coco_rle, npy");

@@ -1,5 +1,6 @@
 #include "stages/teacher_features/precomputed_teacher.h"
 
+#include <algorithm>
 #include <cstring>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -49,6 +50,13 @@ Status PrecomputedTeacher::BeginEpisode(const std::string& episode_id, int64_t,
     return InvalidInput(path_ + ": features shape " + ShapeString(entry.shape) +
                         " is not [N, V, Hg, Wg, D]");
   }
+  static constexpr const char* kAxes[] = {"N", "V", "Hg", "Wg", "D"};
+  for (size_t k = 1; k < 5; ++k) {
+    if (entry.shape[k] < 1) {
+      return InvalidInput(path_ + ": features shape " + ShapeString(entry.shape) + ": " + kAxes[k] +
+                          " is 0; views, grid height, grid width and dim must be >= 1");
+    }
+  }
   const int64_t n = entry.shape[0];
   views_ = entry.shape[1];
   if (views_ != static_cast<int64_t>(views.size())) {
@@ -59,7 +67,10 @@ Status PrecomputedTeacher::BeginEpisode(const std::string& episode_id, int64_t,
     const json names = json::parse(v->second, nullptr, false);
     std::vector<std::string> want;
     for (const TeacherView& view : views) want.push_back(view.name);
-    if (!names.is_array() || names.get<std::vector<std::string>>() != want) {
+    const bool strings =
+        names.is_array() &&
+        std::all_of(names.begin(), names.end(), [](const json& n) { return n.is_string(); });
+    if (!strings || names.get<std::vector<std::string>>() != want) {
       return InvalidInput(path_ + ": metadata views " + v->second +
                           " differ from the configured order " + json(want).dump());
     }

@@ -24,7 +24,10 @@ class EngineTest : public ::testing::Test {
     testing::MakeToyWorkspace(dir_.path(), 4, "make:\n  jobs: 2\n");
     Reload();
   }
-  void TearDown() override { ::unsetenv("GIFTPREP_TEST_FAIL"); }
+  void TearDown() override {
+    ::unsetenv("GIFTPREP_TEST_FAIL");
+    ::unsetenv("GIFTPREP_TEST_FAIL_TEXT");
+  }
 
   void Reload() {
     registry_ = std::make_unique<Registry>();
@@ -105,6 +108,33 @@ TEST_F(EngineTest, KeepGoingBuildsTheRestAndDatasetSeesTheFailure) {
   EXPECT_EQ(s.built, 3u + 1);
   EXPECT_EQ(testing::ReadText(ws_->output_dir / "summary" / "index.txt").find("FAILED"),
             std::string::npos);
+}
+
+// An error message quoting bytes that are not UTF-8 (a corrupt file's name or content) is recorded
+// with U+FFFD in their place; it once aborted the engine while writing the failure record, so that
+// every rerun of make -k died and the dataset stages were never built.
+TEST_F(EngineTest, AFailureMessageThatIsNotUtf8IsRecordedAndTheRestBuilds) {
+  ::setenv("GIFTPREP_TEST_FAIL", "alpha:demos/ep_02", 1);
+  ::setenv("GIFTPREP_TEST_FAIL_TEXT", ": bad bytes \xff\xfe\xc3(", 1);
+  MakeOptions opt;
+  opt.keep_going = true;
+  for (int run = 0; run < 2; ++run) {
+    SCOPED_TRACE(run);
+    MakeSummary s = Make(opt);
+    EXPECT_EQ(s.failed, 1u);
+    EXPECT_EQ(s.built, run == 0 ? 3u * 3 + 1 : 0u);
+  }
+  const std::string index = testing::ReadText(ws_->output_dir / "summary" / "index.txt");
+  EXPECT_NE(index.find("demos/ep_02 FAILED alpha: injected failure for demos/ep_02: bad bytes"),
+            std::string::npos)
+      << index;
+  EXPECT_EQ(Status()["alpha demos/ep_02"].state, ItemState::kFailed);
+  // The record is valid JSON (UTF-8) with the bad bytes replaced.
+  const std::string record =
+      testing::ReadText(ws_->state_dir / "manifest" / "demos" / "ep_02.json");
+  const nlohmann::json parsed = nlohmann::json::parse(record, nullptr, false);
+  ASSERT_FALSE(parsed.is_discarded()) << record;
+  EXPECT_NE(record.find("bad bytes \xef\xbf\xbd\xef\xbf\xbd"), std::string::npos) << record;
 }
 
 TEST_F(EngineTest, ForcedStageWithSameOutputCutsOffDownstream) {

@@ -80,7 +80,9 @@ class ChainStage : public Stage {
   Status RunEpisode(EpisodeContext& ctx) override {
     MaybeSleep();
     if (ShouldFail(info_.name, ctx.episode.id)) {
-      return {StatusCode::kStageFailed, "injected failure for " + ctx.episode.id};
+      // GIFTPREP_TEST_FAIL_TEXT: bytes quoted in the message, as a real stage quotes its data.
+      return {StatusCode::kStageFailed,
+              "injected failure for " + ctx.episode.id + Env("GIFTPREP_TEST_FAIL_TEXT")};
     }
     std::string input_digest;
     if (upstream_.empty()) {

@@ -54,6 +54,23 @@ class BadInputTest : public ::testing::Test {
 
 const char kSource[] = "version: 1\nsources:\n  - name: demos\n    kind: files\n    path: data\n";
 
+// An empty or null document, a scalar or list at the top, and a source without `kind:` each exit
+// 2 naming the file (they aborted the process once).
+TEST_F(BadInputTest, EmptyNullOrNonMappingDocumentsAndASourceWithoutKind) {
+  for (const char* text : {"", "null\n", "~\n", "# only a comment\n"}) {
+    SCOPED_TRACE(text);
+    Config(text);
+    ExpectRejected({"status"}, {ConfigPath() + ": is empty"});
+  }
+  for (const char* text : {"42\n", "[a, b]\n", "just text\n"}) {
+    SCOPED_TRACE(text);
+    Config(text);
+    ExpectRejected({"make"}, {ConfigPath() + ": is not a mapping"});
+  }
+  Config("version: 1\nsources:\n  - {name: x, path: data}\n");
+  ExpectRejected({"status"}, {ConfigPath() + ":3:", "sources[0].kind: required key is missing"});
+}
+
 TEST_F(BadInputTest, MalformedYaml) {
   Config(std::string(kSource) + "alpha:\n  factor: [3\n");
   ExpectRejected({"make"}, {ConfigPath() + ":", "malformed YAML"});

@@ -310,6 +310,31 @@ TEST_F(Ingest, EveryMaskFormatReadsTheSameIds) {
   EXPECT_EQ(*ingest::DecodeCocoRleString(EncodeCocoRle({5, 3, 100, 2, 7000, 1})),
             (std::vector<uint32_t>{5, 3, 100, 2, 7000, 1}));
   EXPECT_FALSE(ingest::DecodeCocoRleString("~").ok());
+
+  // Ids no object carries are refused in every format: COCO 65537 would wrap onto object 1, and an
+  // unlabelled .npy value would pass as an object or as background (the palette path refused them).
+  const int first_id = src["objects"][0]["id"];
+  json coco = ReadJson(ws / "rgbd/formats/coco_rle/masks/masks.json");
+  for (json& frame : coco["frames"]) {
+    for (json& o : frame["objects"]) {
+      if (o["id"] == first_id) o["id"] = 65536 + first_id;
+    }
+  }
+  WriteText(ws / "rgbd/formats/coco_rle/masks/masks.json", coco.dump());
+  std::string npy = ReadText(ws / "rgbd/formats/npy/masks" / Frame(0, ".npy"));
+  npy[npy.size() - 2] = static_cast<char>(0x09);  // the last pixel becomes id 777 (0x0309)
+  npy[npy.size() - 1] = static_cast<char>(0x03);
+  WriteText(ws / "rgbd/formats/npy/masks" / Frame(0, ".npy"), npy);
+  CommandResult bad =
+      Giftprep(ws, {"make", "-k", "ingest", "--force=ingest", "-e", "real/formats/*"});
+  const std::string all = bad.out + bad.err;
+  EXPECT_EQ(bad.exit_code, 1) << all;
+  EXPECT_NE(all.find("masks.json: frame "), std::string::npos) << all;
+  EXPECT_NE(all.find(": id " + std::to_string(65536 + first_id) + " is not an object id"),
+            std::string::npos)
+      << all;
+  EXPECT_NE(all.find(Frame(0, ".npy") + ": mask value 777 is not an object id"), std::string::npos)
+      << all;
 }
 
 TEST_F(Ingest, BadFoldersFailAloneWithTheFileAndFieldNamed) {
@@ -349,6 +374,76 @@ TEST_F(Ingest, BadFoldersFailAloneWithTheFileAndFieldNamed) {
             "0.001}\n");
   CommandResult fixed = Giftprep(ws, {"make", "ingest", "-e", "real/pick_place/demo_0"});
   EXPECT_EQ(fixed.exit_code, 0) << fixed.out << fixed.err;
+}
+
+// frame_name_format is data: a printf conversion in it (%n writes memory, %s reads it) or a path
+// out of the folder is refused for that folder alone, naming the file and field.
+TEST_F(Ingest, FrameNameFormatIsNeverUsedAsAPrintfFormat) {
+  const fs::path ws = Workspace();
+  const fs::path r = ws / "rgbd";
+  const std::vector<std::pair<std::string, std::string>> bad = {
+      {"pick_place/demo_0", "%n%n.png"},
+      {"pick_place/demo_1", "%s%s%s%s.png"},
+      {"bimanual_insert/demo_0", "../%06d.png"}};
+  for (const auto& [episode, format] : bad) {
+    json e = ReadJson(r / episode / "episode.json");
+    e["frame_name_format"] = format;
+    WriteText(r / episode / "episode.json", e.dump());
+  }
+  CommandResult k = Giftprep(ws, {"make", "-k", "ingest"});
+  const std::string all = k.out + k.err;
+  EXPECT_EQ(k.exit_code, 1) << all;
+  for (const auto& [episode, format] : bad) {
+    EXPECT_NE(all.find(episode + "/episode.json: frame_name_format: \"" + format + "\""),
+              std::string::npos)
+        << episode << ": " << all;
+    EXPECT_FALSE(fs::exists(ws / "out/ingest/real" / episode));
+  }
+  EXPECT_TRUE(fs::exists(ws / "out/ingest/real/bimanual_insert/demo_1/episode.json"));
+}
+
+// Paths named by a folder's files stay inside it: a mesh at /dev/zero (it hung ingest), a mesh
+// outside the folder (/etc/passwd was read), a frame that is a symlink to a device, an object
+// name that would become a mask path outside the folder.
+TEST_F(Ingest, PathsFromTheFolderStayInsideIt) {
+  const fs::path ws = Workspace();
+  const fs::path r = ws / "rgbd";
+  auto set_mesh = [&](const std::string& episode, const std::string& path) {
+    json e = ReadJson(r / episode / "episode.json");
+    ASSERT_TRUE(e["objects"][0].contains("mesh")) << e["objects"][0].dump();
+    e["objects"][0]["mesh"]["path"] = path;
+    WriteText(r / episode / "episode.json", e.dump());
+  };
+  set_mesh("pick_place/demo_0", "/dev/zero");
+  set_mesh("pick_place/demo_1", "../../../../../../../../etc/passwd");
+  const json b0 = ReadJson(r / "bimanual_insert/demo_0/episode.json");
+  const fs::path frame0 = r / "bimanual_insert/demo_0" /
+                          b0.value("rgb", json::object()).value("dir", "rgb") / Frame(0, ".png");
+  ASSERT_TRUE(fs::exists(frame0));
+  fs::remove(frame0);
+  fs::create_symlink("/dev/zero", frame0);
+  json b1 = ReadJson(r / "bimanual_insert/demo_1/episode.json");
+  b1["objects"][0]["name"] = "../../../etc";
+  b1["masks"]["format"] = "per_object_png";
+  WriteText(r / "bimanual_insert/demo_1/episode.json", b1.dump());
+
+  CommandResult k = Giftprep(ws, {"make", "-k", "ingest"});
+  const std::string all = k.out + k.err;
+  EXPECT_EQ(k.exit_code, 1) << all;
+  EXPECT_NE(all.find("objects[0].mesh.path: \"/dev/zero\" must be a non-empty path relative"),
+            std::string::npos)
+      << all;
+  EXPECT_NE(all.find("objects[0].mesh.path: \"../../../../../../../../etc/passwd\" leaves the "
+                     "episode folder"),
+            std::string::npos)
+      << all;
+  EXPECT_NE(all.find(frame0.string() + ": rgb image is not a regular file"), std::string::npos)
+      << all;
+  EXPECT_NE(all.find("object name: \"../../../etc\" may hold only"), std::string::npos) << all;
+  for (const char* episode : {"pick_place/demo_0", "pick_place/demo_1", "bimanual_insert/demo_0",
+                              "bimanual_insert/demo_1"}) {
+    EXPECT_FALSE(fs::exists(ws / "out/ingest/real" / episode)) << episode;
+  }
 }
 
 }  // namespace

@@ -99,6 +99,19 @@ TEST(Bddl, SeveralNamesShareOneType) {
   EXPECT_EQ(task->objects[2].type, "plate");
 }
 
+// 20,000 nested lists (40 KB) once overflowed the stack of the recursive parser.
+TEST(Bddl, DeepNestingIsRefusedNotAStackOverflow) {
+  const std::string deep = std::string(20000, '(') + std::string(20000, ')');
+  auto r = ParseSExpr(deep, "deep.bddl");
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("deep.bddl:1: lists nested deeper than 64 levels"),
+            std::string::npos)
+      << r.status().message();
+  const std::string ok = std::string(kMaxBddlDepth, '(') + "x" + std::string(kMaxBddlDepth, ')');
+  EXPECT_TRUE(ParseSExpr(ok, "ok.bddl").ok());
+  EXPECT_FALSE(ParseBddl(deep, "deep.bddl").ok());
+}
+
 TEST(Bddl, BadInputsNameTheFileAndLine) {
   auto unclosed = ParseBddl("(define (problem p)\n  (:objects a - b\n", "t.bddl");
   ASSERT_FALSE(unclosed.ok());

@@ -479,6 +479,36 @@ TEST_F(TeacherCache, PrecomputedFilesAreFingerprintedAndOverflowFallsBackToBf16)
   auto pf = patched->Bytes("features", DType::kF16);
   EXPECT_EQ(HalfToFloat(reinterpret_cast<const uint16_t*>(pf->data())[0]),
             1.0f + static_cast<float>((*patched->Read<int64_t>("frame_index"))[0]));
+
+  // A grid of height 0 (it crashed the resampler once) and view names that are not strings fail
+  // their episode, naming the file and the rule; the others stay built.
+  const int64_t n0 = source_frames["libero/pick_place/demo_0"];
+  std::vector<float> none;
+  std::vector<int64_t> rows0(static_cast<size_t>(n0));
+  for (int64_t i = 0; i < n0; ++i) rows0[static_cast<size_t>(i)] = i;
+  ASSERT_TRUE(WriteSafetensors(ws / "features" / "libero/pick_place/demo_0.safetensors",
+                               {MakeTensorView("features", none, {n0, 2, 0, 4, 3}),
+                                MakeTensorView("frame_index", rows0, {n0})},
+                               {{"teacher_id", "test-pattern"}})
+                  .ok());
+  WritePrecomputed(ws / "features" / "libero/pick_place/demo_1.safetensors",
+                   source_frames["libero/pick_place/demo_1"], 0.0f);
+  std::string names_file = ReadText(ws / "features" / "libero/pick_place/demo_1.safetensors");
+  const size_t at = names_file.find(R"([\"agentview\",\"robot0_eye_in_hand\"])");
+  ASSERT_NE(at, std::string::npos);
+  std::string numbers = "[1,2]";  // not names; padded so that the header keeps its size
+  numbers.resize(38, ' ');
+  names_file.replace(at, 38, numbers);
+  WriteText(ws / "features" / "libero/pick_place/demo_1.safetensors", names_file);
+  CommandResult zero = Giftprep(ws, {"make", "-k", "teacher_features"});
+  const std::string zall = zero.out + zero.err;
+  EXPECT_EQ(zero.exit_code, 1) << zall;
+  EXPECT_NE(
+      zall.find("demo_0.safetensors: features shape [" + std::to_string(n0) + ",2,0,4,3]: Hg is 0"),
+      std::string::npos)
+      << zall;
+  EXPECT_NE(zall.find("demo_1.safetensors: metadata views"), std::string::npos) << zall;
+  EXPECT_EQ(zall.find("uncaught"), std::string::npos) << zall;
 }
 
 }  // namespace
