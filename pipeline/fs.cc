@@ -121,4 +121,14 @@ Status WriteFileAtomic(const fs::path& path, std::string_view bytes, const fs::p
   return FsyncPath(path.parent_path().empty() ? fs::path(".") : path.parent_path());
 }
 
+bool PathIsWithin(const std::filesystem::path& path, const std::filesystem::path& root) {
+  auto pi = path.begin();
+  for (const std::filesystem::path& r : root) {
+    if (r.empty()) continue;  // a trailing separator
+    if (pi == path.end() || *pi != r) return false;
+    ++pi;
+  }
+  return true;
+}
+
 }  // namespace giftprep

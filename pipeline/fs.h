@@ -42,4 +42,8 @@ FileStat StatFile(const std::filesystem::path& path);
 // (the host keeps names unique when Slurm nodes share a filesystem).
 std::filesystem::path TempSibling(const std::filesystem::path& path);
 
+// True when `path` equals `root` or lies below it, comparing components (both absolute and
+// lexically normal; symlinks are the caller's to resolve). Confines paths that data names.
+bool PathIsWithin(const std::filesystem::path& path, const std::filesystem::path& root);
+
 }  // namespace giftprep

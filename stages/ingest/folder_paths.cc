@@ -2,21 +2,12 @@
 
 #include <system_error>
 
+#include "pipeline/fs.h"
+
 namespace giftprep::ingest {
 namespace {
 
 namespace fs = std::filesystem;
-
-// True when `p` equals `root` or lies below it (both absolute and lexically normal).
-bool IsWithin(const fs::path& p, const fs::path& root) {
-  auto pi = p.begin();
-  for (const fs::path& r : root) {
-    if (r.empty()) continue;  // trailing separator
-    if (pi == p.end() || *pi != r) return false;
-    ++pi;
-  }
-  return true;
-}
 
 fs::path Resolved(const fs::path& p) {
   std::error_code ec;
@@ -35,7 +26,7 @@ StatusOr<fs::path> PathInFolder(const fs::path& folder, const std::string& relat
   }
   const fs::path root = fs::absolute(folder).lexically_normal();
   const fs::path joined = (root / rel).lexically_normal();
-  if (!IsWithin(joined, root) || !IsWithin(Resolved(joined), Resolved(root))) {
+  if (!PathIsWithin(joined, root) || !PathIsWithin(Resolved(joined), Resolved(root))) {
     return InvalidInput(field + ": \"" + relative + "\" leaves the episode folder " +
                         root.string());
   }

@@ -13,6 +13,8 @@
 #include <sstream>
 #include <system_error>
 
+#include "pipeline/fs.h"
+
 namespace giftprep::replay {
 namespace {
 
@@ -44,17 +46,6 @@ bool InsideDefault(const XMLElement* el) {
     if (pe != nullptr && std::strcmp(pe->Name(), "default") == 0) return true;
   }
   return false;
-}
-
-// True when `p` equals `root` or lies below it (both lexically normal and absolute).
-bool IsWithin(const fs::path& p, const fs::path& root) {
-  auto pi = p.begin();
-  for (const fs::path& r : root) {
-    if (r.empty()) continue;  // trailing separator
-    if (pi == p.end() || *pi != r) return false;
-    ++pi;
-  }
-  return true;
 }
 
 fs::path Canonical(const fs::path& p) {
@@ -107,7 +98,7 @@ Resolution Resolve(const std::string& recorded, const std::string& dir,
     // Absolute, no marker: acceptable only inside a root.
     bool any = false;
     for (const Root& root : roots) {
-      const bool inside = IsWithin(normal, root.lexical);
+      const bool inside = PathIsWithin(normal, root.lexical);
       any = any || inside;
       rels.push_back(inside ? std::optional<fs::path>(normal.lexically_relative(root.lexical))
                             : std::nullopt);
@@ -126,7 +117,8 @@ Resolution Resolve(const std::string& recorded, const std::string& dir,
       return r;
     }
     const fs::path cand = (roots[i].lexical / rel).lexically_normal();
-    if (!IsWithin(cand, roots[i].lexical) || !IsWithin(Canonical(cand), roots[i].canonical)) {
+    if (!PathIsWithin(cand, roots[i].lexical) ||
+        !PathIsWithin(Canonical(cand), roots[i].canonical)) {
       r.refused = "path " + Quote(recorded) + " resolves to " + Quote(Canonical(cand).string()) +
                   ", outside the asset root " + Quote(roots[i].lexical.string());
       return r;
