@@ -118,13 +118,16 @@ class StagingSink : public OutputSink {
     return dir_ / rel;
   }
   void Warn(std::string message) override { warnings_.push_back(std::move(message)); }
+  void Metrics(nlohmann::json metrics) override { metrics_ = std::move(metrics); }
   const fs::path& dir() const { return dir_; }
   const std::vector<std::string>& warnings() const { return warnings_; }
+  const nlohmann::json& metrics() const { return metrics_; }
   const std::string& bad_path() const { return bad_path_; }
 
  private:
   fs::path dir_;
   std::vector<std::string> warnings_;
+  nlohmann::json metrics_;
   std::string bad_path_;
 };
 
@@ -391,6 +394,7 @@ class Runner {
     rec.duration_s = std::chrono::duration<double>(Clock::now() - t0).count();
     rec.finished_at = NowUtcIso8601();
     rec.warnings = sink.warnings();
+    rec.metrics = sink.metrics();
     rec.ok = s.ok();
     if (!s.ok()) rec.error = s.message();
     rec.output_digest = OutputDigest(rec.outputs);
@@ -886,6 +890,9 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
                                 {"reason", reason},
                                 {"duration_s", dur}};
         if (!warnings.empty()) entry["warnings"] = warnings;
+        if (const nlohmann::json& m = ep.record->stages[name].metrics; !m.is_null()) {
+          entry["metrics"] = m;
+        }
         log.Write(entry);
       } else {
         ++summary.failed;

@@ -52,6 +52,8 @@ struct StageRecord {
   std::string error;
   // Dataset stages: per-episode input digests, to name the episodes whose inputs changed.
   std::map<std::string, std::string> episode_inputs;
+  // OutputSink::Metrics of the last run, for the run log; not stored in the manifest.
+  nlohmann::json metrics;
 };
 
 struct SourceRecord {

@@ -64,6 +64,9 @@ class OutputSink {
   // The file is staged and only committed (fsync + rename) once the stage returns Ok.
   virtual std::filesystem::path StagePath(const std::string& relative) = 0;
   virtual void Warn(std::string message) = 0;
+  // Figures that differ from run to run (timings): written to the run log only, never into an
+  // artifact, which must come out byte-identical when its inputs are the same.
+  virtual void Metrics(nlohmann::json metrics) { (void)metrics; }
 };
 
 struct EpisodeContext {

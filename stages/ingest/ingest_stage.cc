@@ -22,6 +22,12 @@ namespace giftprep::ingest {
 namespace {
 
 namespace fs = std::filesystem;
+
+// Limits checked before anything is sized from a folder's headers: 10^6 frames (nine hours at
+// 30 Hz) and 8192 pixels a side (beyond any RGB-D camera), so that a corrupt header cannot make
+// the process allocate gigabytes.
+constexpr int64_t kMaxFrames = 1'000'000;
+constexpr int64_t kMaxImageSide = 8192;
 using nlohmann::json;
 
 constexpr const char* kEpisodeSchema = "giftprep.rgbd_episode";
@@ -119,8 +125,9 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
     return InvalidInput(where + ": schema: expected \"" + std::string(kEpisodeSchema) + "\"");
   }
   if (!e.contains("num_frames") || !e["num_frames"].is_number_integer() ||
-      e["num_frames"].get<int64_t>() < 1) {
-    return InvalidInput(where + ": num_frames: expected an integer >= 1");
+      e["num_frames"].get<int64_t>() < 1 || e["num_frames"].get<int64_t>() > kMaxFrames) {
+    return InvalidInput(where + ": num_frames: expected an integer in 1.." +
+                        std::to_string(kMaxFrames));
   }
   f.frames = e["num_frames"].get<int64_t>();
   if (e.contains("frame_name_format") && !e["frame_name_format"].is_string()) {
@@ -158,9 +165,18 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
   GP_ASSIGN_OR_RETURN(f.camera, ReadJsonFile(camera_path));
   const json& c = f.camera;
   const std::string cw = camera_path.string();
-  f.width = c.value("width", 0);
-  f.height = c.value("height", 0);
-  if (f.width <= 0 || f.height <= 0) return InvalidInput(cw + ": width and height must be > 0");
+  if (!c.value("width", json()).is_number_integer() ||
+      !c.value("height", json()).is_number_integer()) {
+    return InvalidInput(cw + ": width and height must be integers");
+  }
+  const int64_t width = c["width"].get<int64_t>();
+  const int64_t height = c["height"].get<int64_t>();
+  if (width <= 0 || height <= 0 || width > kMaxImageSide || height > kMaxImageSide) {
+    return InvalidInput(cw + ": width and height must be in 1.." + std::to_string(kMaxImageSide) +
+                        ", got " + std::to_string(width) + "x" + std::to_string(height));
+  }
+  f.width = static_cast<int>(width);
+  f.height = static_cast<int>(height);
   const json in = c.value("intrinsics", json::object());
   for (const char* k : {"fx", "fy", "cx", "cy"}) {
     if (!in.contains(k) || !in[k].is_number() || !std::isfinite(in[k].get<double>())) {

@@ -219,6 +219,7 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
                         frames.Read<double>("world_from_entity", {T, static_cast<int64_t>(E), 7}));
   }
   json per_entity = json::array();
+  json timings = json::object();  // per entity, for the run log
   const double fraction_warn = opt.at("warn_interpolated_fraction");
   for (size_t e = 0; e < E; ++e) {
     const ObjectTrack& track = result.objects[e];
@@ -259,12 +260,11 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
                   {"method", track.model_based ? "model_based" : "model_free"},
                   {"observed_frames", track.observed_frames},
                   {"first_observed_frame", track.first_observed_frame},
-                  {"flags", counts},
-                  {"timing_ms",
-                   {{"cleanup", track.cleanup_ms},
-                    {"init", track.init_ms},
-                    {"track", track.track_ms},
-                    {"smooth", track.smooth_ms}}}};
+                  {"flags", counts}};
+    timings[track.name] = {{"cleanup", track.cleanup_ms},
+                           {"init", track.init_ms},
+                           {"track", track.track_ms},
+                           {"smooth", track.smooth_ms}};
     if (!recording && track.observed_frames > 0) {
       if (track.model_based) {
         entry["error_vs_privileged"] = {
@@ -314,11 +314,12 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
       {"camera", camera},
       {"source", recording ? "recording" : "simulation (estimate on rendered depth)"},
       {"entities", per_entity},
-      {"total_ms", result.total_ms},
       {"flags", "0 ok, 1 few_points, 2 no_mask, 3 icp_diverged, 4 interpolated"},
       {"conventions",
        {{"world_from_entity", "x y z qw qx qy qz, metres; NaN for an entity never measured"},
         {"raw", "per-frame registration before smoothing (NaN where unmeasured)"}}}};
+  // Timings vary from run to run: the run log gets them, the artifact stays reproducible.
+  ctx.sink.Metrics({{"total_ms", result.total_ms}, {"timing_ms", timings}});
   const fs::path path = ctx.Output("poses.json");
   return WriteFileAtomic(path, out.dump(1) + "\n", path.parent_path());
 }

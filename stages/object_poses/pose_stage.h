@@ -13,7 +13,8 @@
 
 namespace giftprep::object_poses {
 
-inline constexpr int kObjectPosesCodeVersion = 2;
+// 3: timings moved from poses.json to the run log.
+inline constexpr int kObjectPosesCodeVersion = 3;
 
 nlohmann::json ObjectPosesOptionsSchema();
 std::unique_ptr<Stage> MakeObjectPosesStage();

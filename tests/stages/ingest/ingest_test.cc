@@ -378,7 +378,7 @@ TEST_F(Ingest, BadFoldersFailAloneWithTheFileAndFieldNamed) {
 
 // frame_name_format is data: a printf conversion in it (%n writes memory, %s reads it) or a path
 // out of the folder is refused for that folder alone, naming the file and field.
-TEST_F(Ingest, FrameNameFormatIsNeverUsedAsAPrintfFormat) {
+TEST_F(Ingest, FrameNameFormatIsNeverAPrintfFormatAndHeaderSizesAreBounded) {
   const fs::path ws = Workspace();
   const fs::path r = ws / "rgbd";
   const std::vector<std::pair<std::string, std::string>> bad = {
@@ -390,16 +390,39 @@ TEST_F(Ingest, FrameNameFormatIsNeverUsedAsAPrintfFormat) {
     e["frame_name_format"] = format;
     WriteText(r / episode / "episode.json", e.dump());
   }
+  // Sizes from headers are checked before anything is allocated from them.
+  json big = ReadJson(r / "bimanual_insert/demo_1/episode.json");
+  big["num_frames"] = 30000000;
+  WriteText(r / "bimanual_insert/demo_1/episode.json", big.dump());
   CommandResult k = Giftprep(ws, {"make", "-k", "ingest"});
   const std::string all = k.out + k.err;
   EXPECT_EQ(k.exit_code, 1) << all;
+  EXPECT_NE(all.find("bimanual_insert/demo_1/episode.json: num_frames: expected an integer in "
+                     "1..1000000"),
+            std::string::npos)
+      << all;
   for (const auto& [episode, format] : bad) {
     EXPECT_NE(all.find(episode + "/episode.json: frame_name_format: \"" + format + "\""),
               std::string::npos)
         << episode << ": " << all;
     EXPECT_FALSE(fs::exists(ws / "out/ingest/real" / episode));
   }
-  EXPECT_TRUE(fs::exists(ws / "out/ingest/real/bimanual_insert/demo_1/episode.json"));
+  // The camera's size, in the good folder's copy.
+  fs::create_directories(r / "big");
+  fs::copy(r / "pick_place/demo_0", r / "big/demo_0", fs::copy_options::recursive);
+  json episode = ReadJson(r / "big/demo_0/episode.json");
+  episode["frame_name_format"] = "%06d.png";
+  WriteText(r / "big/demo_0/episode.json", episode.dump());
+  const std::string camera_file = episode.value("camera", "camera.json");
+  json camera = ReadJson(r / "big/demo_0" / camera_file);
+  camera["width"] = 40000;
+  camera["height"] = 40000;
+  WriteText(r / "big/demo_0" / camera_file, camera.dump());
+  CommandResult cam = Giftprep(ws, {"make", "ingest", "-e", "real/big/demo_0"});
+  EXPECT_EQ(cam.exit_code, 1) << cam.out << cam.err;
+  EXPECT_NE((cam.out + cam.err).find("width and height must be in 1..8192, got 40000x40000"),
+            std::string::npos)
+      << cam.out << cam.err;
 }
 
 // Paths named by a folder's files stay inside it: a mesh at /dev/zero (it hung ingest), a mesh

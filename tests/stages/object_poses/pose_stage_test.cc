@@ -4,6 +4,7 @@
 // `mode: estimate` reports the estimator's error against the privileged poses.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <nlohmann/json.hpp>
@@ -82,6 +83,27 @@ TEST(ObjectPosesStage, RecordingsGetPosesQualityAndAnAnchor) {
   const json aff = ReadJson(ws / "out/affordance/real/pick_place/demo_0/affordance.json");
   EXPECT_EQ(aff["anchor"]["entity"], "red_cube_1");
   EXPECT_EQ(aff["anchor"]["from"], "grasp_proximity");
+
+  // A forced rebuild gives byte-identical poses (timings go to the run log, not poses.json), so
+  // nothing downstream is rebuilt.
+  const std::string poses_json = ReadText(out / "demo_0/poses.json");
+  const std::string poses_tensors = ReadText(out / "demo_0/poses.safetensors");
+  EXPECT_EQ(poses_json.find("_ms"), std::string::npos) << poses_json;
+  CommandResult again =
+      Giftprep(ws, {"make", "affordance", "-e", "real/pick_place/demo_0", "--force=object_poses"});
+  ASSERT_EQ(again.exit_code, 0) << again.out << again.err;
+  EXPECT_EQ(ReadText(out / "demo_0/poses.json"), poses_json);
+  EXPECT_EQ(ReadText(out / "demo_0/poses.safetensors"), poses_tensors);
+  EXPECT_NE(again.out.find("make: 1 built"), std::string::npos) << again.out;
+  std::vector<fs::path> logs;
+  for (const auto& e : fs::directory_iterator(ws / ".giftprep/runs")) logs.push_back(e.path());
+  std::sort(logs.begin(), logs.end());
+  ASSERT_FALSE(logs.empty());
+  const std::string log = ReadText(logs.back());
+  const size_t metrics = log.find("\"metrics\":{\"timing_ms\":{");
+  ASSERT_NE(metrics, std::string::npos) << log;
+  EXPECT_NE(log.find("\"cleanup\":", metrics), std::string::npos) << log;
+  EXPECT_NE(log.find("\"total_ms\":", metrics), std::string::npos) << log;
 
   // A mesh that fails to load fails that episode, naming the file.
   WriteText(ws / "rgbd/pick_place/demo_0/meshes/basket_1.obj", "this is not a mesh\n");
