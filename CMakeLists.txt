@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.25)
-# C is enabled as well as CXX because PCL's CMake config needs it (DESIGN §9).
+# C is enabled as well as CXX because PCL's CMake config needs it.
 project(giftprep VERSION 0.1.0 LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 20)

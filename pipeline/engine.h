@@ -1,4 +1,4 @@
-// The make-style engine (DESIGN §3): decides what is stale, runs it episode-parallel, commits
+// The make-style engine: decides what is stale, runs it episode-parallel, commits
 // outputs atomically, records everything in the manifest, and explains every decision.
 #pragma once
 

@@ -1,5 +1,5 @@
 // Filesystem helpers: stat identity, whole-file read, and the atomic commit of files and folders
-// (temp name, fsync, rename, fsync of the parent) that crash safety rests on (DESIGN §3).
+// (temp name, fsync, rename, fsync of the parent) that crash safety rests on.
 #pragma once
 
 #include <cstdint>

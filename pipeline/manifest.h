@@ -1,7 +1,7 @@
 // The manifest: one small JSON record per episode (plus one per dataset stage) holding, for each
 // stage, the fingerprint and its parts, the outputs with their digests and stat identities,
 // timing, warnings and failures. Records are written atomically and after the outputs they
-// describe, so a crash leaves work stale, never falsely fresh (DESIGN §3).
+// describe, so a crash leaves work stale, never falsely fresh.
 #pragma once
 
 #include <filesystem>

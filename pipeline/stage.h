@@ -1,4 +1,4 @@
-// The stage interface (DESIGN §3). A stage declares what it reads; the engine decides when it runs.
+// The stage interface. A stage declares what it reads; the engine decides when it runs.
 #pragma once
 
 #include <filesystem>

@@ -1,4 +1,4 @@
-// Status values that cross module boundaries (DESIGN §8). A Status carries a code and a message
+// Status values that cross module boundaries. A Status carries a code and a message
 // that already names the file, episode, frame or field it is about.
 #pragma once
 

@@ -1,4 +1,4 @@
-// safetensors files (DESIGN §6): a u64 little-endian header length, a JSON header (`dtype`,
+// safetensors files: a u64 little-endian header length, a JSON header (`dtype`,
 // `shape`, `data_offsets` relative to the data buffer, contiguous from 0, `__metadata__` a
 // string->string map), then the tensors' row-major little-endian bytes. The writer is
 // deterministic (tensors sorted by descending dtype size, then name; header space-padded to a

@@ -53,7 +53,7 @@ add_dependencies(test_stages_affordance giftprep giftprep-samples)
 giftprep_test(stages/teacher_resample SOURCES stages/teacher_features/resample_test.cc DEPS giftprep_teacher_features ${engine_test_deps})
 giftprep_test(stages/teacher_features SOURCES stages/teacher_features/teacher_features_test.cc DEPS giftprep_teacher_features giftprep_cache ${engine_test_deps})
 add_dependencies(test_stages_teacher_features giftprep giftprep-samples)
-# The validation report (issue G): checks, integrity, drift, escaping; headless Chromium.
+# The validation report: checks, integrity, drift, escaping; headless Chromium.
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 giftprep_test(stages/report SOURCES stages/report/report_test.cc DEPS giftprep_report giftprep_pipeline opencv_core opencv_imgcodecs ${engine_test_deps})
 add_dependencies(test_stages_report giftprep giftprep-samples)
@@ -81,7 +81,7 @@ add_test(NAME tools/teachers_compile COMMAND ${GIFTPREP_PYTHON} -m py_compile
   ${PROJECT_SOURCE_DIR}/tools/teachers/vggt_teacher.py)
 set_tests_properties(tools/teachers_compile PROPERTIES ENVIRONMENT "PYTHONPYCACHEPREFIX=${PROJECT_BINARY_DIR}/pycache")
 
-# object_poses estimator (issue E): accuracy on the generated RGB-D samples, bad inputs; benchmark.
+# object_poses estimator: accuracy on the generated RGB-D samples, bad inputs; benchmark.
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 giftprep_library(giftprep_poses_test_support
   SOURCES stages/object_poses/sample_episode.cc

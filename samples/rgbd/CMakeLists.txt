@@ -1,4 +1,4 @@
-# "Real-robot" RGB-D episode writer and D435-like depth noise (issue B item 3).
+# "Real-robot" RGB-D episode writer and D435-like depth noise.
 # Layout: schemas/rgbd_episode/README.md. OpenCV and zlib stay private to this library.
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(ZLIB REQUIRED)

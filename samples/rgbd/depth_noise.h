@@ -1,4 +1,4 @@
-// RealSense-D435-like depth noise for synthetic "real-robot" RGB-D episodes (issue B item 3).
+// RealSense-D435-like depth noise for synthetic "real-robot" RGB-D episodes.
 //
 // The model turns a clean metric depth image (float metres, row-major H x W, as rendered) into
 // what an active-stereo camera stores: a uint16 image in units of `depth_scale_m` with 0 = no

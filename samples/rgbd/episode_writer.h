@@ -1,5 +1,5 @@
 // Writer for "real-robot" RGB-D episode folders (schemas/rgbd_episode/README.md), the input of the
-// ingest stage (issue E). Inputs are plain buffers so that callers (the MuJoCo sample renderer,
+// ingest stage. Inputs are plain buffers so that callers (the MuJoCo sample renderer,
 // tests) need neither OpenCV nor Eigen.
 //
 // Usage: EpisodeWriter::Begin(out_dir, spec) -> AddFrame(...) per frame -> Finish(). Everything is
@@ -59,7 +59,7 @@ struct ObjectSpec {
 
 struct EndEffectorSpec {
   std::string name;                  // e.g. "right", "left"
-  std::string arm = "right";         // left | right (a single arm is "right", DESIGN §5)
+  std::string arm = "right";         // left | right (a single arm is "right")
   std::string gripper = "parallel";  // parallel | dexterous
 };
 

@@ -1,4 +1,4 @@
-// Writers of the HDF5 layouts users have (issue B): the LIBERO released layout (images stored
+// Writers of the HDF5 layouts users have: the LIBERO released layout (images stored
 // bottom-up, "opengl"), the robomimic layout (upright images) and robosuite's raw collection
 // layout (states, actions, model_file). String attributes are variable-length UTF-8 scalars, as
 // h5py writes them. Object timestamps are off, so a file is a pure function of its content.

@@ -1,4 +1,4 @@
-// "Real-robot" RGB-D episodes rendered from the sample world's scenes (issue B item 3): replays a
+// "Real-robot" RGB-D episodes rendered from the sample world's scenes: replays a
 // recorded demo's states in MuJoCo, renders colour, clean z-depth and per-pixel geom ids from one
 // fixed camera and hands them to the RGB-D episode writer (samples/rgbd/episode_writer.h), which
 // adds the D435-like depth noise. Layout: schemas/rgbd_episode/README.md.

@@ -84,7 +84,7 @@ void AddCube(XmlBuilder& b, const std::string& name, const std::array<double, 3>
 }
 
 // L-shaped block (6 x 5 x 3 cm): a bar and a foot at one end, so no rotation maps it onto
-// itself: the samples' small non-symmetric object (issue E's accuracy targets).
+// itself: the samples' small non-symmetric object (the pose-accuracy tests' non-symmetric case).
 void AddLBlock(XmlBuilder& b, const std::string& name, const std::array<double, 3>& pos, double yaw,
                const std::string& rgba) {
   const std::string extra = std::string(kObjectContact) + " mass=\"0.08\"";

@@ -1,4 +1,4 @@
-// Tabletop scenes of the sample world (issue B): MJCF XML with LIBERO naming plus a BDDL task
+// Tabletop scenes of the sample world: MJCF XML with LIBERO naming plus a BDDL task
 // definition, for three tasks. Object `X_1` is root body `X_1_main` with free joint `X_1_joint0`
 // and geoms `X_1_g0`, `X_1_g1`, ...; fixtures are root bodies `F_main` and keep their internal
 // names under the prefix (`wooden_cabinet_1_top_level`, `wooden_cabinet_1_top_handle`).

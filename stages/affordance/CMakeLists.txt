@@ -1,4 +1,4 @@
-# affordance stage (issue D item 2): 20-D object-centric tokens per slot, and dataset statistics.
+# affordance stage: 20-D object-centric tokens per slot, and dataset statistics.
 find_package(Eigen3 REQUIRED)
 giftprep_library(giftprep_affordance
   SOURCES tokens.cc affordance_stage.cc

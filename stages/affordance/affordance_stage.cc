@@ -446,7 +446,7 @@ json AffordanceOptionsSchema() {
   return {
       {"type", "object"},
       {"additionalProperties", false},
-      {"description", "Affordance tokens (DESIGN §5)."},
+      {"description", "Affordance tokens."},
       {"properties",
        {{"slots",
          {{"type", "integer"},

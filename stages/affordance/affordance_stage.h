@@ -1,4 +1,4 @@
-// The affordance stage (issue D item 2, DESIGN §5): per frame, K slots of 20-D object-centric
+// The affordance stage: per frame, K slots of 20-D object-centric
 // tokens with a validity mask, from the episode artifact's privileged poses (schemas/episode).
 // Format: schemas/affordance/README.md. The dataset stage affordance_stats aggregates the mean
 // and std of the translation channels for trainers that normalise.

@@ -1,4 +1,4 @@
-// Affordance tokens (DESIGN §5): 6-D rotation layouts and the 20-D token of one slot.
+// Affordance tokens: 6-D rotation layouts and the 20-D token of one slot.
 //   u = [role, p(k|a) (3), r6(k|a) (6), p(e(k)|k) (3), r6(e(k)|k) (6), f]
 // Object slot k: its pose in the anchor frame (anchor_from_object), the pose of its end
 // effector e(k) in the object frame (object_from_ee), f = -1. End-effector slot: anchor_from_ee,

@@ -1,4 +1,4 @@
-# cache + cache_index stages (issue F): the sharded training cache and its index.
+# cache + cache_index stages: the sharded training cache and its index.
 giftprep_library(giftprep_cache
   SOURCES cache_stage.cc
   PUBLIC_DEPS giftprep_pipeline

@@ -1,4 +1,4 @@
-// The training cache (issue F, DESIGN §6, schemas/cache): per episode, one safetensors file in a
+// The training cache (schemas/cache): per episode, one safetensors file in a
 // shard folder holding everything a data loader needs (`cache` stage), and the dataset's
 // `cache/index.json` (`cache_index` stage). Re-annotating an episode rewrites only its file
 // (staged, then renamed over the old one) and its index entry.

@@ -1,4 +1,4 @@
-# goal_masks stage (issue D item 1): union of the instruction-relevant entities' masks per view.
+# goal_masks stage: union of the instruction-relevant entities' masks per view.
 giftprep_library(giftprep_goal_masks
   SOURCES area_downsample.cc goal_masks_stage.cc
   PUBLIC_DEPS giftprep_pipeline

@@ -1,4 +1,4 @@
-// Area downsampling of a binary mask to a coarse grid (DESIGN §5: the soft fraction of covered
+// Area downsampling of a binary mask to a coarse grid (the soft fraction of covered
 // pixels per cell). Bins follow PyTorch's adaptive_avg_pool2d (= F.interpolate mode "area"): output
 // cell (i, j) averages input rows [floor(i·H/h), ceil((i+1)·H/h)) and the same for columns, so an
 // evenly dividing grid is the plain block mean and an uneven one (128 -> 7) has overlapping bins.

@@ -1,4 +1,4 @@
-// The goal_masks stage (issue D item 1, DESIGN §1, §5): per view, the union of the
+// The goal_masks stage: per view, the union of the
 // instruction-relevant entities' visible pixels, at full resolution and area-downsampled to the
 // decoder grid (soft u8 = round(255·fraction), plus an optional binary mask at a threshold that
 // is recorded in the metadata). Reads the replay stage's episode artifact (schemas/episode);

@@ -1,4 +1,4 @@
-// Real-robot path, part 1 (issue E): the `rgbd_episode` source kind and the `ingest` stage. Every
+// Real-robot path, part 1: the `rgbd_episode` source kind and the `ingest` stage. Every
 // RGB-D episode folder (schemas/rgbd_episode) under a source's path is one episode, id
 // "<source>/<folder relative to the source path>". Ingest reads the folder into the same episode
 // artifact replay writes (schemas/episode: episode.json, frames.safetensors, views.safetensors),

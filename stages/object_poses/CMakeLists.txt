@@ -1,4 +1,4 @@
-# object_poses estimator (issue E): poses from masked depth, model-based (mesh) or model-free,
+# object_poses estimator: poses from masked depth, model-based (mesh) or model-free,
 # smoothed over the episode. PCL (cloud_ops.cc), Ceres (smoother.cc), assimp (mesh_model.cc) and
 # OpenCV (observation.cc) stay private to this library; its headers speak Eigen.
 find_package(Eigen3 REQUIRED)

@@ -1,4 +1,4 @@
-// Object poses from masked depth (issue E, the estimator of the object_poses stage; DESIGN §1):
+// Object poses from masked depth (the estimator of the object_poses stage):
 // per frame and object, the masked depth is cleaned and back-projected to the world, then
 //   - model-based (a mesh is given): robust point-to-plane ICP of the observation against the
 //     mesh's exterior surface samples, plus a free-space (silhouette) term that keeps the model

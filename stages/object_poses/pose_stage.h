@@ -1,4 +1,4 @@
-// object_poses stage (issue E): per episode, object poses from masked depth with the estimator of
+// object_poses stage: per episode, object poses from masked depth with the estimator of
 // estimator.h. Recordings (ingest, `poses_from: object_poses`) always need it: their artifact has
 // no object poses, and affordance reads them from here. Simulation episodes have privileged poses;
 // with `object_poses.mode: estimate` the same estimator runs on the rendered depth and its error

@@ -1,4 +1,4 @@
-// Entities of a replayed scene (issue C item 5): which model geoms belong to which task entity,
+// Entities of a replayed scene: which model geoms belong to which task entity,
 // and the end effectors. MuJoCo stays in entities.cc.
 //
 // Naming rules (LIBERO / robosuite, ../shared/datasets/README.md): object `X` is root body
@@ -46,7 +46,7 @@ std::vector<EntitySpec> EntitiesFromBddl(const BddlTask& task);
 std::vector<EntitySpec> EntitiesFromList(const std::vector<std::string>& names);
 
 // `gripperK_grip_site` for every K the model has, with `gripperK_finger_joint1/2`; arm 0 is
-// "right" (a single arm is "right", DESIGN §5), arm 1 "left".
+// "right" (a single arm is "right"), arm 1 "left".
 std::vector<EndEffectorSpec> DefaultEndEffectors(const mjModel_* model);
 
 struct FingerJoint {

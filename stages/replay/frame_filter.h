@@ -1,4 +1,4 @@
-// Which source frames an episode keeps (issue C item 3): the success decision for a demo and the
+// Which source frames an episode keeps: the success decision for a demo and the
 // OpenVLA no-op filter. Plain functions over the source's arrays, so they are tested without
 // MuJoCo or HDF5.
 #pragma once

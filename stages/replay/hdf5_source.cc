@@ -1,4 +1,4 @@
-// HDF5 source readers (issue C item 1). See hdf5_source.h for the decisions.
+// HDF5 source readers. See hdf5_source.h for the decisions.
 #include "stages/replay/hdf5_source.h"
 
 #include <hdf5.h>

@@ -1,4 +1,4 @@
-// Readers for simulation demonstration files in HDF5 (issue C item 1): LIBERO (released and raw
+// Readers for simulation demonstration files in HDF5: LIBERO (released and raw
 // collection layouts), robomimic, robosuite raw collection and the older robosuite layout whose
 // `model_file` attribute names a file in a `models/` folder beside the HDF5.
 //
@@ -15,7 +15,7 @@
 // - Demo groups are the children of /data whose names start with "demo", in natural order
 //   (demo_2 before demo_10).
 // - `image_convention`: the file's `macros_image_convention` attribute where present; otherwise
-//   "opengl" (bottom-up) for LIBERO and robosuite, "upright" for robomimic (DESIGN §5).
+//   "opengl" (bottom-up) for LIBERO and robosuite, "upright" for robomimic.
 #pragma once
 
 #include <cstddef>

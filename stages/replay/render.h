@@ -19,7 +19,7 @@ struct mjData_;
 
 namespace giftprep::replay {
 
-// All images are UPRIGHT (row 0 = top, DESIGN §5); MuJoCo's bottom-up buffer is flipped here.
+// All images are UPRIGHT (row 0 = top); MuJoCo's bottom-up buffer is flipped here.
 struct RenderedView {
   int width = 0;
   int height = 0;

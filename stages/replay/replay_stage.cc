@@ -750,7 +750,8 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
                    {"closure", "0 open .. 1 closed: 1 - mean finger travel from the closed end"}});
   }
   doc["end_effectors"] = ees;
-  // The first instruction-relevant entity an end effector touches (DESIGN §5 anchor candidate).
+  // The first instruction-relevant entity an end effector touches (a candidate for the affordance
+  // anchor).
   json first = nullptr;
   for (size_t t = 0; t < T && first.is_null(); ++t) {
     for (size_t e = 0; e < E && first.is_null(); ++e) {

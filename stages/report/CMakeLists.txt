@@ -1,4 +1,4 @@
-# report_episode + report stages (issue G): the dataset validation report (schemas/report).
+# report_episode + report stages: the dataset validation report (schemas/report).
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 giftprep_library(giftprep_report
   SOURCES report_options.cc measure.cc checks.cc html.cc thumbnail.cc report_html.cc

@@ -325,7 +325,7 @@ void MeasurePoses(const Episode& ep, const Frames& fr,
            "ones, nothing was estimated (object_poses.mode: estimate measures the estimator)"
          : "no object_poses stage in this build: the poses are the simulator's privileged ones";
   if (op) {
-    // object_poses (issue E): the first tensor file holding world_from_entity [T,E,7], with its
+    // object_poses: the first tensor file holding world_from_entity [T,E,7], with its
     // per-frame fit quality as inlier_ratio / rmse [T,E] when it estimated the poses.
     for (const fs::path& f : op->files) {
       if (f.extension() != ".safetensors") continue;

@@ -1,4 +1,4 @@
-// The dataset validation report (issue G, schemas/report): what a researcher reads before
+// The dataset validation report (schemas/report): what a researcher reads before
 // spending GPU-days on a training run.
 //
 // Two stages. `report_episode` (per episode) measures each episode's artifacts, before any
@@ -20,7 +20,7 @@ namespace giftprep::report {
 inline constexpr int kReportCodeVersion = 2;
 
 // Upstream stages that are used when the registry has them (the episode artifact of recordings;
-// estimated object poses with their fit quality, issue E).
+// estimated object poses with their fit quality).
 inline constexpr const char* kOptionalUpstream[] = {"ingest", "object_poses"};
 
 std::unique_ptr<Stage> MakeReportEpisodeStage(const Registry& registry);

@@ -1,4 +1,4 @@
-# teacher_features stage (issue F): geometry-teacher features resampled to the student grid.
+# teacher_features stage: geometry-teacher features resampled to the student grid.
 find_package(Eigen3 REQUIRED)
 giftprep_library(giftprep_teacher_features
   SOURCES

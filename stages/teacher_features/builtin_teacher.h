@@ -1,4 +1,4 @@
-// The built-in geometry teacher (DESIGN §7): patch features computed from depth alone, so the
+// The built-in geometry teacher: patch features computed from depth alone, so the
 // whole pipeline runs on any machine. Per view the image is split into a grid of adaptive bins
 // (edges floor(i·H/h) .. ceil((i+1)·H/h)); each patch gets kBuiltinDim channels:
 //   0-2   mean camera-frame point (x, y, z) of its valid pixels, metres (OpenCV axes)

@@ -1,4 +1,4 @@
-// The external teacher (DESIGN §7): a persistent process, started from the configured argv, that
+// The external teacher: a persistent process, started from the configured argv, that
 // speaks the giftprep-teacher/1 protocol (schemas/teacher_protocol/README.md) on its stdin and
 // stdout. One ExternalTeacher owns one process; it is used by one thread at a time.
 //

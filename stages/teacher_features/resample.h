@@ -1,5 +1,5 @@
 // Resampling teacher patch features [Hin, Win, D] (channel-last, per view) to the student token
-// grid [Hout, Wout, D] in fp32 (DESIGN §7). Two modes, each equal to its PyTorch counterpart:
+// grid [Hout, Wout, D] in fp32. Two modes, each equal to its PyTorch counterpart:
 // `bilinear` = F.interpolate(mode="bilinear", align_corners=True), `area` = adaptive_avg_pool2d.
 #pragma once
 

@@ -1,4 +1,4 @@
-// What a geometry teacher is to the teacher_features stage (DESIGN §7): given all views of one
+// What a geometry teacher is to the teacher_features stage: given all views of one
 // time step, in the configured order (primary view first), it returns patch features
 // [V, Hg, Wg, D] in fp32 and a per-patch validity mask. Three implementations: the external
 // process (external_teacher.h), precomputed per-episode files, and the built-in depth teacher.

@@ -370,7 +370,7 @@ Status TeacherFeaturesStage::Produce(EpisodeContext& ctx, const Options& o, Teac
       }
     }
     // Written synchronously: a background writer thread (and sync_file_range) measured no
-    // faster on the 2-core machine (tests/bench/teacher_bench.cc, issue F note).
+    // faster on the 2-core machine (tests/bench/teacher_bench.cc).
     const auto tt = static_cast<uint64_t>(t);
     GP_RETURN_IF_ERROR(
         writer->Write("features", tt * stored.size() * 2, stored.data(), stored.size() * 2));
@@ -401,8 +401,7 @@ json TeacherFeaturesOptionsSchema() {
   return {
       {"type", "object"},
       {"additionalProperties", false},
-      {"description",
-       "Geometry-teacher features per frame, resampled to the student token grid (DESIGN §7)."},
+      {"description", "Geometry-teacher features per frame, resampled to the student token grid."},
       {"properties",
        {{"teacher",
          {{"enum", {"builtin", "external", "precomputed"}},

@@ -1,4 +1,4 @@
-// teacher_features stage (issue F): per episode, every kept frame's views go through the
+// teacher_features stage: per episode, every kept frame's views go through the
 // configured geometry teacher together (primary view first); the patch features are resampled to
 // the student grid in fp32 and stored fp16 (bf16 when a value exceeds fp16's range, flagged),
 // with per-token validity. Output: teacher_features/<episode>/features.safetensors + features.json

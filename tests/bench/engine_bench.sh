@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Engine benchmark (issue A): giftprep's no-op cost on a large workspace, and a comparison with
+# Engine benchmark: giftprep's no-op cost on a large workspace, and a comparison with
 # Snakemake 7 on an equivalent workflow.
 #
 #   tests/bench/engine_bench.sh [BINARY] [EPISODES]
@@ -20,7 +20,7 @@
 #
 # Workspace: EPISODES tiny source files, six chained per-episode stages s1..s6 and one dataset
 # stage `summary` (the "bench" test layout, tests/support/test_stages.cc).
-# Targets (issue A): no-op `make` and `status` <= 1 s wall and <= 200 MiB peak RSS at 10,000
+# Targets: no-op `make` and `status` <= 1 s wall and <= 200 MiB peak RSS at 10,000
 # episodes; Snakemake's no-op >= 20x slower than giftprep's. PASS/MISS is printed next to each
 # target (judged on the median), but the script exits 0 either way: it is a benchmark, not a test.
 # It exits non-zero only when something it relies on breaks (a command fails, a wrong count).

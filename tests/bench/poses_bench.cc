@@ -1,6 +1,6 @@
 // giftprep-poses-bench [--world DIR] [--dump DIR] [--smooth-frames N]
 //
-// Benchmark of the object_poses estimator (issue E); prints figures, is not a test.
+// Benchmark of the object_poses estimator; prints figures, is not a test.
 //  1. Per-frame registration time per object with a warm start, on the sample RGB-D episodes
 //     (generated with giftprep-samples unless --world names a generated sample world): every
 //     model-based object, every frame from the second on, starting from the previous frame's

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Object-pose benchmark (issue E): giftprep-poses-bench (per-frame registration time and accuracy
+# Object-pose benchmark: giftprep-poses-bench (per-frame registration time and accuracy
 # on the sample RGB-D episodes, smoothing time of a 3,000-frame track), then the same frames
 # through Open3D point-to-plane ICP (tests/bench/poses_open3d.py), printed side by side.
 #

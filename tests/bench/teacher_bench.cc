@@ -1,4 +1,4 @@
-// Resampling throughput (issue F benchmark): two views of 37x37x2048 fp32 teacher features per
+// Resampling throughput: two views of 37x37x2048 fp32 teacher features per
 // frame, resampled to 8x8 and 16x16 (bilinear, align_corners) and stored fp16, in GB/s of teacher
 // input, next to (a) writing the same output bytes with a plain sequential write (the limit) and
 // (b) torch F.interpolate plus a numpy fp16 cast on the same data (/usr/bin/python3).

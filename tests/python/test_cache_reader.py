@@ -27,11 +27,10 @@ from giftprep_cache import (CacheError, CacheIndex, EpisodeFile, SafetensorsErro
                             SafetensorsFile, bf16_to_float32)
 from giftprep_cache.cache import xxhash_available
 
-try:
-    import torch
-    from torch.utils.data import DataLoader
-except ImportError:  # the numpy part is still tested
-    torch = None  # type: ignore[assignment]
+# tools/bootstrap installs torch (Debian's python3-torch, visible in the project environment):
+# its absence is a broken set-up, which fails here at import rather than skipping.
+import torch
+from torch.utils.data import DataLoader
 
 PYTHON = os.environ.get("GIFTPREP_PYTHON", sys.executable)
 PACKAGE_DIR = os.path.normpath(os.path.join(os.path.dirname(__file__), "..", "..", "tools",
@@ -645,7 +644,6 @@ class CacheIndexTest(TempDirTest):
 
 # --------------------------------------------------------------------------- dataset tests
 
-@unittest.skipIf(torch is None, "torch is not importable")
 class DatasetTest(TempDirTest):
     def expected_frames(self, bf16: bool = False) -> list[tuple[str, int, dict[str, np.ndarray]]]:
         out = []

@@ -1,4 +1,4 @@
-// RGB-D episodes rendered from the sample world (issue B item 3): the folder has the documented
+// RGB-D episodes rendered from the sample world: the folder has the documented
 // files, and masks, depth, intrinsics and extrinsics agree with the ground truth.
 #include <gtest/gtest.h>
 #include <unistd.h>

@@ -1,4 +1,4 @@
-// Concurrent `make` runs on one workspace (DESIGN §3, "Concurrency"): a plain make holds the
+// Concurrent `make` runs on one workspace: a plain make holds the
 // workspace lock exclusively, so a second one is refused with exit 3 (naming the holder) or, with
 // --wait, queues and then finds everything up to date; `--shard I/N` runs share the workspace lock,
 // run side by side, split the episodes without overlap, and leave the dataset stages to a plain

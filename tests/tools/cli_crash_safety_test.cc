@@ -1,4 +1,4 @@
-// Crash safety of `make` (DESIGN §3): outputs are staged, fsynced and renamed, and the manifest
+// Crash safety of `make`: outputs are staged, fsynced and renamed, and the manifest
 // record is written last, so a `make` killed at any moment leaves work stale, never falsely fresh,
 // and the next `make` repairs everything to what a clean build produces.
 //

@@ -1,4 +1,4 @@
-// affordance (issue D item 2): 6-D rotation layouts, tokens of hand-built frames against values
+// affordance: 6-D rotation layouts, tokens of hand-built frames against values
 // computed here by hand, invariance to a rigid transform of the world, and the anchor on the
 // generated samples (the Lift checks are in tests/stages/replay/replay_stage_test.cc, which
 // replays Lift once for both stages).

@@ -1,4 +1,4 @@
-// goal_masks (issue D item 1): area downsampling against a reference computation, and the stage
+// goal_masks: area downsampling against a reference computation, and the stage
 // on the generated samples against the generator's goal masks.
 #include <gtest/gtest.h>
 

@@ -1,4 +1,4 @@
-// ingest (issue E, part 1) on the generated RGB-D episode folders, through the CLI: the artifact
+// ingest on the generated RGB-D episode folders, through the CLI: the artifact
 // holds exactly the folder's images, depth (× depth_scale, holes NaN), masks (remapped to instance
 // ids), camera and robot state; goal masks build on it; the four mask formats read the same;
 // editing one mask file makes exactly that episode stale; bad folders fail alone, named.

@@ -1,4 +1,4 @@
-// object_poses estimator (issue E): accuracy on the generated RGB-D samples (D435-like noise,
+// object_poses estimator: accuracy on the generated RGB-D samples (D435-like noise,
 // gripper occlusion) against their ground truth, model-based and model-free, and bad inputs.
 //
 // Errors, per object and frame, over every frame of every sample episode:

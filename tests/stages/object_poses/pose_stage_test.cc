@@ -1,4 +1,4 @@
-// object_poses stage (issue E) through the CLI on generated RGB-D episodes: recordings get
+// object_poses stage through the CLI on generated RGB-D episodes: recordings get
 // estimated poses with per-frame quality, affordance anchors them by grasp proximity; a mesh that
 // fails to load and an object hidden in most frames are named / flagged; on simulation episodes
 // `mode: estimate` reports the estimator's error against the privileged poses.

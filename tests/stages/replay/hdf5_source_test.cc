@@ -1,4 +1,4 @@
-// HDF5 source readers (issue C item 1): the real robosuite Lift demo, small files in each layout
+// HDF5 source readers: the real robosuite Lift demo, small files in each layout
 // written here with the HDF5 C API, and bad inputs.
 #include "stages/replay/hdf5_source.h"
 

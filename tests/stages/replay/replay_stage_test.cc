@@ -1,4 +1,4 @@
-// The replay stage through the shipped CLI (issue C "Must show"): the generated samples against
+// The replay stage through the shipped CLI: the generated samples against
 // their ground truth, the real robosuite Lift demo, the frame filters, and bad inputs.
 #include <gtest/gtest.h>
 #include <mujoco/mujoco.h>
@@ -590,7 +590,7 @@ TEST(ReplayBadInput, ClearErrorsAndNoPartialArtifact) {
   EXPECT_NE((cam.out + cam.err).find("agentview"), std::string::npos);
 }
 
-// A dexterous hand (issue D): replay records the thumb-index fingertip distance and the
+// A dexterous hand: replay records the thumb-index fingertip distance and the
 // affordance closure follows it with hysteresis (closed below 3 cm, open above 5 cm).
 TEST(DexterousHand, ClosureFollowsTheFingertipDistanceWithHysteresis) {
   const char* model = R"(<mujoco model="hand">

@@ -1,4 +1,4 @@
-// The validation report (issue G) end to end on the generated samples, through `giftprep report`:
+// The validation report end to end on the generated samples, through `giftprep report`:
 // a clean run passes every error check; a silently corrupted cache file, a goal mask that is
 // empty on a view (a source whose entity list names a distractor the robot never approaches) and
 // a NaN teacher feature are each flagged by their check and make `--fail-on error` exit non-zero;
@@ -200,7 +200,7 @@ TEST(ReportChecks, ThresholdsTurnMeasurementsIntoFindings) {
       {"grasp", {{"distance_m", 0.3}, {"frame", 9}}},
       {"closure", {{"slots", {{{"slot", 2}, {"frames", 10}, {"mismatches", 5}}}}}},
       {"poses", {{"entities", {{{"name", "cube"}, {"max_translation_step_m", 0.5}}}}}},
-      // What object_poses will record (issue E): the worst frame's fit per entity.
+      // What object_poses will record: the worst frame's fit per entity.
       {"pose_quality",
        {{"entities", {{{"name", "cube"}, {"min_inlier_ratio", 0.2}, {"max_rmse_m", 0.05}}}}}},
       {"features", {{"nan", 1}, {"inf", 0}, {"values", 100}, {"saturated", 0}}}};

@@ -1,4 +1,4 @@
-// Feature resampling and half-precision storage (issue F): hand examples, a double-precision
+// Feature resampling and half-precision storage: hand examples, a double-precision
 // reference written from the definitions, validity propagation, fp16 / bf16 conversion (every
 // half value round-trips), and parity with PyTorch's F.interpolate / adaptive_avg_pool2d.
 #include "stages/teacher_features/resample.h"
@@ -205,7 +205,7 @@ TEST(Half, BulkConversionEqualsScalarAndReportsTheRange) {
 }
 
 TEST(Resample, EqualsTorchInFp32) {
-  // The teacher grid VGGT gives (37x37) to the student grids of DESIGN §7, plus odd shapes,
+  // The teacher grid VGGT gives (37x37) to the student grids of plus odd shapes,
   // upsampling, and a width that is not a multiple of the vector size.
   struct Case {
     std::string name;

@@ -1,4 +1,4 @@
-// teacher_features + cache (issue F) end to end on the generated samples, through the CLI: the
+// teacher_features + cache end to end on the generated samples, through the CLI: the
 // built-in teacher, the cache files against their inputs, the index, the Python reader and a
 // bare numpy memmap, re-annotating one episode against a from-scratch build, the external
 // teacher's faults (one bad episode fails, the rest is kept), precomputed files (their content

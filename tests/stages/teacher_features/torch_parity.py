@@ -1,4 +1,4 @@
-"""Checks giftprep's feature resampling against PyTorch (issue F): for every case in the file the
+"""Checks giftprep's feature resampling against PyTorch: for every case in the file the
 C++ test wrote, F.interpolate(bilinear, align_corners=True) or adaptive_avg_pool2d of `in/<case>`
 must equal `out/<case>` within 1e-5 relative (fp32). Reads the file with the repository's own
 numpy reader (tools/python), written from the safetensors specification. Exit 1 on a mismatch."""

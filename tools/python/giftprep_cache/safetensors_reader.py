@@ -1,6 +1,6 @@
 """A strict, numpy-only safetensors reader that memory-maps tensors.
 
-Written from the safetensors specification (DESIGN §6) rather than on top of the
+Written from the safetensors specification rather than on top of the
 `safetensors` package, so that the training side needs nothing beyond numpy and so that
 every malformed file is rejected with a message naming the file and the tensor or field
 at fault. The rules checked are the ones the C++ writer (pipeline/tensor_file.cc) promises:
