@@ -131,4 +131,10 @@ bool PathIsWithin(const std::filesystem::path& path, const std::filesystem::path
   return true;
 }
 
+std::filesystem::path ResolvedPath(const std::filesystem::path& path) {
+  std::error_code ec;
+  std::filesystem::path resolved = std::filesystem::weakly_canonical(path, ec);
+  return ec ? path.lexically_normal() : resolved.lexically_normal();
+}
+
 }  // namespace giftprep

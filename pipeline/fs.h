@@ -46,4 +46,8 @@ std::filesystem::path TempSibling(const std::filesystem::path& path);
 // lexically normal; symlinks are the caller's to resolve). Confines paths that data names.
 bool PathIsWithin(const std::filesystem::path& path, const std::filesystem::path& root);
 
+// `path` with symlinks resolved as far as it exists (weakly_canonical), lexically normal; on an
+// error, `path` lexically normalised.
+std::filesystem::path ResolvedPath(const std::filesystem::path& path);
+
 }  // namespace giftprep

@@ -5,17 +5,8 @@
 #include "pipeline/fs.h"
 
 namespace giftprep::ingest {
-namespace {
 
 namespace fs = std::filesystem;
-
-fs::path Resolved(const fs::path& p) {
-  std::error_code ec;
-  fs::path c = fs::weakly_canonical(p, ec);
-  return ec ? p.lexically_normal() : c.lexically_normal();
-}
-
-}  // namespace
 
 StatusOr<fs::path> PathInFolder(const fs::path& folder, const std::string& relative,
                                 const std::string& field) {
@@ -26,7 +17,7 @@ StatusOr<fs::path> PathInFolder(const fs::path& folder, const std::string& relat
   }
   const fs::path root = fs::absolute(folder).lexically_normal();
   const fs::path joined = (root / rel).lexically_normal();
-  if (!PathIsWithin(joined, root) || !PathIsWithin(Resolved(joined), Resolved(root))) {
+  if (!PathIsWithin(joined, root) || !PathIsWithin(ResolvedPath(joined), ResolvedPath(root))) {
     return InvalidInput(field + ": \"" + relative + "\" leaves the episode folder " +
                         root.string());
   }

@@ -397,10 +397,9 @@ Status Create(GlState* s, RenderBackend requested) {
     Status st = TryEgl(s, MayHaveGpu(), /*allow_surfaceless=*/true);
     if (!st.ok()) return st.WithContext("replay.render.backend egl");
   } else if (requested == RenderBackend::kAuto && MayHaveGpu()) {
-    // A GPU, if EGL reaches one; a failure (no device, a broken driver) leaves OSMesa.
-    EglApi probe;
-    bool gpu = LoadEgl(&probe).ok() && !HardwareDevices(probe).empty();
-    if (!gpu || !TryEgl(s, /*look_for_gpus=*/true, /*allow_surfaceless=*/false).ok()) {
+    // A GPU, if EGL reaches one; a failure (no device, a broken driver) leaves OSMesa. libEGL
+    // stays private then, so MuJoCo still binds OpenGL through OSMesa.
+    if (!TryEgl(s, /*look_for_gpus=*/true, /*allow_surfaceless=*/false).ok()) {
       GP_RETURN_IF_ERROR(CreateOsmesa(s));
     }
   } else {

@@ -48,12 +48,6 @@ bool InsideDefault(const XMLElement* el) {
   return false;
 }
 
-fs::path Canonical(const fs::path& p) {
-  std::error_code ec;
-  fs::path c = fs::weakly_canonical(p, ec);
-  return ec ? p : c.lexically_normal();
-}
-
 struct Root {
   fs::path lexical;    // absolute, lexically normal
   fs::path canonical;  // symlinks resolved
@@ -118,8 +112,8 @@ Resolution Resolve(const std::string& recorded, const std::string& dir,
     }
     const fs::path cand = (roots[i].lexical / rel).lexically_normal();
     if (!PathIsWithin(cand, roots[i].lexical) ||
-        !PathIsWithin(Canonical(cand), roots[i].canonical)) {
-      r.refused = "path " + Quote(recorded) + " resolves to " + Quote(Canonical(cand).string()) +
+        !PathIsWithin(ResolvedPath(cand), roots[i].canonical)) {
+      r.refused = "path " + Quote(recorded) + " resolves to " + Quote(ResolvedPath(cand).string()) +
                   ", outside the asset root " + Quote(roots[i].lexical.string());
       return r;
     }
@@ -189,21 +183,30 @@ void ConvertPythonLists(const std::vector<XMLElement*>& all, std::vector<std::st
   }
 }
 
-// Patched line -> original line (0: an element giftprep added), from the elements of the
-// patched document `doc` (whose nodes keep their parse lines) and of its printout.
-std::vector<int> LineMap(XMLDocument& doc, const std::string& printed) {
-  std::vector<XMLElement*> original;
-  CollectElements(doc.RootElement(), &original);
+// The recorded XML's line of every element of `doc`, in document order (0: an element giftprep
+// added). Cheap: the nodes keep their parse lines.
+std::vector<int> ElementLines(XMLDocument& doc) {
+  std::vector<XMLElement*> elements;
+  CollectElements(doc.RootElement(), &elements);
+  std::vector<int> lines;
+  lines.reserve(elements.size());
+  for (const XMLElement* el : elements) lines.push_back(el->GetLineNum());
+  return lines;
+}
+
+// Line of `printed` -> line of the recorded XML, pairing the elements of the printout (parsed
+// again, only when an error needs it) with `element_lines` in document order.
+std::vector<int> LineMap(const std::string& printed, const std::vector<int>& element_lines) {
   XMLDocument reparsed;
   std::vector<int> map;
   if (reparsed.Parse(printed.data(), printed.size()) != tinyxml2::XML_SUCCESS) return map;
   std::vector<XMLElement*> patched;
   CollectElements(reparsed.RootElement(), &patched);
-  if (patched.size() != original.size()) return map;
+  if (patched.size() != element_lines.size()) return map;
   for (size_t i = 0; i < patched.size(); ++i) {
     const int line = patched[i]->GetLineNum();
     if (line >= static_cast<int>(map.size())) map.resize(static_cast<size_t>(line) + 1, 0);
-    map[static_cast<size_t>(line)] = original[i]->GetLineNum();
+    map[static_cast<size_t>(line)] = element_lines[i];
   }
   return map;
 }
@@ -266,7 +269,7 @@ StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOpt
     if (!fs::is_directory(abs, ec)) {
       return NotFound(source_label + ": model.asset_roots: " + Quote(r) + " is not a folder");
     }
-    roots.push_back({abs, Canonical(abs)});
+    roots.push_back({abs, ResolvedPath(abs)});
     roots_text += (roots_text.empty() ? "" : ", ") + abs.string();
   }
 
@@ -447,7 +450,7 @@ StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOpt
   tinyxml2::XMLPrinter printer;
   doc.Print(&printer);
   out.xml.assign(printer.CStr(), printer.CStrSize() > 0 ? printer.CStrSize() - 1 : 0);
-  out.original_line = LineMap(doc, out.xml);
+  out.element_lines = ElementLines(doc);
   return out;
 }
 
@@ -533,8 +536,8 @@ StatusOr<LoadedModel> LoadModelFromPatchedXml(PatchedModelXml patched,
     for (char& c : text) {
       if (c == '\n') c = ' ';
     }
-    return InvalidInput(source_label + ": MuJoCo " + mj_versionString() +
-                        " rejected the model: " + WithOriginalLines(text, patched.original_line));
+    return InvalidInput(source_label + ": MuJoCo " + mj_versionString() + " rejected the model: " +
+                        WithOriginalLines(text, LineMap(patched.xml, patched.element_lines)));
   }
   LoadedModel out;
   out.model_ = m;

@@ -75,8 +75,9 @@ struct PatchedModelXml {
   std::vector<std::string> dropped_assets;  // "mesh robot0_link5_vis_2", "texture texplane"
   int declared_njmax = -1;                  // <size> values before `size_limit` (-1: not given)
   int declared_nconmax = -1;
-  // original_line[l]: the line in the recorded XML of the element on line l of `xml` (0: none).
-  std::vector<int> original_line;
+  // The recorded XML's line of each element of `xml`, in document order (0: added by giftprep):
+  // compile errors are mapped back through it.
+  std::vector<int> element_lines;
 };
 
 // Rebases and patches `xml` (no MuJoCo involved). `source_label` names the source in errors, e.g.

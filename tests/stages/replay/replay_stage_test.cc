@@ -48,12 +48,7 @@ std::vector<uint8_t> ReadNpyU8(const fs::path& p) {
   return std::vector<uint8_t>(bytes.begin() + 10 + header, bytes.end());
 }
 
-template <class T>
-std::vector<T> Tensor(const SafetensorsFile& f, const std::string& name) {
-  auto v = f.Read<T>(name);
-  EXPECT_TRUE(v.ok()) << v.status().message();
-  return v.ok() ? *v : std::vector<T>{};
-}
+using lift_reference::Tensor;
 
 // ---- the generated sample world ------------------------------------------------------------
 
