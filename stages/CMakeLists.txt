@@ -1,3 +1,4 @@
+add_subdirectory(episode)
 add_subdirectory(replay)
 add_subdirectory(ingest)
 add_subdirectory(object_poses)

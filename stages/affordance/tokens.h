@@ -33,7 +33,8 @@ enum Role : int {
   kObject = 4
 };
 
-using Token = std::array<float, 20>;
+inline constexpr size_t kTokenWidth = 20;
+using Token = std::array<float, kTokenWidth>;
 
 // An object slot (role kAnchor or kObject).
 Token ObjectToken(int role, const Eigen::Isometry3d& world_from_anchor,

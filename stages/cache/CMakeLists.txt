@@ -2,4 +2,4 @@
 giftprep_library(giftprep_cache
   SOURCES cache_stage.cc
   PUBLIC_DEPS giftprep_pipeline
-  PRIVATE_DEPS nlohmann_json::nlohmann_json)
+  PRIVATE_DEPS giftprep_episode giftprep_affordance nlohmann_json::nlohmann_json)

@@ -10,20 +10,16 @@
 
 #include "pipeline/fs.h"
 #include "pipeline/hash.h"
+#include "pipeline/json_file.h"
 #include "pipeline/tensor_file.h"
+#include "stages/affordance/tokens.h"
+#include "stages/episode/episode_doc.h"
 
 namespace giftprep::cache {
 namespace {
 
 namespace fs = std::filesystem;
 using nlohmann::json;
-
-StatusOr<json> ReadJson(const fs::path& path) {
-  GP_ASSIGN_OR_RETURN(std::string text, ReadFile(path));
-  json doc = json::parse(text, nullptr, false);
-  if (doc.is_discarded()) return InvalidInput(path.string() + ": not JSON");
-  return doc;
-}
 
 StatusOr<fs::path> Require(const UpstreamOutputs& up, const std::string& stage,
                            const std::string& name, const std::string& episode_id) {
@@ -54,11 +50,11 @@ class CacheStage : public Stage {
 
 Status CacheStage::RunEpisode(EpisodeContext& ctx) {
   const std::string& id = ctx.episode.id;
-  const UpstreamOutputs& root = RootArtifact(ctx.upstream);
-  const fs::path episode_path = root.Find("episode.json");
-  if (episode_path.empty()) return Status::Ok();  // not an episode of any root stage
-  GP_ASSIGN_OR_RETURN(json episode, ReadJson(episode_path));
-  if (!episode.value("excluded", json()).is_null()) return Status::Ok();  // no training frames
+  GP_ASSIGN_OR_RETURN(std::optional<episode::EpisodeArtifact> artifact,
+                      episode::LoadEpisodeArtifact(ctx.upstream));
+  if (!artifact) return Status::Ok();  // the episode has no artifact
+  const episode::EpisodeDoc& episode = artifact->doc;
+  if (episode.excluded) return Status::Ok();  // no training frames
   GP_ASSIGN_OR_RETURN(fs::path goal_path, Require(ctx.upstream.at("goal_masks"), "goal_masks",
                                                   "goal_masks.safetensors", id));
   GP_ASSIGN_OR_RETURN(fs::path goal_doc_path,
@@ -71,71 +67,84 @@ Status CacheStage::RunEpisode(EpisodeContext& ctx) {
                                                   "teacher_features", "features.safetensors", id));
   GP_ASSIGN_OR_RETURN(fs::path feat_doc_path, Require(ctx.upstream.at("teacher_features"),
                                                       "teacher_features", "features.json", id));
-  GP_ASSIGN_OR_RETURN(json goal_doc, ReadJson(goal_doc_path));
-  GP_ASSIGN_OR_RETURN(json aff_doc, ReadJson(aff_doc_path));
-  GP_ASSIGN_OR_RETURN(json feat_doc, ReadJson(feat_doc_path));
-  GP_ASSIGN_OR_RETURN(SafetensorsFile frames,
-                      SafetensorsFile::Open(root.Find("frames.safetensors")));
+  GP_ASSIGN_OR_RETURN(const json goal_doc, ReadJsonFile(goal_doc_path));
+  GP_ASSIGN_OR_RETURN(const json aff_doc, ReadJsonFile(aff_doc_path));
+  GP_ASSIGN_OR_RETURN(const json feat_doc, ReadJsonFile(feat_doc_path));
+  GP_ASSIGN_OR_RETURN(SafetensorsFile frames, SafetensorsFile::Open(artifact->frames_path));
   GP_ASSIGN_OR_RETURN(SafetensorsFile goal, SafetensorsFile::Open(goal_path));
   GP_ASSIGN_OR_RETURN(SafetensorsFile aff, SafetensorsFile::Open(aff_path));
   GP_ASSIGN_OR_RETURN(SafetensorsFile feat, SafetensorsFile::Open(feat_path));
 
-  const int64_t T = episode.at("filters").at("kept_frames").get<int64_t>();
+  const int64_t T = episode.NumFrames();
   GP_ASSIGN_OR_RETURN(std::vector<int64_t> frame_index, frames.Read<int64_t>("frame_index", {T}));
   GP_ASSIGN_OR_RETURN(std::vector<int64_t> feat_frames, feat.Read<int64_t>("frame_index", {T}));
   if (feat_frames != frame_index) {
     return InvalidInput(feat_path.string() + ": frame_index differs from the episode's " +
-                        episode_path.string() + " (built from another artifact?)");
+                        artifact->doc_path.string() + " (built from another artifact?)");
   }
-  const std::vector<std::string> views = feat_doc.at("views").get<std::vector<std::string>>();
+  JsonFields feat_fields(feat_doc, feat_doc_path.string());
+  JsonFields goal_fields(goal_doc, goal_doc_path.string());
+  JsonFields aff_fields(aff_doc, aff_doc_path.string());
+  const auto views = feat_fields.Get<std::vector<std::string>>("views");
+  const auto grid = feat_fields.Get<std::vector<int64_t>>("grid");
+  const auto D = feat_fields.Get<int64_t>("dim");
+  const auto dtype_name = feat_fields.Get<std::string>("dtype");
+  const auto teacher_id = feat_fields.Get<std::string>("teacher_id");
+  const auto resample = feat_fields.Get<std::string>("resample");
+  const auto goal_grid = goal_fields.Get<std::vector<int64_t>>("grid");
+  const auto K = aff_fields.Get<int64_t>("slots");
+  const auto rotation_layout = aff_fields.Get<std::string>("rotation_layout");
+  if (grid.size() != 2) feat_fields.Fail("grid", "expected [h, w]");
+  if (goal_grid.size() != 2) goal_fields.Fail("grid", "expected [h, w]");
+  for (const JsonFields* f : {&feat_fields, &goal_fields, &aff_fields})
+    GP_RETURN_IF_ERROR(f->status());
   const auto V = static_cast<int64_t>(views.size());
-  const auto h = feat_doc.at("grid")[0].get<int64_t>(), w = feat_doc.at("grid")[1].get<int64_t>();
-  const auto D = feat_doc.at("dim").get<int64_t>();
-  GP_ASSIGN_OR_RETURN(DType feat_dtype, ParseDType(feat_doc.at("dtype").get<std::string>()));
-  const auto hm = goal_doc.at("grid")[0].get<int64_t>(), wm = goal_doc.at("grid")[1].get<int64_t>();
+  const int64_t h = grid[0], w = grid[1];
+  GP_ASSIGN_OR_RETURN(DType feat_dtype, ParseDType(dtype_name));
+  const int64_t hm = goal_grid[0], wm = goal_grid[1];
   const bool binary = !goal_doc.value("binary_threshold", json()).is_null();
-  const auto K = aff_doc.at("slots").get<int64_t>();
+  const auto token_width = static_cast<int64_t>(affordance::kTokenWidth);
 
   std::vector<TensorSpec> specs = {{"frame_index", DType::kI64, {T}},
                                    {"goal/mask", DType::kU8, {T, V, hm, wm}},
-                                   {"affordance/tokens", DType::kF32, {T, K, 20}},
+                                   {"affordance/tokens", DType::kF32, {T, K, token_width}},
                                    {"affordance/valid", DType::kU8, {T, K}},
                                    {"geometry/features", feat_dtype, {T, V, h, w, D}},
                                    {"geometry/valid", DType::kU8, {T, V, h, w}}};
   if (binary) specs.push_back({"goal/mask_binary", DType::kU8, {T, V, hm, wm}});
 
-  const json upstream_digests = {{"episode", root.digest},
+  const json upstream_digests = {{"episode", artifact->digest},
                                  {"goal_masks", ctx.upstream.at("goal_masks").digest},
                                  {"affordance", ctx.upstream.at("affordance").digest},
                                  {"teacher_features", ctx.upstream.at("teacher_features").digest}};
-  const std::string source_digest = episode.at("source").value("digest", "");
+  const std::string& source_digest = episode.source.digest;
   json meta_doc = {
       {"schema", "giftprep.cache"},
       {"schema_version", 1},
       {"episode_id", id},
       {"frames", T},
       {"views", views},
-      {"instruction", episode.value("instruction", "")},
-      {"fps", episode.value("fps", json())},
-      {"success", episode.value("success", json())},
+      {"instruction", episode.instruction},
+      {"fps", episode.fps},
+      {"success", episode.success ? json(*episode.success) : json(nullptr)},
       {"source_digest", source_digest},
       {"teacher",
-       {{"teacher_id", feat_doc.at("teacher_id")},
-        {"kind", feat_doc.at("teacher")},
-        {"teacher_grid", feat_doc.at("teacher_grid")},
-        {"grid", feat_doc.at("grid")},
+       {{"teacher_id", teacher_id},
+        {"kind", feat_fields.Raw("teacher")},
+        {"teacher_grid", feat_fields.Raw("teacher_grid")},
+        {"grid", grid},
         {"dim", D},
-        {"dtype", feat_doc.at("dtype")},
-        {"resample", feat_doc.at("resample")},
+        {"dtype", dtype_name},
+        {"resample", resample},
         {"fp16_overflow", feat_doc.value("fp16_overflow", json())},
         {"views", views}}},
       {"goal",
-       {{"grid", goal_doc.at("grid")},
+       {{"grid", goal_grid},
         {"binary_threshold", goal_doc.value("binary_threshold", json())},
         {"relevant_entities", goal_doc.value("relevant_entities", json::array())}}},
       {"affordance",
        {{"slots", K},
-        {"rotation_layout", aff_doc.at("rotation_layout")},
+        {"rotation_layout", rotation_layout},
         {"anchor", aff_doc.value("anchor", json())},
         {"slot_assignment", aff_doc.value("slot_assignment", json::array())},
         {"closure_from", aff_doc.value("closure_from", json())}}},
@@ -147,8 +156,7 @@ Status CacheStage::RunEpisode(EpisodeContext& ctx) {
          "round(255 * covered fraction) on the decoder grid (adaptive_avg_pool2d bins)"},
         {"affordance/tokens", aff_doc.value("conventions", json::object()).value("token", "")},
         {"affordance/roles", aff_doc.value("conventions", json::object()).value("roles", "")},
-        {"geometry/features", "[T,V,h,w,D], views in `views` order (primary first); " +
-                                  feat_doc.at("resample").get<std::string>() +
+        {"geometry/features", "[T,V,h,w,D], views in `views` order (primary first); " + resample +
                                   " from the teacher grid"},
         {"geometry/valid", "1 where every teacher patch the token reads from was valid"}}},
       {"upstream", upstream_digests}};
@@ -158,12 +166,12 @@ Status CacheStage::RunEpisode(EpisodeContext& ctx) {
       {"episode_id", id},
       {"frames", std::to_string(T)},
       {"views", json(views).dump()},
-      {"teacher_id", feat_doc.at("teacher_id").get<std::string>()},
+      {"teacher_id", teacher_id},
       {"geometry_grid", json({h, w}).dump()},
       {"goal_grid", json({hm, wm}).dump()},
       {"geometry_dtype", std::string(DTypeName(feat_dtype))},
-      {"resample", feat_doc.at("resample").get<std::string>()},
-      {"rotation_layout", aff_doc.at("rotation_layout").get<std::string>()},
+      {"resample", resample},
+      {"rotation_layout", rotation_layout},
       {"source_digest", source_digest},
       {"metadata", meta_doc.dump()}};
   const int64_t shards = ctx.Option("cache").at("shards").get<int64_t>();
@@ -178,7 +186,7 @@ Status CacheStage::RunEpisode(EpisodeContext& ctx) {
   };
   GP_RETURN_IF_ERROR(
       writer->Write("frame_index", 0, frame_index.data(), frame_index.size() * sizeof(int64_t)));
-  GP_RETURN_IF_ERROR(copy("affordance/tokens", aff, "tokens", DType::kF32, {T, K, 20}));
+  GP_RETURN_IF_ERROR(copy("affordance/tokens", aff, "tokens", DType::kF32, {T, K, token_width}));
   GP_RETURN_IF_ERROR(copy("affordance/valid", aff, "valid", DType::kU8, {T, K}));
   GP_RETURN_IF_ERROR(copy("geometry/features", feat, "features", feat_dtype, {T, V, h, w, D}));
   GP_RETURN_IF_ERROR(copy("geometry/valid", feat, "valid", DType::kU8, {T, V, h, w}));
@@ -273,13 +281,20 @@ Status CacheIndexStage::RunDataset(DatasetContext& ctx) {
       json v = json::parse(it->second, nullptr, false);
       return v.is_discarded() ? json(it->second) : v;
     };
-    json meta = field("metadata");
-    DatasetShape shape{field("views"),
-                       md.contains("teacher_id") ? json(md.at("teacher_id")) : json(),
-                       field("geometry_grid"),
-                       field("goal_grid"),
-                       meta.is_object() ? meta["teacher"].value("dim", json()) : json(),
-                       meta.is_object() ? meta["affordance"].value("slots", json()) : json()};
+    const json meta = field("metadata");
+    const auto member = [&](const char* section, const char* key) -> json {
+      if (!meta.is_object() || !meta.contains(section) || !meta[section].is_object()) return {};
+      return meta[section].value(key, json());
+    };
+    const json frames_json = field("frames");
+    if (!frames_json.is_number_unsigned()) {
+      return InvalidInput(file.string() + ": __metadata__.frames: expected a count, got " +
+                          frames_json.dump());
+    }
+    const DatasetShape shape{
+        field("views"),           md.contains("teacher_id") ? json(md.at("teacher_id")) : json(),
+        field("geometry_grid"),   field("goal_grid"),
+        member("teacher", "dim"), member("affordance", "slots")};
     if (!dataset) dataset = shape;
     if (!(shape == *dataset)) {
       failed.push_back({{"episode_id", id},
@@ -287,7 +302,7 @@ Status CacheIndexStage::RunDataset(DatasetContext& ctx) {
                                       ", the dataset has " + dataset->ToJson().dump()}});
       continue;
     }
-    const auto frames = static_cast<uint64_t>(std::stoll(md.at("frames")));
+    const auto frames = frames_json.get<uint64_t>();
     const uint64_t bytes = fs::file_size(file);
     total_frames += frames;
     total_bytes += bytes;

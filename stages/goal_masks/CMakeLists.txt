@@ -2,4 +2,4 @@
 giftprep_library(giftprep_goal_masks
   SOURCES area_downsample.cc goal_masks_stage.cc
   PUBLIC_DEPS giftprep_pipeline
-  PRIVATE_DEPS nlohmann_json::nlohmann_json)
+  PRIVATE_DEPS giftprep_episode nlohmann_json::nlohmann_json)

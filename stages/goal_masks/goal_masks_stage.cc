@@ -3,12 +3,14 @@
 #include <algorithm>
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <set>
 #include <string>
 #include <vector>
 
 #include "pipeline/fs.h"
 #include "pipeline/tensor_file.h"
+#include "stages/episode/episode_doc.h"
 #include "stages/goal_masks/area_downsample.h"
 
 namespace giftprep::goal_masks {
@@ -35,45 +37,33 @@ class GoalMasksStage : public Stage {
 };
 
 Status GoalMasksStage::RunEpisode(EpisodeContext& ctx) {
-  const UpstreamOutputs& replay = RootArtifact(ctx.upstream);
-  const fs::path doc_path = replay.Find("episode.json");
-  // No artifact: the episode is not replay's (another source kind); nothing to mask.
-  if (doc_path.empty()) return Status::Ok();
-  const fs::path views_path = replay.Find("views.safetensors");
-  if (views_path.empty()) return NotFound(doc_path.string() + ": views.safetensors is missing");
+  GP_ASSIGN_OR_RETURN(std::optional<episode::EpisodeArtifact> artifact,
+                      episode::LoadEpisodeArtifact(ctx.upstream));
+  if (!artifact) return Status::Ok();  // the episode has no artifact: nothing to mask
+  const episode::EpisodeDoc& doc = artifact->doc;
   const json& opt = ctx.Option("goal_masks");
   const auto grid_h = opt.at("grid_height").get<size_t>();
   const auto grid_w = opt.at("grid_width").get<size_t>();
   const double threshold = opt.at("binary_threshold").get<double>();
 
-  GP_ASSIGN_OR_RETURN(std::string text, ReadFile(doc_path));
-  const json doc = json::parse(text, nullptr, false);
-  if (doc.is_discarded() || !doc.contains("entities") || !doc.contains("cameras")) {
-    return InvalidInput(doc_path.string() + ": not an episode document (entities, cameras)");
-  }
-  // Relevant entities by instance id.
-  std::vector<uint8_t> relevant_id(65536, 0);
+  // Relevant entities by instance id (ids are index + 1, checked by the reader).
+  std::vector<uint8_t> relevant_id(65536, 0);  // indexed by any u16 the views hold
   json relevant = json::array();
-  for (const json& e : doc["entities"]) {
-    if (!e.value("relevant", false)) continue;
-    const int id = e.at("instance_id").get<int>();
-    if (id <= 0 || id > 65535) {
-      return InvalidInput(doc_path.string() + ": entities[" + e.value("name", "?") +
-                          "].instance_id " + std::to_string(id) + " is not in [1, 65535]");
-    }
-    relevant_id[id] = 1;
-    relevant.push_back({{"name", e.at("name")}, {"instance_id", id}});
+  for (const episode::EntityDoc& e : doc.entities) {
+    if (!e.relevant) continue;
+    relevant_id[static_cast<size_t>(e.instance_id)] = 1;
+    relevant.push_back({{"name", e.name}, {"instance_id", e.instance_id}});
   }
-  GP_ASSIGN_OR_RETURN(SafetensorsFile views, SafetensorsFile::Open(views_path));
-  const int64_t T = doc.at("filters").at("kept_frames").get<int64_t>();
+  GP_ASSIGN_OR_RETURN(SafetensorsFile views, SafetensorsFile::Open(artifact->views_path));
+  const int64_t T = doc.NumFrames();
 
   std::vector<TensorSpec> specs;
   std::vector<std::string> cameras;
   std::map<std::string, std::pair<int64_t, int64_t>> sizes;
-  for (const json& c : doc["cameras"]) {
-    const std::string cam = c.at("name");
-    const auto H = c.at("height").get<int64_t>();
-    const auto W = c.at("width").get<int64_t>();
+  for (const episode::CameraDoc& c : doc.cameras) {
+    const std::string& cam = c.name;
+    const int64_t H = c.height;
+    const int64_t W = c.width;
     if (grid_h > static_cast<size_t>(H) || grid_w > static_cast<size_t>(W)) {
       return InvalidInput("goal_masks.grid_height/grid_width: " + std::to_string(grid_h) + "x" +
                           std::to_string(grid_w) + " is finer than camera '" + cam + "' (" +

@@ -5,4 +5,5 @@ find_package(Eigen3 REQUIRED)
 giftprep_library(giftprep_ingest
   SOURCES ingest_stage.cc masks.cc frame_names.cc folder_paths.cc
   PUBLIC_DEPS giftprep_pipeline
-  PRIVATE_DEPS nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs PNG::PNG Eigen3::Eigen)
+  PRIVATE_DEPS giftprep_episode nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs PNG::PNG
+    Eigen3::Eigen)

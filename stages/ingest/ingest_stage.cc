@@ -14,6 +14,7 @@
 #include "pipeline/fs.h"
 #include "pipeline/hash.h"
 #include "pipeline/tensor_file.h"
+#include "stages/episode/episode_doc.h"
 #include "stages/ingest/folder_paths.h"
 #include "stages/ingest/frame_names.h"
 #include "stages/ingest/masks.h"
@@ -374,7 +375,7 @@ class IngestStage : public Stage {
   IngestStage() {
     info_.name = "ingest";
     info_.code_version = kIngestCodeVersion;
-    info_.schema_version = "episode/1";
+    info_.schema_version = "episode/" + std::to_string(episode::kEpisodeSchemaVersion);
     info_.config_keys = {"ingest"};
     info_.reads_source = true;
     info_.options_schema = IngestOptionsSchema();
@@ -403,6 +404,32 @@ class IngestStage : public Stage {
  private:
   StageInfo info_;
 };
+
+// One recorded object as a scene entity; instance_id and visible_frames are the caller's.
+// Without role hints, every non-fixture object is taken as relevant.
+StatusOr<episode::EntityDoc> ObjectEntity(const json& object, const MaskObject& mask_object,
+                                          const fs::path& mesh, bool any_relevant,
+                                          const fs::path& workspace_root,
+                                          const std::string& field) {
+  episode::EntityDoc d;
+  d.name = mask_object.name;
+  const std::string kind = object.value("kind", "object");
+  d.kind = episode::ParseEntityKind(kind).value_or(episode::EntityKind::kObject);
+  d.mask_id = mask_object.id;
+  d.relevant = any_relevant ? Relevant(object) : kind != "fixture";
+  if (object.contains("arm") && object["arm"].is_string()) d.arm = object["arm"];
+  if (!mesh.empty()) {
+    d.mesh = episode::WorkspaceRelative(mesh, workspace_root);
+    // A changed mesh must change the artifact, so object_poses reruns.
+    if (auto digest = HashFile(mesh); digest.ok()) d.mesh_digest = *digest;
+  }
+  GP_ASSIGN_OR_RETURN(
+      d.symmetry, episode::ParseSymmetry(object.value("symmetry", json()), field + ".symmetry"));
+  for (const json& hint : object.value("role_hints", json::array())) {
+    if (hint.is_string()) d.role_hints.push_back(hint.get<std::string>());
+  }
+  return d;
+}
 
 Status IngestStage::RunEpisode(EpisodeContext& ctx) {
   const EpisodeRef& ep = ctx.episode;
@@ -537,114 +564,72 @@ Status IngestStage::RunEpisode(EpisodeContext& ctx) {
        MakeTensorView("intrinsics", K, {1, 3, 3}), MakeTensorView("psnr", psnr, {T, 1})},
       {{"schema", "giftprep.episode.frames"}, {"schema_version", "1"}, {"episode_id", ep.id}}));
 
-  // ---- episode document, in replay's shape (schemas/episode)
+  // ---- episode document (schemas/episode)
   const json& e = f.episode;
-  std::string instruction = ep.source_config.value("instruction", "");
-  if (instruction.empty()) instruction = e.value("instruction", "");
+  episode::EpisodeDoc doc;
+  doc.episode_id = ep.id;
+  doc.source = {episode::WorkspaceRelative(ep.source_path, ep.workspace_root),
+                ctx.source_digest,
+                "rgbd_episode",
+                e.value("episode_name", ""),
+                "",
+                T,
+                "upright"};
+  doc.fps = e.value("fps", 20.0);
+  doc.success_from = "none";
+  doc.filters = {false, false, std::nullopt, T, T};
+  doc.instruction = ep.source_config.value("instruction", "");
+  if (doc.instruction.empty()) doc.instruction = e.value("instruction", "");
+  doc.entities_from = "episode.json objects";
   bool any_relevant = false;
   for (const json& o : e["objects"]) any_relevant |= Relevant(o);
-  json entities = json::array();
   for (size_t i = 0; i < f.objects.size(); ++i) {
-    const json& o = e["objects"][i];
-    json mesh = nullptr;
-    json mesh_digest = nullptr;
-    if (!f.meshes[i].empty()) {
-      if (auto digest = HashFile(f.meshes[i]); digest.ok()) mesh_digest = *digest;
-      // Relative to the workspace (artifacts do not depend on where the workspace lives).
-      const fs::path rel = f.meshes[i].lexically_relative(ep.workspace_root);
-      mesh = (!rel.empty() && *rel.begin() != "..") ? rel.generic_string() : f.meshes[i].string();
-    }
-    entities.push_back(
-        {{"name", f.objects[i].name},
-         {"kind", o.value("kind", "object")},
-         {"instance_id", i + 1},
-         {"mask_id", f.objects[i].id},
-         // Without role hints, every non-fixture object is taken as relevant.
-         {"relevant", any_relevant ? Relevant(o) : o.value("kind", "object") != "fixture"},
-         {"category", ""},
-         {"arm", o.value("arm", json())},
-         {"mesh", mesh},
-         // A changed mesh must change the artifact, so object_poses reruns.
-         {"mesh_digest", mesh_digest},
-         {"symmetry", o.value("symmetry", json{{"type", "none"}})},
-         {"role_hints", o.value("role_hints", json::array())},
-         {"pose_body", nullptr},
-         {"first_contact", nullptr},
-         {"visible_frames", visible_frames[i]}});
+    GP_ASSIGN_OR_RETURN(
+        episode::EntityDoc d,
+        ObjectEntity(e["objects"][i], f.objects[i], f.meshes[i], any_relevant, ep.workspace_root,
+                     where + ": objects[" + std::to_string(i) + "]"));
+    d.instance_id = static_cast<int>(i + 1);
+    d.visible_frames = visible_frames[i];
+    doc.entities.push_back(std::move(d));
   }
-  json end_effectors = json::array();
   for (size_t a = 0; a < f.ee_names.size(); ++a) {
-    const json& src = e["end_effectors"][a];
-    end_effectors.push_back({{"name", f.ee_names[a]},
-                             {"arm", f.ee_arms[a]},
-                             {"gripper", src.value("gripper", "parallel")},
-                             {"site", ""},
-                             {"finger_joints", json::array()},
-                             {"thumb_site", ""},
-                             {"index_site", ""},
-                             {"entity_index", f.objects.size() + a}});
-    entities.push_back({{"name", f.ee_names[a]},
-                        {"kind", "end_effector"},
-                        {"instance_id", f.objects.size() + a + 1},
-                        {"relevant", false},
-                        {"arm", f.ee_arms[a]},
-                        {"mesh", nullptr},
-                        {"symmetry", {{"type", "none"}}}});
+    const int entity_index = static_cast<int>(f.objects.size() + a);
+    doc.end_effectors.push_back({f.ee_names[a],
+                                 f.ee_arms[a],
+                                 e["end_effectors"][a].value("gripper", "parallel"),
+                                 "",
+                                 {},
+                                 "",
+                                 "",
+                                 entity_index});
+    episode::EntityDoc d;
+    d.name = f.ee_names[a];
+    d.kind = episode::EntityKind::kEndEffector;
+    d.instance_id = entity_index + 1;
+    d.arm = f.ee_arms[a];
+    doc.entities.push_back(std::move(d));
   }
-  std::string recorded_path = ep.source_path.string();
-  const fs::path rel = ep.source_path.lexically_relative(ep.workspace_root);
-  if (!rel.empty() && *rel.begin() != "..") recorded_path = rel.generic_string();
-  json doc = {
-      {"schema", "giftprep.episode"},
-      {"schema_version", 1},
-      {"episode_id", ep.id},
-      {"source",
-       {{"path", recorded_path},
-        {"digest", ctx.source_digest},
-        {"layout", "rgbd_episode"},
-        {"demo", e.value("episode_name", "")},
-        {"frames", T},
-        {"image_convention", "upright"}}},
-      {"fps", e.value("fps", 20.0)},
-      {"success", nullptr},
-      {"success_from", "none"},
-      {"excluded", nullptr},
-      {"filters",
-       {{"kept_frames", T},
-        {"source_frames", T},
-        {"drop_unsuccessful", false},
-        {"drop_noops", false}}},
-      {"instruction", instruction},
-      {"entities_from", "episode.json objects"},
-      {"entities", entities},
-      {"end_effectors", end_effectors},
-      {"first_contact", nullptr},
-      {"contacts_known", false},
-      {"poses_from", "object_poses"},
-      {"cameras",
-       {{{"name", cam},
-         {"width", W},
-         {"height", H},
-         {"K", {{K[0], 0, K[2]}, {0, K[4], K[5]}, {0, 0, 1}}},
-         {"distortion",
-          f.camera.value("distortion", json::object()).value("coeffs", json::array())},
-         {"pixel_centres", "integer (OpenCV)"},
-         {"moves", f.camera_moves},
-         {"image_check", {{"skipped", "a recording has no reference images to compare with"}}}}}},
-      {"depth",
-       {{"depth_scale", f.depth_scale},
-        {"hole_fraction", static_cast<double>(holes) / static_cast<double>(T * H * W)}}},
-      {"mask_overlaps", masks->overlaps()},
-      {"model", nullptr},
-      {"files", {"frames.safetensors", "views.safetensors"}},
-      {"conventions",
-       {{"units", "metres, radians, seconds"},
-        {"quaternions", "wxyz"},
-        {"cam_from_world", "OpenCV camera axes (+z forward, y down)"},
-        {"images", "upright; depth F32 z-depth in metres, NaN = hole; instance = entity index + 1"},
-        {"world_from_entity", "NaN here: estimated by the object_poses stage"}}}};
-  const fs::path out = ctx.Output("episode.json");
-  return WriteFileAtomic(out, doc.dump(1) + "\n", out.parent_path());
+  doc.contacts_known = false;
+  doc.poses_from = episode::PosesFrom::kObjectPoses;
+  episode::CameraDoc c;
+  c.name = cam;
+  c.width = static_cast<int>(W);
+  c.height = static_cast<int>(H);
+  std::copy(K.begin(), K.end(), c.K.begin());
+  for (const json& d :
+       f.camera.value("distortion", json::object()).value("coeffs", json::array())) {
+    if (!d.is_number())
+      return InvalidInput(where + ": camera.json distortion.coeffs: not a number");
+    c.distortion.push_back(d.get<double>());
+  }
+  c.pixel_centres = episode::PixelCentres::kInteger;
+  c.moves = f.camera_moves;
+  c.image_check = {{"skipped", "a recording has no reference images to compare with"}};
+  doc.cameras.push_back(std::move(c));
+  doc.depth = {{"depth_scale", f.depth_scale},
+               {"hole_fraction", static_cast<double>(holes) / static_cast<double>(T * H * W)}};
+  doc.mask_overlaps = masks->overlaps();
+  return episode::WriteEpisodeDoc(doc, ctx.Output(episode::kDocFile));
 }
 
 }  // namespace

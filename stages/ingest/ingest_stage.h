@@ -15,7 +15,8 @@
 
 namespace giftprep::ingest {
 
-inline constexpr int kIngestCodeVersion = 1;
+// 2: episode.json version 2 (the typed EpisodeDoc).
+inline constexpr int kIngestCodeVersion = 2;
 
 std::unique_ptr<SourceAdapter> MakeRgbdSourceAdapter();
 nlohmann::json IngestOptionsSchema();

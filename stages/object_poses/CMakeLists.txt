@@ -20,4 +20,4 @@ giftprep_library(giftprep_object_poses_core
 giftprep_library(giftprep_object_poses
   SOURCES pose_stage.cc
   PUBLIC_DEPS giftprep_pipeline giftprep_object_poses_core
-  PRIVATE_DEPS nlohmann_json::nlohmann_json)
+  PRIVATE_DEPS giftprep_episode nlohmann_json::nlohmann_json)

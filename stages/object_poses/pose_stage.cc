@@ -8,6 +8,7 @@
 
 #include "pipeline/fs.h"
 #include "pipeline/tensor_file.h"
+#include "stages/episode/episode_doc.h"
 #include "stages/object_poses/estimator.h"
 
 namespace giftprep::object_poses {
@@ -31,24 +32,13 @@ void PoseTo7(const Eigen::Isometry3d& x, double* out) {
   std::copy(v, v + 7, out);
 }
 
-StatusOr<Symmetry> ParseSymmetry(const json& s, const std::string& field) {
-  const std::string type = s.is_object() ? s.value("type", "none") : "none";
-  if (type == "none") return Symmetry::None();
-  Eigen::Vector3d axis = Eigen::Vector3d::UnitZ();
-  if (s.contains("axis")) {
-    const json& a = s["axis"];
-    if (!a.is_array() || a.size() != 3) return InvalidInput(field + ".axis: expected [x, y, z]");
-    axis = Eigen::Vector3d(a[0].get<double>(), a[1].get<double>(), a[2].get<double>());
-    if (!(axis.norm() > 0)) return InvalidInput(field + ".axis: must not be zero");
-  }
-  if (type == "continuous") return Symmetry::Continuous(axis);
-  if (type == "discrete") {
-    const int order = s.value("order", 0);
-    if (order < 2)
-      return InvalidInput(field + ".order: " + std::to_string(order) + " must be >= 2");
-    return Symmetry::Discrete(axis, order);
-  }
-  return InvalidInput(field + ".type: '" + type + "' is not none, continuous or discrete");
+// The estimator's symmetry; "unknown" (simulation) is taken as none.
+Symmetry SymmetryOf(const episode::SymmetryDoc& s) {
+  const Eigen::Vector3d axis =
+      s.axis ? Eigen::Vector3d((*s.axis)[0], (*s.axis)[1], (*s.axis)[2]) : Eigen::Vector3d::UnitZ();
+  if (s.type == "continuous") return Symmetry::Continuous(axis);
+  if (s.type == "discrete") return Symmetry::Discrete(axis, s.order);
+  return Symmetry::None();
 }
 
 StatusOr<EstimatorOptions> ParseOptions(const json& o) {
@@ -109,44 +99,44 @@ class ObjectPosesStage : public Stage {
 };
 
 Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
-  const UpstreamOutputs& root = RootArtifact(ctx.upstream);
-  const fs::path doc_path = root.Find("episode.json");
-  if (doc_path.empty()) return Status::Ok();
-  GP_ASSIGN_OR_RETURN(std::string text, ReadFile(doc_path));
-  const json doc = json::parse(text, nullptr, false);
-  if (doc.is_discarded()) return InvalidInput(doc_path.string() + ": not JSON");
+  GP_ASSIGN_OR_RETURN(std::optional<episode::EpisodeArtifact> artifact,
+                      episode::LoadEpisodeArtifact(ctx.upstream));
+  if (!artifact) return Status::Ok();  // the episode has no artifact
+  const episode::EpisodeDoc& doc = artifact->doc;
+  const fs::path& doc_path = artifact->doc_path;
   const json& opt = ctx.Option("object_poses");
-  const bool recording = doc.value("poses_from", "") == "object_poses";
+  const bool recording = doc.poses_from == episode::PosesFrom::kObjectPoses;
   const bool estimate_sim = opt.at("mode") == "estimate";
   if (!recording && !estimate_sim) return Status::Ok();  // privileged poses serve as they are
-  if (!doc.value("excluded", json()).is_null()) return Status::Ok();
+  if (doc.excluded) return Status::Ok();
   GP_ASSIGN_OR_RETURN(EstimatorOptions options, ParseOptions(opt));
 
   // The camera: `object_poses.camera`, else the episode's first.
-  const json& cameras = doc.at("cameras");
-  std::string camera = opt.at("camera");
+  const std::vector<episode::CameraDoc>& cameras = doc.cameras;
+  const std::string wanted_camera = opt.at("camera");
   size_t v = 0;
-  if (!camera.empty()) {
-    while (v < cameras.size() && cameras[v].at("name") != camera) ++v;
-    if (v == cameras.size()) {
-      return InvalidInput("object_poses.camera: '" + camera + "' is not a camera of episode " +
-                          ctx.episode.id);
+  if (!wanted_camera.empty()) {
+    const int found = doc.CameraIndex(wanted_camera);
+    if (found < 0) {
+      return InvalidInput("object_poses.camera: '" + wanted_camera +
+                          "' is not a camera of episode " + ctx.episode.id);
     }
+    v = static_cast<size_t>(found);
   }
-  camera = cameras[v].at("name");
+  if (cameras.empty()) return InvalidInput(doc_path.string() + ": cameras: the episode has none");
+  const std::string& camera = cameras[v].name;
   const auto V = static_cast<int64_t>(cameras.size());
-  const int64_t T = doc.at("filters").at("kept_frames").get<int64_t>();
-  const auto H = cameras[v].at("height").get<int64_t>();
-  const auto W = cameras[v].at("width").get<int64_t>();
-  GP_ASSIGN_OR_RETURN(SafetensorsFile frames,
-                      SafetensorsFile::Open(root.Find("frames.safetensors")));
-  GP_ASSIGN_OR_RETURN(SafetensorsFile views, SafetensorsFile::Open(root.Find("views.safetensors")));
+  const int64_t T = doc.NumFrames();
+  const int64_t H = cameras[v].height;
+  const int64_t W = cameras[v].width;
+  GP_ASSIGN_OR_RETURN(SafetensorsFile frames, SafetensorsFile::Open(artifact->frames_path));
+  GP_ASSIGN_OR_RETURN(SafetensorsFile views, SafetensorsFile::Open(artifact->views_path));
   GP_ASSIGN_OR_RETURN(auto depth, views.Bytes(camera + "/depth", DType::kF32, {T, H, W}));
   GP_ASSIGN_OR_RETURN(auto instance, views.Bytes(camera + "/instance", DType::kU16, {T, H, W}));
   GP_ASSIGN_OR_RETURN(auto K, frames.Read<double>("intrinsics", {V, 3, 3}));
   GP_ASSIGN_OR_RETURN(auto cam_from_world, frames.Read<double>("cam_from_world", {T, V, 3, 4}));
-  const size_t A = doc.at("end_effectors").size();
-  const size_t E = doc.at("entities").size() - A;
+  const size_t A = doc.NumEndEffectors();
+  const size_t E = doc.NumSceneEntities();
   GP_ASSIGN_OR_RETURN(auto world_from_ee,
                       frames.Read<double>("world_from_ee", {T, static_cast<int64_t>(A), 7}));
   GP_ASSIGN_OR_RETURN(auto closure, frames.Read<float>("closure", {T, static_cast<int64_t>(A)}));
@@ -159,13 +149,13 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
   input.camera.fy = k[4];
   input.camera.cx = k[2];
   input.camera.cy = k[5];
-  if (!recording) {
-    // MuJoCo's cx = W/2 puts pixel centres at +0.5; the estimator's are at integers (OpenCV).
+  if (cameras[v].pixel_centres == episode::PixelCentres::kHalfInteger) {
+    // Half-integer centres (MuJoCo: cx = W/2) sit +0.5 from the estimator's integer ones
+    // (OpenCV).
     input.camera.cx -= 0.5;
     input.camera.cy -= 0.5;
   }
-  for (const json& d : cameras[v].value("distortion", json::array()))
-    input.camera.distortion.push_back(d);
+  input.camera.distortion = cameras[v].distortion;
   const auto* depth_m = reinterpret_cast<const float*>(depth.data());
   const auto* ids = reinterpret_cast<const uint16_t*>(instance.data());
   const auto pixels = static_cast<size_t>(H * W);
@@ -187,19 +177,16 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
     }
     input.robot.push_back(std::move(rf));
   }
-  const json& ents = doc.at("entities");
   for (size_t e = 0; e < E; ++e) {
+    const episode::EntityDoc& entity = doc.entities[e];
     ObjectSpec o;
-    o.name = ents[e].at("name");
-    o.instance_id = static_cast<uint16_t>(ents[e].at("instance_id").get<int>());
-    if (ents[e].contains("mesh") && ents[e]["mesh"].is_string() &&
-        !ents[e]["mesh"].get<std::string>().empty()) {
-      const fs::path mesh(ents[e]["mesh"].get<std::string>());
+    o.name = entity.name;
+    o.instance_id = static_cast<uint16_t>(entity.instance_id);
+    if (entity.mesh && !entity.mesh->empty()) {
+      const fs::path mesh(*entity.mesh);
       o.mesh = mesh.is_absolute() ? mesh : ctx.episode.workspace_root / mesh;
     }
-    GP_ASSIGN_OR_RETURN(o.symmetry,
-                        ParseSymmetry(ents[e].value("symmetry", json()),
-                                      doc_path.string() + ": entities[" + o.name + "].symmetry"));
+    o.symmetry = SymmetryOf(entity.symmetry);
     input.objects.push_back(std::move(o));
   }
   auto estimated = EstimateEpisode(input, options);
@@ -285,7 +272,7 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
                     "); its poses are the unsmoothed measurements");
     }
     const int64_t unmeasured = T - track.observed_frames;
-    const bool relevant = ents[e].value("relevant", false);
+    const bool relevant = doc.entities[e].relevant;
     if (relevant && T > 0 &&
         static_cast<double>(unmeasured) / static_cast<double>(T) > fraction_warn) {
       ctx.sink.Warn("object_poses: " + track.name + " has no usable measurement in " +

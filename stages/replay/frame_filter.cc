@@ -59,4 +59,24 @@ StatusOr<std::vector<int64_t>> KeepNonNoopFrames(const std::vector<double>& acti
   return kept;
 }
 
+StatusOr<FrameSelection> SelectFrames(const SuccessEvidence& evidence,
+                                      const std::vector<double>& actions, size_t rows, size_t width,
+                                      const FrameSelectionOptions& options,
+                                      const std::string& label, const std::string& actions_field) {
+  auto decided = DecideSuccess(evidence, options.success_from);
+  if (!decided.ok()) return decided.status().WithContext(label + ": replay.success_from");
+  FrameSelection out;
+  out.success = *decided;
+  if (options.drop_unsuccessful && out.success.success.has_value() && !*out.success.success) {
+    out.excluded = "unsuccessful (" + out.success.from + ")";
+  } else if (options.drop_noops) {
+    auto kept = KeepNonNoopFrames(actions, rows, width, 7, options.noop_threshold);
+    if (!kept.ok()) return kept.status().WithContext(actions_field);
+    out.kept = *std::move(kept);
+  } else {
+    for (size_t t = 0; t < rows; ++t) out.kept.push_back(static_cast<int64_t>(t));
+  }
+  return out;
+}
+
 }  // namespace giftprep::replay

@@ -41,4 +41,26 @@ struct SuccessDecision {
                                                                size_t rows, size_t width,
                                                                size_t arm_width, double threshold);
 
+// Which frames an episode keeps, and why it keeps none.
+struct FrameSelectionOptions {
+  std::string success_from = "auto";
+  bool drop_unsuccessful = false;
+  bool drop_noops = false;
+  double noop_threshold = 1e-4;
+};
+struct FrameSelection {
+  SuccessDecision success;
+  std::vector<int64_t> kept;  // source rows
+  std::string excluded;       // non-empty: why no frame is kept
+};
+// An unsuccessful demo keeps no frame with `drop_unsuccessful`; else the non-no-op frames with
+// `drop_noops` (7 action values per arm), else every frame. `label` and `actions_field` name the
+// demo and its actions in errors.
+[[nodiscard]] StatusOr<FrameSelection> SelectFrames(const SuccessEvidence& evidence,
+                                                    const std::vector<double>& actions, size_t rows,
+                                                    size_t width,
+                                                    const FrameSelectionOptions& options,
+                                                    const std::string& label,
+                                                    const std::string& actions_field);
+
 }  // namespace giftprep::replay

@@ -332,10 +332,8 @@ std::string Get(const std::map<std::string, std::string>& m, const std::string& 
   return it == m.end() ? std::string() : it->second;
 }
 
-StatusOr<std::vector<double>> ReadVector(const std::string& path, const std::string& demo,
-                                         const std::string& name) {
-  std::lock_guard<std::mutex> lock(Hdf5Mutex());
-  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+StatusOr<std::vector<double>> ReadVectorIn(const Hid& file, const std::string& path,
+                                           const std::string& demo, const std::string& name) {
   const std::string hpath = DemoPath(demo) + "/" + name;
   GP_ASSIGN_OR_RETURN(Hid group, OpenObject(file.get(), path, DemoPath(demo), true));
   if (!HasChild(group.get(), name)) {
@@ -431,9 +429,9 @@ bool NaturalLess(const std::string& a, const std::string& b) {
   return a.size() - i < b.size() - j;
 }
 
-StatusOr<SourceFile> OpenSource(const std::string& path) {
-  std::lock_guard<std::mutex> lock(Hdf5Mutex());
-  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+namespace {
+
+StatusOr<SourceFile> OpenSourceIn(const Hid& file, const std::string& path) {
   SourceFile src;
   src.path = path;
   if (!HasChild(file.get(), "data")) {
@@ -522,30 +520,28 @@ StatusOr<SourceFile> OpenSource(const std::string& path) {
   return src;
 }
 
-StatusOr<Matrix> ReadDemoStates(const std::string& path, const std::string& demo) {
-  std::lock_guard<std::mutex> lock(Hdf5Mutex());
-  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+StatusOr<Matrix> ReadStatesIn(const Hid& file, const std::string& path, const std::string& demo) {
   GP_ASSIGN_OR_RETURN(StatesCheck states, OpenStates(file.get(), path, demo));
   return ReadMatrix(states, path, DemoPath(demo) + "/states");
 }
 
-StatusOr<Matrix> ReadDemoActions(const std::string& path, const std::string& demo) {
-  std::lock_guard<std::mutex> lock(Hdf5Mutex());
-  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+StatusOr<Matrix> ReadActionsIn(const Hid& file, const std::string& path, const std::string& demo) {
   GP_ASSIGN_OR_RETURN(StatesCheck states, OpenStates(file.get(), path, demo));
   GP_ASSIGN_OR_RETURN(StatesCheck actions,
                       OpenActions(file.get(), path, demo, states.info.dims[0]));
   return ReadMatrix(actions, path, DemoPath(demo) + "/actions");
 }
 
-StatusOr<ModelXml> ReadDemoModel(const std::string& path, const std::string& demo) {
-  std::string model;
-  {
-    std::lock_guard<std::mutex> lock(Hdf5Mutex());
-    GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
-    GP_ASSIGN_OR_RETURN(Hid group, OpenObject(file.get(), path, DemoPath(demo), true));
-    GP_ASSIGN_OR_RETURN(model, ReadStringAttr(group.get(), "model_file", path, DemoPath(demo)));
-  }
+StatusOr<std::string> ReadModelAttrIn(const Hid& file, const std::string& path,
+                                      const std::string& demo) {
+  GP_ASSIGN_OR_RETURN(Hid group, OpenObject(file.get(), path, DemoPath(demo), true));
+  return ReadStringAttr(group.get(), "model_file", path, DemoPath(demo));
+}
+
+// The model_file attribute's XML, or (legacy robosuite) the file it names in models/ beside the
+// HDF5. Reads no HDF5.
+StatusOr<ModelXml> ModelFromAttr(const std::string& path, const std::string& demo,
+                                 const std::string& model) {
   if (LooksLikeXml(model)) return ModelXml{model, path + ": " + DemoPath(demo) + " model_file"};
   // Legacy robosuite: the attribute names a file in models/ beside the HDF5.
   const std::string where = DemoPath(demo) + " attribute model_file";
@@ -566,23 +562,99 @@ StatusOr<ModelXml> ReadDemoModel(const std::string& path, const std::string& dem
   return ModelXml{ss.str(), file.string()};
 }
 
+StatusOr<ImageStack> ReadObsImagesIn(const Hid& file, const std::string& path,
+                                     const std::string& demo, const std::string& camera);
+
+}  // namespace
+
+StatusOr<SourceFile> OpenSource(const std::string& path) {
+  std::lock_guard<std::mutex> lock(Hdf5Mutex());
+  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+  return OpenSourceIn(file, path);
+}
+
+StatusOr<Matrix> ReadDemoStates(const std::string& path, const std::string& demo) {
+  std::lock_guard<std::mutex> lock(Hdf5Mutex());
+  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+  return ReadStatesIn(file, path, demo);
+}
+
+StatusOr<Matrix> ReadDemoActions(const std::string& path, const std::string& demo) {
+  std::lock_guard<std::mutex> lock(Hdf5Mutex());
+  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+  return ReadActionsIn(file, path, demo);
+}
+
+StatusOr<ModelXml> ReadDemoModel(const std::string& path, const std::string& demo) {
+  std::string model;
+  {
+    std::lock_guard<std::mutex> lock(Hdf5Mutex());
+    GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+    GP_ASSIGN_OR_RETURN(model, ReadModelAttrIn(file, path, demo));
+  }
+  return ModelFromAttr(path, demo, model);
+}
+
+StatusOr<DemoRecord> ReadDemoRecord(const std::string& path, const std::string& demo,
+                                    bool with_stored_images) {
+  DemoRecord r;
+  std::string model;
+  {
+    std::lock_guard<std::mutex> lock(Hdf5Mutex());
+    GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+    GP_ASSIGN_OR_RETURN(r.source, OpenSourceIn(file, path));
+    const SourceDemo* found = nullptr;
+    for (const SourceDemo& d : r.source.demos) {
+      if (d.name == demo) found = &d;
+    }
+    if (found == nullptr) return NotFound(path + ": " + DemoPath(demo) + ": no such demo");
+    r.demo = *found;
+    GP_ASSIGN_OR_RETURN(r.states, ReadStatesIn(file, path, demo));
+    GP_ASSIGN_OR_RETURN(r.actions, ReadActionsIn(file, path, demo));
+    GP_ASSIGN_OR_RETURN(model, ReadModelAttrIn(file, path, demo));
+    if (r.demo.has_rewards) {
+      GP_ASSIGN_OR_RETURN(r.rewards, ReadVectorIn(file, path, demo, "rewards"));
+    }
+    if (r.demo.has_dones) {
+      GP_ASSIGN_OR_RETURN(r.dones, ReadVectorIn(file, path, demo, "dones"));
+    }
+    for (size_t c = 0; with_stored_images && c < r.source.camera_obs_keys.size(); ++c) {
+      const std::string& key = r.source.camera_obs_keys[c];
+      GP_ASSIGN_OR_RETURN(r.stored_images[key], ReadObsImagesIn(file, path, demo, key));
+    }
+  }
+  GP_ASSIGN_OR_RETURN(r.model, ModelFromAttr(path, demo, model));
+  return r;
+}
+
 StatusOr<std::string> ReadModelXml(const std::string& path, const std::string& demo) {
   GP_ASSIGN_OR_RETURN(ModelXml model, ReadDemoModel(path, demo));
   return std::move(model.xml);
 }
 
 StatusOr<std::vector<double>> ReadDones(const std::string& path, const std::string& demo) {
-  return ReadVector(path, demo, "dones");
+  std::lock_guard<std::mutex> lock(Hdf5Mutex());
+  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+  return ReadVectorIn(file, path, demo, "dones");
 }
 
 StatusOr<std::vector<double>> ReadRewards(const std::string& path, const std::string& demo) {
-  return ReadVector(path, demo, "rewards");
+  std::lock_guard<std::mutex> lock(Hdf5Mutex());
+  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+  return ReadVectorIn(file, path, demo, "rewards");
 }
 
 StatusOr<ImageStack> ReadObsImages(const std::string& path, const std::string& demo,
                                    const std::string& camera) {
   std::lock_guard<std::mutex> lock(Hdf5Mutex());
   GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+  return ReadObsImagesIn(file, path, demo, camera);
+}
+
+namespace {
+
+StatusOr<ImageStack> ReadObsImagesIn(const Hid& file, const std::string& path,
+                                     const std::string& demo, const std::string& camera) {
   const std::string obs_path = DemoPath(demo) + "/obs";
   GP_ASSIGN_OR_RETURN(Hid obs, OpenObject(file.get(), path, obs_path, true));
   std::string key;
@@ -619,6 +691,8 @@ StatusOr<ImageStack> ReadObsImages(const std::string& path, const std::string& d
   }
   return img;
 }
+
+}  // namespace
 
 nlohmann::json DescribeSource(const SourceFile& source) {
   nlohmann::json j;

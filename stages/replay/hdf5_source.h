@@ -80,13 +80,6 @@ struct ImageStack {
   std::vector<uint8_t> data;
 };
 
-// Detects the layout and reads the file's metadata and every demo's shape.
-[[nodiscard]] StatusOr<SourceFile> OpenSource(const std::string& path);
-
-// /data/<demo>/states as float64 [T, W].
-[[nodiscard]] StatusOr<Matrix> ReadDemoStates(const std::string& path, const std::string& demo);
-// /data/<demo>/actions [T, A]; its row count must equal that of states.
-[[nodiscard]] StatusOr<Matrix> ReadDemoActions(const std::string& path, const std::string& demo);
 // The demo's MJCF: the `model_file` attribute when it holds XML, otherwise (legacy robosuite) the
 // file of that name in the `models/` folder beside the HDF5.
 struct ModelXml {
@@ -95,6 +88,29 @@ struct ModelXml {
   // models/*.xml file's path.
   std::string origin;
 };
+
+// Everything replay reads of one demo, read while the file is open once: what the simulation
+// source kind hands to replay.
+struct DemoRecord {
+  SourceFile source;  // the file's metadata (layout, env, instruction, BDDL, stored cameras)
+  SourceDemo demo;
+  Matrix states;   // [T, 1 + nq + nv]
+  Matrix actions;  // [T, action width]
+  ModelXml model;
+  std::vector<double> rewards;  // empty when the demo stores none
+  std::vector<double> dones;
+  // Stored observation images by obs key (SourceFile::camera_obs_keys), as stored; only when
+  // asked for.
+  std::map<std::string, ImageStack> stored_images;
+};
+
+// Detects the layout and reads the file's metadata and every demo's shape.
+[[nodiscard]] StatusOr<SourceFile> OpenSource(const std::string& path);
+
+// /data/<demo>/states as float64 [T, W].
+[[nodiscard]] StatusOr<Matrix> ReadDemoStates(const std::string& path, const std::string& demo);
+// /data/<demo>/actions [T, A]; its row count must equal that of states.
+[[nodiscard]] StatusOr<Matrix> ReadDemoActions(const std::string& path, const std::string& demo);
 [[nodiscard]] StatusOr<ModelXml> ReadDemoModel(const std::string& path, const std::string& demo);
 // ReadDemoModel's XML alone.
 [[nodiscard]] StatusOr<std::string> ReadModelXml(const std::string& path, const std::string& demo);
@@ -106,6 +122,11 @@ struct ModelXml {
 // Stored observation images of `camera` (a name from SourceFile::cameras, or the obs key itself).
 [[nodiscard]] StatusOr<ImageStack> ReadObsImages(const std::string& path, const std::string& demo,
                                                  const std::string& camera);
+
+// The demo `demo` of the file with its states, actions, model, rewards and dones (when stored)
+// and, with `with_stored_images`, every stored camera's images. NotFound for an unknown demo.
+[[nodiscard]] StatusOr<DemoRecord> ReadDemoRecord(const std::string& path, const std::string& demo,
+                                                  bool with_stored_images);
 
 // What `giftprep inspect PATH.hdf5 [--json]` shows: layout, env, instruction, image convention,
 // demos [{name, frames, state_width, action_width}], cameras, and, when a BDDL is embedded, its

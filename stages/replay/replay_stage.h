@@ -17,9 +17,8 @@
 namespace giftprep::replay {
 
 // 2: source.path relative to the workspace; 3: MuJoCo 3, the replaying and recording MuJoCo
-// versions and the GL renderer recorded.
-inline constexpr int kReplayCodeVersion = 3;
-inline constexpr const char* kEpisodeSchemaVersion = "episode/1";
+// versions and the GL renderer recorded; 4: episode.json version 2 (the typed EpisodeDoc).
+inline constexpr int kReplayCodeVersion = 4;
 
 // The `replay:` config section, as a plain struct (the schema fills the defaults; Validate checks
 // what the schema cannot express).

@@ -15,6 +15,7 @@
 #include "pipeline/fs.h"
 #include "pipeline/half.h"
 #include "pipeline/tensor_file.h"
+#include "stages/episode/episode_doc.h"
 
 namespace giftprep::report {
 namespace {
@@ -272,9 +273,8 @@ json NotApplicable(const std::string& reason) { return {{"not_applicable", reaso
 
 std::string StageOfRoot(const std::map<std::string, UpstreamOutputs>& up,
                         const UpstreamOutputs& root) {
-  for (const std::string& s : kRootStages) {
-    auto it = up.find(s);
-    if (it != up.end() && &it->second == &root) return s;
+  for (const auto& [stage, outputs] : up) {
+    if (&outputs == &root) return stage;
   }
   return "episode";
 }
@@ -1055,54 +1055,37 @@ json MeasureEpisode(const std::string& episode_id, const std::map<std::string, U
   };
   try {
     const std::string label = rs + "/episode.json";
-    auto doc = LoadJson(doc_path, label, p);
-    if (!doc) return finish();
-    RequireSchema(*doc, label, "giftprep.episode", p);
-    const bool keys_ok = RequireKeys(*doc, label,
-                                     {{"episode_id", "s"},
-                                      {"source", "o"},
-                                      {"excluded", "s?"},
-                                      {"filters", "o"},
-                                      {"filters.kept_frames", "i"},
-                                      {"instruction", "s"},
-                                      {"entities", "a"},
-                                      {"end_effectors", "a"},
-                                      {"cameras", "a"}},
-                                     p);
-    m["instruction"] = doc->value("instruction", json(""));
-    m["excluded"] = doc->value("excluded", json());
-    m["simulator"] = doc->value("simulator", json());
-    if (!keys_ok) return finish();
-    if (!(*doc)["excluded"].is_null()) return finish();  // no frames: nothing else to measure
-    Episode ep;
-    ep.T = (*doc)["filters"]["kept_frames"];
-    m["frames"] = ep.T;
-    counts[label] = ep.T;
-    ep.poses_from_object_poses = doc->value("poses_from", "") == "object_poses";
-    for (const json& c : (*doc)["cameras"]) {
-      if (!c.is_object() || !c.value("name", json()).is_string() ||
-          !c.value("width", json()).is_number_integer() ||
-          !c.value("height", json()).is_number_integer()) {
-        p.Add(kSchema, label + ": a cameras[] entry lacks name / width / height");
-        return finish();
-      }
-      ep.cameras.push_back(c["name"]);
-      ep.widths.push_back(c["width"]);
-      ep.heights.push_back(c["height"]);
-    }
-    m["views"] = ep.cameras;
-    const auto A = (*doc)["end_effectors"].size();
-    const auto& ents = (*doc)["entities"];
-    if (ents.size() < A) {
-      p.Add(kSchema, label + ": fewer entities than end effectors (end effectors come last)");
+    auto json_doc = LoadJson(doc_path, label, p);
+    if (!json_doc) return finish();
+    m["instruction"] = json_doc->value("instruction", json(""));
+    m["excluded"] = json_doc->value("excluded", json());
+    m["simulator"] = json_doc->value("simulator", json());
+    // The typed reader checks every field the measurements below rely on.
+    auto parsed = episode::ParseEpisodeDoc(*json_doc, label);
+    if (!parsed.ok()) {
+      p.Add(kSchema, parsed.status().message());
       return finish();
     }
-    for (size_t e = 0; e + A < ents.size(); ++e) {
-      ep.entity_names.push_back(ents[e].value("name", ""));
-      ep.relevant.push_back(ents[e].value("relevant", false));
-      ep.fixture.push_back(ents[e].value("kind", "") == "fixture");
+    const episode::EpisodeDoc& doc = *parsed;
+    if (doc.excluded) return finish();  // no frames: nothing else to measure
+    Episode ep;
+    ep.T = doc.NumFrames();
+    m["frames"] = ep.T;
+    counts[label] = ep.T;
+    ep.poses_from_object_poses = doc.poses_from == episode::PosesFrom::kObjectPoses;
+    for (const episode::CameraDoc& c : doc.cameras) {
+      ep.cameras.push_back(c.name);
+      ep.widths.push_back(c.width);
+      ep.heights.push_back(c.height);
     }
-    for (const json& ee : (*doc)["end_effectors"]) ep.ee_names.push_back(ee.value("name", ""));
+    m["views"] = ep.cameras;
+    const size_t A = doc.NumEndEffectors();
+    for (size_t e = 0; e < doc.NumSceneEntities(); ++e) {
+      ep.entity_names.push_back(doc.entities[e].name);
+      ep.relevant.push_back(doc.entities[e].relevant);
+      ep.fixture.push_back(doc.entities[e].kind == episode::EntityKind::kFixture);
+    }
+    for (const episode::EndEffectorDoc& ee : doc.end_effectors) ep.ee_names.push_back(ee.name);
     const auto E = static_cast<int64_t>(ep.entity_names.size());
     const auto Ai = static_cast<int64_t>(A);
     const auto V = static_cast<int64_t>(ep.cameras.size());

@@ -14,7 +14,9 @@
 
 #include "pipeline/fs.h"
 #include "pipeline/hash.h"
+#include "pipeline/json_file.h"
 #include "pipeline/tensor_file.h"
+#include "stages/episode/episode_doc.h"
 #include "stages/report/checks.h"
 #include "stages/report/measure.h"
 #include "stages/report/report_html.h"
@@ -63,13 +65,6 @@ size_t Jobs(const DatasetContext& ctx) {
   const json& j = ctx.Option("make.jobs");
   if (j.is_number_integer() && j.get<int64_t>() > 0) return static_cast<size_t>(j.get<int64_t>());
   return std::max(1U, std::thread::hardware_concurrency());
-}
-
-StatusOr<json> ReadJson(const fs::path& path) {
-  GP_ASSIGN_OR_RETURN(std::string text, ReadFile(path));
-  json doc = json::parse(text, nullptr, false);
-  if (doc.is_discarded()) return InvalidInput(path.string() + ": not JSON");
-  return doc;
 }
 
 // ---------------------------------------------------------------- report_episode (per episode)
@@ -179,7 +174,7 @@ void Examine(const DatasetEpisode& de, const ReportOptions& opt, EpisodeResult& 
     EvaluateFailure(r);
   } else if (mpath.empty()) {
     r.status = "no_artifact";
-  } else if (auto doc = ReadJson(mpath); !doc.ok()) {
+  } else if (auto doc = ReadJsonFile(mpath); !doc.ok()) {
     r.Add("schema_conformance", doc.status().message());
   } else {
     r.measurements = std::move(*doc);
@@ -235,7 +230,7 @@ json CheckIndex(const DatasetContext& ctx, std::vector<EpisodeResult>& results,
                                "… recorded when it was built (rebuild: giftprep make "
                                "--force=cache_index)");
   }
-  auto index = ReadJson(path);
+  auto index = ReadJsonFile(path);
   if (!index.ok() || !index->is_object() || index->value("schema", "") != "giftprep.cache_index" ||
       !index->value("episodes", json()).is_array()) {
     dataset_findings.push_back("cache/index.json: not a giftprep.cache_index document");
@@ -469,7 +464,7 @@ json Drift(const DatasetContext& ctx, const json& metrics, const json& episodes)
     out["previous"]["reason"] = "no previous report (this is the first)";
     return out;
   }
-  auto prev = ReadJson(path);
+  auto prev = ReadJsonFile(path);
   if (!prev.ok() || !prev->is_object() || prev->value("schema", "") != "giftprep.report") {
     out["previous"]["reason"] = "the previous report.json is unreadable";
     return out;
@@ -619,44 +614,37 @@ EpisodeCard MakeCard(const DatasetEpisode& de, const EpisodeResult& r, const Rep
     card.pose_quality = r.measurements.value("pose_quality", json());
   }
   const UpstreamOutputs& root = RootArtifact(de.upstream);
-  const fs::path doc_path = root.Find("episode.json");
-  auto doc =
-      doc_path.empty() ? StatusOr<json>(NotFound("no episode artifact")) : ReadJson(doc_path);
+  const fs::path doc_path = root.Find(episode::kDocFile);
+  auto doc = doc_path.empty() ? StatusOr<episode::EpisodeDoc>(NotFound("no episode artifact"))
+                              : episode::ReadEpisodeDoc(doc_path);
   if (!doc.ok()) {
     card.why = "no thumbnail: " + doc.status().message();
     return card;
   }
-  if (card.instruction.empty()) card.instruction = doc->value("instruction", "");
-  const int64_t T = LookupDotted(*doc, "filters.kept_frames").is_number_integer()
-                        ? LookupDotted(*doc, "filters.kept_frames").get<int64_t>()
-                        : 0;
-  const json& cams = doc->value("cameras", json::array());
-  if (T <= 0 || cams.empty()) {
+  if (card.instruction.empty()) card.instruction = doc->instruction;
+  const int64_t T = doc->NumFrames();
+  if (T <= 0 || doc->cameras.empty()) {
     card.why = "no thumbnail: the episode keeps no frame";
     return card;
   }
   // The primary view: the teacher's first view (the cache's order), else the first camera.
-  std::string camera = r.measurements.is_object() ? r.measurements.value("primary_view", "") : "";
-  int64_t view_index = 0;
-  for (size_t v = 0; v < cams.size(); ++v) {
-    if (cams[v].value("name", "") == camera) view_index = static_cast<int64_t>(v);
-  }
-  camera = cams[static_cast<size_t>(view_index)].value("name", "");
-  const bool opencv_centres =
-      cams[static_cast<size_t>(view_index)].value("pixel_centres", "").starts_with("integer");
+  const std::string primary =
+      r.measurements.is_object() ? r.measurements.value("primary_view", "") : "";
+  const int64_t view_index = std::max(0, doc->CameraIndex(primary));
+  const episode::CameraDoc& view = doc->cameras[static_cast<size_t>(view_index)];
+  const std::string& camera = view.name;
   json anchor = r.measurements.is_object() ? r.measurements.value("anchor", json()) : json();
   if (!anchor.is_object() || !anchor.contains("entity")) {
     // A failed episode has no measurements; its affordance artifact may still exist.
     auto aff = de.upstream.find("affordance");
     const fs::path ap = aff == de.upstream.end() ? fs::path() : aff->second.Find("affordance.json");
-    auto a = ap.empty() ? StatusOr<json>(NotFound("")) : ReadJson(ap);
+    auto a = ap.empty() ? StatusOr<json>(NotFound("")) : ReadJsonFile(ap);
     if (a.ok() && a->value("anchor", json()).is_object()) {
       anchor = (*a)["anchor"];
-      const size_t A = doc->value("end_effectors", json::array()).size();
-      const json& ents = doc->value("entities", json::array());
       anchor["entity_index"] = -1;
-      for (size_t e = 0; e + A < ents.size(); ++e)
-        if (ents[e].value("name", "") == anchor.value("entity", "")) anchor["entity_index"] = e;
+      const json& name = anchor.value("entity", json());
+      for (size_t e = 0; e < doc->NumSceneEntities(); ++e)
+        if (name == doc->entities[e].name) anchor["entity_index"] = e;
     }
   }
   int64_t frame = 0;
@@ -669,7 +657,7 @@ EpisodeCard MakeCard(const DatasetEpisode& de, const EpisodeResult& r, const Rep
   ThumbnailRequest req;
   req.views = root.Find("views.safetensors");
   req.frames = root.Find("frames.safetensors");
-  if (doc->value("poses_from", "") == "object_poses") {
+  if (doc->poses_from == episode::PosesFrom::kObjectPoses) {
     auto op = de.upstream.find("object_poses");
     if (op != de.upstream.end()) {
       for (const fs::path& f : op->second.files)
@@ -682,7 +670,7 @@ EpisodeCard MakeCard(const DatasetEpisode& de, const EpisodeResult& r, const Rep
   req.view_index = view_index;
   req.frame = frame;
   req.anchor_entity = anchor.is_object() ? anchor.value("entity_index", int64_t{-1}) : -1;
-  req.pixel_centre = opencv_centres ? 0.0 : 0.5;
+  req.pixel_centre = view.pixel_centres == episode::PixelCentres::kInteger ? 0.0 : 0.5;
   card.camera = camera;
   card.frame = frame;
   card.anchor = anchor.is_object() ? anchor.value("entity", "") : "";

@@ -5,12 +5,14 @@
 #include <condition_variable>
 #include <filesystem>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "pipeline/fs.h"
 #include "pipeline/half.h"
 #include "pipeline/tensor_file.h"
+#include "stages/episode/episode_doc.h"
 #include "stages/teacher_features/builtin_teacher.h"
 #include "stages/teacher_features/external_teacher.h"
 #include "stages/teacher_features/precomputed_teacher.h"
@@ -150,24 +152,18 @@ class TeacherFeaturesStage : public Stage {
 };
 
 Status TeacherFeaturesStage::RunEpisode(EpisodeContext& ctx) {
-  const UpstreamOutputs& replay = RootArtifact(ctx.upstream);
-  const fs::path doc_path = replay.Find("episode.json");
-  if (doc_path.empty()) return Status::Ok();  // not a replayed episode
+  GP_ASSIGN_OR_RETURN(std::optional<episode::EpisodeArtifact> artifact,
+                      episode::LoadEpisodeArtifact(ctx.upstream));
+  if (!artifact) return Status::Ok();  // the episode has no artifact
+  const episode::EpisodeDoc& episode_doc = artifact->doc;
   GP_ASSIGN_OR_RETURN(Options o,
                       ParseOptions(ctx.Option("teacher_features"), ctx.episode.workspace_root));
-  GP_ASSIGN_OR_RETURN(std::string text, ReadFile(doc_path));
-  const json episode = json::parse(text, nullptr, false);
-  if (episode.is_discarded() || !episode.contains("cameras")) {
-    return InvalidInput(doc_path.string() + ": not an episode document (cameras)");
-  }
-  const int64_t T = episode.at("filters").at("kept_frames").get<int64_t>();
-  GP_ASSIGN_OR_RETURN(SafetensorsFile frames,
-                      SafetensorsFile::Open(replay.Find("frames.safetensors")));
-  GP_ASSIGN_OR_RETURN(SafetensorsFile images,
-                      SafetensorsFile::Open(replay.Find("views.safetensors")));
+  const int64_t T = episode_doc.NumFrames();
+  GP_ASSIGN_OR_RETURN(SafetensorsFile frames, SafetensorsFile::Open(artifact->frames_path));
+  GP_ASSIGN_OR_RETURN(SafetensorsFile images, SafetensorsFile::Open(artifact->views_path));
 
   std::vector<std::string> camera_names;
-  for (const json& c : episode["cameras"]) camera_names.push_back(c.at("name"));
+  for (const episode::CameraDoc& c : episode_doc.cameras) camera_names.push_back(c.name);
   const std::vector<std::string> order = o.views.empty() ? camera_names : o.views;
   GP_ASSIGN_OR_RETURN(
       std::vector<double> K_all,
@@ -180,11 +176,11 @@ Status TeacherFeaturesStage::RunEpisode(EpisodeContext& ctx) {
                           ctx.episode.id + " (it has: " + json(camera_names).dump() + ")");
     }
     const auto index = static_cast<size_t>(it - camera_names.begin());
-    const json& cam = episode["cameras"][index];
+    const episode::CameraDoc& cam = episode_doc.cameras[index];
     ViewSource v;
     v.name = name;
-    v.height = cam.at("height").get<int64_t>();
-    v.width = cam.at("width").get<int64_t>();
+    v.height = cam.height;
+    v.width = cam.width;
     GP_ASSIGN_OR_RETURN(auto rgb,
                         images.Bytes(name + "/rgb", DType::kU8, {T, v.height, v.width, 3}));
     v.rgb = reinterpret_cast<const uint8_t*>(rgb.data());
