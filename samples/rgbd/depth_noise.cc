@@ -6,14 +6,12 @@
 #include <numbers>
 #include <sstream>
 
+#include "pipeline/format.h"
+
 namespace giftprep::samples {
 namespace {
 
-std::string Num(double v) {
-  std::ostringstream s;
-  s << v;
-  return s.str();
-}
+std::string Num(double v) { return FormatNumber(v, 6); }
 
 Status FieldError(const std::string& field, double value, const std::string& rule) {
   return InvalidInput("depth_noise." + field + " = " + Num(value) + ": " + rule);

@@ -12,6 +12,7 @@
 #include <sstream>
 #include <system_error>
 
+#include "pipeline/format.h"
 #include "pipeline/fs.h"
 #include "samples/rgbd/indexed_png.h"
 
@@ -27,11 +28,7 @@ std::string FrameName(int i) {
   return buf;
 }
 
-std::string Num(double v) {
-  std::ostringstream s;
-  s << v;
-  return s.str();
-}
+std::string Num(double v) { return FormatNumber(v, 6); }
 
 Status CheckTransform(const RigidTransform& t, const std::string& field) {
   for (int i = 0; i < 3; ++i) {

@@ -5,6 +5,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "stages/episode/pose.h"
+
 namespace giftprep::affordance {
 
 namespace {
@@ -209,18 +211,19 @@ EpisodeTokens ComputeTokens(const EpisodeMotion& m, const BinaryClosure& closure
   out.closure_binary.resize(T * A);
   for (size_t t = 0; t < T; ++t) {
     const Eigen::Isometry3d world_from_anchor =
-        PoseFromWxyz(&m.world_from_entity[(t * E + anchor_index) * 7]);
+        episode::PoseFromXyzWxyz(&m.world_from_entity[(t * E + anchor_index) * 7]);
     for (size_t a = 0; a < A; ++a) out.closure_binary[t * A + a] = closure.closed[a][t];
     for (size_t k = 0; k < slots.size(); ++k) {
       const Slot& s = slots[k];
       const auto ee = static_cast<size_t>(s.ee);
-      const Eigen::Isometry3d world_from_ee = PoseFromWxyz(&m.world_from_ee[(t * A + ee) * 7]);
+      const Eigen::Isometry3d world_from_ee =
+          episode::PoseFromXyzWxyz(&m.world_from_ee[(t * A + ee) * 7]);
       const Token tok =
           s.entity >= 0
-              ? ObjectToken(
-                    s.role, world_from_anchor,
-                    PoseFromWxyz(&m.world_from_entity[(t * E + static_cast<size_t>(s.entity)) * 7]),
-                    world_from_ee, layout)
+              ? ObjectToken(s.role, world_from_anchor,
+                            episode::PoseFromXyzWxyz(
+                                &m.world_from_entity[(t * E + static_cast<size_t>(s.entity)) * 7]),
+                            world_from_ee, layout)
               : EndEffectorToken(s.role, world_from_anchor, world_from_ee, closure.closed[ee][t],
                                  layout);
       std::copy(tok.begin(), tok.end(),

@@ -95,11 +95,4 @@ Token EndEffectorToken(int role, const Eigen::Isometry3d& world_from_anchor,
   return t;
 }
 
-Eigen::Isometry3d PoseFromWxyz(const double* p) {
-  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
-  pose.linear() = Eigen::Quaterniond(p[3], p[4], p[5], p[6]).normalized().toRotationMatrix();
-  pose.translation() = Eigen::Vector3d(p[0], p[1], p[2]);
-  return pose;
-}
-
 }  // namespace giftprep::affordance

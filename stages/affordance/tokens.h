@@ -44,7 +44,4 @@ Token ObjectToken(int role, const Eigen::Isometry3d& world_from_anchor,
 Token EndEffectorToken(int role, const Eigen::Isometry3d& world_from_anchor,
                        const Eigen::Isometry3d& world_from_ee, double closure, Rot6dLayout layout);
 
-// [x, y, z, qw, qx, qy, qz] -> pose.
-Eigen::Isometry3d PoseFromWxyz(const double* p);
-
 }  // namespace giftprep::affordance

@@ -2,6 +2,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -13,8 +14,10 @@
 
 #include "pipeline/fs.h"
 #include "pipeline/hash.h"
+#include "pipeline/json_file.h"
 #include "pipeline/tensor_file.h"
 #include "stages/episode/episode_doc.h"
+#include "stages/episode/pose.h"
 #include "stages/ingest/folder_paths.h"
 #include "stages/ingest/frame_names.h"
 #include "stages/ingest/masks.h"
@@ -41,13 +44,6 @@ StatusOr<std::string> StringField(const json& obj, const char* key, const std::s
     return InvalidInput(field + "." + key + ": expected a string, got " + obj[key].type_name());
   }
   return obj[key].get<std::string>();
-}
-
-StatusOr<json> ReadJsonFile(const fs::path& path) {
-  GP_ASSIGN_OR_RETURN(std::string text, ReadFile(path));
-  json doc = json::parse(text, nullptr, false);
-  if (doc.is_discarded()) return InvalidInput(path.string() + ": not valid JSON");
-  return doc;
 }
 
 // {"translation_m": [..], "rotation_wxyz": [..]} -> isometry; errors name `field`.
@@ -84,18 +80,6 @@ StatusOr<Eigen::Isometry3d> ParseTransform(const json& j, const std::string& fie
   return out;
 }
 
-void PutPose(const Eigen::Isometry3d& x, double* out7) {
-  Eigen::Quaterniond q(x.linear());
-  if (q.w() < 0) q.coeffs() *= -1;
-  out7[0] = x.translation().x();
-  out7[1] = x.translation().y();
-  out7[2] = x.translation().z();
-  out7[3] = q.w();
-  out7[4] = q.x();
-  out7[5] = q.y();
-  out7[6] = q.z();
-}
-
 // Everything ingest reads from one folder, parsed and checked.
 struct Folder {
   fs::path dir;
@@ -106,9 +90,12 @@ struct Folder {
   int depth_invalid = 0;
   std::string rgb_dir, depth_dir;
   FrameNamePattern frame_names;
+  std::string camera_name;
+  std::array<double, 9> K{};                      // row-major, OpenCV pixel centres
+  std::vector<double> distortion;                 // OpenCV coefficients
   std::vector<Eigen::Isometry3d> world_from_cam;  // per frame
   bool camera_moves = false;
-  std::vector<std::string> ee_names, ee_arms;
+  std::vector<std::string> ee_names, ee_arms, ee_grippers;
   std::vector<std::vector<Eigen::Isometry3d>> world_from_ee;  // [frame][ee]
   std::vector<std::vector<float>> closure;                    // [frame][ee]
   std::vector<double> timestamps;
@@ -116,12 +103,8 @@ struct Folder {
   std::vector<fs::path> meshes;  // absolute, empty when none
 };
 
-StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
-  Folder f;
-  f.dir = episode_json.parent_path();
-  const std::string where = episode_json.string();
-  GP_ASSIGN_OR_RETURN(f.episode, ReadJsonFile(episode_json));
-  const json& e = f.episode;
+// episode.json's frame count, image naming and depth storage.
+Status ReadFrameLayout(const json& e, const json& source, const std::string& where, Folder& f) {
   if (e.value("schema", "") != kEpisodeSchema) {
     return InvalidInput(where + ": schema: expected \"" + std::string(kEpisodeSchema) + "\"");
   }
@@ -152,20 +135,19 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
     return InvalidInput(where + ": depth.depth_scale " + std::to_string(scale) + " must be > 0");
   }
   f.depth_scale = scale;
+  if (depth.contains("invalid_value") && !depth["invalid_value"].is_number_integer()) {
+    return InvalidInput(where + ": depth.invalid_value: expected an integer");
+  }
   f.depth_invalid = depth.value("invalid_value", 0);
   GP_ASSIGN_OR_RETURN(f.depth_dir, StringField(depth, "dir", "depth", where + ": depth"));
   GP_ASSIGN_OR_RETURN(f.rgb_dir,
                       StringField(e.value("rgb", json::object()), "dir", "rgb", where + ": rgb"));
   GP_RETURN_IF_ERROR(PathInFolder(f.dir, f.depth_dir, where + ": depth.dir").status());
-  GP_RETURN_IF_ERROR(PathInFolder(f.dir, f.rgb_dir, where + ": rgb.dir").status());
+  return PathInFolder(f.dir, f.rgb_dir, where + ": rgb.dir").status();
+}
 
-  GP_ASSIGN_OR_RETURN(const std::string camera_name,
-                      StringField(e, "camera", "camera.json", where));
-  GP_ASSIGN_OR_RETURN(const fs::path camera_path,
-                      FileInFolder(f.dir, camera_name, where + ": camera"));
-  GP_ASSIGN_OR_RETURN(f.camera, ReadJsonFile(camera_path));
-  const json& c = f.camera;
-  const std::string cw = camera_path.string();
+// camera.json's size, intrinsics and distortion (`cw` names the file in errors).
+Status ReadCameraModel(const json& c, const std::string& cw, Folder& f) {
   if (!c.value("width", json()).is_number_integer() ||
       !c.value("height", json()).is_number_integer()) {
     return InvalidInput(cw + ": width and height must be integers");
@@ -187,98 +169,141 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
   if (!(in["fx"].get<double>() > 0 && in["fy"].get<double>() > 0)) {
     return InvalidInput(cw + ": intrinsics.fx and fy must be > 0");
   }
+  f.K = {in["fx"].get<double>(),
+         0,
+         in["cx"].get<double>(),
+         0,
+         in["fy"].get<double>(),
+         in["cy"].get<double>(),
+         0,
+         0,
+         1};
   const json coeffs = c.value("distortion", json::object()).value("coeffs", json::array());
-  const size_t nd = coeffs.size();
+  const size_t nd = coeffs.is_array() ? coeffs.size() : 1;
   if (nd != 0 && nd != 4 && nd != 5 && nd != 8 && nd != 12 && nd != 14) {
     return InvalidInput(cw + ": distortion.coeffs has " + std::to_string(nd) +
                         " values (OpenCV takes 4, 5, 8, 12 or 14)");
   }
+  for (const json& d : coeffs) {
+    if (!d.is_number() || !std::isfinite(d.get<double>())) {
+      return InvalidInput(cw + ": distortion.coeffs: every value must be a finite number");
+    }
+    f.distortion.push_back(d.get<double>());
+  }
+  return Status::Ok();
+}
+
+// The JSON lines of `path`, each `{"frame": n, ...}` with n counting from 0, one per frame.
+StatusOr<std::vector<json>> ReadFrameLines(const fs::path& path, int64_t frames,
+                                           const std::string& missing_note) {
+  std::ifstream in(path);
+  if (!in) return NotFound(path.string() + ": missing (" + missing_note + ")");
+  std::vector<json> out;
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    const auto n = static_cast<int64_t>(out.size());
+    json j = json::parse(line, nullptr, false);
+    if (j.is_discarded() || !j.is_object() || j.value("frame", json(-1)) != json(n)) {
+      return InvalidInput(path.string() + ": line " + std::to_string(n + 1) +
+                          ": expected a JSON line with \"frame\": " + std::to_string(n));
+    }
+    if (n >= frames) {
+      return InvalidInput(path.string() + ": more lines than num_frames " + std::to_string(frames));
+    }
+    out.push_back(std::move(j));
+  }
+  if (static_cast<int64_t>(out.size()) != frames) {
+    return InvalidInput(path.string() + ": " + std::to_string(out.size()) +
+                        " lines for num_frames " + std::to_string(frames));
+  }
+  return out;
+}
+
+// camera.json's extrinsics: one pose, or one per frame from a JSON-lines file.
+Status ReadExtrinsics(const json& c, const std::string& cw, Folder& f) {
   const json ext = c.value("extrinsics", json::object());
-  const std::string mode = ext.value("mode", "");
+  const json mode_json = ext.value("mode", json(""));
+  const std::string mode = mode_json.is_string() ? mode_json.get<std::string>() : "";
   if (mode == "static") {
     GP_ASSIGN_OR_RETURN(Eigen::Isometry3d w, ParseTransform(ext.value("world_from_cam", json()),
                                                             cw + ": extrinsics.world_from_cam"));
     f.world_from_cam.assign(static_cast<size_t>(f.frames), w);
-  } else if (mode == "per_frame") {
-    f.camera_moves = true;
-    GP_ASSIGN_OR_RETURN(const std::string ext_name,
-                        StringField(ext, "file", "extrinsics.jsonl", cw + ": extrinsics"));
-    GP_ASSIGN_OR_RETURN(const fs::path ep, FileInFolder(f.dir, ext_name, cw + ": extrinsics.file"));
-    std::ifstream lines(ep);
-    if (!lines)
-      return NotFound(ep.string() + ": missing (camera.json extrinsics.mode = per_frame)");
-    std::string line;
-    f.world_from_cam.resize(static_cast<size_t>(f.frames));
-    int64_t n = 0;
-    while (std::getline(lines, line)) {
-      if (line.empty()) continue;
-      const json j = json::parse(line, nullptr, false);
-      const std::string lw = ep.string() + ": line " + std::to_string(n + 1);
-      if (j.is_discarded() || j.value("frame", -1) != n) {
-        return InvalidInput(lw + ": expected {\"frame\": " + std::to_string(n) +
-                            ", \"world_from_cam\": ...}");
-      }
-      if (n >= f.frames)
-        return InvalidInput(ep.string() + ": more lines than num_frames " +
-                            std::to_string(f.frames));
-      GP_ASSIGN_OR_RETURN(
-          f.world_from_cam[static_cast<size_t>(n)],
-          ParseTransform(j.value("world_from_cam", json()), lw + ": world_from_cam"));
-      ++n;
-    }
-    if (n != f.frames) {
-      return InvalidInput(ep.string() + ": " + std::to_string(n) + " lines for num_frames " +
-                          std::to_string(f.frames));
-    }
-  } else {
+    return Status::Ok();
+  }
+  if (mode != "per_frame") {
     return InvalidInput(cw + ": extrinsics.mode: '" + mode + "' is not static or per_frame");
   }
+  f.camera_moves = true;
+  GP_ASSIGN_OR_RETURN(const std::string ext_name,
+                      StringField(ext, "file", "extrinsics.jsonl", cw + ": extrinsics"));
+  GP_ASSIGN_OR_RETURN(const fs::path path, FileInFolder(f.dir, ext_name, cw + ": extrinsics.file"));
+  GP_ASSIGN_OR_RETURN(const std::vector<json> lines,
+                      ReadFrameLines(path, f.frames, "camera.json extrinsics.mode = per_frame"));
+  for (size_t n = 0; n < lines.size(); ++n) {
+    GP_ASSIGN_OR_RETURN(
+        Eigen::Isometry3d w,
+        ParseTransform(lines[n].value("world_from_cam", json()),
+                       path.string() + ": line " + std::to_string(n + 1) + ": world_from_cam"));
+    f.world_from_cam.push_back(w);
+  }
+  return Status::Ok();
+}
 
-  for (const json& ee : e.value("end_effectors", json::array())) {
-    f.ee_names.push_back(ee.value("name", ""));
-    f.ee_arms.push_back(ee.value("arm", "right"));
+// The end effectors (episode.json) and their per-frame poses and closure (robot.jsonl).
+Status ReadRobot(const json& e, const std::string& where, Folder& f) {
+  const json ees = e.value("end_effectors", json::array());
+  for (size_t a = 0; ees.is_array() && a < ees.size(); ++a) {
+    const std::string field = where + ": end_effectors[" + std::to_string(a) + "]";
+    GP_ASSIGN_OR_RETURN(std::string name, StringField(ees[a], "name", "", field));
+    if (!ees[a].is_object() || name.empty()) {
+      return InvalidInput(field + ": expected {\"name\": ..., \"arm\": ..., \"gripper\": ...}");
+    }
+    GP_ASSIGN_OR_RETURN(std::string arm, StringField(ees[a], "arm", "right", field));
+    GP_ASSIGN_OR_RETURN(std::string gripper, StringField(ees[a], "gripper", "parallel", field));
+    f.ee_names.push_back(std::move(name));
+    f.ee_arms.push_back(std::move(arm));
+    f.ee_grippers.push_back(std::move(gripper));
   }
   if (f.ee_names.empty()) return InvalidInput(where + ": end_effectors: at least one is needed");
   GP_ASSIGN_OR_RETURN(const std::string robot_name, StringField(e, "robot", "robot.jsonl", where));
   GP_ASSIGN_OR_RETURN(const fs::path robot_path,
                       FileInFolder(f.dir, robot_name, where + ": robot"));
-  std::ifstream robot(robot_path);
-  if (!robot) return NotFound(robot_path.string() + ": missing (episode.json robot)");
-  std::string line;
-  int64_t n = 0;
-  while (std::getline(robot, line)) {
-    if (line.empty()) continue;
+  GP_ASSIGN_OR_RETURN(const std::vector<json> lines,
+                      ReadFrameLines(robot_path, f.frames, "episode.json robot"));
+  const json fps = e.value("fps", json(20.0));
+  const double rate = fps.is_number() && fps.get<double>() > 0 ? fps.get<double>() : 20.0;
+  for (size_t n = 0; n < lines.size(); ++n) {
+    const json& j = lines[n];
     const std::string lw = robot_path.string() + ": frame " + std::to_string(n);
-    const json j = json::parse(line, nullptr, false);
-    if (j.is_discarded() || j.value("frame", -1) != n) {
-      return InvalidInput(lw + ": expected a JSON line with \"frame\": " + std::to_string(n));
-    }
-    if (n >= f.frames) {
-      return InvalidInput(robot_path.string() + ": more lines than num_frames " +
-                          std::to_string(f.frames));
-    }
-    f.timestamps.push_back(j.value("timestamp_s", static_cast<double>(n) / e.value("fps", 20.0)));
+    const json ts = j.value("timestamp_s", json(static_cast<double>(n) / rate));
+    if (!ts.is_number()) return InvalidInput(lw + ": timestamp_s: expected a number");
+    f.timestamps.push_back(ts.get<double>());
     std::vector<Eigen::Isometry3d> poses;
     std::vector<float> closures;
+    const json all = j.value("end_effectors", json::object());
     for (const std::string& name : f.ee_names) {
-      const json ee = j.value("end_effectors", json::object()).value(name, json());
+      const json ee = all.is_object() ? all.value(name, json()) : json();
       const std::string ew = lw + " end_effectors['" + name + "']";
       if (!ee.is_object()) return InvalidInput(ew + " is missing");
       GP_ASSIGN_OR_RETURN(Eigen::Isometry3d p,
                           ParseTransform(ee.value("world_from_ee", json()), ew + ".world_from_ee"));
-      const double g = ee.value("gripper_closure", -1.0);
-      if (!(g >= 0 && g <= 1)) return InvalidInput(ew + ".gripper_closure must be in [0, 1]");
+      const json g = ee.value("gripper_closure", json(-1.0));
+      if (!g.is_number() || !(g.get<double>() >= 0 && g.get<double>() <= 1)) {
+        return InvalidInput(ew + ".gripper_closure must be in [0, 1]");
+      }
       poses.push_back(p);
-      closures.push_back(static_cast<float>(g));
+      closures.push_back(static_cast<float>(g.get<double>()));
     }
     f.world_from_ee.push_back(std::move(poses));
     f.closure.push_back(std::move(closures));
-    ++n;
   }
-  if (n != f.frames) {
-    return InvalidInput(robot_path.string() + ": " + std::to_string(n) + " lines for num_frames " +
-                        std::to_string(f.frames));
-  }
+  return Status::Ok();
+}
+
+// episode.json's objects: names, mask ids and meshes (kept as JSON too, for their role hints,
+// kinds and symmetries).
+Status ReadObjects(const json& e, const std::string& where, Folder& f) {
   const json objects = e.value("objects", json::array());
   if (!objects.is_array()) return InvalidInput(where + ": objects: expected a list");
   for (size_t i = 0; i < objects.size(); ++i) {
@@ -292,6 +317,11 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
     if (o["name"].get<std::string>().empty() || id < 1 || id > 65535) {
       return InvalidInput(field + ": every object needs a name and an id in 1..65535");
     }
+    for (const char* key : {"kind", "arm"}) {
+      if (o.contains(key) && !o[key].is_string() && !o[key].is_null()) {
+        return InvalidInput(field + "." + key + ": expected a string");
+      }
+    }
     f.objects.push_back(MaskObject{o["name"].get<std::string>(), static_cast<int>(id)});
     fs::path mesh;
     if (o.contains("mesh") && o["mesh"].is_object()) {
@@ -302,7 +332,11 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
     f.meshes.push_back(mesh);
   }
   if (f.objects.empty()) return InvalidInput(where + ": objects: at least one is needed");
-  // Every frame has its colour and depth image; a count mismatch is named up front.
+  return Status::Ok();
+}
+
+// Every frame has its colour and depth image; a count mismatch is named up front.
+Status CheckFrameImages(const Folder& f) {
   for (const auto& [dir, what] : {std::pair{f.rgb_dir, "rgb"}, std::pair{f.depth_dir, "depth"}}) {
     for (int64_t t = 0; t < f.frames; ++t) {
       const fs::path p = f.dir / dir / f.frame_names.Name(t);
@@ -317,6 +351,29 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
       }
     }
   }
+  return Status::Ok();
+}
+
+StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
+  Folder f;
+  f.dir = episode_json.parent_path();
+  const std::string where = episode_json.string();
+  GP_ASSIGN_OR_RETURN(f.episode, ReadJsonFile(episode_json));
+  const json& e = f.episode;
+  if (!e.is_object()) return InvalidInput(where + ": expected a JSON object");
+  GP_RETURN_IF_ERROR(ReadFrameLayout(e, source, where, f));
+  GP_ASSIGN_OR_RETURN(const std::string camera_name,
+                      StringField(e, "camera", "camera.json", where));
+  GP_ASSIGN_OR_RETURN(const fs::path camera_path,
+                      FileInFolder(f.dir, camera_name, where + ": camera"));
+  GP_ASSIGN_OR_RETURN(f.camera, ReadJsonFile(camera_path));
+  if (!f.camera.is_object()) return InvalidInput(camera_path.string() + ": expected an object");
+  GP_ASSIGN_OR_RETURN(f.camera_name, StringField(f.camera, "name", "camera", camera_path.string()));
+  GP_RETURN_IF_ERROR(ReadCameraModel(f.camera, camera_path.string(), f));
+  GP_RETURN_IF_ERROR(ReadExtrinsics(f.camera, camera_path.string(), f));
+  GP_RETURN_IF_ERROR(ReadRobot(e, where, f));
+  GP_RETURN_IF_ERROR(ReadObjects(e, where, f));
+  GP_RETURN_IF_ERROR(CheckFrameImages(f));
   return f;
 }
 
@@ -431,84 +488,96 @@ StatusOr<episode::EntityDoc> ObjectEntity(const json& object, const MaskObject& 
   return d;
 }
 
-Status IngestStage::RunEpisode(EpisodeContext& ctx) {
-  const EpisodeRef& ep = ctx.episode;
-  if (ep.source_config.value("kind", "") != "rgbd_episode") return Status::Ok();  // replay's
-  GP_ASSIGN_OR_RETURN(Folder f, ReadFolder(ep.source_path, ep.source_config));
-  const std::string where = ep.source_path.string();
-  GP_ASSIGN_OR_RETURN(auto masks,
-                      OpenMaskReader(f.dir, f.episode.value("masks", json::object()), f.objects,
-                                     f.frames, f.width, f.height, where + ": masks"));
-  const int64_t T = f.frames;
-  const auto E = static_cast<int64_t>(f.objects.size());
-  const auto A = static_cast<int64_t>(f.ee_names.size());
-  const int64_t H = f.height, W = f.width;
-  const std::string cam = f.camera.value("name", "camera");
-  // Object id in the masks -> instance id (entity index + 1), as replay numbers entities.
-  std::vector<uint16_t> instance_of(65536, 0);
-  for (size_t i = 0; i < f.objects.size(); ++i)
-    instance_of[static_cast<size_t>(f.objects[i].id)] = static_cast<uint16_t>(i + 1);
+// What converting the images of a recording found, for the episode document.
+struct ImageStats {
+  std::vector<int64_t> visible_frames;  // per object: frames where its mask shows it
+  int64_t depth_holes = 0;              // pixels with the depth's invalid value
+};
 
-  GP_ASSIGN_OR_RETURN(
-      auto views,
-      SafetensorsStreamWriter::Create(
-          ctx.Output("views.safetensors"),
-          {{cam + "/rgb", DType::kU8, {T, H, W, 3}},
-           {cam + "/depth", DType::kF32, {T, H, W}},
-           {cam + "/instance", DType::kU16, {T, H, W}}},
-          {{"schema", "giftprep.episode.views"}, {"schema_version", "1"}, {"episode_id", ep.id}}));
+// One frame's colour image as upright RGB (OpenCV reads BGR).
+Status ReadRgb(const fs::path& path, int64_t W, int64_t H, std::vector<uint8_t>& rgb) {
+  const cv::Mat bgr = cv::imread(path.string(), cv::IMREAD_COLOR);
+  if (bgr.empty()) return InvalidInput(path.string() + ": not a readable colour image");
+  if (bgr.cols != W || bgr.rows != H) {
+    return InvalidInput(path.string() + ": size " + std::to_string(bgr.cols) + "x" +
+                        std::to_string(bgr.rows) + " differs from camera.json " +
+                        std::to_string(W) + "x" + std::to_string(H));
+  }
+  for (int64_t y = 0; y < H; ++y) {
+    const auto* row = bgr.ptr<uint8_t>(static_cast<int>(y));
+    for (int64_t x = 0; x < W; ++x) {
+      const size_t p = static_cast<size_t>(y * W + x) * 3;
+      rgb[p] = row[x * 3 + 2];
+      rgb[p + 1] = row[x * 3 + 1];
+      rgb[p + 2] = row[x * 3];
+    }
+  }
+  return Status::Ok();
+}
+
+// One frame's 16-bit depth PNG in metres, NaN at holes; returns the number of holes.
+StatusOr<int64_t> ReadDepth(const fs::path& path, const Folder& f, std::vector<float>& depth) {
+  const int64_t H = f.height, W = f.width;
+  const cv::Mat d = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
+  if (d.empty() || d.type() != CV_16UC1) {
+    return InvalidInput(path.string() + ": depth must be a 16-bit single-channel PNG");
+  }
+  if (d.cols != W || d.rows != H) {
+    return InvalidInput(path.string() + ": size " + std::to_string(d.cols) + "x" +
+                        std::to_string(d.rows) + " differs from camera.json " + std::to_string(W) +
+                        "x" + std::to_string(H));
+  }
+  int64_t holes = 0;
+  for (int64_t y = 0; y < H; ++y) {
+    const auto* row = d.ptr<uint16_t>(static_cast<int>(y));
+    for (int64_t x = 0; x < W; ++x) {
+      const uint16_t v = row[x];
+      const bool hole = v == f.depth_invalid;
+      holes += hole;
+      depth[static_cast<size_t>(y * W + x)] =
+          hole ? std::nanf("") : static_cast<float>(v * f.depth_scale);
+    }
+  }
+  return holes;
+}
+
+// views.safetensors: RGB, depth in metres and instance ids (the mask id remapped to the entity's
+// instance id, entity index + 1, as replay numbers entities), frame by frame.
+StatusOr<ImageStats> WriteViews(const fs::path& path, const Folder& f, MaskReader& masks,
+                                const std::string& episode_id) {
+  const int64_t T = f.frames;
+  const auto E = f.objects.size();
+  const int64_t H = f.height, W = f.width;
+  const std::string& cam = f.camera_name;
+  std::vector<uint16_t> instance_of(65536, 0);
+  for (size_t i = 0; i < E; ++i)
+    instance_of[static_cast<size_t>(f.objects[i].id)] = static_cast<uint16_t>(i + 1);
+  GP_ASSIGN_OR_RETURN(auto views,
+                      SafetensorsStreamWriter::Create(path,
+                                                      {{cam + "/rgb", DType::kU8, {T, H, W, 3}},
+                                                       {cam + "/depth", DType::kF32, {T, H, W}},
+                                                       {cam + "/instance", DType::kU16, {T, H, W}}},
+                                                      {{"schema", "giftprep.episode.views"},
+                                                       {"schema_version", "1"},
+                                                       {"episode_id", episode_id}}));
   const size_t pixels = static_cast<size_t>(H * W);
   std::vector<uint8_t> rgb(pixels * 3);
   std::vector<float> depth(pixels);
   std::vector<uint16_t> ids, instance(pixels);
-  std::vector<int64_t> visible_frames(static_cast<size_t>(E), 0);
-  int64_t holes = 0;
+  ImageStats stats;
+  stats.visible_frames.assign(E, 0);
   for (int64_t t = 0; t < T; ++t) {
-    const fs::path rgb_path = f.dir / f.rgb_dir / f.frame_names.Name(t);
-    const cv::Mat bgr = cv::imread(rgb_path.string(), cv::IMREAD_COLOR);
-    if (bgr.empty()) return InvalidInput(rgb_path.string() + ": not a readable colour image");
-    if (bgr.cols != W || bgr.rows != H) {
-      return InvalidInput(rgb_path.string() + ": size " + std::to_string(bgr.cols) + "x" +
-                          std::to_string(bgr.rows) + " differs from camera.json " +
-                          std::to_string(W) + "x" + std::to_string(H));
-    }
-    for (int64_t y = 0; y < H; ++y) {
-      const auto* row = bgr.ptr<uint8_t>(static_cast<int>(y));
-      for (int64_t x = 0; x < W; ++x) {
-        const size_t p = static_cast<size_t>(y * W + x) * 3;
-        rgb[p] = row[x * 3 + 2];
-        rgb[p + 1] = row[x * 3 + 1];
-        rgb[p + 2] = row[x * 3];
-      }
-    }
-    const fs::path depth_path = f.dir / f.depth_dir / f.frame_names.Name(t);
-    const cv::Mat d = cv::imread(depth_path.string(), cv::IMREAD_UNCHANGED);
-    if (d.empty() || d.type() != CV_16UC1) {
-      return InvalidInput(depth_path.string() + ": depth must be a 16-bit single-channel PNG");
-    }
-    if (d.cols != W || d.rows != H) {
-      return InvalidInput(depth_path.string() + ": size " + std::to_string(d.cols) + "x" +
-                          std::to_string(d.rows) + " differs from camera.json " +
-                          std::to_string(W) + "x" + std::to_string(H));
-    }
-    for (int64_t y = 0; y < H; ++y) {
-      const auto* row = d.ptr<uint16_t>(static_cast<int>(y));
-      for (int64_t x = 0; x < W; ++x) {
-        const uint16_t v = row[x];
-        const bool hole = v == f.depth_invalid;
-        holes += hole;
-        depth[static_cast<size_t>(y * W + x)] =
-            hole ? std::nanf("") : static_cast<float>(v * f.depth_scale);
-      }
-    }
-    GP_RETURN_IF_ERROR(masks->Read(t, ids));
-    std::vector<uint8_t> seen(static_cast<size_t>(E) + 1, 0);
+    GP_RETURN_IF_ERROR(ReadRgb(f.dir / f.rgb_dir / f.frame_names.Name(t), W, H, rgb));
+    GP_ASSIGN_OR_RETURN(int64_t holes,
+                        ReadDepth(f.dir / f.depth_dir / f.frame_names.Name(t), f, depth));
+    stats.depth_holes += holes;
+    GP_RETURN_IF_ERROR(masks.Read(t, ids));
+    std::vector<uint8_t> seen(E + 1, 0);
     for (size_t p = 0; p < pixels; ++p) {
       instance[p] = instance_of[ids[p]];
       seen[instance[p]] = 1;
     }
-    for (int64_t e = 0; e < E; ++e)
-      visible_frames[static_cast<size_t>(e)] += seen[static_cast<size_t>(e) + 1];
+    for (size_t e = 0; e < E; ++e) stats.visible_frames[e] += seen[e + 1];
     const auto tt = static_cast<uint64_t>(t);
     GP_RETURN_IF_ERROR(views->Write(cam + "/rgb", tt * pixels * 3, rgb.data(), rgb.size()));
     GP_RETURN_IF_ERROR(views->Write(cam + "/depth", tt * pixels * 4, depth.data(), pixels * 4));
@@ -516,10 +585,16 @@ Status IngestStage::RunEpisode(EpisodeContext& ctx) {
         views->Write(cam + "/instance", tt * pixels * 2, instance.data(), pixels * 2));
   }
   GP_RETURN_IF_ERROR(views->Finish());
+  return stats;
+}
 
-  // Per-frame state in replay's layout.
+// frames.safetensors in replay's layout: the recorded end-effector poses and closure and the
+// camera's extrinsics; object poses NaN (object_poses estimates them), no contacts, no command.
+Status WriteFrames(const fs::path& path, const Folder& f, const std::string& episode_id) {
+  const int64_t T = f.frames;
+  const auto E = static_cast<int64_t>(f.objects.size());
+  const auto A = static_cast<int64_t>(f.ee_names.size());
   std::vector<int64_t> frame_index(static_cast<size_t>(T));
-  std::vector<double> time(static_cast<size_t>(T));
   std::vector<double> world_from_entity(static_cast<size_t>(T * E * 7), std::nan(""));
   std::vector<double> world_from_ee(static_cast<size_t>(T * A * 7));
   std::vector<float> closure(static_cast<size_t>(T * A));
@@ -530,10 +605,9 @@ Status IngestStage::RunEpisode(EpisodeContext& ctx) {
   for (int64_t t = 0; t < T; ++t) {
     const auto ts = static_cast<size_t>(t);
     frame_index[ts] = t;
-    time[ts] = f.timestamps[ts];
     for (int64_t a = 0; a < A; ++a) {
-      PutPose(f.world_from_ee[ts][static_cast<size_t>(a)],
-              &world_from_ee[static_cast<size_t>((t * A + a) * 7)]);
+      episode::PoseToXyzWxyz(f.world_from_ee[ts][static_cast<size_t>(a)],
+                             &world_from_ee[static_cast<size_t>((t * A + a) * 7)]);
       closure[static_cast<size_t>(t * A + a)] = f.closure[ts][static_cast<size_t>(a)];
     }
     const Eigen::Isometry3d cam_from_world_t = f.world_from_cam[ts].inverse();
@@ -541,19 +615,10 @@ Status IngestStage::RunEpisode(EpisodeContext& ctx) {
       for (int c = 0; c < 4; ++c)
         cam_from_world[ts * 12 + static_cast<size_t>(r * 4 + c)] = cam_from_world_t.matrix()(r, c);
   }
-  const json& in = f.camera["intrinsics"];
-  const std::vector<double> K = {in["fx"].get<double>(),
-                                 0,
-                                 in["cx"].get<double>(),
-                                 0,
-                                 in["fy"].get<double>(),
-                                 in["cy"].get<double>(),
-                                 0,
-                                 0,
-                                 1};
-  GP_RETURN_IF_ERROR(WriteSafetensors(
-      ctx.Output("frames.safetensors"),
-      {MakeTensorView("frame_index", frame_index, {T}), MakeTensorView("time", time, {T}),
+  const std::vector<double> K(f.K.begin(), f.K.end());
+  return WriteSafetensors(
+      path,
+      {MakeTensorView("frame_index", frame_index, {T}), MakeTensorView("time", f.timestamps, {T}),
        MakeTensorView("world_from_entity", world_from_entity, {T, E, 7}),
        MakeTensorView("world_from_ee", world_from_ee, {T, A, 7}),
        MakeTensorView("closure", closure, {T, A}),
@@ -562,10 +627,14 @@ Status IngestStage::RunEpisode(EpisodeContext& ctx) {
        MakeTensorView("contact", contact, {T, A, E}),
        MakeTensorView("cam_from_world", cam_from_world, {T, 1, 3, 4}),
        MakeTensorView("intrinsics", K, {1, 3, 3}), MakeTensorView("psnr", psnr, {T, 1})},
-      {{"schema", "giftprep.episode.frames"}, {"schema_version", "1"}, {"episode_id", ep.id}}));
+      {{"schema", "giftprep.episode.frames"}, {"schema_version", "1"}, {"episode_id", episode_id}});
+}
 
-  // ---- episode document (schemas/episode)
+StatusOr<episode::EpisodeDoc> EpisodeDocOf(const EpisodeContext& ctx, const Folder& f,
+                                           const ImageStats& stats, const json& mask_overlaps) {
+  const EpisodeRef& ep = ctx.episode;
   const json& e = f.episode;
+  const int64_t T = f.frames;
   episode::EpisodeDoc doc;
   doc.episode_id = ep.id;
   doc.source = {episode::WorkspaceRelative(ep.source_path, ep.workspace_root),
@@ -587,21 +656,15 @@ Status IngestStage::RunEpisode(EpisodeContext& ctx) {
     GP_ASSIGN_OR_RETURN(
         episode::EntityDoc d,
         ObjectEntity(e["objects"][i], f.objects[i], f.meshes[i], any_relevant, ep.workspace_root,
-                     where + ": objects[" + std::to_string(i) + "]"));
+                     ep.source_path.string() + ": objects[" + std::to_string(i) + "]"));
     d.instance_id = static_cast<int>(i + 1);
-    d.visible_frames = visible_frames[i];
+    d.visible_frames = stats.visible_frames[i];
     doc.entities.push_back(std::move(d));
   }
   for (size_t a = 0; a < f.ee_names.size(); ++a) {
     const int entity_index = static_cast<int>(f.objects.size() + a);
-    doc.end_effectors.push_back({f.ee_names[a],
-                                 f.ee_arms[a],
-                                 e["end_effectors"][a].value("gripper", "parallel"),
-                                 "",
-                                 {},
-                                 "",
-                                 "",
-                                 entity_index});
+    doc.end_effectors.push_back(
+        {f.ee_names[a], f.ee_arms[a], f.ee_grippers[a], "", {}, "", "", entity_index});
     episode::EntityDoc d;
     d.name = f.ee_names[a];
     d.kind = episode::EntityKind::kEndEffector;
@@ -612,23 +675,34 @@ Status IngestStage::RunEpisode(EpisodeContext& ctx) {
   doc.contacts_known = false;
   doc.poses_from = episode::PosesFrom::kObjectPoses;
   episode::CameraDoc c;
-  c.name = cam;
-  c.width = static_cast<int>(W);
-  c.height = static_cast<int>(H);
-  std::copy(K.begin(), K.end(), c.K.begin());
-  for (const json& d :
-       f.camera.value("distortion", json::object()).value("coeffs", json::array())) {
-    if (!d.is_number())
-      return InvalidInput(where + ": camera.json distortion.coeffs: not a number");
-    c.distortion.push_back(d.get<double>());
-  }
+  c.name = f.camera_name;
+  c.width = f.width;
+  c.height = f.height;
+  c.K = f.K;
+  c.distortion = f.distortion;
   c.pixel_centres = episode::PixelCentres::kInteger;
   c.moves = f.camera_moves;
   c.image_check = {{"skipped", "a recording has no reference images to compare with"}};
   doc.cameras.push_back(std::move(c));
   doc.depth = {{"depth_scale", f.depth_scale},
-               {"hole_fraction", static_cast<double>(holes) / static_cast<double>(T * H * W)}};
-  doc.mask_overlaps = masks->overlaps();
+               {"hole_fraction", static_cast<double>(stats.depth_holes) /
+                                     static_cast<double>(T * f.height * f.width)}};
+  doc.mask_overlaps = mask_overlaps;
+  return doc;
+}
+
+Status IngestStage::RunEpisode(EpisodeContext& ctx) {
+  const EpisodeRef& ep = ctx.episode;
+  if (ep.source_config.value("kind", "") != "rgbd_episode") return Status::Ok();  // replay's
+  GP_ASSIGN_OR_RETURN(Folder f, ReadFolder(ep.source_path, ep.source_config));
+  GP_ASSIGN_OR_RETURN(
+      auto masks, OpenMaskReader(f.dir, f.episode.value("masks", json::object()), f.objects,
+                                 f.frames, f.width, f.height, ep.source_path.string() + ": masks"));
+  GP_ASSIGN_OR_RETURN(const ImageStats stats,
+                      WriteViews(ctx.Output(episode::kViewsFile), f, *masks, ep.id));
+  GP_RETURN_IF_ERROR(WriteFrames(ctx.Output(episode::kFramesFile), f, ep.id));
+  GP_ASSIGN_OR_RETURN(const episode::EpisodeDoc doc,
+                      EpisodeDocOf(ctx, f, stats, masks->overlaps()));
   return episode::WriteEpisodeDoc(doc, ctx.Output(episode::kDocFile));
 }
 

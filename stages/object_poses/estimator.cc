@@ -7,6 +7,7 @@
 #include <set>
 #include <sstream>
 
+#include "pipeline/format.h"
 #include "stages/object_poses/cloud_ops.h"
 #include "stages/object_poses/geometry.h"
 #include "stages/object_poses/observation.h"
@@ -35,11 +36,7 @@ double MsSince(Clock::time_point start) {
   return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
 }
 
-std::string Num(double v) {
-  std::ostringstream s;
-  s << v;
-  return s.str();
-}
+std::string Num(double v) { return FormatNumber(v, 6); }
 
 // Collects the first failed check; messages read "prefix.field: value rule".
 class Checker {

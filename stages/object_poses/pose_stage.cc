@@ -9,6 +9,7 @@
 #include "pipeline/fs.h"
 #include "pipeline/tensor_file.h"
 #include "stages/episode/episode_doc.h"
+#include "stages/episode/pose.h"
 #include "stages/object_poses/estimator.h"
 
 namespace giftprep::object_poses {
@@ -16,21 +17,6 @@ namespace {
 
 namespace fs = std::filesystem;
 using nlohmann::json;
-
-Eigen::Isometry3d PoseFrom7(const double* p) {
-  Eigen::Isometry3d x = Eigen::Isometry3d::Identity();
-  x.translation() = Eigen::Vector3d(p[0], p[1], p[2]);
-  x.linear() = Eigen::Quaterniond(p[3], p[4], p[5], p[6]).normalized().toRotationMatrix();
-  return x;
-}
-
-void PoseTo7(const Eigen::Isometry3d& x, double* out) {
-  Eigen::Quaterniond q(x.linear());
-  if (q.w() < 0) q.coeffs() *= -1;
-  const Eigen::Vector3d t = x.translation();
-  const double v[7] = {t.x(), t.y(), t.z(), q.w(), q.x(), q.y(), q.z()};
-  std::copy(v, v + 7, out);
-}
 
 // The estimator's symmetry; "unknown" (simulation) is taken as none.
 Symmetry SymmetryOf(const episode::SymmetryDoc& s) {
@@ -98,45 +84,37 @@ class ObjectPosesStage : public Stage {
   StageInfo info_;
 };
 
-Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
-  GP_ASSIGN_OR_RETURN(std::optional<episode::EpisodeArtifact> artifact,
-                      episode::LoadEpisodeArtifact(ctx.upstream));
-  if (!artifact) return Status::Ok();  // the episode has no artifact
-  const episode::EpisodeDoc& doc = artifact->doc;
-  const fs::path& doc_path = artifact->doc_path;
-  const json& opt = ctx.Option("object_poses");
-  const bool recording = doc.poses_from == episode::PosesFrom::kObjectPoses;
-  const bool estimate_sim = opt.at("mode") == "estimate";
-  if (!recording && !estimate_sim) return Status::Ok();  // privileged poses serve as they are
-  if (doc.excluded) return Status::Ok();
-  GP_ASSIGN_OR_RETURN(EstimatorOptions options, ParseOptions(opt));
-
-  // The camera: `object_poses.camera`, else the episode's first.
-  const std::vector<episode::CameraDoc>& cameras = doc.cameras;
-  const std::string wanted_camera = opt.at("camera");
-  size_t v = 0;
-  if (!wanted_camera.empty()) {
-    const int found = doc.CameraIndex(wanted_camera);
-    if (found < 0) {
-      return InvalidInput("object_poses.camera: '" + wanted_camera +
-                          "' is not a camera of episode " + ctx.episode.id);
-    }
-    v = static_cast<size_t>(found);
+// The camera to estimate from: `object_poses.camera`, else the episode's first.
+StatusOr<size_t> ChooseCamera(const episode::EpisodeDoc& doc, const std::string& wanted,
+                              const std::string& episode_id, const fs::path& doc_path) {
+  if (doc.cameras.empty()) {
+    return InvalidInput(doc_path.string() + ": cameras: the episode has none");
   }
-  if (cameras.empty()) return InvalidInput(doc_path.string() + ": cameras: the episode has none");
-  const std::string& camera = cameras[v].name;
-  const auto V = static_cast<int64_t>(cameras.size());
+  if (wanted.empty()) return size_t{0};
+  const int found = doc.CameraIndex(wanted);
+  if (found < 0) {
+    return InvalidInput("object_poses.camera: '" + wanted + "' is not a camera of episode " +
+                        episode_id);
+  }
+  return static_cast<size_t>(found);
+}
+
+// The estimator's view of an episode: camera v's depth and instance ids (pointing into `views`,
+// which must outlive it), its intrinsics with the estimator's integer pixel centres, the
+// camera's pose per frame, the end effectors and the scene objects.
+StatusOr<EpisodeInput> EstimatorInputOf(const episode::EpisodeDoc& doc, size_t v,
+                                        const SafetensorsFile& frames, const SafetensorsFile& views,
+                                        const fs::path& workspace_root) {
+  const episode::CameraDoc& cam = doc.cameras[v];
+  const auto V = static_cast<int64_t>(doc.cameras.size());
   const int64_t T = doc.NumFrames();
-  const int64_t H = cameras[v].height;
-  const int64_t W = cameras[v].width;
-  GP_ASSIGN_OR_RETURN(SafetensorsFile frames, SafetensorsFile::Open(artifact->frames_path));
-  GP_ASSIGN_OR_RETURN(SafetensorsFile views, SafetensorsFile::Open(artifact->views_path));
-  GP_ASSIGN_OR_RETURN(auto depth, views.Bytes(camera + "/depth", DType::kF32, {T, H, W}));
-  GP_ASSIGN_OR_RETURN(auto instance, views.Bytes(camera + "/instance", DType::kU16, {T, H, W}));
+  const int64_t H = cam.height;
+  const int64_t W = cam.width;
+  const size_t A = doc.NumEndEffectors();
+  GP_ASSIGN_OR_RETURN(auto depth, views.Bytes(cam.name + "/depth", DType::kF32, {T, H, W}));
+  GP_ASSIGN_OR_RETURN(auto instance, views.Bytes(cam.name + "/instance", DType::kU16, {T, H, W}));
   GP_ASSIGN_OR_RETURN(auto K, frames.Read<double>("intrinsics", {V, 3, 3}));
   GP_ASSIGN_OR_RETURN(auto cam_from_world, frames.Read<double>("cam_from_world", {T, V, 3, 4}));
-  const size_t A = doc.NumEndEffectors();
-  const size_t E = doc.NumSceneEntities();
   GP_ASSIGN_OR_RETURN(auto world_from_ee,
                       frames.Read<double>("world_from_ee", {T, static_cast<int64_t>(A), 7}));
   GP_ASSIGN_OR_RETURN(auto closure, frames.Read<float>("closure", {T, static_cast<int64_t>(A)}));
@@ -149,46 +127,71 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
   input.camera.fy = k[4];
   input.camera.cx = k[2];
   input.camera.cy = k[5];
-  if (cameras[v].pixel_centres == episode::PixelCentres::kHalfInteger) {
+  if (cam.pixel_centres == episode::PixelCentres::kHalfInteger) {
     // Half-integer centres (MuJoCo: cx = W/2) sit +0.5 from the estimator's integer ones
     // (OpenCV).
     input.camera.cx -= 0.5;
     input.camera.cy -= 0.5;
   }
-  input.camera.distortion = cameras[v].distortion;
+  input.camera.distortion = cam.distortion;
   const auto* depth_m = reinterpret_cast<const float*>(depth.data());
   const auto* ids = reinterpret_cast<const uint16_t*>(instance.data());
   const auto pixels = static_cast<size_t>(H * W);
-  for (int64_t t = 0; t < T; ++t) {
+  for (size_t t = 0; t < static_cast<size_t>(T); ++t) {
     FrameObservation f;
-    f.depth_m = depth_m + static_cast<size_t>(t) * pixels;
-    f.instance = ids + static_cast<size_t>(t) * pixels;
+    f.depth_m = depth_m + t * pixels;
+    f.instance = ids + t * pixels;
     Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
-    const double* c = &cam_from_world[(static_cast<size_t>(t) * static_cast<size_t>(V) + v) * 12];
+    const double* c = &cam_from_world[(t * static_cast<size_t>(V) + v) * 12];
     for (int r = 0; r < 3; ++r)
       for (int cc = 0; cc < 4; ++cc) m(r, cc) = c[r * 4 + cc];
     f.world_from_cam = Eigen::Isometry3d(m).inverse();
     input.frames.push_back(f);
     RobotFrame rf;
     for (size_t a = 0; a < A; ++a) {
-      rf.world_from_ee.push_back(PoseFrom7(&world_from_ee[(static_cast<size_t>(t) * A + a) * 7]));
-      const float g = closure[static_cast<size_t>(t) * A + a];
+      rf.world_from_ee.push_back(episode::PoseFromXyzWxyz(&world_from_ee[(t * A + a) * 7]));
+      const float g = closure[t * A + a];
       rf.gripper_closure.push_back(std::isfinite(g) ? g : 0.0);
     }
     input.robot.push_back(std::move(rf));
   }
-  for (size_t e = 0; e < E; ++e) {
+  for (size_t e = 0; e < doc.NumSceneEntities(); ++e) {
     const episode::EntityDoc& entity = doc.entities[e];
     ObjectSpec o;
     o.name = entity.name;
     o.instance_id = static_cast<uint16_t>(entity.instance_id);
     if (entity.mesh && !entity.mesh->empty()) {
       const fs::path mesh(*entity.mesh);
-      o.mesh = mesh.is_absolute() ? mesh : ctx.episode.workspace_root / mesh;
+      o.mesh = mesh.is_absolute() ? mesh : workspace_root / mesh;
     }
     o.symmetry = SymmetryOf(entity.symmetry);
     input.objects.push_back(std::move(o));
   }
+  return input;
+}
+
+Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
+  GP_ASSIGN_OR_RETURN(std::optional<episode::EpisodeArtifact> artifact,
+                      episode::LoadEpisodeArtifact(ctx.upstream));
+  if (!artifact) return Status::Ok();  // the episode has no artifact
+  const episode::EpisodeDoc& doc = artifact->doc;
+  const json& opt = ctx.Option("object_poses");
+  const bool recording = doc.poses_from == episode::PosesFrom::kObjectPoses;
+  const bool estimate_sim = opt.at("mode") == "estimate";
+  if (!recording && !estimate_sim) return Status::Ok();  // privileged poses serve as they are
+  if (doc.excluded) return Status::Ok();
+  GP_ASSIGN_OR_RETURN(EstimatorOptions options, ParseOptions(opt));
+
+  GP_ASSIGN_OR_RETURN(const size_t v,
+                      ChooseCamera(doc, opt.at("camera"), ctx.episode.id, artifact->doc_path));
+  const std::string& camera = doc.cameras[v].name;
+  const int64_t T = doc.NumFrames();
+  const size_t A = doc.NumEndEffectors();
+  const size_t E = doc.NumSceneEntities();
+  GP_ASSIGN_OR_RETURN(SafetensorsFile frames, SafetensorsFile::Open(artifact->frames_path));
+  GP_ASSIGN_OR_RETURN(SafetensorsFile views, SafetensorsFile::Open(artifact->views_path));
+  GP_ASSIGN_OR_RETURN(const EpisodeInput input,
+                      EstimatorInputOf(doc, v, frames, views, ctx.episode.workspace_root));
   auto estimated = EstimateEpisode(input, options);
   if (!estimated.ok())
     return estimated.status().WithContext("object_poses: episode " + ctx.episode.id);
@@ -214,8 +217,8 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
     std::vector<double> t_err, r_err, c_err;
     for (int64_t t = 0; t < T; ++t) {
       const size_t i = static_cast<size_t>(t) * E + e;
-      PoseTo7(track.world_from_object[static_cast<size_t>(t)], &poses[i * 7]);
-      PoseTo7(track.world_from_object_raw[static_cast<size_t>(t)], &raw[i * 7]);
+      episode::PoseToXyzWxyz(track.world_from_object[static_cast<size_t>(t)], &poses[i * 7]);
+      episode::PoseToXyzWxyz(track.world_from_object_raw[static_cast<size_t>(t)], &raw[i * 7]);
       const FrameQuality& q = track.quality[static_cast<size_t>(t)];
       inliers[i] = static_cast<float>(q.inlier_ratio);
       rmse[i] = static_cast<float>(q.rmse_m);
@@ -228,7 +231,7 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
       const std::string flag = PoseFlagName(q.flag);
       counts[flag] = counts.value(flag, 0) + 1;
       if (!recording && track.observed_frames > 0) {
-        const Eigen::Isometry3d gt = PoseFrom7(&privileged[i * 7]);
+        const Eigen::Isometry3d gt = episode::PoseFromXyzWxyz(&privileged[i * 7]);
         const Eigen::Isometry3d& est = track.world_from_object[static_cast<size_t>(t)];
         if (track.model_based) {
           t_err.push_back((est.translation() - gt.translation()).norm());
@@ -237,7 +240,7 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
         } else if (track.first_observed_frame >= 0) {
           // Model-free: the tracking error of the first observed centroid (estimator.h).
           const auto t0 = static_cast<size_t>(track.first_observed_frame);
-          const Eigen::Isometry3d gt0 = PoseFrom7(&privileged[(t0 * E + e) * 7]);
+          const Eigen::Isometry3d gt0 = episode::PoseFromXyzWxyz(&privileged[(t0 * E + e) * 7]);
           const Eigen::Vector3d c0 = track.world_from_object[t0].translation();
           c_err.push_back((est.translation() - gt * gt0.inverse() * c0).norm());
         }

@@ -6,6 +6,8 @@
 #include <limits>
 #include <string>
 
+#include "pipeline/format.h"
+
 namespace giftprep::report {
 namespace {
 
@@ -17,13 +19,8 @@ std::string Pct(double fraction) {
   return buf;
 }
 
-std::string Num(double v, int precision = 4) {
-  if (std::isnan(v)) return "NaN";
-  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
-  char buf[64];
-  std::snprintf(buf, sizeof(buf), "%.*g", precision, v);
-  return buf;
-}
+// Four significant digits: what a reader of the report compares.
+std::string Num(double v) { return FormatNumber(v, 4); }
 
 // A measurement that records why it could not be taken.
 bool IsNotApplicable(const json& j) { return j.is_object() && j.contains("not_applicable"); }

@@ -2,6 +2,8 @@
 
 #include <string>
 
+#include "pipeline/format.h"
+
 namespace giftprep::report {
 namespace {
 
@@ -32,10 +34,7 @@ json Section(const std::string& description, json properties) {
           {"properties", std::move(properties)}};
 }
 
-std::string Num(double v) {
-  json j = v;
-  return j.dump();
-}
+std::string Num(double v) { return FormatNumber(v); }
 
 }  // namespace
 

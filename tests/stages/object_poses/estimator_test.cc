@@ -451,7 +451,7 @@ TEST(ObjectPosesEstimator, BadInputsNameTheField) {
     options = {};
     options.smoothing.grasp_latch_sigma_m = std::nan("");
     EXPECT_EQ(options.Validate().message(),
-              "object_poses.smoothing.grasp_latch_sigma_m: nan must be finite and > 0");
+              "object_poses.smoothing.grasp_latch_sigma_m: NaN must be finite and > 0");
     options = {};
     options.icp.min_inlier_ratio = 1.5;
     EXPECT_EQ(options.Validate("cfg").message(), "cfg.icp.min_inlier_ratio: 1.5 is not in [0, 1]");
