@@ -6,6 +6,7 @@
 #include <atomic>
 #include <chrono>
 #include <exception>
+#include <functional>
 #include <iostream>
 #include <map>
 #include <mutex>
@@ -17,6 +18,7 @@
 #include "pipeline/hash.h"
 #include "pipeline/lock.h"
 #include "pipeline/manifest.h"
+#include "pipeline/parallel.h"
 #include "pipeline/progress.h"
 #include "pipeline/run_log.h"
 
@@ -75,26 +77,6 @@ struct EpisodeState {
   bool dirty = false;  // record needs rewriting (refreshed stat identities)
   std::map<std::string, Outcome> outcomes;
 };
-
-void ParallelFor(size_t n, int jobs, const std::function<void(size_t)>& fn,
-                 const std::atomic<bool>* stop = nullptr) {
-  const size_t workers = std::max<size_t>(1, std::min<size_t>(static_cast<size_t>(jobs), n));
-  std::atomic<size_t> next{0};
-  auto work = [&] {
-    while (!(stop && stop->load())) {
-      const size_t i = next.fetch_add(1);
-      if (i >= n) break;
-      fn(i);
-    }
-  };
-  if (workers == 1) {
-    work();
-    return;
-  }
-  std::vector<std::thread> threads;
-  for (size_t w = 0; w < workers; ++w) threads.emplace_back(work);
-  for (auto& t : threads) t.join();
-}
 
 std::string HostName() {
   char buf[256] = {};
@@ -724,14 +706,15 @@ StatusOr<std::vector<ItemStatus>> Engine::Status(const PlanOptions& options) con
   const bool dataset = HasDatasetStage(plans) && !options.shard.active();
   GP_ASSIGN_OR_RETURN(Catalog catalog, PrepareCatalog(ws_, options, dataset));
   Runner runner(ws_, registry_, plans, ResolveJobs(ws_, options.jobs));
-  ParallelFor(catalog.episodes.size(), runner.jobs(), [&](size_t i) {
+  const auto jobs = static_cast<size_t>(runner.jobs());
+  GP_RETURN_IF_ERROR(ParallelFor(catalog.episodes.size(), jobs, [&](size_t i) {
     EpisodeState& ep = catalog.episodes[i];
     runner.LoadRecord(ep);
     for (const auto& plan : plans) {
       if (plan.info->scope != StageScope::kPerEpisode) continue;
       ep.outcomes[plan.info->name] = runner.Evaluate(ep, plan, false, catalog.selected[i]).outcome;
     }
-  });
+  }));
   std::vector<ItemStatus> items;
   for (const auto& plan : plans) {
     if (plan.info->scope != StageScope::kPerEpisode) continue;
@@ -931,15 +914,17 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
   for (size_t i = 0; i < catalog.episodes.size(); ++i) {
     if (!catalog.selected[i]) order.push_back(i);
   }
-  ParallelFor(
-      n_first, runner.jobs(), [&](size_t k) { process(order[k]); }, &stop);
+  const auto jobs = static_cast<size_t>(runner.jobs());
+  giftprep::Status episodes = ParallelFor(
+      n_first, jobs, [&](size_t k) { process(order[k]); }, &stop);
   const bool stopped = stop.load();
-  if (!stopped) {
-    ParallelFor(order.size() - n_first, runner.jobs(),
-                [&](size_t k) { process(order[n_first + k]); });
+  if (episodes.ok() && !stopped) {
+    episodes =
+        ParallelFor(order.size() - n_first, jobs, [&](size_t k) { process(order[n_first + k]); });
   }
   progress.Finish();
   for (const auto& lines : plan_lines) out << lines;
+  GP_RETURN_IF_ERROR(episodes);
 
   std::map<std::string, Outcome> dataset_outcomes;
   for (const auto& plan : plans) {

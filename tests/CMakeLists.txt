@@ -15,6 +15,7 @@ giftprep_test(pipeline/selection SOURCES pipeline/selection_test.cc DEPS ${engin
 giftprep_test(pipeline/manifest SOURCES pipeline/manifest_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/progress SOURCES pipeline/progress_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/engine SOURCES pipeline/engine_test.cc DEPS ${engine_test_deps})
+giftprep_test(pipeline/parallel SOURCES pipeline/parallel_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/tensor_file SOURCES pipeline/tensor_file_test.cc DEPS giftprep_pipeline giftprep_test_support)
 
 # End-to-end through the CLI binary: staleness, bad input, crash safety, concurrency.

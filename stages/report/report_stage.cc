@@ -1,12 +1,9 @@
 #include "stages/report/report_stage.h"
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <filesystem>
-#include <functional>
 #include <map>
-#include <mutex>
 #include <set>
 #include <string>
 #include <thread>
@@ -14,6 +11,7 @@
 
 #include "pipeline/fs.h"
 #include "pipeline/hash.h"
+#include "pipeline/parallel.h"
 #include "pipeline/tensor_file.h"
 #include "stages/report/checks.h"
 #include "stages/report/measure.h"
@@ -34,29 +32,6 @@ std::vector<std::string> WithOptional(const Registry& registry, std::vector<std:
     if (registry.FindStage(s)) base.emplace_back(s);
   }
   return base;
-}
-
-// Runs fn(0..n-1) on `jobs` threads; an exception in one item becomes the returned error.
-Status ParallelFor(size_t n, size_t jobs, const std::function<void(size_t)>& fn) {
-  std::atomic<size_t> next{0};
-  std::mutex mu;
-  std::string error;
-  auto work = [&] {
-    for (size_t i = next++; i < n; i = next++) {
-      try {
-        fn(i);
-      } catch (const std::exception& e) {
-        std::lock_guard<std::mutex> lock(mu);
-        if (error.empty()) error = e.what();
-      }
-    }
-  };
-  const size_t workers = std::max<size_t>(1, std::min(jobs, n));
-  std::vector<std::thread> threads;
-  for (size_t w = 1; w < workers; ++w) threads.emplace_back(work);
-  work();
-  for (auto& t : threads) t.join();
-  return error.empty() ? Status::Ok() : Internal("report: " + error);
 }
 
 size_t Jobs(const DatasetContext& ctx) {
