@@ -57,6 +57,17 @@ struct StagePlan {
   std::vector<std::string> dataset_upstream;
 };
 
+// What a stage reading the committed outputs that `record` lists is given of them.
+UpstreamOutputs OutputsOf(const fs::path& output_dir, const StageRecord& record) {
+  UpstreamOutputs u;
+  for (const auto& o : record.outputs) {
+    u.files.push_back(output_dir / o.path);
+    u.file_digests.push_back(o.digest);
+  }
+  u.digest = record.output_digest;
+  return u;
+}
+
 struct Outcome {
   ItemState state = ItemState::kNeverBuilt;
   std::vector<std::string> reasons;
@@ -77,6 +88,16 @@ struct EpisodeState {
   bool dirty = false;  // record needs rewriting (refreshed stat identities)
   std::map<std::string, Outcome> outcomes;
 };
+
+std::string JoinReasons(const std::vector<std::string>& reasons) {
+  std::string all;
+  for (const auto& r : reasons) all += (all.empty() ? "" : "; ") + r;
+  return all;
+}
+
+std::string FirstReason(const Outcome& outcome) {
+  return outcome.reasons.empty() ? "" : outcome.reasons.front();
+}
 
 std::string HostName() {
   char buf[256] = {};
@@ -387,14 +408,7 @@ class Runner {
   Outcome Execute(EpisodeState& ep, const StagePlan& plan, FingerprintParts parts) const {
     std::map<std::string, UpstreamOutputs> upstream;
     for (const auto& up : plan.episode_upstream) {
-      const StageRecord& ur = ep.record->stages.at(up);
-      UpstreamOutputs u;
-      for (const auto& o : ur.outputs) {
-        u.files.push_back(ws_.output_dir / o.path);
-        u.file_digests.push_back(o.digest);
-      }
-      u.digest = ur.output_digest;
-      upstream[up] = std::move(u);
+      upstream[up] = OutputsOf(ws_.output_dir, ep.record->stages.at(up));
     }
     if (!ep.record) ep.record = EpisodeRecord{ep.ref->id, {}, {}};
     const std::string source_digest = parts.source_digest;
@@ -424,6 +438,23 @@ class Runner {
           .IgnoreError();  // only a cache refresh
       ep.dirty = false;
     }
+  }
+
+  // Records a failure found before the stage could run (an unreadable source or input), keeping
+  // the outputs of its last good run for `clean`.
+  void RecordFailure(EpisodeState& ep, const std::string& stage, const Evaluation& ev) const {
+    if (!ep.record) ep.record = EpisodeRecord{ep.ref->id, {}, {}};
+    StageRecord failure;
+    failure.ok = false;
+    failure.parts = ev.parts;
+    failure.fingerprint = ev.parts.Fingerprint();
+    failure.error = ev.outcome.reasons.empty() ? "failed" : ev.outcome.reasons.front();
+    failure.finished_at = NowUtcIso8601();
+    if (auto it = ep.record->stages.find(stage); it != ep.record->stages.end()) {
+      failure.outputs = it->second.outputs;
+    }
+    ep.record->stages[stage] = failure;
+    StoreEpisodeRecord(ws_.ManifestDir(), *ep.record, ws_.RecordTempDir()).IgnoreError();
   }
 
   // Dataset stages read every episode's outcome of their per-episode upstream stages.
@@ -476,13 +507,7 @@ class Runner {
         const Outcome& uo = ep.outcomes.at(up);
         if (uo.state == ItemState::kFresh) {
           one.AddField(up).AddField(uo.output_digest);
-          UpstreamOutputs u;
-          for (const auto& o : ep.record->stages.at(up).outputs) {
-            u.files.push_back(ws_.output_dir / o.path);
-            u.file_digests.push_back(o.digest);
-          }
-          u.digest = uo.output_digest;
-          input.upstream[up] = std::move(u);
+          input.upstream[up] = OutputsOf(ws_.output_dir, ep.record->stages.at(up));
         } else if (!uo.pending) {  // failed or blocked: settled, passed on as a failure
           input.ok = false;
           if (input.error.empty()) input.error = RootFailure(ep);
@@ -589,23 +614,16 @@ class Runner {
   }
 
   Outcome ExecuteDataset(DatasetEvaluation& de, const StagePlan& plan) const {
-    auto outputs_of = [&](const StageRecord& r) {
-      UpstreamOutputs u;
-      for (const auto& o : r.outputs) {
-        u.files.push_back(ws_.output_dir / o.path);
-        u.file_digests.push_back(o.digest);
-      }
-      u.digest = r.output_digest;
-      return u;
-    };
     std::map<std::string, UpstreamOutputs> dataset_upstream;
     for (const auto& up : plan.dataset_upstream) {
       // Fresh (EvaluateDataset checked), so its record was stored before this stage runs.
       auto loaded = LoadDatasetRecord(ws_.DatasetRecordDir(), up);
-      if (loaded.ok() && loaded->has_value()) dataset_upstream[up] = outputs_of(**loaded);
+      if (loaded.ok() && loaded->has_value())
+        dataset_upstream[up] = OutputsOf(ws_.output_dir, **loaded);
     }
     // A failed last run keeps the outputs of the run before it, which are still on disk.
-    UpstreamOutputs previous = de.record ? outputs_of(*de.record) : UpstreamOutputs{};
+    UpstreamOutputs previous =
+        de.record ? OutputsOf(ws_.output_dir, *de.record) : UpstreamOutputs{};
     StageRecord rec = RunInto(plan.info->OutputFolder(), de.ev.parts, [&](OutputSink& sink) {
       DatasetContext ctx{de.inputs, ws_.config, sink, std::move(dataset_upstream),
                          std::move(previous)};
@@ -699,6 +717,325 @@ StatusOr<Catalog> PrepareCatalog(const Workspace& ws, const PlanOptions& options
   return c;
 }
 
+// Selected episodes first, then the rest, each group in catalog order.
+std::vector<size_t> SelectedFirst(const std::vector<bool>& selected) {
+  std::vector<size_t> order;
+  for (size_t i = 0; i < selected.size(); ++i) {
+    if (selected[i]) order.push_back(i);
+  }
+  for (size_t i = 0; i < selected.size(); ++i) {
+    if (!selected[i]) order.push_back(i);
+  }
+  return order;
+}
+
+// The per-episode items of the selected episodes, stage by stage.
+std::vector<ItemStatus> EpisodeItems(const std::vector<StagePlan>& plans, const Catalog& catalog) {
+  std::vector<ItemStatus> items;
+  for (const auto& plan : plans) {
+    if (plan.info->scope != StageScope::kPerEpisode) continue;
+    for (size_t i = 0; i < catalog.episodes.size(); ++i) {
+      const EpisodeState& ep = catalog.episodes[i];
+      if (!catalog.selected[i]) continue;
+      const Outcome& o = ep.outcomes.at(plan.info->name);
+      items.push_back({plan.info->name, ep.ref->id, o.state, o.reasons});
+    }
+  }
+  return items;
+}
+
+// The workspace lock, the state folders and the open run log that a build needs; a dry run
+// writes nothing and gets an empty lock. Staging leftovers are cleared when no other make can
+// be staging.
+StatusOr<WorkspaceLock> BeginRun(const Workspace& ws, const MakeOptions& options, RunLog& log) {
+  if (options.dry_run) return WorkspaceLock();
+  GP_RETURN_IF_ERROR(PrepareStateDirs(ws));
+  const bool shard = options.shard.active();
+  GP_ASSIGN_OR_RETURN(WorkspaceLock lock,
+                      WorkspaceLock::Acquire(ws.state_dir, shard ? options.shard.ToString() : "",
+                                             options.wait_for_lock));
+  if (lock.exclusive()) {  // nobody else can be staging now: leftovers are from crashes
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator(ws.StagingDir(), ec)) fs::remove_all(e.path(), ec);
+  }
+  GP_RETURN_IF_ERROR(MakeDirs(ws.RecordTempDir()));
+  const std::string tag = shard ? "-shard-" + std::to_string(options.shard.index) + "-of-" +
+                                      std::to_string(options.shard.count)
+                                : "";
+  GP_RETURN_IF_ERROR(log.Open(ws.RunLogDir(), tag));
+  return lock;
+}
+
+// The run log's line for a stage that ran and succeeded.
+nlohmann::json RunEntry(const std::string& stage, const std::string& episode,
+                        const std::string& reason, const StageRecord& rec) {
+  nlohmann::json entry = {{"stage", stage},
+                          {"episode", episode},
+                          {"decision", "run"},
+                          {"reason", reason},
+                          {"duration_s", rec.duration_s}};
+  if (!rec.warnings.empty()) entry["warnings"] = rec.warnings;
+  if (!rec.metrics.is_null()) entry["metrics"] = rec.metrics;
+  return entry;
+}
+
+// One `make` over a catalog: what it decides and does for each item, and the tallies, streams
+// and stop flag that the episode workers share.
+class MakeRun {
+ public:
+  MakeRun(const Workspace& ws, const Runner& runner, const MakeOptions& options, RunLog& log,
+          size_t n_selected)
+      : runner_(runner),
+        options_(options),
+        out_(options.out ? *options.out : std::cout),
+        err_(options.err ? *options.err : std::cerr),
+        log_(log),
+        progress_(err_, n_selected, options.tty_progress,
+                  ws.config["make"]["progress_interval_s"].get<double>(), "episodes") {}
+
+  // Every per-episode stage of every episode. Selected episodes go first so that progress and a
+  // stop at a failure apply to them; the rest are only checked, for the dataset stages. A dry run
+  // prints its plan, in catalog order.
+  [[nodiscard]] Status BuildEpisodes(Catalog& catalog);
+
+  // The dataset stages, in dependency order, once the episodes are settled.
+  void BuildDatasetStages(const Catalog& catalog);
+
+  MakeSummary Finish(Clock::time_point started);
+
+ private:
+  std::string ProcessEpisode(EpisodeState& ep, bool selected);
+  std::string ProcessItem(EpisodeState& ep, const StagePlan& plan, bool selected);
+  std::string CountPlanned(const std::string& stage, const std::string& episode,
+                           const Outcome& outcome);
+  void SettleWithoutRunning(EpisodeState& ep, const std::string& stage, const Evaluation& ev);
+  void ReportRun(const EpisodeState& ep, const std::string& stage, const std::string& reason,
+                 const Outcome& outcome);
+  void CountUpToDate(const std::string& stage);
+  void EpisodeDone();
+  Outcome BuildDatasetStage(const Catalog& catalog, const StagePlan& plan,
+                            const std::map<std::string, Outcome>& dataset_outcomes);
+  Outcome RunDatasetStage(Runner::DatasetEvaluation& de, const StagePlan& plan,
+                          const std::string& reason);
+  // Callers hold mu_.
+  void PrintFailed(const std::string& stage, const std::string& episode, const std::string& why);
+  const char* ClearLine() const { return options_.tty_progress ? "\r\033[K" : ""; }
+
+  const Runner& runner_;
+  const MakeOptions& options_;
+  std::ostream& out_;  // dry-run plan
+  std::ostream& err_;  // progress, failures, warnings
+  RunLog& log_;
+  Progress progress_;
+  std::mutex mu_;  // guards summary_, up_to_date_per_stage_, out_ and err_ while episodes build
+  MakeSummary summary_;
+  std::map<std::string, size_t> up_to_date_per_stage_;
+  std::atomic<bool> stop_{false};
+  bool stopped_ = false;  // stop_ once the selected episodes are done
+  std::atomic<size_t> done_{0};
+};
+
+Status MakeRun::BuildEpisodes(Catalog& catalog) {
+  const std::vector<size_t> order = SelectedFirst(catalog.selected);
+  const auto n_selected =
+      static_cast<size_t>(std::count(catalog.selected.begin(), catalog.selected.end(), true));
+  std::vector<std::string> plan_lines(catalog.episodes.size());
+  auto process = [&](size_t k) {
+    const size_t i = order[k];
+    plan_lines[i] = ProcessEpisode(catalog.episodes[i], catalog.selected[i]);
+  };
+  const auto jobs = static_cast<size_t>(runner_.jobs());
+  Status s = ParallelFor(n_selected, jobs, process, &stop_);
+  stopped_ = stop_.load();
+  if (s.ok() && !stopped_) {
+    s = ParallelFor(order.size() - n_selected, jobs, [&](size_t k) { process(n_selected + k); });
+  }
+  progress_.Finish();
+  for (const auto& lines : plan_lines) out_ << lines;
+  return s;
+}
+
+// Returns the episode's dry-run plan lines.
+std::string MakeRun::ProcessEpisode(EpisodeState& ep, bool selected) {
+  runner_.LoadRecord(ep);
+  const bool build = selected && !options_.dry_run;
+  std::string plan_lines;
+  for (const auto& plan : runner_.plans()) {
+    if (plan.info->scope != StageScope::kPerEpisode) continue;
+    plan_lines += ProcessItem(ep, plan, selected);
+  }
+  if (build) runner_.StoreIfDirty(ep);
+  if (selected) EpisodeDone();
+  return plan_lines;
+}
+
+// Decides what one stage of one episode needs and does it; returns its dry-run plan line.
+std::string MakeRun::ProcessItem(EpisodeState& ep, const StagePlan& plan, bool selected) {
+  const std::string& stage = plan.info->name;
+  const Evaluation ev = runner_.Evaluate(ep, plan, options_.dry_run, selected);
+  ep.outcomes[stage] = ev.outcome;
+  if (!selected) return "";
+  if (ev.outcome.state == ItemState::kFresh) {
+    CountUpToDate(stage);
+    return "";
+  }
+  if (options_.dry_run) return CountPlanned(stage, ep.ref->id, ev.outcome);
+  if (!ev.can_run || stop_.load()) {
+    SettleWithoutRunning(ep, stage, ev);
+    return "";
+  }
+  ep.outcomes[stage] = runner_.Execute(ep, plan, ev.parts);
+  ReportRun(ep, stage, JoinReasons(ev.outcome.reasons), ep.outcomes[stage]);
+  return "";
+}
+
+std::string MakeRun::CountPlanned(const std::string& stage, const std::string& episode,
+                                  const Outcome& outcome) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (outcome.state == ItemState::kBlocked) {
+    ++summary_.blocked;
+    return "blocked   " + stage + " " + episode + ": " + FirstReason(outcome) + "\n";
+  }
+  ++summary_.would_run;
+  return "would run " + stage + " " + episode + ": " + JoinReasons(outcome.reasons) + "\n";
+}
+
+// An item that does not run: blocked by a failed upstream, failed before it could run (an
+// unreadable source), or left because the run is stopping (neither counted nor logged then).
+void MakeRun::SettleWithoutRunning(EpisodeState& ep, const std::string& stage,
+                                   const Evaluation& ev) {
+  const ItemState state = ev.outcome.state;
+  if (state == ItemState::kFailed) runner_.RecordFailure(ep, stage, ev);
+  const std::string why = FirstReason(ev.outcome);
+  std::lock_guard<std::mutex> lock(mu_);
+  if (state == ItemState::kFailed) {
+    ++summary_.failed;
+    PrintFailed(stage, ep.ref->id, why);
+    log_.Write(
+        {{"stage", stage}, {"episode", ep.ref->id}, {"decision", "failed"}, {"reason", why}});
+    if (!options_.keep_going) stop_ = true;
+  } else if (state == ItemState::kBlocked) {
+    ++summary_.blocked;
+    log_.Write(
+        {{"stage", stage}, {"episode", ep.ref->id}, {"decision", "blocked"}, {"reason", why}});
+  }
+}
+
+void MakeRun::ReportRun(const EpisodeState& ep, const std::string& stage, const std::string& reason,
+                        const Outcome& outcome) {
+  const StageRecord& rec = ep.record->stages.at(stage);
+  std::lock_guard<std::mutex> lock(mu_);
+  if (outcome.state == ItemState::kFresh) {
+    ++summary_.built;
+    // Shown once, when the work is done; the record keeps them for `status` and the report.
+    for (const std::string& w : rec.warnings) {
+      err_ << ClearLine() << "warning: " << stage << " " << ep.ref->id << ": " << w << "\n";
+    }
+    log_.Write(RunEntry(stage, ep.ref->id, reason, rec));
+    return;
+  }
+  ++summary_.failed;
+  const std::string why = FirstReason(outcome);
+  PrintFailed(stage, ep.ref->id, why);
+  log_.Write({{"stage", stage},
+              {"episode", ep.ref->id},
+              {"decision", "failed"},
+              {"reason", reason},
+              {"error", why},
+              {"duration_s", rec.duration_s}});
+  if (!options_.keep_going) stop_ = true;
+}
+
+void MakeRun::PrintFailed(const std::string& stage, const std::string& episode,
+                          const std::string& why) {
+  err_ << ClearLine() << "FAILED " << stage << " " << episode << ": " << why << "\n";
+}
+
+void MakeRun::CountUpToDate(const std::string& stage) {
+  std::lock_guard<std::mutex> lock(mu_);
+  ++summary_.up_to_date;
+  ++up_to_date_per_stage_[stage];
+}
+
+void MakeRun::EpisodeDone() {
+  const size_t done = ++done_;
+  size_t built = 0;
+  size_t failed = 0;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    built = summary_.built;
+    failed = summary_.failed;
+  }
+  progress_.Update(done, built, failed);
+}
+
+void MakeRun::BuildDatasetStages(const Catalog& catalog) {
+  std::map<std::string, Outcome> dataset_outcomes;
+  for (const auto& plan : runner_.plans()) {
+    if (plan.info->scope != StageScope::kDataset) continue;
+    Outcome o = BuildDatasetStage(catalog, plan, dataset_outcomes);
+    dataset_outcomes[plan.info->name] = std::move(o);
+  }
+}
+
+Outcome MakeRun::BuildDatasetStage(const Catalog& catalog, const StagePlan& plan,
+                                   const std::map<std::string, Outcome>& dataset_outcomes) {
+  const std::string& stage = plan.info->name;
+  if (options_.shard.active() || stopped_) {
+    ++summary_.waiting;
+    return {ItemState::kWaiting, {}, "", true};
+  }
+  auto de = runner_.EvaluateDataset(catalog.episodes, plan, dataset_outcomes, options_.dry_run);
+  const Outcome& o = de.ev.outcome;
+  const std::string reason = JoinReasons(o.reasons);
+  if (o.state == ItemState::kFresh) {
+    CountUpToDate(stage);
+  } else if (o.state == ItemState::kWaiting || !de.ev.can_run) {
+    ++summary_.waiting;
+    out_ << "waiting   " << stage << ": " << reason << "\n";
+  } else if (options_.dry_run) {
+    ++summary_.would_run;
+    out_ << "would run " << stage << ": " << reason << "\n";
+  } else {
+    return RunDatasetStage(de, plan, reason);
+  }
+  return o;
+}
+
+Outcome MakeRun::RunDatasetStage(Runner::DatasetEvaluation& de, const StagePlan& plan,
+                                 const std::string& reason) {
+  const std::string& stage = plan.info->name;
+  Outcome o = runner_.ExecuteDataset(de, plan);
+  if (o.state == ItemState::kFresh) {
+    ++summary_.built;
+    log_.Write({{"stage", stage}, {"decision", "run"}, {"reason", reason}});
+  } else {
+    ++summary_.failed;
+    err_ << "FAILED " << stage << ": " << o.reasons.front() << "\n";
+    log_.Write({{"stage", stage},
+                {"decision", "failed"},
+                {"reason", reason},
+                {"error", o.reasons.front()}});
+  }
+  return o;
+}
+
+MakeSummary MakeRun::Finish(Clock::time_point started) {
+  for (const auto& [stage, n] : up_to_date_per_stage_) {
+    log_.Write({{"stage", stage}, {"decision", "up_to_date"}, {"count", n}});
+  }
+  summary_.seconds = std::chrono::duration<double>(Clock::now() - started).count();
+  summary_.run_log = log_.path().string();
+  log_.Write({{"event", "end"},
+              {"built", summary_.built},
+              {"up_to_date", summary_.up_to_date},
+              {"failed", summary_.failed},
+              {"blocked", summary_.blocked},
+              {"waiting", summary_.waiting},
+              {"seconds", summary_.seconds}});
+  return summary_;
+}
+
 }  // namespace
 
 StatusOr<std::vector<ItemStatus>> Engine::Status(const PlanOptions& options) const {
@@ -715,15 +1052,7 @@ StatusOr<std::vector<ItemStatus>> Engine::Status(const PlanOptions& options) con
       ep.outcomes[plan.info->name] = runner.Evaluate(ep, plan, false, catalog.selected[i]).outcome;
     }
   }));
-  std::vector<ItemStatus> items;
-  for (const auto& plan : plans) {
-    if (plan.info->scope != StageScope::kPerEpisode) continue;
-    for (size_t i = 0; i < catalog.episodes.size(); ++i) {
-      if (!catalog.selected[i]) continue;
-      const Outcome& o = catalog.episodes[i].outcomes.at(plan.info->name);
-      items.push_back({plan.info->name, catalog.episodes[i].ref->id, o.state, o.reasons});
-    }
-  }
+  std::vector<ItemStatus> items = EpisodeItems(plans, catalog);
   std::map<std::string, Outcome> dataset_outcomes;
   for (const auto& plan : plans) {
     if (plan.info->scope != StageScope::kDataset) continue;
@@ -740,243 +1069,25 @@ StatusOr<std::vector<ItemStatus>> Engine::Status(const PlanOptions& options) con
 }
 
 StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
-  const auto t0 = Clock::now();
-  std::ostream& out = options.out ? *options.out : std::cout;
-  std::ostream& err = options.err ? *options.err : std::cerr;
+  const auto started = Clock::now();
   GP_ASSIGN_OR_RETURN(std::vector<StagePlan> plans, BuildPlans(ws_, registry_, options));
   const bool dataset = HasDatasetStage(plans) && !options.shard.active();
   GP_ASSIGN_OR_RETURN(Catalog catalog, PrepareCatalog(ws_, options, dataset));
-  const bool dry = options.dry_run;
-
-  std::optional<WorkspaceLock> lock;
+  WorkspaceLock lock;  // declared first: released after the run log is closed
   RunLog log;
-  if (!dry) {
-    GP_RETURN_IF_ERROR(PrepareStateDirs(ws_));
-    GP_ASSIGN_OR_RETURN(WorkspaceLock l,
-                        WorkspaceLock::Acquire(
-                            ws_.state_dir, options.shard.active() ? options.shard.ToString() : "",
-                            options.wait_for_lock));
-    lock.emplace(std::move(l));
-    if (lock->exclusive()) {  // nobody else can be staging now: leftovers are from crashes
-      std::error_code ec;
-      for (const auto& e : fs::directory_iterator(ws_.StagingDir(), ec))
-        fs::remove_all(e.path(), ec);
-    }
-    GP_RETURN_IF_ERROR(MakeDirs(ws_.RecordTempDir()));
-    std::string tag = options.shard.active() ? "-shard-" + std::to_string(options.shard.index) +
-                                                   "-of-" + std::to_string(options.shard.count)
-                                             : "";
-    GP_RETURN_IF_ERROR(log.Open(ws_.RunLogDir(), tag));
-  }
+  GP_ASSIGN_OR_RETURN(lock, BeginRun(ws_, options, log));
   Runner runner(ws_, registry_, plans, ResolveJobs(ws_, options.jobs));
-  size_t n_selected = std::count(catalog.selected.begin(), catalog.selected.end(), true);
+  const auto n_selected =
+      static_cast<size_t>(std::count(catalog.selected.begin(), catalog.selected.end(), true));
   log.Write({{"event", "start"},
              {"episodes", n_selected},
              {"stages", registry_.StageNames()},
              {"jobs", runner.jobs()},
              {"shard", options.shard.ToString()}});
-
-  MakeSummary summary;
-  std::mutex mu;  // guards summary, out and err
-  std::map<std::string, size_t> up_to_date_per_stage;
-  std::atomic<bool> stop{false};
-  std::atomic<size_t> done{0};
-  std::vector<std::string> plan_lines(catalog.episodes.size());  // dry run, printed in id order
-  const double interval = ws_.config["make"]["progress_interval_s"].get<double>();
-  Progress progress(err, n_selected, options.tty_progress, interval, "episodes");
-
-  auto process = [&](size_t i) {
-    EpisodeState& ep = catalog.episodes[i];
-    runner.LoadRecord(ep);
-    const bool build = catalog.selected[i] && !dry;
-    for (const auto& plan : plans) {
-      if (plan.info->scope != StageScope::kPerEpisode) continue;
-      const std::string& name = plan.info->name;
-      Evaluation ev = runner.Evaluate(ep, plan, dry, catalog.selected[i]);
-      if (!catalog.selected[i]) {
-        ep.outcomes[name] = ev.outcome;
-        continue;
-      }
-      if (ev.outcome.state == ItemState::kFresh) {
-        ep.outcomes[name] = ev.outcome;
-        std::lock_guard<std::mutex> l(mu);
-        ++summary.up_to_date;
-        ++up_to_date_per_stage[name];
-        continue;
-      }
-      if (dry) {
-        ep.outcomes[name] = ev.outcome;
-        std::lock_guard<std::mutex> l(mu);
-        const std::string why = ev.outcome.reasons.empty() ? "" : ev.outcome.reasons.front();
-        if (ev.outcome.state == ItemState::kBlocked) {
-          ++summary.blocked;
-          plan_lines[i] += "blocked   " + name + " " + ep.ref->id + ": " + why + "\n";
-        } else {
-          ++summary.would_run;
-          std::string all;
-          for (const auto& r : ev.outcome.reasons) all += (all.empty() ? "" : "; ") + r;
-          plan_lines[i] += "would run " + name + " " + ep.ref->id + ": " + all + "\n";
-        }
-        continue;
-      }
-      if (!ev.can_run || stop.load()) {
-        // Blocked by a failed upstream, or an unreadable source (a failure of its own).
-        Outcome o = ev.outcome;
-        if (ev.outcome.state == ItemState::kFailed && build) {
-          ep.record = ep.record ? ep.record : EpisodeRecord{ep.ref->id, {}, {}};
-          StageRecord fr;
-          fr.ok = false;
-          fr.parts = ev.parts;
-          fr.fingerprint = ev.parts.Fingerprint();
-          fr.error = o.reasons.empty() ? "failed" : o.reasons.front();
-          fr.finished_at = NowUtcIso8601();
-          if (auto it = ep.record->stages.find(name); it != ep.record->stages.end()) {
-            fr.outputs = it->second.outputs;
-          }
-          ep.record->stages[name] = fr;
-          StoreEpisodeRecord(ws_.ManifestDir(), *ep.record, ws_.RecordTempDir()).IgnoreError();
-        }
-        ep.outcomes[name] = o;
-        std::lock_guard<std::mutex> l(mu);
-        const std::string why = o.reasons.empty() ? "" : o.reasons.front();
-        if (o.state == ItemState::kFailed) {
-          ++summary.failed;
-          err << (options.tty_progress ? "\r\033[K" : "") << "FAILED " << name << " " << ep.ref->id
-              << ": " << why << "\n";
-          log.Write(
-              {{"stage", name}, {"episode", ep.ref->id}, {"decision", "failed"}, {"reason", why}});
-          if (!options.keep_going) stop = true;
-        } else if (o.state == ItemState::kBlocked) {
-          ++summary.blocked;
-          log.Write(
-              {{"stage", name}, {"episode", ep.ref->id}, {"decision", "blocked"}, {"reason", why}});
-        }
-        continue;
-      }
-      std::string reason;
-      for (const auto& r : ev.outcome.reasons) reason += (reason.empty() ? "" : "; ") + r;
-      Outcome o = runner.Execute(ep, plan, ev.parts);
-      ep.outcomes[name] = o;
-      const double dur = ep.record->stages[name].duration_s;
-      std::lock_guard<std::mutex> l(mu);
-      if (o.state == ItemState::kFresh) {
-        ++summary.built;
-        const std::vector<std::string>& warnings = ep.record->stages[name].warnings;
-        // Shown once, when the work is done; the record keeps them for `status` and the report.
-        for (const std::string& w : warnings) {
-          err << (options.tty_progress ? "\r\033[K" : "") << "warning: " << name << " "
-              << ep.ref->id << ": " << w << "\n";
-        }
-        nlohmann::json entry = {{"stage", name},
-                                {"episode", ep.ref->id},
-                                {"decision", "run"},
-                                {"reason", reason},
-                                {"duration_s", dur}};
-        if (!warnings.empty()) entry["warnings"] = warnings;
-        if (const nlohmann::json& m = ep.record->stages[name].metrics; !m.is_null()) {
-          entry["metrics"] = m;
-        }
-        log.Write(entry);
-      } else {
-        ++summary.failed;
-        const std::string why = o.reasons.empty() ? "" : o.reasons.front();
-        err << (options.tty_progress ? "\r\033[K" : "") << "FAILED " << name << " " << ep.ref->id
-            << ": " << why << "\n";
-        log.Write({{"stage", name},
-                   {"episode", ep.ref->id},
-                   {"decision", "failed"},
-                   {"reason", reason},
-                   {"error", why},
-                   {"duration_s", dur}});
-        if (!options.keep_going) stop = true;
-      }
-    }
-    if (build) runner.StoreIfDirty(ep);
-    if (catalog.selected[i]) {
-      const size_t d = ++done;
-      size_t built;
-      size_t failed;
-      {
-        std::lock_guard<std::mutex> l(mu);
-        built = summary.built;
-        failed = summary.failed;
-      }
-      progress.Update(d, built, failed);
-    }
-  };
-  // Selected episodes first so progress and --keep-going stops apply to them; the rest are only
-  // checked, for the dataset stages.
-  std::vector<size_t> order;
-  for (size_t i = 0; i < catalog.episodes.size(); ++i) {
-    if (catalog.selected[i]) order.push_back(i);
-  }
-  const size_t n_first = order.size();
-  for (size_t i = 0; i < catalog.episodes.size(); ++i) {
-    if (!catalog.selected[i]) order.push_back(i);
-  }
-  const auto jobs = static_cast<size_t>(runner.jobs());
-  giftprep::Status episodes = ParallelFor(
-      n_first, jobs, [&](size_t k) { process(order[k]); }, &stop);
-  const bool stopped = stop.load();
-  if (episodes.ok() && !stopped) {
-    episodes =
-        ParallelFor(order.size() - n_first, jobs, [&](size_t k) { process(order[n_first + k]); });
-  }
-  progress.Finish();
-  for (const auto& lines : plan_lines) out << lines;
-  GP_RETURN_IF_ERROR(episodes);
-
-  std::map<std::string, Outcome> dataset_outcomes;
-  for (const auto& plan : plans) {
-    if (plan.info->scope != StageScope::kDataset) continue;
-    const std::string& name = plan.info->name;
-    if (options.shard.active() || stopped) {
-      ++summary.waiting;
-      dataset_outcomes[name] = {ItemState::kWaiting, {}, "", true};
-      continue;
-    }
-    auto de = runner.EvaluateDataset(catalog.episodes, plan, dataset_outcomes, dry);
-    Outcome o = de.ev.outcome;
-    std::string reason;
-    for (const auto& r : o.reasons) reason += (reason.empty() ? "" : "; ") + r;
-    if (o.state == ItemState::kFresh) {
-      ++summary.up_to_date;
-      ++up_to_date_per_stage[name];
-    } else if (o.state == ItemState::kWaiting || !de.ev.can_run) {
-      ++summary.waiting;
-      out << "waiting   " << name << ": " << reason << "\n";
-    } else if (dry) {
-      ++summary.would_run;
-      out << "would run " << name << ": " << reason << "\n";
-    } else {
-      o = runner.ExecuteDataset(de, plan);
-      if (o.state == ItemState::kFresh) {
-        ++summary.built;
-        log.Write({{"stage", name}, {"decision", "run"}, {"reason", reason}});
-      } else {
-        ++summary.failed;
-        err << "FAILED " << name << ": " << o.reasons.front() << "\n";
-        log.Write({{"stage", name},
-                   {"decision", "failed"},
-                   {"reason", reason},
-                   {"error", o.reasons.front()}});
-      }
-    }
-    dataset_outcomes[name] = o;
-  }
-  for (const auto& [stage, n] : up_to_date_per_stage) {
-    log.Write({{"stage", stage}, {"decision", "up_to_date"}, {"count", n}});
-  }
-  summary.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
-  summary.run_log = log.path().string();
-  log.Write({{"event", "end"},
-             {"built", summary.built},
-             {"up_to_date", summary.up_to_date},
-             {"failed", summary.failed},
-             {"blocked", summary.blocked},
-             {"waiting", summary.waiting},
-             {"seconds", summary.seconds}});
-  return summary;
+  MakeRun run(ws_, runner, options, log, n_selected);
+  GP_RETURN_IF_ERROR(run.BuildEpisodes(catalog));
+  run.BuildDatasetStages(catalog);
+  return run.Finish(started);
 }
 
 StatusOr<size_t> Engine::Clean(const std::vector<std::string>& stages,
