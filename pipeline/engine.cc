@@ -53,18 +53,26 @@ struct StagePlan {
   const StageInfo* info = nullptr;
   std::map<std::string, std::string> config;  // key -> canonical JSON
   bool forced = false;
-  std::vector<std::string> episode_upstream;
+  std::vector<const StageInfo*> episode_upstream;
   std::vector<std::string> dataset_upstream;
 };
 
+// Whether the stage is for the episode's source kind. The engine passes over it otherwise: it
+// neither runs nor lists nor counts it, and its dependents see no entry for it.
+bool AppliesTo(const StageInfo& info, const EpisodeRef& episode) {
+  return info.AppliesToSourceKind(episode.source_config.value("kind", std::string()));
+}
+
 // What a stage reading the committed outputs that `record` lists is given of them.
-UpstreamOutputs OutputsOf(const fs::path& output_dir, const StageRecord& record) {
+UpstreamOutputs OutputsOf(const fs::path& output_dir, const StageRecord& record,
+                          bool episode_artifact) {
   UpstreamOutputs u;
   for (const auto& o : record.outputs) {
     u.files.push_back(output_dir / o.path);
     u.file_digests.push_back(o.digest);
   }
   u.digest = record.output_digest;
+  u.episode_artifact = episode_artifact;
   return u;
 }
 
@@ -215,20 +223,21 @@ class Runner {
       auto it = ep.record->stages.find(info.name);
       if (it != ep.record->stages.end()) rec = &it->second;
     }
-    for (const auto& up : plan.episode_upstream) {
-      const Outcome& uo = ep.outcomes.at(up);
+    for (const StageInfo* up : plan.episode_upstream) {
+      if (!AppliesTo(*up, *ep.ref)) continue;
+      const Outcome& uo = ep.outcomes.at(up->name);
       if (uo.state == ItemState::kFailed || uo.state == ItemState::kBlocked) {
-        ev.outcome = {ItemState::kBlocked, {"upstream " + up + " failed"}, "", false};
+        ev.outcome = {ItemState::kBlocked, {"upstream " + up->name + " failed"}, "", false};
         return ev;
       }
       if (uo.pending) {
         ev.outcome = {rec ? ItemState::kStale : ItemState::kNeverBuilt,
-                      {"upstream " + up + (dry_run ? " will rebuild" : " is not up to date")},
+                      {"upstream " + up->name + (dry_run ? " will rebuild" : " is not up to date")},
                       "",
                       true};
         return ev;
       }
-      ev.parts.upstream[up] = uo.output_digest;
+      ev.parts.upstream[up->name] = uo.output_digest;
     }
     if (info.reads_source) {
       auto digest = SourceDigest(ep);
@@ -407,8 +416,10 @@ class Runner {
   // Runs one per-episode stage and records the result. Returns the new outcome.
   Outcome Execute(EpisodeState& ep, const StagePlan& plan, FingerprintParts parts) const {
     std::map<std::string, UpstreamOutputs> upstream;
-    for (const auto& up : plan.episode_upstream) {
-      upstream[up] = OutputsOf(ws_.output_dir, ep.record->stages.at(up));
+    for (const StageInfo* up : plan.episode_upstream) {
+      if (!AppliesTo(*up, *ep.ref)) continue;
+      upstream[up->name] =
+          OutputsOf(ws_.output_dir, ep.record->stages.at(up->name), up->provides_episode);
     }
     if (!ep.record) ep.record = EpisodeRecord{ep.ref->id, {}, {}};
     const std::string source_digest = parts.source_digest;
@@ -457,6 +468,18 @@ class Runner {
     StoreEpisodeRecord(ws_.ManifestDir(), *ep.record, ws_.RecordTempDir()).IgnoreError();
   }
 
+  // Drops what the record holds of a stage that is not for the episode's source kind (a record
+  // written before the stage declared its kinds, or before the source changed kind), so that
+  // `inspect` shows only the stages that are the episode's.
+  void ForgetStage(EpisodeState& ep, const std::string& stage) const {
+    if (!ep.record) return;
+    auto it = ep.record->stages.find(stage);
+    if (it == ep.record->stages.end()) return;
+    RemoveStaleOutputs(it->second.outputs, {});
+    ep.record->stages.erase(it);
+    ep.dirty = true;
+  }
+
   // Dataset stages read every episode's outcome of their per-episode upstream stages.
   struct DatasetEvaluation {
     Evaluation ev;
@@ -503,15 +526,17 @@ class Runner {
       Hasher one;
       one.AddField(ep.ref->id);
       bool settled = true;
-      for (const auto& up : plan.episode_upstream) {
-        const Outcome& uo = ep.outcomes.at(up);
+      for (const StageInfo* up : plan.episode_upstream) {
+        if (!AppliesTo(*up, *ep.ref)) continue;
+        const Outcome& uo = ep.outcomes.at(up->name);
         if (uo.state == ItemState::kFresh) {
-          one.AddField(up).AddField(uo.output_digest);
-          input.upstream[up] = OutputsOf(ws_.output_dir, ep.record->stages.at(up));
+          one.AddField(up->name).AddField(uo.output_digest);
+          input.upstream[up->name] =
+              OutputsOf(ws_.output_dir, ep.record->stages.at(up->name), up->provides_episode);
         } else if (!uo.pending) {  // failed or blocked: settled, passed on as a failure
           input.ok = false;
           if (input.error.empty()) input.error = RootFailure(ep);
-          one.AddField(up).AddField("failed:" + input.error);
+          one.AddField(up->name).AddField("failed:" + input.error);
         } else {
           settled = false;
         }
@@ -619,11 +644,11 @@ class Runner {
       // Fresh (EvaluateDataset checked), so its record was stored before this stage runs.
       auto loaded = LoadDatasetRecord(ws_.DatasetRecordDir(), up);
       if (loaded.ok() && loaded->has_value())
-        dataset_upstream[up] = OutputsOf(ws_.output_dir, **loaded);
+        dataset_upstream[up] = OutputsOf(ws_.output_dir, **loaded, false);
     }
     // A failed last run keeps the outputs of the run before it, which are still on disk.
     UpstreamOutputs previous =
-        de.record ? OutputsOf(ws_.output_dir, *de.record) : UpstreamOutputs{};
+        de.record ? OutputsOf(ws_.output_dir, *de.record, false) : UpstreamOutputs{};
     StageRecord rec = RunInto(plan.info->OutputFolder(), de.ev.parts, [&](OutputSink& sink) {
       DatasetContext ctx{de.inputs, ws_.config, sink, std::move(dataset_upstream),
                          std::move(previous)};
@@ -676,8 +701,9 @@ StatusOr<std::vector<StagePlan>> BuildPlans(const Workspace& ws, const Registry&
     for (const auto& key : p.info->config_keys) p.config[key] = LookupDotted(ws.config, key).dump();
     p.forced = options.force_all || options.force_stages.contains(p.info->name);
     for (const auto& up : p.info->upstream) {
-      if (registry.FindStage(up)->Info().scope == StageScope::kPerEpisode) {
-        p.episode_upstream.push_back(up);
+      const StageInfo& up_info = registry.FindStage(up)->Info();
+      if (up_info.scope == StageScope::kPerEpisode) {
+        p.episode_upstream.push_back(&up_info);
       } else {
         p.dataset_upstream.push_back(up);
       }
@@ -736,7 +762,7 @@ std::vector<ItemStatus> EpisodeItems(const std::vector<StagePlan>& plans, const 
     if (plan.info->scope != StageScope::kPerEpisode) continue;
     for (size_t i = 0; i < catalog.episodes.size(); ++i) {
       const EpisodeState& ep = catalog.episodes[i];
-      if (!catalog.selected[i]) continue;
+      if (!catalog.selected[i] || !AppliesTo(*plan.info, *ep.ref)) continue;
       const Outcome& o = ep.outcomes.at(plan.info->name);
       items.push_back({plan.info->name, ep.ref->id, o.state, o.reasons});
     }
@@ -862,7 +888,11 @@ std::string MakeRun::ProcessEpisode(EpisodeState& ep, bool selected) {
   std::string plan_lines;
   for (const auto& plan : runner_.plans()) {
     if (plan.info->scope != StageScope::kPerEpisode) continue;
-    plan_lines += ProcessItem(ep, plan, selected);
+    if (AppliesTo(*plan.info, *ep.ref)) {
+      plan_lines += ProcessItem(ep, plan, selected);
+    } else if (build) {
+      runner_.ForgetStage(ep, plan.info->name);
+    }
   }
   if (build) runner_.StoreIfDirty(ep);
   if (selected) EpisodeDone();
@@ -1048,7 +1078,7 @@ StatusOr<std::vector<ItemStatus>> Engine::Status(const PlanOptions& options) con
     EpisodeState& ep = catalog.episodes[i];
     runner.LoadRecord(ep);
     for (const auto& plan : plans) {
-      if (plan.info->scope != StageScope::kPerEpisode) continue;
+      if (plan.info->scope != StageScope::kPerEpisode || !AppliesTo(*plan.info, *ep.ref)) continue;
       ep.outcomes[plan.info->name] = runner.Evaluate(ep, plan, false, catalog.selected[i]).outcome;
     }
   }));

@@ -69,6 +69,82 @@ class FilesSourceAdapter : public SourceAdapter {
   }
 };
 
+std::string JoinNames(const std::vector<std::string>& names) {
+  std::string all;
+  for (const auto& n : names) all += (all.empty() ? "'" : ", '") + n + "'";
+  return all.empty() ? "none" : all;
+}
+
+// Source kinds select the episodes a stage runs for, so only per-episode stages have them, and a
+// kind no adapter lists (a typo) would silently leave the stage with no episode at all.
+Status CheckSourceKinds(const std::vector<const StageInfo*>& stages,
+                        const std::vector<std::string>& adapter_kinds) {
+  for (const StageInfo* info : stages) {
+    if (info->scope == StageScope::kDataset &&
+        (info->provides_episode || !info->source_kinds.empty()))
+      return Internal("dataset stage '" + info->name +
+                      "' cannot provide the episode artifact or be limited to source kinds");
+    for (const auto& kind : info->source_kinds) {
+      if (std::find(adapter_kinds.begin(), adapter_kinds.end(), kind) == adapter_kinds.end())
+        return Internal("stage '" + info->name + "' is for source kind '" + kind +
+                        "', which no source adapter lists (kinds: " + JoinNames(adapter_kinds) +
+                        ")");
+    }
+  }
+  return Status::Ok();
+}
+
+// The providers among `names` that apply to source kind `kind`.
+std::vector<std::string> ProvidersFor(const std::string& kind,
+                                      const std::vector<std::string>& names,
+                                      const std::map<std::string, const StageInfo*>& by_name) {
+  std::vector<std::string> providers;
+  for (const auto& n : names) {
+    const StageInfo* info = by_name.at(n);
+    if (info->provides_episode && info->AppliesToSourceKind(kind)) providers.push_back(n);
+  }
+  return providers;
+}
+
+// A stage reads the episode artifact when it lists a provider of it upstream (RootArtifact looks
+// at its direct upstream only). For every source kind it is for, and that some stage provides the
+// artifact for, exactly one of its upstream stages must provide it: with none, its episodes of
+// that kind would quietly lack the artifact; with two, which one RootArtifact returns would be
+// arbitrary. A stage for every kind is checked against the kinds some provider serves; kinds no
+// provider serves (the built-in `files` kind, in the shipped registry) are left alone, as an
+// episode there has no artifact to miss.
+Status CheckEpisodeProviders(const std::vector<const StageInfo*>& stages,
+                             const std::vector<std::string>& adapter_kinds) {
+  std::map<std::string, const StageInfo*> by_name;
+  std::vector<std::string> all_names;
+  for (const StageInfo* info : stages) {
+    by_name[info->name] = info;
+    all_names.push_back(info->name);
+  }
+  for (const StageInfo* info : stages) {
+    const bool reads_artifact =
+        std::any_of(info->upstream.begin(), info->upstream.end(),
+                    [&](const std::string& up) { return by_name.at(up)->provides_episode; });
+    if (!reads_artifact) continue;
+    const std::vector<std::string>& kinds =
+        info->source_kinds.empty() ? adapter_kinds : info->source_kinds;
+    for (const auto& kind : kinds) {
+      const std::vector<std::string> anywhere = ProvidersFor(kind, all_names, by_name);
+      const std::vector<std::string> upstream = ProvidersFor(kind, info->upstream, by_name);
+      if (upstream.size() > 1)
+        return Internal("stage '" + info->name + "' lists " + JoinNames(upstream) +
+                        " upstream, which all provide the episode artifact for source kind '" +
+                        kind + "'; it must list one");
+      if (upstream.empty() && (!anywhere.empty() || !info->source_kinds.empty()))
+        return Internal("stage '" + info->name +
+                        "' reads the episode artifact, but none of its upstream stages provides "
+                        "it for source kind '" +
+                        kind + "' (providers of that kind: " + JoinNames(anywhere) + ")");
+    }
+  }
+  return Status::Ok();
+}
+
 }  // namespace
 
 std::unique_ptr<SourceAdapter> MakeFilesSourceAdapter() {
@@ -141,6 +217,10 @@ Status Registry::Finalize() {
     return Status::Ok();
   };
   for (const auto& s : stages_) GP_RETURN_IF_ERROR(visit(s.get()));
+  std::vector<const StageInfo*> infos;
+  for (const Stage* s : order_) infos.push_back(&s->Info());
+  GP_RETURN_IF_ERROR(CheckSourceKinds(infos, SourceKinds()));
+  GP_RETURN_IF_ERROR(CheckEpisodeProviders(infos, SourceKinds()));
   // Per-episode stages first (in dependency order), then dataset stages: the scheduler runs
   // every episode's chain before the dataset stages.
   std::stable_partition(order_.begin(), order_.end(),

@@ -37,7 +37,9 @@ class Registry {
   [[nodiscard]] Status AddStage(std::unique_ptr<Stage> stage);
   void AddSourceAdapter(std::unique_ptr<SourceAdapter> adapter);
 
-  // Checks upstream names exist, dataset stages have no per-episode dependents, and no cycles.
+  // Checks upstream names exist, dataset stages have no per-episode dependents, no cycles, source
+  // kinds name registered source adapters, and stages that read the episode artifact have exactly
+  // one provider of it for each source kind. Call it once every stage and adapter is registered.
   [[nodiscard]] Status Finalize();
 
   const std::vector<Stage*>& TopoOrder() const { return order_; }  // valid after Finalize

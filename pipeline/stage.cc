@@ -19,9 +19,8 @@ const nlohmann::json& LookupDotted(const nlohmann::json& root, const std::string
 
 const UpstreamOutputs& RootArtifact(const std::map<std::string, UpstreamOutputs>& upstream) {
   static const UpstreamOutputs kNone;
-  for (const std::string& stage : kRootStages) {
-    auto it = upstream.find(stage);
-    if (it != upstream.end() && !it->second.Find("episode.json").empty()) return it->second;
+  for (const auto& [stage, outputs] : upstream) {
+    if (outputs.episode_artifact && !outputs.Find("episode.json").empty()) return outputs;
   }
   return kNone;
 }

@@ -1,6 +1,7 @@
 // The stage interface. A stage declares what it reads; the engine decides when it runs.
 #pragma once
 
+#include <algorithm>
 #include <filesystem>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -20,15 +21,27 @@ struct StageInfo {
   std::vector<std::string> config_keys;  // dotted paths into the resolved config it reads
   std::vector<std::string> upstream;     // stages whose outputs it reads
   StageScope scope = StageScope::kPerEpisode;
-  // Whether the source file's digest enters the fingerprint. Root stages (replay, ingest) read
-  // the source; later stages read only artifacts, so an unchanged artifact cuts rebuilds off.
+  // Whether the source file's digest enters the fingerprint. The stages that turn a source into
+  // the episode artifact read it; later stages read only artifacts, so an unchanged artifact cuts
+  // rebuilds off.
   bool reads_source = false;
+  // The source kinds (`sources[].kind`) whose episodes the stage is for; empty: every kind. For an
+  // episode of another kind the stage is not run, listed or counted, and stages downstream of it
+  // see no entry for it among their upstream outputs.
+  std::vector<std::string> source_kinds;
+  // The stage writes the episode artifact (schemas/episode) of the episodes it is for. Stages
+  // that list it upstream find that artifact with RootArtifact, whichever provider wrote it.
+  bool provides_episode = false;
   // JSON Schema of the config section named after the stage (null: the stage has no section).
   nlohmann::json options_schema;
   // Folder under <output_dir> its outputs go to; empty = the stage's name. Two stages may share
   // one (the cache's episode files and its index) as long as their file names differ.
   std::string output_folder;
   const std::string& OutputFolder() const { return output_folder.empty() ? name : output_folder; }
+  bool AppliesToSourceKind(const std::string& kind) const {
+    return source_kinds.empty() ||
+           std::find(source_kinds.begin(), source_kinds.end(), kind) != source_kinds.end();
+  }
 };
 
 struct EpisodeRef {
@@ -48,14 +61,15 @@ struct UpstreamOutputs {
   std::vector<std::filesystem::path> files;  // absolute paths
   std::vector<std::string> file_digests;     // XXH3-128 of each file, as committed
   std::string digest;                        // combined digest of those files
+  bool episode_artifact = false;             // the upstream stage provides the episode artifact
   // The committed file whose path ends with `name`, or an empty path.
   std::filesystem::path Find(const std::string& name) const;
 };
 
-// The episode artifact (schemas/episode) comes from replay (simulation) or ingest (recordings):
-// the upstream entry, among those two, that holds `episode.json`; an empty one when neither does.
+// The episode artifact (schemas/episode): the upstream entry of the stage that provides it for
+// this episode's source kind (StageInfo::provides_episode), when that entry holds `episode.json`;
+// an empty one otherwise.
 const UpstreamOutputs& RootArtifact(const std::map<std::string, UpstreamOutputs>& upstream);
-inline const std::vector<std::string> kRootStages = {"replay", "ingest"};
 
 class OutputSink {
  public:

@@ -377,12 +377,13 @@ class IngestStage : public Stage {
     info_.schema_version = "episode/1";
     info_.config_keys = {"ingest"};
     info_.reads_source = true;
+    info_.source_kinds = {"rgbd_episode"};
+    info_.provides_episode = true;
     info_.options_schema = IngestOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
   // Every file of the folder it reads: editing a mask or a depth image reruns the episode.
   std::vector<fs::path> ExtraInputs(const EpisodeRef& episode, const json&) const override {
-    if (episode.source_config.value("kind", "") != "rgbd_episode") return {};
     std::vector<fs::path> files;
     std::error_code ec;
     const fs::path dir = episode.source_path.parent_path();
@@ -406,7 +407,6 @@ class IngestStage : public Stage {
 
 Status IngestStage::RunEpisode(EpisodeContext& ctx) {
   const EpisodeRef& ep = ctx.episode;
-  if (ep.source_config.value("kind", "") != "rgbd_episode") return Status::Ok();  // replay's
   GP_ASSIGN_OR_RETURN(Folder f, ReadFolder(ep.source_path, ep.source_config));
   const std::string where = ep.source_path.string();
   GP_ASSIGN_OR_RETURN(auto masks,

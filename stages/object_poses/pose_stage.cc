@@ -99,6 +99,8 @@ class ObjectPosesStage : public Stage {
     info_.schema_version = "object_poses/1";
     info_.config_keys = {"object_poses"};
     info_.upstream = {"replay", "ingest"};
+    // Every source kind: recordings need their poses estimated, and `mode: estimate` estimates a
+    // simulation's too, to measure the estimator against the privileged poses.
     info_.options_schema = ObjectPosesOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }

@@ -255,14 +255,13 @@ class ReplayStage : public Stage {
     info_.schema_version = kEpisodeSchemaVersion;
     info_.config_keys = {"replay"};
     info_.reads_source = true;
+    info_.source_kinds = {"sim_hdf5"};
+    info_.provides_episode = true;
     info_.options_schema = ReplayOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
 
   Status RunEpisode(EpisodeContext& ctx) override {
-    // Episodes of other source kinds (RGB-D folders, for ingest) are not replay's: it writes
-    // nothing for them, and later stages read the artifact of whichever root stage wrote one.
-    if (ctx.episode.source_config.value("kind", "") != "sim_hdf5") return Status::Ok();
     GP_ASSIGN_OR_RETURN(ReplayOptions options, ReplayOptions::FromJson(ctx.Option("replay")));
     return Replay(ctx, options);
   }

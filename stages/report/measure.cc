@@ -272,9 +272,8 @@ json NotApplicable(const std::string& reason) { return {{"not_applicable", reaso
 
 std::string StageOfRoot(const std::map<std::string, UpstreamOutputs>& up,
                         const UpstreamOutputs& root) {
-  for (const std::string& s : kRootStages) {
-    auto it = up.find(s);
-    if (it != up.end() && &it->second == &root) return s;
+  for (const auto& [stage, outputs] : up) {
+    if (&outputs == &root) return stage;
   }
   return "episode";
 }

@@ -1,12 +1,16 @@
 // The engine in-process over the test stages: failures, keep-going, blocked items, dataset
-// stages over failed episodes, forcing, and early cutoff.
+// stages over failed episodes, forcing, early cutoff, and stages limited to source kinds.
 #include "pipeline/engine.h"
 
 #include <gtest/gtest.h>
 
 #include <cstdlib>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 
+#include "pipeline/manifest.h"
 #include "tests/support/process.h"
 #include "tests/support/test_stages.h"
 #include "tests/support/toy_workspace.h"
@@ -191,6 +195,203 @@ TEST_F(EngineTest, StageOutputsAreCommittedUnderStageAndEpisode) {
   for (const auto& e : fs::recursive_directory_iterator(ws_->StagingDir())) {
     EXPECT_FALSE(e.is_regular_file()) << "left in staging: " << e.path();
   }
+}
+
+// Two source kinds over small text files: `files` (demos/ep_00, demos/ep_01) and `notes`
+// (notes/ep_00, notes/ep_01), each with its own provider of the episode artifact.
+class SourceKindTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    for (int i = 0; i < 2; ++i) {
+      const std::string name = "ep_0" + std::to_string(i) + ".txt";
+      testing::WriteText(dir_.path() / "data" / name, "file " + std::to_string(i) + "\n");
+      testing::WriteText(dir_.path() / "notes" / name, "note " + std::to_string(i) + "\n");
+    }
+    testing::WriteText(dir_.path() / "giftprep.yaml",
+                       "version: 1\n"
+                       "sources:\n"
+                       "  - {name: demos, kind: files, path: data, pattern: '*.txt'}\n"
+                       "  - {name: notes, kind: notes, path: notes, pattern: '*.txt'}\n"
+                       "make:\n  jobs: 2\n");
+  }
+
+  // from_files (kind files) and from_notes (kind notes) provide the artifact; `copy` (every kind)
+  // writes an episode.json too but has no role. `reader` reads the artifact for `reader_kinds`
+  // (empty: every kind), and the dataset stage `index` lists each episode's.
+  void Open(std::vector<std::string> reader_kinds = {}) {
+    registry_ = std::make_unique<Registry>();
+    registry_->AddSourceAdapter(testing::MakeRenamedFilesAdapter("notes"));
+    ASSERT_TRUE(registry_->AddStage(testing::MakeProviderStage("from_files", {"files"})).ok());
+    ASSERT_TRUE(registry_->AddStage(testing::MakeProviderStage("from_notes", {"notes"})).ok());
+    ASSERT_TRUE(registry_->AddStage(testing::MakeProviderStage("copy", {}, false)).ok());
+    const std::vector<std::string> upstream = {"copy", "from_files", "from_notes"};
+    ASSERT_TRUE(registry_
+                    ->AddStage(testing::MakeArtifactReaderStage("reader", upstream,
+                                                                std::move(reader_kinds)))
+                    .ok());
+    ASSERT_TRUE(registry_->AddStage(testing::MakeArtifactIndexStage("index", upstream)).ok());
+    const giftprep::Status finalized = registry_->Finalize();
+    ASSERT_TRUE(finalized.ok()) << finalized.message();
+    auto ws = OpenWorkspace(dir_.path(), *registry_);
+    ASSERT_TRUE(ws.ok()) << ws.status().message();
+    ws_ = std::make_unique<Workspace>(std::move(*ws));
+  }
+
+  MakeSummary Make(MakeOptions opt = {}) {
+    opt.out = &out_;
+    opt.err = &err_;
+    auto s = Engine(*ws_, *registry_).Make(opt);
+    EXPECT_TRUE(s.ok()) << s.status().message();
+    EXPECT_EQ(err_.str().find("FAILED"), std::string::npos) << err_.str();
+    return s.ok() ? *s : MakeSummary{};
+  }
+
+  std::set<std::string> StatusKeys() {
+    auto items = Engine(*ws_, *registry_).Status({});
+    EXPECT_TRUE(items.ok());
+    std::set<std::string> keys;
+    for (const auto& it : items.ok() ? *items : std::vector<ItemStatus>{})
+      keys.insert(it.stage + " " + it.episode);
+    return keys;
+  }
+
+  std::set<std::string> RecordedStages(const std::string& episode) {
+    auto rec = LoadEpisodeRecord(ws_->ManifestDir(), episode);
+    EXPECT_TRUE(rec.ok() && rec->has_value()) << episode;
+    std::set<std::string> stages;
+    if (rec.ok() && rec->has_value()) {
+      for (const auto& [stage, r] : (*rec)->stages) stages.insert(stage);
+    }
+    return stages;
+  }
+
+  testing::TempDir dir_;
+  std::unique_ptr<Registry> registry_;
+  std::unique_ptr<Workspace> ws_;
+  std::ostringstream out_, err_;
+};
+
+TEST_F(SourceKindTest, AStageIsNotRunListedOrCountedForAnotherSourceKind) {
+  Open();
+  MakeOptions dry;
+  dry.dry_run = true;
+  MakeSummary s = Make(dry);
+  // from_files and from_notes twice each, copy and reader four times.
+  EXPECT_EQ(s.would_run, 2u + 2u + 4u + 4u);
+  EXPECT_NE(out_.str().find("would run from_notes notes/ep_00"), std::string::npos) << out_.str();
+  EXPECT_EQ(out_.str().find("from_notes demos/"), std::string::npos) << out_.str();
+  EXPECT_EQ(out_.str().find("from_files notes/"), std::string::npos) << out_.str();
+
+  s = Make();
+  EXPECT_EQ(s.built, 2u + 2u + 4u + 4u + 1u);
+  const fs::path out = ws_->output_dir;
+  EXPECT_TRUE(fs::exists(out / "from_files" / "demos" / "ep_00" / "episode.json"));
+  EXPECT_TRUE(fs::exists(out / "from_notes" / "notes" / "ep_00" / "episode.json"));
+  EXPECT_FALSE(fs::exists(out / "from_files" / "notes"));
+  EXPECT_FALSE(fs::exists(out / "from_notes" / "demos"));
+  EXPECT_EQ(RecordedStages("demos/ep_00"), (std::set<std::string>{"copy", "from_files", "reader"}));
+  EXPECT_EQ(RecordedStages("notes/ep_01"), (std::set<std::string>{"copy", "from_notes", "reader"}));
+
+  const std::set<std::string> keys = StatusKeys();
+  EXPECT_EQ(keys.size(), 2u + 2u + 4u + 4u + 1u);
+  EXPECT_TRUE(keys.contains("from_files demos/ep_00"));
+  EXPECT_TRUE(keys.contains("from_notes notes/ep_00"));
+  EXPECT_FALSE(keys.contains("from_notes demos/ep_00"));
+  EXPECT_FALSE(keys.contains("from_files notes/ep_00"));
+
+  s = Make();
+  EXPECT_EQ(s.built, 0u);
+  EXPECT_EQ(s.up_to_date, 2u + 2u + 4u + 4u + 1u);
+  // The run log counts each provider's own episodes only.
+  std::istringstream log(testing::ReadText(s.run_log));
+  std::map<std::string, int> up_to_date;
+  for (std::string line; std::getline(log, line);) {
+    const nlohmann::json entry = nlohmann::json::parse(line);
+    if (entry.value("decision", "") == "up_to_date") up_to_date[entry["stage"]] = entry["count"];
+  }
+  EXPECT_EQ(up_to_date,
+            (std::map<std::string, int>{
+                {"copy", 4}, {"from_files", 2}, {"from_notes", 2}, {"index", 1}, {"reader", 4}}));
+}
+
+TEST_F(SourceKindTest, DownstreamStagesReadTheArtifactOfTheProviderForTheEpisodesKind) {
+  Open();
+  Make();
+  const fs::path out = ws_->output_dir;
+  EXPECT_TRUE(testing::ReadText(out / "reader" / "demos" / "ep_01" / "out.txt")
+                  .starts_with("reader read from_files in="));
+  EXPECT_TRUE(testing::ReadText(out / "reader" / "notes" / "ep_01" / "out.txt")
+                  .starts_with("reader read from_notes in="));
+  const std::string index = testing::ReadText(out / "index" / "index.txt");
+  EXPECT_NE(index.find("demos/ep_00 from_files in="), std::string::npos) << index;
+  EXPECT_NE(index.find("notes/ep_00 from_notes in="), std::string::npos) << index;
+}
+
+// A record written while a stage was still for every kind: its entry, and the outputs it lists,
+// go once the stage is no longer for that episode's kind.
+TEST_F(SourceKindTest, AStageNoLongerForAKindLosesItsRecordAndOutputsThere) {
+  Open();
+  Make();
+  const fs::path stale = ws_->output_dir / "reader" / "demos" / "ep_00" / "out.txt";
+  ASSERT_TRUE(fs::exists(stale));
+  Open({"notes"});
+  MakeSummary s = Make();
+  EXPECT_EQ(s.built, 0u);
+  EXPECT_EQ(s.up_to_date, 2u + 2u + 4u + 2u + 1u);
+  EXPECT_FALSE(fs::exists(stale));
+  EXPECT_TRUE(fs::exists(ws_->output_dir / "reader" / "notes" / "ep_00" / "out.txt"));
+  EXPECT_EQ(RecordedStages("demos/ep_00"), (std::set<std::string>{"copy", "from_files"}));
+  EXPECT_FALSE(StatusKeys().contains("reader demos/ep_00"));
+}
+
+TEST(SourceKindRegistryTest, FinalizeRejectsAReaderWithNoProviderForAKind) {
+  Registry registry;
+  registry.AddSourceAdapter(testing::MakeRenamedFilesAdapter("notes"));
+  ASSERT_TRUE(registry.AddStage(testing::MakeProviderStage("from_files", {"files"})).ok());
+  ASSERT_TRUE(registry.AddStage(testing::MakeProviderStage("from_notes", {"notes"})).ok());
+  ASSERT_TRUE(registry.AddStage(testing::MakeArtifactReaderStage("reader", {"from_files"})).ok());
+  const giftprep::Status s = registry.Finalize();
+  EXPECT_FALSE(s.ok());
+  EXPECT_EQ(s.message(),
+            "stage 'reader' reads the episode artifact, but none of its upstream stages provides "
+            "it for source kind 'notes' (providers of that kind: 'from_notes')");
+}
+
+TEST(SourceKindRegistryTest, FinalizeRejectsAReaderWithTwoProvidersForAKind) {
+  Registry registry;
+  ASSERT_TRUE(registry.AddStage(testing::MakeProviderStage("from_files", {"files"})).ok());
+  ASSERT_TRUE(registry.AddStage(testing::MakeProviderStage("from_any", {})).ok());
+  ASSERT_TRUE(
+      registry.AddStage(testing::MakeArtifactReaderStage("reader", {"from_files", "from_any"}))
+          .ok());
+  const giftprep::Status s = registry.Finalize();
+  EXPECT_FALSE(s.ok());
+  EXPECT_EQ(s.message(),
+            "stage 'reader' lists 'from_files', 'from_any' upstream, which all provide the episode "
+            "artifact for source kind 'files'; it must list one");
+}
+
+TEST(SourceKindRegistryTest, FinalizeRejectsASourceKindNoAdapterLists) {
+  Registry registry;
+  ASSERT_TRUE(registry.AddStage(testing::MakeProviderStage("from_sim", {"sim"})).ok());
+  const giftprep::Status s = registry.Finalize();
+  EXPECT_FALSE(s.ok());
+  EXPECT_EQ(s.message(),
+            "stage 'from_sim' is for source kind 'sim', which no source adapter lists (kinds: "
+            "'files')");
+}
+
+// A reader for one kind needs a provider of that kind only.
+TEST(SourceKindRegistryTest, FinalizeAcceptsAReaderOfOneKindWithThatKindsProvider) {
+  Registry registry;
+  registry.AddSourceAdapter(testing::MakeRenamedFilesAdapter("notes"));
+  ASSERT_TRUE(registry.AddStage(testing::MakeProviderStage("from_files", {"files"})).ok());
+  ASSERT_TRUE(registry.AddStage(testing::MakeProviderStage("from_notes", {"notes"})).ok());
+  ASSERT_TRUE(
+      registry.AddStage(testing::MakeArtifactReaderStage("reader", {"from_notes"}, {"notes"}))
+          .ok());
+  const giftprep::Status s = registry.Finalize();
+  EXPECT_TRUE(s.ok()) << s.message();
 }
 
 }  // namespace

@@ -134,6 +134,89 @@ class SummaryStage : public Stage {
   std::string upstream_;
 };
 
+class RenamedFilesAdapter : public SourceAdapter {
+ public:
+  explicit RenamedFilesAdapter(std::string kind)
+      : kind_(std::move(kind)), files_(MakeFilesSourceAdapter()) {}
+  std::string Kind() const override { return kind_; }
+  json ExtraProperties() const override { return files_->ExtraProperties(); }
+  StatusOr<std::vector<EpisodeRef>> List(const json& source, const std::filesystem::path& path,
+                                         const std::string& field) const override {
+    return files_->List(source, path, field);
+  }
+
+ private:
+  std::string kind_;
+  std::unique_ptr<SourceAdapter> files_;
+};
+
+class ProviderStage : public Stage {
+ public:
+  ProviderStage(std::string name, std::vector<std::string> source_kinds, bool provides_episode) {
+    info_.name = std::move(name);
+    info_.code_version = CodeVersion(info_.name);
+    info_.schema_version = "test/1";
+    info_.reads_source = true;
+    info_.source_kinds = std::move(source_kinds);
+    info_.provides_episode = provides_episode;
+  }
+  const StageInfo& Info() const override { return info_; }
+  Status RunEpisode(EpisodeContext& ctx) override {
+    GP_ASSIGN_OR_RETURN(std::string digest, HashFile(ctx.episode.source_path));
+    return WriteText(ctx.Output("episode.json"), info_.name + " in=" + digest + "\n");
+  }
+
+ private:
+  StageInfo info_;
+};
+
+class ArtifactReaderStage : public Stage {
+ public:
+  ArtifactReaderStage(std::string name, std::vector<std::string> upstream,
+                      std::vector<std::string> source_kinds) {
+    info_.name = std::move(name);
+    info_.code_version = CodeVersion(info_.name);
+    info_.schema_version = "test/1";
+    info_.upstream = std::move(upstream);
+    info_.source_kinds = std::move(source_kinds);
+  }
+  const StageInfo& Info() const override { return info_; }
+  Status RunEpisode(EpisodeContext& ctx) override {
+    const std::filesystem::path doc = RootArtifact(ctx.upstream).Find("episode.json");
+    if (doc.empty()) return NotFound("no episode artifact for " + ctx.episode.id);
+    GP_ASSIGN_OR_RETURN(std::string text, ReadFile(doc));
+    return WriteText(ctx.Output("out.txt"), info_.name + " read " + text);
+  }
+
+ private:
+  StageInfo info_;
+};
+
+class ArtifactIndexStage : public Stage {
+ public:
+  ArtifactIndexStage(std::string name, std::vector<std::string> upstream) {
+    info_.name = std::move(name);
+    info_.code_version = CodeVersion(info_.name);
+    info_.schema_version = "test/1";
+    info_.upstream = std::move(upstream);
+    info_.scope = StageScope::kDataset;
+  }
+  const StageInfo& Info() const override { return info_; }
+  Status RunDataset(DatasetContext& ctx) override {
+    std::string text;
+    for (const auto& e : ctx.episodes) {
+      const std::filesystem::path doc = RootArtifact(e.upstream).Find("episode.json");
+      if (doc.empty()) return NotFound("no episode artifact for " + e.episode.id);
+      GP_ASSIGN_OR_RETURN(std::string artifact, ReadFile(doc));
+      text += e.episode.id + " " + artifact;
+    }
+    return WriteText(ctx.Output("index.txt"), text);
+  }
+
+ private:
+  StageInfo info_;
+};
+
 json IntSection(const std::string& key, int def) {
   return {{"type", "object"},
           {"additionalProperties", false},
@@ -142,6 +225,26 @@ json IntSection(const std::string& key, int def) {
 }
 
 }  // namespace
+
+std::unique_ptr<SourceAdapter> MakeRenamedFilesAdapter(std::string kind) {
+  return std::make_unique<RenamedFilesAdapter>(std::move(kind));
+}
+
+std::unique_ptr<Stage> MakeProviderStage(std::string name, std::vector<std::string> source_kinds,
+                                         bool provides_episode) {
+  return std::make_unique<ProviderStage>(std::move(name), std::move(source_kinds),
+                                         provides_episode);
+}
+
+std::unique_ptr<Stage> MakeArtifactReaderStage(std::string name, std::vector<std::string> upstream,
+                                               std::vector<std::string> source_kinds) {
+  return std::make_unique<ArtifactReaderStage>(std::move(name), std::move(upstream),
+                                               std::move(source_kinds));
+}
+
+std::unique_ptr<Stage> MakeArtifactIndexStage(std::string name, std::vector<std::string> upstream) {
+  return std::make_unique<ArtifactIndexStage>(std::move(name), std::move(upstream));
+}
 
 Status RegisterTestStages(Registry& registry) {
   if (Env("GIFTPREP_TEST_LAYOUT") == "bench") {

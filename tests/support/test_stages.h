@@ -8,6 +8,10 @@
 //   GIFTPREP_TEST_LAYOUT=bench                  six per-episode stages s1..s6 and a dataset stage
 #pragma once
 
+#include <memory>
+#include <string>
+#include <vector>
+
 #include "pipeline/registry.h"
 
 namespace giftprep::testing {
@@ -15,5 +19,22 @@ namespace giftprep::testing {
 // Default layout: alpha (reads the source; config alpha.factor) -> beta (config beta.offset)
 // -> gamma, and the dataset stage `summary` over gamma.
 [[nodiscard]] Status RegisterTestStages(Registry& registry);
+
+// Parts for registries with several source kinds, which each test assembles itself.
+//
+// The `files` kind under another name: the same episodes, listed for a second kind.
+std::unique_ptr<SourceAdapter> MakeRenamedFilesAdapter(std::string kind);
+// A stage that provides the episode artifact for `source_kinds`: `episode.json` is
+// "<name> in=<digest of the source file>\n". With `provides_episode` false it writes the same file
+// without the role, a decoy that RootArtifact must pass over.
+std::unique_ptr<Stage> MakeProviderStage(std::string name, std::vector<std::string> source_kinds,
+                                         bool provides_episode = true);
+// A stage that reads the episode artifact through RootArtifact: `out.txt` is
+// "<name> read <episode.json>"; it fails when its upstream holds no artifact for the episode.
+std::unique_ptr<Stage> MakeArtifactReaderStage(std::string name, std::vector<std::string> upstream,
+                                               std::vector<std::string> source_kinds = {});
+// A dataset stage over `upstream` whose `index.txt` has "<episode> <its episode.json>" for each
+// episode, found through RootArtifact.
+std::unique_ptr<Stage> MakeArtifactIndexStage(std::string name, std::vector<std::string> upstream);
 
 }  // namespace giftprep::testing
