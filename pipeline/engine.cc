@@ -107,6 +107,66 @@ std::string FirstReason(const Outcome& outcome) {
   return outcome.reasons.empty() ? "" : outcome.reasons.front();
 }
 
+// The parts of a stage's fingerprint that its declaration and its config give.
+FingerprintParts DeclaredParts(const StagePlan& plan) {
+  FingerprintParts parts;
+  parts.stage = plan.info->name;
+  parts.code_version = plan.info->code_version;
+  parts.schema_version = plan.info->schema_version;
+  parts.config = plan.config;
+  return parts;
+}
+
+StageRecord* FindStageRecord(EpisodeState& ep, const std::string& stage) {
+  if (!ep.record) return nullptr;
+  auto it = ep.record->stages.find(stage);
+  return it == ep.record->stages.end() ? nullptr : &it->second;
+}
+
+Outcome FailedOutcome(std::string reason) {
+  return {ItemState::kFailed, {std::move(reason)}, "", false};
+}
+
+// The outcome when an upstream stage of the episode keeps this one from being judged now: it
+// failed (this one is blocked), or it is not up to date yet. Otherwise the upstream digests go
+// into `parts`.
+std::optional<Outcome> UpstreamStop(const EpisodeState& ep, const StagePlan& plan,
+                                    bool built_before, bool dry_run, FingerprintParts& parts) {
+  for (const StageInfo* up : plan.episode_upstream) {
+    if (!AppliesTo(*up, *ep.ref)) continue;
+    const Outcome& uo = ep.outcomes.at(up->name);
+    if (uo.state == ItemState::kFailed || uo.state == ItemState::kBlocked) {
+      return Outcome{ItemState::kBlocked, {"upstream " + up->name + " failed"}, "", false};
+    }
+    if (uo.pending) {
+      return Outcome{built_before ? ItemState::kStale : ItemState::kNeverBuilt,
+                     {"upstream " + up->name + (dry_run ? " will rebuild" : " is not up to date")},
+                     "",
+                     true};
+    }
+    parts.upstream[up->name] = uo.output_digest;
+  }
+  return std::nullopt;
+}
+
+// The same for the dataset stages that a dataset stage reads.
+std::optional<Outcome> DatasetUpstreamStop(const StagePlan& plan,
+                                           const std::map<std::string, Outcome>& dataset_outcomes,
+                                           bool built_before, FingerprintParts& parts) {
+  for (const auto& up : plan.dataset_upstream) {
+    const Outcome& uo = dataset_outcomes.at(up);
+    if (uo.state != ItemState::kFresh) {
+      return Outcome{uo.pending ? (built_before ? ItemState::kStale : ItemState::kNeverBuilt)
+                                : ItemState::kBlocked,
+                     {"upstream " + up + (uo.pending ? " is not up to date" : " failed")},
+                     "",
+                     true};
+    }
+    parts.upstream[up] = uo.output_digest;
+  }
+  return std::nullopt;
+}
+
 std::string HostName() {
   char buf[256] = {};
   if (::gethostname(buf, sizeof(buf) - 1) != 0) return "host";
@@ -208,62 +268,48 @@ class Runner {
   // `selected`: the episode was chosen by -e / --shard; forcing applies only to those.
   Evaluation Evaluate(EpisodeState& ep, const StagePlan& plan, bool dry_run, bool selected) const {
     Evaluation ev;
+    ev.parts = DeclaredParts(plan);
     const StageInfo& info = *plan.info;
-    ev.parts.stage = info.name;
-    ev.parts.code_version = info.code_version;
-    ev.parts.schema_version = info.schema_version;
-    ev.parts.config = plan.config;
     // A stage that reads the source also reads its `sources[]` entry (a per-source option such as
     // an asset root changes its output), so the entry is part of its fingerprint.
     if (info.reads_source) {
       ev.parts.config["sources." + ep.ref->source_name] = ep.ref->source_config.dump();
     }
-    StageRecord* rec = nullptr;
-    if (ep.record) {
-      auto it = ep.record->stages.find(info.name);
-      if (it != ep.record->stages.end()) rec = &it->second;
-    }
-    for (const StageInfo* up : plan.episode_upstream) {
-      if (!AppliesTo(*up, *ep.ref)) continue;
-      const Outcome& uo = ep.outcomes.at(up->name);
-      if (uo.state == ItemState::kFailed || uo.state == ItemState::kBlocked) {
-        ev.outcome = {ItemState::kBlocked, {"upstream " + up->name + " failed"}, "", false};
-        return ev;
-      }
-      if (uo.pending) {
-        ev.outcome = {rec ? ItemState::kStale : ItemState::kNeverBuilt,
-                      {"upstream " + up->name + (dry_run ? " will rebuild" : " is not up to date")},
-                      "",
-                      true};
-        return ev;
-      }
-      ev.parts.upstream[up->name] = uo.output_digest;
+    const bool built_before = FindStageRecord(ep, info.name) != nullptr;
+    if (auto stop = UpstreamStop(ep, plan, built_before, dry_run, ev.parts)) {
+      ev.outcome = std::move(*stop);
+      return ev;
     }
     if (info.reads_source) {
       auto digest = SourceDigest(ep);
       if (!digest.ok()) {
-        ev.outcome = {ItemState::kFailed, {digest.status().message()}, "", false};
+        ev.outcome = FailedOutcome(digest.status().message());
         return ev;
       }
       ev.parts.source_digest = *digest;
     }
-    // SourceDigest may have created the record; look again.
-    if (!rec && ep.record) {
-      auto it = ep.record->stages.find(info.name);
-      if (it != ep.record->stages.end()) rec = &it->second;
+    // Looked up after SourceDigest, which may have created the record.
+    StageRecord* rec = FindStageRecord(ep, info.name);
+    if (Status hashed = HashExtraInputs(*ep.ref, plan, rec, ev.parts); !hashed.ok()) {
+      ev.outcome = FailedOutcome(hashed.message());
+      return ev;
     }
-    for (const fs::path& path : plan.stage->ExtraInputs(*ep.ref, ws_.config)) {
+    return Judge(ep, plan, rec, std::move(ev.parts), selected);
+  }
+
+  // The digests of the files the stage reads besides artifacts, into `parts.inputs`. A recorded
+  // digest is reused while the file's identity is unchanged.
+  Status HashExtraInputs(const EpisodeRef& episode, const StagePlan& plan, const StageRecord* rec,
+                         FingerprintParts& parts) const {
+    for (const fs::path& path : plan.stage->ExtraInputs(episode, ws_.config)) {
       // Keyed relative to the workspace, so the same workspace mounted elsewhere stays fresh.
       const fs::path rel = path.lexically_relative(ws_.root);
       const std::string key =
           !rel.empty() && *rel.begin() != ".." ? rel.generic_string() : path.string();
       const FileStat st = StatFile(path);
       if (!st.exists) {
-        ev.outcome = {ItemState::kFailed,
-                      {path.string() + ": input file is missing (read by " + info.name + ")"},
-                      "",
-                      false};
-        return ev;
+        return NotFound(path.string() + ": input file is missing (read by " + plan.info->name +
+                        ")");
       }
       std::string digest;
       if (rec) {
@@ -272,15 +318,19 @@ class Runner {
           digest = it->second.digest;
       }
       if (digest.empty()) {
-        auto hashed = HashFile(path);
-        if (!hashed.ok()) {
-          ev.outcome = {ItemState::kFailed, {hashed.status().message()}, "", false};
-          return ev;
-        }
-        digest = std::move(*hashed);
+        GP_ASSIGN_OR_RETURN(digest, HashFile(path));
       }
-      ev.parts.inputs[key] = {key, st, std::move(digest)};
+      parts.inputs[key] = {key, st, std::move(digest)};
     }
+    return Status::Ok();
+  }
+
+  // Compares the parts with the record: fresh (remembering touched inputs' new stats), or the
+  // state to show and the reasons to run it.
+  Evaluation Judge(EpisodeState& ep, const StagePlan& plan, StageRecord* rec,
+                   FingerprintParts parts, bool selected) const {
+    Evaluation ev;
+    ev.parts = std::move(parts);
     std::vector<std::string> reasons;
     ItemState state = ItemState::kStale;
     if (!rec) {
@@ -295,20 +345,20 @@ class Runner {
       if (reasons.empty()) VerifyOutputs(*rec, reasons, ep.dirty);
     }
     if (reasons.empty() && plan.forced && selected) reasons.emplace_back("forced");
-    if (reasons.empty()) {
-      // A touched input with unchanged content: remember its new stat to skip the re-hash.
-      for (const auto& [key, in] : ev.parts.inputs) {
-        OutputRecord& known = rec->parts.inputs[key];
-        if (!known.stat.SameIdentity(in.stat)) {
-          known = in;
-          ep.dirty = true;
-        }
-      }
-      ev.outcome = {ItemState::kFresh, {}, rec->output_digest, false};
+    if (!reasons.empty()) {
+      ev.outcome = {state, std::move(reasons), "", true};
+      ev.can_run = true;
       return ev;
     }
-    ev.outcome = {state, std::move(reasons), "", true};
-    ev.can_run = true;
+    // A touched input with unchanged content: remember its new stat to skip the re-hash.
+    for (const auto& [key, in] : ev.parts.inputs) {
+      OutputRecord& known = rec->parts.inputs[key];
+      if (!known.stat.SameIdentity(in.stat)) {
+        known = in;
+        ep.dirty = true;
+      }
+    }
+    ev.outcome = {ItemState::kFresh, {}, rec->output_digest, false};
     return ev;
   }
 
@@ -493,72 +543,86 @@ class Runner {
                                     const std::map<std::string, Outcome>& dataset_outcomes,
                                     bool dry_run) const {
     DatasetEvaluation de;
-    Evaluation& ev = de.ev;
-    const StageInfo& info = *plan.info;
-    ev.parts.stage = info.name;
-    ev.parts.code_version = info.code_version;
-    ev.parts.schema_version = info.schema_version;
-    ev.parts.config = plan.config;
-    auto loaded = LoadDatasetRecord(ws_.DatasetRecordDir(), info.name);
+    de.ev.parts = DeclaredParts(plan);
+    auto loaded = LoadDatasetRecord(ws_.DatasetRecordDir(), plan.info->name);
     std::string load_error;
     if (loaded.ok()) {
       de.record = std::move(*loaded);
     } else {
       load_error = loaded.status().message();
     }
-    for (const auto& up : plan.dataset_upstream) {
-      const Outcome& uo = dataset_outcomes.at(up);
-      if (uo.state != ItemState::kFresh) {
-        ev.outcome = {uo.pending ? (de.record ? ItemState::kStale : ItemState::kNeverBuilt)
-                                 : ItemState::kBlocked,
-                      {"upstream " + up + (uo.pending ? " is not up to date" : " failed")},
-                      "",
-                      true};
-        return de;
-      }
-      ev.parts.upstream[up] = uo.output_digest;
+    if (auto stop =
+            DatasetUpstreamStop(plan, dataset_outcomes, de.record.has_value(), de.ev.parts)) {
+      de.ev.outcome = std::move(*stop);
+      return de;
     }
+    if (auto waiting = CollectEpisodes(episodes, plan, dry_run, de)) {
+      de.ev.outcome = std::move(*waiting);
+      return de;
+    }
+    JudgeDataset(plan, load_error, dry_run, de);
+    return de;
+  }
+
+  // Every episode's input, and the digest of them all into the parts; or, while some episode is
+  // not settled (an upstream stage of it is still to build), the waiting outcome.
+  std::optional<Outcome> CollectEpisodes(const std::vector<EpisodeState>& episodes,
+                                         const StagePlan& plan, bool dry_run,
+                                         DatasetEvaluation& de) const {
     size_t unsettled = 0;
     std::string example;
     Hasher all;
     for (const auto& ep : episodes) {
-      DatasetEpisode input{*ep.ref, true, "", {}};
-      Hasher one;
-      one.AddField(ep.ref->id);
-      bool settled = true;
-      for (const StageInfo* up : plan.episode_upstream) {
-        if (!AppliesTo(*up, *ep.ref)) continue;
-        const Outcome& uo = ep.outcomes.at(up->name);
-        if (uo.state == ItemState::kFresh) {
-          one.AddField(up->name).AddField(uo.output_digest);
-          input.upstream[up->name] =
-              OutputsOf(ws_.output_dir, ep.record->stages.at(up->name), up->provides_episode);
-        } else if (!uo.pending) {  // failed or blocked: settled, passed on as a failure
-          input.ok = false;
-          if (input.error.empty()) input.error = RootFailure(ep);
-          one.AddField(up->name).AddField("failed:" + input.error);
-        } else {
-          settled = false;
-        }
-      }
-      if (!settled) {
+      std::string digest;
+      std::optional<DatasetEpisode> input = EpisodeInput(ep, plan, digest);
+      if (!input) {
         if (unsettled++ == 0) example = ep.ref->id;
         continue;
       }
-      const std::string digest = one.HexDigest();
       all.AddField(ep.ref->id).AddField(digest);
       de.episode_inputs[ep.ref->id] = digest;
-      de.inputs.push_back(std::move(input));
+      de.inputs.push_back(std::move(*input));
     }
     if (unsettled > 0) {
-      ev.outcome = {ItemState::kWaiting,
-                    {std::to_string(unsettled) + " episode(s) not up to date (e.g. " + example +
-                     ")" + (dry_run ? "; they build first" : "")},
-                    "",
-                    true};
-      return de;
+      return Outcome{ItemState::kWaiting,
+                     {std::to_string(unsettled) + " episode(s) not up to date (e.g. " + example +
+                      ")" + (dry_run ? "; they build first" : "")},
+                     "",
+                     true};
     }
-    ev.parts.episodes_digest = all.HexDigest();
+    de.ev.parts.episodes_digest = all.HexDigest();
+    return std::nullopt;
+  }
+
+  // What a dataset stage is given of one episode, and the digest of that in `digest`; nothing
+  // while an upstream stage of the episode is still to build.
+  std::optional<DatasetEpisode> EpisodeInput(const EpisodeState& ep, const StagePlan& plan,
+                                             std::string& digest) const {
+    DatasetEpisode input{*ep.ref, true, "", {}};
+    Hasher one;
+    one.AddField(ep.ref->id);
+    for (const StageInfo* up : plan.episode_upstream) {
+      if (!AppliesTo(*up, *ep.ref)) continue;
+      const Outcome& uo = ep.outcomes.at(up->name);
+      if (uo.state == ItemState::kFresh) {
+        one.AddField(up->name).AddField(uo.output_digest);
+        input.upstream[up->name] =
+            OutputsOf(ws_.output_dir, ep.record->stages.at(up->name), up->provides_episode);
+      } else if (!uo.pending) {  // failed or blocked: settled, passed on as a failure
+        input.ok = false;
+        if (input.error.empty()) input.error = RootFailure(ep);
+        one.AddField(up->name).AddField("failed:" + input.error);
+      } else {
+        return std::nullopt;
+      }
+    }
+    digest = one.HexDigest();
+    return input;
+  }
+
+  // Compares the parts with the dataset stage's record, as Judge does for an episode's stage.
+  void JudgeDataset(const StagePlan& plan, const std::string& load_error, bool dry_run,
+                    DatasetEvaluation& de) const {
     std::vector<std::string> reasons;
     ItemState state = ItemState::kStale;
     if (!de.record) {
@@ -568,27 +632,36 @@ class Runner {
       state = ItemState::kFailed;
       reasons.push_back("failed: " + de.record->error);
     } else {
-      for (auto& r : ExplainPartsChange(de.record->parts, ev.parts)) {
-        if (r != "episode inputs changed") reasons.push_back(std::move(r));
-      }
-      if (de.record->parts.episodes_digest != ev.parts.episodes_digest) {
-        reasons.push_back(DescribeEpisodeChanges(de.record->episode_inputs, de.episode_inputs));
-      }
-      bool dirty = false;
-      if (reasons.empty()) VerifyOutputs(*de.record, reasons, dirty);
-      if (dirty && !dry_run) {
-        StoreDatasetRecord(ws_.DatasetRecordDir(), info.name, *de.record, ws_.RecordTempDir())
-            .IgnoreError();
-      }
+      reasons =
+          DatasetChanges(plan.info->name, de.ev.parts, de.episode_inputs, dry_run, *de.record);
     }
     if (reasons.empty() && plan.forced) reasons.emplace_back("forced");
     if (reasons.empty()) {
-      ev.outcome = {ItemState::kFresh, {}, de.record->output_digest, false};
-      return de;
+      de.ev.outcome = {ItemState::kFresh, {}, de.record->output_digest, false};
+      return;
     }
-    ev.outcome = {state, std::move(reasons), "", true};
-    ev.can_run = true;
-    return de;
+    de.ev.outcome = {state, std::move(reasons), "", true};
+    de.ev.can_run = true;
+  }
+
+  // Why a dataset stage with a good record is stale: its parts, the episodes that changed, or
+  // its outputs on disk. A re-hash that matches refreshes the record's stats (not in a dry run).
+  std::vector<std::string> DatasetChanges(const std::string& stage, const FingerprintParts& parts,
+                                          const std::map<std::string, std::string>& episode_inputs,
+                                          bool dry_run, StageRecord& record) const {
+    std::vector<std::string> reasons;
+    for (auto& r : ExplainPartsChange(record.parts, parts)) {
+      if (r != "episode inputs changed") reasons.push_back(std::move(r));
+    }
+    if (record.parts.episodes_digest != parts.episodes_digest) {
+      reasons.push_back(DescribeEpisodeChanges(record.episode_inputs, episode_inputs));
+    }
+    bool dirty = false;
+    if (reasons.empty()) VerifyOutputs(record, reasons, dirty);
+    if (dirty && !dry_run) {
+      StoreDatasetRecord(ws_.DatasetRecordDir(), stage, record, ws_.RecordTempDir()).IgnoreError();
+    }
+    return reasons;
   }
 
   // "stage: error" of the first failed stage of the episode, in dependency order. Taken from the
