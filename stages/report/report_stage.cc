@@ -1,12 +1,9 @@
 #include "stages/report/report_stage.h"
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <filesystem>
-#include <functional>
 #include <map>
-#include <mutex>
 #include <set>
 #include <string>
 #include <thread>
@@ -15,6 +12,7 @@
 #include "pipeline/fs.h"
 #include "pipeline/hash.h"
 #include "pipeline/json_file.h"
+#include "pipeline/parallel.h"
 #include "pipeline/tensor_file.h"
 #include "stages/episode/episode_doc.h"
 #include "stages/report/checks.h"
@@ -36,29 +34,6 @@ std::vector<std::string> WithOptional(const Registry& registry, std::vector<std:
     if (registry.FindStage(s)) base.emplace_back(s);
   }
   return base;
-}
-
-// Runs fn(0..n-1) on `jobs` threads; an exception in one item becomes the returned error.
-Status ParallelFor(size_t n, size_t jobs, const std::function<void(size_t)>& fn) {
-  std::atomic<size_t> next{0};
-  std::mutex mu;
-  std::string error;
-  auto work = [&] {
-    for (size_t i = next++; i < n; i = next++) {
-      try {
-        fn(i);
-      } catch (const std::exception& e) {
-        std::lock_guard<std::mutex> lock(mu);
-        if (error.empty()) error = e.what();
-      }
-    }
-  };
-  const size_t workers = std::max<size_t>(1, std::min(jobs, n));
-  std::vector<std::thread> threads;
-  for (size_t w = 1; w < workers; ++w) threads.emplace_back(work);
-  work();
-  for (auto& t : threads) t.join();
-  return error.empty() ? Status::Ok() : Internal("report: " + error);
 }
 
 size_t Jobs(const DatasetContext& ctx) {
@@ -104,28 +79,16 @@ struct Integrity {
   size_t files = 0;
   uint64_t bytes = 0;
   fs::path cache_file;
+  std::string cache_label;     // its path under <output_dir>
   std::string cache_recorded;  // digest recorded when the cache stage committed it
 };
 
-// "replay/libero/pick_place/demo_0/views.safetensors": the output path under <output_dir>.
-std::string Label(const std::string& stage, const fs::path& file, const std::string& id) {
-  const auto parts_of_id = static_cast<size_t>(1 + std::count(id.begin(), id.end(), '/'));
-  const size_t keep = stage == "cache" ? parts_of_id + 1 : parts_of_id + 2;
-  std::vector<fs::path> parts(file.begin(), file.end());
-  fs::path rel;
-  for (size_t i = parts.size() > keep ? parts.size() - keep : 0; i < parts.size(); ++i)
-    rel /= parts[i];
-  const std::string prefix = stage == "cache"            ? "cache/"
-                             : stage == "report_episode" ? "report/"
-                                                         : "";
-  return prefix + rel.generic_string();
-}
-
-void VerifyFile(const std::string& stage, const fs::path& file, const std::string& recorded,
-                const std::string& id, bool hash, EpisodeResult& r, Integrity& in) {
+// `label`: the file's path under <output_dir>, as the stage committed it.
+void VerifyFile(const std::string& stage, const fs::path& file, const std::string& label,
+                const std::string& recorded, bool hash, EpisodeResult& r, Integrity& in) {
+  const std::string& id = r.id;
   const bool is_cache = stage == "cache";
   const std::string check = is_cache ? "cache_integrity" : "artifact_integrity";
-  const std::string label = Label(stage, file, id);
   r.Ran(check);
   std::error_code ec;
   const uintmax_t size = fs::file_size(file, ec);
@@ -144,6 +107,7 @@ void VerifyFile(const std::string& stage, const fs::path& file, const std::strin
     }
     if (is_cache) {
       in.cache_file = file;
+      in.cache_label = label;
       in.cache_recorded = recorded;
     }
     if (*digest != recorded) {
@@ -191,7 +155,7 @@ void Examine(const DatasetEpisode& de, const ReportOptions& opt, EpisodeResult& 
   for (const auto& [stage, up] : de.upstream) {
     const bool hash = stage == "cache" || opt.verify_artifact_digests;
     for (size_t k = 0; k < up.files.size() && k < up.file_digests.size(); ++k) {
-      VerifyFile(stage, up.files[k], up.file_digests[k], r.id, hash, r, in);
+      VerifyFile(stage, up.files[k], up.relative_paths[k], up.file_digests[k], hash, r, in);
     }
   }
   if (!opt.verify_artifact_digests && !r.ran.contains("artifact_integrity")) {
@@ -255,8 +219,8 @@ json CheckIndex(const DatasetContext& ctx, std::vector<EpisodeResult>& results,
       continue;
     }
     if (it == entries.end()) {
-      r.Add("cache_integrity", "its cache file " + Label("cache", in.cache_file, r.id) +
-                                   " is not listed in cache/index.json");
+      r.Add("cache_integrity",
+            "its cache file " + in.cache_label + " is not listed in cache/index.json");
       continue;
     }
     const json& e = *it->second;
@@ -265,8 +229,7 @@ json CheckIndex(const DatasetContext& ctx, std::vector<EpisodeResult>& results,
     const fs::path listed = dir / e.value("path", "");
     if (!fs::equivalent(listed, in.cache_file, ec)) {
       r.Add("cache_integrity", "cache/index.json path '" + e.value("path", "") +
-                                   "' is not its committed file " +
-                                   Label("cache", in.cache_file, r.id));
+                                   "' is not its committed file " + in.cache_label);
     }
     const uintmax_t size = fs::file_size(in.cache_file, ec);
     if (!ec && e.value("bytes", json()) != json(size)) {
