@@ -3,6 +3,6 @@ giftprep_embed(config_schema_cc kGiftprepConfigSchema schemas/config/giftprep.sc
 giftprep_library(giftprep_pipeline
   SOURCES
     engine.cc fs.cc hash.cc lock.cc manifest.cc progress.cc registry.cc run_log.cc selection.cc
-    half.cc stage.cc tensor_file.cc workspace.cc yaml_schema.cc ${config_schema_cc}
+    half.cc options.cc stage.cc tensor_file.cc workspace.cc yaml_schema.cc ${config_schema_cc}
   PUBLIC_DEPS nlohmann_json::nlohmann_json yaml-cpp Threads::Threads
   PRIVATE_DEPS PkgConfig::XXHASH simdjson::simdjson)

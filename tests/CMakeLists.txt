@@ -11,6 +11,7 @@ set(engine_test_deps giftprep_test_support giftprep_pipeline)
 
 giftprep_test(pipeline/hash SOURCES pipeline/hash_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/yaml_schema SOURCES pipeline/yaml_schema_test.cc DEPS ${engine_test_deps})
+giftprep_test(pipeline/options SOURCES pipeline/options_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/selection SOURCES pipeline/selection_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/manifest SOURCES pipeline/manifest_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/progress SOURCES pipeline/progress_test.cc DEPS ${engine_test_deps})
