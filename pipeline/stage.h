@@ -107,6 +107,13 @@ class Stage {
  public:
   virtual ~Stage() = default;
   virtual const StageInfo& Info() const = 0;
+  // Checks the stage's section of the resolved config (defaults filled in) beyond what its JSON
+  // Schema can say: one field against another, and the rules its run-time parse applies. Called
+  // when the workspace opens, so a bad value is refused before any work. InvalidInput names the
+  // field, its value and the rule.
+  [[nodiscard]] virtual Status ValidateOptions(const nlohmann::json& /*config*/) const {
+    return Status::Ok();
+  }
   // Per-episode stages implement RunEpisode, dataset stages RunDataset. Exceptions thrown from
   // dependencies are caught by the engine and reported as this stage's failure.
   [[nodiscard]] virtual Status RunEpisode(EpisodeContext& ctx);

@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <optional>
 #include <set>
 
 #include "pipeline/fs.h"
@@ -32,6 +33,68 @@ Status ValidateEpisodeId(const std::string& id) {
 }
 
 namespace {
+
+// Splits "replay.end_effectors[1].arm" into {"replay", "end_effectors", "[1]", "arm"}.
+std::vector<std::string> FieldPath(const std::string& field) {
+  std::vector<std::string> parts;
+  std::string part;
+  for (const char c : field) {
+    if (c == '.' || c == '[') {
+      if (!part.empty()) parts.push_back(part);
+      part = c == '[' ? "[" : "";
+    } else {
+      part += c;
+    }
+  }
+  if (!part.empty()) parts.push_back(part);
+  return parts;
+}
+
+// The line of the key a message starts with ("affordance.closure.command_open_below: ..."), as
+// ":LINE", or "" when the file does not write that key (its default was used). Nodes are read
+// through const references and rebound with reset(), never assigned: assigning a yaml-cpp node
+// writes into the document.
+std::string LineOfField(const YAML::Node& doc, const std::string& message) {
+  const size_t colon = message.find(": ");
+  if (colon == std::string::npos) return "";
+  YAML::Node node = doc;
+  int line = -1;
+  for (const std::string& part : FieldPath(message.substr(0, colon))) {
+    const YAML::Node& parent = node;
+    std::optional<YAML::Node> child;
+    if (part.starts_with("[") && parent.IsSequence()) {
+      const std::string digits = part.substr(1, part.size() - 2);
+      if (part.ends_with("]") && !digits.empty() &&
+          digits.find_first_not_of("0123456789") == std::string::npos &&
+          std::stoul(digits) < parent.size()) {
+        child.emplace(parent[std::stoul(digits)]);
+        line = child->Mark().line;
+      }
+    } else if (parent.IsMap()) {
+      for (const auto& kv : parent) {
+        if (child || !kv.first.IsScalar() || kv.first.Scalar() != part) continue;
+        child.emplace(kv.second);
+        line = kv.first.Mark().line;  // the key's line: a block value starts below it
+      }
+    }
+    if (!child) return "";
+    node.reset(*child);
+  }
+  return line < 0 ? "" : ":" + std::to_string(line + 1);
+}
+
+// Each stage's own rules for its section (one field against another, the rules its run-time parse
+// applies), after the schema has filled in the defaults: a bad value is refused before any work.
+Status ValidateStageOptions(const YAML::Node& doc, const json& config,
+                            const std::string& file_label, const Registry& registry) {
+  for (const Stage* stage : registry.TopoOrder()) {
+    const Status s = stage->ValidateOptions(config);
+    if (!s.ok()) {
+      return InvalidInput(file_label + LineOfField(doc, s.message()) + ": " + s.message());
+    }
+  }
+  return Status::Ok();
+}
 
 StatusOr<json> ValidateConfigDocument(const YAML::Node& doc, const std::string& file_label,
                                       const Registry& registry) {
@@ -88,6 +151,7 @@ StatusOr<json> ValidateConfigDocument(const YAML::Node& doc, const std::string& 
                           "' may hold only [A-Za-z0-9._-] and '/'");
     }
   }
+  GP_RETURN_IF_ERROR(ValidateStageOptions(doc, config, file_label, registry));
   return config;
 }
 
