@@ -62,6 +62,10 @@ find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 giftprep_test(stages/ingest SOURCES stages/ingest/ingest_test.cc DEPS giftprep_ingest giftprep_samples_rgbd opencv_core opencv_imgcodecs ${engine_test_deps})
 add_dependencies(test_stages_ingest giftprep giftprep-samples)
 giftprep_test(stages/ingest_frame_names SOURCES stages/ingest/frame_names_test.cc DEPS giftprep_ingest)
+# Every stage's options: parse, defaults, rules (pipeline/options.h field tables).
+giftprep_test(stages/options
+  SOURCES stages/affordance/affordance_options_test.cc
+  DEPS giftprep_affordance ${engine_test_deps})
 giftprep_test(stages/object_poses_stage SOURCES stages/object_poses/pose_stage_test.cc DEPS giftprep_samples_rgbd ${engine_test_deps})
 add_dependencies(test_stages_object_poses_stage giftprep giftprep-samples)
 

@@ -1,6 +1,6 @@
 # affordance stage: 20-D object-centric tokens per slot, and dataset statistics.
 find_package(Eigen3 REQUIRED)
 giftprep_library(giftprep_affordance
-  SOURCES tokens.cc affordance_stage.cc
+  SOURCES tokens.cc affordance_options.cc affordance_stage.cc
   PUBLIC_DEPS giftprep_pipeline Eigen3::Eigen
   PRIVATE_DEPS nlohmann_json::nlohmann_json)

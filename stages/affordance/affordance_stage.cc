@@ -13,6 +13,7 @@
 
 #include "pipeline/fs.h"
 #include "pipeline/tensor_file.h"
+#include "stages/affordance/affordance_options.h"
 #include "stages/affordance/tokens.h"
 
 namespace giftprep::affordance {
@@ -42,6 +43,9 @@ class AffordanceStage : public Stage {
     info_.options_schema = AffordanceOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
+  Status ValidateOptions(const json& config) const override {
+    return ParseAffordanceOptions(LookupDotted(config, "affordance")).status();
+  }
   Status RunEpisode(EpisodeContext& ctx) override;
 
  private:
@@ -66,21 +70,12 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
   const UpstreamOutputs& replay = RootArtifact(ctx.upstream);
   const fs::path doc_path = replay.Find("episode.json");
   if (doc_path.empty()) return Status::Ok();  // no episode artifact
-  const json& opt = ctx.Option("affordance");
-  const auto K = opt.at("slots").get<size_t>();
-  GP_ASSIGN_OR_RETURN(Rot6dLayout layout,
-                      ParseRot6dLayout(opt.at("rotation_layout").get<std::string>()));
-  const double grasp_distance = opt.at("grasp_distance").get<double>();
-  const json& hyst = opt.at("closure");
-  for (const auto& [low, high] :
-       {std::pair<const char*, const char*>{"command_open_below", "command_close_above"},
-        {"travel_open_below", "travel_close_above"},
-        {"hand_closed_below", "hand_open_above"}}) {
-    if (hyst.at(low).get<double>() > hyst.at(high).get<double>()) {
-      return InvalidInput("affordance.closure." + std::string(low) + ": " + hyst.at(low).dump() +
-                          " must be <= closure." + high + " (" + hyst.at(high).dump() + ")");
-    }
-  }
+  GP_ASSIGN_OR_RETURN(const AffordanceOptions opt,
+                      ParseAffordanceOptions(ctx.Option("affordance")));
+  const auto K = static_cast<size_t>(opt.slots);
+  const Rot6dLayout layout = opt.rotation_layout;
+  const double grasp_distance = opt.grasp_distance_m;
+  const AffordanceOptions::Closure& hyst = opt.closure;
 
   GP_ASSIGN_OR_RETURN(std::string text, ReadFile(doc_path));
   const json doc = json::parse(text, nullptr, false);
@@ -150,14 +145,13 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
       has_tips = has_tips && std::isfinite(neg_tip[t]);
     }
     if (has_tips) {
-      closed[a] = Hysteresis(neg_tip, -hyst.at("hand_closed_below").get<double>(),
-                             -hyst.at("hand_open_above").get<double>());
+      closed[a] = Hysteresis(neg_tip, -hyst.hand_closed_below_m, -hyst.hand_open_above_m);
       closure_from[a] = "fingertip_distance";
     } else if (has_command) {
-      closed[a] = Hysteresis(cmd, hyst.at("command_close_above"), hyst.at("command_open_below"));
+      closed[a] = Hysteresis(cmd, hyst.command_close_above, hyst.command_open_below);
       closure_from[a] = "gripper_command";
     } else {
-      closed[a] = Hysteresis(trav, hyst.at("travel_close_above"), hyst.at("travel_open_below"));
+      closed[a] = Hysteresis(trav, hyst.travel_close_above, hyst.travel_open_below);
       closure_from[a] = "finger_travel";
     }
   }
@@ -185,12 +179,12 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
   int anchor = -1;
   int anchor_frame = -1;
   std::string anchor_from;
-  for (const auto& [pattern, name] : opt.at("anchor_overrides").items()) {
+  for (const auto& [pattern, name] : opt.anchor_overrides) {
     if (::fnmatch(pattern.c_str(), ctx.episode.id.c_str(), 0) != 0) continue;
-    anchor = entity_index(name.get<std::string>());
+    anchor = entity_index(name);
     if (anchor < 0) {
-      return InvalidInput("affordance.anchor_overrides." + pattern + ": '" +
-                          name.get<std::string>() + "' is not an entity of " + ctx.episode.id);
+      return InvalidInput("affordance.anchor_overrides." + pattern + ": '" + name +
+                          "' is not an entity of " + ctx.episode.id);
     }
     anchor_from = "override " + pattern;
     break;
@@ -438,53 +432,6 @@ class AffordanceStatsStage : public Stage {
 };
 
 }  // namespace
-
-json AffordanceOptionsSchema() {
-  auto number = [](double dflt, const std::string& description) {
-    return json{{"type", "number"}, {"default", dflt}, {"description", description}};
-  };
-  return {
-      {"type", "object"},
-      {"additionalProperties", false},
-      {"description", "Affordance tokens."},
-      {"properties",
-       {{"slots",
-         {{"type", "integer"},
-          {"minimum", 1},
-          {"maximum", 16},
-          {"default", 4},
-          {"description", "K slots per frame (bimanual tasks: 5)."}}},
-        {"rotation_layout",
-         {{"type", "string"},
-          {"enum", {"columns", "columns_interleaved", "rows"}},
-          {"default", "columns"},
-          {"description", "6-D rotation layout, recorded in the metadata."}}},
-        {"grasp_distance",
-         {{"type", "number"},
-          {"exclusiveMinimum", 0},
-          {"default", 0.05},
-          {"description", "Anchor without contacts: a gripper closing within this distance (m)."}}},
-        {"anchor_overrides",
-         {{"type", "object"},
-          {"additionalProperties", {{"type", "string"}}},
-          {"default", json::object()},
-          {"description",
-           "Episode-id glob -> anchor entity, e.g. {\"libero/pick_place/*\": "
-           "red_cube_1}."}}},
-        {"closure",
-         {{"type", "object"},
-          {"additionalProperties", false},
-          {"properties",
-           {{"command_close_above", number(0.5, "gripper command hysteresis: closes above")},
-            // 0, not -0.5: a partly open command (the samples' -0.25 on the drawer handle, a
-            // policy's hesitant output) releases; [0, close_above] keeps the state.
-            {"command_open_below", number(0.0, "opens below")},
-            {"travel_close_above", number(0.6, "finger travel (no command): closes above")},
-            {"travel_open_below", number(0.4, "opens below")},
-            {"hand_closed_below",
-             number(0.03, "dexterous hand: closed when the thumb-index distance (m) is below")},
-            {"hand_open_above", number(0.05, "open when it is above")}}}}}}}};
-}
 
 std::unique_ptr<Stage> MakeAffordanceStage() { return std::make_unique<AffordanceStage>(); }
 std::unique_ptr<Stage> MakeAffordanceStatsStage() {

@@ -13,7 +13,6 @@ namespace giftprep::affordance {
 
 inline constexpr int kAffordanceCodeVersion = 2;
 
-nlohmann::json AffordanceOptionsSchema();
 std::unique_ptr<Stage> MakeAffordanceStage();
 std::unique_ptr<Stage> MakeAffordanceStatsStage();
 

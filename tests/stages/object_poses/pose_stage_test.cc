@@ -187,16 +187,16 @@ TEST(ObjectPosesStage, GraspProximityMeasuresToTheSurface) {
     EXPECT_EQ(hinted["anchor"]["frame"], hinted_object == 0 ? frame : -1);
   }
 
-  // Closure thresholds the wrong way round are refused, naming the field.
+  // Closure thresholds the wrong way round are refused when the config is read, naming the line
+  // and both fields.
   WriteText(ws / "giftprep.yaml",
             "version: 1\nsources:\n  - {name: real, kind: rgbd_episode, path: rgbd}\n"
             "object_poses: {cleanup: {max_points: 1500}}\n"
             "affordance: {closure: {travel_open_below: 0.7}}\n");
   CommandResult bad = Giftprep(ws, {"make", "affordance"});
-  EXPECT_EQ(bad.exit_code, 1);
-  EXPECT_NE((bad.out + bad.err)
-                .find("affordance.closure.travel_open_below: 0.7 must be <= "
-                      "closure.travel_close_above (0.6)"),
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.err.find("giftprep.yaml:5: affordance.closure.travel_open_below: 0.7 must be <= "
+                         "affordance.closure.travel_close_above (0.6)"),
             std::string::npos)
       << bad.out << bad.err;
   // A four-component up direction is refused when the config is read, naming line and field.
