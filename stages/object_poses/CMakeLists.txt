@@ -18,6 +18,6 @@ giftprep_library(giftprep_object_poses_core
 
 # The stage around the estimator: reads an episode artifact (replay or ingest), writes poses.
 giftprep_library(giftprep_object_poses
-  SOURCES pose_stage.cc
+  SOURCES object_poses_options.cc pose_stage.cc
   PUBLIC_DEPS giftprep_pipeline giftprep_object_poses_core
   PRIVATE_DEPS nlohmann_json::nlohmann_json)

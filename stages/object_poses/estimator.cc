@@ -60,8 +60,11 @@ class Checker {
     if (!v.allFinite()) Fail(field, "is not finite");
   }
   void Fail(const std::string& field, const std::string& rule) {
-    if (status_.ok())
-      status_ = InvalidInput(prefix_ + (prefix_.empty() ? "" : ".") + field + ": " + rule);
+    if (status_.ok()) status_ = InvalidInput(Name(field) + ": " + rule);
+  }
+  // The field's full name: a rule that names a second field names it as the first.
+  std::string Name(const std::string& field) const {
+    return prefix_ + (prefix_.empty() ? "" : ".") + field;
   }
   Status status() const { return status_; }
 
@@ -517,7 +520,8 @@ Status EstimatorOptions::Validate(const std::string& prefix) const {
   c.NonNegative("cleanup.min_depth_m", cleanup.min_depth_m);
   c.Positive("cleanup.max_depth_m", cleanup.max_depth_m);
   if (cleanup.min_depth_m >= cleanup.max_depth_m) {
-    c.Fail("cleanup.min_depth_m", Num(cleanup.min_depth_m) + " must be < cleanup.max_depth_m (" +
+    c.Fail("cleanup.min_depth_m", Num(cleanup.min_depth_m) + " must be < " +
+                                      c.Name("cleanup.max_depth_m") + " (" +
                                       Num(cleanup.max_depth_m) + ")");
   }
   c.InRange("cleanup.voxel_size_m", cleanup.voxel_size_m, 0, 0.1);

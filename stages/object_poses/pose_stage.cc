@@ -9,6 +9,7 @@
 #include "pipeline/fs.h"
 #include "pipeline/tensor_file.h"
 #include "stages/object_poses/estimator.h"
+#include "stages/object_poses/object_poses_options.h"
 
 namespace giftprep::object_poses {
 namespace {
@@ -51,38 +52,6 @@ StatusOr<Symmetry> ParseSymmetry(const json& s, const std::string& field) {
   return InvalidInput(field + ".type: '" + type + "' is not none, continuous or discrete");
 }
 
-StatusOr<EstimatorOptions> ParseOptions(const json& o) {
-  EstimatorOptions e;
-  const json& c = o.at("cleanup");
-  e.cleanup.mask_erosion_px = c.at("mask_erosion_px");
-  e.cleanup.flying_pixel_threshold_m = c.at("flying_pixel_threshold_m");
-  e.cleanup.min_depth_m = c.at("min_depth_m");
-  e.cleanup.max_depth_m = c.at("max_depth_m");
-  e.cleanup.voxel_size_m = c.at("voxel_size_m");
-  e.cleanup.max_points = c.at("max_points");
-  const json& i = o.at("icp");
-  e.icp.max_iterations = i.at("max_iterations");
-  GP_ASSIGN_OR_RETURN(e.icp.loss, ParseRobustLoss(i.at("loss"), "object_poses.icp.loss"));
-  e.icp.loss_scale_m = i.at("loss_scale_m");
-  e.icp.max_correspondence_m = i.at("max_correspondence_m");
-  e.icp.inlier_threshold_m = i.at("inlier_threshold_m");
-  e.icp.min_inlier_ratio = i.at("min_inlier_ratio");
-  e.icp.silhouette_weight = i.at("silhouette_weight");
-  e.icp.free_space_margin_m = i.at("free_space_margin_m");
-  e.init.hypotheses = o.at("hypotheses");
-  const json& up = o.at("init").at("up_world");
-  if (!up.is_array() || up.size() != 3)
-    return InvalidInput("object_poses.init.up_world: expected [x, y, z] (or [0, 0, 0]: off)");
-  e.init.up_world = Eigen::Vector3d(up[0].get<double>(), up[1].get<double>(), up[2].get<double>());
-  e.init.tie_tolerance = o.at("init").at("tie_tolerance");
-  e.smoothing.enabled = o.at("smoothing");
-  e.grasp.closure_threshold = o.at("grasp").at("closure_threshold");
-  e.grasp.max_ee_distance_m = o.at("grasp").at("max_ee_distance_m");
-  e.min_visible_points = o.at("min_visible_points");
-  GP_RETURN_IF_ERROR(e.Validate("object_poses"));
-  return e;
-}
-
 double Percentile(std::vector<double> v, double q) {
   if (v.empty()) return std::nan("");
   std::sort(v.begin(), v.end());
@@ -102,6 +71,9 @@ class ObjectPosesStage : public Stage {
     info_.options_schema = ObjectPosesOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
+  Status ValidateOptions(const json& config) const override {
+    return ParseObjectPosesOptions(LookupDotted(config, "object_poses")).status();
+  }
   Status RunEpisode(EpisodeContext& ctx) override;
 
  private:
@@ -115,16 +87,17 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
   GP_ASSIGN_OR_RETURN(std::string text, ReadFile(doc_path));
   const json doc = json::parse(text, nullptr, false);
   if (doc.is_discarded()) return InvalidInput(doc_path.string() + ": not JSON");
-  const json& opt = ctx.Option("object_poses");
+  GP_ASSIGN_OR_RETURN(const ObjectPosesOptions opt,
+                      ParseObjectPosesOptions(ctx.Option("object_poses")));
   const bool recording = doc.value("poses_from", "") == "object_poses";
-  const bool estimate_sim = opt.at("mode") == "estimate";
+  const bool estimate_sim = opt.mode == ObjectPosesOptions::Mode::kEstimate;
   if (!recording && !estimate_sim) return Status::Ok();  // privileged poses serve as they are
   if (!doc.value("excluded", json()).is_null()) return Status::Ok();
-  GP_ASSIGN_OR_RETURN(EstimatorOptions options, ParseOptions(opt));
+  const EstimatorOptions& options = opt.estimator;
 
   // The camera: `object_poses.camera`, else the episode's first.
   const json& cameras = doc.at("cameras");
-  std::string camera = opt.at("camera");
+  std::string camera = opt.camera;
   size_t v = 0;
   if (!camera.empty()) {
     while (v < cameras.size() && cameras[v].at("name") != camera) ++v;
@@ -220,7 +193,7 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
   }
   json per_entity = json::array();
   json timings = json::object();  // per entity, for the run log
-  const double fraction_warn = opt.at("warn_interpolated_fraction");
+  const double fraction_warn = opt.warn_interpolated_fraction;
   for (size_t e = 0; e < E; ++e) {
     const ObjectTrack& track = result.objects[e];
     json counts = json::object();
@@ -325,74 +298,6 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
 }
 
 }  // namespace
-
-json ObjectPosesOptionsSchema() {
-  const EstimatorOptions d;
-  auto num = [](double v, double lo, double hi) {
-    return json{{"type", "number"}, {"minimum", lo}, {"maximum", hi}, {"default", v}};
-  };
-  auto integer = [](int v, int lo, int hi) {
-    return json{{"type", "integer"}, {"minimum", lo}, {"maximum", hi}, {"default", v}};
-  };
-  auto object = [](json properties) {
-    return json{
-        {"type", "object"}, {"additionalProperties", false}, {"properties", std::move(properties)}};
-  };
-  json schema = object(
-      {{"mode",
-        {{"enum", {"privileged", "estimate"}},
-         {"default", "privileged"},
-         {"description",
-          "Simulation episodes: keep the privileged poses, or also run the "
-          "estimator on the rendered depth and report its error. Recordings are "
-          "always estimated."}}},
-       {"camera",
-        {{"type", "string"},
-         {"default", ""},
-         {"description", "Camera to use (default: the first)."}}},
-       {"cleanup",
-        object({{"mask_erosion_px", integer(d.cleanup.mask_erosion_px, 0, 20)},
-                {"flying_pixel_threshold_m", num(d.cleanup.flying_pixel_threshold_m, 0, 1)},
-                {"min_depth_m", num(d.cleanup.min_depth_m, 0, 100)},
-                {"max_depth_m", num(d.cleanup.max_depth_m, 0, 100)},
-                {"voxel_size_m", num(d.cleanup.voxel_size_m, 0, 1)},
-                {"max_points", integer(d.cleanup.max_points, 10, 1000000)}})},
-       {"icp", object({{"max_iterations", integer(d.icp.max_iterations, 1, 1000)},
-                       {"loss",
-                        {{"enum", {"none", "huber", "cauchy", "tukey"}},
-                         {"default", RobustLossName(d.icp.loss)}}},
-                       {"loss_scale_m", num(d.icp.loss_scale_m, 1e-6, 1)},
-                       {"max_correspondence_m", num(d.icp.max_correspondence_m, 1e-6, 1)},
-                       {"inlier_threshold_m", num(d.icp.inlier_threshold_m, 1e-6, 1)},
-                       {"min_inlier_ratio", num(d.icp.min_inlier_ratio, 0, 1)},
-                       {"silhouette_weight", num(d.icp.silhouette_weight, 0, 1000)},
-                       {"free_space_margin_m", num(d.icp.free_space_margin_m, 0, 1)}})},
-       {"hypotheses", integer(d.init.hypotheses, 1, 1000)},
-       {"init",
-        object({{"up_world",
-                 {{"type", "array"},
-                  {"items", {{"type", "number"}}},
-                  {"minItems", 3},
-                  {"maxItems", 3},
-                  {"default", {d.init.up_world.x(), d.init.up_world.y(), d.init.up_world.z()}},
-                  {"description",
-                   "Among first-frame poses the mesh cannot tell apart, the one whose "
-                   "object +z is nearest this world direction wins ([0, 0, 0]: off)."}}},
-                {"tie_tolerance", num(d.init.tie_tolerance, 0, 1)}})},
-       {"smoothing", {{"type", "boolean"}, {"default", d.smoothing.enabled}}},
-       {"grasp", object({{"closure_threshold", num(d.grasp.closure_threshold, 0, 1)},
-                         {"max_ee_distance_m", num(d.grasp.max_ee_distance_m, 0, 10)}})},
-       {"min_visible_points", integer(d.min_visible_points, 1, 1000000)},
-       {"warn_interpolated_fraction",
-        {{"type", "number"},
-         {"minimum", 0},
-         {"maximum", 1},
-         {"default", 0.2},
-         {"description",
-          "Warn when a relevant entity lacks a measurement in more than this "
-          "fraction of frames."}}}});
-  return schema;
-}
 
 std::unique_ptr<Stage> MakeObjectPosesStage() { return std::make_unique<ObjectPosesStage>(); }
 

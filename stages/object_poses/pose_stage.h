@@ -16,7 +16,6 @@ namespace giftprep::object_poses {
 // 3: timings moved from poses.json to the run log.
 inline constexpr int kObjectPosesCodeVersion = 3;
 
-nlohmann::json ObjectPosesOptionsSchema();
 std::unique_ptr<Stage> MakeObjectPosesStage();
 
 }  // namespace giftprep::object_poses

@@ -447,7 +447,7 @@ TEST(ObjectPosesEstimator, BadInputsNameTheField) {
     op::EstimatorOptions options;
     options.cleanup.min_depth_m = 4;
     EXPECT_EQ(options.Validate().message(),
-              "object_poses.cleanup.min_depth_m: 4 must be < cleanup.max_depth_m (3)");
+              "object_poses.cleanup.min_depth_m: 4 must be < object_poses.cleanup.max_depth_m (3)");
     options = {};
     options.smoothing.grasp_latch_sigma_m = std::nan("");
     EXPECT_EQ(options.Validate().message(),
