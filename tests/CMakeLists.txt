@@ -65,8 +65,8 @@ giftprep_test(stages/ingest_frame_names SOURCES stages/ingest/frame_names_test.c
 # Every stage's options: parse, defaults, rules (pipeline/options.h field tables).
 giftprep_test(stages/options
   SOURCES stages/affordance/affordance_options_test.cc
-    stages/object_poses/object_poses_options_test.cc
-  DEPS giftprep_affordance giftprep_object_poses ${engine_test_deps})
+    stages/object_poses/object_poses_options_test.cc stages/replay/replay_options_test.cc
+  DEPS giftprep_affordance giftprep_object_poses giftprep_replay ${engine_test_deps})
 giftprep_test(stages/object_poses_stage SOURCES stages/object_poses/pose_stage_test.cc DEPS giftprep_samples_rgbd ${engine_test_deps})
 add_dependencies(test_stages_object_poses_stage giftprep giftprep-samples)
 

@@ -15,7 +15,7 @@ target_include_directories(giftprep_render PRIVATE ${GIFTPREP_EGL_INCLUDE} ${GIF
 
 giftprep_library(giftprep_replay
   SOURCES bddl.cc hdf5_source.cc model_loader.cc entities.cc frame_filter.cc sim_source.cc
-          replay_stage.cc
+          replay_options.cc replay_stage.cc
   PUBLIC_DEPS giftprep_pipeline
   PRIVATE_DEPS giftprep_render hdf5::hdf5 mujoco::mujoco tinyxml2::tinyxml2
                nlohmann_json::nlohmann_json)

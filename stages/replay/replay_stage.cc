@@ -46,145 +46,6 @@ json SimulatorDoc(const RecordedMujoco& recorded, const Renderer* renderer) {
   return doc;
 }
 
-json Strings() {
-  return {{"type", "array"}, {"items", {{"type", "string"}}}, {"default", json::array()}};
-}
-
-}  // namespace
-
-json ReplayOptionsSchema() {
-  json ee_item = {
-      {"type", "object"},
-      {"additionalProperties", false},
-      {"required", {"name", "site"}},
-      {"properties",
-       {{"name", {{"type", "string"}, {"description", "entity name, e.g. gripper0"}}},
-        {"site", {{"type", "string"}, {"description", "grip site: world_from_ee"}}},
-        {"arm", {{"type", "string"}, {"enum", {"right", "left"}}, {"default", "right"}}},
-        {"finger_joints", Strings()},
-        {"thumb_site",
-         {{"type", "string"}, {"default", ""}, {"description", "dexterous hand: thumb tip site"}}},
-        {"index_site",
-         {{"type", "string"},
-          {"default", ""},
-          {"description", "dexterous hand: index tip site"}}}}}};
-  json cameras = Strings();
-  cameras["description"] =
-      "Cameras to render. Empty: the cameras whose images the source stores, else agentview.";
-  return {
-      {"type", "object"},
-      {"additionalProperties", false},
-      {"description", "Replay of simulation demos into episode artifacts (schemas/episode)."},
-      {"properties",
-       {{"cameras", cameras},
-        {"width", {{"type", "integer"}, {"minimum", 8}, {"maximum", 4096}, {"default", 128}}},
-        {"height", {{"type", "integer"}, {"minimum", 8}, {"maximum", 4096}, {"default", 128}}},
-        {"depth", {{"type", "boolean"}, {"default", true}, {"description", "render depth"}}},
-        {"segmentation",
-         {{"type", "boolean"}, {"default", true}, {"description", "render instance ids"}}},
-        {"success_from",
-         {{"type", "string"},
-          {"enum", {"auto", "rewards", "dones", "none"}},
-          {"default", "auto"},
-          {"description",
-           "Where a demo's success comes from: rewards (last reward > 0), dones (any set), "
-           "auto (rewards, else dones), none."}}},
-        {"drop_unsuccessful",
-         {{"type", "boolean"},
-          {"default", false},
-          {"description", "Keep no frame of an unsuccessful demo (its artifact says excluded)."}}},
-        {"drop_noops",
-         {{"type", "boolean"},
-          {"default", false},
-          {"description", "OpenVLA no-op filter: drop frames whose action does not move."}}},
-        {"noop_threshold", {{"type", "number"}, {"exclusiveMinimum", 0}, {"default", 1e-4}}},
-        {"compare_stored_images",
-         {{"type", "boolean"},
-          {"default", true},
-          {"description", "PSNR of the re-rendered RGB against stored observation images."}}},
-        {"end_effectors",
-         {{"type", "array"},
-          {"items", ee_item},
-          {"default", json::array()},
-          {"description", "Empty: gripperK_grip_site with gripperK_finger_joint1/2 per K."}}},
-        {"render",
-         {{"type", "object"},
-          {"additionalProperties", false},
-          {"properties",
-           {{"backend",
-             {{"type", "string"},
-              {"enum", {"auto", "egl", "osmesa"}},
-              {"default", "auto"},
-              {"description",
-               "Headless OpenGL: egl (a GPU through EGL devices, else Mesa's surfaceless "
-               "llvmpipe), osmesa (Mesa's software rasteriser), auto (egl when the machine has "
-               "a GPU, else osmesa). One backend per process."}}},
-            {"geom_groups",
-             {{"type", "array"},
-              {"items", {{"type", "integer"}, {"minimum", 0}, {"maximum", 5}}},
-              {"default", json::array()},
-              {"description",
-               "Geom groups drawn. Empty: groups 1-2 when the model has visual-only geoms in "
-               "group 1 (robosuite hides its group-0 collision geoms), else 0-2."}}},
-            {"sites", {{"type", "boolean"}, {"default", false}}}}}}}}}};
-}
-
-StatusOr<ReplayOptions> ReplayOptions::FromJson(const json& j) {
-  ReplayOptions o;
-  try {
-    o.cameras = j.at("cameras").get<std::vector<std::string>>();
-    o.width = j.at("width").get<int>();
-    o.height = j.at("height").get<int>();
-    o.depth = j.at("depth").get<bool>();
-    o.segmentation = j.at("segmentation").get<bool>();
-    o.success_from = j.at("success_from").get<std::string>();
-    o.drop_unsuccessful = j.at("drop_unsuccessful").get<bool>();
-    o.drop_noops = j.at("drop_noops").get<bool>();
-    o.noop_threshold = j.at("noop_threshold").get<double>();
-    o.compare_stored_images = j.at("compare_stored_images").get<bool>();
-    for (const auto& e : j.at("end_effectors")) {
-      o.end_effectors.push_back({e.at("name").get<std::string>(), e.at("site").get<std::string>(),
-                                 e.value("arm", "right"),
-                                 e.value("finger_joints", std::vector<std::string>{}),
-                                 e.value("thumb_site", ""), e.value("index_site", "")});
-    }
-    o.geom_groups = j.at("render").at("geom_groups").get<std::vector<int>>();
-    o.draw_sites = j.at("render").at("sites").get<bool>();
-    GP_ASSIGN_OR_RETURN(o.render_backend,
-                        ParseRenderBackend(j.at("render").at("backend").get<std::string>()));
-  } catch (const json::exception& e) {
-    return InvalidInput(std::string("replay: ") + e.what());
-  }
-  GP_RETURN_IF_ERROR(o.Validate());
-  return o;
-}
-
-Status ReplayOptions::Validate() const {
-  if (width < 8 || height < 8) {
-    return InvalidInput("replay.width/height: " + std::to_string(width) + "x" +
-                        std::to_string(height) + " must be at least 8x8");
-  }
-  std::set<std::string> seen;
-  for (const auto& c : cameras) {
-    if (c.empty()) return InvalidInput("replay.cameras: an empty camera name");
-    if (!seen.insert(c).second) return InvalidInput("replay.cameras: '" + c + "' is listed twice");
-  }
-  std::set<std::string> arms;
-  std::set<std::string> names;
-  for (const auto& e : end_effectors) {
-    if (!names.insert(e.name).second) {
-      return InvalidInput("replay.end_effectors: '" + e.name + "' is listed twice");
-    }
-    if (!arms.insert(e.arm).second) {
-      return InvalidInput("replay.end_effectors: two end effectors on arm '" + e.arm + "'");
-    }
-  }
-  if (!(noop_threshold > 0)) return InvalidInput("replay.noop_threshold: must be > 0");
-  return Status::Ok();
-}
-
-namespace {
-
 // A rendered camera and the source's stored images of it, if any.
 struct ViewLayout {
   std::string camera;
@@ -258,12 +119,15 @@ class ReplayStage : public Stage {
     info_.options_schema = ReplayOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
+  Status ValidateOptions(const json& config) const override {
+    return ParseReplayOptions(LookupDotted(config, "replay")).status();
+  }
 
   Status RunEpisode(EpisodeContext& ctx) override {
     // Episodes of other source kinds (RGB-D folders, for ingest) are not replay's: it writes
     // nothing for them, and later stages read the artifact of whichever root stage wrote one.
     if (ctx.episode.source_config.value("kind", "") != "sim_hdf5") return Status::Ok();
-    GP_ASSIGN_OR_RETURN(ReplayOptions options, ReplayOptions::FromJson(ctx.Option("replay")));
+    GP_ASSIGN_OR_RETURN(ReplayOptions options, ParseReplayOptions(ctx.Option("replay")));
     return Replay(ctx, options);
   }
 

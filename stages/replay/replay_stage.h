@@ -12,7 +12,7 @@
 
 #include "pipeline/stage.h"
 #include "pipeline/status.h"
-#include "stages/replay/gl_context.h"
+#include "stages/replay/replay_options.h"
 
 namespace giftprep::replay {
 
@@ -20,35 +20,6 @@ namespace giftprep::replay {
 // versions and the GL renderer recorded.
 inline constexpr int kReplayCodeVersion = 3;
 inline constexpr const char* kEpisodeSchemaVersion = "episode/1";
-
-// The `replay:` config section, as a plain struct (the schema fills the defaults; Validate checks
-// what the schema cannot express).
-struct ReplayOptions {
-  std::vector<std::string> cameras;  // empty: cameras with stored images, else agentview
-  int width = 128;
-  int height = 128;
-  bool depth = true;
-  bool segmentation = true;
-  std::string success_from = "auto";  // auto | rewards | dones | none
-  bool drop_unsuccessful = false;
-  bool drop_noops = false;
-  double noop_threshold = 1e-4;
-  bool compare_stored_images = true;
-  struct EndEffector {
-    std::string name, site, arm;
-    std::vector<std::string> finger_joints;
-    std::string thumb_site, index_site;  // dexterous hands: fingertip sites ("" = none)
-  };
-  std::vector<EndEffector> end_effectors;  // empty: gripperK_grip_site for each K in the model
-  std::vector<int> geom_groups;            // empty: auto (see replay_stage.cc)
-  bool draw_sites = false;
-  RenderBackend render_backend = RenderBackend::kAuto;
-
-  [[nodiscard]] static StatusOr<ReplayOptions> FromJson(const nlohmann::json& j);
-  [[nodiscard]] Status Validate() const;
-};
-
-nlohmann::json ReplayOptionsSchema();
 
 std::unique_ptr<Stage> MakeReplayStage();
 
