@@ -1,5 +1,5 @@
 # cache + cache_index stages: the sharded training cache and its index.
 giftprep_library(giftprep_cache
-  SOURCES cache_stage.cc
+  SOURCES cache_options.cc cache_stage.cc
   PUBLIC_DEPS giftprep_pipeline
   PRIVATE_DEPS nlohmann_json::nlohmann_json)

@@ -11,6 +11,7 @@
 #include "pipeline/fs.h"
 #include "pipeline/hash.h"
 #include "pipeline/tensor_file.h"
+#include "stages/cache/cache_options.h"
 
 namespace giftprep::cache {
 namespace {
@@ -46,6 +47,9 @@ class CacheStage : public Stage {
     info_.options_schema = CacheOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
+  Status ValidateOptions(const json& config) const override {
+    return ParseCacheOptions(LookupDotted(config, "cache")).status();
+  }
   Status RunEpisode(EpisodeContext& ctx) override;
 
  private:
@@ -166,7 +170,8 @@ Status CacheStage::RunEpisode(EpisodeContext& ctx) {
       {"rotation_layout", aff_doc.at("rotation_layout").get<std::string>()},
       {"source_digest", source_digest},
       {"metadata", meta_doc.dump()}};
-  const int64_t shards = ctx.Option("cache").at("shards").get<int64_t>();
+  GP_ASSIGN_OR_RETURN(const CacheOptions opt, ParseCacheOptions(ctx.Option("cache")));
+  const int64_t shards = opt.shards;
   GP_ASSIGN_OR_RETURN(auto writer,
                       SafetensorsStreamWriter::Create(ctx.sink.StagePath(CacheFilePath(id, shards)),
                                                       specs, metadata));
@@ -315,19 +320,6 @@ std::string CacheFilePath(const std::string& episode_id, int64_t shards) {
   std::snprintf(shard, sizeof(shard), "shard-%05llu/",
                 static_cast<unsigned long long>(h % static_cast<uint64_t>(shards)));
   return shard + episode_id + ".safetensors";
-}
-
-json CacheOptionsSchema() {
-  return {{"type", "object"},
-          {"additionalProperties", false},
-          {"description", "The training cache (schemas/cache)."},
-          {"properties",
-           {{"shards",
-             {{"type", "integer"},
-              {"minimum", 1},
-              {"maximum", 99999},
-              {"default", 64},
-              {"description", "Shard folders; an episode's is XXH3(id) mod shards."}}}}}};
 }
 
 std::unique_ptr<Stage> MakeCacheStage() { return std::make_unique<CacheStage>(); }

@@ -19,7 +19,6 @@ inline constexpr int kCacheCodeVersion = 1;
 // `shards`, so an episode never moves when others come or go.
 std::string CacheFilePath(const std::string& episode_id, int64_t shards);
 
-nlohmann::json CacheOptionsSchema();
 std::unique_ptr<Stage> MakeCacheStage();
 std::unique_ptr<Stage> MakeCacheIndexStage();
 

@@ -10,6 +10,7 @@
 #include "pipeline/fs.h"
 #include "pipeline/tensor_file.h"
 #include "stages/goal_masks/area_downsample.h"
+#include "stages/goal_masks/goal_masks_options.h"
 
 namespace giftprep::goal_masks {
 namespace {
@@ -28,6 +29,9 @@ class GoalMasksStage : public Stage {
     info_.options_schema = GoalMasksOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
+  Status ValidateOptions(const json& config) const override {
+    return ParseGoalMasksOptions(LookupDotted(config, "goal_masks")).status();
+  }
   Status RunEpisode(EpisodeContext& ctx) override;
 
  private:
@@ -41,10 +45,10 @@ Status GoalMasksStage::RunEpisode(EpisodeContext& ctx) {
   if (doc_path.empty()) return Status::Ok();
   const fs::path views_path = replay.Find("views.safetensors");
   if (views_path.empty()) return NotFound(doc_path.string() + ": views.safetensors is missing");
-  const json& opt = ctx.Option("goal_masks");
-  const auto grid_h = opt.at("grid_height").get<size_t>();
-  const auto grid_w = opt.at("grid_width").get<size_t>();
-  const double threshold = opt.at("binary_threshold").get<double>();
+  GP_ASSIGN_OR_RETURN(const GoalMasksOptions opt, ParseGoalMasksOptions(ctx.Option("goal_masks")));
+  const auto grid_h = static_cast<size_t>(opt.grid_height);
+  const auto grid_w = static_cast<size_t>(opt.grid_width);
+  const double threshold = opt.binary_threshold;
 
   GP_ASSIGN_OR_RETURN(std::string text, ReadFile(doc_path));
   const json doc = json::parse(text, nullptr, false);
@@ -154,27 +158,6 @@ Status GoalMasksStage::RunEpisode(EpisodeContext& ctx) {
 }
 
 }  // namespace
-
-json GoalMasksOptionsSchema() {
-  return {
-      {"type", "object"},
-      {"additionalProperties", false},
-      {"description", "Goal masks: the instruction-relevant entities' pixels per view."},
-      {"properties",
-       {{"grid_height",
-         {{"type", "integer"},
-          {"minimum", 1},
-          {"maximum", 1024},
-          {"default", 16},
-          {"description", "Decoder grid rows (16: PaliGemma / OpenVLA at 224; 8: Qwen3-VL)."}}},
-        {"grid_width", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1024}, {"default", 16}}},
-        {"binary_threshold",
-         {{"type", "number"},
-          {"minimum", 0},
-          {"maximum", 1},
-          {"default", 0},
-          {"description", "> 0: also store grid_binary = fraction >= threshold."}}}}}};
-}
 
 std::unique_ptr<Stage> MakeGoalMasksStage() { return std::make_unique<GoalMasksStage>(); }
 

@@ -14,7 +14,6 @@ namespace giftprep::goal_masks {
 
 inline constexpr int kGoalMasksCodeVersion = 1;
 
-nlohmann::json GoalMasksOptionsSchema();
 std::unique_ptr<Stage> MakeGoalMasksStage();
 
 }  // namespace giftprep::goal_masks

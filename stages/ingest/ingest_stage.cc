@@ -16,6 +16,7 @@
 #include "pipeline/tensor_file.h"
 #include "stages/ingest/folder_paths.h"
 #include "stages/ingest/frame_names.h"
+#include "stages/ingest/ingest_options.h"
 #include "stages/ingest/masks.h"
 
 namespace giftprep::ingest {
@@ -648,13 +649,6 @@ Status IngestStage::RunEpisode(EpisodeContext& ctx) {
 }
 
 }  // namespace
-
-json IngestOptionsSchema() {
-  return {{"type", "object"},
-          {"additionalProperties", false},
-          {"description", "Ingest of RGB-D episode folders (schemas/rgbd_episode)."},
-          {"properties", json::object()}};
-}
 
 std::unique_ptr<SourceAdapter> MakeRgbdSourceAdapter() {
   return std::make_unique<RgbdSourceAdapter>();

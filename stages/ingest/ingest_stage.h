@@ -18,7 +18,6 @@ namespace giftprep::ingest {
 inline constexpr int kIngestCodeVersion = 1;
 
 std::unique_ptr<SourceAdapter> MakeRgbdSourceAdapter();
-nlohmann::json IngestOptionsSchema();
 std::unique_ptr<Stage> MakeIngestStage();
 
 }  // namespace giftprep::ingest
