@@ -39,7 +39,6 @@ constexpr size_t kStderrTailBytes = 4096;
 constexpr size_t kStderrTailLines = 12;
 constexpr int64_t kMaxGridSide = 4096;
 constexpr int64_t kMaxDim = int64_t{1} << 20;
-constexpr double kMaxTimeoutS = 1e9;  // keeps deadlines inside steady_clock's range
 
 Status TeacherFailed(std::string message) { return {StatusCode::kStageFailed, std::move(message)}; }
 

@@ -25,6 +25,8 @@
 namespace giftprep::teacher_features {
 
 inline constexpr std::string_view kTeacherProtocol = "giftprep-teacher/1";
+// The longest timeout accepted: deadlines stay inside steady_clock's range.
+inline constexpr double kMaxTimeoutS = 1e9;
 
 // teacher_features.external.* in giftprep.yaml.
 struct ExternalTeacherOptions {

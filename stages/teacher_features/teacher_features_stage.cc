@@ -15,6 +15,7 @@
 #include "stages/teacher_features/external_teacher.h"
 #include "stages/teacher_features/precomputed_teacher.h"
 #include "stages/teacher_features/resample.h"
+#include "stages/teacher_features/teacher_features_options.h"
 
 namespace giftprep::teacher_features {
 namespace {
@@ -68,44 +69,6 @@ class ExternalTeacherPool {
   int live_ = 0;
 };
 
-struct Options {
-  std::string teacher;
-  std::vector<std::string> views;  // empty: the artifact's camera order
-  int64_t grid_height = 16, grid_width = 16;
-  ResampleMode mode = ResampleMode::kBilinearAlignCorners;
-  BuiltinTeacherOptions builtin;
-  ExternalTeacherOptions external;
-  int external_max_processes = 1;
-  PrecomputedTeacherOptions precomputed;
-};
-
-StatusOr<Options> ParseOptions(const json& opt, const fs::path& workspace_root) {
-  Options o;
-  o.teacher = opt.at("teacher").get<std::string>();
-  o.views = opt.at("views").get<std::vector<std::string>>();
-  o.grid_height = opt.at("grid_height").get<int64_t>();
-  o.grid_width = opt.at("grid_width").get<int64_t>();
-  GP_ASSIGN_OR_RETURN(o.mode, ParseResampleMode(opt.at("resample").get<std::string>(),
-                                                "teacher_features.resample"));
-  const json& b = opt.at("builtin");
-  o.builtin.grid_height = b.at("grid_height").get<int64_t>();
-  o.builtin.grid_width = b.at("grid_width").get<int64_t>();
-  o.builtin.max_depth = b.at("max_depth").get<double>();
-  o.builtin.min_valid_fraction = b.at("min_valid_fraction").get<double>();
-  const json& e = opt.at("external");
-  o.external.command = e.at("command").get<std::vector<std::string>>();
-  o.external.working_dir = workspace_root;
-  o.external.startup_timeout_s = e.at("startup_timeout_s").get<double>();
-  o.external.frame_timeout_s = e.at("frame_timeout_s").get<double>();
-  o.external_max_processes = e.at("max_processes").get<int>();
-  o.precomputed.path_template = opt.at("precomputed").at("path").get<std::string>();
-  o.precomputed.workspace_root = workspace_root;
-  if (o.teacher == "builtin") GP_RETURN_IF_ERROR(o.builtin.Validate());
-  if (o.teacher == "external") GP_RETURN_IF_ERROR(o.external.Validate());
-  if (o.teacher == "precomputed") GP_RETURN_IF_ERROR(o.precomputed.Validate());
-  return o;
-}
-
 // One view's inputs in the artifact, mapped.
 struct ViewSource {
   std::string name;
@@ -127,11 +90,13 @@ class TeacherFeaturesStage : public Stage {
     info_.options_schema = TeacherFeaturesOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
+  Status ValidateOptions(const json& config) const override {
+    return ParseTeacherFeaturesOptions(LookupDotted(config, "teacher_features")).status();
+  }
   std::vector<fs::path> ExtraInputs(const EpisodeRef& episode, const json& config) const override {
-    const json& opt = LookupDotted(config, "teacher_features");
-    if (!opt.is_object() || opt.value("teacher", "") != "precomputed") return {};
-    PrecomputedTeacherOptions p;
-    p.path_template = opt.at("precomputed").at("path").get<std::string>();
+    auto opt = ParseTeacherFeaturesOptions(LookupDotted(config, "teacher_features"));
+    if (!opt.ok() || opt->teacher != "precomputed") return {};
+    PrecomputedTeacherOptions p = opt->precomputed;
     p.workspace_root = episode.workspace_root;
     return {p.PathFor(episode.id)};
   }
@@ -141,7 +106,7 @@ class TeacherFeaturesStage : public Stage {
   // Runs the teacher over the episode and writes the feature file; `bf16` selects the storage
   // dtype. Sets `overflow` (and returns Ok without finishing the file) when fp16 storage would
   // overflow, so the caller can redo the episode in bf16.
-  Status Produce(EpisodeContext& ctx, const Options& o, Teacher& teacher,
+  Status Produce(EpisodeContext& ctx, const TeacherFeaturesOptions& o, Teacher& teacher,
                  const std::vector<ViewSource>& views, const SafetensorsFile& frames, int64_t T,
                  bool bf16, bool& overflow, json& doc) const;
 
@@ -153,8 +118,10 @@ Status TeacherFeaturesStage::RunEpisode(EpisodeContext& ctx) {
   const UpstreamOutputs& replay = RootArtifact(ctx.upstream);
   const fs::path doc_path = replay.Find("episode.json");
   if (doc_path.empty()) return Status::Ok();  // not a replayed episode
-  GP_ASSIGN_OR_RETURN(Options o,
-                      ParseOptions(ctx.Option("teacher_features"), ctx.episode.workspace_root));
+  GP_ASSIGN_OR_RETURN(TeacherFeaturesOptions o,
+                      ParseTeacherFeaturesOptions(ctx.Option("teacher_features")));
+  o.external.working_dir = ctx.episode.workspace_root;
+  o.precomputed.workspace_root = ctx.episode.workspace_root;
   GP_ASSIGN_OR_RETURN(std::string text, ReadFile(doc_path));
   const json episode = json::parse(text, nullptr, false);
   if (episode.is_discarded() || !episode.contains("cameras")) {
@@ -226,8 +193,8 @@ Status TeacherFeaturesStage::RunEpisode(EpisodeContext& ctx) {
   return WriteFileAtomic(out, doc.dump(1) + "\n", out.parent_path());
 }
 
-Status TeacherFeaturesStage::Produce(EpisodeContext& ctx, const Options& o, Teacher& teacher,
-                                     const std::vector<ViewSource>& views,
+Status TeacherFeaturesStage::Produce(EpisodeContext& ctx, const TeacherFeaturesOptions& o,
+                                     Teacher& teacher, const std::vector<ViewSource>& views,
                                      const SafetensorsFile& frames, int64_t T, bool bf16,
                                      bool& overflow, json& doc) const {
   overflow = false;
@@ -393,81 +360,6 @@ Status TeacherFeaturesStage::Produce(EpisodeContext& ctx, const Options& o, Teac
 }
 
 }  // namespace
-
-json TeacherFeaturesOptionsSchema() {
-  auto positive = [](double default_value) {
-    return json{{"type", "number"}, {"exclusiveMinimum", 0}, {"default", default_value}};
-  };
-  return {
-      {"type", "object"},
-      {"additionalProperties", false},
-      {"description", "Geometry-teacher features per frame, resampled to the student token grid."},
-      {"properties",
-       {{"teacher",
-         {{"enum", {"builtin", "external", "precomputed"}},
-          {"default", "builtin"},
-          {"description",
-           "builtin: from depth (any machine); external: a process speaking "
-           "schemas/teacher_protocol (e.g. tools/teachers/vggt_teacher.py); "
-           "precomputed: per-episode files."}}},
-        {"views",
-         {{"type", "array"},
-          {"items", {{"type", "string"}}},
-          {"default", json::array()},
-          {"description",
-           "View order given to the teacher, primary first (empty: the "
-           "episode's camera order)."}}},
-        {"grid_height",
-         {{"type", "integer"},
-          {"minimum", 1},
-          {"maximum", 1024},
-          {"default", 16},
-          {"description",
-           "Student token grid rows per view (16: PaliGemma / OpenVLA at 224; "
-           "8: Qwen3-VL; 7: Qwen3-VL at a true 224)."}}},
-        {"grid_width", {{"type", "integer"}, {"minimum", 1}, {"maximum", 1024}, {"default", 16}}},
-        {"resample",
-         {{"enum", {"bilinear", "area"}},
-          {"default", "bilinear"},
-          {"description", "bilinear: align_corners=True; area: adaptive average pooling."}}},
-        {"builtin",
-         {{"type", "object"},
-          {"additionalProperties", false},
-          {"properties",
-           {{"grid_height", {{"type", "integer"}, {"minimum", 1}, {"default", 37}}},
-            {"grid_width", {{"type", "integer"}, {"minimum", 1}, {"default", 37}}},
-            {"max_depth", {{"type", "number"}, {"exclusiveMinimum", 0}, {"default", 10.0}}},
-            {"min_valid_fraction",
-             {{"type", "number"}, {"exclusiveMinimum", 0}, {"maximum", 1}, {"default", 0.5}}}}}}},
-        {"external",
-         {{"type", "object"},
-          {"additionalProperties", false},
-          {"properties",
-           {{"command",
-             {{"type", "array"},
-              {"items", {{"type", "string"}}},
-              {"default", json::array()},
-              {"description", "argv of the teacher process (no shell), run in the workspace."}}},
-            {"startup_timeout_s", positive(600)},
-            {"frame_timeout_s", positive(300)},
-            {"max_processes",
-             {{"type", "integer"},
-              {"minimum", 1},
-              {"default", 1},
-              {"description",
-               "Teacher processes alive at once (each may hold a GPU model); "
-               "episode workers beyond it wait."}}}}}}},
-        {"precomputed",
-         {{"type", "object"},
-          {"additionalProperties", false},
-          {"properties",
-           {{"path",
-             {{"type", "string"},
-              {"default", "features/{episode}.safetensors"},
-              {"description",
-               "Per-episode file ({episode} = the episode id), relative to "
-               "the workspace."}}}}}}}}}};
-}
 
 std::unique_ptr<Stage> MakeTeacherFeaturesStage() {
   return std::make_unique<TeacherFeaturesStage>();

@@ -14,7 +14,6 @@ namespace giftprep::teacher_features {
 
 inline constexpr int kTeacherFeaturesCodeVersion = 1;
 
-nlohmann::json TeacherFeaturesOptionsSchema();
 std::unique_ptr<Stage> MakeTeacherFeaturesStage();
 
 }  // namespace giftprep::teacher_features
