@@ -67,9 +67,9 @@ giftprep_test(stages/options
   SOURCES stages/affordance/affordance_options_test.cc stages/cache/cache_options_test.cc
     stages/goal_masks/goal_masks_options_test.cc stages/ingest/ingest_options_test.cc
     stages/object_poses/object_poses_options_test.cc stages/replay/replay_options_test.cc
-    stages/teacher_features/teacher_features_options_test.cc
+    stages/report/report_options_test.cc stages/teacher_features/teacher_features_options_test.cc
   DEPS giftprep_affordance giftprep_cache giftprep_goal_masks giftprep_ingest giftprep_object_poses
-    giftprep_replay giftprep_teacher_features ${engine_test_deps})
+    giftprep_replay giftprep_report giftprep_teacher_features ${engine_test_deps})
 giftprep_test(stages/object_poses_stage SOURCES stages/object_poses/pose_stage_test.cc DEPS giftprep_samples_rgbd ${engine_test_deps})
 add_dependencies(test_stages_object_poses_stage giftprep giftprep-samples)
 

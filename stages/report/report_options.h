@@ -1,6 +1,6 @@
 // The `report:` section of giftprep.yaml: the thresholds of the validation report's checks
-// (schemas/report). The JSON Schema checks each value's type and range when the workspace opens;
-// ParseReportOptions adds the checks that relate two fields, naming both.
+// (schemas/report). Each field is declared once in report_options.cc (pipeline/options.h):
+// schema, defaults and parse come from there; Validate() adds the rules that relate two fields.
 #pragma once
 
 #include <cstdint>
@@ -44,13 +44,17 @@ struct ReportOptions {
   int64_t max_table_rows = 500;
   // Re-hash every committed per-episode artifact (cache files are always re-hashed).
   bool verify_artifact_digests = true;
+
+  // min_grasp_distance below max_grasp_distance; no empty view name.
+  [[nodiscard]] Status Validate() const;
 };
 
 // JSON Schema of the `report:` section (defaults filled in by the engine).
 nlohmann::json ReportOptionsSchema();
 
-// Reads the resolved section. InvalidInput naming the fields ("report.grasp.min_distance_m 0.2
-// is above report.grasp.max_distance_m 0.1") for combinations the schema cannot express.
+// Reads the resolved section: types and ranges as the schema checks them, then Validate().
+// InvalidInput names the field ("report.grasp.min_distance_m: 0.2 must be <
+// report.grasp.max_distance_m (0.1)").
 [[nodiscard]] StatusOr<ReportOptions> ParseReportOptions(const nlohmann::json& section);
 
 // The thresholds as recorded in report.json (the resolved section itself).

@@ -88,9 +88,9 @@ class ReportEpisodeStage : public Stage {
   }
   const StageInfo& Info() const override { return info_; }
   Status RunEpisode(EpisodeContext& ctx) override {
+    GP_ASSIGN_OR_RETURN(const ReportOptions opt, ParseReportOptions(ctx.Option("report")));
     MeasureOptions mo;
-    const json& level = ctx.Option("report.features.saturation_level");
-    if (level.is_number()) mo.saturation_level = level.get<double>();
+    mo.saturation_level = opt.saturation_level;
     json m = MeasureEpisode(ctx.episode.id, ctx.upstream, mo);
     if (m.is_null()) return Status::Ok();  // not an episode of any root stage
     const fs::path path =
@@ -716,6 +716,9 @@ class ReportStage : public Stage {
     info_.options_schema = ReportOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
+  Status ValidateOptions(const json& config) const override {
+    return ParseReportOptions(LookupDotted(config, "report")).status();
+  }
   Status RunDataset(DatasetContext& ctx) override;
 
  private:

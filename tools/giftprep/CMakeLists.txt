@@ -1,6 +1,6 @@
 giftprep_library(giftprep_cli
   SOURCES cli.cc
-  PUBLIC_DEPS giftprep_pipeline giftprep_replay giftprep_report
+  PUBLIC_DEPS giftprep_pipeline giftprep_replay
   PRIVATE_DEPS CLI11::CLI11)
 target_compile_definitions(giftprep_cli PRIVATE GIFTPREP_VERSION="${PROJECT_VERSION}")
 

@@ -16,7 +16,6 @@
 #include "pipeline/workspace.h"
 #include "stages/replay/bddl.h"
 #include "stages/replay/hdf5_source.h"
-#include "stages/report/report_options.h"
 
 #ifndef GIFTPREP_VERSION
 #define GIFTPREP_VERSION "0.0.0"
@@ -238,9 +237,6 @@ int CmdReport(const Common& common, const ReportArgs& a, Registry& registry) {
   if (!stage) return Report(InvalidInput("report: this giftprep binary has no report stage"));
   auto ws = OpenWorkspace(common.workspace, registry);
   if (!ws.ok()) return Report(ws.status());
-  // Thresholds the schema cannot check (one field against another) are refused before any build.
-  if (auto o = report::ParseReportOptions(LookupDotted(ws->config, "report")); !o.ok())
-    return Report(InvalidInput(ws->config_path.string() + ": " + o.status().message()));
   Engine engine(*ws, registry);
   // Outputs whose size, mtime or inode changed and whose content differs are rebuilt by the make
   // below, before the report reads them; name them, since the report then finds them intact.

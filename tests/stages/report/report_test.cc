@@ -491,8 +491,8 @@ TEST_F(Report, BadThresholdsAreRejectedNamingTheField) {
             Config("report: {grasp: {min_distance_m: 0.2, max_distance_m: 0.1}}\n"));
   CommandResult crossed = Giftprep(ws, {"report"});
   EXPECT_EQ(crossed.exit_code, 2);
-  EXPECT_NE(crossed.err.find("report.grasp.min_distance_m: 0.2 is not below "
-                             "report.grasp.max_distance_m 0.1"),
+  EXPECT_NE(crossed.err.find("report.grasp.min_distance_m: 0.2 must be < "
+                             "report.grasp.max_distance_m (0.1)"),
             std::string::npos)
       << crossed.err;
   EXPECT_FALSE(fs::exists(ws / "out"));  // refused before anything was built
