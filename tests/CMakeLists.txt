@@ -30,6 +30,9 @@ giftprep_test(stages/replay_hdf5_source SOURCES stages/replay/hdf5_source_test.c
 giftprep_test(stages/replay_model_loader SOURCES stages/replay/model_loader_test.cc DEPS giftprep_replay hdf5::hdf5 ${engine_test_deps})
 
 giftprep_test(tools/cli_sample_world SOURCES tools/cli_sample_world_test.cc DEPS ${engine_test_deps})
+# Stage options refused when the workspace opens, through the real CLI and its stages.
+giftprep_test(tools/cli_options SOURCES tools/cli_options_test.cc DEPS ${engine_test_deps})
+add_dependencies(test_tools_cli_options giftprep)
 add_dependencies(test_tools_cli_sample_world giftprep giftprep-samples)
 find_package(ZLIB REQUIRED)
 giftprep_test(stages/replay_stage SOURCES stages/replay/replay_stage_test.cc DEPS giftprep_replay hdf5::hdf5 mujoco::mujoco ZLIB::ZLIB ${engine_test_deps})
