@@ -11,6 +11,7 @@ set(engine_test_deps giftprep_test_support giftprep_pipeline)
 
 giftprep_test(pipeline/hash SOURCES pipeline/hash_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/yaml_schema SOURCES pipeline/yaml_schema_test.cc DEPS ${engine_test_deps})
+giftprep_test(pipeline/options SOURCES pipeline/options_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/selection SOURCES pipeline/selection_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/manifest SOURCES pipeline/manifest_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/progress SOURCES pipeline/progress_test.cc DEPS ${engine_test_deps})
@@ -31,6 +32,9 @@ giftprep_test(stages/replay_hdf5_source SOURCES stages/replay/hdf5_source_test.c
 giftprep_test(stages/replay_model_loader SOURCES stages/replay/model_loader_test.cc DEPS giftprep_replay hdf5::hdf5 ${engine_test_deps})
 
 giftprep_test(tools/cli_sample_world SOURCES tools/cli_sample_world_test.cc DEPS ${engine_test_deps})
+# Stage options refused when the workspace opens, through the real CLI and its stages.
+giftprep_test(tools/cli_options SOURCES tools/cli_options_test.cc DEPS ${engine_test_deps})
+add_dependencies(test_tools_cli_options giftprep)
 add_dependencies(test_tools_cli_sample_world giftprep giftprep-samples)
 find_package(ZLIB REQUIRED)
 giftprep_test(stages/replay_stage SOURCES stages/replay/replay_stage_test.cc DEPS giftprep_replay hdf5::hdf5 mujoco::mujoco ZLIB::ZLIB ${engine_test_deps})
@@ -65,6 +69,14 @@ find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 giftprep_test(stages/ingest SOURCES stages/ingest/ingest_test.cc DEPS giftprep_ingest giftprep_samples_rgbd opencv_core opencv_imgcodecs ${engine_test_deps})
 add_dependencies(test_stages_ingest giftprep giftprep-samples)
 giftprep_test(stages/ingest_frame_names SOURCES stages/ingest/frame_names_test.cc DEPS giftprep_ingest)
+# Every stage's options: parse, defaults, rules (pipeline/options.h field tables).
+giftprep_test(stages/options
+  SOURCES stages/affordance/affordance_options_test.cc stages/cache/cache_options_test.cc
+    stages/goal_masks/goal_masks_options_test.cc stages/ingest/ingest_options_test.cc
+    stages/object_poses/object_poses_options_test.cc stages/replay/replay_options_test.cc
+    stages/report/report_options_test.cc stages/teacher_features/teacher_features_options_test.cc
+  DEPS giftprep_affordance giftprep_cache giftprep_goal_masks giftprep_ingest giftprep_object_poses
+    giftprep_replay giftprep_report giftprep_teacher_features ${engine_test_deps})
 giftprep_test(stages/object_poses_stage SOURCES stages/object_poses/pose_stage_test.cc DEPS giftprep_samples_rgbd ${engine_test_deps})
 add_dependencies(test_stages_object_poses_stage giftprep giftprep-samples)
 

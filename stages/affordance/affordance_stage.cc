@@ -13,6 +13,7 @@
 #include "pipeline/fs.h"
 #include "pipeline/json_file.h"
 #include "pipeline/tensor_file.h"
+#include "stages/affordance/affordance_options.h"
 #include "stages/affordance/annotate.h"
 #include "stages/affordance/tokens.h"
 #include "stages/episode/episode_doc.h"
@@ -34,6 +35,9 @@ class AffordanceStage : public Stage {
     info_.options_schema = AffordanceOptionsSchema();
   }
   const StageInfo& Info() const override { return info_; }
+  Status ValidateOptions(const json& config) const override {
+    return ParseAffordanceOptions(LookupDotted(config, "affordance")).status();
+  }
   Status RunEpisode(EpisodeContext& ctx) override;
 
  private:
@@ -157,42 +161,27 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
   GP_ASSIGN_OR_RETURN(std::optional<episode::EpisodeArtifact> artifact,
                       episode::LoadEpisodeArtifact(ctx.upstream));
   if (!artifact) return Status::Ok();  // the episode has no artifact
-  const json& opt = ctx.Option("affordance");
-  const auto K = opt.at("slots").get<size_t>();
-  GP_ASSIGN_OR_RETURN(Rot6dLayout layout,
-                      ParseRot6dLayout(opt.at("rotation_layout").get<std::string>()));
-  const double grasp_distance = opt.at("grasp_distance").get<double>();
-  const json& hyst = opt.at("closure");
-  for (const auto& [low, high] :
-       {std::pair<const char*, const char*>{"command_open_below", "command_close_above"},
-        {"travel_open_below", "travel_close_above"},
-        {"hand_closed_below", "hand_open_above"}}) {
-    if (hyst.at(low).get<double>() > hyst.at(high).get<double>()) {
-      return InvalidInput("affordance.closure." + std::string(low) + ": " + hyst.at(low).dump() +
-                          " must be <= closure." + high + " (" + hyst.at(high).dump() + ")");
-    }
-  }
-  const ClosureThresholds thresholds = {
-      hyst.at("command_close_above"), hyst.at("command_open_below"), hyst.at("travel_close_above"),
-      hyst.at("travel_open_below"),   hyst.at("hand_closed_below"),  hyst.at("hand_open_above")};
-  std::vector<std::pair<std::string, std::string>> anchor_overrides;
-  for (const auto& [pattern, name] : opt.at("anchor_overrides").items())
-    anchor_overrides.emplace_back(pattern, name.get<std::string>());
+  GP_ASSIGN_OR_RETURN(const AffordanceOptions opt,
+                      ParseAffordanceOptions(ctx.Option("affordance")));
+  const auto K = static_cast<size_t>(opt.slots);
+  const std::vector<std::pair<std::string, std::string>> anchor_overrides(
+      opt.anchor_overrides.begin(), opt.anchor_overrides.end());
 
   const episode::EpisodeDoc& doc = artifact->doc;
   const std::string& id = ctx.episode.id;
   fs::path poses_path;
   GP_ASSIGN_OR_RETURN(EpisodeMotion motion, ReadMotion(*artifact, ctx.upstream, id, poses_path));
-  const BinaryClosure closure = BinarizeClosure(motion, thresholds);
+  const BinaryClosure closure = BinarizeClosure(motion, opt.closure);
   StatusOr<Anchor> anchor =
-      SelectAnchor(doc, id, anchor_overrides, motion, closure, grasp_distance);
+      SelectAnchor(doc, id, anchor_overrides, motion, closure, opt.grasp_distance_m);
   if (!anchor.ok()) return anchor.status().WithContext(artifact->doc_path.string());
   GP_RETURN_IF_ERROR(CheckUsedPosesFinite(doc, motion, anchor->entity, poses_path));
   if (motion.A == 0) {
     return InvalidInput(artifact->doc_path.string() + ": the episode has no end effector");
   }
   const std::vector<Slot> slots = AssignSlots(doc, motion, anchor->entity, K);
-  const EpisodeTokens tokens = ComputeTokens(motion, closure, slots, anchor->entity, K, layout);
+  const EpisodeTokens tokens =
+      ComputeTokens(motion, closure, slots, anchor->entity, K, opt.rotation_layout);
 
   const auto Ti = static_cast<int64_t>(motion.T);
   const auto Ki = static_cast<int64_t>(K);
@@ -205,8 +194,8 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
       {{"schema", "giftprep.affordance"},
        {"schema_version", "1"},
        {"episode_id", id},
-       {"rotation_layout", Rot6dLayoutName(layout)}}));
-  const json out = AffordanceDoc(doc, id, K, layout, *anchor, slots, closure, tokens);
+       {"rotation_layout", Rot6dLayoutName(opt.rotation_layout)}}));
+  const json out = AffordanceDoc(doc, id, K, opt.rotation_layout, *anchor, slots, closure, tokens);
   const fs::path path = ctx.Output("affordance.json");
   return WriteFileAtomic(path, out.dump(1) + "\n", path.parent_path());
 }
@@ -271,53 +260,6 @@ class AffordanceStatsStage : public Stage {
 };
 
 }  // namespace
-
-json AffordanceOptionsSchema() {
-  auto number = [](double dflt, const std::string& description) {
-    return json{{"type", "number"}, {"default", dflt}, {"description", description}};
-  };
-  return {
-      {"type", "object"},
-      {"additionalProperties", false},
-      {"description", "Affordance tokens."},
-      {"properties",
-       {{"slots",
-         {{"type", "integer"},
-          {"minimum", 1},
-          {"maximum", 16},
-          {"default", 4},
-          {"description", "K slots per frame (bimanual tasks: 5)."}}},
-        {"rotation_layout",
-         {{"type", "string"},
-          {"enum", {"columns", "columns_interleaved", "rows"}},
-          {"default", "columns"},
-          {"description", "6-D rotation layout, recorded in the metadata."}}},
-        {"grasp_distance",
-         {{"type", "number"},
-          {"exclusiveMinimum", 0},
-          {"default", 0.05},
-          {"description", "Anchor without contacts: a gripper closing within this distance (m)."}}},
-        {"anchor_overrides",
-         {{"type", "object"},
-          {"additionalProperties", {{"type", "string"}}},
-          {"default", json::object()},
-          {"description",
-           "Episode-id glob -> anchor entity, e.g. {\"libero/pick_place/*\": "
-           "red_cube_1}."}}},
-        {"closure",
-         {{"type", "object"},
-          {"additionalProperties", false},
-          {"properties",
-           {{"command_close_above", number(0.5, "gripper command hysteresis: closes above")},
-            // 0, not -0.5: a partly open command (the samples' -0.25 on the drawer handle, a
-            // policy's hesitant output) releases; [0, close_above] keeps the state.
-            {"command_open_below", number(0.0, "opens below")},
-            {"travel_close_above", number(0.6, "finger travel (no command): closes above")},
-            {"travel_open_below", number(0.4, "opens below")},
-            {"hand_closed_below",
-             number(0.03, "dexterous hand: closed when the thumb-index distance (m) is below")},
-            {"hand_open_above", number(0.05, "open when it is above")}}}}}}}};
-}
 
 std::unique_ptr<Stage> MakeAffordanceStage() { return std::make_unique<AffordanceStage>(); }
 std::unique_ptr<Stage> MakeAffordanceStatsStage() {

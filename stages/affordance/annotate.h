@@ -9,20 +9,14 @@
 #include <vector>
 
 #include "pipeline/status.h"
+#include "stages/affordance/affordance_options.h"
 #include "stages/affordance/tokens.h"
 #include "stages/episode/episode_doc.h"
 
 namespace giftprep::affordance {
 
 // Hysteresis thresholds of the binary closure: each signal closes above / opens below.
-struct ClosureThresholds {
-  double command_close_above = 0.5;
-  double command_open_below = 0.0;
-  double travel_close_above = 0.6;
-  double travel_open_below = 0.4;
-  double hand_closed_below_m = 0.03;  // thumb-index fingertip distance
-  double hand_open_above_m = 0.05;
-};
+using ClosureThresholds = AffordanceOptions::Closure;
 
 // Per-frame signals of one episode: T frames, E scene entities, A end effectors.
 struct EpisodeMotion {
