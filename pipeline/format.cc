@@ -12,7 +12,7 @@ std::string FormatNumber(double value, int significant_digits) {
   char buf[64];
   if (significant_digits <= 0) {
     const auto result = std::to_chars(buf, buf + sizeof(buf), value);
-    return std::string(buf, result.ptr);
+    return {buf, result.ptr};
   }
   std::snprintf(buf, sizeof(buf), "%.*g", significant_digits, value);
   return buf;

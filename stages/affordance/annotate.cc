@@ -203,7 +203,9 @@ std::vector<Slot> AssignSlots(const episode::EpisodeDoc& doc, const EpisodeMotio
 EpisodeTokens ComputeTokens(const EpisodeMotion& m, const BinaryClosure& closure,
                             const std::vector<Slot>& slots, int anchor, size_t K,
                             Rot6dLayout layout) {
-  const size_t T = m.T, E = m.E, A = m.A;
+  const size_t T = m.T;
+  const size_t E = m.E;
+  const size_t A = m.A;
   const auto anchor_index = static_cast<size_t>(anchor);
   EpisodeTokens out;
   out.tokens.assign(T * K * kTokenWidth, 0.0f);

@@ -64,9 +64,9 @@ struct Slot {
   std::string name;
 };
 // Slots in order: the anchor, other relevant entities in instruction order, end effectors
-// (left, then right); at most `slots`, keeping room for the end effectors.
+// (left, then right); at most `K`, keeping room for the end effectors.
 std::vector<Slot> AssignSlots(const episode::EpisodeDoc& doc, const EpisodeMotion& motion,
-                              int anchor, size_t slots);
+                              int anchor, size_t K);
 
 // Channels whose dataset statistics are kept: p(k|a) and p(e(k)|k).
 inline constexpr int kStatChannels[] = {1, 2, 3, 10, 11, 12};

@@ -145,7 +145,7 @@ SymmetryDoc ReadSymmetry(JsonFields& f) {
 EntityDoc ReadEntity(JsonFields& f) {
   EntityDoc e;
   e.name = f.Get<std::string>("name");
-  const std::string kind = f.Get<std::string>("kind");
+  const auto kind = f.Get<std::string>("kind");
   if (auto k = ParseEntityKind(kind)) {
     e.kind = *k;
   } else if (!kind.empty()) {
@@ -198,7 +198,7 @@ CameraDoc ReadCamera(JsonFields& f) {
   }
   if (!k_ok) f.Fail("K", "expected a 3x3 array of numbers");
   c.distortion = f.Get<std::vector<double>>("distortion");
-  const std::string centres = f.Get<std::string>("pixel_centres");
+  const auto centres = f.Get<std::string>("pixel_centres");
   if (centres == PixelCentresName(PixelCentres::kInteger)) {
     c.pixel_centres = PixelCentres::kInteger;
   } else if (centres == PixelCentresName(PixelCentres::kHalfInteger)) {
@@ -354,7 +354,7 @@ json ToJson(const EpisodeDoc& d) {
 
 StatusOr<EpisodeDoc> ParseEpisodeDoc(const json& j, const std::string& where) {
   JsonFields f(j, where);
-  const std::string schema = f.Get<std::string>("schema");
+  const auto schema = f.Get<std::string>("schema");
   const int version = f.Get<int>("schema_version");
   GP_RETURN_IF_ERROR(f.status());
   if (schema != kEpisodeSchema) {
@@ -383,7 +383,7 @@ StatusOr<EpisodeDoc> ParseEpisodeDoc(const json& j, const std::string& where) {
     d.first_contact->contact = *ReadContact(f, "first_contact");
   }
   d.contacts_known = f.Get<bool>("contacts_known");
-  const std::string poses_from = f.Get<std::string>("poses_from");
+  const auto poses_from = f.Get<std::string>("poses_from");
   if (poses_from == "object_poses") {
     d.poses_from = PosesFrom::kObjectPoses;
   } else if (poses_from != "simulation" && !poses_from.empty()) {

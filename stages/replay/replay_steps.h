@@ -43,7 +43,7 @@ struct ImageCheck {
   nlohmann::json per_camera = nlohmann::json::object();  // camera name -> summary
   std::vector<float> psnr_best;                          // [T, V] at the chosen offset
 };
-ImageCheck SummarizeImageCheck(const std::array<std::vector<float>, 2>& psnr, size_t frames,
+ImageCheck SummarizeImageCheck(const std::array<std::vector<float>, 2>& psnr, size_t T,
                                const std::vector<ViewLayout>& views,
                                const std::vector<std::string>& stored_notes,
                                bool compare_stored_images);
