@@ -15,6 +15,7 @@
 #include "pipeline/fs.h"
 #include "pipeline/half.h"
 #include "pipeline/tensor_file.h"
+#include "stages/affordance/tokens.h"
 #include "stages/episode/episode_doc.h"
 
 namespace giftprep::report {
@@ -27,6 +28,8 @@ constexpr char kSchema[] = "schema_conformance";
 constexpr char kFrames[] = "frame_counts";
 constexpr char kHeaders[] = "artifact_integrity";
 constexpr char kCache[] = "cache_integrity";
+// The affordance token width, as the signed extent the shape checks take.
+constexpr auto kTokens = static_cast<int64_t>(affordance::kTokenWidth);
 
 // Problems found while reading, by the check that reports them. Each message names the file (as
 // "<stage>/<file>") and the key or tensor.
@@ -649,7 +652,7 @@ void MeasureAffordance(const Episode& ep, const Frames& fr,
 
   TensorFile tf("affordance/affordance.safetensors", T, p, counts);
   if (!tf.Open(FileOf(up, "affordance", "affordance.safetensors"))) return;
-  const bool have_tokens = tf.Expect("tokens", {DType::kF32}, {T, K, 20}) != nullptr;
+  const bool have_tokens = tf.Expect("tokens", {DType::kF32}, {T, K, kTokens}) != nullptr;
   const bool have_valid = tf.Expect("valid", {DType::kU8}, {T, K}) != nullptr;
   tf.Expect("closure_binary", {DType::kU8}, {T, A});
   if (!have_tokens || !have_valid) {
@@ -671,7 +674,7 @@ void MeasureAffordance(const Episode& ep, const Frames& fr,
     hist[static_cast<size_t>(c)].assign(static_cast<size_t>(TokenChannelBins(c).bins), 0);
   for (int64_t t = 0; t < T; ++t) {
     for (int64_t k = 0; k < K; ++k) {
-      const float* tok = &tokens[static_cast<size_t>((t * K + k) * 20)];
+      const float* tok = &tokens[static_cast<size_t>((t * K + k) * kTokens)];
       const uint8_t is_valid = valid[static_cast<size_t>(t * K + k)];
       auto layout_problem = [&](const std::string& what) {
         if (layout_problems++ == 0)
@@ -770,7 +773,7 @@ void MeasureAffordance(const Episode& ep, const Frames& fr,
   } else if (!valid[static_cast<size_t>(anchor_frame * K + anchor_slot)]) {
     m["grasp"] = NotApplicable("the anchor slot is not valid at the anchor frame");
   } else {
-    const float* tok = &tokens[static_cast<size_t>((anchor_frame * K + anchor_slot) * 20)];
+    const float* tok = &tokens[static_cast<size_t>((anchor_frame * K + anchor_slot) * kTokens)];
     const double d =
         std::sqrt(static_cast<double>(tok[10]) * tok[10] + static_cast<double>(tok[11]) * tok[11] +
                   static_cast<double>(tok[12]) * tok[12]);
@@ -800,7 +803,7 @@ void MeasureAffordance(const Episode& ep, const Frames& fr,
       if (!valid[static_cast<size_t>(t * K + k)]) continue;
       const auto i = static_cast<size_t>(t * A + a);
       const bool state = command ? fr.command[i] > 0 : fr.closure[i] > 0.5f;
-      const float f = tokens[static_cast<size_t>((t * K + k) * 20 + 19)];
+      const float f = tokens[static_cast<size_t>((t * K + k) * kTokens + (kTokens - 1))];
       ++frames;
       if ((f > 0.5f) != state) {
         ++mismatches;
@@ -988,7 +991,7 @@ void MeasureCache(const Episode& ep, const std::map<std::string, UpstreamOutputs
     const int64_t D = meta.value("teacher", json::object()).value("dim", int64_t{-1});
     tf.Expect("frame_index", {DType::kI64}, {T});
     tf.Expect("goal/mask", {DType::kU8}, {T, V, mg[0].get<int64_t>(), mg[1].get<int64_t>()});
-    tf.Expect("affordance/tokens", {DType::kF32}, {T, K, 20});
+    tf.Expect("affordance/tokens", {DType::kF32}, {T, K, kTokens});
     tf.Expect("affordance/valid", {DType::kU8}, {T, K});
     tf.Expect("geometry/features", {gdtype}, {T, V, gg[0].get<int64_t>(), gg[1].get<int64_t>(), D});
     tf.Expect("geometry/valid", {DType::kU8}, {T, V, gg[0].get<int64_t>(), gg[1].get<int64_t>()});
