@@ -17,6 +17,23 @@ StatusOr<json> ReadJsonFile(const fs::path& path) {
   return doc;
 }
 
+Status CheckSchema(const json& doc, const std::string& where, std::string_view schema,
+                   int version) {
+  JsonFields f(doc, where);
+  const auto name = f.Get<std::string>("schema");
+  const auto found = f.Get<int64_t>("schema_version");
+  GP_RETURN_IF_ERROR(f.status());
+  if (name != schema) {
+    return InvalidInput(where + ": schema: '" + name + "' is not " + std::string(schema));
+  }
+  if (found != version) {
+    return InvalidInput(where + ": schema_version: " + std::to_string(found) + " is not " +
+                        std::to_string(version) +
+                        " (written by another giftprep: rebuild it with `giftprep make`)");
+  }
+  return Status::Ok();
+}
+
 namespace {
 const json& NullJson() {
   static const json kNull;
@@ -98,6 +115,27 @@ std::vector<JsonFields> JsonFields::Objects(std::string_view key) {
         JsonFields(&(*v)[i], where_, PathOf(key) + "[" + std::to_string(i) + "]", shared_));
   }
   return out;
+}
+
+int64_t JsonFields::IntInRange(std::string_view key, int64_t lo, int64_t hi) {
+  const bool was_ok = status().ok();
+  const auto v = Get<int64_t>(key);
+  if (was_ok && !status().ok()) return lo;  // missing or not an integer
+  if (v < lo || v > hi) {
+    Fail(key, std::to_string(v) + " is not " + std::to_string(lo) + ".." + std::to_string(hi));
+    return lo;
+  }
+  return v;
+}
+
+std::array<int64_t, 2> JsonFields::GridSize(std::string_view key, int64_t max_side) {
+  const auto grid = Get<std::vector<int64_t>>(key);
+  if (!status().ok()) return {0, 0};
+  if (grid.size() != 2 || grid[0] < 1 || grid[1] < 1 || grid[0] > max_side || grid[1] > max_side) {
+    Fail(key, json(grid).dump() + " is not [h, w] with 1 <= h, w <= " + std::to_string(max_side));
+    return {0, 0};
+  }
+  return {grid[0], grid[1]};
 }
 
 Status JsonFields::status() const { return shared_->first_error; }

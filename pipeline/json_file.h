@@ -3,6 +3,7 @@
 // readers turn every missing or mistyped field into an InvalidInput status instead.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <filesystem>
 #include <limits>
@@ -20,6 +21,12 @@ namespace giftprep {
 
 // The JSON document in `path`; InvalidInput naming the file when it is not JSON.
 [[nodiscard]] StatusOr<nlohmann::json> ReadJsonFile(const std::filesystem::path& path);
+
+// Checks an artifact document's `schema` name and `schema_version`: InvalidInput naming `where`
+// and the key when either is missing, of another type or another value (a version other than
+// `version` was written by another giftprep, and is rebuilt by `giftprep make`).
+[[nodiscard]] Status CheckSchema(const nlohmann::json& doc, const std::string& where,
+                                 std::string_view schema, int version);
 
 // Typed reads of one JSON object's fields. The first failure is kept (later reads return
 // defaults), so a parser reads every field and checks `status()` once:
@@ -48,6 +55,12 @@ class JsonFields {
   // reader, so one `status()` covers them all.
   JsonFields Object(std::string_view key);
   std::vector<JsonFields> Objects(std::string_view key);
+
+  // An integer in [lo, hi]; `lo` and a recorded failure ("dim: 0 is not 1..65536") otherwise.
+  int64_t IntInRange(std::string_view key, int64_t lo, int64_t hi);
+  // A grid size [rows, columns], both in [1, max_side]; {0, 0} and a recorded failure otherwise.
+  // Bounding the sides keeps shapes computed from a file's numbers from overflowing.
+  std::array<int64_t, 2> GridSize(std::string_view key, int64_t max_side);
 
   // Records a failure of a rule the caller checks ("cameras[0].width: must be > 0").
   void Fail(std::string_view key, const std::string& rule);

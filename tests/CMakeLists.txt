@@ -77,6 +77,11 @@ giftprep_test(stages/options
     stages/report/report_options_test.cc stages/teacher_features/teacher_features_options_test.cc
   DEPS giftprep_affordance giftprep_cache giftprep_goal_masks giftprep_ingest giftprep_object_poses
     giftprep_replay giftprep_report giftprep_teacher_features ${engine_test_deps})
+# The stages' documents (affordance.json, goal_masks.json, features.json, the cache file header).
+giftprep_test(stages/artifact_docs
+  SOURCES stages/affordance/affordance_doc_test.cc stages/goal_masks/goal_masks_doc_test.cc
+    stages/teacher_features/features_doc_test.cc stages/cache/cache_file_test.cc
+  DEPS giftprep_affordance giftprep_cache giftprep_goal_masks giftprep_teacher_features)
 giftprep_test(stages/object_poses_stage SOURCES stages/object_poses/pose_stage_test.cc DEPS giftprep_samples_rgbd ${engine_test_deps})
 add_dependencies(test_stages_object_poses_stage giftprep giftprep-samples)
 

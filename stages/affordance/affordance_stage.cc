@@ -13,6 +13,7 @@
 #include "pipeline/fs.h"
 #include "pipeline/json_file.h"
 #include "pipeline/tensor_file.h"
+#include "stages/affordance/affordance_doc.h"
 #include "stages/affordance/affordance_options.h"
 #include "stages/affordance/annotate.h"
 #include "stages/affordance/tokens.h"
@@ -116,45 +117,27 @@ Status CheckUsedPosesFinite(const episode::EpisodeDoc& doc, const EpisodeMotion&
   return Status::Ok();
 }
 
-json AffordanceDoc(const episode::EpisodeDoc& doc, const std::string& episode_id, size_t K,
-                   Rot6dLayout layout, const Anchor& anchor, const std::vector<Slot>& slots,
-                   const BinaryClosure& closure, const EpisodeTokens& tokens) {
-  json slot_doc = json::array();
+AffordanceDoc DocOf(const episode::EpisodeDoc& doc, const std::string& episode_id, size_t K,
+                    Rot6dLayout layout, const Anchor& anchor, const std::vector<Slot>& slots,
+                    const BinaryClosure& closure, const EpisodeTokens& tokens) {
+  AffordanceDoc out;
+  out.episode_id = episode_id;
+  out.frames = doc.NumFrames();
+  out.slots = static_cast<int64_t>(K);
+  out.rotation_layout = layout;
+  out.anchor = {doc.entities[static_cast<size_t>(anchor.entity)].name, anchor.frame, anchor.from};
   for (size_t k = 0; k < slots.size(); ++k) {
     const Slot& s = slots[k];
-    slot_doc.push_back({{"index", k},
-                        {"role", s.role},
-                        {"name", s.name},
-                        {"end_effector", doc.end_effectors[static_cast<size_t>(s.ee)].name}});
+    out.slot_assignment.push_back({static_cast<int64_t>(k), s.role, s.name,
+                                   doc.end_effectors[static_cast<size_t>(s.ee)].name});
   }
-  return {
-      {"schema", "giftprep.affordance"},
-      {"schema_version", 1},
-      {"episode_id", episode_id},
-      {"frames", doc.NumFrames()},
-      {"slots", K},
-      {"rotation_layout", Rot6dLayoutName(layout)},
-      {"anchor",
-       {{"entity", doc.entities[static_cast<size_t>(anchor.entity)].name},
-        {"frame", anchor.frame},
-        {"from", anchor.from}}},
-      {"slot_assignment", slot_doc},
-      {"closure_from", closure.from},
-      {"translation_sums",
-       {{"channels", kStatChannels},
-        {"sum", tokens.sums},
-        {"sum_sq", tokens.sum_squares},
-        {"count", tokens.count}}},
-      {"conventions",
-       {{"token",
-         "[role, p(k|a) 3, r6(k|a) 6, p(e(k)|k) 3, r6(e(k)|k) 6, f]; object slot: pose in the "
-         "anchor frame, its end effector in the object frame, f = -1; end-effector slot: pose in "
-         "the anchor frame, identity, f = binary closure"},
-        {"roles", "0 padding, 1 left end effector, 2 right end effector, 3 anchor, 4 other object"},
-        {"slot_order",
-         "anchor, other relevant entities in instruction order, end effectors (left, "
-         "right); unused slots are zero with valid 0"},
-        {"units", "metres"}}}};
+  out.closure_from = closure.from;
+  out.translation_sums = {
+      std::vector<int>(std::begin(kStatChannels), std::end(kStatChannels)),
+      std::vector<double>(std::begin(tokens.sums), std::end(tokens.sums)),
+      std::vector<double>(std::begin(tokens.sum_squares), std::end(tokens.sum_squares)),
+      static_cast<int64_t>(tokens.count)};
+  return out;
 }
 
 Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
@@ -195,9 +178,9 @@ Status AffordanceStage::RunEpisode(EpisodeContext& ctx) {
        {"schema_version", "1"},
        {"episode_id", id},
        {"rotation_layout", Rot6dLayoutName(opt.rotation_layout)}}));
-  const json out = AffordanceDoc(doc, id, K, opt.rotation_layout, *anchor, slots, closure, tokens);
-  const fs::path path = ctx.Output("affordance.json");
-  return WriteFileAtomic(path, out.dump(1) + "\n", path.parent_path());
+  const AffordanceDoc out = DocOf(doc, id, K, opt.rotation_layout, *anchor, slots, closure, tokens);
+  const fs::path path = ctx.Output(kAffordanceDocFile);
+  return WriteFileAtomic(path, ToJson(out).dump(1) + "\n", path.parent_path());
 }
 
 // Dataset statistics of the translation channels over every episode's valid slots.
@@ -218,21 +201,15 @@ class AffordanceStatsStage : public Stage {
     size_t episodes = 0;
     for (const DatasetEpisode& ep : ctx.episodes) {
       if (!ep.ok || !ep.upstream.contains("affordance")) continue;
-      const fs::path p = ep.upstream.at("affordance").Find("affordance.json");
+      const fs::path p = ep.upstream.at("affordance").Find(kAffordanceDocFile);
       if (p.empty()) continue;
-      GP_ASSIGN_OR_RETURN(const json j, ReadJsonFile(p));
-      JsonFields doc(j, p.string());
-      JsonFields s = doc.Object("translation_sums");
-      const auto sum = s.Get<std::vector<double>>("sum");
-      const auto sum_sq = s.Get<std::vector<double>>("sum_sq");
-      const auto n = s.Get<double>("count");
-      if (sum.size() != 6 || sum_sq.size() != 6) s.Fail("sum", "sum and sum_sq need 6 values");
-      GP_RETURN_IF_ERROR(doc.status());
+      GP_ASSIGN_OR_RETURN(const AffordanceDoc doc, ReadAffordanceDoc(p));
+      const TranslationSums& t = doc.translation_sums;
       for (int c = 0; c < 6; ++c) {
-        sums[c] += sum[c];
-        sumsq[c] += sum_sq[c];
+        sums[c] += t.sum[static_cast<size_t>(c)];
+        sumsq[c] += t.sum_sq[static_cast<size_t>(c)];
       }
-      count += n;
+      count += static_cast<double>(t.count);
       ++episodes;
     }
     json mean = json::array();

@@ -1,6 +1,7 @@
 #include "stages/cache/cache_stage.h"
 
 #include <algorithm>
+#include <array>
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -12,15 +13,27 @@
 #include "pipeline/hash.h"
 #include "pipeline/json_file.h"
 #include "pipeline/tensor_file.h"
+#include "stages/affordance/affordance_doc.h"
 #include "stages/affordance/tokens.h"
+#include "stages/cache/cache_file.h"
 #include "stages/cache/cache_options.h"
 #include "stages/episode/episode_doc.h"
+#include "stages/goal_masks/goal_masks_doc.h"
+#include "stages/teacher_features/features_doc.h"
 
 namespace giftprep::cache {
 namespace {
 
 namespace fs = std::filesystem;
+using affordance::kAffordanceDocFile;
+using affordance::kAffordanceTensorFile;
+using goal_masks::GridBinaryTensor;
+using goal_masks::GridTensor;
+using goal_masks::kGoalMasksDocFile;
+using goal_masks::kGoalMasksTensorFile;
 using nlohmann::json;
+using teacher_features::kFeaturesDocFile;
+using teacher_features::kFeaturesTensorFile;
 
 StatusOr<fs::path> Require(const UpstreamOutputs& up, const std::string& stage,
                            const std::string& name, const std::string& episode_id) {
@@ -52,164 +65,212 @@ class CacheStage : public Stage {
   StageInfo info_;
 };
 
-Status CacheStage::RunEpisode(EpisodeContext& ctx) {
+// The committed upstream outputs one cache file is made from.
+struct CacheInputs {
+  goal_masks::GoalMasksDoc goal;
+  SafetensorsFile goal_tensors;
+  affordance::AffordanceDoc affordance;
+  SafetensorsFile affordance_tensors;
+  teacher_features::FeaturesDoc features;
+  SafetensorsFile feature_tensors;
+  std::vector<int64_t> frame_index;  // the episode's, checked against the features'
+};
+
+StatusOr<CacheInputs> ReadInputs(const EpisodeContext& ctx,
+                                 const episode::EpisodeArtifact& artifact) {
   const std::string& id = ctx.episode.id;
-  GP_ASSIGN_OR_RETURN(std::optional<episode::EpisodeArtifact> artifact,
-                      episode::LoadEpisodeArtifact(ctx.upstream));
-  if (!artifact) return Status::Ok();  // the episode has no artifact
-  const episode::EpisodeDoc& episode = artifact->doc;
-  if (episode.excluded) return Status::Ok();  // no training frames
-  GP_ASSIGN_OR_RETURN(fs::path goal_path, Require(ctx.upstream.at("goal_masks"), "goal_masks",
-                                                  "goal_masks.safetensors", id));
-  GP_ASSIGN_OR_RETURN(fs::path goal_doc_path,
-                      Require(ctx.upstream.at("goal_masks"), "goal_masks", "goal_masks.json", id));
-  GP_ASSIGN_OR_RETURN(fs::path aff_path, Require(ctx.upstream.at("affordance"), "affordance",
-                                                 "affordance.safetensors", id));
-  GP_ASSIGN_OR_RETURN(fs::path aff_doc_path,
-                      Require(ctx.upstream.at("affordance"), "affordance", "affordance.json", id));
-  GP_ASSIGN_OR_RETURN(fs::path feat_path, Require(ctx.upstream.at("teacher_features"),
-                                                  "teacher_features", "features.safetensors", id));
-  GP_ASSIGN_OR_RETURN(fs::path feat_doc_path, Require(ctx.upstream.at("teacher_features"),
-                                                      "teacher_features", "features.json", id));
-  GP_ASSIGN_OR_RETURN(const json goal_doc, ReadJsonFile(goal_doc_path));
-  GP_ASSIGN_OR_RETURN(const json aff_doc, ReadJsonFile(aff_doc_path));
-  GP_ASSIGN_OR_RETURN(const json feat_doc, ReadJsonFile(feat_doc_path));
-  GP_ASSIGN_OR_RETURN(SafetensorsFile frames, SafetensorsFile::Open(artifact->frames_path));
-  GP_ASSIGN_OR_RETURN(SafetensorsFile goal, SafetensorsFile::Open(goal_path));
-  GP_ASSIGN_OR_RETURN(SafetensorsFile aff, SafetensorsFile::Open(aff_path));
-  GP_ASSIGN_OR_RETURN(SafetensorsFile feat, SafetensorsFile::Open(feat_path));
-
-  const int64_t T = episode.NumFrames();
+  const UpstreamOutputs& goal = ctx.upstream.at("goal_masks");
+  const UpstreamOutputs& aff = ctx.upstream.at("affordance");
+  const UpstreamOutputs& feat = ctx.upstream.at("teacher_features");
+  GP_ASSIGN_OR_RETURN(fs::path goal_doc, Require(goal, "goal_masks", kGoalMasksDocFile, id));
+  GP_ASSIGN_OR_RETURN(fs::path goal_file, Require(goal, "goal_masks", kGoalMasksTensorFile, id));
+  GP_ASSIGN_OR_RETURN(fs::path aff_doc, Require(aff, "affordance", kAffordanceDocFile, id));
+  GP_ASSIGN_OR_RETURN(fs::path aff_file, Require(aff, "affordance", kAffordanceTensorFile, id));
+  GP_ASSIGN_OR_RETURN(fs::path feat_doc, Require(feat, "teacher_features", kFeaturesDocFile, id));
+  GP_ASSIGN_OR_RETURN(fs::path feat_file,
+                      Require(feat, "teacher_features", kFeaturesTensorFile, id));
+  GP_ASSIGN_OR_RETURN(goal_masks::GoalMasksDoc goal_masks, goal_masks::ReadGoalMasksDoc(goal_doc));
+  GP_ASSIGN_OR_RETURN(affordance::AffordanceDoc affordance, affordance::ReadAffordanceDoc(aff_doc));
+  GP_ASSIGN_OR_RETURN(teacher_features::FeaturesDoc features,
+                      teacher_features::ReadFeaturesDoc(feat_doc));
+  GP_ASSIGN_OR_RETURN(SafetensorsFile goal_tensors, SafetensorsFile::Open(goal_file));
+  GP_ASSIGN_OR_RETURN(SafetensorsFile aff_tensors, SafetensorsFile::Open(aff_file));
+  GP_ASSIGN_OR_RETURN(SafetensorsFile feat_tensors, SafetensorsFile::Open(feat_file));
+  GP_ASSIGN_OR_RETURN(SafetensorsFile frames, SafetensorsFile::Open(artifact.frames_path));
+  const int64_t T = artifact.doc.NumFrames();
   GP_ASSIGN_OR_RETURN(std::vector<int64_t> frame_index, frames.Read<int64_t>("frame_index", {T}));
-  GP_ASSIGN_OR_RETURN(std::vector<int64_t> feat_frames, feat.Read<int64_t>("frame_index", {T}));
+  GP_ASSIGN_OR_RETURN(std::vector<int64_t> feat_frames,
+                      feat_tensors.Read<int64_t>(teacher_features::kFrameIndexTensor, {T}));
   if (feat_frames != frame_index) {
-    return InvalidInput(feat_path.string() + ": frame_index differs from the episode's " +
-                        artifact->doc_path.string() + " (built from another artifact?)");
+    return InvalidInput(feat_file.string() + ": frame_index differs from the episode's " +
+                        artifact.doc_path.string() + " (built from another artifact?)");
   }
-  JsonFields feat_fields(feat_doc, feat_doc_path.string());
-  JsonFields goal_fields(goal_doc, goal_doc_path.string());
-  JsonFields aff_fields(aff_doc, aff_doc_path.string());
-  const auto views = feat_fields.Get<std::vector<std::string>>("views");
-  const auto grid = feat_fields.Get<std::vector<int64_t>>("grid");
-  const auto D = feat_fields.Get<int64_t>("dim");
-  const auto dtype_name = feat_fields.Get<std::string>("dtype");
-  const auto teacher_id = feat_fields.Get<std::string>("teacher_id");
-  const auto resample = feat_fields.Get<std::string>("resample");
-  const auto goal_grid = goal_fields.Get<std::vector<int64_t>>("grid");
-  const auto K = aff_fields.Get<int64_t>("slots");
-  const auto rotation_layout = aff_fields.Get<std::string>("rotation_layout");
-  if (grid.size() != 2) feat_fields.Fail("grid", "expected [h, w]");
-  if (goal_grid.size() != 2) goal_fields.Fail("grid", "expected [h, w]");
-  for (const JsonFields* f : {&feat_fields, &goal_fields, &aff_fields})
-    GP_RETURN_IF_ERROR(f->status());
-  const auto V = static_cast<int64_t>(views.size());
-  const int64_t h = grid[0], w = grid[1];
-  GP_ASSIGN_OR_RETURN(DType feat_dtype, ParseDType(dtype_name));
-  const int64_t hm = goal_grid[0], wm = goal_grid[1];
-  const bool binary = !goal_doc.value("binary_threshold", json()).is_null();
-  const auto token_width = static_cast<int64_t>(affordance::kTokenWidth);
+  return CacheInputs{std::move(goal_masks),  std::move(goal_tensors), std::move(affordance),
+                     std::move(aff_tensors), std::move(features),     std::move(feat_tensors),
+                     std::move(frame_index)};
+}
 
-  std::vector<TensorSpec> specs = {{"frame_index", DType::kI64, {T}},
-                                   {"goal/mask", DType::kU8, {T, V, hm, wm}},
-                                   {"affordance/tokens", DType::kF32, {T, K, token_width}},
-                                   {"affordance/valid", DType::kU8, {T, K}},
-                                   {"geometry/features", feat_dtype, {T, V, h, w, D}},
-                                   {"geometry/valid", DType::kU8, {T, V, h, w}}};
-  if (binary) specs.push_back({"goal/mask_binary", DType::kU8, {T, V, hm, wm}});
+CacheFileHeader HeaderOf(const std::string& episode_id, const episode::EpisodeDoc& episode,
+                         const CacheInputs& in, std::map<std::string, std::string> upstream) {
+  const teacher_features::FeaturesDoc& f = in.features;
+  CacheFileHeader h;
+  h.episode_id = episode_id;
+  h.frames = episode.NumFrames();
+  h.views = f.views;
+  h.teacher_id = f.teacher_id;
+  h.geometry_grid_height = f.grid_height;
+  h.geometry_grid_width = f.grid_width;
+  h.goal_grid_height = in.goal.grid_height;
+  h.goal_grid_width = in.goal.grid_width;
+  h.geometry_dtype = f.dtype;
+  h.resample = f.resample;
+  h.rotation_layout = Rot6dLayoutName(in.affordance.rotation_layout);
+  h.source_digest = episode.source.digest;
+  h.slots = in.affordance.slots;
+  h.dim = f.dim;
+  h.goal_binary = in.goal.binary_threshold.has_value();
+  h.upstream = std::move(upstream);
+  return h;
+}
 
-  const json upstream_digests = {{"episode", artifact->digest},
-                                 {"goal_masks", ctx.upstream.at("goal_masks").digest},
-                                 {"affordance", ctx.upstream.at("affordance").digest},
-                                 {"teacher_features", ctx.upstream.at("teacher_features").digest}};
-  const std::string& source_digest = episode.source.digest;
-  json meta_doc = {
-      {"schema", "giftprep.cache"},
-      {"schema_version", 1},
-      {"episode_id", id},
-      {"frames", T},
-      {"views", views},
+// The "metadata" document of the header: everything a data loader needs besides the tensors.
+json MetadataDoc(const episode::EpisodeDoc& episode, const CacheInputs& in,
+                 const CacheFileHeader& h) {
+  const teacher_features::FeaturesDoc& f = in.features;
+  const affordance::AffordanceDoc& a = in.affordance;
+  return {
+      {"schema", kCacheSchema},
+      {"schema_version", kCacheSchemaVersion},
+      {"episode_id", h.episode_id},
+      {"frames", h.frames},
+      {"views", h.views},
       {"instruction", episode.instruction},
       {"fps", episode.fps},
       {"success", episode.success ? json(*episode.success) : json(nullptr)},
-      {"source_digest", source_digest},
+      {"source_digest", h.source_digest},
       {"teacher",
-       {{"teacher_id", teacher_id},
-        {"kind", feat_fields.Raw("teacher")},
-        {"teacher_grid", feat_fields.Raw("teacher_grid")},
-        {"grid", grid},
-        {"dim", D},
-        {"dtype", dtype_name},
-        {"resample", resample},
-        {"fp16_overflow", feat_doc.value("fp16_overflow", json())},
-        {"views", views}}},
+       {{"teacher_id", f.teacher_id},
+        {"kind", f.teacher},
+        {"teacher_grid", {f.teacher_grid_height, f.teacher_grid_width}},
+        {"grid", {f.grid_height, f.grid_width}},
+        {"dim", f.dim},
+        {"dtype", std::string(DTypeName(f.dtype))},
+        {"resample", f.resample},
+        {"fp16_overflow", ToJson(f.fp16_overflow)},
+        {"views", f.views}}},
       {"goal",
-       {{"grid", goal_grid},
-        {"binary_threshold", goal_doc.value("binary_threshold", json())},
-        {"relevant_entities", goal_doc.value("relevant_entities", json::array())}}},
+       {{"grid", {in.goal.grid_height, in.goal.grid_width}},
+        {"binary_threshold", in.goal.binary_threshold ? json(*in.goal.binary_threshold) : json()},
+        {"relevant_entities", ToJson(in.goal.relevant_entities)}}},
       {"affordance",
-       {{"slots", K},
-        {"rotation_layout", rotation_layout},
-        {"anchor", aff_doc.value("anchor", json())},
-        {"slot_assignment", aff_doc.value("slot_assignment", json::array())},
-        {"closure_from", aff_doc.value("closure_from", json())}}},
+       {{"slots", a.slots},
+        {"rotation_layout", h.rotation_layout},
+        {"anchor", ToJson(a.anchor)},
+        {"slot_assignment", ToJson(a.slot_assignment)},
+        {"closure_from", a.closure_from}}},
       {"conventions",
        {{"frames", "named X_from_Y (COLMAP style); metres, radians"},
         {"images", "upright (row 0 = top); masks and features follow the image"},
         {"frame_index", "source row of each frame after the success / no-op filters"},
         {"goal/mask",
          "round(255 * covered fraction) on the decoder grid (adaptive_avg_pool2d bins)"},
-        {"affordance/tokens", aff_doc.value("conventions", json::object()).value("token", "")},
-        {"affordance/roles", aff_doc.value("conventions", json::object()).value("roles", "")},
-        {"geometry/features", "[T,V,h,w,D], views in `views` order (primary first); " + resample +
+        {"affordance/tokens", affordance::kTokenConvention},
+        {"affordance/roles", affordance::kRolesConvention},
+        {"geometry/features", "[T,V,h,w,D], views in `views` order (primary first); " + f.resample +
                                   " from the teacher grid"},
         {"geometry/valid", "1 where every teacher patch the token reads from was valid"}}},
-      {"upstream", upstream_digests}};
-  const std::map<std::string, std::string> metadata = {
-      {"schema", "giftprep.cache"},
-      {"schema_version", "1"},
-      {"episode_id", id},
-      {"frames", std::to_string(T)},
-      {"views", json(views).dump()},
-      {"teacher_id", teacher_id},
-      {"geometry_grid", json({h, w}).dump()},
-      {"goal_grid", json({hm, wm}).dump()},
-      {"geometry_dtype", std::string(DTypeName(feat_dtype))},
-      {"resample", resample},
-      {"rotation_layout", rotation_layout},
-      {"source_digest", source_digest},
-      {"metadata", meta_doc.dump()}};
-  GP_ASSIGN_OR_RETURN(const CacheOptions opt, ParseCacheOptions(ctx.Option("cache")));
-  const int64_t shards = opt.shards;
-  GP_ASSIGN_OR_RETURN(auto writer,
-                      SafetensorsStreamWriter::Create(ctx.sink.StagePath(CacheFilePath(id, shards)),
-                                                      specs, metadata));
+      {"upstream", h.upstream}};
+}
 
-  auto copy = [&](const std::string& to, const SafetensorsFile& from, const std::string& name,
-                  DType dtype, const std::vector<int64_t>& shape) -> Status {
-    GP_ASSIGN_OR_RETURN(auto bytes, from.Bytes(name, dtype, shape));
-    return writer->Write(to, 0, bytes.data(), bytes.size());
-  };
-  GP_RETURN_IF_ERROR(
-      writer->Write("frame_index", 0, frame_index.data(), frame_index.size() * sizeof(int64_t)));
-  GP_RETURN_IF_ERROR(copy("affordance/tokens", aff, "tokens", DType::kF32, {T, K, token_width}));
-  GP_RETURN_IF_ERROR(copy("affordance/valid", aff, "valid", DType::kU8, {T, K}));
-  GP_RETURN_IF_ERROR(copy("geometry/features", feat, "features", feat_dtype, {T, V, h, w, D}));
-  GP_RETURN_IF_ERROR(copy("geometry/valid", feat, "valid", DType::kU8, {T, V, h, w}));
-  // Goal masks are stored per camera; the cache is frame-major [T, V, ...] in the teacher's order.
+std::map<std::string, std::string> HeaderMetadata(const CacheFileHeader& h, const json& doc) {
+  return {{"schema", kCacheSchema},
+          {"schema_version", std::to_string(kCacheSchemaVersion)},
+          {"episode_id", h.episode_id},
+          {"frames", std::to_string(h.frames)},
+          {"views", json(h.views).dump()},
+          {"teacher_id", h.teacher_id},
+          {"geometry_grid", json({h.geometry_grid_height, h.geometry_grid_width}).dump()},
+          {"goal_grid", json({h.goal_grid_height, h.goal_grid_width}).dump()},
+          {"geometry_dtype", std::string(DTypeName(h.geometry_dtype))},
+          {"resample", h.resample},
+          {"rotation_layout", h.rotation_layout},
+          {"source_digest", h.source_digest},
+          {"metadata", doc.dump()}};
+}
+
+// Goal masks are stored per camera; the cache is frame-major [T, V, ...] in the teacher's order.
+Status WriteGoalMasks(SafetensorsStreamWriter& writer, const SafetensorsFile& goal,
+                      const CacheFileHeader& h) {
+  const int64_t T = h.frames;
+  const auto V = static_cast<int64_t>(h.views.size());
+  const int64_t hm = h.goal_grid_height;
+  const int64_t wm = h.goal_grid_width;
   const auto cells = static_cast<size_t>(hm * wm);
   for (int64_t v = 0; v < V; ++v) {
-    for (const std::string& kind : binary ? std::vector<std::string>{"grid", "grid_binary"}
-                                          : std::vector<std::string>{"grid"}) {
-      GP_ASSIGN_OR_RETURN(auto bytes, goal.Bytes(views[static_cast<size_t>(v)] + "/" + kind,
-                                                 DType::kU8, {T, hm, wm}));
-      const std::string to = kind == "grid" ? "goal/mask" : "goal/mask_binary";
+    const std::string& view = h.views[static_cast<size_t>(v)];
+    for (const bool binary : {false, true}) {
+      if (binary && !h.goal_binary) continue;
+      const std::string from = binary ? GridBinaryTensor(view) : GridTensor(view);
+      GP_ASSIGN_OR_RETURN(auto bytes, goal.Bytes(from, DType::kU8, {T, hm, wm}));
+      const char* to = binary ? "goal/mask_binary" : "goal/mask";
       for (int64_t t = 0; t < T; ++t) {
         const auto offset = (static_cast<size_t>(t * V + v)) * cells;
         GP_RETURN_IF_ERROR(
-            writer->Write(to, offset, bytes.data() + static_cast<size_t>(t) * cells, cells));
+            writer.Write(to, offset, bytes.data() + static_cast<size_t>(t) * cells, cells));
       }
     }
   }
+  return Status::Ok();
+}
+
+// Copies the upstream tensors into the cache file's frame-major layout.
+Status WriteTensors(SafetensorsStreamWriter& writer, const CacheInputs& in,
+                    const CacheFileHeader& h) {
+  const int64_t T = h.frames;
+  const int64_t K = h.slots;
+  const auto V = static_cast<int64_t>(h.views.size());
+  const int64_t gh = h.geometry_grid_height;
+  const int64_t gw = h.geometry_grid_width;
+  const auto width = static_cast<int64_t>(affordance::kTokenWidth);
+  auto copy = [&](const std::string& to, const SafetensorsFile& from, const std::string& name,
+                  DType dtype, const std::vector<int64_t>& shape) -> Status {
+    GP_ASSIGN_OR_RETURN(auto bytes, from.Bytes(name, dtype, shape));
+    return writer.Write(to, 0, bytes.data(), bytes.size());
+  };
+  GP_RETURN_IF_ERROR(writer.Write("frame_index", 0, in.frame_index.data(),
+                                  in.frame_index.size() * sizeof(int64_t)));
+  GP_RETURN_IF_ERROR(copy("affordance/tokens", in.affordance_tensors, affordance::kTokensTensor,
+                          DType::kF32, {T, K, width}));
+  GP_RETURN_IF_ERROR(copy("affordance/valid", in.affordance_tensors, affordance::kValidTensor,
+                          DType::kU8, {T, K}));
+  GP_RETURN_IF_ERROR(copy("geometry/features", in.feature_tensors,
+                          teacher_features::kFeaturesTensor, h.geometry_dtype,
+                          {T, V, gh, gw, h.dim}));
+  GP_RETURN_IF_ERROR(copy("geometry/valid", in.feature_tensors, teacher_features::kValidTensor,
+                          DType::kU8, {T, V, gh, gw}));
+  return WriteGoalMasks(writer, in.goal_tensors, h);
+}
+
+Status CacheStage::RunEpisode(EpisodeContext& ctx) {
+  GP_ASSIGN_OR_RETURN(std::optional<episode::EpisodeArtifact> artifact,
+                      episode::LoadEpisodeArtifact(ctx.upstream));
+  if (!artifact) return Status::Ok();  // the episode has no artifact
+  const episode::EpisodeDoc& episode = artifact->doc;
+  if (episode.excluded) return Status::Ok();  // no training frames
+  GP_ASSIGN_OR_RETURN(const CacheInputs in, ReadInputs(ctx, *artifact));
+  const CacheFileHeader header =
+      HeaderOf(ctx.episode.id, episode, in,
+               {{"episode", artifact->digest},
+                {"goal_masks", ctx.upstream.at("goal_masks").digest},
+                {"affordance", ctx.upstream.at("affordance").digest},
+                {"teacher_features", ctx.upstream.at("teacher_features").digest}});
+  GP_ASSIGN_OR_RETURN(const CacheOptions opt, ParseCacheOptions(ctx.Option("cache")));
+  GP_ASSIGN_OR_RETURN(
+      auto writer,
+      SafetensorsStreamWriter::Create(ctx.sink.StagePath(CacheFilePath(ctx.episode.id, opt.shards)),
+                                      CacheTensorSpecs(header),
+                                      HeaderMetadata(header, MetadataDoc(episode, in, header))));
+  GP_RETURN_IF_ERROR(WriteTensors(*writer, in, header));
   return writer->Finish();
 }
 
@@ -241,31 +302,13 @@ class CacheIndexStage : public Stage {
   StageInfo info_;
 };
 
-// What every episode file must agree on.
-struct DatasetShape {
-  json views, teacher_id, geometry_grid, goal_grid, dim, slots;
-  bool operator==(const DatasetShape&) const = default;
-  json ToJson() const {
-    return {{"views", views},
-            {"teacher_id", teacher_id},
-            {"geometry_grid", geometry_grid},
-            {"goal_grid", goal_grid},
-            {"dim", dim},
-            {"slots", slots}};
-  }
-};
-
 Status CacheIndexStage::RunDataset(DatasetContext& ctx) {
-  const fs::path index_path = ctx.Output("index.json");
-  json episodes = json::array();
-  json failed = json::array();
-  json skipped = json::array();
-  std::optional<DatasetShape> dataset;
-  uint64_t total_frames = 0, total_bytes = 0;
+  const fs::path index_path = ctx.Output(kCacheIndexFile);
+  CacheIndexDoc index;
   for (const DatasetEpisode& de : ctx.episodes) {
     const std::string& id = de.episode.id;
     if (!de.ok) {
-      failed.push_back({{"episode_id", id}, {"error", de.error}});
+      index.failed.push_back({id, de.error});
       continue;
     }
     const UpstreamOutputs& up = de.upstream.at("cache");
@@ -274,68 +317,30 @@ Status CacheIndexStage::RunDataset(DatasetContext& ctx) {
       if (up.files[i].extension() == ".safetensors") which = i;
     }
     if (which == up.files.size()) {
-      skipped.push_back(id);  // excluded by the filters, or not an episode of a root stage
+      index.skipped.push_back(id);  // excluded by the filters, or not an episode of a root stage
       continue;
     }
     const fs::path& file = up.files[which];
     GP_ASSIGN_OR_RETURN(SafetensorsFile st, SafetensorsFile::Open(file));
-    const auto& md = st.metadata();
-    auto field = [&](const std::string& key) -> json {
-      auto it = md.find(key);
-      if (it == md.end()) return json();
-      json v = json::parse(it->second, nullptr, false);
-      return v.is_discarded() ? json(it->second) : v;
-    };
-    const json meta = field("metadata");
-    const auto member = [&](const char* section, const char* key) -> json {
-      if (!meta.is_object() || !meta.contains(section) || !meta[section].is_object()) return {};
-      return meta[section].value(key, json());
-    };
-    const json frames_json = field("frames");
-    if (!frames_json.is_number_unsigned()) {
-      return InvalidInput(file.string() + ": __metadata__.frames: expected a count, got " +
-                          frames_json.dump());
-    }
-    const DatasetShape shape{
-        field("views"),           md.contains("teacher_id") ? json(md.at("teacher_id")) : json(),
-        field("geometry_grid"),   field("goal_grid"),
-        member("teacher", "dim"), member("affordance", "slots")};
-    if (!dataset) dataset = shape;
-    if (!(shape == *dataset)) {
-      failed.push_back({{"episode_id", id},
-                        {"error", "cache: " + file.string() + " has " + shape.ToJson().dump() +
-                                      ", the dataset has " + dataset->ToJson().dump()}});
+    StatusOr<CacheFileHeader> header = ParseCacheFileHeader(st.metadata(), file.string());
+    if (!header.ok()) {
+      index.failed.push_back({id, "cache: " + header.status().message()});
       continue;
     }
-    const auto frames = frames_json.get<uint64_t>();
-    const uint64_t bytes = fs::file_size(file);
-    total_frames += frames;
-    total_bytes += bytes;
-    episodes.push_back({{"episode_id", id},
-                        {"path", PathInCache(file, id)},
-                        {"frames", frames},
-                        {"bytes", bytes},
-                        {"digest", up.file_digests[which]}});
+    const DatasetShape shape = DatasetShape::Of(*header);
+    if (!index.shape) index.shape = shape;
+    if (!(shape == *index.shape)) {
+      index.failed.push_back({id, "cache: " + file.string() + " has " + ToJson(shape).dump() +
+                                      ", the dataset has " + ToJson(*index.shape).dump()});
+      continue;
+    }
+    index.episodes.push_back({id, PathInCache(file, id), static_cast<uint64_t>(header->frames),
+                              static_cast<uint64_t>(fs::file_size(file)), up.file_digests[which]});
   }
-  json index = {{"schema", "giftprep.cache_index"}, {"schema_version", 1}};
-  if (dataset) index.update(dataset->ToJson());
-  index["totals"] = {
-      {"episodes", episodes.size()}, {"frames", total_frames}, {"bytes", total_bytes}};
-  index["episodes"] = std::move(episodes);
-  index["failed"] = std::move(failed);
-  index["skipped"] = std::move(skipped);
-  return WriteFileAtomic(index_path, index.dump(1) + "\n", index_path.parent_path());
+  return WriteFileAtomic(index_path, ToJson(index).dump(1) + "\n", index_path.parent_path());
 }
 
 }  // namespace
-
-std::string CacheFilePath(const std::string& episode_id, int64_t shards) {
-  const uint64_t h = std::stoull(HashBytes(episode_id).substr(0, 16), nullptr, 16);
-  char shard[32];
-  std::snprintf(shard, sizeof(shard), "shard-%05llu/",
-                static_cast<unsigned long long>(h % static_cast<uint64_t>(shards)));
-  return shard + episode_id + ".safetensors";
-}
 
 std::unique_ptr<Stage> MakeCacheStage() { return std::make_unique<CacheStage>(); }
 std::unique_ptr<Stage> MakeCacheIndexStage() { return std::make_unique<CacheIndexStage>(); }

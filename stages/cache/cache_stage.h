@@ -10,14 +10,12 @@
 #include <string>
 
 #include "pipeline/stage.h"
+#include "stages/cache/cache_file.h"
 
 namespace giftprep::cache {
 
 inline constexpr int kCacheCodeVersion = 1;
 
-// "shard-NNNNN/<episode id>.safetensors": the shard is the first 64 bits of XXH3-128(id) modulo
-// `shards`, so an episode never moves when others come or go.
-std::string CacheFilePath(const std::string& episode_id, int64_t shards);
 
 std::unique_ptr<Stage> MakeCacheStage();
 std::unique_ptr<Stage> MakeCacheIndexStage();

@@ -353,18 +353,8 @@ json ToJson(const EpisodeDoc& d) {
 }
 
 StatusOr<EpisodeDoc> ParseEpisodeDoc(const json& j, const std::string& where) {
+  GP_RETURN_IF_ERROR(CheckSchema(j, where, kEpisodeSchema, kEpisodeSchemaVersion));
   JsonFields f(j, where);
-  const auto schema = f.Get<std::string>("schema");
-  const int version = f.Get<int>("schema_version");
-  GP_RETURN_IF_ERROR(f.status());
-  if (schema != kEpisodeSchema) {
-    return InvalidInput(where + ": schema: '" + schema + "' is not " + kEpisodeSchema);
-  }
-  if (version != kEpisodeSchemaVersion) {
-    return InvalidInput(where + ": schema_version: " + std::to_string(version) + " is not " +
-                        std::to_string(kEpisodeSchemaVersion) +
-                        " (written by another giftprep: rebuild it with `giftprep make`)");
-  }
   EpisodeDoc d;
   d.episode_id = f.Get<std::string>("episode_id");
   d.source = ReadSource(f.Object("source"));

@@ -12,6 +12,7 @@
 #include "pipeline/tensor_file.h"
 #include "stages/episode/episode_doc.h"
 #include "stages/goal_masks/area_downsample.h"
+#include "stages/goal_masks/goal_masks_doc.h"
 #include "stages/goal_masks/goal_masks_options.h"
 
 namespace giftprep::goal_masks {
@@ -52,11 +53,15 @@ Status GoalMasksStage::RunEpisode(EpisodeContext& ctx) {
 
   // Relevant entities by instance id (ids are index + 1, checked by the reader).
   std::vector<uint8_t> relevant_id(65536, 0);  // indexed by any u16 the views hold
-  json relevant = json::array();
+  GoalMasksDoc out;
+  out.episode_id = ctx.episode.id;
+  out.grid_height = opt.grid_height;
+  out.grid_width = opt.grid_width;
+  if (threshold > 0) out.binary_threshold = threshold;
   for (const episode::EntityDoc& e : doc.entities) {
     if (!e.relevant) continue;
     relevant_id[static_cast<size_t>(e.instance_id)] = 1;
-    relevant.push_back({{"name", e.name}, {"instance_id", e.instance_id}});
+    out.relevant_entities.push_back({e.name, e.instance_id});
   }
   GP_ASSIGN_OR_RETURN(SafetensorsFile views, SafetensorsFile::Open(artifact->views_path));
   const int64_t T = doc.NumFrames();
@@ -75,36 +80,23 @@ Status GoalMasksStage::RunEpisode(EpisodeContext& ctx) {
     }
     cameras.push_back(cam);
     sizes[cam] = {H, W};
-    specs.push_back({cam + "/full", DType::kU8, {T, H, W}});
-    specs.push_back({cam + "/grid",
+    specs.push_back({FullMaskTensor(cam), DType::kU8, {T, H, W}});
+    specs.push_back({GridTensor(cam),
                      DType::kU8,
                      {T, static_cast<int64_t>(grid_h), static_cast<int64_t>(grid_w)}});
     if (threshold > 0) {
-      specs.push_back({cam + "/grid_binary",
+      specs.push_back({GridBinaryTensor(cam),
                        DType::kU8,
                        {T, static_cast<int64_t>(grid_h), static_cast<int64_t>(grid_w)}});
     }
   }
-  const json conventions = {
-      {"full", "u8 [T,H,W], 1 where the pixel shows an instruction-relevant entity (upright)"},
-      {"grid", "u8 [T,h,w] = round(255 * covered fraction), bins of adaptive_avg_pool2d"},
-      {"grid_binary", "u8 [T,h,w], 1 where the fraction >= binary_threshold (when > 0)"},
-      {"views", "in episode.json camera order"}};
-  json meta_doc = {{"schema", "giftprep.goal_masks"},
-                   {"schema_version", 1},
-                   {"episode_id", ctx.episode.id},
-                   {"views", cameras},
-                   {"grid", {grid_h, grid_w}},
-                   {"binary_threshold", threshold > 0 ? json(threshold) : json(nullptr)},
-                   {"relevant_entities", relevant},
-                   {"conventions", conventions}};
+  out.views = cameras;
   GP_ASSIGN_OR_RETURN(auto writer,
-                      SafetensorsStreamWriter::Create(ctx.Output("goal_masks.safetensors"), specs,
-                                                      {{"schema", "giftprep.goal_masks"},
+                      SafetensorsStreamWriter::Create(ctx.Output(kGoalMasksTensorFile), specs,
+                                                      {{"schema", kGoalMasksSchema},
                                                        {"schema_version", "1"},
                                                        {"episode_id", ctx.episode.id},
-                                                       {"metadata", meta_doc.dump()}}));
-  json per_view = json::object();
+                                                       {"metadata", HeaderJson(out).dump()}}));
   for (const std::string& cam : cameras) {
     const auto [H, W] = sizes[cam];
     GP_ASSIGN_OR_RETURN(auto instance, views.Bytes(cam + "/instance", DType::kU16, {T, H, W}));
@@ -132,19 +124,18 @@ Status GoalMasksStage::RunEpisode(EpisodeContext& ctx) {
         binary[c] = frac[c] >= threshold ? 1 : 0;
       }
       const auto tt = static_cast<uint64_t>(t);
-      GP_RETURN_IF_ERROR(writer->Write(cam + "/full", tt * pixels, full.data(), pixels));
-      GP_RETURN_IF_ERROR(writer->Write(cam + "/grid", tt * cells, soft.data(), cells));
+      GP_RETURN_IF_ERROR(writer->Write(FullMaskTensor(cam), tt * pixels, full.data(), pixels));
+      GP_RETURN_IF_ERROR(writer->Write(GridTensor(cam), tt * cells, soft.data(), cells));
       if (threshold > 0) {
-        GP_RETURN_IF_ERROR(writer->Write(cam + "/grid_binary", tt * cells, binary.data(), cells));
+        GP_RETURN_IF_ERROR(writer->Write(GridBinaryTensor(cam), tt * cells, binary.data(), cells));
       }
     }
-    per_view[cam] = {{"empty_frames", empty_frames}, {"area_fraction", area}};
+    out.per_view[cam] = {static_cast<int64_t>(empty_frames), std::move(area)};
   }
   GP_RETURN_IF_ERROR(writer->Finish());
-  meta_doc["per_view"] = per_view;
-  meta_doc["frames"] = T;
-  const fs::path out = ctx.Output("goal_masks.json");
-  return WriteFileAtomic(out, meta_doc.dump(1) + "\n", out.parent_path());
+  out.frames = T;
+  const fs::path path = ctx.Output(kGoalMasksDocFile);
+  return WriteFileAtomic(path, ToJson(out).dump(1) + "\n", path.parent_path());
 }
 
 }  // namespace

@@ -15,8 +15,12 @@
 #include "pipeline/fs.h"
 #include "pipeline/half.h"
 #include "pipeline/tensor_file.h"
+#include "stages/affordance/affordance_doc.h"
 #include "stages/affordance/tokens.h"
+#include "stages/cache/cache_file.h"
 #include "stages/episode/episode_doc.h"
+#include "stages/goal_masks/goal_masks_doc.h"
+#include "stages/teacher_features/features_doc.h"
 
 namespace giftprep::report {
 namespace {
@@ -58,84 +62,6 @@ std::optional<json> LoadJson(const fs::path& path, const std::string& label, Pro
     return std::nullopt;
   }
   return doc;
-}
-
-// `kinds`: s string, i integer, n number, a array, o object, b boolean, * anything; a trailing
-// '?' also allows null.
-bool HasKind(const json& v, const std::string& kinds) {
-  if (v.is_null()) return kinds.ends_with('?');
-  switch (kinds[0]) {
-    case 's':
-      return v.is_string();
-    case 'i':
-      return v.is_number_integer();
-    case 'n':
-      return v.is_number();
-    case 'a':
-      return v.is_array();
-    case 'o':
-      return v.is_object();
-    case 'b':
-      return v.is_boolean();
-    default:
-      return true;
-  }
-}
-
-const char* KindName(char k) {
-  switch (k) {
-    case 's':
-      return "a string";
-    case 'i':
-      return "an integer";
-    case 'n':
-      return "a number";
-    case 'a':
-      return "a list";
-    case 'o':
-      return "an object";
-    case 'b':
-      return "a boolean";
-    default:
-      return "a value";
-  }
-}
-
-// Checks required keys (dotted for nested objects) and their kinds; returns false when any is
-// missing or of the wrong kind.
-bool RequireKeys(const json& doc, const std::string& label,
-                 const std::vector<std::pair<std::string, std::string>>& keys, Problems& p) {
-  bool ok = true;
-  for (const auto& [key, kinds] : keys) {
-    const json& v = LookupDotted(doc, key);
-    const bool present = !v.is_null() || [&] {
-      // LookupDotted cannot tell a null value from a missing key; look at the parent.
-      const size_t dot = key.rfind('.');
-      const json& parent = dot == std::string::npos ? doc : LookupDotted(doc, key.substr(0, dot));
-      return parent.is_object() && parent.contains(key.substr(dot + 1));
-    }();
-    if (!present) {
-      p.Add(kSchema, label + ": required key '" + key + "' is missing");
-      ok = false;
-    } else if (!HasKind(v, kinds)) {
-      p.Add(kSchema, label + ": '" + key + "' is " + v.type_name() + ", expected " +
-                         KindName(kinds[0]) + (kinds.ends_with('?') ? " or null" : ""));
-      ok = false;
-    }
-  }
-  return ok;
-}
-
-void RequireSchema(const json& doc, const std::string& label, const std::string& name,
-                   Problems& p) {
-  if (doc.value("schema", json()) != name) {
-    p.Add(kSchema, label + ": 'schema' is " + doc.value("schema", json()).dump() + ", expected \"" +
-                       name + "\"");
-  }
-  const json v = doc.value("schema_version", json());
-  if (!v.is_number_integer() || v.get<int64_t>() != 1) {
-    p.Add(kSchema, label + ": 'schema_version' is " + v.dump() + ", this report reads version 1");
-  }
 }
 
 std::string DTypeList(const std::vector<DType>& dtypes) {
@@ -237,15 +163,16 @@ class TensorFile {
 };
 
 // The two 3-vectors a 6-D rotation stores, in the order Gram-Schmidt takes them.
-std::array<std::array<double, 3>, 2> Rot6dVectors(const float* v, const std::string& layout) {
-  if (layout == "columns_interleaved") {  // R[:, :2] row-major: col0 = (v0, v2, v4)
+std::array<std::array<double, 3>, 2> Rot6dVectors(const float* v, affordance::Rot6dLayout layout) {
+  if (layout ==
+      affordance::Rot6dLayout::kColumnsInterleaved) {  // R[:, :2] row-major: col0 = (v0, v2, v4)
     return {{{v[0], v[2], v[4]}, {v[1], v[3], v[5]}}};
   }
   return {{{v[0], v[1], v[2]}, {v[3], v[4], v[5]}}};  // columns (col0, col1) or rows (row0, row1)
 }
 
 // max |stored - encode(GramSchmidt(stored))|: 0 for an orthonormal pair, large for garbage.
-double Rot6dDecodeError(const float* v, const std::string& layout) {
+double Rot6dDecodeError(const float* v, affordance::Rot6dLayout layout) {
   auto [a, b] = Rot6dVectors(v, layout);
   const double na = std::sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
   if (!(na > 1e-12)) return std::numeric_limits<double>::infinity();
@@ -313,64 +240,65 @@ struct Frames {
   std::vector<float> closure, command;    // [T,A]
 };
 
-void MeasurePoses(const Episode& ep, const Frames& fr,
-                  const std::map<std::string, UpstreamOutputs>& up, const MeasureOptions& opt,
-                  json& m, Problems& p) {
-  const int64_t T = ep.T;
-  const auto E = static_cast<int64_t>(ep.entity_names.size());
-  std::vector<double> poses = fr.world_from_entity;
+// The poses the report judges, with object_poses' fit quality where it recorded one.
+struct PoseSource {
+  std::vector<double> poses;  // [T,E,7]
   std::string source = "replay world_from_entity (privileged simulator poses)";
   std::vector<float> inlier, rmse;  // [T,E] when object_poses records its fit quality
   std::vector<uint8_t> flags;       // [T,E] object_poses' per-frame flag (0 = measured)
+  std::string quality_reason;       // why there is no fit quality
+};
+
+// object_poses: the first tensor file holding world_from_entity [T,E,7], with its per-frame fit
+// quality as inlier_ratio / rmse [T,E] when it estimated the poses; else the privileged ones.
+PoseSource ReadPoseSource(const Episode& ep, const Frames& fr,
+                          const std::map<std::string, UpstreamOutputs>& up, Problems& p) {
+  const int64_t T = ep.T;
+  const auto E = static_cast<int64_t>(ep.entity_names.size());
+  PoseSource s;
+  s.poses = fr.world_from_entity;
   const UpstreamOutputs* op = Find(up, "object_poses");
-  std::string quality_reason =
+  s.quality_reason =
       op ? "no object_poses artifact for this episode: its poses are the simulator's privileged "
            "ones, nothing was estimated (object_poses.mode: estimate measures the estimator)"
          : "no object_poses stage in this build: the poses are the simulator's privileged ones";
-  if (op) {
-    // object_poses: the first tensor file holding world_from_entity [T,E,7], with its
-    // per-frame fit quality as inlier_ratio / rmse [T,E] when it estimated the poses.
-    for (const fs::path& f : op->files) {
-      if (f.extension() != ".safetensors") continue;
-      json counts = json::object();
-      TensorFile tf("object_poses/" + f.filename().string(), T, p, counts);
-      if (!tf.Open(f) || !tf.file().Has("world_from_entity")) continue;
-      if (tf.Expect("world_from_entity", {DType::kF64}, {T, E, 7})) {
-        if (ep.poses_from_object_poses || poses.empty()) {
-          poses = tf.Read<double>("world_from_entity");
-          source = "object_poses world_from_entity (estimated)";
-        }
+  if (!op) {
+    if (ep.poses_from_object_poses) s.poses.clear();
+    return s;
+  }
+  for (const fs::path& f : op->files) {
+    if (f.extension() != ".safetensors") continue;
+    json counts = json::object();
+    TensorFile tf("object_poses/" + f.filename().string(), T, p, counts);
+    if (!tf.Open(f) || !tf.file().Has("world_from_entity")) continue;
+    if (tf.Expect("world_from_entity", {DType::kF64}, {T, E, 7})) {
+      if (ep.poses_from_object_poses || s.poses.empty()) {
+        s.poses = tf.Read<double>("world_from_entity");
+        s.source = "object_poses world_from_entity (estimated)";
       }
-      if (tf.Expect("inlier_ratio", {DType::kF32}, {T, E}, true, false))
-        inlier = tf.Read<float>("inlier_ratio");
-      for (const char* name : {"rmse_m", "rmse"}) {
-        if (rmse.empty() && tf.Expect(name, {DType::kF32}, {T, E}, true, false))
-          rmse = tf.Read<float>(name);
-      }
-      if (tf.Expect("flag", {DType::kU8}, {T, E}, true, false)) flags = tf.Read<uint8_t>("flag");
-      if (inlier.empty() && rmse.empty())
-        quality_reason = tf.file().path().filename().string() + " records no fit quality";
-      break;
     }
-  } else if (ep.poses_from_object_poses) {
-    poses.clear();
+    if (tf.Expect("inlier_ratio", {DType::kF32}, {T, E}, true, false))
+      s.inlier = tf.Read<float>("inlier_ratio");
+    for (const char* name : {"rmse_m", "rmse"}) {
+      if (s.rmse.empty() && tf.Expect(name, {DType::kF32}, {T, E}, true, false))
+        s.rmse = tf.Read<float>(name);
+    }
+    if (tf.Expect("flag", {DType::kU8}, {T, E}, true, false)) s.flags = tf.Read<uint8_t>("flag");
+    if (s.inlier.empty() && s.rmse.empty())
+      s.quality_reason = tf.file().path().filename().string() + " records no fit quality";
+    break;
   }
-  json tracks = {{"source", source}, {"frames", json::array()}, {"entities", json::array()}};
-  if (ep.poses_from_object_poses && source.starts_with("replay")) {
-    m["poses"] = NotApplicable(
-        "the episode's poses come from the object_poses stage (a recording), which " +
-        std::string(op ? "wrote no world_from_entity for it" : "is not part of this build yet"));
-    m["pose_quality"] = m["poses"];
-    m["tracks"] = tracks;
-    return;
-  }
-  if (poses.size() != static_cast<size_t>(T * E * 7) ||
-      fr.frame_index.size() != static_cast<size_t>(T)) {
-    m["poses"] = NotApplicable("world_from_entity or frame_index could not be read");
-    m["pose_quality"] = m["poses"];
-    m["tracks"] = tracks;
-    return;
-  }
+  return s;
+}
+
+bool AllFinite(const double* v, int n) {
+  return std::all_of(v, v + n, [](double x) { return std::isfinite(x); });
+}
+
+// Per entity: the largest translation and rotation step per source frame, and where.
+json PoseSteps(const Episode& ep, const Frames& fr, const std::vector<double>& poses) {
+  const int64_t T = ep.T;
+  const auto E = static_cast<int64_t>(ep.entity_names.size());
   json entities = json::array();
   for (int64_t e = 0; e < E; ++e) {
     double max_t = 0, max_r = 0;
@@ -378,17 +306,13 @@ void MeasurePoses(const Episode& ep, const Frames& fr,
     int64_t non_finite = 0;
     for (int64_t t = 0; t < T; ++t) {
       const double* q = &poses[static_cast<size_t>((t * E + e) * 7)];
-      bool finite = true;
-      for (int i = 0; i < 7; ++i) finite = finite && std::isfinite(q[i]);
-      if (!finite) {
+      if (!AllFinite(q, 7)) {
         ++non_finite;
         continue;
       }
       if (t == 0) continue;
       const double* q0 = &poses[static_cast<size_t>(((t - 1) * E + e) * 7)];
-      bool prev_finite = true;
-      for (int i = 0; i < 7; ++i) prev_finite = prev_finite && std::isfinite(q0[i]);
-      if (!prev_finite) continue;
+      if (!AllFinite(q0, 7)) continue;
       const double steps = static_cast<double>(std::max<int64_t>(
           1, fr.frame_index[static_cast<size_t>(t)] - fr.frame_index[static_cast<size_t>(t - 1)]));
       const double dt =
@@ -399,397 +323,411 @@ void MeasurePoses(const Episode& ep, const Frames& fr,
       if (dt > max_t) max_t = dt, at_t = t;
       if (dr > max_r) max_r = dr, at_r = t;
     }
-    json ent = {{"name", ep.entity_names[static_cast<size_t>(e)]},
-                {"relevant", static_cast<bool>(ep.relevant[static_cast<size_t>(e)])},
-                {"max_translation_step_m", max_t},
-                {"translation_frame", at_t},
-                {"max_rotation_step_rad", max_r},
-                {"rotation_frame", at_r},
-                {"non_finite_frames", non_finite}};
-    entities.push_back(std::move(ent));
+    entities.push_back({{"name", ep.entity_names[static_cast<size_t>(e)]},
+                        {"relevant", static_cast<bool>(ep.relevant[static_cast<size_t>(e)])},
+                        {"max_translation_step_m", max_t},
+                        {"translation_frame", at_t},
+                        {"max_rotation_step_rad", max_r},
+                        {"rotation_frame", at_r},
+                        {"non_finite_frames", non_finite}});
   }
-  m["poses"] = {{"source", source}, {"entities", entities}};
+  return entities;
+}
 
-  // Fit quality (object_poses): the worst frame per entity.
-  if (inlier.empty() && rmse.empty()) {
-    m["pose_quality"] = NotApplicable(quality_reason);
-  } else {
-    json q = json::array();
-    for (int64_t e = 0; e < E; ++e) {
-      double lo = std::numeric_limits<double>::infinity(), hi = -1;
-      int64_t lo_at = -1, hi_at = -1, frames = 0, unmeasured = 0;
-      for (int64_t t = 0; t < T; ++t) {
-        const auto i = static_cast<size_t>(t * E + e);
-        // Judge only frames that were registered (0 ok, 3 icp_diverged); too few points, no
-        // mask and interpolated frames have no fit to judge (schemas/object_poses).
-        if (!flags.empty() && flags[i] != 0 && flags[i] != 3) {
-          ++unmeasured;
-          continue;
-        }
-        const bool has_i = !inlier.empty() && std::isfinite(inlier[i]);
-        const bool has_r = !rmse.empty() && std::isfinite(rmse[i]);
-        frames += has_i || has_r;
-        if (has_i && inlier[i] < lo) lo = inlier[i], lo_at = t;
-        if (has_r && rmse[i] > hi) hi = rmse[i], hi_at = t;
+// Judge only frames that were registered (0 ok, 3 icp_diverged); too few points, no mask and
+// interpolated frames have no fit to judge (schemas/object_poses).
+bool Fitted(const std::vector<uint8_t>& flags, size_t i) {
+  return flags.empty() || flags[i] == 0 || flags[i] == 3;
+}
+
+// Fit quality (object_poses): the worst frame per entity.
+json PoseQuality(const Episode& ep, const PoseSource& s) {
+  if (s.inlier.empty() && s.rmse.empty()) return NotApplicable(s.quality_reason);
+  const int64_t T = ep.T;
+  const auto E = static_cast<int64_t>(ep.entity_names.size());
+  json q = json::array();
+  for (int64_t e = 0; e < E; ++e) {
+    double lo = std::numeric_limits<double>::infinity(), hi = -1;
+    int64_t lo_at = -1, hi_at = -1, frames = 0, unmeasured = 0;
+    for (int64_t t = 0; t < T; ++t) {
+      const auto i = static_cast<size_t>(t * E + e);
+      if (!Fitted(s.flags, i)) {
+        ++unmeasured;
+        continue;
       }
-      if (frames == 0) continue;  // an entity the estimator did not track (a fixture)
-      q.push_back({{"name", ep.entity_names[static_cast<size_t>(e)]},
-                   {"frames", frames},
-                   {"unmeasured_frames", unmeasured},
-                   {"min_inlier_ratio", lo_at >= 0 ? json(lo) : json()},
-                   {"min_inlier_frame", lo_at},
-                   {"max_rmse_m", hi_at >= 0 ? json(hi) : json()},
-                   {"max_rmse_frame", hi_at}});
+      const bool has_i = !s.inlier.empty() && std::isfinite(s.inlier[i]);
+      const bool has_r = !s.rmse.empty() && std::isfinite(s.rmse[i]);
+      frames += has_i || has_r;
+      if (has_i && s.inlier[i] < lo) lo = s.inlier[i], lo_at = t;
+      if (has_r && s.rmse[i] > hi) hi = s.rmse[i], hi_at = t;
     }
-    m["pose_quality"] = {{"source", "object_poses inlier_ratio / rmse"}, {"entities", q}};
+    if (frames == 0) continue;  // an entity the estimator did not track (a fixture)
+    q.push_back({{"name", ep.entity_names[static_cast<size_t>(e)]},
+                 {"frames", frames},
+                 {"unmeasured_frames", unmeasured},
+                 {"min_inlier_ratio", lo_at >= 0 ? json(lo) : json()},
+                 {"min_inlier_frame", lo_at},
+                 {"max_rmse_m", hi_at >= 0 ? json(hi) : json()},
+                 {"max_rmse_frame", hi_at}});
   }
+  return {{"source", "object_poses inlier_ratio / rmse"}, {"entities", q}};
+}
 
-  // Pose tracks for the plots: the relevant entities (every entity when none is), sampled.
+// Pose tracks for the plots: the relevant entities (every entity when none is), sampled.
+json PoseTracks(const Episode& ep, const PoseSource& s, int max_points) {
+  const int64_t T = ep.T;
+  const auto E = static_cast<int64_t>(ep.entity_names.size());
+  json tracks = {{"source", s.source}, {"frames", json::array()}, {"entities", json::array()}};
   std::vector<int64_t> sample;
-  const int64_t n = std::min<int64_t>(T, opt.max_track_points);
+  const int64_t n = std::min<int64_t>(T, max_points);
   for (int64_t i = 0; i < n; ++i) sample.push_back(n > 1 ? i * (T - 1) / (n - 1) : 0);
   const bool any_relevant =
       std::find(ep.relevant.begin(), ep.relevant.end(), true) != ep.relevant.end();
+  auto num = [](double v) { return std::isfinite(v) ? json(v) : json(); };
   for (int64_t e = 0; e < E; ++e) {
     if (any_relevant && !ep.relevant[static_cast<size_t>(e)]) continue;
     json xyz = json::array(), qi = json::array(), qr = json::array();
     for (int64_t t : sample) {
-      const double* q = &poses[static_cast<size_t>((t * E + e) * 7)];
-      auto num = [](double v) { return std::isfinite(v) ? json(v) : json(); };
+      const double* q = &s.poses[static_cast<size_t>((t * E + e) * 7)];
       xyz.push_back({num(q[0]), num(q[1]), num(q[2])});
       const auto i = static_cast<size_t>(t * E + e);
-      const bool fitted = flags.empty() || flags[i] == 0 || flags[i] == 3;  // else a gap
-      if (!inlier.empty()) qi.push_back(fitted ? num(inlier[i]) : json());
-      if (!rmse.empty()) qr.push_back(fitted ? num(rmse[i]) : json());
+      const bool fitted = Fitted(s.flags, i);  // else a gap
+      if (!s.inlier.empty()) qi.push_back(fitted ? num(s.inlier[i]) : json());
+      if (!s.rmse.empty()) qr.push_back(fitted ? num(s.rmse[i]) : json());
     }
     tracks["entities"].push_back({{"name", ep.entity_names[static_cast<size_t>(e)]},
                                   {"xyz", xyz},
-                                  {"inlier_ratio", inlier.empty() ? json() : qi},
-                                  {"rmse_m", rmse.empty() ? json() : qr}});
+                                  {"inlier_ratio", s.inlier.empty() ? json() : qi},
+                                  {"rmse_m", s.rmse.empty() ? json() : qr}});
   }
   tracks["frames"] = sample;
-  m["tracks"] = tracks;
+  return tracks;
+}
+
+void MeasurePoses(const Episode& ep, const Frames& fr,
+                  const std::map<std::string, UpstreamOutputs>& up, const MeasureOptions& opt,
+                  json& m, Problems& p) {
+  const PoseSource s = ReadPoseSource(ep, fr, up, p);
+  const auto E = static_cast<int64_t>(ep.entity_names.size());
+  json not_applicable;
+  if (ep.poses_from_object_poses && s.source.starts_with("replay")) {
+    not_applicable =
+        NotApplicable("the episode's poses come from the object_poses stage (a recording), which " +
+                      std::string(Find(up, "object_poses") ? "wrote no world_from_entity for it"
+                                                           : "is not part of this build yet"));
+  } else if (s.poses.size() != static_cast<size_t>(ep.T * E * 7) ||
+             fr.frame_index.size() != static_cast<size_t>(ep.T)) {
+    not_applicable = NotApplicable("world_from_entity or frame_index could not be read");
+  }
+  if (!not_applicable.is_null()) {
+    m["poses"] = m["pose_quality"] = not_applicable;
+    m["tracks"] = {{"source", s.source}, {"frames", json::array()}, {"entities", json::array()}};
+    return;
+  }
+  m["poses"] = {{"source", s.source}, {"entities", PoseSteps(ep, fr, s.poses)}};
+  m["pose_quality"] = PoseQuality(ep, s);
+  m["tracks"] = PoseTracks(ep, s, opt.max_track_points);
+}
+
+// A stage's document, read by that stage's own parser. A schema_conformance problem names the
+// file (as "<stage>/<file>") and the key when it is missing, not JSON, or does not parse.
+template <class Doc>
+std::optional<Doc> LoadStageDoc(const std::map<std::string, UpstreamOutputs>& up,
+                                const std::string& stage, const std::string& file,
+                                StatusOr<Doc> (*parse)(const json&, const std::string&),
+                                Problems& p) {
+  const std::string label = stage + "/" + file;
+  const fs::path path = FileOf(up, stage, file);
+  if (path.empty()) {
+    p.Add(kSchema, label + ": missing (the stage committed no such file)");
+    return std::nullopt;
+  }
+  std::optional<json> j = LoadJson(path, label, p);
+  if (!j) return std::nullopt;
+  StatusOr<Doc> doc = parse(*j, label);
+  if (!doc.ok()) {
+    p.Add(kSchema, doc.status().message());
+    return std::nullopt;
+  }
+  return std::move(*doc);
+}
+
+// Records the frame count a document states; a frame_counts problem when it is not the episode's.
+void CheckFrames(const std::string& label, int64_t frames, int64_t T, json& counts, Problems& p) {
+  counts[label] = frames;
+  if (frames != T) {
+    p.Add(kFrames, label + ": 'frames' is " + std::to_string(frames) + ", the episode has " +
+                       std::to_string(T));
+  }
+}
+
+// Empty frames and covered area of one view's full-resolution goal mask.
+struct MaskStats {
+  int64_t empty = 0;
+  int64_t first_empty = -1;
+  int64_t longest_empty_run = 0;
+  double mean_area = 0;
+  std::vector<int64_t> area_histogram = std::vector<int64_t>(kAreaLogBins + 1, 0);
+};
+
+MaskStats MeasureMask(std::span<const std::byte> full, int64_t T, int64_t H, int64_t W) {
+  MaskStats s;
+  const auto plane = static_cast<size_t>(H * W);
+  int64_t run = 0;
+  double area_sum = 0;
+  for (int64_t t = 0; t < T; ++t) {
+    const auto* px = reinterpret_cast<const uint8_t*>(full.data()) + static_cast<size_t>(t) * plane;
+    size_t covered = 0;
+    for (size_t i = 0; i < plane; ++i) covered += px[i] != 0;
+    const double area = plane ? static_cast<double>(covered) / static_cast<double>(plane) : 0;
+    area_sum += area;
+    ++s.area_histogram[static_cast<size_t>(AreaBin(area))];
+    if (covered == 0) {
+      ++s.empty;
+      if (s.first_empty < 0) s.first_empty = t;
+      s.longest_empty_run = std::max(s.longest_empty_run, ++run);
+    } else {
+      run = 0;
+    }
+  }
+  s.mean_area = T ? area_sum / static_cast<double>(T) : 0.0;
+  return s;
 }
 
 void MeasureGoalMasks(const Episode& ep, const std::map<std::string, UpstreamOutputs>& up, json& m,
                       json& counts, Problems& p) {
+  using goal_masks::GoalMasksDoc;
   const int64_t T = ep.T;
-  const fs::path doc_path = FileOf(up, "goal_masks", "goal_masks.json");
-  if (doc_path.empty()) {
-    p.Add(kSchema, "goal_masks/goal_masks.json: missing (the stage committed no such file)");
+  const std::string label = std::string("goal_masks/") + goal_masks::kGoalMasksDocFile;
+  const std::optional<GoalMasksDoc> doc = LoadStageDoc<GoalMasksDoc>(
+      up, "goal_masks", goal_masks::kGoalMasksDocFile, &goal_masks::ParseGoalMasksDoc, p);
+  if (FileOf(up, "goal_masks", goal_masks::kGoalMasksDocFile).empty()) {
     m["goal_masks"] = NotApplicable("goal_masks wrote nothing for this episode");
     return;
   }
-  auto doc = LoadJson(doc_path, "goal_masks/goal_masks.json", p);
-  json grid;
-  bool binary = false;
-  json per_view_doc = json::object();
   if (doc) {
-    RequireSchema(*doc, "goal_masks/goal_masks.json", "giftprep.goal_masks", p);
-    if (RequireKeys(*doc, "goal_masks/goal_masks.json",
-                    {{"episode_id", "s"},
-                     {"views", "a"},
-                     {"grid", "a"},
-                     {"frames", "i"},
-                     {"binary_threshold", "n?"},
-                     {"relevant_entities", "a"},
-                     {"per_view", "o"}},
-                    p)) {
-      counts["goal_masks/goal_masks.json"] = (*doc)["frames"];
-      if ((*doc)["frames"].get<int64_t>() != T) {
-        p.Add(kFrames, "goal_masks/goal_masks.json: 'frames' is " + (*doc)["frames"].dump() +
-                           ", the episode has " + std::to_string(T));
-      }
-      grid = (*doc)["grid"];
-      binary = !(*doc)["binary_threshold"].is_null();
-      per_view_doc = (*doc)["per_view"];
-      if ((*doc)["views"] != json(ep.cameras)) {
-        p.Add(kSchema, "goal_masks/goal_masks.json: 'views' " + (*doc)["views"].dump() +
-                           " differ from the episode's cameras " + json(ep.cameras).dump());
-      }
+    CheckFrames(label, doc->frames, T, counts, p);
+    if (doc->views != ep.cameras) {
+      p.Add(kSchema, label + ": 'views' " + json(doc->views).dump() +
+                         " differ from the episode's cameras " + json(ep.cameras).dump());
     }
   }
-  TensorFile tf("goal_masks/goal_masks.safetensors", T, p, counts);
-  if (!tf.Open(FileOf(up, "goal_masks", "goal_masks.safetensors"))) {
+  TensorFile tf(std::string("goal_masks/") + goal_masks::kGoalMasksTensorFile, T, p, counts);
+  if (!tf.Open(FileOf(up, "goal_masks", goal_masks::kGoalMasksTensorFile))) {
     m["goal_masks"] = NotApplicable("goal_masks.safetensors could not be read");
     return;
   }
-  const bool grid_ok = grid.is_array() && grid.size() == 2 && grid[0].is_number_integer() &&
-                       grid[1].is_number_integer();
   json views = json::object();
   json area_hist = json::object();
   for (size_t v = 0; v < ep.cameras.size(); ++v) {
     const std::string& cam = ep.cameras[v];
-    if (grid_ok) {
-      tf.Expect(cam + "/grid", {DType::kU8}, {T, grid[0].get<int64_t>(), grid[1].get<int64_t>()});
-      if (binary) {
-        tf.Expect(cam + "/grid_binary", {DType::kU8},
-                  {T, grid[0].get<int64_t>(), grid[1].get<int64_t>()});
-      }
+    if (doc) {
+      const std::vector<int64_t> grid = {T, doc->grid_height, doc->grid_width};
+      tf.Expect(goal_masks::GridTensor(cam), {DType::kU8}, grid);
+      if (doc->binary_threshold) tf.Expect(goal_masks::GridBinaryTensor(cam), {DType::kU8}, grid);
     }
-    const int64_t H = ep.heights[v], W = ep.widths[v];
-    if (!tf.Expect(cam + "/full", {DType::kU8}, {T, H, W})) continue;
-    const std::span<const std::byte> full = tf.Bytes(cam + "/full", DType::kU8);
-    const auto plane = static_cast<size_t>(H * W);
-    int64_t empty = 0, first_empty = -1, run = 0, longest = 0;
-    double area_sum = 0;
-    std::vector<int64_t> hist(kAreaLogBins + 1, 0);
-    for (int64_t t = 0; t < T; ++t) {
-      const auto* px =
-          reinterpret_cast<const uint8_t*>(full.data()) + static_cast<size_t>(t) * plane;
-      size_t covered = 0;
-      for (size_t i = 0; i < plane; ++i) covered += px[i] != 0;
-      const double area = plane ? static_cast<double>(covered) / static_cast<double>(plane) : 0;
-      area_sum += area;
-      ++hist[static_cast<size_t>(AreaBin(area))];
-      if (covered == 0) {
-        ++empty;
-        if (first_empty < 0) first_empty = t;
-        longest = std::max(longest, ++run);
-      } else {
-        run = 0;
-      }
-    }
+    const std::string full = goal_masks::FullMaskTensor(cam);
+    if (!tf.Expect(full, {DType::kU8}, {T, ep.heights[v], ep.widths[v]})) continue;
+    const MaskStats s = MeasureMask(tf.Bytes(full, DType::kU8), T, ep.heights[v], ep.widths[v]);
     views[cam] = {{"frames", T},
-                  {"empty_frames", empty},
-                  {"first_empty_frame", first_empty},
-                  {"longest_empty_run", longest},
-                  {"mean_area_fraction", T ? area_sum / static_cast<double>(T) : 0.0}};
-    area_hist[cam] = hist;
-    const json& recorded = per_view_doc.value(cam, json::object()).value("empty_frames", json());
-    if (recorded.is_number_integer() && recorded.get<int64_t>() != empty) {
-      p.Add(kSchema, "goal_masks/goal_masks.json: per_view." + cam + ".empty_frames is " +
-                         recorded.dump() + " but '" + cam + "/full' has " + std::to_string(empty) +
-                         " empty frames");
+                  {"empty_frames", s.empty},
+                  {"first_empty_frame", s.first_empty},
+                  {"longest_empty_run", s.longest_empty_run},
+                  {"mean_area_fraction", s.mean_area}};
+    area_hist[cam] = s.area_histogram;
+    const auto recorded = doc ? doc->per_view.find(cam) : decltype(doc->per_view.end()){};
+    if (doc && recorded != doc->per_view.end() && recorded->second.empty_frames != s.empty) {
+      p.Add(kSchema, label + ": per_view." + cam + ".empty_frames is " +
+                         std::to_string(recorded->second.empty_frames) + " but '" + full +
+                         "' has " + std::to_string(s.empty) + " empty frames");
     }
   }
   m["goal_masks"] = {{"views", views}};
   m["mask_area_histogram"] = area_hist;
 }
 
-void MeasureAffordance(const Episode& ep, const Frames& fr,
-                       const std::map<std::string, UpstreamOutputs>& up, json& m, json& counts,
-                       Problems& p) {
-  const int64_t T = ep.T;
-  const auto A = static_cast<int64_t>(ep.ee_names.size());
-  const fs::path doc_path = FileOf(up, "affordance", "affordance.json");
-  const json na = NotApplicable("affordance wrote nothing readable for this episode");
-  m["anchor"] = na;
-  m["rot6d"] = na;
-  m["grasp"] = na;
-  m["closure"] = na;
-  if (doc_path.empty()) {
-    p.Add(kSchema, "affordance/affordance.json: missing (the stage committed no such file)");
-    return;
+// The tokens of one episode, [T,K,kTokens] with validity [T,K].
+struct TokenGrid {
+  const std::vector<float>& tokens;
+  const std::vector<uint8_t>& valid;
+  int64_t T = 0;
+  int64_t K = 0;
+  const float* At(int64_t t, int64_t k) const {
+    return &tokens[static_cast<size_t>((t * K + k) * kTokens)];
   }
-  const std::string label = "affordance/affordance.json";
-  auto doc = LoadJson(doc_path, label, p);
-  if (!doc) return;
-  RequireSchema(*doc, label, "giftprep.affordance", p);
-  if (!RequireKeys(*doc, label,
-                   {{"episode_id", "s"},
-                    {"frames", "i"},
-                    {"slots", "i"},
-                    {"rotation_layout", "s"},
-                    {"anchor", "o"},
-                    {"anchor.entity", "s"},
-                    {"anchor.frame", "i"},
-                    {"anchor.from", "s"},
-                    {"slot_assignment", "a"},
-                    {"closure_from", "a"}},
-                   p)) {
-    return;
-  }
-  counts[label] = (*doc)["frames"];
-  if ((*doc)["frames"].get<int64_t>() != T) {
-    p.Add(kFrames, label + ": 'frames' is " + (*doc)["frames"].dump() + ", the episode has " +
-                       std::to_string(T));
-  }
-  const std::string layout = (*doc)["rotation_layout"];
-  if (layout != "columns" && layout != "columns_interleaved" && layout != "rows") {
-    p.Add(kSchema, label + ": 'rotation_layout' \"" + layout +
-                       "\" is none of columns, columns_interleaved, rows");
-  }
-  const int64_t K = (*doc)["slots"];
-  const json& anchor = (*doc)["anchor"];
-  const std::string anchor_entity = anchor["entity"];
-  const int64_t anchor_frame = anchor["frame"];
-  int64_t anchor_index = -1;
-  for (size_t e = 0; e < ep.entity_names.size(); ++e) {
-    if (ep.entity_names[e] == anchor_entity) anchor_index = static_cast<int64_t>(e);
-  }
-  if (anchor_index < 0) {
-    p.Add(kSchema,
-          label + ": anchor.entity '" + anchor_entity + "' is not a scene entity of the episode");
-  }
-  m["anchor"] = {{"entity", anchor_entity},
-                 {"entity_index", anchor_index},
-                 {"relevant", anchor_index >= 0 && ep.relevant[static_cast<size_t>(anchor_index)]},
-                 {"frame", anchor_frame},
-                 {"from", anchor["from"]},
-                 {"frames", T}};
+  bool Valid(int64_t t, int64_t k) const { return valid[static_cast<size_t>(t * K + k)] != 0; }
+};
 
-  // Slot roles and end effectors as assigned.
-  std::vector<int> slot_role(static_cast<size_t>(std::max<int64_t>(K, 0)), 0);
-  std::vector<int64_t> slot_ee(slot_role.size(), -1);
-  for (const json& s : (*doc)["slot_assignment"]) {
-    if (!s.is_object() || !s.value("index", json()).is_number_integer()) {
-      p.Add(kSchema, label + ": a slot_assignment entry has no integer 'index'");
-      continue;
-    }
-    const int64_t k = s["index"];
-    if (k < 0 || k >= K) {
-      p.Add(kSchema, label + ": slot_assignment index " + std::to_string(k) + " is outside [0, " +
-                         std::to_string(K) + ")");
-      continue;
-    }
-    slot_role[static_cast<size_t>(k)] = s.value("role", 0);
-    const std::string ee = s.value("end_effector", "");
+// Per slot: the role and the end effector (index into the episode's, -1: none) as assigned.
+struct SlotRoles {
+  std::vector<int> role;
+  std::vector<int64_t> ee;
+};
+
+SlotRoles RolesOf(const affordance::AffordanceDoc& doc, const Episode& ep) {
+  SlotRoles r{std::vector<int>(static_cast<size_t>(doc.slots), affordance::kPadding),
+              std::vector<int64_t>(static_cast<size_t>(doc.slots), -1)};
+  for (const affordance::SlotRecord& s : doc.slot_assignment) {
+    const auto k = static_cast<size_t>(s.index);
+    r.role[k] = s.role;
     for (size_t a = 0; a < ep.ee_names.size(); ++a) {
-      if (ep.ee_names[a] == ee) slot_ee[static_cast<size_t>(k)] = static_cast<int64_t>(a);
+      if (ep.ee_names[a] == s.end_effector) r.ee[k] = static_cast<int64_t>(a);
     }
   }
+  return r;
+}
 
-  TensorFile tf("affordance/affordance.safetensors", T, p, counts);
-  if (!tf.Open(FileOf(up, "affordance", "affordance.safetensors"))) return;
-  const bool have_tokens = tf.Expect("tokens", {DType::kF32}, {T, K, kTokens}) != nullptr;
-  const bool have_valid = tf.Expect("valid", {DType::kU8}, {T, K}) != nullptr;
-  tf.Expect("closure_binary", {DType::kU8}, {T, A});
-  if (!have_tokens || !have_valid) {
-    m["rot6d"] = m["grasp"] = m["closure"] =
-        NotApplicable("affordance.safetensors has no readable tokens / valid");
-    return;
+// Why a valid token breaks the layout (role, f), or "" when it does not.
+std::string TokenLayoutProblem(const float* tok, int assigned_role) {
+  const int role = static_cast<int>(std::lround(tok[0]));
+  const float f = tok[kTokens - 1];
+  if (tok[0] != static_cast<float>(role) || role < 1 || role > 4) {
+    return "role " + json(tok[0]).dump() + " is not 1..4 in a valid slot";
   }
-  const std::vector<float> tokens = tf.Read<float>("tokens");
-  const std::vector<uint8_t> valid = tf.Read<uint8_t>("valid");
+  if (role != assigned_role) {
+    return "role " + std::to_string(role) + " differs from slot_assignment's " +
+           std::to_string(assigned_role);
+  }
+  if (role >= affordance::kAnchor && f != -1.0f) {
+    return "an object slot has f = " + json(f).dump() + ", expected -1";
+  }
+  if (role <= affordance::kRightEndEffector && f != 0.0f && f != 1.0f) {
+    return "an end-effector slot has f = " + json(f).dump() + ", expected 0 or 1";
+  }
+  return "";
+}
 
-  // 6-D rotations, token layout, histograms.
+// Per-channel histograms of the valid tokens (TokenChannelBins), with under- and overflow.
+class TokenHistogram {
+ public:
+  TokenHistogram() : hist_(kTokenChannels), under_(kTokenChannels, 0), over_(kTokenChannels, 0) {
+    for (int c = 0; c < kTokenChannels; ++c)
+      hist_[static_cast<size_t>(c)].assign(static_cast<size_t>(TokenChannelBins(c).bins), 0);
+  }
+  void Add(const float* tok) {
+    for (int c = 0; c < kTokenChannels; ++c) {
+      const auto i = static_cast<size_t>(c);
+      const ChannelBins b = TokenChannelBins(c);
+      const double x = (tok[c] - b.lo) / (b.hi - b.lo) * b.bins;
+      if (x < 0) {
+        ++under_[i];
+      } else if (x < b.bins) {
+        ++hist_[i][static_cast<size_t>(x)];
+      } else if (tok[c] == b.hi) {  // the top edge is inclusive (f = 1, rotation entries of 1)
+        ++hist_[i][static_cast<size_t>(b.bins - 1)];
+      } else {
+        ++over_[i];
+      }
+    }
+  }
+  json ToJson() const {
+    json out = json::array();
+    for (size_t c = 0; c < hist_.size(); ++c) {
+      out.push_back({{"counts", hist_[c]}, {"underflow", under_[c]}, {"overflow", over_[c]}});
+    }
+    return out;
+  }
+
+ private:
+  std::vector<std::vector<int64_t>> hist_;
+  std::vector<int64_t> under_, over_;
+};
+
+// 6-D rotations (decode error), token layout and histograms over every valid token.
+void MeasureTokens(const TokenGrid& g, const SlotRoles& roles, affordance::Rot6dLayout layout,
+                   json& m, Problems& p) {
   double max_err = 0;
   int64_t err_frame = -1, err_slot = -1, non_finite = 0, checked = 0, layout_problems = 0;
   std::string err_block;
   std::string first_layout_problem;
-  std::vector<std::vector<int64_t>> hist(kTokenChannels);
-  std::vector<int64_t> under(kTokenChannels, 0), over(kTokenChannels, 0);
-  for (int c = 0; c < kTokenChannels; ++c)
-    hist[static_cast<size_t>(c)].assign(static_cast<size_t>(TokenChannelBins(c).bins), 0);
-  for (int64_t t = 0; t < T; ++t) {
-    for (int64_t k = 0; k < K; ++k) {
-      const float* tok = &tokens[static_cast<size_t>((t * K + k) * kTokens)];
-      const uint8_t is_valid = valid[static_cast<size_t>(t * K + k)];
-      auto layout_problem = [&](const std::string& what) {
-        if (layout_problems++ == 0)
-          first_layout_problem =
-              "frame " + std::to_string(t) + " slot " + std::to_string(k) + ": " + what;
-      };
-      if (!is_valid) {
-        for (int c = 0; c < 20; ++c) {
-          if (tok[c] != 0.0f) {
-            layout_problem("a padding slot (valid 0) is not zero");
-            break;
-          }
+  TokenHistogram hist;
+  auto layout_problem = [&](int64_t t, int64_t k, const std::string& what) {
+    if (layout_problems++ == 0) {
+      first_layout_problem =
+          "frame " + std::to_string(t) + " slot " + std::to_string(k) + ": " + what;
+    }
+  };
+  for (int64_t t = 0; t < g.T; ++t) {
+    for (int64_t k = 0; k < g.K; ++k) {
+      const float* tok = g.At(t, k);
+      if (!g.Valid(t, k)) {
+        if (std::any_of(tok, tok + kTokens, [](float x) { return x != 0.0f; })) {
+          layout_problem(t, k, "a padding slot (valid 0) is not zero");
         }
         continue;
       }
-      bool finite = true;
-      for (int c = 0; c < 20; ++c) finite = finite && std::isfinite(tok[c]);
-      if (!finite) {
+      if (!std::all_of(tok, tok + kTokens, [](float x) { return std::isfinite(x); })) {
         ++non_finite;
         max_err = std::numeric_limits<double>::infinity();
         if (err_frame < 0) err_frame = t, err_slot = k, err_block = "non-finite value";
         continue;
       }
-      for (int c = 0; c < kTokenChannels; ++c) {
-        const ChannelBins b = TokenChannelBins(c);
-        const double x = (tok[c] - b.lo) / (b.hi - b.lo) * b.bins;
-        if (x < 0) {
-          ++under[static_cast<size_t>(c)];
-        } else if (x >= b.bins) {
-          // The top edge is inclusive (f = 1, rotation entries of exactly 1).
-          if (tok[c] == b.hi) {
-            ++hist[static_cast<size_t>(c)][static_cast<size_t>(b.bins - 1)];
-          } else {
-            ++over[static_cast<size_t>(c)];
-          }
-        } else {
-          ++hist[static_cast<size_t>(c)][static_cast<size_t>(x)];
-        }
-      }
-      const int role = static_cast<int>(std::lround(tok[0]));
-      if (tok[0] != static_cast<float>(role) || role < 1 || role > 4) {
-        layout_problem("role " + json(tok[0]).dump() + " is not 1..4 in a valid slot");
-      } else if (role != slot_role[static_cast<size_t>(k)]) {
-        layout_problem("role " + std::to_string(role) + " differs from slot_assignment's " +
-                       std::to_string(slot_role[static_cast<size_t>(k)]));
-      } else if (role >= 3 && tok[19] != -1.0f) {
-        layout_problem("an object slot has f = " + json(tok[19]).dump() + ", expected -1");
-      } else if (role <= 2 && tok[19] != 0.0f && tok[19] != 1.0f) {
-        layout_problem("an end-effector slot has f = " + json(tok[19]).dump() +
-                       ", expected 0 or 1");
-      }
+      hist.Add(tok);
+      const std::string problem = TokenLayoutProblem(tok, roles.role[static_cast<size_t>(k)]);
+      if (!problem.empty()) layout_problem(t, k, problem);
       for (int block : {4, 13}) {
         const double err = Rot6dDecodeError(tok + block, layout);
         ++checked;
         if (err > max_err || err_frame < 0) {
-          if (err > max_err) max_err = err;
+          max_err = std::max(max_err, err);
           err_frame = t, err_slot = k, err_block = block == 4 ? "r6(k|a)" : "r6(e(k)|k)";
         }
       }
     }
   }
   if (layout_problems > 0) {
-    p.Add(kSchema, "affordance/affordance.safetensors: " + std::to_string(layout_problems) +
+    p.Add(kSchema, std::string("affordance/") + affordance::kAffordanceTensorFile + ": " +
+                       std::to_string(layout_problems) +
                        " token(s) break the token layout, first at " + first_layout_problem);
   }
-  m["rot6d"] = {{"layout", layout},
+  m["rot6d"] = {{"layout", affordance::Rot6dLayoutName(layout)},
                 {"rotations_checked", checked},
                 {"max_error", std::isfinite(max_err) ? json(max_err) : json("inf")},
                 {"frame", err_frame},
                 {"slot", err_slot},
                 {"block", err_block},
                 {"non_finite_tokens", non_finite}};
-  json hj = json::array();
-  for (int c = 0; c < kTokenChannels; ++c) {
-    hj.push_back({{"counts", hist[static_cast<size_t>(c)]},
-                  {"underflow", under[static_cast<size_t>(c)]},
-                  {"overflow", over[static_cast<size_t>(c)]}});
-  }
-  m["token_histogram"] = hj;
+  m["token_histogram"] = hist.ToJson();
+}
 
-  // End effector in the anchor's frame at the grasp (the anchor frame).
-  int64_t anchor_slot = -1;
-  for (int64_t k = 0; k < K && anchor_slot < 0; ++k) {
-    if (slot_role[static_cast<size_t>(k)] == 3) anchor_slot = k;
-  }
-  const bool anchor_is_fixture = anchor_index >= 0 && ep.fixture[static_cast<size_t>(anchor_index)];
-  if (anchor_slot < 0) {
-    m["grasp"] = NotApplicable("no slot has the anchor role");
-  } else if (anchor_is_fixture) {
+// The end effector in the anchor's frame at the grasp (the anchor frame).
+json MeasureGrasp(const Episode& ep, const affordance::AffordanceDoc& doc, int64_t anchor_index,
+                  const SlotRoles& roles, const TokenGrid& g) {
+  const int64_t anchor_slot = doc.AnchorSlot();
+  const int64_t frame = doc.anchor.frame;
+  if (anchor_slot < 0) return NotApplicable("no slot has the anchor role");
+  if (anchor_index >= 0 && ep.fixture[static_cast<size_t>(anchor_index)]) {
     // Its origin says nothing about where it is grasped: a cabinet's drawer handle is ~0.3 m away.
-    m["grasp"] = NotApplicable("the anchor " + anchor_entity +
-                               " is a fixture, grasped at a part far from its origin");
-  } else if (anchor_frame < 0 || anchor_frame >= T) {
-    m["grasp"] =
-        NotApplicable("the anchor has no frame (from: " + anchor["from"].get<std::string>() + ")");
-  } else if (!valid[static_cast<size_t>(anchor_frame * K + anchor_slot)]) {
-    m["grasp"] = NotApplicable("the anchor slot is not valid at the anchor frame");
-  } else {
-    const float* tok = &tokens[static_cast<size_t>((anchor_frame * K + anchor_slot) * kTokens)];
-    const double d =
-        std::sqrt(static_cast<double>(tok[10]) * tok[10] + static_cast<double>(tok[11]) * tok[11] +
-                  static_cast<double>(tok[12]) * tok[12]);
-    const int64_t a = slot_ee[static_cast<size_t>(anchor_slot)];
-    m["grasp"] = {{"distance_m", std::isfinite(d) ? json(d) : json("nan")},
-                  {"frame", anchor_frame},
-                  {"slot", anchor_slot},
-                  {"end_effector", a >= 0 ? json(ep.ee_names[static_cast<size_t>(a)]) : json()}};
+    return NotApplicable("the anchor " + doc.anchor.entity +
+                         " is a fixture, grasped at a part far from its origin");
   }
+  if (frame < 0 || frame >= g.T) {
+    return NotApplicable("the anchor has no frame (from: " + doc.anchor.from + ")");
+  }
+  if (!g.Valid(frame, anchor_slot)) {
+    return NotApplicable("the anchor slot is not valid at the anchor frame");
+  }
+  const float* tok = g.At(frame, anchor_slot);
+  const double d =
+      std::sqrt(static_cast<double>(tok[10]) * tok[10] + static_cast<double>(tok[11]) * tok[11] +
+                static_cast<double>(tok[12]) * tok[12]);
+  const int64_t a = roles.ee[static_cast<size_t>(anchor_slot)];
+  return {{"distance_m", std::isfinite(d) ? json(d) : json("nan")},
+          {"frame", frame},
+          {"slot", anchor_slot},
+          {"end_effector", a >= 0 ? json(ep.ee_names[static_cast<size_t>(a)]) : json()}};
+}
 
-  // Closure: each end-effector slot's f against the recorded gripper state.
+// Each end-effector slot's f against the recorded gripper state.
+json MeasureClosure(const Episode& ep, const Frames& fr, const SlotRoles& roles,
+                    const TokenGrid& g) {
+  const int64_t T = g.T;
+  const auto A = static_cast<int64_t>(ep.ee_names.size());
   json slots = json::array();
-  for (int64_t k = 0; k < K; ++k) {
-    const int role = slot_role[static_cast<size_t>(k)];
-    if (role != 1 && role != 2) continue;
-    const int64_t a = slot_ee[static_cast<size_t>(k)];
+  for (int64_t k = 0; k < g.K; ++k) {
+    const int role = roles.role[static_cast<size_t>(k)];
+    if (role != affordance::kLeftEndEffector && role != affordance::kRightEndEffector) continue;
+    const int64_t a = roles.ee[static_cast<size_t>(k)];
     if (a < 0 || fr.closure.size() != static_cast<size_t>(T * A)) {
       slots.push_back(
           {{"slot", k}, {"not_applicable", "no gripper state for this slot's end effector"}});
@@ -800,12 +738,11 @@ void MeasureAffordance(const Episode& ep, const Frames& fr,
       command = std::isfinite(fr.command[static_cast<size_t>(t * A + a)]);
     int64_t frames = 0, mismatches = 0, first = -1;
     for (int64_t t = 0; t < T; ++t) {
-      if (!valid[static_cast<size_t>(t * K + k)]) continue;
+      if (!g.Valid(t, k)) continue;
       const auto i = static_cast<size_t>(t * A + a);
       const bool state = command ? fr.command[i] > 0 : fr.closure[i] > 0.5f;
-      const float f = tokens[static_cast<size_t>((t * K + k) * kTokens + (kTokens - 1))];
       ++frames;
-      if ((f > 0.5f) != state) {
+      if ((g.At(t, k)[kTokens - 1] > 0.5f) != state) {
         ++mismatches;
         if (first < 0) first = t;
       }
@@ -817,75 +754,79 @@ void MeasureAffordance(const Episode& ep, const Frames& fr,
                      {"mismatches", mismatches},
                      {"first_mismatch_frame", first}});
   }
-  m["closure"] = slots.empty() ? NotApplicable("no end-effector slot") : json{{"slots", slots}};
+  return slots.empty() ? NotApplicable("no end-effector slot") : json{{"slots", slots}};
 }
 
-void MeasureFeatures(const Episode& ep, const Frames& fr,
-                     const std::map<std::string, UpstreamOutputs>& up, const MeasureOptions& opt,
-                     json& m, json& counts, Problems& p) {
+// The anchor as affordance.json names it, located among the episode's scene entities.
+int64_t MeasureAnchor(const Episode& ep, const affordance::AffordanceDoc& doc,
+                      const std::string& label, json& m, Problems& p) {
+  int64_t index = -1;
+  for (size_t e = 0; e < ep.entity_names.size(); ++e) {
+    if (ep.entity_names[e] == doc.anchor.entity) index = static_cast<int64_t>(e);
+  }
+  if (index < 0) {
+    p.Add(kSchema, label + ": anchor.entity '" + doc.anchor.entity +
+                       "' is not a scene entity of the episode");
+  }
+  m["anchor"] = {{"entity", doc.anchor.entity},
+                 {"entity_index", index},
+                 {"relevant", index >= 0 && ep.relevant[static_cast<size_t>(index)]},
+                 {"frame", doc.anchor.frame},
+                 {"from", doc.anchor.from},
+                 {"frames", ep.T}};
+  return index;
+}
+
+void MeasureAffordance(const Episode& ep, const Frames& fr,
+                       const std::map<std::string, UpstreamOutputs>& up, json& m, json& counts,
+                       Problems& p) {
+  using affordance::AffordanceDoc;
   const int64_t T = ep.T;
-  m["features"] = NotApplicable("teacher_features wrote nothing readable for this episode");
-  const fs::path doc_path = FileOf(up, "teacher_features", "features.json");
-  if (doc_path.empty()) {
-    p.Add(kSchema, "teacher_features/features.json: missing (the stage committed no such file)");
-    return;
-  }
-  const std::string label = "teacher_features/features.json";
-  auto doc = LoadJson(doc_path, label, p);
+  const auto A = static_cast<int64_t>(ep.ee_names.size());
+  const json na = NotApplicable("affordance wrote nothing readable for this episode");
+  m["anchor"] = m["rot6d"] = m["grasp"] = m["closure"] = na;
+  const std::string label = std::string("affordance/") + affordance::kAffordanceDocFile;
+  const std::optional<AffordanceDoc> doc = LoadStageDoc<AffordanceDoc>(
+      up, "affordance", affordance::kAffordanceDocFile, &affordance::ParseAffordanceDoc, p);
   if (!doc) return;
-  RequireSchema(*doc, label, "giftprep.teacher_features", p);
-  if (!RequireKeys(*doc, label,
-                   {{"episode_id", "s"},
-                    {"frames", "i"},
-                    {"teacher", "s"},
-                    {"teacher_id", "s"},
-                    {"teacher_grid", "a"},
-                    {"dim", "i"},
-                    {"grid", "a"},
-                    {"views", "a"},
-                    {"resample", "s"},
-                    {"dtype", "s"},
-                    {"fp16_overflow", "o?"},
-                    {"per_view", "o"}},
-                   p)) {
+  CheckFrames(label, doc->frames, T, counts, p);
+  const int64_t anchor_index = MeasureAnchor(ep, *doc, label, m, p);
+  const SlotRoles roles = RolesOf(*doc, ep);
+  const int64_t K = doc->slots;
+
+  TensorFile tf(std::string("affordance/") + affordance::kAffordanceTensorFile, T, p, counts);
+  if (!tf.Open(FileOf(up, "affordance", affordance::kAffordanceTensorFile))) return;
+  const bool have_tokens = tf.Expect(affordance::kTokensTensor, {DType::kF32}, {T, K, kTokens});
+  const bool have_valid = tf.Expect(affordance::kValidTensor, {DType::kU8}, {T, K});
+  tf.Expect(affordance::kClosureTensor, {DType::kU8}, {T, A});
+  if (!have_tokens || !have_valid) {
+    m["rot6d"] = m["grasp"] = m["closure"] =
+        NotApplicable("affordance.safetensors has no readable tokens / valid");
     return;
   }
-  counts[label] = (*doc)["frames"];
-  if ((*doc)["frames"].get<int64_t>() != T) {
-    p.Add(kFrames, label + ": 'frames' is " + (*doc)["frames"].dump() + ", the episode has " +
-                       std::to_string(T));
-  }
-  const auto V = static_cast<int64_t>((*doc)["views"].size());
-  const json& grid = (*doc)["grid"];
-  if (grid.size() != 2 || !grid[0].is_number_integer() || !grid[1].is_number_integer()) {
-    p.Add(kSchema, label + ": 'grid' is " + grid.dump() + ", expected [h, w]");
-    return;
-  }
-  const int64_t h = grid[0], w = grid[1], D = (*doc)["dim"];
-  const std::string dtype_name = (*doc)["dtype"];
-  if (dtype_name != "F16" && dtype_name != "BF16") {
-    p.Add(kSchema, label + ": 'dtype' \"" + dtype_name + "\" is neither F16 nor BF16");
-    return;
-  }
-  const DType dtype = dtype_name == "F16" ? DType::kF16 : DType::kBF16;
-  m["primary_view"] = V > 0 ? (*doc)["views"][0] : json();
-  TensorFile tf("teacher_features/features.safetensors", T, p, counts);
-  if (!tf.Open(FileOf(up, "teacher_features", "features.safetensors"))) return;
-  tf.Expect("valid", {DType::kU8}, {T, V, h, w});
-  if (tf.Expect("frame_index", {DType::kI64}, {T}) && !fr.frame_index.empty() &&
-      tf.Read<int64_t>("frame_index") != fr.frame_index) {
-    p.Add(kFrames,
-          "teacher_features/features.safetensors: frame_index differs from the episode's "
-          "(built from another episode artifact?)");
-  }
-  if (!tf.Expect("features", {dtype}, {T, V, h, w, D})) return;
-  const std::span<const std::byte> bytes = tf.Bytes("features", dtype);
+  const std::vector<float> tokens = tf.Read<float>(affordance::kTokensTensor);
+  const std::vector<uint8_t> valid = tf.Read<uint8_t>(affordance::kValidTensor);
+  const TokenGrid grid{tokens, valid, T, K};
+  MeasureTokens(grid, roles, doc->rotation_layout, m, p);
+  m["grasp"] = MeasureGrasp(ep, *doc, anchor_index, roles, grid);
+  m["closure"] = MeasureClosure(ep, fr, roles, grid);
+}
+
+// Non-finite, saturated and largest values of an F16 / BF16 tensor.
+struct HalfScan {
+  int64_t nan = 0;
+  int64_t inf = 0;
+  int64_t saturated = 0;  // F16 values at or above the saturation level
+  double max_abs = 0;
+  std::optional<size_t> first_bad;  // flat index of the first non-finite value
+  float first_bad_value = 0;
+};
+
+HalfScan ScanHalves(std::span<const std::byte> bytes, DType dtype, double saturation_level) {
+  HalfScan s;
   const size_t n = bytes.size() / 2;
   const auto* bits = reinterpret_cast<const uint16_t*>(bytes.data());
-  const double level = opt.saturation_level * kHalfMax;
-  int64_t nan = 0, inf = 0, saturated = 0;
-  double max_abs = 0;
-  json first_bad;
+  const double level = saturation_level * kHalfMax;
   std::vector<float> chunk(4096);
   for (size_t begin = 0; begin < n; begin += chunk.size()) {
     const size_t len = std::min(chunk.size(), n - begin);
@@ -898,116 +839,127 @@ void MeasureFeatures(const Episode& ep, const Frames& fr,
       const float v = chunk[i];
       if (std::isfinite(v)) {
         const double a = std::abs(static_cast<double>(v));
-        max_abs = std::max(max_abs, a);
-        saturated += dtype == DType::kF16 && a >= level;
+        s.max_abs = std::max(s.max_abs, a);
+        s.saturated += dtype == DType::kF16 && a >= level;
         continue;
       }
-      (std::isnan(v) ? nan : inf) += 1;
-      if (first_bad.is_null()) {
-        // Flat index -> (frame, view, row, column, channel).
-        size_t idx = begin + i;
-        const auto c = static_cast<int64_t>(idx % static_cast<size_t>(D));
-        idx /= static_cast<size_t>(D);
-        const auto x = static_cast<int64_t>(idx % static_cast<size_t>(w));
-        idx /= static_cast<size_t>(w);
-        const auto y = static_cast<int64_t>(idx % static_cast<size_t>(h));
-        idx /= static_cast<size_t>(h);
-        const auto v_i = static_cast<int64_t>(idx % static_cast<size_t>(V));
-        first_bad = {{"frame", static_cast<int64_t>(idx / static_cast<size_t>(V))},
-                     {"view", (*doc)["views"][static_cast<size_t>(v_i)]},
-                     {"row", y},
-                     {"column", x},
-                     {"channel", c},
-                     {"value", std::isnan(v) ? "NaN" : (v > 0 ? "+Inf" : "-Inf")}};
-      }
+      (std::isnan(v) ? s.nan : s.inf) += 1;
+      if (!s.first_bad) s.first_bad = begin + i, s.first_bad_value = v;
     }
   }
-  json invalid = json::object();
-  for (const auto& [view, pv] : (*doc)["per_view"].items()) {
-    invalid[view] = pv.is_object() ? pv.value("invalid_fraction", json()) : json();
+  return s;
+}
+
+// Where a flat index of features [T,V,h,w,D] points.
+json FeaturePosition(size_t index, const teacher_features::FeaturesDoc& doc, float value) {
+  const auto D = static_cast<size_t>(doc.dim);
+  const auto w = static_cast<size_t>(doc.grid_width);
+  const auto h = static_cast<size_t>(doc.grid_height);
+  const size_t V = doc.views.size();
+  const size_t c = index % D;
+  index /= D;
+  const size_t x = index % w;
+  index /= w;
+  const size_t y = index % h;
+  index /= h;
+  return {{"frame", static_cast<int64_t>(index / V)},
+          {"view", doc.views[index % V]},
+          {"row", static_cast<int64_t>(y)},
+          {"column", static_cast<int64_t>(x)},
+          {"channel", static_cast<int64_t>(c)},
+          {"value", std::isnan(value) ? "NaN" : (value > 0 ? "+Inf" : "-Inf")}};
+}
+
+void MeasureFeatures(const Episode& ep, const Frames& fr,
+                     const std::map<std::string, UpstreamOutputs>& up, const MeasureOptions& opt,
+                     json& m, json& counts, Problems& p) {
+  using teacher_features::FeaturesDoc;
+  const int64_t T = ep.T;
+  m["features"] = NotApplicable("teacher_features wrote nothing readable for this episode");
+  const std::string label = std::string("teacher_features/") + teacher_features::kFeaturesDocFile;
+  const std::optional<FeaturesDoc> doc =
+      LoadStageDoc<FeaturesDoc>(up, "teacher_features", teacher_features::kFeaturesDocFile,
+                                &teacher_features::ParseFeaturesDoc, p);
+  if (!doc) return;
+  CheckFrames(label, doc->frames, T, counts, p);
+  const auto V = static_cast<int64_t>(doc->views.size());
+  const int64_t h = doc->grid_height, w = doc->grid_width, D = doc->dim;
+  m["primary_view"] = V > 0 ? json(doc->views[0]) : json();
+  TensorFile tf(std::string("teacher_features/") + teacher_features::kFeaturesTensorFile, T, p,
+                counts);
+  if (!tf.Open(FileOf(up, "teacher_features", teacher_features::kFeaturesTensorFile))) return;
+  tf.Expect(teacher_features::kValidTensor, {DType::kU8}, {T, V, h, w});
+  if (tf.Expect(teacher_features::kFrameIndexTensor, {DType::kI64}, {T}) &&
+      !fr.frame_index.empty() &&
+      tf.Read<int64_t>(teacher_features::kFrameIndexTensor) != fr.frame_index) {
+    p.Add(kFrames,
+          "teacher_features/features.safetensors: frame_index differs from the episode's "
+          "(built from another episode artifact?)");
   }
-  m["features"] = {{"teacher_id", (*doc)["teacher_id"]},
-                   {"dtype", dtype_name},
-                   {"values", n},
-                   {"nan", nan},
-                   {"inf", inf},
-                   {"first_non_finite", first_bad},
-                   {"max_abs", max_abs},
+  if (!tf.Expect(teacher_features::kFeaturesTensor, {doc->dtype}, {T, V, h, w, D})) return;
+  const std::span<const std::byte> bytes = tf.Bytes(teacher_features::kFeaturesTensor, doc->dtype);
+  const HalfScan s = ScanHalves(bytes, doc->dtype, opt.saturation_level);
+  json invalid = json::object();
+  for (const auto& [view, pv] : doc->per_view) invalid[view] = pv.invalid_fraction;
+  m["features"] = {{"teacher_id", doc->teacher_id},
+                   {"dtype", std::string(DTypeName(doc->dtype))},
+                   {"values", bytes.size() / 2},
+                   {"nan", s.nan},
+                   {"inf", s.inf},
+                   {"first_non_finite",
+                    s.first_bad ? FeaturePosition(*s.first_bad, *doc, s.first_bad_value) : json()},
+                   {"max_abs", s.max_abs},
                    {"saturation_level", opt.saturation_level},
-                   {"saturated", saturated},
-                   {"fp16_overflow", (*doc)["fp16_overflow"]},
+                   {"saturated", s.saturated},
+                   {"fp16_overflow", teacher_features::ToJson(doc->fp16_overflow)},
                    {"invalid_fraction", invalid}};
+}
+
+// The cache file's tensors against its header, and the header against the committed artifacts.
+void CheckCacheHeader(const cache::CacheFileHeader& h, int64_t T,
+                      const std::map<std::string, UpstreamOutputs>& up, const UpstreamOutputs& root,
+                      TensorFile& tf, json& counts, Problems& p) {
+  counts["cache file metadata"] = h.frames;
+  if (h.frames != T) {
+    p.Add(kFrames, "cache file: metadata frames " + std::to_string(h.frames) +
+                       ", the episode has " + std::to_string(T));
+  }
+  for (const TensorSpec& spec : cache::CacheTensorSpecs(h)) {
+    tf.Expect(spec.name, {spec.dtype}, spec.shape);
+  }
+  // The cache must have been made from the artifacts that are committed now.
+  for (const auto& [stage, digest] : h.upstream) {
+    const UpstreamOutputs* u = stage == "episode" ? &root : Find(up, stage);
+    if (u && digest != u->digest) {
+      p.Add(kCache, "cache file: made from another " + stage +
+                        " output than the committed one (digest " + digest.substr(0, 12) + "… vs " +
+                        u->digest.substr(0, 12) + "…)");
+    }
+  }
 }
 
 void MeasureCache(const Episode& ep, const std::map<std::string, UpstreamOutputs>& up,
                   const UpstreamOutputs& root, json& m, json& counts, Problems& p) {
-  const int64_t T = ep.T;
   const UpstreamOutputs* cache = Find(up, "cache");
   fs::path file;
   if (cache) {
     for (const fs::path& f : cache->files)
       if (f.extension() == ".safetensors") file = f;
   }
+  m["cache"] = nullptr;
   if (file.empty()) {
     p.Add(kCache, "cache: no cache file was committed for this episode");
-    m["cache"] = nullptr;
     return;
   }
-  TensorFile tf("cache/" + file.filename().string(), T, p, counts, kCache);
-  if (!tf.Open(file)) {
-    m["cache"] = nullptr;
-    return;
-  }
-  const auto& md = tf.file().metadata();
-  for (const char* key : {"schema", "schema_version", "episode_id", "frames", "views", "teacher_id",
-                          "geometry_grid", "goal_grid", "geometry_dtype", "resample",
-                          "rotation_layout", "source_digest", "metadata"}) {
-    if (!md.contains(key))
-      p.Add(kSchema, "cache file: __metadata__ key '" + std::string(key) + "' is missing");
-  }
-  auto field = [&](const std::string& key) {
-    auto it = md.find(key);
-    if (it == md.end()) return json();
-    json v = json::parse(it->second, nullptr, false);
-    return v.is_discarded() ? json(it->second) : v;
-  };
-  const json views = field("views"), gg = field("geometry_grid"), mg = field("goal_grid");
-  const json meta = field("metadata");
-  if (md.contains("schema") && md.at("schema") != "giftprep.cache")
-    p.Add(kSchema, "cache file: metadata schema is \"" + md.at("schema") + "\"");
-  if (md.contains("frames")) {
-    counts["cache file metadata"] = field("frames");
-    if (field("frames") != json(T))
-      p.Add(kFrames, "cache file: metadata frames " + md.at("frames") + ", the episode has " +
-                         std::to_string(T));
-  }
-  const DType gdtype = md.contains("geometry_dtype") && md.at("geometry_dtype") == "BF16"
-                           ? DType::kBF16
-                           : DType::kF16;
-  if (views.is_array() && gg.is_array() && gg.size() == 2 && mg.is_array() && mg.size() == 2 &&
-      meta.is_object()) {
-    const auto V = static_cast<int64_t>(views.size());
-    const int64_t K = meta.value("affordance", json::object()).value("slots", int64_t{-1});
-    const int64_t D = meta.value("teacher", json::object()).value("dim", int64_t{-1});
-    tf.Expect("frame_index", {DType::kI64}, {T});
-    tf.Expect("goal/mask", {DType::kU8}, {T, V, mg[0].get<int64_t>(), mg[1].get<int64_t>()});
-    tf.Expect("affordance/tokens", {DType::kF32}, {T, K, kTokens});
-    tf.Expect("affordance/valid", {DType::kU8}, {T, K});
-    tf.Expect("geometry/features", {gdtype}, {T, V, gg[0].get<int64_t>(), gg[1].get<int64_t>(), D});
-    tf.Expect("geometry/valid", {DType::kU8}, {T, V, gg[0].get<int64_t>(), gg[1].get<int64_t>()});
-    // The cache must have been made from the artifacts that are committed now.
-    const json built_from = meta.value("upstream", json::object());
-    for (const auto& [stage, digest] : built_from.items()) {
-      const UpstreamOutputs* u = stage == "episode" ? &root : Find(up, stage);
-      if (u && digest.is_string() && digest != u->digest) {
-        p.Add(kCache, "cache file: made from another " + stage +
-                          " output than the committed one (digest " +
-                          digest.get<std::string>().substr(0, 12) + "… vs " +
-                          u->digest.substr(0, 12) + "…)");
-      }
-    }
+  const std::string label = "cache/" + file.filename().string();
+  TensorFile tf(label, ep.T, p, counts, kCache);
+  if (!tf.Open(file)) return;
+  StatusOr<cache::CacheFileHeader> header =
+      cache::ParseCacheFileHeader(tf.file().metadata(), label);
+  if (header.ok()) {
+    CheckCacheHeader(*header, ep.T, up, root, tf, counts, p);
   } else {
-    p.Add(kSchema, "cache file: metadata views / geometry_grid / goal_grid / metadata unreadable");
+    p.Add(kSchema, header.status().message());
   }
   m["cache"] = {{"file", file.filename().string()}};
 }
@@ -1042,7 +994,7 @@ double AreaBinLow(int b) {
 json MeasureEpisode(const std::string& episode_id, const std::map<std::string, UpstreamOutputs>& up,
                     const MeasureOptions& opt) {
   const UpstreamOutputs& root = RootArtifact(up);
-  const fs::path doc_path = root.Find("episode.json");
+  const fs::path doc_path = root.Find(episode::kDocFile);
   if (doc_path.empty()) return nullptr;
   const std::string rs = StageOfRoot(up, root);
   Problems p;
@@ -1057,7 +1009,7 @@ json MeasureEpisode(const std::string& episode_id, const std::map<std::string, U
     return m;
   };
   try {
-    const std::string label = rs + "/episode.json";
+    const std::string label = rs + "/" + episode::kDocFile;
     auto json_doc = LoadJson(doc_path, label, p);
     if (!json_doc) return finish();
     m["instruction"] = json_doc->value("instruction", json(""));
@@ -1096,8 +1048,8 @@ json MeasureEpisode(const std::string& episode_id, const std::map<std::string, U
 
     // frames.safetensors: the privileged state every later stage was made from.
     Frames fr;
-    TensorFile frames(rs + "/frames.safetensors", T, p, counts);
-    if (frames.Open(root.Find("frames.safetensors"))) {
+    TensorFile frames(rs + "/" + episode::kFramesFile, T, p, counts);
+    if (frames.Open(root.Find(episode::kFramesFile))) {
       if (frames.Expect("frame_index", {DType::kI64}, {T}))
         fr.frame_index = frames.Read<int64_t>("frame_index");
       if (frames.Expect("world_from_entity", {DType::kF64}, {T, E, 7}))
@@ -1114,8 +1066,8 @@ json MeasureEpisode(const std::string& episode_id, const std::map<std::string, U
       frames.Expect("fingertip_distance", {DType::kF32}, {T, Ai}, true, false);
       frames.Expect("psnr", {DType::kF32}, {T, V}, true, false);
     }
-    TensorFile views(rs + "/views.safetensors", T, p, counts);
-    if (views.Open(root.Find("views.safetensors"))) {
+    TensorFile views(rs + "/" + episode::kViewsFile, T, p, counts);
+    if (views.Open(root.Find(episode::kViewsFile))) {
       for (size_t v = 0; v < ep.cameras.size(); ++v) {
         const std::string& cam = ep.cameras[v];
         views.Expect(cam + "/rgb", {DType::kU8}, {T, ep.heights[v], ep.widths[v], 3});

@@ -15,6 +15,7 @@
 #include "stages/episode/episode_doc.h"
 #include "stages/teacher_features/builtin_teacher.h"
 #include "stages/teacher_features/external_teacher.h"
+#include "stages/teacher_features/features_doc.h"
 #include "stages/teacher_features/precomputed_teacher.h"
 #include "stages/teacher_features/resample.h"
 #include "stages/teacher_features/teacher_features_options.h"
@@ -110,7 +111,7 @@ class TeacherFeaturesStage : public Stage {
   // overflow, so the caller can redo the episode in bf16.
   Status Produce(EpisodeContext& ctx, const TeacherFeaturesOptions& o, Teacher& teacher,
                  const std::vector<ViewSource>& views, const SafetensorsFile& frames, int64_t T,
-                 bool bf16, bool& overflow, json& doc) const;
+                 bool bf16, bool& overflow, FeaturesDoc& doc) const;
 
   StageInfo info_;
   mutable ExternalTeacherPool pool_;
@@ -161,16 +162,16 @@ Status TeacherFeaturesStage::RunEpisode(EpisodeContext& ctx) {
     views.push_back(std::move(v));
   }
 
-  json doc;
+  FeaturesDoc doc;
   auto run = [&](Teacher& teacher) -> Status {
     bool overflow = false;
     GP_RETURN_IF_ERROR(Produce(ctx, o, teacher, views, frames, T, false, overflow, doc));
     if (!overflow) return Status::Ok();
     ctx.sink.Warn("teacher_features: episode " + ctx.episode.id + ": " +
-                  doc["fp16_overflow"].dump() + "; stored as BF16");
-    const json overflow_record = doc["fp16_overflow"];
+                  ToJson(doc.fp16_overflow).dump() + "; stored as BF16");
+    const std::optional<Fp16Overflow> overflow_record = doc.fp16_overflow;
     GP_RETURN_IF_ERROR(Produce(ctx, o, teacher, views, frames, T, true, overflow, doc));
-    doc["fp16_overflow"] = overflow_record;
+    doc.fp16_overflow = overflow_record;
     return Status::Ok();
   };
   if (o.teacher == "external") {
@@ -185,14 +186,95 @@ Status TeacherFeaturesStage::RunEpisode(EpisodeContext& ctx) {
     auto teacher = MakeBuiltinTeacher(o.builtin);
     GP_RETURN_IF_ERROR(run(*teacher));
   }
-  const fs::path out = ctx.Output("features.json");
-  return WriteFileAtomic(out, doc.dump(1) + "\n", out.parent_path());
+  const fs::path out = ctx.Output(kFeaturesDocFile);
+  return WriteFileAtomic(out, ToJson(doc).dump(1) + "\n", out.parent_path());
+}
+
+// The document's fields known before the first frame (features.json's header).
+FeaturesDoc HeaderDocOf(const std::string& id, const TeacherDescription& desc,
+                        const TeacherFeaturesOptions& o, const std::vector<ViewSource>& views,
+                        DType storage, int64_t T) {
+  FeaturesDoc doc;
+  doc.episode_id = id;
+  doc.teacher_id = desc.teacher_id;
+  doc.teacher = o.teacher;
+  doc.teacher_grid_height = desc.grid_height;
+  doc.teacher_grid_width = desc.grid_width;
+  doc.dim = desc.dim;
+  doc.grid_height = o.grid_height;
+  doc.grid_width = o.grid_width;
+  for (const ViewSource& v : views) doc.views.push_back(v.name);
+  doc.resample = ResampleModeName(o.mode);
+  doc.dtype = storage;
+  doc.frames = T;
+  return doc;
+}
+
+std::map<std::string, std::string> TensorMetadata(const FeaturesDoc& doc) {
+  return {{"schema", kFeaturesSchema},
+          {"schema_version", std::to_string(kFeaturesSchemaVersion)},
+          {"episode_id", doc.episode_id},
+          {"teacher_id", doc.teacher_id},
+          {"dtype", std::string(DTypeName(doc.dtype))},
+          {"views", json(doc.views).dump()},
+          {"grid", json({doc.grid_height, doc.grid_width}).dump()},
+          {"metadata", HeaderJson(doc).dump()}};
+}
+
+// The teacher's answer for one frame: [V, Hg, Wg, D] finite features and [V, Hg, Wg] validity
+// (all valid when it sends none). `where` names the episode and frame.
+Status CheckTeacherOutput(TeacherOutput& out, const TeacherDescription& desc,
+                          const std::vector<ViewSource>& views, const std::string& where) {
+  const auto V = static_cast<int64_t>(views.size());
+  const int64_t gh = desc.grid_height, gw = desc.grid_width, D = desc.dim;
+  const auto teacher_cells = static_cast<size_t>(gh * gw);
+  if (out.features.size() != static_cast<size_t>(V) * teacher_cells * static_cast<size_t>(D)) {
+    return InvalidInput("teacher_features: teacher " + desc.teacher_id + " returned " +
+                        std::to_string(out.features.size()) + " values for " + where +
+                        ", expected [V " + std::to_string(V) + ", Hg " + std::to_string(gh) +
+                        ", Wg " + std::to_string(gw) + ", D " + std::to_string(D) + "]");
+  }
+  if (out.valid.empty()) out.valid.assign(static_cast<size_t>(V) * teacher_cells, 1);
+  if (out.valid.size() != static_cast<size_t>(V) * teacher_cells) {
+    return InvalidInput("teacher_features: teacher " + desc.teacher_id + " returned " +
+                        std::to_string(out.valid.size()) + " validity flags for " + where +
+                        ", expected " + std::to_string(V * gh * gw));
+  }
+  for (size_t i = 0; i < out.features.size(); ++i) {
+    if (!std::isfinite(out.features[i])) {
+      const size_t cell = i / static_cast<size_t>(D);
+      return InvalidInput("teacher_features: teacher " + desc.teacher_id + " gave " +
+                          (std::isnan(out.features[i]) ? "NaN" : "Inf") + " at " + where +
+                          " view '" + views[cell / teacher_cells].name + "' patch (" +
+                          std::to_string((cell % teacher_cells) / static_cast<size_t>(gw)) + ", " +
+                          std::to_string(cell % static_cast<size_t>(gw)) + ") channel " +
+                          std::to_string(i % static_cast<size_t>(D)));
+    }
+  }
+  return Status::Ok();
+}
+
+// Points the frame's views at frame t's images and camera poses ([T, cameras, 3, 4]).
+void PointFrameAt(int64_t t, const std::vector<ViewSource>& views,
+                  const std::vector<TeacherView>& meta, const std::vector<double>& cam_from_world,
+                  size_t cameras, TeacherFrame& frame) {
+  for (size_t v = 0; v < views.size(); ++v) {
+    TeacherView& tv = frame.views[v];
+    tv = meta[v];
+    const auto pixels = static_cast<size_t>(views[v].height * views[v].width);
+    tv.rgb = views[v].rgb + static_cast<size_t>(t) * pixels * 3;
+    tv.depth = views[v].depth ? views[v].depth + static_cast<size_t>(t) * pixels : nullptr;
+    std::copy_n(cam_from_world.begin() +
+                    static_cast<std::ptrdiff_t>(
+                        (static_cast<size_t>(t) * cameras + views[v].camera_index) * 12),
+                12, tv.cam_from_world.begin());
+  }
 }
 
 Status TeacherFeaturesStage::Produce(EpisodeContext& ctx, const TeacherFeaturesOptions& o,
                                      Teacher& teacher, const std::vector<ViewSource>& views,
                                      const SafetensorsFile& frames, int64_t T, bool bf16,
-                                     bool& overflow, json& doc) const {
+                                     bool& overflow, FeaturesDoc& doc) const {
   overflow = false;
   const std::string& id = ctx.episode.id;
   const auto V = static_cast<int64_t>(views.size());
@@ -223,42 +305,15 @@ Status TeacherFeaturesStage::Produce(EpisodeContext& ctx, const TeacherFeaturesO
 
   const Resampler resampler(o.mode, gh, gw, h, w, D);
   const DType storage = bf16 ? DType::kBF16 : DType::kF16;
-  json view_names = json::array();
-  for (const ViewSource& v : views) view_names.push_back(v.name);
-  doc = {{"schema", "giftprep.teacher_features"},
-         {"schema_version", 1},
-         {"episode_id", id},
-         {"teacher_id", desc.teacher_id},
-         {"teacher", o.teacher},
-         {"teacher_grid", {gh, gw}},
-         {"dim", D},
-         {"grid", {h, w}},
-         {"views", view_names},
-         {"resample", ResampleModeName(o.mode)},
-         {"dtype", std::string(DTypeName(storage))},
-         {"frames", T},
-         {"conventions",
-          {{"features", "[T,V,h,w,D] row-major, views in `views` order (primary first)"},
-           {"valid", "[T,V,h,w] 1 where every teacher patch with a non-zero weight was valid"},
-           {"resample",
-            "fp32; bilinear = F.interpolate(align_corners=True), area = "
-            "adaptive_avg_pool2d, straight from the teacher grid"}}}};
-  const std::map<std::string, std::string> metadata = {{"schema", "giftprep.teacher_features"},
-                                                       {"schema_version", "1"},
-                                                       {"episode_id", id},
-                                                       {"teacher_id", desc.teacher_id},
-                                                       {"dtype", std::string(DTypeName(storage))},
-                                                       {"views", view_names.dump()},
-                                                       {"grid", json({h, w}).dump()},
-                                                       {"metadata", doc.dump()}};
+  doc = HeaderDocOf(id, desc, o, views, storage, T);
   GP_ASSIGN_OR_RETURN(auto writer,
-                      SafetensorsStreamWriter::Create(ctx.Output("features.safetensors"),
-                                                      {{"features", storage, {T, V, h, w, D}},
-                                                       {"valid", DType::kU8, {T, V, h, w}},
-                                                       {"frame_index", DType::kI64, {T}}},
-                                                      metadata));
-  GP_RETURN_IF_ERROR(
-      writer->Write("frame_index", 0, frame_index.data(), frame_index.size() * sizeof(int64_t)));
+                      SafetensorsStreamWriter::Create(ctx.Output(kFeaturesTensorFile),
+                                                      {{kFeaturesTensor, storage, {T, V, h, w, D}},
+                                                       {kValidTensor, DType::kU8, {T, V, h, w}},
+                                                       {kFrameIndexTensor, DType::kI64, {T}}},
+                                                      TensorMetadata(doc)));
+  GP_RETURN_IF_ERROR(writer->Write(kFrameIndexTensor, 0, frame_index.data(),
+                                   frame_index.size() * sizeof(int64_t)));
   const size_t teacher_cells = static_cast<size_t>(gh * gw);
   const size_t student_cells = static_cast<size_t>(h * w);
   const size_t per_view_out = student_cells * static_cast<size_t>(D);
@@ -274,44 +329,12 @@ Status TeacherFeaturesStage::Produce(EpisodeContext& ctx, const TeacherFeaturesO
   for (int64_t t = 0; t < T; ++t) {
     frame.frame = t;
     frame.source_frame = frame_index[static_cast<size_t>(t)];
-    for (size_t v = 0; v < views.size(); ++v) {
-      TeacherView& tv = frame.views[v];
-      tv = meta[v];
-      const auto pixels = static_cast<size_t>(views[v].height * views[v].width);
-      tv.rgb = views[v].rgb + static_cast<size_t>(t) * pixels * 3;
-      tv.depth = views[v].depth ? views[v].depth + static_cast<size_t>(t) * pixels : nullptr;
-      std::copy_n(cam_from_world.begin() +
-                      static_cast<std::ptrdiff_t>(
-                          (static_cast<size_t>(t) * cameras + views[v].camera_index) * 12),
-                  12, tv.cam_from_world.begin());
-    }
+    PointFrameAt(t, views, meta, cam_from_world, cameras, frame);
     out.features.clear();
     out.valid.clear();
     GP_RETURN_IF_ERROR(teacher.Infer(frame, out));
-    const std::string where = "episode " + id + " frame " + std::to_string(t);
-    if (out.features.size() != static_cast<size_t>(V) * teacher_cells * static_cast<size_t>(D)) {
-      return InvalidInput("teacher_features: teacher " + desc.teacher_id + " returned " +
-                          std::to_string(out.features.size()) + " values for " + where +
-                          ", expected [V " + std::to_string(V) + ", Hg " + std::to_string(gh) +
-                          ", Wg " + std::to_string(gw) + ", D " + std::to_string(D) + "]");
-    }
-    if (out.valid.empty()) out.valid.assign(static_cast<size_t>(V) * teacher_cells, 1);
-    if (out.valid.size() != static_cast<size_t>(V) * teacher_cells) {
-      return InvalidInput("teacher_features: teacher " + desc.teacher_id + " returned " +
-                          std::to_string(out.valid.size()) + " validity flags for " + where +
-                          ", expected " + std::to_string(V * gh * gw));
-    }
-    for (size_t i = 0; i < out.features.size(); ++i) {
-      if (!std::isfinite(out.features[i])) {
-        const size_t cell = i / static_cast<size_t>(D);
-        return InvalidInput("teacher_features: teacher " + desc.teacher_id + " gave " +
-                            (std::isnan(out.features[i]) ? "NaN" : "Inf") + " at " + where +
-                            " view '" + views[cell / teacher_cells].name + "' patch (" +
-                            std::to_string((cell % teacher_cells) / static_cast<size_t>(gw)) +
-                            ", " + std::to_string(cell % static_cast<size_t>(gw)) + ") channel " +
-                            std::to_string(i % static_cast<size_t>(D)));
-      }
-    }
+    GP_RETURN_IF_ERROR(
+        CheckTeacherOutput(out, desc, views, "episode " + id + " frame " + std::to_string(t)));
     for (size_t v = 0; v < views.size(); ++v) {
       resampler.Run(out.features.data() + v * teacher_cells * static_cast<size_t>(D),
                     out.valid.data() + v * teacher_cells, resampled.data() + v * per_view_out,
@@ -328,7 +351,7 @@ Status TeacherFeaturesStage::Produce(EpisodeContext& ctx, const TeacherFeaturesO
       max_abs = std::max(max_abs, frame_max);
       if (frame_max > kHalfMax) {
         overflow = true;
-        doc["fp16_overflow"] = {{"frame", t}, {"max_abs", frame_max}};
+        doc.fp16_overflow = Fp16Overflow{t, frame_max};
         return Status::Ok();  // the writer's destructor removes the unfinished file
       }
     }
@@ -336,22 +359,17 @@ Status TeacherFeaturesStage::Produce(EpisodeContext& ctx, const TeacherFeaturesO
     // faster on the 2-core machine (tests/bench/teacher_bench.cc).
     const auto tt = static_cast<uint64_t>(t);
     GP_RETURN_IF_ERROR(
-        writer->Write("features", tt * stored.size() * 2, stored.data(), stored.size() * 2));
-    GP_RETURN_IF_ERROR(writer->Write("valid", tt * valid.size(), valid.data(), valid.size()));
+        writer->Write(kFeaturesTensor, tt * stored.size() * 2, stored.data(), stored.size() * 2));
+    GP_RETURN_IF_ERROR(writer->Write(kValidTensor, tt * valid.size(), valid.data(), valid.size()));
   }
   GP_RETURN_IF_ERROR(writer->Finish());
-  json per_view = json::object();
   for (size_t v = 0; v < views.size(); ++v) {
-    per_view[views[v].name] = {
-        {"invalid_tokens", invalid_tokens[v]},
-        {"invalid_fraction",
-         T == 0 ? 0.0
-                : static_cast<double>(invalid_tokens[v]) /
-                      static_cast<double>(static_cast<size_t>(T) * student_cells)}};
+    const double tokens = static_cast<double>(static_cast<size_t>(T) * student_cells);
+    doc.per_view[views[v].name] = {static_cast<int64_t>(invalid_tokens[v]),
+                                   T == 0 ? 0.0 : static_cast<double>(invalid_tokens[v]) / tokens};
   }
-  doc["per_view"] = per_view;
-  doc["max_abs"] = max_abs;
-  doc["fp16_overflow"] = nullptr;
+  doc.max_abs = max_abs;
+  doc.fp16_overflow = std::nullopt;
   return Status::Ok();
 }
 
