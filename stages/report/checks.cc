@@ -288,6 +288,9 @@ const char* SeverityName(Severity s) { return s == Severity::kError ? "error" : 
 
 const std::vector<CheckDef>& Checks() {
   static const std::vector<CheckDef> kChecks = {
+      {"frames_checked", "Frames were checked", Severity::kError,
+       "at least one frame of one episode was measured: a report on no data is no pass (a "
+       "source that lists no episode, or files of another kind than the source says)"},
       {"build_failures", "Episodes that failed to build", Severity::kError,
        "an upstream stage failed for the episode: it has no training data"},
       {"schema_conformance", "Schema conformance", Severity::kError,

@@ -14,7 +14,10 @@
 #include "pipeline/json_file.h"
 #include "pipeline/parallel.h"
 #include "pipeline/tensor_file.h"
+#include "stages/affordance/affordance_doc.h"
+#include "stages/cache/cache_file.h"
 #include "stages/episode/episode_doc.h"
+#include "stages/goal_masks/goal_masks_doc.h"
 #include "stages/report/checks.h"
 #include "stages/report/measure.h"
 #include "stages/report/report_html.h"
@@ -163,6 +166,30 @@ void Examine(const DatasetEpisode& de, const ReportOptions& opt, EpisodeResult& 
   }
 }
 
+// One episode's entry of cache/index.json against its committed cache file.
+void CheckIndexEntry(const cache::CacheIndexEntry& e, const fs::path& dir, const Integrity& in,
+                     EpisodeResult& r) {
+  std::error_code ec;
+  if (!fs::equivalent(dir / e.path, in.cache_file, ec)) {
+    r.Add("cache_integrity",
+          "cache/index.json path '" + e.path + "' is not its committed file " + in.cache_label);
+  }
+  const uintmax_t size = fs::file_size(in.cache_file, ec);
+  if (!ec && e.bytes != size) {
+    r.Add("cache_integrity", "cache/index.json says " + std::to_string(e.bytes) +
+                                 " bytes, the file has " + std::to_string(size));
+  }
+  if (e.digest != in.cache_recorded) {
+    r.Add("cache_integrity", "cache/index.json digest " + e.digest.substr(0, 16) +
+                                 "… is not the one the cache stage recorded (" +
+                                 in.cache_recorded.substr(0, 16) + "…): the index is out of date");
+  }
+  if (r.status == "checked" && e.frames != static_cast<uint64_t>(r.frames)) {
+    r.Add("cache_integrity", "cache/index.json says " + std::to_string(e.frames) +
+                                 " frames, the episode has " + std::to_string(r.frames));
+  }
+}
+
 // cache/index.json against the cache files: entries, paths, sizes, digests, frames, totals.
 json CheckIndex(const DatasetContext& ctx, std::vector<EpisodeResult>& results,
                 const std::vector<Integrity>& integrity, json& dataset_findings) {
@@ -194,16 +221,15 @@ json CheckIndex(const DatasetContext& ctx, std::vector<EpisodeResult>& results,
                                "… recorded when it was built (rebuild: giftprep make "
                                "--force=cache_index)");
   }
-  auto index = ReadJsonFile(path);
-  if (!index.ok() || !index->is_object() || index->value("schema", "") != "giftprep.cache_index" ||
-      !index->value("episodes", json()).is_array()) {
-    dataset_findings.push_back("cache/index.json: not a giftprep.cache_index document");
+  StatusOr<json> text = ReadJsonFile(path);
+  StatusOr<cache::CacheIndexDoc> index =
+      text.ok() ? cache::ParseCacheIndex(*text, "cache/index.json") : text.status();
+  if (!index.ok()) {
+    dataset_findings.push_back(index.status().message());
     return summary;
   }
-  std::map<std::string, const json*> entries;
-  for (const json& e : (*index)["episodes"]) {
-    if (e.is_object() && e.value("episode_id", json()).is_string()) entries[e["episode_id"]] = &e;
-  }
+  std::map<std::string, const cache::CacheIndexEntry*> entries;
+  for (const cache::CacheIndexEntry& e : index->episodes) entries[e.episode_id] = &e;
   const fs::path dir = path.parent_path();
   uint64_t frames = 0, bytes = 0;
   size_t matched = 0;
@@ -223,50 +249,29 @@ json CheckIndex(const DatasetContext& ctx, std::vector<EpisodeResult>& results,
             "its cache file " + in.cache_label + " is not listed in cache/index.json");
       continue;
     }
-    const json& e = *it->second;
+    CheckIndexEntry(*it->second, dir, in, r);
     ++matched;
-    std::error_code ec;
-    const fs::path listed = dir / e.value("path", "");
-    if (!fs::equivalent(listed, in.cache_file, ec)) {
-      r.Add("cache_integrity", "cache/index.json path '" + e.value("path", "") +
-                                   "' is not its committed file " + in.cache_label);
-    }
-    const uintmax_t size = fs::file_size(in.cache_file, ec);
-    if (!ec && e.value("bytes", json()) != json(size)) {
-      r.Add("cache_integrity", "cache/index.json says " + e.value("bytes", json()).dump() +
-                                   " bytes, the file has " + std::to_string(size));
-    }
-    if (e.value("digest", "") != in.cache_recorded) {
-      r.Add("cache_integrity", "cache/index.json digest " + e.value("digest", "").substr(0, 16) +
-                                   "… is not the one the cache stage recorded (" +
-                                   in.cache_recorded.substr(0, 16) +
-                                   "…): the index is out of date");
-    }
-    if (r.status == "checked" && e.value("frames", json()) != json(r.frames)) {
-      r.Add("cache_integrity", "cache/index.json says " + e.value("frames", json()).dump() +
-                                   " frames, the episode has " + std::to_string(r.frames));
-    }
-    frames += e.value("frames", uint64_t{0});
-    bytes += e.value("bytes", uint64_t{0});
+    frames += it->second->frames;
+    bytes += it->second->bytes;
     entries.erase(it);
   }
   for (const auto& [id, e] : entries) {
     dataset_findings.push_back("cache/index.json lists " + id +
                                ", which is not an episode with a committed cache file");
   }
-  const json totals = index->value("totals", json::object());
-  if (totals.value("frames", json()) != json(frames) ||
-      totals.value("bytes", json()) != json(bytes)) {
-    dataset_findings.push_back("cache/index.json totals " + totals.dump() +
-                               " differ from its entries (" + std::to_string(frames) + " frames, " +
-                               std::to_string(bytes) + " bytes)");
+  if (index->total_frames != frames || index->total_bytes != bytes) {
+    dataset_findings.push_back(
+        "cache/index.json totals " +
+        json{{"frames", index->total_frames}, {"bytes", index->total_bytes}}.dump() +
+        " differ from its entries (" + std::to_string(frames) + " frames, " +
+        std::to_string(bytes) + " bytes)");
   }
-  summary["entries"] = (*index)["episodes"].size();
+  summary["entries"] = index->episodes.size();
   summary["entries_matched"] = matched;
   summary["frames"] = frames;
   summary["bytes"] = bytes;
-  summary["teacher_id"] = index->value("teacher_id", json());
-  summary["views"] = index->value("views", json());
+  summary["teacher_id"] = index->shape ? json(index->shape->teacher_id) : json();
+  summary["views"] = index->shape ? json(index->shape->views) : json();
   return summary;
 }
 
@@ -291,12 +296,27 @@ std::string ThresholdText(const std::string& check, const ReportOptions& o) {
   return "";
 }
 
+// frames_checked: the episodes measured with frames, and a dataset finding when there is none.
+size_t EpisodesWithFrames(const std::vector<EpisodeResult>& results, json& findings) {
+  size_t with_frames = 0;
+  for (const EpisodeResult& r : results) with_frames += r.status == "checked" && r.frames > 0;
+  if (with_frames == 0) {
+    findings.push_back("no frame was checked: " + std::to_string(results.size()) +
+                       " episode(s) listed, none built with frames (`giftprep status` lists the "
+                       "episodes; is sources[].kind right for the files?)");
+  }
+  return with_frames;
+}
+
 json Aggregate(const std::vector<EpisodeResult>& results, const json& cache_findings,
                const ReportOptions& opt) {
   json checks = json::array();
+  json no_frames = json::array();
+  const size_t with_frames = EpisodesWithFrames(results, no_frames);
   for (const CheckDef& c : Checks()) {
     json failing = json::array();
-    size_t ran = 0, na = 0;
+    size_t ran = std::string(c.name) == "frames_checked" ? with_frames : 0;
+    size_t na = 0;
     std::map<std::string, size_t> reasons;
     for (const EpisodeResult& r : results) {
       bool fails = false;
@@ -309,7 +329,9 @@ json Aggregate(const std::vector<EpisodeResult>& results, const json& cache_find
         ++reasons[it->second];
       }
     }
-    const json dataset = std::string(c.name) == "cache_integrity" ? cache_findings : json::array();
+    const json dataset = std::string(c.name) == "cache_integrity"  ? cache_findings
+                         : std::string(c.name) == "frames_checked" ? no_frames
+                                                                   : json::array();
     std::vector<std::pair<size_t, std::string>> by_count;
     for (const auto& [why, count] : reasons) by_count.push_back({count, why});
     std::sort(by_count.rbegin(), by_count.rend());
@@ -600,14 +622,15 @@ EpisodeCard MakeCard(const DatasetEpisode& de, const EpisodeResult& r, const Rep
   if (!anchor.is_object() || !anchor.contains("entity")) {
     // A failed episode has no measurements; its affordance artifact may still exist.
     auto aff = de.upstream.find("affordance");
-    const fs::path ap = aff == de.upstream.end() ? fs::path() : aff->second.Find("affordance.json");
-    auto a = ap.empty() ? StatusOr<json>(NotFound("")) : ReadJsonFile(ap);
-    if (a.ok() && a->value("anchor", json()).is_object()) {
-      anchor = (*a)["anchor"];
+    const fs::path ap =
+        aff == de.upstream.end() ? fs::path() : aff->second.Find(affordance::kAffordanceDocFile);
+    auto a = ap.empty() ? StatusOr<affordance::AffordanceDoc>(NotFound(""))
+                        : affordance::ReadAffordanceDoc(ap);
+    if (a.ok()) {
+      anchor = affordance::ToJson(a->anchor);
       anchor["entity_index"] = -1;
-      const json& name = anchor.value("entity", json());
       for (size_t e = 0; e < doc->NumSceneEntities(); ++e)
-        if (name == doc->entities[e].name) anchor["entity_index"] = e;
+        if (a->anchor.entity == doc->entities[e].name) anchor["entity_index"] = e;
     }
   }
   int64_t frame = 0;
@@ -618,8 +641,8 @@ EpisodeCard MakeCard(const DatasetEpisode& de, const EpisodeResult& r, const Rep
     card.frame_kind = "anchor frame";
   }
   ThumbnailRequest req;
-  req.views = root.Find("views.safetensors");
-  req.frames = root.Find("frames.safetensors");
+  req.views = root.Find(episode::kViewsFile);
+  req.frames = root.Find(episode::kFramesFile);
   if (doc->poses_from == episode::PosesFrom::kObjectPoses) {
     auto op = de.upstream.find("object_poses");
     if (op != de.upstream.end()) {
@@ -628,7 +651,7 @@ EpisodeCard MakeCard(const DatasetEpisode& de, const EpisodeResult& r, const Rep
     }
   }
   auto gm = de.upstream.find("goal_masks");
-  if (gm != de.upstream.end()) req.goal_masks = gm->second.Find("goal_masks.safetensors");
+  if (gm != de.upstream.end()) req.goal_masks = gm->second.Find(goal_masks::kGoalMasksTensorFile);
   req.camera = camera;
   req.view_index = view_index;
   req.frame = frame;

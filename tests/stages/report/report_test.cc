@@ -2,7 +2,9 @@
 // a clean run passes every error check; a silently corrupted cache file, a goal mask that is
 // empty on a view (a source whose entity list names a distractor the robot never approaches) and
 // a NaN teacher feature are each flagged by their check and make `--fail-on error` exit non-zero;
-// drift against the previous report; thresholds rejected naming the field; an instruction holding
+// broken documents of other stages are named by file and key, as those stages' readers name
+// them; drift against the previous report; thresholds rejected naming the field; an instruction
+// holding
 // `<script>` renders as text, checked in the DOM headless Chromium builds and in its screenshot.
 #include <fcntl.h>
 #include <gtest/gtest.h>
@@ -13,6 +15,8 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -22,6 +26,7 @@
 #include "pipeline/tensor_file.h"
 #include "stages/report/checks.h"
 #include "stages/report/html.h"
+#include "stages/report/measure.h"
 #include "tests/support/process.h"
 
 namespace giftprep::testing {
@@ -250,9 +255,9 @@ TEST_F(Report, CleanSamplesPassEveryErrorCheckAndTheReportIsComplete) {
     EXPECT_TRUE(c["status"] == "pass" || c["status"] == "fail" || c["status"] == "not_applicable");
   }
   for (const char* name :
-       {"build_failures", "schema_conformance", "frame_counts", "artifact_integrity",
-        "cache_integrity", "goal_mask_empty", "anchor_missing", "anchor_late", "rot6d_decode",
-        "grasp_distance", "closure_consistency", "pose_jumps", "features_finite",
+       {"frames_checked", "build_failures", "schema_conformance", "frame_counts",
+        "artifact_integrity", "cache_integrity", "goal_mask_empty", "anchor_missing", "anchor_late",
+        "rot6d_decode", "grasp_distance", "closure_consistency", "pose_jumps", "features_finite",
         "features_fp16_saturation"}) {
     EXPECT_EQ(Check(report, name)["status"], "pass") << name;
     EXPECT_EQ(Check(report, name)["checked"], 4) << name;
@@ -393,6 +398,77 @@ TEST_F(Report, CorruptedCacheFileIsFlaggedAndTheFixIsNamed) {
             std::string::npos)
       << visible.out;
   EXPECT_EQ(ReadText(file), original);
+}
+
+// The committed outputs of one episode, copied so that a test may break them, keyed by stage as
+// MeasureEpisode takes them.
+std::map<std::string, UpstreamOutputs> CopyOutputs(const fs::path& out, const std::string& id,
+                                                   const fs::path& to) {
+  std::map<std::string, UpstreamOutputs> up;
+  for (const char* stage : {"replay", "goal_masks", "affordance", "teacher_features"}) {
+    UpstreamOutputs& u = up[stage];
+    u.episode_artifact = std::string(stage) == "replay";
+    for (const auto& f : fs::directory_iterator(out / stage / id)) {
+      const fs::path copy = to / stage / f.path().filename();
+      fs::create_directories(copy.parent_path());
+      fs::copy_file(f.path(), copy);
+      u.files.push_back(copy);
+    }
+  }
+  return up;
+}
+
+void EditJson(const fs::path& file, const std::function<void(json&)>& edit) {
+  json j = json::parse(ReadText(file));
+  edit(j);
+  WriteText(file, j.dump(1));
+}
+
+TEST_F(Report, BrokenStageDocumentsAreNamedByFileAndKey) {
+  const fs::path ws = Workspace("ws", Config(""));
+  ASSERT_EQ(Giftprep(ws, {"make", "goal_masks", "teacher_features", "affordance"}).exit_code, 0);
+  const std::string id = kEpisodes[2];
+  const fs::path copy = dir_.path() / "copy";
+  const auto up = CopyOutputs(ws / "out", id, copy);
+  const json clean = report::MeasureEpisode(id, up, {});
+  ASSERT_TRUE(clean.is_object());
+  EXPECT_FALSE(clean["problems"].contains("schema_conformance")) << clean["problems"].dump();
+  EXPECT_TRUE(clean["anchor"].contains("entity")) << clean["anchor"].dump();
+
+  EditJson(copy / "affordance" / "affordance.json", [](json& j) { j["anchor"]["frame"] = "late"; });
+  EditJson(copy / "goal_masks" / "goal_masks.json", [](json& j) { j["grid"] = {16}; });
+  EditJson(copy / "teacher_features" / "features.json", [](json& j) { j["dtype"] = "F32"; });
+  const json broken = report::MeasureEpisode(id, up, {});
+  const std::string problems = broken["problems"]["schema_conformance"].dump();
+  for (const char* expected :
+       {"affordance/affordance.json: anchor.frame: expected an integer, got string",
+        "goal_masks/goal_masks.json: grid: [16] is not [h, w]",
+        "teacher_features/features.json: dtype: 'F32' is neither F16 nor BF16"}) {
+    EXPECT_NE(problems.find(expected), std::string::npos) << expected << "\n" << problems;
+  }
+  // What could not be read is not measured, and says why; the goal masks' own tensors still are.
+  EXPECT_TRUE(broken["anchor"].contains("not_applicable")) << broken["anchor"].dump();
+  EXPECT_TRUE(broken["features"].contains("not_applicable")) << broken["features"].dump();
+  EXPECT_TRUE(broken["goal_masks"].contains("views")) << broken["goal_masks"].dump();
+}
+
+TEST_F(Report, AReportOnNoFramesFails) {
+  // A source of another kind than its files (init over a folder of text files): every episode
+  // lists, none has an episode artifact, and no check has anything to look at.
+  const fs::path ws =
+      Workspace("ws", Config("", "  - {name: notes, kind: files, path: notes, pattern: '*'}\n"));
+  fs::create_directories(ws / "notes");
+  WriteText(ws / "notes" / "a.txt", "not an episode");
+  CommandResult r = Giftprep(ws, {"report", "--fail-on", "error"});
+  EXPECT_EQ(r.exit_code, kFindingsExit) << r.out << r.err;
+  const json report = ReadJson(ws / "out" / "report" / "report.json");
+  ExpectMatchesSchema(report);
+  EXPECT_FALSE(report["summary"]["passed"]);
+  const json& check = Check(report, "frames_checked");
+  EXPECT_EQ(check["status"], "fail");
+  EXPECT_NE(check["dataset_findings"].dump().find("no frame was checked: 1 episode(s) listed"),
+            std::string::npos)
+      << check.dump();
 }
 
 TEST_F(Report, EmptyGoalMaskIsFlagged) {
