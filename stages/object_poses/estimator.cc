@@ -162,199 +162,226 @@ void FillSurfaceDistances(const EpisodeInput& input, const ModelIndex* model, Ob
   }
 }
 
-StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec& spec) {
+// Clean-up of every frame first: the counts decide which frames get measured.
+std::vector<Points> CleanFrames(const ObjectContext& ctx, const ObjectSpec& spec,
+                                ObjectTrack& track) {
   const EpisodeInput& input = ctx.input;
-  const EstimatorOptions& options = ctx.options;
-  const int n = static_cast<int>(input.frames.size());
-  ObjectTrack track;
-  track.name = spec.name;
-  track.model_based = spec.mesh.has_value();
-  track.world_from_object.assign(n, NanIsometry());
-  track.world_from_object_raw.assign(n, NanIsometry());
-  track.quality.assign(n, FrameQuality{});
-
-  std::unique_ptr<ModelIndex> model;
-  if (spec.mesh) {
-    GP_ASSIGN_OR_RETURN(MeshModel mesh, LoadMeshModel(*spec.mesh));
-    model = std::make_unique<ModelIndex>(BuildModelCloud(mesh, options.model));
-  }
-
-  // Clean-up of every frame first: the counts decide which frames get measured.
-  auto start = Clock::now();
-  std::vector<Points> clouds(n);
-  for (int k = 0; k < n; ++k) {
+  const auto start = Clock::now();
+  std::vector<Points> clouds(input.frames.size());
+  for (size_t k = 0; k < input.frames.size(); ++k) {
     CleanupCounts counts;
     clouds[k] = CleanObservation(input.camera, ctx.rays, input.frames[k], spec.instance_id,
-                                 options.cleanup, &counts)
+                                 ctx.options.cleanup, &counts)
                     .points;
     FrameQuality& q = track.quality[k];
     q.mask_pixels = counts.mask_pixels;
     q.visible_points = counts.points;
-    q.measurement = counts.mask_pixels == 0                      ? PoseFlag::kNoMask
-                    : counts.points < options.min_visible_points ? PoseFlag::kFewPoints
-                                                                 : PoseFlag::kOk;
+    q.measurement = counts.mask_pixels == 0                          ? PoseFlag::kNoMask
+                    : counts.points < ctx.options.min_visible_points ? PoseFlag::kFewPoints
+                                                                     : PoseFlag::kOk;
   }
   track.cleanup_ms = MsSince(start);
+  return clouds;
+}
 
-  // Registration, frame by frame. `current` is the best guess of every frame from the first
-  // measurement on: the measurement, or the prediction where there is none.
-  std::vector<std::optional<Matrix6d>> information(n);
-  std::vector<Eigen::Isometry3d> current(n, NanIsometry());
-  std::vector<int> holder(n, -1);
-  int last = -1;         // the latest measured frame
-  int before_last = -1;  // and the one before it
+// The frame-by-frame registration's state. `current` is the best guess of every frame from the
+// first measurement on: the measurement, or the prediction where there is none.
+struct TrackState {
+  explicit TrackState(int n) : information(n), current(n, NanIsometry()), holder(n, -1) {}
+  std::vector<std::optional<Matrix6d>> information;  // set on measured frames
+  std::vector<Eigen::Isometry3d> current;
+  std::vector<int> holder;    // the end effector holding the object, -1 when none
+  int last = -1;              // the latest measured frame
+  int before_last = -1;       // and the one before it
+  double recent_inliers = 0;  // running mean of the measured frames' inlier ratios
+};
+
+struct Prediction {
+  Eigen::Isometry3d pose = NanIsometry();
+  std::optional<Eigen::Isometry3d> alternative;  // also tried: the object standing still
+};
+
+// Prediction from the latest estimate: the gripper's motion while it holds the object, else
+// constant velocity while it clearly moves, else its last pose.
+Prediction Predict(const EpisodeInput& input, const TrackState& s, int k, double object_radius) {
+  Prediction p;
+  if (s.last < 0) return p;
+  const Eigen::Isometry3d& previous = s.current[k - 1];
+  const int e = s.holder[k - 1];
+  if (e >= 0 && !input.robot.empty()) {
+    p.pose =
+        input.robot[k].world_from_ee[e] * input.robot[k - 1].world_from_ee[e].inverse() * previous;
+  } else if (s.last == k - 1 && s.before_last == k - 2 &&
+             Speed(s.current[s.before_last], s.current[s.last], object_radius) > kMovingM) {
+    // Constant velocity only for an object that is clearly moving: extrapolating the noise of a
+    // still object walks it along its least constrained direction. The still guess is tried too
+    // (a re-initialised track "moves" by its correction, once).
+    p.pose = s.current[s.last] * (s.current[s.before_last].inverse() * s.current[s.last]);
+    p.alternative = previous;
+  } else {
+    p.pose = previous;
+  }
+  if (!IsValidIsometry(p.pose, 1e-4)) p.pose = s.current[s.last];
+  return p;
+}
+
+// The first measurement: the model-free frame defined by the cloud, or the model's global
+// initialisation. Times go to track.init_ms.
+RegistrationResult RegisterFirst(const ObjectContext& ctx, const ObjectSpec& spec,
+                                 const Points& points, const Eigen::Vector3d& camera,
+                                 const Silhouette* silhouette, int k,
+                                 std::unique_ptr<ModelIndex>& model, ObjectTrack& track) {
+  const EstimatorOptions& options = ctx.options;
+  const auto t0 = Clock::now();
+  RegistrationResult fit;
+  if (!model) {
+    ModelFreeFrame frame = BuildModelFreeFrame(points, camera);
+    model = std::make_unique<ModelIndex>(std::move(frame.model));
+    track.first_observed_frame = k;
+    fit = RegisterPointToPlane(*model, points, camera, frame.world_from_object, options.icp,
+                               options.icp.max_iterations, silhouette);
+    if (fit.inlier_ratio < options.icp.min_inlier_ratio) {
+      // Not a usable object frame: the next measured frame defines it afresh.
+      model.reset();
+      track.first_observed_frame = -1;
+    }
+  } else {
+    fit = InitializePose(*model, points, camera, options, silhouette, spec.symmetry);
+  }
+  track.init_ms += MsSince(t0);
+  return fit;
+}
+
+// A later measurement, warm-started from the prediction. Times go to track.track_ms.
+RegistrationResult RegisterNext(const ObjectContext& ctx, const ObjectSpec& spec,
+                                const ModelIndex& model, const Points& points,
+                                const Eigen::Vector3d& camera, const Silhouette* silhouette,
+                                const Prediction& prediction, double recent_inliers,
+                                ObjectTrack& track) {
+  const EstimatorOptions& options = ctx.options;
+  const auto t0 = Clock::now();
+  RegistrationResult fit = RegisterPointToPlane(model, points, camera, prediction.pose, options.icp,
+                                                options.icp.max_iterations, silhouette);
+  if (prediction.alternative) {
+    RegistrationResult still =
+        RegisterPointToPlane(model, points, camera, *prediction.alternative, options.icp,
+                             options.icp.max_iterations, silhouette);
+    if (still.score < fit.score) fit = still;
+  }
+  // Lost (too few inliers, or far fewer than lately: a dropped object, a bad warm start): start
+  // again from every hypothesis and keep whichever explains the frame better.
+  if (fit.inlier_ratio < std::max(options.icp.min_inlier_ratio, kLostFraction * recent_inliers)) {
+    RegistrationResult again =
+        InitializePose(model, points, camera, options, silhouette, spec.symmetry, &prediction.pose);
+    if (again.score < fit.score) fit = again;
+  }
+  track.track_ms += MsSince(t0);
+  return fit;
+}
+
+// Records a fit that converged as frame k's measurement; flags it diverged otherwise.
+void AcceptFit(const ObjectContext& ctx, const ObjectSpec& spec, const RegistrationResult& fit,
+               const Prediction& prediction, bool initial, int k, TrackState& s,
+               ObjectTrack& track) {
+  FrameQuality& q = track.quality[k];
+  q.inlier_ratio = fit.inlier_ratio;
+  q.rmse_m = fit.rmse_m;
+  if (fit.inlier_ratio < ctx.options.icp.min_inlier_ratio ||
+      !IsValidIsometry(fit.world_from_object, 1e-4)) {
+    q.measurement = PoseFlag::kIcpDiverged;
+    return;
+  }
+  Eigen::Isometry3d pose = fit.world_from_object;
+  Matrix6d info = fit.information;
+  if (!initial) {
+    // One representative of a symmetric object's poses: the one nearest the prediction.
+    const Eigen::Isometry3d relabelled =
+        ClosestSymmetricEquivalent(pose, prediction.pose, spec.symmetry);
+    info = RotateInformation(info, pose.linear().transpose() * relabelled.linear());
+    pose = relabelled;
+  }
+  track.world_from_object_raw[k] = pose;
+  s.information[k] = info;
+  s.recent_inliers = initial ? fit.inlier_ratio : 0.8 * s.recent_inliers + 0.2 * fit.inlier_ratio;
+  s.current[k] = pose;
+  s.before_last = s.last;
+  s.last = k;
+}
+
+// Registration, frame by frame; `model` is made on the way for a model-free object.
+TrackState RegisterFrames(const ObjectContext& ctx, const ObjectSpec& spec,
+                          const std::vector<Points>& clouds, std::unique_ptr<ModelIndex>& model,
+                          ObjectTrack& track) {
+  const EpisodeInput& input = ctx.input;
+  const int n = static_cast<int>(input.frames.size());
+  TrackState s(n);
   const auto center_of = [&](const Eigen::Isometry3d& world_from_object) {
     return model ? Eigen::Vector3d(world_from_object * model->center())
                  : Eigen::Vector3d(world_from_object.translation());
   };
-  double object_radius = model ? model->radius() : 0.05;
-  double recent_inliers = 0;  // running mean of the measured frames' inlier ratios
   for (int k = 0; k < n; ++k) {
     FrameQuality& q = track.quality[k];
     const Eigen::Vector3d camera = input.frames[k].world_from_cam.translation();
-    if (model) object_radius = model->radius();
-    // Prediction from the latest estimate: the gripper's motion while it holds the object, else
-    // constant velocity while it clearly moves, else its last pose.
-    Eigen::Isometry3d prediction = NanIsometry();
-    std::optional<Eigen::Isometry3d> alternative;
-    if (last >= 0) {
-      const Eigen::Isometry3d& previous = current[k - 1];
-      const int e = holder[k - 1];
-      if (e >= 0 && !input.robot.empty()) {
-        prediction = input.robot[k].world_from_ee[e] *
-                     input.robot[k - 1].world_from_ee[e].inverse() * previous;
-      } else if (last == k - 1 && before_last == k - 2 &&
-                 Speed(current[before_last], current[last], object_radius) > kMovingM) {
-        // Constant velocity only for an object that is clearly moving: extrapolating the noise of
-        // a still object walks it along its least constrained direction. The still guess is
-        // tried too (a re-initialised track "moves" by its correction, once).
-        prediction = current[last] * (current[before_last].inverse() * current[last]);
-        alternative = previous;
-      } else {
-        prediction = previous;
-      }
-      if (!IsValidIsometry(prediction, 1e-4)) prediction = current[last];
-    }
-
+    const Prediction prediction = Predict(input, s, k, model ? model->radius() : 0.05);
     if (q.measurement == PoseFlag::kOk) {
-      const Points& points = clouds[k];
-      const Silhouette silhouette_data =
+      const Silhouette silhouette =
           BuildSilhouette(input.camera, input.frames[k], spec.instance_id, kSilhouetteMarginPx);
-      const Silhouette* silhouette = &silhouette_data;
-      RegistrationResult fit;
-      auto t0 = Clock::now();
-      const bool initial = last < 0;
-      if (initial) {
-        if (!model) {
-          ModelFreeFrame frame = BuildModelFreeFrame(points, camera);
-          model = std::make_unique<ModelIndex>(std::move(frame.model));
-          track.first_observed_frame = k;
-          fit = RegisterPointToPlane(*model, points, camera, frame.world_from_object, options.icp,
-                                     options.icp.max_iterations, silhouette);
-          if (fit.inlier_ratio < options.icp.min_inlier_ratio) {
-            // Not a usable object frame: the next measured frame defines it afresh.
-            model.reset();
-            track.first_observed_frame = -1;
-          }
-        } else {
-          fit = InitializePose(*model, points, camera, options, silhouette, spec.symmetry);
-        }
-        track.init_ms += MsSince(t0);
-      } else {
-        fit = RegisterPointToPlane(*model, points, camera, prediction, options.icp,
-                                   options.icp.max_iterations, silhouette);
-        if (alternative) {
-          RegistrationResult still =
-              RegisterPointToPlane(*model, points, camera, *alternative, options.icp,
-                                   options.icp.max_iterations, silhouette);
-          if (still.score < fit.score) fit = still;
-        }
-        // Lost (too few inliers, or far fewer than lately: a dropped object, a bad warm start):
-        // start again from every hypothesis and keep whichever explains the frame better.
-        if (fit.inlier_ratio <
-            std::max(options.icp.min_inlier_ratio, kLostFraction * recent_inliers)) {
-          RegistrationResult again = InitializePose(*model, points, camera, options, silhouette,
-                                                    spec.symmetry, &prediction);
-          if (again.score < fit.score) fit = again;
-        }
-        track.track_ms += MsSince(t0);
-      }
-      q.inlier_ratio = fit.inlier_ratio;
-      q.rmse_m = fit.rmse_m;
-      if (fit.inlier_ratio >= options.icp.min_inlier_ratio &&
-          IsValidIsometry(fit.world_from_object, 1e-4)) {
-        Eigen::Isometry3d pose = fit.world_from_object;
-        Matrix6d info = fit.information;
-        if (!initial) {
-          // One representative of a symmetric object's poses: the one nearest the prediction.
-          const Eigen::Isometry3d relabelled =
-              ClosestSymmetricEquivalent(pose, prediction, spec.symmetry);
-          info = RotateInformation(info, pose.linear().transpose() * relabelled.linear());
-          pose = relabelled;
-        }
-        track.world_from_object_raw[k] = pose;
-        information[k] = info;
-        recent_inliers = initial ? fit.inlier_ratio : 0.8 * recent_inliers + 0.2 * fit.inlier_ratio;
-        current[k] = pose;
-        before_last = last;
-        last = k;
-      } else {
-        q.measurement = PoseFlag::kIcpDiverged;
-      }
+      const bool initial = s.last < 0;
+      const RegistrationResult fit =
+          initial ? RegisterFirst(ctx, spec, clouds[k], camera, &silhouette, k, model, track)
+                  : RegisterNext(ctx, spec, *model, clouds[k], camera, &silhouette, prediction,
+                                 s.recent_inliers, track);
+      AcceptFit(ctx, spec, fit, prediction, initial, k, s, track);
     }
-    if (last >= 0 && !information[k]) current[k] = prediction;
-    if (last >= 0) {
-      holder[k] = HoldingGripper(input, options, k, center_of(current[k]));
-      q.held = holder[k] >= 0;
+    if (s.last >= 0 && !s.information[k]) s.current[k] = prediction.pose;
+    if (s.last >= 0) {
+      s.holder[k] = HoldingGripper(input, ctx.options, k, center_of(s.current[k]));
+      q.held = s.holder[k] >= 0;
     }
   }
+  return s;
+}
 
-  int first = -1;
-  for (int k = 0; k < n; ++k) {
-    if (information[k]) {
-      if (first < 0) first = k;
-      ++track.observed_frames;
-      track.quality[k].flag = PoseFlag::kOk;
-    } else {
-      track.quality[k].flag = track.quality[k].measurement;
-    }
-  }
-  if (first < 0) {  // never measured: NaN poses, every frame flagged with its reason
-    FillSurfaceDistances(input, nullptr, &track);
-    return track;
-  }
-
-  // Starting values in [first, last]: measurements; gaps carried by the gripper while it holds
-  // the object, else interpolated between the measurements around them.
+// Starting values in [first, last]: measurements; gaps carried by the gripper while it holds
+// the object, else interpolated between the measurements around them.
+std::vector<SmootherFrame> SmootherFramesOf(const ObjectContext& ctx, const TrackState& s,
+                                            const ObjectTrack& track, int first) {
+  const int last = s.last;
   std::vector<SmootherFrame> frames(last - first + 1);
   for (int k = first; k <= last; ++k) {
     SmootherFrame& f = frames[k - first];
-    if (information[k]) {
+    if (s.information[k]) {
       f.measurement =
           TrackMeasurement{track.world_from_object_raw[k],
-                           MeasurementSqrtInformation(*information[k], options.smoothing)};
+                           MeasurementSqrtInformation(*s.information[k], ctx.options.smoothing)};
       f.initial = track.world_from_object_raw[k];
-    } else if (holder[k] >= 0) {
-      f.initial = current[k];
+    } else if (s.holder[k] >= 0) {
+      f.initial = s.current[k];
     } else {
       int prev = k;
       int next = k;
-      while (!information[prev]) --prev;
-      while (!information[next]) ++next;
-      f.initial =
-          Interpolate(current[prev], current[next], static_cast<double>(k - prev) / (next - prev));
+      while (!s.information[prev]) --prev;
+      while (!s.information[next]) ++next;
+      f.initial = Interpolate(s.current[prev], s.current[next],
+                              static_cast<double>(k - prev) / (next - prev));
     }
-    if (k < last && holder[k] >= 0 && holder[k] == holder[k + 1]) {
-      f.latch_to_next = std::make_pair(input.robot[k].world_from_ee[holder[k]],
-                                       input.robot[k + 1].world_from_ee[holder[k]]);
+    if (k < last && s.holder[k] >= 0 && s.holder[k] == s.holder[k + 1]) {
+      f.latch_to_next = std::make_pair(ctx.input.robot[k].world_from_ee[s.holder[k]],
+                                       ctx.input.robot[k + 1].world_from_ee[s.holder[k]]);
     }
   }
-  start = Clock::now();
+  return frames;
+}
+
+// The smoothed poses of [first, last]. A solver failure leaves the measurements and their
+// interpolation, not a lost episode; the stage warns and records it.
+std::vector<Eigen::Isometry3d> Smooth(const std::vector<SmootherFrame>& frames,
+                                      const EstimatorOptions::Smoothing& options,
+                                      ObjectTrack& track) {
+  const auto start = Clock::now();
   std::vector<Eigen::Isometry3d> smoothed;
-  if (options.smoothing.enabled) {
-    auto solved = SmoothTrack(frames, options.smoothing);
-    // A solver failure leaves the measurements and their interpolation, not a lost episode; the
-    // stage warns and records it.
+  if (options.enabled) {
+    auto solved = SmoothTrack(frames, options);
     if (solved.ok()) {
       smoothed = std::move(solved).value();
     } else {
@@ -365,21 +392,70 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
     for (const auto& f : frames) smoothed.push_back(f.initial);
   }
   track.smooth_ms = MsSince(start);
-  for (int k = first; k <= last; ++k) track.world_from_object[k] = smoothed[k - first];
-  // Outside the measured span: held still, or carried by the gripper that holds the object.
+  return smoothed;
+}
+
+// Outside the measured span [first, last]: held still, or carried by the gripper that holds the
+// object.
+void ExtendOutsideSpan(const EpisodeInput& input, const TrackState& s, int first,
+                       ObjectTrack& track) {
+  const int n = static_cast<int>(track.world_from_object.size());
   for (int k = first - 1; k >= 0; --k) track.world_from_object[k] = track.world_from_object[k + 1];
-  for (int k = last + 1; k < n; ++k) {
-    const int e = holder[k - 1];
-    track.world_from_object[k] = e >= 0 && e == holder[k]
+  for (int k = s.last + 1; k < n; ++k) {
+    const int e = s.holder[k - 1];
+    track.world_from_object[k] = e >= 0 && e == s.holder[k]
                                      ? input.robot[k].world_from_ee[e] *
                                            input.robot[k - 1].world_from_ee[e].inverse() *
                                            track.world_from_object[k - 1]
                                      : track.world_from_object[k - 1];
   }
-  for (int k = 0; k < n; ++k) {
-    if (track.quality[k].flag != PoseFlag::kOk) track.quality[k].flag = PoseFlag::kInterpolated;
+}
+
+// Final flags: kOk where measured, the measurement's reason elsewhere. Returns the first
+// measured frame, -1 when none.
+int FlagFrames(const TrackState& s, ObjectTrack& track) {
+  int first = -1;
+  for (size_t k = 0; k < track.quality.size(); ++k) {
+    if (s.information[k]) {
+      if (first < 0) first = static_cast<int>(k);
+      ++track.observed_frames;
+      track.quality[k].flag = PoseFlag::kOk;
+    } else {
+      track.quality[k].flag = track.quality[k].measurement;
+    }
   }
-  FillSurfaceDistances(input, model.get(), &track);
+  return first;
+}
+
+StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec& spec) {
+  const int n = static_cast<int>(ctx.input.frames.size());
+  ObjectTrack track;
+  track.name = spec.name;
+  track.model_based = spec.mesh.has_value();
+  track.world_from_object.assign(n, NanIsometry());
+  track.world_from_object_raw.assign(n, NanIsometry());
+  track.quality.assign(n, FrameQuality{});
+
+  std::unique_ptr<ModelIndex> model;
+  if (spec.mesh) {
+    GP_ASSIGN_OR_RETURN(MeshModel mesh, LoadMeshModel(*spec.mesh));
+    model = std::make_unique<ModelIndex>(BuildModelCloud(mesh, ctx.options.model));
+  }
+  const std::vector<Points> clouds = CleanFrames(ctx, spec, track);
+  const TrackState state = RegisterFrames(ctx, spec, clouds, model, track);
+  const int first = FlagFrames(state, track);
+  if (first < 0) {  // never measured: NaN poses, every frame flagged with its reason
+    FillSurfaceDistances(ctx.input, nullptr, &track);
+    return track;
+  }
+  const std::vector<Eigen::Isometry3d> smoothed =
+      Smooth(SmootherFramesOf(ctx, state, track, first), ctx.options.smoothing, track);
+  for (int k = first; k <= state.last; ++k) track.world_from_object[k] = smoothed[k - first];
+  ExtendOutsideSpan(ctx.input, state, first, track);
+  for (FrameQuality& q : track.quality) {
+    if (q.flag != PoseFlag::kOk) q.flag = PoseFlag::kInterpolated;
+  }
+  FillSurfaceDistances(ctx.input, model.get(), &track);
   return track;
 }
 
