@@ -144,6 +144,138 @@ StatusOr<EpisodeInput> EstimatorInputOf(const episode::EpisodeDoc& doc, size_t v
   return input;
 }
 
+// The poses and per-frame quality of every entity, [T, E, ...] frame-major.
+struct PoseTensors {
+  std::vector<double> poses, raw;  // [T,E,7]
+  std::vector<float> inliers, rmse;
+  std::vector<int32_t> visible;
+  std::vector<uint8_t> flags, held;
+  std::vector<float> ee_surface;  // [T,E,A]
+};
+
+PoseTensors TensorsOf(const EpisodeResult& result, int64_t T, size_t E, size_t A) {
+  PoseTensors p;
+  const size_t n = static_cast<size_t>(T) * E;
+  p.poses.resize(n * 7);
+  p.raw.resize(n * 7);
+  p.inliers.resize(n);
+  p.rmse.resize(n);
+  p.visible.resize(n);
+  p.flags.resize(n);
+  p.held.resize(n);
+  p.ee_surface.assign(n * A, std::nanf(""));
+  for (size_t e = 0; e < E; ++e) {
+    const ObjectTrack& track = result.objects[e];
+    for (int64_t t = 0; t < T; ++t) {
+      const size_t i = static_cast<size_t>(t) * E + e;
+      episode::PoseToXyzWxyz(track.world_from_object[static_cast<size_t>(t)], &p.poses[i * 7]);
+      episode::PoseToXyzWxyz(track.world_from_object_raw[static_cast<size_t>(t)], &p.raw[i * 7]);
+      const FrameQuality& q = track.quality[static_cast<size_t>(t)];
+      p.inliers[i] = static_cast<float>(q.inlier_ratio);
+      p.rmse[i] = static_cast<float>(q.rmse_m);
+      p.visible[i] = q.visible_points;
+      p.flags[i] = static_cast<uint8_t>(q.flag);
+      p.held[i] = q.held ? 1 : 0;
+      const std::vector<double>& surface = track.ee_surface_distance_m[static_cast<size_t>(t)];
+      for (size_t a = 0; a < A && a < surface.size(); ++a)
+        p.ee_surface[i * A + a] = static_cast<float>(surface[a]);
+    }
+  }
+  return p;
+}
+
+Status WritePoseTensors(const fs::path& path, const PoseTensors& p, int64_t T, size_t E, size_t A,
+                        const std::string& episode_id) {
+  const auto Ei = static_cast<int64_t>(E);
+  return WriteSafetensors(
+      path,
+      {MakeTensorView("world_from_entity", p.poses, {T, Ei, 7}),
+       MakeTensorView("world_from_entity_raw", p.raw, {T, Ei, 7}),
+       MakeTensorView("inlier_ratio", p.inliers, {T, Ei}),
+       MakeTensorView("rmse_m", p.rmse, {T, Ei}),
+       MakeTensorView("visible_points", p.visible, {T, Ei}),
+       MakeTensorView("flag", p.flags, {T, Ei}), MakeTensorView("held", p.held, {T, Ei}),
+       MakeTensorView("ee_surface_distance_m", p.ee_surface, {T, Ei, static_cast<int64_t>(A)})},
+      {{"schema", "giftprep.object_poses"}, {"schema_version", "1"}, {"episode_id", episode_id}});
+}
+
+// A simulated episode's estimate against its privileged poses ([T,E,7]): translation and
+// rotation (modulo symmetry) errors of a model-based track; model-free, the tracking error of
+// the first observed centroid (estimator.h).
+json ErrorVsPrivileged(const ObjectTrack& track, size_t e, size_t E,
+                       const std::vector<double>& privileged, const Symmetry& symmetry) {
+  std::vector<double> t_err, r_err, c_err;
+  for (size_t t = 0; t < track.world_from_object.size(); ++t) {
+    const Eigen::Isometry3d gt = episode::PoseFromXyzWxyz(&privileged[(t * E + e) * 7]);
+    const Eigen::Isometry3d& est = track.world_from_object[t];
+    if (track.model_based) {
+      t_err.push_back((est.translation() - gt.translation()).norm());
+      r_err.push_back(RotationErrorModuloSymmetry(est.linear(), gt.linear(), symmetry));
+    } else if (track.first_observed_frame >= 0) {
+      const auto t0 = static_cast<size_t>(track.first_observed_frame);
+      const Eigen::Isometry3d gt0 = episode::PoseFromXyzWxyz(&privileged[(t0 * E + e) * 7]);
+      const Eigen::Vector3d c0 = track.world_from_object[t0].translation();
+      c_err.push_back((est.translation() - gt * gt0.inverse() * c0).norm());
+    }
+  }
+  if (track.model_based) {
+    return {
+        {"translation_m", {{"median", Percentile(t_err, 0.5)}, {"p95", Percentile(t_err, 0.95)}}},
+        {"rotation_deg_modulo_symmetry",
+         {{"median", Percentile(r_err, 0.5) * 180 / M_PI},
+          {"p95", Percentile(r_err, 0.95) * 180 / M_PI}}}};
+  }
+  return {{"centroid_tracking_m",
+           {{"median", Percentile(c_err, 0.5)}, {"p95", Percentile(c_err, 0.95)}}}};
+}
+
+// One entity's entry in poses.json: method, measured frames and the count of each flag.
+json EntryOf(const ObjectTrack& track) {
+  json counts = json::object();
+  for (const FrameQuality& q : track.quality) {
+    const std::string flag = PoseFlagName(q.flag);
+    counts[flag] = counts.value(flag, 0) + 1;
+  }
+  json entry = {{"name", track.name},
+                {"method", track.model_based ? "model_based" : "model_free"},
+                {"observed_frames", track.observed_frames},
+                {"first_observed_frame", track.first_observed_frame},
+                {"flags", counts}};
+  if (!track.smoothing_error.empty()) entry["smoothing_error"] = track.smoothing_error;
+  return entry;
+}
+
+// Warnings for the run log: a failed smoother, a relevant entity mostly unmeasured.
+void WarnAbout(const ObjectTrack& track, bool relevant, int64_t T, double fraction_warn,
+               OutputSink& sink) {
+  if (!track.smoothing_error.empty()) {
+    sink.Warn("object_poses: " + track.name + ": smoothing failed (" + track.smoothing_error +
+              "); its poses are the unsmoothed measurements");
+  }
+  const int64_t unmeasured = T - track.observed_frames;
+  if (relevant && T > 0 &&
+      static_cast<double>(unmeasured) / static_cast<double>(T) > fraction_warn) {
+    sink.Warn("object_poses: " + track.name + " has no usable measurement in " +
+              std::to_string(unmeasured) + " of " + std::to_string(T) +
+              " frames (filled by the smoother, flagged)");
+  }
+}
+
+json PosesDoc(const std::string& episode_id, int64_t T, const std::string& camera, bool recording,
+              json per_entity) {
+  return {{"schema", "giftprep.object_poses"},
+          {"schema_version", 1},
+          {"episode_id", episode_id},
+          {"frames", T},
+          {"camera", camera},
+          {"source", recording ? "recording" : "simulation (estimate on rendered depth)"},
+          {"entities", std::move(per_entity)},
+          {"flags", "0 ok, 1 few_points, 2 no_mask, 3 icp_diverged, 4 interpolated"},
+          {"conventions",
+           {{"world_from_entity", "x y z qw qx qy qz, metres; NaN for an entity never measured"},
+            {"raw", "per-frame registration before smoothing (NaN where unmeasured)"}}}};
+}
+
 Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
   GP_ASSIGN_OR_RETURN(std::optional<episode::EpisodeArtifact> artifact,
                       episode::LoadEpisodeArtifact(ctx.upstream));
@@ -172,12 +304,6 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
     return estimated.status().WithContext("object_poses: episode " + ctx.episode.id);
   const EpisodeResult& result = *estimated;
 
-  // ---- outputs
-  std::vector<double> poses(static_cast<size_t>(T) * E * 7), raw(poses.size());
-  std::vector<float> inliers(static_cast<size_t>(T) * E), rmse(inliers.size());
-  std::vector<int32_t> visible(inliers.size());
-  std::vector<uint8_t> flags(inliers.size()), held(inliers.size());
-  std::vector<float> ee_surface(inliers.size() * A, std::nanf(""));
   std::vector<double> privileged;
   if (!recording) {
     GP_ASSIGN_OR_RETURN(privileged,
@@ -185,104 +311,23 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
   }
   json per_entity = json::array();
   json timings = json::object();  // per entity, for the run log
-  const double fraction_warn = opt.warn_interpolated_fraction;
   for (size_t e = 0; e < E; ++e) {
     const ObjectTrack& track = result.objects[e];
-    json counts = json::object();
-    std::vector<double> t_err, r_err, c_err;
-    for (int64_t t = 0; t < T; ++t) {
-      const size_t i = static_cast<size_t>(t) * E + e;
-      episode::PoseToXyzWxyz(track.world_from_object[static_cast<size_t>(t)], &poses[i * 7]);
-      episode::PoseToXyzWxyz(track.world_from_object_raw[static_cast<size_t>(t)], &raw[i * 7]);
-      const FrameQuality& q = track.quality[static_cast<size_t>(t)];
-      inliers[i] = static_cast<float>(q.inlier_ratio);
-      rmse[i] = static_cast<float>(q.rmse_m);
-      visible[i] = q.visible_points;
-      flags[i] = static_cast<uint8_t>(q.flag);
-      held[i] = q.held ? 1 : 0;
-      const std::vector<double>& surface = track.ee_surface_distance_m[static_cast<size_t>(t)];
-      for (size_t a = 0; a < A && a < surface.size(); ++a)
-        ee_surface[i * A + a] = static_cast<float>(surface[a]);
-      const std::string flag = PoseFlagName(q.flag);
-      counts[flag] = counts.value(flag, 0) + 1;
-      if (!recording && track.observed_frames > 0) {
-        const Eigen::Isometry3d gt = episode::PoseFromXyzWxyz(&privileged[i * 7]);
-        const Eigen::Isometry3d& est = track.world_from_object[static_cast<size_t>(t)];
-        if (track.model_based) {
-          t_err.push_back((est.translation() - gt.translation()).norm());
-          r_err.push_back(
-              RotationErrorModuloSymmetry(est.linear(), gt.linear(), input.objects[e].symmetry));
-        } else if (track.first_observed_frame >= 0) {
-          // Model-free: the tracking error of the first observed centroid (estimator.h).
-          const auto t0 = static_cast<size_t>(track.first_observed_frame);
-          const Eigen::Isometry3d gt0 = episode::PoseFromXyzWxyz(&privileged[(t0 * E + e) * 7]);
-          const Eigen::Vector3d c0 = track.world_from_object[t0].translation();
-          c_err.push_back((est.translation() - gt * gt0.inverse() * c0).norm());
-        }
-      }
+    json entry = EntryOf(track);
+    if (!recording && track.observed_frames > 0) {
+      entry["error_vs_privileged"] =
+          ErrorVsPrivileged(track, e, E, privileged, input.objects[e].symmetry);
     }
-    json entry = {{"name", track.name},
-                  {"method", track.model_based ? "model_based" : "model_free"},
-                  {"observed_frames", track.observed_frames},
-                  {"first_observed_frame", track.first_observed_frame},
-                  {"flags", counts}};
     timings[track.name] = {{"cleanup", track.cleanup_ms},
                            {"init", track.init_ms},
                            {"track", track.track_ms},
                            {"smooth", track.smooth_ms}};
-    if (!recording && track.observed_frames > 0) {
-      if (track.model_based) {
-        entry["error_vs_privileged"] = {
-            {"translation_m",
-             {{"median", Percentile(t_err, 0.5)}, {"p95", Percentile(t_err, 0.95)}}},
-            {"rotation_deg_modulo_symmetry",
-             {{"median", Percentile(r_err, 0.5) * 180 / M_PI},
-              {"p95", Percentile(r_err, 0.95) * 180 / M_PI}}}};
-      } else {
-        entry["error_vs_privileged"] = {
-            {"centroid_tracking_m",
-             {{"median", Percentile(c_err, 0.5)}, {"p95", Percentile(c_err, 0.95)}}}};
-      }
-    }
-    if (!track.smoothing_error.empty()) {
-      entry["smoothing_error"] = track.smoothing_error;
-      ctx.sink.Warn("object_poses: " + track.name + ": smoothing failed (" + track.smoothing_error +
-                    "); its poses are the unsmoothed measurements");
-    }
-    const int64_t unmeasured = T - track.observed_frames;
-    const bool relevant = doc.entities[e].relevant;
-    if (relevant && T > 0 &&
-        static_cast<double>(unmeasured) / static_cast<double>(T) > fraction_warn) {
-      ctx.sink.Warn("object_poses: " + track.name + " has no usable measurement in " +
-                    std::to_string(unmeasured) + " of " + std::to_string(T) +
-                    " frames (filled by the smoother, flagged)");
-    }
+    WarnAbout(track, doc.entities[e].relevant, T, opt.warn_interpolated_fraction, ctx.sink);
     per_entity.push_back(std::move(entry));
   }
-  const auto Ei = static_cast<int64_t>(E);
-  GP_RETURN_IF_ERROR(WriteSafetensors(
-      ctx.Output("poses.safetensors"),
-      {MakeTensorView("world_from_entity", poses, {T, Ei, 7}),
-       MakeTensorView("world_from_entity_raw", raw, {T, Ei, 7}),
-       MakeTensorView("inlier_ratio", inliers, {T, Ei}), MakeTensorView("rmse_m", rmse, {T, Ei}),
-       MakeTensorView("visible_points", visible, {T, Ei}), MakeTensorView("flag", flags, {T, Ei}),
-       MakeTensorView("held", held, {T, Ei}),
-       MakeTensorView("ee_surface_distance_m", ee_surface, {T, Ei, static_cast<int64_t>(A)})},
-      {{"schema", "giftprep.object_poses"},
-       {"schema_version", "1"},
-       {"episode_id", ctx.episode.id}}));
-  json out = {
-      {"schema", "giftprep.object_poses"},
-      {"schema_version", 1},
-      {"episode_id", ctx.episode.id},
-      {"frames", T},
-      {"camera", camera},
-      {"source", recording ? "recording" : "simulation (estimate on rendered depth)"},
-      {"entities", per_entity},
-      {"flags", "0 ok, 1 few_points, 2 no_mask, 3 icp_diverged, 4 interpolated"},
-      {"conventions",
-       {{"world_from_entity", "x y z qw qx qy qz, metres; NaN for an entity never measured"},
-        {"raw", "per-frame registration before smoothing (NaN where unmeasured)"}}}};
+  GP_RETURN_IF_ERROR(WritePoseTensors(ctx.Output("poses.safetensors"), TensorsOf(result, T, E, A),
+                                      T, E, A, ctx.episode.id));
+  const json out = PosesDoc(ctx.episode.id, T, camera, recording, std::move(per_entity));
   // Timings vary from run to run: the run log gets them, the artifact stays reproducible.
   ctx.sink.Metrics({{"total_ms", result.total_ms}, {"timing_ms", timings}});
   const fs::path path = ctx.Output("poses.json");
