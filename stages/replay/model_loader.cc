@@ -256,12 +256,17 @@ Status ModelLoadOptions::Validate() const {
   return Status::Ok();
 }
 
-StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOptions& options,
-                                        const std::string& source_label) {
-  GP_RETURN_IF_ERROR(options.Validate().WithContext(source_label));
-  const bool drop = options.missing_assets == "drop_geoms";
+namespace {
+
+// The configured asset roots, absolute; `text` lists them for messages.
+struct AssetRoots {
   std::vector<Root> roots;
-  std::string roots_text;
+  std::string text;
+};
+
+StatusOr<AssetRoots> ResolveRoots(const ModelLoadOptions& options,
+                                  const std::string& source_label) {
+  AssetRoots out;
   for (const std::string& r : options.asset_roots) {
     std::error_code ec;
     fs::path abs = fs::absolute(fs::path(r), ec).lexically_normal();
@@ -269,10 +274,214 @@ StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOpt
     if (!fs::is_directory(abs, ec)) {
       return NotFound(source_label + ": model.asset_roots: " + Quote(r) + " is not a folder");
     }
-    roots.push_back({abs, ResolvedPath(abs)});
-    roots_text += (roots_text.empty() ? "" : ", ") + abs.string();
+    out.roots.push_back({abs, ResolvedPath(abs)});
+    out.text += (out.text.empty() ? "" : ", ") + abs.string();
   }
+  return out;
+}
 
+// The <compiler> elements and the asset folders they set (the last one given wins, as in
+// MuJoCo; assetdir stands in for an unset meshdir / texturedir).
+struct CompilerDirs {
+  std::vector<XMLElement*> compilers;
+  std::string meshdir;
+  std::string texturedir;
+};
+
+CompilerDirs ReadCompilerDirs(XMLElement* top) {
+  CompilerDirs d;
+  std::string assetdir;
+  for (XMLElement* c = top->FirstChildElement("compiler"); c != nullptr;
+       c = c->NextSiblingElement("compiler")) {
+    d.compilers.push_back(c);
+    if (const char* v = c->Attribute("meshdir")) d.meshdir = v;
+    if (const char* v = c->Attribute("texturedir")) d.texturedir = v;
+    if (const char* v = c->Attribute("assetdir")) assetdir = v;
+  }
+  if (d.meshdir.empty()) d.meshdir = assetdir;
+  if (d.texturedir.empty()) d.texturedir = assetdir;
+  return d;
+}
+
+// What rebasing the asset files found: paths refused, files missing, and the elements to drop.
+struct AssetScan {
+  std::vector<std::string> refused;
+  std::vector<std::string> missing_lines;
+  std::vector<std::string> fatal_missing;  // kinds drop_geoms cannot fix
+  std::set<std::string> missing_meshes;
+  std::set<std::string> missing_textures;
+  std::vector<XMLElement*> to_delete;
+};
+
+// Rebases the file attributes of one asset element; true when one of its files is missing.
+bool RebaseElement(XMLElement* el, const std::string& dir, const std::vector<Root>& roots,
+                   AssetScan& scan) {
+  const bool is_texture = std::strcmp(el->Name(), "texture") == 0;
+  bool missing = false;
+  for (const char* attr : kFileAttrs) {
+    const char* value = el->Attribute(attr);
+    if (value == nullptr || (!is_texture && std::strcmp(attr, "file") != 0)) continue;
+    Resolution r = Resolve(value, dir, roots);
+    if (!r.refused.empty()) {
+      scan.refused.push_back(ElementLabel(el) + " " + attr + ": " + r.refused);
+      continue;
+    }
+    if (r.found) {
+      el->SetAttribute(attr, r.path.string().c_str());
+      continue;
+    }
+    std::string line = ElementLabel(el) + " " + attr + "=" + Quote(value) + " not found; tried:";
+    for (const std::string& t : r.tried) line += " " + t;
+    scan.missing_lines.push_back(line);
+    missing = true;
+  }
+  return missing;
+}
+
+// Rebases every asset file under the roots, and records what is missing.
+AssetScan RebaseAssets(const std::vector<XMLElement*>& all, const CompilerDirs& dirs,
+                       const std::vector<Root>& roots) {
+  AssetScan scan;
+  for (XMLElement* el : all) {
+    const std::string name = el->Name();
+    const bool is_mesh = name == "mesh";
+    const bool is_texture = name == "texture";
+    if (!is_mesh && !is_texture && name != "hfield" && name != "skin" && name != "include") {
+      continue;
+    }
+    const std::string& dir = (is_mesh || name == "skin")        ? dirs.meshdir
+                             : (is_texture || name == "hfield") ? dirs.texturedir
+                                                                : std::string();
+    if (!RebaseElement(el, dir, roots, scan)) continue;
+    std::string ref;
+    if (const char* n = el->Attribute("name")) {
+      ref = n;
+    } else if (const char* f = el->Attribute("file")) {
+      ref = fs::path(f).stem().string();  // MuJoCo's default asset name
+    }
+    if (is_mesh && !InsideDefault(el)) {
+      scan.missing_meshes.insert(ref);
+    } else if (is_texture && !InsideDefault(el)) {
+      scan.missing_textures.insert(ref);
+    } else {
+      scan.fatal_missing.push_back(ElementLabel(el));
+    }
+    scan.to_delete.push_back(el);
+  }
+  return scan;
+}
+
+// Refused paths always fail; missing files fail unless drop_geoms can drop them.
+Status CheckAssets(const AssetScan& scan, bool drop, const std::string& source_label,
+                   const std::string& roots_text) {
+  if (!scan.refused.empty()) {
+    std::string msg = source_label + ": " + std::to_string(scan.refused.size()) +
+                      " asset path(s) refused (asset roots: " + roots_text + "):";
+    for (const std::string& l : scan.refused) msg += "\n  " + l;
+    return InvalidInput(msg);
+  }
+  if (!scan.missing_lines.empty() && (!drop || !scan.fatal_missing.empty())) {
+    std::string msg = source_label + ": " + std::to_string(scan.missing_lines.size()) +
+                      " asset file(s) missing under the asset roots (" + roots_text + ")";
+    if (drop) msg += "; missing_assets: drop_geoms cannot drop hfield / skin / include files";
+    msg += ":";
+    for (const std::string& l : scan.missing_lines) msg += "\n  " + l;
+    return NotFound(msg);
+  }
+  return Status::Ok();
+}
+
+// The geoms and contact pairs that use a missing mesh (to delete), with the patches of defaults
+// and materials made on the way.
+std::vector<XMLElement*> GeomsUsingMissing(const std::vector<XMLElement*>& all,
+                                           const AssetScan& scan, PatchedModelXml& out) {
+  std::set<std::string> dropped_geom_set;
+  std::vector<XMLElement*> geoms_to_delete;
+  for (XMLElement* el : all) {
+    const std::string name = el->Name();
+    if (name == "geom") {
+      const char* mesh = el->Attribute("mesh");
+      if (mesh == nullptr || !scan.missing_meshes.contains(mesh)) continue;
+      if (InsideDefault(el)) {
+        out.warnings.push_back("default geom: removed mesh=" + Quote(mesh) + " (missing)");
+        el->DeleteAttribute("mesh");
+        continue;
+      }
+      std::string gname = el->Attribute("name") ? el->Attribute("name") : "";
+      if (gname.empty()) {
+        const XMLElement* body = el->Parent() ? el->Parent()->ToElement() : nullptr;
+        gname = "(unnamed geom in " + (body ? ElementLabel(body) : std::string("?")) + ")";
+      } else {
+        dropped_geom_set.insert(gname);
+      }
+      out.dropped_geoms.push_back(gname);
+      geoms_to_delete.push_back(el);
+    } else if (name == "material") {
+      const char* tex = el->Attribute("texture");
+      if (tex != nullptr && scan.missing_textures.contains(tex)) {
+        out.warnings.push_back(ElementLabel(el) + ": texture " + Quote(tex) +
+                               " is missing; the material is kept untextured");
+        el->DeleteAttribute("texture");
+      }
+    }
+  }
+  for (XMLElement* el : all) {
+    if (std::strcmp(el->Name(), "pair") != 0) continue;
+    const char* g1 = el->Attribute("geom1");
+    const char* g2 = el->Attribute("geom2");
+    if ((g1 && dropped_geom_set.contains(g1)) || (g2 && dropped_geom_set.contains(g2))) {
+      out.warnings.push_back("dropped contact pair " + Quote(g1 ? g1 : "") + " / " +
+                             Quote(g2 ? g2 : "") + " (names a dropped geom)");
+      geoms_to_delete.push_back(el);
+    }
+  }
+  return geoms_to_delete;
+}
+
+// missing_assets: drop_geoms: deletes the missing assets and what uses them, and says so in one
+// warning first.
+void DropMissingAssets(const std::vector<XMLElement*>& all, const AssetScan& scan,
+                       PatchedModelXml& out) {
+  const std::vector<XMLElement*> geoms_to_delete = GeomsUsingMissing(all, scan, out);
+  for (XMLElement* el : scan.to_delete) {
+    out.dropped_assets.push_back(std::string(el->Name()) + " " +
+                                 (el->Attribute("name") ? el->Attribute("name") : "(unnamed)"));
+  }
+  std::string warning = "missing_assets: drop_geoms: dropped " +
+                        std::to_string(scan.to_delete.size()) + " missing asset(s) [";
+  for (size_t i = 0; i < out.dropped_assets.size(); ++i) {
+    warning += (i ? ", " : "") + out.dropped_assets[i];
+  }
+  warning += "] and " + std::to_string(out.dropped_geoms.size()) + " geom(s) using them [";
+  for (size_t i = 0; i < out.dropped_geoms.size(); ++i) {
+    warning += (i ? ", " : "") + out.dropped_geoms[i];
+  }
+  out.warnings.insert(out.warnings.begin(), warning + "]");
+  for (XMLElement* el : geoms_to_delete) el->Parent()->DeleteChild(el);
+  for (XMLElement* el : scan.to_delete) el->Parent()->DeleteChild(el);
+}
+
+// <size> njmax / nconmax above `size_limit` are clamped; the declared values are kept.
+void ClampSizes(const std::vector<XMLElement*>& all, int size_limit, PatchedModelXml& out) {
+  if (size_limit <= 0) return;
+  for (XMLElement* el : all) {
+    if (std::strcmp(el->Name(), "size") != 0) continue;
+    for (auto [attr, declared] :
+         {std::pair{"njmax", &out.declared_njmax}, std::pair{"nconmax", &out.declared_nconmax}}) {
+      const int value = el->IntAttribute(attr, -1);
+      if (value < 0) continue;
+      *declared = value;
+      if (value > size_limit) el->SetAttribute(attr, size_limit);
+    }
+  }
+}
+
+}  // namespace
+
+StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOptions& options,
+                                        const std::string& source_label) {
+  GP_RETURN_IF_ERROR(options.Validate().WithContext(source_label));
+  GP_ASSIGN_OR_RETURN(const AssetRoots roots, ResolveRoots(options, source_label));
   XMLDocument doc;
   if (doc.Parse(xml.data(), xml.size()) != tinyxml2::XML_SUCCESS) {
     return InvalidInput(source_label + ": model XML does not parse: " +
@@ -282,170 +491,27 @@ StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOpt
   if (top == nullptr || std::strcmp(top->Name(), "mujoco") != 0) {
     return InvalidInput(source_label + ": model XML: the root element is not <mujoco>");
   }
-
-  PatchedModelXml out;
-  // Compiler directories (the last one given wins, as in MuJoCo).
-  std::string meshdir;
-  std::string texturedir;
-  std::string assetdir;
-  std::vector<XMLElement*> compilers;
-  for (XMLElement* c = top->FirstChildElement("compiler"); c != nullptr;
-       c = c->NextSiblingElement("compiler")) {
-    compilers.push_back(c);
-    if (const char* v = c->Attribute("meshdir")) meshdir = v;
-    if (const char* v = c->Attribute("texturedir")) texturedir = v;
-    if (const char* v = c->Attribute("assetdir")) assetdir = v;
-  }
-  if (meshdir.empty()) meshdir = assetdir;
-  if (texturedir.empty()) texturedir = assetdir;
-
+  const CompilerDirs dirs = ReadCompilerDirs(top);
   std::vector<XMLElement*> all;
   CollectElements(top, &all);
+  const AssetScan scan = RebaseAssets(all, dirs, roots.roots);
+  GP_RETURN_IF_ERROR(
+      CheckAssets(scan, options.missing_assets == "drop_geoms", source_label, roots.text));
 
-  std::vector<std::string> refused;
-  std::vector<std::string> missing_lines;
-  std::vector<std::string> fatal_missing;  // kinds drop_geoms cannot fix
-  std::set<std::string> missing_meshes;
-  std::set<std::string> missing_textures;
-  std::vector<XMLElement*> to_delete;
-  for (XMLElement* el : all) {
-    const std::string name = el->Name();
-    const bool is_mesh = name == "mesh";
-    const bool is_texture = name == "texture";
-    if (!is_mesh && !is_texture && name != "hfield" && name != "skin" && name != "include") {
-      continue;
-    }
-    const std::string& dir = (is_mesh || name == "skin")        ? meshdir
-                             : (is_texture || name == "hfield") ? texturedir
-                                                                : std::string();
-    bool el_missing = false;
-    for (const char* attr : kFileAttrs) {
-      const char* value = el->Attribute(attr);
-      if (value == nullptr || (!is_texture && std::strcmp(attr, "file") != 0)) continue;
-      Resolution r = Resolve(value, dir, roots);
-      if (!r.refused.empty()) {
-        refused.push_back(ElementLabel(el) + " " + attr + ": " + r.refused);
-        continue;
-      }
-      if (r.found) {
-        el->SetAttribute(attr, r.path.string().c_str());
-        continue;
-      }
-      std::string line = ElementLabel(el) + " " + attr + "=" + Quote(value) + " not found; tried:";
-      for (const std::string& t : r.tried) line += " " + t;
-      missing_lines.push_back(line);
-      el_missing = true;
-    }
-    if (!el_missing) continue;
-    std::string ref;
-    if (const char* n = el->Attribute("name")) {
-      ref = n;
-    } else if (const char* f = el->Attribute("file")) {
-      ref = fs::path(f).stem().string();  // MuJoCo's default asset name
-    }
-    if (is_mesh && !InsideDefault(el)) {
-      missing_meshes.insert(ref);
-    } else if (is_texture && !InsideDefault(el)) {
-      missing_textures.insert(ref);
-    } else {
-      fatal_missing.push_back(ElementLabel(el));
-    }
-    to_delete.push_back(el);
-  }
-  if (!refused.empty()) {
-    std::string msg = source_label + ": " + std::to_string(refused.size()) +
-                      " asset path(s) refused (asset roots: " + roots_text + "):";
-    for (const std::string& l : refused) msg += "\n  " + l;
-    return InvalidInput(msg);
-  }
-  if (!missing_lines.empty() && (!drop || !fatal_missing.empty())) {
-    std::string msg = source_label + ": " + std::to_string(missing_lines.size()) +
-                      " asset file(s) missing under the asset roots (" + roots_text + ")";
-    if (drop) msg += "; missing_assets: drop_geoms cannot drop hfield / skin / include files";
-    msg += ":";
-    for (const std::string& l : missing_lines) msg += "\n  " + l;
-    return NotFound(msg);
-  }
-
-  if (!to_delete.empty()) {
-    std::set<std::string> dropped_geom_set;
-    std::vector<XMLElement*> geoms_to_delete;
-    for (XMLElement* el : all) {
-      const std::string name = el->Name();
-      if (name == "geom") {
-        const char* mesh = el->Attribute("mesh");
-        if (mesh == nullptr || !missing_meshes.contains(mesh)) continue;
-        if (InsideDefault(el)) {
-          out.warnings.push_back("default geom: removed mesh=" + Quote(mesh) + " (missing)");
-          el->DeleteAttribute("mesh");
-          continue;
-        }
-        std::string gname = el->Attribute("name") ? el->Attribute("name") : "";
-        if (gname.empty()) {
-          const XMLElement* body = el->Parent() ? el->Parent()->ToElement() : nullptr;
-          gname = "(unnamed geom in " + (body ? ElementLabel(body) : std::string("?")) + ")";
-        } else {
-          dropped_geom_set.insert(gname);
-        }
-        out.dropped_geoms.push_back(gname);
-        geoms_to_delete.push_back(el);
-      } else if (name == "material") {
-        const char* tex = el->Attribute("texture");
-        if (tex != nullptr && missing_textures.contains(tex)) {
-          out.warnings.push_back(ElementLabel(el) + ": texture " + Quote(tex) +
-                                 " is missing; the material is kept untextured");
-          el->DeleteAttribute("texture");
-        }
-      }
-    }
-    for (XMLElement* el : all) {
-      if (std::strcmp(el->Name(), "pair") != 0) continue;
-      const char* g1 = el->Attribute("geom1");
-      const char* g2 = el->Attribute("geom2");
-      if ((g1 && dropped_geom_set.contains(g1)) || (g2 && dropped_geom_set.contains(g2))) {
-        out.warnings.push_back("dropped contact pair " + Quote(g1 ? g1 : "") + " / " +
-                               Quote(g2 ? g2 : "") + " (names a dropped geom)");
-        geoms_to_delete.push_back(el);
-      }
-    }
-    for (XMLElement* el : to_delete) {
-      out.dropped_assets.push_back(std::string(el->Name()) + " " +
-                                   (el->Attribute("name") ? el->Attribute("name") : "(unnamed)"));
-    }
-    std::string warning = "missing_assets: drop_geoms: dropped " +
-                          std::to_string(to_delete.size()) + " missing asset(s) [";
-    for (size_t i = 0; i < out.dropped_assets.size(); ++i) {
-      warning += (i ? ", " : "") + out.dropped_assets[i];
-    }
-    warning += "] and " + std::to_string(out.dropped_geoms.size()) + " geom(s) using them [";
-    for (size_t i = 0; i < out.dropped_geoms.size(); ++i) {
-      warning += (i ? ", " : "") + out.dropped_geoms[i];
-    }
-    out.warnings.insert(out.warnings.begin(), warning + "]");
-    for (XMLElement* el : geoms_to_delete) el->Parent()->DeleteChild(el);
-    for (XMLElement* el : to_delete) el->Parent()->DeleteChild(el);
+  PatchedModelXml out;
+  if (!scan.to_delete.empty()) {
+    DropMissingAssets(all, scan, out);
     all.clear();  // it held deleted elements
     CollectElements(top, &all);
   }
-
   // Every rebased path is absolute: the compiler directories are no longer needed.
-  for (XMLElement* c : compilers) {
+  for (XMLElement* c : dirs.compilers) {
     c->DeleteAttribute("meshdir");
     c->DeleteAttribute("texturedir");
     c->DeleteAttribute("assetdir");
   }
   ConvertPythonLists(all, &out.warnings);
-  for (XMLElement* el : all) {
-    if (std::strcmp(el->Name(), "size") == 0 && options.size_limit > 0) {
-      for (auto [attr, declared] :
-           {std::pair{"njmax", &out.declared_njmax}, std::pair{"nconmax", &out.declared_nconmax}}) {
-        const int value = el->IntAttribute(attr, -1);
-        if (value < 0) continue;
-        *declared = value;
-        if (value > options.size_limit) el->SetAttribute(attr, options.size_limit);
-      }
-    }
-  }
+  ClampSizes(all, options.size_limit, out);
 
   tinyxml2::XMLPrinter printer;
   doc.Print(&printer);
