@@ -14,7 +14,7 @@ giftprep_library(giftprep_render
 target_include_directories(giftprep_render PRIVATE ${GIFTPREP_EGL_INCLUDE} ${GIFTPREP_OSMESA_INCLUDE})
 
 giftprep_library(giftprep_replay
-  SOURCES bddl.cc hdf5_source.cc model_loader.cc entities.cc frame_filter.cc sim_source.cc
+  SOURCES bddl.cc demo_reader.cc hdf5_source.cc model_loader.cc entities.cc frame_filter.cc sim_source.cc
           replay_options.cc replay_steps.cc replay_stage.cc
   PUBLIC_DEPS giftprep_pipeline
   PRIVATE_DEPS giftprep_episode giftprep_render hdf5::hdf5 mujoco::mujoco tinyxml2::tinyxml2

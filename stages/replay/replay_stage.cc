@@ -16,6 +16,7 @@
 #include "pipeline/tensor_file.h"
 #include "stages/episode/episode_doc.h"
 #include "stages/replay/bddl.h"
+#include "stages/replay/demo_reader.h"
 #include "stages/replay/entities.h"
 #include "stages/replay/frame_filter.h"
 #include "stages/replay/hdf5_source.h"
@@ -99,7 +100,7 @@ class ReplayStage : public Stage {
     info_.schema_version = "episode/" + std::to_string(episode::kEpisodeSchemaVersion);
     info_.config_keys = {"replay"};
     info_.reads_source = true;
-    info_.source_kinds = {"sim_hdf5"};
+    info_.source_kinds = DemoSourceKinds();
     info_.provides_episode = true;
     info_.options_schema = ReplayOptionsSchema();
   }
@@ -600,12 +601,9 @@ episode::EpisodeDoc EpisodeDocOf(const EpisodeContext& ctx, const ReplayOptions&
 Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const {
   const EpisodeRef& ep = ctx.episode;
   const std::string path = ep.source_path.string();
-  if (ep.item.empty()) {
-    return InvalidInput(path + ": holds no demo group under /data (nothing to replay)");
-  }
+  GP_ASSIGN_OR_RETURN(DemoRecord record, ReadDemo(ep, opt.compare_stored_images));
   const std::string& demo = ep.item;
   const std::string label = path + " " + demo;
-  GP_ASSIGN_OR_RETURN(DemoRecord record, ReadDemoRecord(path, demo, opt.compare_stored_images));
   const SourceFile& src = record.source;
   const Matrix& states = record.states;
 

@@ -1,15 +1,41 @@
-// Replay's steps that need no simulator: frame selection, camera choice, geom groups and the
-// stored-image check's summary.
+// Replay's steps that need no simulator: the demo reader of a source kind, frame selection,
+// camera choice, geom groups and the stored-image check's summary.
 #include "stages/replay/replay_steps.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 
+#include "stages/replay/demo_reader.h"
 #include "stages/replay/frame_filter.h"
 
 namespace giftprep::replay {
 namespace {
+
+TEST(DemoReader, EachSourceKindHasItsReader) {
+  EXPECT_EQ(DemoSourceKinds(), std::vector<std::string>{"sim_hdf5"});
+  EpisodeRef ep;
+  ep.source_name = "robocasa";
+  ep.source_path = "/nonexistent/dataset";
+  ep.source_config = {{"kind", "lerobot"}};
+  auto other = ReadDemo(ep, false);
+  ASSERT_FALSE(other.ok());
+  EXPECT_EQ(other.status().message(),
+            "sources.robocasa.kind: replay has no demo reader for 'lerobot'");
+  // sim_hdf5: a file listed without a demo group (it did not open as a demo file) is refused
+  // with the file's name, before anything is read.
+  ep.source_config = {{"kind", "sim_hdf5"}};
+  auto no_demo = ReadDemo(ep, false);
+  ASSERT_FALSE(no_demo.ok());
+  EXPECT_NE(no_demo.status().message().find("/nonexistent/dataset: holds no demo group"),
+            std::string::npos)
+      << no_demo.status().message();
+  ep.item = "demo_1";
+  auto missing = ReadDemo(ep, false);
+  ASSERT_FALSE(missing.ok());
+  EXPECT_NE(missing.status().message().find("/nonexistent/dataset"), std::string::npos)
+      << missing.status().message();
+}
 
 SourceFile Libero() {
   SourceFile src;
