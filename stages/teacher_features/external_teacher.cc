@@ -223,6 +223,69 @@ std::string ParseTensorList(const json& header, std::vector<Spec>& specs) {
   return "";
 }
 
+// The features / valid tensors of a features reply, with the dtypes and the shapes the hello
+// announced. Returns an error text, empty when fine.
+template <typename Spec>
+std::string FindReplyTensors(const std::vector<Spec>& specs,
+                             const std::vector<int64_t>& features_shape,
+                             const std::vector<int64_t>& valid_shape, const Spec*& features,
+                             const Spec*& valid) {
+  features = nullptr;
+  valid = nullptr;
+  for (const Spec& spec : specs) {
+    const Spec** slot = spec.name == "features" ? &features
+                        : spec.name == "valid"  ? &valid
+                                                : nullptr;
+    if (slot == nullptr)
+      return "unexpected tensor '" + Printable(spec.name, 80) +
+             "' in the reply (a reply carries 'features' and optionally 'valid')";
+    if (*slot != nullptr) return "the reply has two '" + spec.name + "' tensors";
+    *slot = &spec;
+  }
+  if (features == nullptr) return "the features reply has no 'features' tensor";
+  if (features->dtype != "F32" && features->dtype != "F16")
+    return "wrong dtype: 'features' is " + features->dtype + ", expected F32 or F16";
+  if (features->shape != features_shape)
+    return "wrong shape: 'features' is " + ShapeString(features->shape) + ", expected " +
+           ShapeString(features_shape) + " (views, the announced grid, dim)";
+  if (valid != nullptr && valid->dtype != "U8")
+    return "wrong dtype: 'valid' is " + valid->dtype + ", expected U8";
+  if (valid != nullptr && valid->shape != valid_shape)
+    return "wrong shape: 'valid' is " + ShapeString(valid->shape) + ", expected " +
+           ShapeString(valid_shape);
+  return "";
+}
+
+// The first non-finite feature ([views, gh, gw, dim]) and the first validity flag that is not
+// 0 or 1, named by view, patch and channel. Returns an error text, empty when fine.
+std::string CheckReplyValues(const std::vector<float>& features, const std::vector<uint8_t>& valid,
+                             const TeacherDescription& d, const std::vector<TeacherView>& views) {
+  const auto dim = static_cast<size_t>(d.dim);
+  const auto gw = static_cast<size_t>(d.grid_width);
+  const auto gh = static_cast<size_t>(d.grid_height);
+  size_t non_finite = 0;
+  size_t first_bad = 0;
+  for (size_t i = 0; i < features.size(); ++i) {
+    if (!std::isfinite(features[i]) && non_finite++ == 0) first_bad = i;
+  }
+  if (non_finite > 0) {
+    const size_t view = first_bad / dim / gw / gh;
+    return std::string(std::isnan(features[first_bad]) ? "NaN" : "Inf") + " in features: view " +
+           std::to_string(view) + " ('" + views[view].name + "'), patch row " +
+           std::to_string((first_bad / dim / gw) % gh) + ", col " +
+           std::to_string((first_bad / dim) % gw) + ", channel " + std::to_string(first_bad % dim) +
+           " (" + std::to_string(non_finite) + " non-finite values in all)";
+  }
+  for (size_t i = 0; i < valid.size(); ++i) {
+    if (valid[i] > 1) {
+      return "'valid' is " + std::to_string(valid[i]) + " at view " + std::to_string(i / gw / gh) +
+             ", patch row " + std::to_string((i / gw) % gh) + ", col " + std::to_string(i % gw) +
+             "; it must be 0 or 1";
+    }
+  }
+  return "";
+}
+
 }  // namespace
 
 Status ExternalTeacherOptions::Validate() const {
@@ -540,18 +603,16 @@ Status ExternalTeacher::Infer(const TeacherFrame& frame, TeacherOutput& out) {
   return ReadReply(frame, deadline, out);
 }
 
-Status ExternalTeacher::ReadReply(const TeacherFrame& frame, Clock::time_point deadline,
-                                  TeacherOutput& out) {
+Status ExternalTeacher::ReadReplyHeader(const TeacherFrame& frame, Clock::time_point deadline,
+                                        std::vector<TensorSpec>& specs) {
   const std::string where = Where(frame.episode_id, frame.frame);
-  const std::string timeout_text =
-      SecondsText(options_.frame_timeout_s) + " s (teacher_features.external.frame_timeout_s)";
   std::string line;
   const IoResult r = ReadLine(line, deadline);
   switch (r.outcome) {
     case IoOutcome::kOk:
       break;
     case IoOutcome::kTimeout:
-      return Fail(where, "no reply within " + timeout_text, r.outcome);
+      return Fail(where, "no reply within " + TimeoutText(), r.outcome);
     case IoOutcome::kClosed:
       return Fail(where, "the teacher closed its stdout instead of replying", r.outcome);
     case IoOutcome::kError:
@@ -579,10 +640,8 @@ Status ExternalTeacher::ReadReply(const TeacherFrame& frame, Clock::time_point d
     return Fail(where, "wrong frame: the " + type.get<std::string>() + " reply is for frame " +
                            JsonText(reply, "frame") + ", expected frame " +
                            std::to_string(frame.frame));
-  std::vector<TensorSpec> specs;
   if (const std::string error = ParseTensorList(reply, specs); !error.empty())
     return Fail(where, "malformed reply: " + error);
-
   if (type == "error") {
     if (!specs.empty()) return Fail(where, "malformed reply: an error reply carries no tensors");
     const json message = reply.value("message", json());
@@ -591,47 +650,22 @@ Status ExternalTeacher::ReadReply(const TeacherFrame& frame, Clock::time_point d
         where + ": the teacher replied with an error: " +
         (message.is_string() ? Printable(message.get<std::string>(), 2000) : "(no message)"));
   }
+  return Status::Ok();
+}
 
-  const auto views = static_cast<int64_t>(frame.views.size());
-  const std::vector<int64_t> features_shape = {views, description_.grid_height,
-                                               description_.grid_width, description_.dim};
-  const std::vector<int64_t> valid_shape = {views, description_.grid_height,
-                                            description_.grid_width};
-  const TensorSpec* features = nullptr;
-  const TensorSpec* valid = nullptr;
-  for (const TensorSpec& spec : specs) {
-    const TensorSpec** slot = spec.name == "features" ? &features
-                              : spec.name == "valid"  ? &valid
-                                                      : nullptr;
-    if (slot == nullptr)
-      return Fail(where, "unexpected tensor '" + Printable(spec.name, 80) +
-                             "' in the reply (a reply carries 'features' and optionally 'valid')");
-    if (*slot != nullptr) return Fail(where, "the reply has two '" + spec.name + "' tensors");
-    *slot = &spec;
-  }
-  if (features == nullptr) return Fail(where, "the features reply has no 'features' tensor");
-  if (features->dtype != "F32" && features->dtype != "F16")
-    return Fail(where, "wrong dtype: 'features' is " + features->dtype + ", expected F32 or F16");
-  if (features->shape != features_shape)
-    return Fail(where, "wrong shape: 'features' is " + ShapeString(features->shape) +
-                           ", expected " + ShapeString(features_shape) +
-                           " (views, the announced grid, dim)");
-  if (valid != nullptr && valid->dtype != "U8")
-    return Fail(where, "wrong dtype: 'valid' is " + valid->dtype + ", expected U8");
-  if (valid != nullptr && valid->shape != valid_shape)
-    return Fail(where, "wrong shape: 'valid' is " + ShapeString(valid->shape) + ", expected " +
-                           ShapeString(valid_shape));
-
-  // Payload, in list order.
-  const size_t feature_count = features->bytes / DtypeSize(features->dtype);
+Status ExternalTeacher::ReadReplyPayload(const std::string& where,
+                                         const std::vector<TensorSpec>& specs,
+                                         const TensorSpec& features, Clock::time_point deadline,
+                                         TeacherOutput& out, std::vector<uint8_t>& valid_bytes) {
+  // In list order.
+  const size_t feature_count = features.bytes / DtypeSize(features.dtype);
   out.features.resize(feature_count);
   std::vector<uint16_t> halves;
-  std::vector<uint8_t> valid_bytes;
   for (const TensorSpec& spec : specs) {
     uint8_t* dst = nullptr;
-    if (&spec == features && spec.dtype == "F32") {
+    if (&spec == &features && spec.dtype == "F32") {
       dst = reinterpret_cast<uint8_t*>(out.features.data());
-    } else if (&spec == features) {
+    } else if (&spec == &features) {
       halves.resize(feature_count);
       dst = reinterpret_cast<uint8_t*>(halves.data());
     } else {
@@ -643,7 +677,7 @@ Status ExternalTeacher::ReadReply(const TeacherFrame& frame, Clock::time_point d
     const std::string progress = std::to_string(got) + " of the " + std::to_string(spec.bytes) +
                                  " bytes of '" + spec.name + "'";
     if (pr.outcome == IoOutcome::kTimeout)
-      return Fail(where, "no complete reply within " + timeout_text + ": got " + progress,
+      return Fail(where, "no complete reply within " + TimeoutText() + ": got " + progress,
                   pr.outcome);
     if (pr.outcome == IoOutcome::kClosed)
       return Fail(where, "short payload: got " + progress + " before the teacher closed its stdout",
@@ -651,47 +685,41 @@ Status ExternalTeacher::ReadReply(const TeacherFrame& frame, Clock::time_point d
     if (pr.outcome == IoOutcome::kError)
       return Fail(where, std::string("reading the payload failed: ") + std::strerror(pr.error));
   }
-  if (!halves.empty()) {
-    HalvesToFloats(halves.data(), out.features.data(), feature_count);
-  }
+  if (!halves.empty()) HalvesToFloats(halves.data(), out.features.data(), feature_count);
+  return Status::Ok();
+}
 
-  // NaN / Inf: name the first one's view, patch and channel.
-  size_t non_finite = 0;
-  size_t first_bad = 0;
-  for (size_t i = 0; i < feature_count; ++i) {
-    if (!std::isfinite(out.features[i]) && non_finite++ == 0) first_bad = i;
+Status ExternalTeacher::ReadReply(const TeacherFrame& frame, Clock::time_point deadline,
+                                  TeacherOutput& out) {
+  std::vector<TensorSpec> specs;
+  GP_RETURN_IF_ERROR(ReadReplyHeader(frame, deadline, specs));
+  const std::string where = Where(frame.episode_id, frame.frame);
+  const auto views = static_cast<int64_t>(frame.views.size());
+  const TeacherDescription& d = description_;
+  const TensorSpec* features = nullptr;
+  const TensorSpec* valid = nullptr;
+  if (const std::string error =
+          FindReplyTensors(specs, {views, d.grid_height, d.grid_width, d.dim},
+                           {views, d.grid_height, d.grid_width}, features, valid);
+      !error.empty()) {
+    return Fail(where, error);
   }
-  if (non_finite > 0) {
-    const auto dim = static_cast<size_t>(description_.dim);
-    const auto gw = static_cast<size_t>(description_.grid_width);
-    const auto gh = static_cast<size_t>(description_.grid_height);
-    const size_t channel = first_bad % dim;
-    const size_t col = (first_bad / dim) % gw;
-    const size_t row = (first_bad / dim / gw) % gh;
-    const size_t view = first_bad / dim / gw / gh;
-    return Fail(where, std::string(std::isnan(out.features[first_bad]) ? "NaN" : "Inf") +
-                           " in features: view " + std::to_string(view) + " ('" +
-                           frame.views[view].name + "'), patch row " + std::to_string(row) +
-                           ", col " + std::to_string(col) + ", channel " + std::to_string(channel) +
-                           " (" + std::to_string(non_finite) + " non-finite values in all)");
+  std::vector<uint8_t> valid_bytes;
+  GP_RETURN_IF_ERROR(ReadReplyPayload(where, specs, *features, deadline, out, valid_bytes));
+  if (const std::string error = CheckReplyValues(out.features, valid_bytes, d, frame.views);
+      !error.empty()) {
+    return Fail(where, error);
   }
   if (valid != nullptr) {
-    for (size_t i = 0; i < valid_bytes.size(); ++i) {
-      if (valid_bytes[i] > 1) {
-        const auto gw = static_cast<size_t>(description_.grid_width);
-        const auto gh = static_cast<size_t>(description_.grid_height);
-        return Fail(where, "'valid' is " + std::to_string(valid_bytes[i]) + " at view " +
-                               std::to_string(i / gw / gh) + ", patch row " +
-                               std::to_string((i / gw) % gh) + ", col " + std::to_string(i % gw) +
-                               "; it must be 0 or 1");
-      }
-    }
     out.valid = std::move(valid_bytes);
   } else {
-    out.valid.assign(
-        static_cast<size_t>(views * description_.grid_height * description_.grid_width), 1);
+    out.valid.assign(static_cast<size_t>(views * d.grid_height * d.grid_width), 1);
   }
   return Status::Ok();
+}
+
+std::string ExternalTeacher::TimeoutText() const {
+  return SecondsText(options_.frame_timeout_s) + " s (teacher_features.external.frame_timeout_s)";
 }
 
 // ---- I/O -----------------------------------------------------------------------------------

@@ -82,6 +82,16 @@ class ExternalTeacher : public Teacher {
   [[nodiscard]] Status ReadHello();
   [[nodiscard]] Status ReadReply(const TeacherFrame& frame, Clock::time_point deadline,
                                  TeacherOutput& out);
+  // The reply's header line (type, frame, tensor list); an error reply is returned as
+  // TeacherFailed, the process staying in use.
+  [[nodiscard]] Status ReadReplyHeader(const TeacherFrame& frame, Clock::time_point deadline,
+                                       std::vector<TensorSpec>& specs);
+  // The listed tensors' bytes; F16 features are widened into out.features.
+  [[nodiscard]] Status ReadReplyPayload(const std::string& where,
+                                        const std::vector<TensorSpec>& specs,
+                                        const TensorSpec& features, Clock::time_point deadline,
+                                        TeacherOutput& out, std::vector<uint8_t>& valid_bytes);
+  std::string TimeoutText() const;  // the frame timeout and the option that sets it
 
   // Low-level I/O. Every wait also drains stderr into the tail buffer.
   IoResult WriteAll(const std::vector<std::pair<const void*, size_t>>& segments,
