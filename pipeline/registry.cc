@@ -188,6 +188,12 @@ std::vector<std::string> Registry::StageNames() const {
   return names;
 }
 
+std::vector<const SourceAdapter*> Registry::SourceAdapters() const {
+  std::vector<const SourceAdapter*> out;
+  for (const auto& a : adapters_) out.push_back(a.get());
+  return out;
+}
+
 std::vector<std::string> Registry::SourceKinds() const {
   std::vector<std::string> kinds;
   for (const auto& a : adapters_) kinds.push_back(a->Kind());

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -25,6 +26,19 @@ class SourceAdapter {
   [[nodiscard]] virtual StatusOr<std::vector<EpisodeRef>> List(const nlohmann::json& source,
                                                                const std::filesystem::path& path,
                                                                const std::string& field) const = 0;
+
+  // What `giftprep init` finds of this kind in a folder: the episodes a source entry would list,
+  // and the `pattern` it needs (empty: the kind takes none).
+  struct Detection {
+    size_t episodes = 0;
+    std::string pattern;
+    std::string what;  // "3 HDF5 demo files holding 120 demos"
+  };
+  // nullopt when `folder` holds nothing of this kind (the default: a kind that cannot tell).
+  virtual std::optional<Detection> Detect(const std::filesystem::path& folder) const {
+    (void)folder;
+    return std::nullopt;
+  }
 };
 
 // The built-in `files` kind: every file under `path` matching `pattern` is one episode, with id
@@ -47,6 +61,7 @@ class Registry {
   const SourceAdapter* FindSourceAdapter(const std::string& kind) const;
   std::vector<std::string> StageNames() const;
   std::vector<std::string> SourceKinds() const;
+  std::vector<const SourceAdapter*> SourceAdapters() const;
 
   // `targets` plus everything upstream of them, in topological order (all stages if empty).
   [[nodiscard]] StatusOr<std::vector<Stage*>> Closure(

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -425,6 +426,13 @@ class RgbdSourceAdapter : public SourceAdapter {
       out.push_back({id, name, file, source, "", {}});
     }
     return out;
+  }
+
+  std::optional<Detection> Detect(const fs::path& folder) const override {
+    auto listed = List({{"name", "detect"}}, folder, "detect");
+    if (!listed.ok() || listed->empty()) return std::nullopt;
+    return Detection{listed->size(), "",
+                     std::to_string(listed->size()) + " RGB-D episode folder(s) (episode.json)"};
   }
 };
 

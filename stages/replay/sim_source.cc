@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <optional>
+#include <set>
 
 #include "stages/replay/hdf5_source.h"
 
@@ -116,6 +118,29 @@ class SimHdf5SourceAdapter : public SourceAdapter {
       }
     }
     return out;
+  }
+
+  // HDF5 files (by extension) whose demos the reader lists; files that do not open as demo files
+  // are not counted.
+  std::optional<Detection> Detect(const fs::path& folder) const override {
+    std::optional<Detection> best;
+    for (const char* pattern : {"*.hdf5", "*.h5"}) {
+      auto listed = List({{"name", "detect"}, {"pattern", pattern}}, folder, "detect");
+      if (!listed.ok()) continue;
+      std::set<fs::path> files;
+      size_t demos = 0;
+      for (const EpisodeRef& e : *listed) {
+        if (e.item.empty()) continue;
+        ++demos;
+        files.insert(e.source_path);
+      }
+      if (demos > 0 && (!best || demos > best->episodes)) {
+        best = Detection{demos, pattern,
+                         std::to_string(files.size()) + " HDF5 demo file(s) holding " +
+                             std::to_string(demos) + " demo(s)"};
+      }
+    }
+    return best;
   }
 };
 

@@ -133,5 +133,15 @@ TEST_F(BadInputTest, BadCommandLineValues) {
   ExpectRejected({"make", "--no-such-flag"}, {"giftprep: error:"});
 }
 
+// The top-level help lists every exit code the commands use.
+TEST(CliHelp, ListsEveryExitCode) {
+  CommandResult r = RunCommand({BinaryPath("giftprep-testcli").string(), "--help"});
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  for (const char* code :
+       {"0 ok", "1 an item failed", "2 bad input or usage", "3 workspace locked", "4 a report"}) {
+    EXPECT_NE(r.out.find(code), std::string::npos) << code << " missing in:\n" << r.out;
+  }
+}
+
 }  // namespace
 }  // namespace giftprep::testing

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <iostream>
 #include <map>
+#include <optional>
 #include <sstream>
 
 #include "pipeline/engine.h"
@@ -36,8 +37,7 @@ sources:
   - name: demos
     kind: {KIND}
     path: {SOURCE}
-    pattern: "{PATTERN}"
-make:
+{PATTERN}make:
   jobs: 0                # episodes in parallel; 0 = one per CPU core
 )";
 
@@ -171,32 +171,78 @@ int CmdStatus(const Common& common, const StatusArgs& a, Registry& registry) {
   return 0;
 }
 
-int CmdInit(const std::string& dir, const std::string& source, const std::string& pattern,
-            bool force, Registry& registry) {
+// The source kind and pattern `init` writes, and a line saying why.
+struct InitSource {
+  std::string kind;
+  std::string pattern;  // empty: the kind takes none
+  std::string why;
+};
+
+// The comment beside each kind in the written file.
+std::string KindComment(const std::string& kind) {
+  if (kind == "sim_hdf5") return "# every demo inside the HDF5 files, id \"demos/<task>/<demo>\"";
+  if (kind == "rgbd_episode")
+    return "# every folder holding an episode.json, id \"demos/<folder>\"";
+  if (kind == "files") return "# one episode per file, id \"demos/<file name without extension>\"";
+  return "";
+}
+
+// With a pattern: HDF5 demo files get the kind that lists the demos inside them (when this
+// binary has it), anything else one episode per file. Without one: the registered kind that
+// finds the most episodes in the folder; `files` over every file when none finds any.
+InitSource ChooseInitSource(const fs::path& folder, const std::optional<std::string>& pattern,
+                            const Registry& registry) {
+  if (pattern) {
+    const bool hdf5 = pattern->ends_with(".hdf5") || pattern->ends_with(".h5");
+    if (hdf5 && registry.FindSourceAdapter("sim_hdf5") != nullptr) {
+      return {"sim_hdf5", *pattern, ""};
+    }
+    return {"files", *pattern, ""};
+  }
+  InitSource best{"files", "*", ""};
+  size_t most = 0;
+  for (const SourceAdapter* adapter : registry.SourceAdapters()) {
+    const std::optional<SourceAdapter::Detection> found = adapter->Detect(folder);
+    if (!found || found->episodes <= most) continue;
+    most = found->episodes;
+    best = {adapter->Kind(), found->pattern,
+            "found " + found->what + " under " + folder.string() + ": kind " + adapter->Kind()};
+  }
+  if (most == 0) {
+    best.why = "note: found no HDF5 demo files or RGB-D episode folders under " + folder.string() +
+               "; wrote kind files (one episode per file, pattern \"*\"): set sources[0].kind "
+               "and pattern to match your data";
+  }
+  return best;
+}
+
+int CmdInit(const std::string& dir, const std::string& source,
+            const std::optional<std::string>& pattern, bool force, Registry& registry) {
   const fs::path root = dir.empty() ? fs::current_path() : fs::path(dir);
   const fs::path cfg = root / kConfigFileName;
   std::error_code ec;
   if (fs::exists(cfg, ec) && !force) {
     return Report(InvalidInput(cfg.string() + ": already exists (pass --force to overwrite)"));
   }
+  const bool source_exists = fs::exists(root / source, ec);
+  // A folder not made yet holds nothing to detect: every file, as the note below says.
+  const InitSource chosen = source_exists || pattern
+                                ? ChooseInitSource(root / source, pattern, registry)
+                                : InitSource{"files", "*", ""};
   std::string text = kConfigTemplate;
-  // HDF5 demo files get the kind that lists the demos inside them (when this binary has it);
-  // anything else is one episode per file.
-  const bool hdf5 = pattern.ends_with(".hdf5") || pattern.ends_with(".h5");
-  const bool demos = hdf5 && registry.FindSourceAdapter("sim_hdf5") != nullptr;
-  const std::string kind =
-      demos ? "sim_hdf5        # every demo inside the HDF5 files, id \"demos/<task>/<demo>\""
-            : "files           # one episode per file, id \"demos/<file name without extension>\"";
+  std::string kind = chosen.kind + " " + KindComment(chosen.kind);
   text.replace(text.find("{KIND}"), 6, kind);
   text.replace(text.find("{SOURCE}"), 8, source);
-  text.replace(text.find("{PATTERN}"), 9, pattern);
+  text.replace(text.find("{PATTERN}"), 9,
+               chosen.pattern.empty() ? "" : "    pattern: \"" + chosen.pattern + "\"\n");
   // Validate before writing, so `init` never leaves a file that `make` would reject.
   auto valid = ValidateConfigText(text, cfg.string(), registry);
   if (!valid.ok()) return Report(valid.status());
   if (Status s = MakeDirs(root); !s.ok()) return Report(InvalidInput(s.message()));
   if (Status s = WriteFileAtomic(cfg, text); !s.ok()) return Report(InvalidInput(s.message()));
+  if (!chosen.why.empty()) std::cout << chosen.why << "\n";
   std::cout << "wrote " << cfg.string() << "\n";
-  if (!fs::exists(root / source, ec)) {
+  if (!source_exists) {
     std::cout << "note: source folder " << (root / source).string()
               << " does not exist yet; put episodes there or edit sources[0].path\n";
   }
@@ -263,8 +309,9 @@ int CmdReport(const Common& common, const ReportArgs& a, Registry& registry) {
   if (!made.ok()) return Report(made.status());
   auto rec = LoadDatasetRecord(ws->DatasetRecordDir(), "report");
   if (made->waiting > 0 || !rec.ok() || !rec->has_value()) {
-    return Report(Internal("report: not built (an upstream dataset stage failed or is waiting; "
-                           "see `giftprep status --explain report`)"));
+    return Report(
+        Internal("report: not built (an upstream dataset stage failed or is waiting; "
+                 "see `giftprep status --explain report`)"));
   }
   if (!(*rec)->ok) return Report(Internal("report: " + (*rec)->error));
   const fs::path dir = ws->output_dir / stage->Info().OutputFolder();
@@ -277,8 +324,8 @@ int CmdReport(const Common& common, const ReportArgs& a, Registry& registry) {
   const json& s = r["summary"];
   std::cout << "report: " << s.value("episodes", 0) << " episodes (" << s.value("checked", 0)
             << " checked, " << s.value("failed", 0) << " failed to build, "
-            << s.value("excluded", 0) << " excluded), " << s.value("frames", 0.0) << " frames: "
-            << (s.value("passed", false) ? "PASS" : "FAIL") << "\n";
+            << s.value("excluded", 0) << " excluded), " << s.value("frames", 0.0)
+            << " frames: " << (s.value("passed", false) ? "PASS" : "FAIL") << "\n";
   for (size_t i = 0; i < rebuilt.size() && i < 5; ++i)
     std::cout << "  rebuilt first (changed on disk): " << rebuilt[i] << "\n";
   if (rebuilt.size() > 5) std::cout << "  ... and " << rebuilt.size() - 5 << " more rebuilt\n";
@@ -290,8 +337,11 @@ int CmdReport(const Common& common, const ReportArgs& a, Registry& registry) {
       fails = true;
     char line[160];
     std::snprintf(line, sizeof(line), "  %-4s  %-7s  %-25s %6lld / %lld",
-                  failed ? "FAIL" : status == "pass" ? "ok" : "n/a", severity.c_str(),
-                  c.value("name", "").c_str(), static_cast<long long>(c.value("failing", 0)),
+                  failed             ? "FAIL"
+                  : status == "pass" ? "ok"
+                                     : "n/a",
+                  severity.c_str(), c.value("name", "").c_str(),
+                  static_cast<long long>(c.value("failing", 0)),
                   static_cast<long long>(c.value("checked", 0)));
     std::cout << line;
     if (status == "not_applicable") std::cout << "  " << c.value("reason", "").substr(0, 70);
@@ -424,21 +474,25 @@ int RunCli(int argc, char** argv, Registry& registry) {
       ->capture_default_str();
   app.fallthrough();
   app.footer(
-      "Exit codes: 0 ok, 1 an item failed, 2 bad input or usage, 3 workspace locked.\n"
+      "Exit codes: 0 ok, 1 an item failed, 2 bad input or usage, 3 workspace locked, 4 a report\n"
+      "check of --fail-on severity failed (report --fail-on).\n"
       "Run `giftprep COMMAND --help` for each command's options and examples.");
 
   std::string init_dir;
   std::string init_source = "data";
-  std::string init_pattern = "*";
+  std::string init_pattern;
   bool init_force = false;
   auto* init = app.add_subcommand("init", "create a workspace file (giftprep.yaml)");
   init->add_option("dir", init_dir, "folder to create it in (default: current)");
   init->add_option("--source", init_source, "folder of episodes, relative to the workspace")
       ->capture_default_str();
-  init->add_option("--pattern", init_pattern, "glob of episode file names")->capture_default_str();
+  init->add_option("--pattern", init_pattern,
+                   "glob of episode file names (default: what is found in --source: HDF5 demo "
+                   "files, RGB-D episode folders; else every file)");
   init->add_flag("--force", init_force, "overwrite an existing giftprep.yaml");
   init->footer(
-      "Examples:\n  giftprep init ws --source demos --pattern '*.hdf5'\n  giftprep -w ws status");
+      "Examples:\n  giftprep init ws --source demos\n  giftprep init ws --source demos --pattern "
+      "'*.hdf5'\n  giftprep -w ws status");
 
   MakeArgs make_args;
   auto* make = app.add_subcommand("make", "build what is stale, episodes in parallel");
@@ -503,8 +557,9 @@ int RunCli(int argc, char** argv, Registry& registry) {
 
   ReportArgs report_args;
   auto* report = app.add_subcommand("report", "build and print the dataset validation report");
-  report->add_option("--fail-on", report_args.fail_on,
-                     "exit 4 when a check of this severity or worse fails (default: never)")
+  report
+      ->add_option("--fail-on", report_args.fail_on,
+                   "exit 4 when a check of this severity or worse fails (default: never)")
       ->check(CLI::IsMember({"warning", "error"}));
   report->add_option("-j,--jobs", report_args.jobs, "episodes in parallel (default: make.jobs)");
   report->add_flag("--wait", report_args.wait, "wait for the workspace lock");
@@ -534,7 +589,11 @@ int RunCli(int argc, char** argv, Registry& registry) {
     return 2;
   }
 
-  if (*init) return CmdInit(init_dir, init_source, init_pattern, init_force, registry);
+  if (*init) {
+    const std::optional<std::string> pattern =
+        init->count("--pattern") > 0 ? std::optional<std::string>(init_pattern) : std::nullopt;
+    return CmdInit(init_dir, init_source, pattern, init_force, registry);
+  }
   if (*make) return CmdMake(common, make_args, force_opt->count() > 0, registry);
   if (*status) return CmdStatus(common, status_args, registry);
   if (*clean)
