@@ -74,6 +74,7 @@ std::optional<fs::path> RelativePart(const fs::path& normal) {
 struct Resolution {
   bool found = false;
   fs::path path;
+  fs::path relative;  // the part looked for under a root (the first root's)
   std::vector<std::string> tried;
   std::string refused;  // non-empty: path escapes the roots
 };
@@ -110,6 +111,7 @@ Resolution Resolve(const std::string& recorded, const std::string& dir,
                   ") escapes the configured asset roots";
       return r;
     }
+    if (r.relative.empty()) r.relative = rel;
     const fs::path cand = (roots[i].lexical / rel).lexically_normal();
     if (!PathIsWithin(cand, roots[i].lexical) ||
         !PathIsWithin(ResolvedPath(cand), roots[i].canonical)) {
@@ -307,6 +309,7 @@ CompilerDirs ReadCompilerDirs(XMLElement* top) {
 struct AssetScan {
   std::vector<std::string> refused;
   std::vector<std::string> missing_lines;
+  std::vector<fs::path> missing_relative;  // what was looked for under the roots
   std::vector<std::string> fatal_missing;  // kinds drop_geoms cannot fix
   std::set<std::string> missing_meshes;
   std::set<std::string> missing_textures;
@@ -333,6 +336,7 @@ bool RebaseElement(XMLElement* el, const std::string& dir, const std::vector<Roo
     std::string line = ElementLabel(el) + " " + attr + "=" + Quote(value) + " not found; tried:";
     for (const std::string& t : r.tried) line += " " + t;
     scan.missing_lines.push_back(line);
+    if (!r.relative.empty()) scan.missing_relative.push_back(r.relative);
     missing = true;
   }
   return missing;
@@ -371,24 +375,76 @@ AssetScan RebaseAssets(const std::vector<XMLElement*>& all, const CompilerDirs& 
   return scan;
 }
 
+// Bounds on the search for a better asset root: folders this deep below a root, entries seen.
+constexpr int kSuggestDepth = 6;
+constexpr size_t kSuggestEntries = 50000;
+
+// A folder below the roots under which the most of the `missing` relative paths exist (at least
+// one): where an asset root should point. Empty when there is none within the search bounds.
+std::string SuggestRoot(const std::vector<Root>& roots, const std::vector<fs::path>& missing) {
+  // A sample of the missing files keeps the search to a few stats per folder.
+  const std::vector<fs::path> sample(
+      missing.begin(),
+      missing.begin() + std::min<std::ptrdiff_t>(static_cast<std::ptrdiff_t>(missing.size()), 8));
+  std::string best;
+  size_t best_found = 0;
+  size_t seen = 0;
+  for (const Root& root : roots) {
+    std::error_code ec;
+    for (auto it = fs::recursive_directory_iterator(root.lexical, ec);
+         !ec && it != fs::end(it) && seen < kSuggestEntries; it.increment(ec), ++seen) {
+      if (it.depth() >= kSuggestDepth) it.disable_recursion_pending();
+      if (!it->is_directory(ec)) continue;
+      size_t found = 0;
+      for (const fs::path& rel : sample) found += fs::is_regular_file(it->path() / rel, ec);
+      if (found > best_found) best_found = found, best = it->path().string();
+      if (best_found == sample.size()) return best;
+    }
+  }
+  return best;
+}
+
+// How to fix missing files: the keys to set, and a root that holds them when one is found.
+std::string MissingAssetsFix(const AssetScan& scan, const std::vector<Root>& roots,
+                             const std::string& field, bool drop) {
+  const std::string suggested = SuggestRoot(roots, scan.missing_relative);
+  std::string fix = "fix: ";
+  if (!suggested.empty()) {
+    fix += "they are under " + Quote(suggested) + ": set " + field + ".asset_roots to it";
+  } else {
+    fix += "set " + field +
+           ".asset_roots to the folder that holds them (robosuite: a copy of "
+           "robosuite/models/assets; LIBERO: the libero package folder)";
+  }
+  if (!drop) fix += ", or " + field + ".missing_assets: drop_geoms to replay without them (warned)";
+  return fix;
+}
+
+// At most this many missing files are listed; a count stands for the rest.
+constexpr size_t kListedMissing = 5;
+
 // Refused paths always fail; missing files fail unless drop_geoms can drop them.
-Status CheckAssets(const AssetScan& scan, bool drop, const std::string& source_label,
-                   const std::string& roots_text) {
+Status CheckAssets(const AssetScan& scan, const ModelLoadOptions& options,
+                   const std::string& source_label, const AssetRoots& roots) {
+  const bool drop = options.missing_assets == "drop_geoms";
   if (!scan.refused.empty()) {
     std::string msg = source_label + ": " + std::to_string(scan.refused.size()) +
-                      " asset path(s) refused (asset roots: " + roots_text + "):";
+                      " asset path(s) refused (asset roots: " + roots.text + "):";
     for (const std::string& l : scan.refused) msg += "\n  " + l;
     return InvalidInput(msg);
   }
-  if (!scan.missing_lines.empty() && (!drop || !scan.fatal_missing.empty())) {
-    std::string msg = source_label + ": " + std::to_string(scan.missing_lines.size()) +
-                      " asset file(s) missing under the asset roots (" + roots_text + ")";
-    if (drop) msg += "; missing_assets: drop_geoms cannot drop hfield / skin / include files";
-    msg += ":";
-    for (const std::string& l : scan.missing_lines) msg += "\n  " + l;
-    return NotFound(msg);
+  if (scan.missing_lines.empty() || (drop && scan.fatal_missing.empty())) return Status::Ok();
+  std::string msg = source_label + ": " + std::to_string(scan.missing_lines.size()) +
+                    " asset file(s) missing under the asset roots (" + roots.text + ")";
+  if (drop) msg += "; missing_assets: drop_geoms cannot drop hfield / skin / include files";
+  msg += ":";
+  for (size_t i = 0; i < scan.missing_lines.size() && i < kListedMissing; ++i) {
+    msg += "\n  " + scan.missing_lines[i];
   }
-  return Status::Ok();
+  if (scan.missing_lines.size() > kListedMissing) {
+    msg += "\n  ... and " + std::to_string(scan.missing_lines.size() - kListedMissing) + " more";
+  }
+  return NotFound(msg + "\n" + MissingAssetsFix(scan, roots.roots, options.source_field, drop));
 }
 
 // The geoms and contact pairs that use a missing mesh (to delete), with the patches of defaults
@@ -495,8 +551,7 @@ StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOpt
   std::vector<XMLElement*> all;
   CollectElements(top, &all);
   const AssetScan scan = RebaseAssets(all, dirs, roots.roots);
-  GP_RETURN_IF_ERROR(
-      CheckAssets(scan, options.missing_assets == "drop_geoms", source_label, roots.text));
+  GP_RETURN_IF_ERROR(CheckAssets(scan, options, source_label, roots));
 
   PatchedModelXml out;
   if (!scan.to_delete.empty()) {

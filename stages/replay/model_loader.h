@@ -61,6 +61,8 @@ struct ModelLoadOptions {
   // the compiler itself makes an mjData: robosuite's njmax = 5000 costs ~1 GB and over a second
   // per load. A replay that fills the lowered limits raises them back (replay_stage.cc).
   int size_limit = 0;
+  // The configuration entry these options come from ("sources.lift"): messages name its keys.
+  std::string source_field = "the source";
 
   // Names the offending field, value and rule, e.g.
   // "model.missing_assets: \"skip\" is not one of error | drop_geoms".

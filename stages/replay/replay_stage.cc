@@ -9,6 +9,7 @@
 #include <limits>
 #include <map>
 #include <memory>
+#include <mutex>
 #include <set>
 #include <utility>
 
@@ -116,9 +117,35 @@ class ReplayStage : public Stage {
 
  private:
   Status Replay(EpisodeContext& ctx, const ReplayOptions& opt) const;
+  // A missing-assets error told in full once per run: the demos of one file share its model, so
+  // a later demo missing the same files gets one line naming the first (and the fix).
+  Status ShortenRepeatedMissingAssets(const Status& error, const std::string& label) const;
   StageInfo info_;
   mutable RendererPool renderers_;
+  mutable std::mutex missing_mutex_;
+  mutable std::map<std::string, std::string> missing_reported_;  // error text after the label
 };
+
+Status ReplayStage::ShortenRepeatedMissingAssets(const Status& error,
+                                                 const std::string& label) const {
+  const std::string& msg = error.message();
+  if (error.code() != StatusCode::kNotFound || !msg.starts_with(label + ": ") ||
+      msg.find(" asset file(s) missing under the asset roots") == std::string::npos) {
+    return error;
+  }
+  const std::string body = msg.substr(label.size());
+  std::string first;
+  {
+    std::lock_guard<std::mutex> lock(missing_mutex_);
+    auto [it, added] = missing_reported_.emplace(body, label);
+    if (added) return error;
+    first = it->second;
+  }
+  const std::string count = body.substr(2, body.find(" missing") - 2);  // "7 asset file(s)"
+  return NotFound(label + ": the " + count + " missing for " + first +
+                  " are missing here too (listed in that error)\n" +
+                  body.substr(body.rfind('\n') + 1));
+}
 
 // The model of a demo, compiled for rendering at the configured size.
 StatusOr<LoadedModel> LoadReplayModel(const EpisodeRef& ep, const ModelXml& xml,
@@ -131,7 +158,8 @@ StatusOr<LoadedModel> LoadReplayModel(const EpisodeRef& ep, const ModelXml& xml,
   if (load.asset_roots.empty()) load.asset_roots.push_back(ep.source_path.parent_path().string());
   load.missing_assets = src_cfg.value("missing_assets", "error");
   load.size_limit = kReplaySizeLimit;
-  GP_RETURN_IF_ERROR(load.Validate().WithContext("sources." + ep.source_name));
+  load.source_field = "sources." + ep.source_name;
+  GP_RETURN_IF_ERROR(load.Validate().WithContext(load.source_field));
   GP_ASSIGN_OR_RETURN(LoadedModel model, LoadModel(xml.xml, load, xml.origin));
   for (const auto& w : model.warnings()) sink.Warn(w);
   mjModel* m = model.mutable_model();
@@ -607,7 +635,9 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
   const SourceFile& src = record.source;
   const Matrix& states = record.states;
 
-  GP_ASSIGN_OR_RETURN(LoadedModel model, LoadReplayModel(ep, record.model, opt, ctx.sink));
+  StatusOr<LoadedModel> loaded = LoadReplayModel(ep, record.model, opt, ctx.sink);
+  if (!loaded.ok()) return ShortenRepeatedMissingAssets(loaded.status(), record.model.origin);
+  LoadedModel model = std::move(loaded).value();
   mjModel* m = model.mutable_model();
   const size_t width = 1 + static_cast<size_t>(m->nq) + static_cast<size_t>(m->nv);
   if (states.cols != width) {

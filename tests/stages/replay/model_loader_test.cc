@@ -123,6 +123,19 @@ TEST(LiftModelTest, MissingAssetsErrorListsBothFilesInOneMessage) {
       << msg;
 }
 
+TEST(LiftModelTest, MissingAssetsNameTheKeysThatFixThem) {
+  ASSERT_FALSE(LiftModelXml().empty());
+  ModelLoadOptions o = LiftOptions("error");
+  o.source_field = "sources.lift";
+  StatusOr<LoadedModel> m = LoadModel(LiftModelXml(), o, "demo.hdf5 demo_1");
+  ASSERT_FALSE(m.ok());
+  const std::string msg = m.status().message();
+  EXPECT_NE(msg.find("\nfix: set sources.lift.asset_roots to the folder that holds them"),
+            std::string::npos)
+      << msg;
+  EXPECT_NE(msg.find("or sources.lift.missing_assets: drop_geoms"), std::string::npos) << msg;
+}
+
 TEST(LiftModelTest, DropGeomsLoadsInMujoco3) {
   ASSERT_FALSE(LiftModelXml().empty());
   StatusOr<LoadedModel> m =
@@ -405,6 +418,36 @@ TEST(ModelPatchTest, MalformedXmlIsAnError) {
   StatusOr<PatchedModelXml> p = PatchModelXml("<mujoco><worldbody>", o, "bad.xml");
   ASSERT_FALSE(p.ok());
   EXPECT_NE(p.status().message().find("bad.xml"), std::string::npos);
+}
+
+// Many missing files: five are listed, with a count of the rest; a folder below the root that
+// holds them is suggested as the root.
+TEST_F(ScratchRoot, MissingAssetsAreListedBrieflyWithTheRootThatHoldsThem) {
+  const fs::path copy = dir_ / "root" / "downloads" / "robosuite" / "models" / "assets";
+  std::string asset;
+  for (int i = 0; i < 7; ++i) {
+    const std::string name = "part" + std::to_string(i);
+    fs::create_directories(copy / "meshes");
+    fs::copy_file(dir_ / "root" / "meshes" / "tet.obj", copy / "meshes" / (name + ".obj"));
+    asset += "<mesh name=\"" + name + "\" file=\"/home/collector/robosuite/models/assets/meshes/" +
+             name + ".obj\"/>";
+  }
+  ModelLoadOptions o = Options();
+  o.source_field = "sources.demos";
+  StatusOr<PatchedModelXml> p = PatchModelXml(WithBody(asset, ""), o, "x.hdf5 demo_0");
+  ASSERT_FALSE(p.ok());
+  const std::string msg = p.status().message();
+  EXPECT_NE(msg.find("7 asset file(s) missing"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("part4.obj"), std::string::npos) << msg;
+  EXPECT_EQ(msg.find("part5"), std::string::npos) << msg;  // beyond the five listed
+  EXPECT_NE(msg.find("... and 2 more"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("fix: they are under \"" + copy.string() +
+                     "\": set sources.demos.asset_roots to it"),
+            std::string::npos)
+      << msg;
+  // With that root, the files resolve.
+  o.asset_roots = {copy.string()};
+  EXPECT_TRUE(PatchModelXml(WithBody(asset, ""), o, "x.hdf5 demo_0").ok());
 }
 
 }  // namespace

@@ -483,6 +483,31 @@ TEST(LiftReplay, MissingAssetsUnderErrorNameBothMeshesAndWriteNothing) {
   EXPECT_NE(all.find("link5_vis_2.obj"), std::string::npos) << all;
   EXPECT_NE(all.find("link6_vis_16.obj"), std::string::npos) << all;
   EXPECT_FALSE(fs::exists(ws.path() / "out" / "replay" / "lift" / "robosuite-lift" / "demo_1"));
+  EXPECT_NE(all.find("fix: set sources.lift.asset_roots"), std::string::npos) << all;
+}
+
+TEST(LiftReplay, MissingAssetsAreListedOncePerFile) {
+  // The file's three demos share a model: the list of missing meshes is told once, the other two
+  // demos get a line naming that demo, with the fix.
+  TempDir ws;
+  WriteText(ws.path() / "giftprep.yaml", LiftConfig("error"));
+  CommandResult r = Giftprep(ws.path(), {"make", "replay", "-k", "-j", "1"});
+  EXPECT_EQ(r.exit_code, 1) << r.out << r.err;
+  const std::string all = r.out + r.err;
+  size_t listed = 0;
+  for (size_t at = all.find("link5_vis_2.obj"); at != std::string::npos;
+       at = all.find("link5_vis_2.obj", at + 1)) {
+    ++listed;
+  }
+  // Named in the one full list (as the mesh and as the path tried), in no other demo's error.
+  EXPECT_EQ(listed, 2U) << all;
+  size_t repeats = 0;
+  for (size_t at = all.find("are missing here too"); at != std::string::npos;
+       at = all.find("are missing here too", at + 1)) {
+    ++repeats;
+  }
+  EXPECT_EQ(repeats, 2U) << all;
+  EXPECT_NE(all.find("the 2 asset file(s) missing for "), std::string::npos) << all;
 }
 
 // ---- bad inputs ---------------------------------------------------------------------------------
