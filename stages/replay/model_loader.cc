@@ -622,6 +622,12 @@ bool LoadedModel::HasGeom(const std::string& name) const {
 bool LoadedModel::HasCamera(const std::string& name) const {
   return mj_name2id(model_, mjOBJ_CAMERA, name.c_str()) >= 0;
 }
+std::vector<std::string> LoadedModel::CameraNames() const {
+  std::vector<std::string> names;
+  names.reserve(static_cast<size_t>(model_->ncam));
+  for (int c = 0; c < model_->ncam; ++c) names.emplace_back(mj_id2name(model_, mjOBJ_CAMERA, c));
+  return names;
+}
 std::optional<double> LoadedModel::CameraFovyDegrees(const std::string& name) const {
   const int id = mj_name2id(model_, mjOBJ_CAMERA, name.c_str());
   if (id < 0) return std::nullopt;

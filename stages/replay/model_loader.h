@@ -110,6 +110,7 @@ class LoadedModel {
   bool HasJoint(const std::string& name) const;
   bool HasGeom(const std::string& name) const;
   bool HasCamera(const std::string& name) const;
+  std::vector<std::string> CameraNames() const;  // in model order
   // The camera's vertical field of view in degrees, or nullopt for an unknown camera.
   std::optional<double> CameraFovyDegrees(const std::string& name) const;
 

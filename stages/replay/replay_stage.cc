@@ -150,15 +150,7 @@ Status ReplayStage::ShortenRepeatedMissingAssets(const Status& error,
 // The model of a demo, compiled for rendering at the configured size.
 StatusOr<LoadedModel> LoadReplayModel(const EpisodeRef& ep, const ModelXml& xml,
                                       const ReplayOptions& opt, OutputSink& sink) {
-  const json& src_cfg = ep.source_config;
-  ModelLoadOptions load;
-  for (const auto& root : src_cfg.value("asset_roots", std::vector<std::string>{})) {
-    load.asset_roots.push_back((ep.workspace_root / root).lexically_normal().string());
-  }
-  if (load.asset_roots.empty()) load.asset_roots.push_back(ep.source_path.parent_path().string());
-  load.missing_assets = src_cfg.value("missing_assets", "error");
-  load.size_limit = kReplaySizeLimit;
-  load.source_field = "sources." + ep.source_name;
+  const ModelLoadOptions load = ReplayModelLoadOptions(ep);
   GP_RETURN_IF_ERROR(load.Validate().WithContext(load.source_field));
   GP_ASSIGN_OR_RETURN(LoadedModel model, LoadModel(xml.xml, load, xml.origin));
   for (const auto& w : model.warnings()) sink.Warn(w);
@@ -714,6 +706,19 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
 }
 
 }  // namespace
+
+ModelLoadOptions ReplayModelLoadOptions(const EpisodeRef& ep) {
+  const json& src_cfg = ep.source_config;
+  ModelLoadOptions load;
+  for (const auto& root : src_cfg.value("asset_roots", std::vector<std::string>{})) {
+    load.asset_roots.push_back((ep.workspace_root / root).lexically_normal().string());
+  }
+  if (load.asset_roots.empty()) load.asset_roots.push_back(ep.source_path.parent_path().string());
+  load.missing_assets = src_cfg.value("missing_assets", "error");
+  load.size_limit = kReplaySizeLimit;
+  load.source_field = "sources." + ep.source_name;
+  return load;
+}
 
 std::unique_ptr<Stage> MakeReplayStage() { return std::make_unique<ReplayStage>(); }
 

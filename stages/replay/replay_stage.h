@@ -12,6 +12,7 @@
 
 #include "pipeline/stage.h"
 #include "pipeline/status.h"
+#include "stages/replay/model_loader.h"
 #include "stages/replay/replay_options.h"
 
 namespace giftprep::replay {
@@ -21,5 +22,9 @@ namespace giftprep::replay {
 inline constexpr int kReplayCodeVersion = 4;
 
 std::unique_ptr<Stage> MakeReplayStage();
+
+// How replay loads the model of `episode`'s source: its `asset_roots` against the workspace (the
+// HDF5 file's folder when none is given), `missing_assets`, and replay's size limit.
+ModelLoadOptions ReplayModelLoadOptions(const EpisodeRef& episode);
 
 }  // namespace giftprep::replay

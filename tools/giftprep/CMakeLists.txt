@@ -1,7 +1,7 @@
 giftprep_library(giftprep_cli
-  SOURCES cli.cc
+  SOURCES cli.cc inspect.cc
   PUBLIC_DEPS giftprep_pipeline giftprep_replay
-  PRIVATE_DEPS CLI11::CLI11)
+  PRIVATE_DEPS CLI11::CLI11 giftprep_episode giftprep_affordance)
 target_compile_definitions(giftprep_cli PRIVATE GIFTPREP_VERSION="${PROJECT_VERSION}")
 
 add_executable(giftprep main.cc)

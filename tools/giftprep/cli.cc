@@ -17,6 +17,7 @@
 #include "pipeline/workspace.h"
 #include "stages/replay/bddl.h"
 #include "stages/replay/hdf5_source.h"
+#include "tools/giftprep/inspect.h"
 
 #ifndef GIFTPREP_VERSION
 #define GIFTPREP_VERSION "0.0.0"
@@ -376,12 +377,21 @@ int CmdReport(const Common& common, const ReportArgs& a, Registry& registry) {
   return fails ? kReportFindingsExit : 0;
 }
 
-// "a.b[0].c: value" lines: greppable, and readable without a JSON viewer.
+// A list of numbers or strings that reads on one line (a shape, a grid, camera names).
+bool ShortScalarList(const json& j) {
+  for (const json& v : j) {
+    if (v.is_structured()) return false;
+  }
+  return j.dump().size() <= 100;
+}
+
+// "a.b[0].c: value" lines: greppable, and readable without a JSON viewer; short lists of
+// scalars stay on one line ("shape: [81,5,20]").
 std::string Flatten(const json& j, const std::string& prefix = "") {
   std::string out;
   if (j.is_object() && !j.empty()) {
     for (const auto& [k, v] : j.items()) out += Flatten(v, prefix.empty() ? k : prefix + "." + k);
-  } else if (j.is_array() && !j.empty()) {
+  } else if (j.is_array() && !j.empty() && !ShortScalarList(j)) {
     for (size_t i = 0; i < j.size(); ++i)
       out += Flatten(j[i], prefix + "[" + std::to_string(i) + "]");
   } else {
@@ -425,10 +435,19 @@ int CmdInspect(const Common& common, const std::string& target, bool as_json, Re
          {"objects_of_interest", interest},
          {"goal", task->goal}};
   } else if (fs::is_regular_file(p, ec) && (p.extension() == ".hdf5" || p.extension() == ".h5")) {
-    auto source = replay::OpenSource(p.string());
-    if (!source.ok()) return Report(source.status());
-    j = replay::DescribeSource(*source);
-    j["kind"] = "hdf5 source";
+    // With the workspace's asset roots when one of its sources lists the file.
+    std::optional<Workspace> ws;
+    if (fs::exists(fs::path(common.workspace) / kConfigFileName, ec)) {
+      auto opened = OpenWorkspace(common.workspace, registry);
+      if (opened.ok()) ws = std::move(*opened);
+    }
+    auto described = cli::InspectHdf5(p, ws);
+    if (!described.ok()) return Report(described.status());
+    j = std::move(*described);
+  } else if (fs::is_regular_file(p, ec) && p.extension() == ".safetensors") {
+    auto described = cli::InspectSafetensors(p);
+    if (!described.ok()) return Report(described.status());
+    j = std::move(*described);
   } else if (fs::is_regular_file(p, ec)) {
     auto digest = HashFile(p);
     if (!digest.ok()) return Report(digest.status());
@@ -437,20 +456,12 @@ int CmdInspect(const Common& common, const std::string& target, bool as_json, Re
          {"size", fs::file_size(p, ec)},
          {"digest", *digest}};
   } else {
-    // An episode id of the workspace: its manifest record.
+    // An episode id of the workspace: what its artifacts and the report say of it.
     auto ws = OpenWorkspace(common.workspace, registry);
     if (!ws.ok()) return Report(ws.status());
-    auto rec = LoadEpisodeRecord(ws->ManifestDir(), target);
-    if (!rec.ok()) return Report(rec.status());
-    if (!rec->has_value()) {
-      bool known = false;
-      for (const auto& e : ws->episodes) known = known || e.id == target;
-      return Report(NotFound(
-          target + (known ? ": episode has not been built yet"
-                          : ": not a file, and not an episode of " + ws->config_path.string())));
-    }
-    j = ToJson(**rec);
-    j["kind"] = "episode record";
+    auto described = cli::InspectEpisode(*ws, registry, target);
+    if (!described.ok()) return Report(described.status());
+    j = std::move(*described);
   }
   if (as_json) {
     std::cout << j.dump(2) << "\n";

@@ -471,6 +471,56 @@ TEST_F(Report, AReportOnNoFramesFails) {
       << check.dump();
 }
 
+TEST_F(Report, InspectShowsContent) {
+  // `inspect` of an episode, a cache file and a source file shows what they hold.
+  const fs::path ws = Workspace("ws", Config(""));
+  ASSERT_EQ(Giftprep(ws, {"report"}).exit_code, 0);
+  const std::string id = "libero/pick_place/demo_0";
+  CommandResult episode = Giftprep(ws, {"inspect", id, "--json"});
+  ASSERT_EQ(episode.exit_code, 0) << episode.err;
+  const json e = json::parse(episode.out);
+  EXPECT_EQ(e["kind"], "episode");
+  EXPECT_EQ(e["episode"]["instruction"], "put the red cube in the basket") << e.dump();
+  EXPECT_EQ(e["episode"]["cameras"], json({"agentview 128x128", "robot0_eye_in_hand 128x128"}));
+  EXPECT_GT(e["episode"]["frames_kept"].get<int64_t>(), 0);
+  EXPECT_TRUE(e["anchor"]["entity"].is_string()) << e.dump();
+  EXPECT_EQ(e["report"]["status"], "checked") << e.dump();
+  EXPECT_EQ(e["stages"]["replay"]["state"], "built");
+  EXPECT_EQ(e.dump().find("inode"), std::string::npos) << e.dump();
+
+  const json index = ReadJson(ws / "out" / "cache" / "index.json");
+  const fs::path file = ws / "out" / "cache" / index["episodes"][0]["path"].get<std::string>();
+  CommandResult cache = Giftprep(ws, {"inspect", file.string(), "--json"});
+  ASSERT_EQ(cache.exit_code, 0) << cache.err;
+  const json c = json::parse(cache.out);
+  EXPECT_EQ(c["kind"], "safetensors");
+  bool tokens = false;
+  for (const json& t : c["tensors"]) {
+    if (t["name"] != "affordance/tokens") continue;
+    tokens = true;
+    EXPECT_EQ(t["dtype"], "F32");
+    EXPECT_EQ(t["shape"][1], 5);
+    EXPECT_EQ(t["shape"][2], 20);
+  }
+  EXPECT_TRUE(tokens) << c.dump();
+  EXPECT_TRUE(c["metadata"]["metadata"].is_object()) << c.dump();
+
+  CommandResult source =
+      Giftprep(ws, {"inspect", (ws / "libero" / "pick_place_demo.hdf5").string(), "--json"});
+  ASSERT_EQ(source.exit_code, 0) << source.err;
+  const json h = json::parse(source.out);
+  EXPECT_EQ(h["model"]["assets"], "resolve") << h.dump();
+  EXPECT_EQ(h["model"]["source"], "libero");
+  const std::vector<std::string> cameras = h["model"]["cameras"];
+  EXPECT_NE(std::find(cameras.begin(), cameras.end(), "agentview"), cameras.end()) << h.dump();
+
+  // A file that is not safetensors is refused, naming it.
+  WriteText(ws / "bad.safetensors", "not a tensor file");
+  CommandResult bad = Giftprep(ws, {"inspect", (ws / "bad.safetensors").string()});
+  EXPECT_EQ(bad.exit_code, 2) << bad.out << bad.err;
+  EXPECT_NE(bad.err.find("bad.safetensors"), std::string::npos) << bad.err;
+}
+
 TEST_F(Report, EmptyGoalMaskIsFlagged) {
   // A source without a BDDL lists its entities by hand (robomimic / robosuite files): here the
   // list names a distractor the robot never approaches, so the wrist camera never sees it.
