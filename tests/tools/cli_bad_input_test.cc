@@ -133,6 +133,22 @@ TEST_F(BadInputTest, BadCommandLineValues) {
   ExpectRejected({"make", "--no-such-flag"}, {"giftprep: error:"});
 }
 
+// -e takes one value (repeat it, or use a comma list): a stage name after it is a target, not
+// an episode pattern that matches nothing.
+TEST_F(BadInputTest, AStageNameAfterAnEpisodeIsATarget) {
+  for (const std::vector<std::string>& args :
+       {std::vector<std::string>{"make", "-n", "-e", "demos/ep_01", "alpha"},
+        std::vector<std::string>{"make", "-n", "-e", "demos/ep_01", "-e", "demos/ep_02", "alpha"},
+        std::vector<std::string>{"status", "-e", "demos/ep_01,demos/ep_02", "alpha"}}) {
+    std::vector<std::string> argv = {BinaryPath("giftprep-testcli").string(), "-w",
+                                     ws_.path().string()};
+    argv.insert(argv.end(), args.begin(), args.end());
+    CommandResult r = RunCommand(argv);
+    EXPECT_EQ(r.exit_code, 0) << r.out << r.err;
+    EXPECT_EQ(r.err.find("matches no episode"), std::string::npos) << r.err;
+  }
+}
+
 // The top-level help lists every exit code the commands use.
 TEST(CliHelp, ListsEveryExitCode) {
   CommandResult r = RunCommand({BinaryPath("giftprep-testcli").string(), "--help"});

@@ -509,8 +509,10 @@ int RunCli(int argc, char** argv, Registry& registry) {
   auto* make = app.add_subcommand("make", "build what is stale, episodes in parallel");
   make->add_option("targets", make_args.targets,
                    "stages to build (with their upstream); default all");
+  // One value per -e (repeat it, or use a comma list): a stage name after it stays a target.
   make->add_option("-e,--episodes", make_args.episodes,
-                   "episodes: ids, globs ('lift/*'), ranges ('lift/demo_{0..9}'), comma lists");
+                   "episodes: ids, globs ('lift/*'), ranges ('lift/demo_{0..9}'), comma lists")
+      ->allow_extra_args(false);
   make->add_option("-j,--jobs", make_args.jobs, "episodes in parallel (default: make.jobs)");
   make->add_flag("-n,--dry-run", make_args.dry_run, "print what would run and why; change nothing");
   auto* force_opt = make->add_option("--force", make_args.force,
@@ -538,7 +540,8 @@ int RunCli(int argc, char** argv, Registry& registry) {
   StatusArgs status_args;
   auto* status = app.add_subcommand("status", "what is fresh and what is stale");
   status->add_option("targets", status_args.targets, "stages (with their upstream); default all");
-  status->add_option("-e,--episodes", status_args.episodes, "episodes, as for make");
+  status->add_option("-e,--episodes", status_args.episodes, "episodes, as for make")
+      ->allow_extra_args(false);
   status->add_flag("--explain", status_args.explain, "one line per stale item with the reason");
   status->add_flag("--json", status_args.json, "one JSON record per (stage, episode)");
   status->add_option("--shard", status_args.shard, "I/N, as for make");
@@ -552,7 +555,8 @@ int RunCli(int argc, char** argv, Registry& registry) {
   bool clean_wait = false;
   auto* clean = app.add_subcommand("clean", "remove outputs and records (then they rebuild)");
   clean->add_option("stages", clean_stages, "stages to clean; default all");
-  clean->add_option("-e,--episodes", clean_episodes, "episodes, as for make");
+  clean->add_option("-e,--episodes", clean_episodes, "episodes, as for make")
+      ->allow_extra_args(false);
   clean->add_flag("--all", clean_all, "also remove the .giftprep state folder");
   clean->add_flag("--wait", clean_wait, "wait for the workspace lock");
   clean->footer("Examples:\n  giftprep clean affordance -e 'lift/*'\n  giftprep clean --all");
