@@ -428,6 +428,23 @@ class SafetensorsReaderTest(TempDirTest):
 
 # ----------------------------------------------------------------------------- cache tests
 
+class PackageTest(unittest.TestCase):
+    def test_installed_in_the_project_environment(self) -> None:
+        # tools/bootstrap installs tools/python: the environment's interpreter finds the package
+        # and its command without PYTHONPATH.
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        python = os.environ.get("GIFTPREP_PYTHON", sys.executable)
+        code = ("import importlib.metadata as m, giftprep_cache; "
+                "print(m.version('giftprep-cache'), giftprep_cache.__file__)")
+        r = subprocess.run([python, "-c", code], env=env, capture_output=True, text=True,
+                           cwd="/")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertIn("site-packages", r.stdout)
+        script = os.path.join(os.path.dirname(python), "giftprep-cache")
+        r = subprocess.run([script, "--help"], env=env, capture_output=True, text=True)
+        self.assertEqual(r.returncode, 0, r.stderr)
+
+
 class CacheIndexTest(TempDirTest):
     def test_opens_episodes_by_position_and_id(self) -> None:
         index_path = build_cache(self.tmp, binary=True)
@@ -664,7 +681,10 @@ class DatasetTest(TempDirTest):
             item = ds[i]
             self.assertEqual(item["episode_id"], episode_id)
             self.assertEqual(item["frame"], t)
-            self.assertEqual(set(item) - {"episode_id", "frame"}, set(arrays))
+            self.assertEqual(set(item) - {"episode_id", "frame", "instruction", "views"},
+                             set(arrays))
+            self.assertEqual(item["instruction"], "pick it up")
+            self.assertEqual(item["views"], VIEWS)
             for name, array in arrays.items():
                 with self.subTest(item=i, tensor=name):
                     self.assertIsInstance(item[name], torch.Tensor)
@@ -701,12 +721,41 @@ class DatasetTest(TempDirTest):
         index_path = build_cache(self.tmp)
         ds = GiftCacheDataset(index_path, keys=["affordance/tokens"],
                               transform=lambda item: {**item, "extra": 1})
-        self.assertEqual(set(ds[0]), {"affordance/tokens", "episode_id", "frame", "extra"})
+        self.assertEqual(set(ds[0]), {"affordance/tokens", "episode_id", "frame", "instruction",
+                                      "views", "extra"})
         with self.assertRaisesRegex(ValueError, "unknown item key"):
             GiftCacheDataset(index_path, keys=["rgb"])
         ds = GiftCacheDataset(index_path, keys=["goal/mask_binary"])  # absent from these files
         with self.assertRaisesRegex(CacheError, "goal/mask_binary"):
             ds[0]
+
+    def test_an_episode_subset_by_ids_and_globs(self) -> None:
+        from giftprep_cache import GiftCacheDataset
+        index_path = build_cache(self.tmp)
+        ds = GiftCacheDataset(index_path, episodes=["libero/*", "robomimic/lift/demo_7"])
+        self.assertEqual([e.episode_id for e in ds.entries],
+                         ["libero/pick_place/demo_1", "libero/pick_place/demo_2",
+                          "libero/stack/demo_0", "robomimic/lift/demo_7"])
+        ds = GiftCacheDataset(index_path, episodes=["libero/stack/*"])
+        self.assertEqual(len(ds), 5)
+        self.assertEqual({ds[i]["episode_id"] for i in range(len(ds))}, {"libero/stack/demo_0"})
+        with self.assertRaisesRegex(ValueError, r"'lift/\*' matches no episode"):
+            GiftCacheDataset(index_path, episodes=["lift/*"])
+        with self.assertRaisesRegex(TypeError, "one string"):
+            GiftCacheDataset(index_path, episodes="libero/*")
+
+    def test_statistics_from_the_index(self) -> None:
+        from giftprep_cache import GiftCacheDataset
+        index_path = build_cache(self.tmp)
+        stats = GiftCacheDataset(index_path, episodes=["libero/stack/*"]).statistics()
+        self.assertEqual(stats["episodes"], len(EPISODES))
+        self.assertEqual(stats["frames"], sum(f for _, f in EPISODES))
+        self.assertEqual(stats["selected_episodes"], 1)
+        self.assertEqual(stats["selected_frames"], 5)
+        self.assertEqual(stats["views"], VIEWS)
+        self.assertEqual(stats["geometry_grid"], GRID)
+        self.assertEqual((stats["dim"], stats["slots"]), (DIM, SLOTS))
+        self.assertEqual(stats["failed"], 1)
 
     def test_pickles_without_mappings(self) -> None:
         from giftprep_cache import GiftCacheDataset

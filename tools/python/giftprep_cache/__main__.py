@@ -84,7 +84,7 @@ def _check_dataset(index: CacheIndex, bad_episodes: set[int], problems: list[str
     except ImportError:
         notes.append("dataset not checked: torch is not importable by this interpreter")
         return False
-    from .dataset import GiftCacheDataset
+    from .dataset import TENSOR_KEYS, GiftCacheDataset
 
     try:
         ds = GiftCacheDataset(index.path)
@@ -102,7 +102,7 @@ def _check_dataset(index: CacheIndex, bad_episodes: set[int], problems: list[str
         try:
             item = ds[i]
             ep = ds.episode(position)
-            for name in [k for k in item if k not in ("episode_id", "frame")]:
+            for name in [k for k in item if k in TENSOR_KEYS]:
                 got = item[name]
                 if got.dtype == torch.bfloat16:
                     got_np = got.view(torch.int16).numpy().view(np.uint16)
@@ -113,6 +113,10 @@ def _check_dataset(index: CacheIndex, bad_episodes: set[int], problems: list[str
                 if got_np.shape != want.shape or got_np.tobytes() != want.tobytes():
                     problems.append(f"{ep.path}: dataset item {i} (frame {frame}) tensor "
                                     f"{name!r} differs from the file")
+            if item["instruction"] != ep.instruction or item["views"] != ep.views:
+                problems.append(f"{ep.path}: dataset item {i} has instruction "
+                                f"{item['instruction']!r} and views {item['views']}, the file "
+                                f"{ep.instruction!r} and {ep.views}")
             if item["episode_id"] != ep.episode_id or item["frame"] != frame:
                 problems.append(f"{ep.path}: dataset item {i} is ({item['episode_id']!r}, "
                                 f"{item['frame']}), expected ({ep.episode_id!r}, {frame})")

@@ -193,6 +193,20 @@ class CacheIndex:
         return EpisodeEntry(e["episode_id"], e["path"], e["frames"], e["bytes"], e["digest"])
 
     # ------------------------------------------------------------------------------ access
+    def statistics(self) -> dict[str, Any]:
+        """The dataset's totals and shape as the index states them: episodes, frames, bytes,
+        views, teacher_id, geometry_grid, goal_grid, dim (D), slots (K), failed and skipped
+        episode counts."""
+        return {**self.totals,
+                "views": list(self.views),
+                "teacher_id": self.teacher_id,
+                "geometry_grid": tuple(self.geometry_grid),
+                "goal_grid": tuple(self.goal_grid),
+                "dim": self.dim,
+                "slots": self.slots,
+                "failed": len(self.failed),
+                "skipped": len(self.skipped)}
+
     def __len__(self) -> int:
         return len(self.episodes)
 
@@ -301,6 +315,14 @@ class EpisodeFile:
         self.metadata = self.file.metadata
         self._check_metadata(index)
         self.geometry_dtype: str = self.metadata["geometry_dtype"]
+        #: View names, primary first (the order of the V axis).
+        self.views: list[str] = list(self._meta_json("views"))
+        details = self._meta_json("metadata")
+        if not isinstance(details, dict) or not isinstance(details.get("instruction", ""), str):
+            raise CacheError(f"{path}: __metadata__ 'metadata' is not an object with a string "
+                             "'instruction'")
+        #: The episode's language instruction ("" when the source has none).
+        self.instruction: str = details.get("instruction", "")
         self._check_tensors(index)
         if verify_digest:
             digest = xxh3_128_file_hexdigest(path)

@@ -12,6 +12,7 @@ is ever shared between processes.
 from __future__ import annotations
 
 import bisect
+import fnmatch
 import os
 from collections import OrderedDict
 from typing import Any, Callable, Iterable
@@ -24,6 +25,23 @@ from .cache import OPTIONAL_TENSORS, REQUIRED_TENSORS, CacheError, CacheIndex, E
     EpisodeFile
 
 __all__ = ["GiftCacheDataset", "TENSOR_KEYS"]
+
+
+def _select(index: CacheIndex, patterns: Iterable[str] | None) -> list[EpisodeEntry]:
+    """The index's entries whose ids match one of `patterns` (ids or fnmatch globs), in index
+    order; all of them when `patterns` is None."""
+    if patterns is None:
+        return list(index.episodes)
+    if isinstance(patterns, str):
+        raise TypeError("episodes: expected a list of episode ids or globs, got one string")
+    patterns = list(patterns)
+    if any(not isinstance(p, str) for p in patterns):
+        raise TypeError("episodes: expected a list of episode ids or globs")
+    for p in patterns:
+        if not any(fnmatch.fnmatchcase(e.episode_id, p) for e in index.episodes):
+            raise ValueError(f"episodes: {p!r} matches no episode of {index.path}")
+    return [e for e in index.episodes if any(fnmatch.fnmatchcase(e.episode_id, p)
+                                             for p in patterns)]
 
 #: The per-frame tensors an item can hold (the cache's tensor names).
 TENSOR_KEYS: tuple[str, ...] = REQUIRED_TENSORS + OPTIONAL_TENSORS
@@ -40,7 +58,12 @@ class GiftCacheDataset(Dataset):
     * `geometry/features` [V, h, w, D]: torch.float16, or torch.bfloat16 for BF16 caches
     * `geometry/valid` uint8 [V, h, w]
     * `frame_index` int64 scalar (source row)
-    * always `episode_id` (str) and `frame` (int, position within the episode)
+    * always `episode_id` (str), `frame` (int, position within the episode), `instruction`
+      (str, the episode's language instruction) and `views` (list of view names, the order of
+      the V axis)
+
+    `episodes` selects a subset: episode ids or globs (`fnmatch`, e.g. "lift/*"), in index
+    order; a pattern that matches no episode is a ValueError naming it.
 
     Tensors are copies of the frame (not views of the mapping), so they are writable and
     survive collation and transfer between processes. `transform`, when given, is applied to
@@ -49,10 +72,10 @@ class GiftCacheDataset(Dataset):
 
     def __init__(self, index_path: str | os.PathLike[str], keys: Iterable[str] | None = None,
                  transform: Callable[[dict[str, Any]], Any] | None = None,
-                 max_open_files: int = 16) -> None:
+                 max_open_files: int = 16, episodes: Iterable[str] | None = None) -> None:
         index = CacheIndex(index_path)
         self.index_path: str = index.path
-        self.entries: list[EpisodeEntry] = list(index.episodes)
+        self.entries: list[EpisodeEntry] = _select(index, episodes)
         self.paths: list[str] = [index.file_path(e) for e in self.entries]
         # starts[i] = global position of episode i's first frame.
         self.starts: list[int] = []
@@ -76,6 +99,13 @@ class GiftCacheDataset(Dataset):
 
     def __len__(self) -> int:
         return self._length
+
+    def statistics(self) -> dict[str, Any]:
+        """The index's totals and shape (`CacheIndex.statistics`), with `selected_episodes` and
+        `selected_frames` for the subset this dataset reads."""
+        return {**self.index.statistics(),
+                "selected_episodes": len(self.entries),
+                "selected_frames": self._length}
 
     def locate(self, i: int) -> tuple[int, int]:
         """(episode position, frame within it) of global item `i`."""
@@ -115,6 +145,8 @@ class GiftCacheDataset(Dataset):
             item[name] = self._frame_tensor(ep, name, frame)
         item["episode_id"] = ep.episode_id
         item["frame"] = frame
+        item["instruction"] = ep.instruction
+        item["views"] = list(ep.views)
         return self.transform(item) if self.transform is not None else item
 
     @staticmethod
