@@ -149,6 +149,19 @@ TEST_F(BadInputTest, AStageNameAfterAnEpisodeIsATarget) {
   }
 }
 
+// A bare clean outside a terminal removes nothing and says what to pass; --all removes it all.
+TEST_F(BadInputTest, BareCleanNeedsAll) {
+  ASSERT_EQ(RunCommand({BinaryPath("giftprep-testcli").string(), "-w", ws_.path().string(), "make"})
+                .exit_code,
+            0);
+  ExpectRejected({"clean"},
+                 {"clean: with no stage and no -e it removes every output", "pass --all for that"});
+  CommandResult all = RunCommand(
+      {BinaryPath("giftprep-testcli").string(), "-w", ws_.path().string(), "clean", "--all"});
+  EXPECT_EQ(all.exit_code, 0) << all.err;
+  EXPECT_FALSE(fs::exists(ws_.path() / ".giftprep"));
+}
+
 // The top-level help lists every exit code the commands use.
 TEST(CliHelp, ListsEveryExitCode) {
   CommandResult r = RunCommand({BinaryPath("giftprep-testcli").string(), "--help"});

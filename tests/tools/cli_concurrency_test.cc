@@ -261,7 +261,7 @@ TEST_F(ConcurrencyTest, RefusalNamesTheHolderAndStatusReadsWholeRecordsMeanwhile
   auto shard = gt::RunTestCli(ws_, {"make", "--shard", "0/2"});
   EXPECT_EQ(shard.exit_code, 3) << shard.out << shard.err;
   EXPECT_NE(shard.err.find("is in use by " + who), std::string::npos) << shard.err;
-  auto clean = gt::RunTestCli(ws_, {"clean"});
+  auto clean = gt::RunTestCli(ws_, {"clean", "--all"});
   EXPECT_EQ(clean.exit_code, 3) << clean.out << clean.err;
   const double refused_at = NowSeconds();
 

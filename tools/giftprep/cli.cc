@@ -250,10 +250,25 @@ int CmdInit(const std::string& dir, const std::string& source,
   return 0;
 }
 
+// A bare `clean` at a terminal asks first; elsewhere (scripts, Slurm) it needs --all.
+bool ConfirmCleanEverything(const Workspace& ws) {
+  if (!::isatty(0) || !::isatty(2)) return false;
+  std::cerr << "clean: remove every output under " << ws.output_dir.string() << "? [y/N] ";
+  std::string answer;
+  std::getline(std::cin, answer);
+  return answer == "y" || answer == "Y" || answer == "yes";
+}
+
 int CmdClean(const Common& common, const std::vector<std::string>& stages,
              const std::vector<std::string>& episodes, bool all, bool wait, Registry& registry) {
   auto ws = OpenWorkspace(common.workspace, registry);
   if (!ws.ok()) return Report(ws.status());
+  if (stages.empty() && episodes.empty() && !all && !ConfirmCleanEverything(*ws)) {
+    return Report(InvalidInput(
+        "clean: with no stage and no -e it removes every output under " + ws->output_dir.string() +
+        "; pass --all for that (it also removes the .giftprep state folder), or name the "
+        "stages or -e episodes to clean"));
+  }
   Engine engine(*ws, registry);
   auto removed = engine.Clean(stages, episodes, wait);
   if (!removed.ok()) return Report(removed.status());
@@ -557,7 +572,9 @@ int RunCli(int argc, char** argv, Registry& registry) {
   clean->add_option("stages", clean_stages, "stages to clean; default all");
   clean->add_option("-e,--episodes", clean_episodes, "episodes, as for make")
       ->allow_extra_args(false);
-  clean->add_flag("--all", clean_all, "also remove the .giftprep state folder");
+  clean->add_flag("--all", clean_all,
+                  "every output and the .giftprep state folder (a bare clean needs it, or asks "
+                  "at a terminal)");
   clean->add_flag("--wait", clean_wait, "wait for the workspace lock");
   clean->footer("Examples:\n  giftprep clean affordance -e 'lift/*'\n  giftprep clean --all");
 
