@@ -981,6 +981,26 @@ const char* TokenChannelName(int channel) {
   return channel >= 0 && channel < kTokenChannels ? kNames[channel] : "?";
 }
 
+std::string TokenChannelLabel(int channel) {
+  static const char* const kAxes[] = {"x", "y", "z"};
+  auto entry = [](int i) { return ", entry " + std::to_string(i + 1) + " of 6"; };
+  if (channel == 0) return "role of slot k (1, 2 end effectors; 3 anchor; 4 other object)";
+  if (channel >= 1 && channel <= 3) {
+    return std::string("position of slot k in the anchor frame, ") + kAxes[channel - 1] + " (m)";
+  }
+  if (channel >= 4 && channel <= 9)
+    return "rotation of slot k in the anchor frame" + entry(channel - 4);
+  if (channel >= 10 && channel <= 12) {
+    return std::string("position of slot k's end effector in the slot's frame, ") +
+           kAxes[channel - 10] + " (m)";
+  }
+  if (channel >= 13 && channel <= 18) {
+    return "rotation of slot k's end effector in the slot's frame" + entry(channel - 13);
+  }
+  if (channel == kTokenChannels - 1) return "closure f (-1 object; 0 open, 1 closed)";
+  return "?";
+}
+
 int AreaBin(double fraction) {
   if (!(fraction > 0)) return 0;
   const double x = (std::log10(fraction) + 4.0) * kAreaBinsPerDecade;

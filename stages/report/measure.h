@@ -25,6 +25,8 @@ struct ChannelBins {
 ChannelBins TokenChannelBins(int channel);
 inline constexpr int kTokenChannels = 20;
 const char* TokenChannelName(int channel);
+// The channel in words, for chart titles: "rotation of slot k in the anchor frame, entry 4".
+std::string TokenChannelLabel(int channel);
 
 // Goal-mask area fractions: bin 0 holds empty frames (area 0), bins 1..kAreaLogBins are
 // log10-spaced from 1e-4 to 1 (kAreaBinsPerDecade per decade; smaller non-zero areas go to bin 1).

@@ -296,8 +296,9 @@ void Histograms(Html& h, const json& report) {
     HistogramSvg s;
     const double lo = c["lo"], hi = c["hi"];
     const auto bins = c["counts"].size();
-    s.title = "u[" + Str(c["channel"]) + "] " + Str(c["name"]) + " (under " + Str(c["underflow"]) +
-              ", over " + Str(c["overflow"]) + ")";
+    s.title = Str(c.value("label", c["name"])) + " (u[" + Str(c["channel"]) + "] " +
+              Str(c["name"]) + "; under " + Str(c["underflow"]) + ", over " + Str(c["overflow"]) +
+              ")";
     for (size_t b = 0; b < bins; ++b) {
       const double b0 = lo + (hi - lo) * b / bins, b1 = lo + (hi - lo) * (b + 1) / bins;
       s.counts.push_back(c["counts"][b]);

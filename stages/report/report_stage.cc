@@ -571,6 +571,7 @@ json Histograms(const std::vector<EpisodeResult>& results) {
     const ChannelBins b = TokenChannelBins(c);
     channels.push_back({{"channel", c},
                         {"name", TokenChannelName(c)},
+                        {"label", TokenChannelLabel(c)},
                         {"lo", b.lo},
                         {"hi", b.hi},
                         {"counts", counts[static_cast<size_t>(c)]},

@@ -243,6 +243,12 @@ TEST_F(Report, CleanSamplesPassEveryErrorCheckAndTheReportIsComplete) {
   const json report = ReadJson(ws / "out" / "report" / "report.json");
   EXPECT_EQ(report["schema"], "giftprep.report");
   ExpectMatchesSchema(report);
+  // Chart titles in words, the symbols beside them.
+  EXPECT_EQ(report["histograms"]["token_channels"][7]["label"],
+            "rotation of slot k in the anchor frame, entry 4 of 6");
+  EXPECT_NE(ReadText(ws / "out" / "report" / "report.html")
+                .find("rotation of slot k in the anchor frame, entry 4 of 6 (u[7] r6(k|a)[3]"),
+            std::string::npos);
   EXPECT_EQ(report["summary"]["episodes"], 4);
   EXPECT_EQ(report["summary"]["checked"], 4);
   EXPECT_TRUE(report["summary"]["passed"]) << report["summary"].dump();
