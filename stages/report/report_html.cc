@@ -4,11 +4,38 @@
 #include <cmath>
 #include <map>
 #include <string>
+#include <tuple>
 
 #include "stages/report/html.h"
 #include "stages/report/measure.h"
 
 namespace giftprep::report {
+
+std::vector<const nlohmann::json*> BySeverity(const nlohmann::json& episodes,
+                                              const std::map<std::string, std::string>& severity) {
+  struct Ranked {
+    const nlohmann::json* episode;
+    size_t errors = 0;
+    size_t warnings = 0;
+  };
+  std::vector<Ranked> ranked;
+  for (const nlohmann::json& e : episodes) {
+    if (e["findings"].empty()) continue;
+    Ranked r{&e};
+    for (const nlohmann::json& c : e["failing_checks"]) {
+      auto it = severity.find(c.get<std::string>());
+      (it != severity.end() && it->second == "warning" ? r.warnings : r.errors) += 1;
+    }
+    ranked.push_back(r);
+  }
+  std::stable_sort(ranked.begin(), ranked.end(), [](const Ranked& a, const Ranked& b) {
+    return std::tie(b.errors, b.warnings) < std::tie(a.errors, a.warnings);
+  });
+  std::vector<const nlohmann::json*> out;
+  for (const Ranked& r : ranked) out.push_back(r.episode);
+  return out;
+}
+
 namespace {
 
 using nlohmann::json;
@@ -132,8 +159,8 @@ void FailingTable(Html& h, const json& report) {
       "<tr><th>Episode</th><th>Status</th><th>Instruction</th><th>Checks</th>"
       "<th>Findings</th></tr>");
   int64_t shown = 0;
-  for (const json& e : report["episodes"]) {
-    if (e["findings"].empty()) continue;
+  for (const json* episode : BySeverity(report["episodes"], severity)) {
+    const json& e = *episode;
     if (shown++ >= cap) break;
     h.Open("tr", {{"class", "failing-episode"}});
     h.Element("td", Str(e["episode_id"]), {{"class", "id"}});

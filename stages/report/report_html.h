@@ -2,6 +2,7 @@
 // script) rendered from report.json. Every string from the data goes through Escape (html.h).
 #pragma once
 
+#include <map>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -27,5 +28,11 @@ struct EpisodeCard {
 };
 
 std::string RenderReportHtml(const nlohmann::json& report, const std::vector<EpisodeCard>& cards);
+
+// The report's episodes that have findings, most severe first: more failing error checks, then
+// more failing warning checks, then in the given (id) order. `severity`: check name -> "error" /
+// "warning".
+std::vector<const nlohmann::json*> BySeverity(const nlohmann::json& episodes,
+                                              const std::map<std::string, std::string>& severity);
 
 }  // namespace giftprep::report

@@ -772,12 +772,23 @@ Status ReportStage::RunDataset(DatasetContext& ctx) {
   report["drift"] = Drift(ctx, metrics, episodes);
   report["episodes"] = std::move(episodes);
 
-  // Thumbnails: failing episodes first (by id), then a sample of the rest, evenly spaced.
+  // Thumbnails: failing episodes first (most failing error checks, then warning checks, then by
+  // id, as the failing table), then a sample of the rest, evenly spaced.
   std::vector<size_t> failing, passing;
   for (size_t i = 0; i < n; ++i) {
     if (results[i].status == "no_artifact") continue;
     (results[i].findings.empty() ? passing : failing).push_back(i);
   }
+  auto rank = [&](size_t i) {
+    size_t errors = 0, warnings = 0;
+    for (const std::string& c : results[i].FailingChecks()) {
+      const CheckDef* def = FindCheck(c);
+      (def != nullptr && def->severity == Severity::kWarning ? warnings : errors) += 1;
+    }
+    return std::pair{errors, warnings};
+  };
+  std::stable_sort(failing.begin(), failing.end(),
+                   [&](size_t a, size_t b) { return rank(b) < rank(a); });
   std::vector<size_t> chosen(failing.begin(),
                              failing.begin() + static_cast<std::ptrdiff_t>(std::min<size_t>(
                                                    failing.size(), opt.max_failing_thumbnails)));

@@ -27,6 +27,7 @@
 #include "stages/report/checks.h"
 #include "stages/report/html.h"
 #include "stages/report/measure.h"
+#include "stages/report/report_html.h"
 #include "tests/support/process.h"
 
 namespace giftprep::testing {
@@ -189,6 +190,23 @@ TEST(ReportHtml, EscapesEveryDataString) {
   EXPECT_EQ(h.str(),
             "<td title=\"&quot;&gt;&lt;script&gt;alert(1)&lt;/script&gt;\">&lt;img src=x "
             "onerror=alert(1)&gt;</td>");
+}
+
+TEST(ReportHtml, FailingEpisodesAreListedMostSevereFirst) {
+  const std::map<std::string, std::string> severity = {
+      {"goal_mask_empty", "error"}, {"anchor_missing", "error"}, {"pose_jumps", "warning"}};
+  auto episode = [](const std::string& id, const std::vector<std::string>& checks) {
+    json findings = json::array();
+    for (const std::string& c : checks) findings.push_back({{"check", c}, {"message", "m"}});
+    return json{{"episode_id", id}, {"failing_checks", checks}, {"findings", findings}};
+  };
+  // In id order, as report.json lists them.
+  const json episodes = {episode("a/1", {"pose_jumps"}), episode("a/2", {"goal_mask_empty"}),
+                         episode("a/3", {}), episode("a/4", {"anchor_missing", "goal_mask_empty"}),
+                         episode("a/5", {"goal_mask_empty", "pose_jumps"})};
+  std::vector<std::string> order;
+  for (const json* e : report::BySeverity(episodes, severity)) order.push_back((*e)["episode_id"]);
+  EXPECT_EQ(order, (std::vector<std::string>{"a/4", "a/5", "a/2", "a/1"}));
 }
 
 TEST(ReportChecks, ThresholdsTurnMeasurementsIntoFindings) {
