@@ -700,6 +700,72 @@ class ReportStage : public Stage {
   StageInfo info_;
 };
 
+// The report's summary: episode counts, frames, and which checks fail.
+json Summary(const std::vector<EpisodeResult>& results, const json& checks, const json& metrics) {
+  json summary = {{"episodes", results.size()}, {"frames", metrics.value("frames", 0.0)}};
+  for (const char* s : {"checked", "failed", "excluded", "no_artifact"}) {
+    summary[s] = static_cast<int64_t>(metrics.value("episodes." + std::string(s), 0.0));
+  }
+  json failing_checks = json::array();
+  size_t errors = 0, warnings = 0;
+  for (const json& c : checks) {
+    if (c["status"] != "fail") continue;
+    failing_checks.push_back(c["name"]);
+    (c["severity"] == "error" ? errors : warnings) += 1;
+  }
+  size_t with_errors = 0, with_warnings = 0;
+  for (const EpisodeResult& r : results) {
+    bool e = false, w = false;
+    for (const Finding& f : r.findings) {
+      const CheckDef* c = FindCheck(f.check);
+      (c && c->severity == Severity::kWarning ? w : e) = true;
+    }
+    with_errors += e;
+    with_warnings += w && !e;
+  }
+  summary["passed"] = errors == 0;
+  summary["failing_error_checks"] = errors;
+  summary["failing_warning_checks"] = warnings;
+  summary["failing_checks"] = failing_checks;
+  summary["episodes_with_errors"] = with_errors;
+  summary["episodes_with_only_warnings"] = with_warnings;
+  return summary;
+}
+
+struct Thumbnails {
+  std::vector<size_t> chosen;  // result positions, in the order shown
+  size_t failing = 0;          // episodes with findings
+  size_t failing_shown = 0;
+  size_t sample = 0;  // of the others
+};
+
+// Failing episodes first (most failing error checks, then warning checks, then by id, as the
+// failing table), then a sample of the rest, evenly spaced.
+Thumbnails ChooseThumbnails(const std::vector<EpisodeResult>& results, const ReportOptions& opt) {
+  std::vector<size_t> failing, passing;
+  for (size_t i = 0; i < results.size(); ++i) {
+    if (results[i].status == "no_artifact") continue;
+    (results[i].findings.empty() ? passing : failing).push_back(i);
+  }
+  auto rank = [&](size_t i) {
+    size_t errors = 0, warnings = 0;
+    for (const std::string& c : results[i].FailingChecks()) {
+      const CheckDef* def = FindCheck(c);
+      (def != nullptr && def->severity == Severity::kWarning ? warnings : errors) += 1;
+    }
+    return std::pair{errors, warnings};
+  };
+  std::stable_sort(failing.begin(), failing.end(),
+                   [&](size_t a, size_t b) { return rank(b) < rank(a); });
+  Thumbnails t;
+  t.failing = failing.size();
+  t.failing_shown = std::min<size_t>(failing.size(), opt.max_failing_thumbnails);
+  t.chosen.assign(failing.begin(), failing.begin() + static_cast<std::ptrdiff_t>(t.failing_shown));
+  t.sample = std::min<size_t>(passing.size(), opt.sample_thumbnails);
+  for (size_t k = 0; k < t.sample; ++k) t.chosen.push_back(passing[k * passing.size() / t.sample]);
+  return t;
+}
+
 Status ReportStage::RunDataset(DatasetContext& ctx) {
   GP_ASSIGN_OR_RETURN(ReportOptions opt, ParseReportOptions(ctx.Option("report")));
   const size_t n = ctx.episodes.size();
@@ -731,33 +797,7 @@ Status ReportStage::RunDataset(DatasetContext& ctx) {
   for (const EpisodeResult& r : results) episodes.push_back(EpisodeJson(r));
   const json metrics = Metrics(results, checks, cache, totals);
 
-  json summary = {{"episodes", n}, {"frames", metrics.value("frames", 0.0)}};
-  for (const char* s : {"checked", "failed", "excluded", "no_artifact"}) {
-    summary[s] = static_cast<int64_t>(metrics.value("episodes." + std::string(s), 0.0));
-  }
-  json failing_checks = json::array();
-  size_t errors = 0, warnings = 0;
-  for (const json& c : checks) {
-    if (c["status"] != "fail") continue;
-    failing_checks.push_back(c["name"]);
-    (c["severity"] == "error" ? errors : warnings) += 1;
-  }
-  size_t with_errors = 0, with_warnings = 0;
-  for (const EpisodeResult& r : results) {
-    bool e = false, w = false;
-    for (const Finding& f : r.findings) {
-      const CheckDef* c = FindCheck(f.check);
-      (c && c->severity == Severity::kWarning ? w : e) = true;
-    }
-    with_errors += e;
-    with_warnings += w && !e;
-  }
-  summary["passed"] = errors == 0;
-  summary["failing_error_checks"] = errors;
-  summary["failing_warning_checks"] = warnings;
-  summary["failing_checks"] = failing_checks;
-  summary["episodes_with_errors"] = with_errors;
-  summary["episodes_with_only_warnings"] = with_warnings;
+  const json summary = Summary(results, checks, metrics);
 
   json report = {{"schema", "giftprep.report"},
                  {"schema_version", 1},
@@ -772,28 +812,8 @@ Status ReportStage::RunDataset(DatasetContext& ctx) {
   report["drift"] = Drift(ctx, metrics, episodes);
   report["episodes"] = std::move(episodes);
 
-  // Thumbnails: failing episodes first (most failing error checks, then warning checks, then by
-  // id, as the failing table), then a sample of the rest, evenly spaced.
-  std::vector<size_t> failing, passing;
-  for (size_t i = 0; i < n; ++i) {
-    if (results[i].status == "no_artifact") continue;
-    (results[i].findings.empty() ? passing : failing).push_back(i);
-  }
-  auto rank = [&](size_t i) {
-    size_t errors = 0, warnings = 0;
-    for (const std::string& c : results[i].FailingChecks()) {
-      const CheckDef* def = FindCheck(c);
-      (def != nullptr && def->severity == Severity::kWarning ? warnings : errors) += 1;
-    }
-    return std::pair{errors, warnings};
-  };
-  std::stable_sort(failing.begin(), failing.end(),
-                   [&](size_t a, size_t b) { return rank(b) < rank(a); });
-  std::vector<size_t> chosen(failing.begin(),
-                             failing.begin() + static_cast<std::ptrdiff_t>(std::min<size_t>(
-                                                   failing.size(), opt.max_failing_thumbnails)));
-  const auto sample = std::min<size_t>(passing.size(), opt.sample_thumbnails);
-  for (size_t k = 0; k < sample; ++k) chosen.push_back(passing[k * passing.size() / sample]);
+  const Thumbnails thumbs = ChooseThumbnails(results, opt);
+  const std::vector<size_t>& chosen = thumbs.chosen;
   std::vector<EpisodeCard> cards(chosen.size());
   GP_RETURN_IF_ERROR(ParallelFor(chosen.size(), jobs, [&](size_t k) {
     cards[k] = MakeCard(ctx.episodes[chosen[k]], results[chosen[k]], opt);
@@ -807,12 +827,10 @@ Status ReportStage::RunDataset(DatasetContext& ctx) {
                      {"anchor_pixel", c.anchor_drawn ? json({c.anchor_u, c.anchor_v}) : json()},
                      {"note", c.why}});
   }
-  report["thumbnails"] = {
-      {"failing_shown",
-       std::min<size_t>(failing.size(), static_cast<size_t>(opt.max_failing_thumbnails))},
-      {"failing", failing.size()},
-      {"sample_shown", sample},
-      {"cards", shown}};
+  report["thumbnails"] = {{"failing_shown", thumbs.failing_shown},
+                          {"failing", thumbs.failing},
+                          {"sample_shown", thumbs.sample},
+                          {"cards", shown}};
 
   const fs::path json_path = ctx.Output("report.json");
   GP_RETURN_IF_ERROR(WriteFileAtomic(json_path, report.dump(1) + "\n", json_path.parent_path()));
