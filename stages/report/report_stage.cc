@@ -4,6 +4,7 @@
 #include <cmath>
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <set>
 #include <string>
 #include <thread>
@@ -589,6 +590,42 @@ json Histograms(const std::vector<EpisodeResult>& results) {
             {"views", areas}}}};
 }
 
+// Where a failing episode's thumbnail should look: the view and frame its failing check names
+// (the first empty goal-mask frame of a failing view, the first non-finite feature).
+struct FailingSpot {
+  std::string view;
+  int64_t frame = 0;
+  std::string kind;  // "first empty goal-mask frame"
+};
+
+std::optional<FailingSpot> FailingSpotOf(const EpisodeResult& r, const ReportOptions& opt) {
+  if (!r.measurements.is_object()) return std::nullopt;
+  const std::set<std::string> failing = r.FailingChecks();
+  if (failing.contains("goal_mask_empty")) {
+    const json views =
+        r.measurements.value("goal_masks", json::object()).value("views", json::object());
+    for (const auto& [view, v] : views.items()) {
+      const bool considered =
+          opt.mask_views.empty() ||
+          std::find(opt.mask_views.begin(), opt.mask_views.end(), view) != opt.mask_views.end();
+      const double frames = v.value("frames", 0.0), empty = v.value("empty_frames", 0.0);
+      if (considered && frames > 0 && empty / frames > opt.max_empty_fraction) {
+        return FailingSpot{view, v.value("first_empty_frame", int64_t{0}),
+                           "first empty goal-mask frame"};
+      }
+    }
+  }
+  if (failing.contains("features_finite")) {
+    const json bad =
+        r.measurements.value("features", json::object()).value("first_non_finite", json());
+    if (bad.is_object() && bad.value("view", json()).is_string()) {
+      return FailingSpot{bad["view"].get<std::string>(), bad.value("frame", int64_t{0}),
+                         "first non-finite feature"};
+    }
+  }
+  return std::nullopt;
+}
+
 EpisodeCard MakeCard(const DatasetEpisode& de, const EpisodeResult& r, const ReportOptions& opt) {
   EpisodeCard card;
   card.episode_id = r.id;
@@ -616,7 +653,9 @@ EpisodeCard MakeCard(const DatasetEpisode& de, const EpisodeResult& r, const Rep
   // The primary view: the teacher's first view (the cache's order), else the first camera.
   const std::string primary =
       r.measurements.is_object() ? r.measurements.value("primary_view", "") : "";
-  const int64_t view_index = std::max(0, doc->CameraIndex(primary));
+  const std::optional<FailingSpot> spot = FailingSpotOf(r, opt);
+  const int64_t view_index = std::max(
+      0, doc->CameraIndex(spot && doc->CameraIndex(spot->view) >= 0 ? spot->view : primary));
   const episode::CameraDoc& view = doc->cameras[static_cast<size_t>(view_index)];
   const std::string& camera = view.name;
   json anchor = r.measurements.is_object() ? r.measurements.value("anchor", json()) : json();
@@ -637,7 +676,10 @@ EpisodeCard MakeCard(const DatasetEpisode& de, const EpisodeResult& r, const Rep
   int64_t frame = 0;
   card.frame_kind = "first frame";
   const int64_t anchor_frame = anchor.is_object() ? anchor.value("frame", int64_t{-1}) : -1;
-  if (opt.thumbnail_frame == "anchor" && anchor_frame >= 0 && anchor_frame < T) {
+  if (spot && spot->frame >= 0 && spot->frame < T) {
+    frame = spot->frame;
+    card.frame_kind = spot->kind;
+  } else if (opt.thumbnail_frame == "anchor" && anchor_frame >= 0 && anchor_frame < T) {
     frame = anchor_frame;
     card.frame_kind = "anchor frame";
   }

@@ -563,6 +563,17 @@ TEST_F(Report, EmptyGoalMaskIsFlagged) {
   EXPECT_NE(why.find("view robot0_eye_in_hand: the goal mask is empty on"), std::string::npos)
       << why;
   EXPECT_EQ(why.find("view agentview"), std::string::npos) << why;  // visible there
+  // Its thumbnail shows the failing view at the first empty frame, not the primary view.
+  bool carded = false;
+  for (const json& card : report["thumbnails"]["cards"]) {
+    if (card["episode_id"] != bad[0]) continue;
+    carded = true;
+    EXPECT_EQ(card["camera"], "robot0_eye_in_hand") << card.dump();
+    const auto at = why.find("first at frame ");
+    ASSERT_NE(at, std::string::npos) << why;
+    EXPECT_EQ(card["frame"], std::stoll(why.substr(at + 15))) << card.dump() << why;
+  }
+  EXPECT_TRUE(carded) << report["thumbnails"].dump();
   // The same mistake leaves no relevant entity touched: the anchor is missing too.
   EXPECT_EQ(Failing(Check(report, "anchor_missing")), bad);
   EXPECT_EQ(Check(report, "anchor_late")["not_applicable"], 2);
