@@ -101,12 +101,14 @@ BinaryClosure BinarizeClosure(const EpisodeMotion& m, const ClosureThresholds& t
     std::vector<float> neg_tip(m.T);
     bool has_command = m.T > 0;
     bool has_tips = m.T > 0;
+    bool has_travel = m.T > 0;
     for (size_t t = 0; t < m.T; ++t) {
       cmd[t] = m.gripper_command[t * m.A + a];
       trav[t] = m.finger_travel[t * m.A + a];
       neg_tip[t] = -m.fingertip_distance_m[t * m.A + a];
       has_command = has_command && std::isfinite(cmd[t]);
       has_tips = has_tips && std::isfinite(neg_tip[t]);
+      has_travel = has_travel && std::isfinite(trav[t]);
     }
     // A distance closes when it falls: hysteresis on its negation.
     if (has_tips) {
@@ -115,9 +117,13 @@ BinaryClosure BinarizeClosure(const EpisodeMotion& m, const ClosureThresholds& t
     } else if (has_command) {
       out.closed[a] = Hysteresis(cmd, th.command_close_above, th.command_open_below);
       out.from[a] = "gripper_command";
-    } else {
+    } else if (has_travel) {
       out.closed[a] = Hysteresis(trav, th.travel_close_above, th.travel_open_below);
       out.from[a] = "finger_travel";
+    } else {
+      // No fingers and no command (a tool): nothing says it closes; f stays 0.
+      out.closed[a].assign(m.T, 0);
+      out.from[a] = "none";
     }
   }
   return out;

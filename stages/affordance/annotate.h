@@ -39,7 +39,8 @@ std::vector<uint8_t> Hysteresis(const std::vector<float>& signal, double close_a
 struct BinaryClosure {
   std::vector<std::vector<uint8_t>> closed;  // [A][T]
   // Per end effector: fingertip_distance (dexterous hand), gripper_command (where recorded:
-  // finger travel cannot tell a half-open gripper from one closed on a cube) or finger_travel.
+  // finger travel cannot tell a half-open gripper from one closed on a cube), finger_travel, or
+  // none (a tool without fingers or command: never closed).
   std::vector<std::string> from;
 };
 BinaryClosure BinarizeClosure(const EpisodeMotion& motion, const ClosureThresholds& thresholds);

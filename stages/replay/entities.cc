@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <set>
 
 namespace giftprep::replay {
@@ -186,7 +187,9 @@ StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpe
 }
 
 double Closure(const std::vector<FingerJoint>& fingers, const double* qpos) {
-  if (fingers.empty()) return 0;
+  // A tool without fingers (a wiping pad, a suction cup modelled rigid): closure is unknown, not
+  // "open".
+  if (fingers.empty()) return std::numeric_limits<double>::quiet_NaN();
   double travel = 0;
   for (const auto& f : fingers) {
     const double span = f.open - f.closed;

@@ -77,7 +77,8 @@ struct EntityIndex {
                                                   std::vector<EndEffectorSpec> end_effectors,
                                                   const std::string& label);
 
-// 0 open .. 1 closed: one minus the mean finger travel fraction from the closed end.
+// 0 open .. 1 closed: one minus the mean finger travel fraction from the closed end; NaN (unknown)
+// for an end effector without finger joints.
 double Closure(const std::vector<FingerJoint>& fingers, const double* qpos);
 
 }  // namespace giftprep::replay

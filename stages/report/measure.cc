@@ -734,8 +734,19 @@ json MeasureClosure(const Episode& ep, const Frames& fr, const SlotRoles& roles,
       continue;
     }
     bool command = fr.command.size() == static_cast<size_t>(T * A);
-    for (int64_t t = 0; t < T && command; ++t)
-      command = std::isfinite(fr.command[static_cast<size_t>(t * A + a)]);
+    bool closure_known = true;
+    for (int64_t t = 0; t < T; ++t) {
+      const auto i = static_cast<size_t>(t * A + a);
+      command = command && std::isfinite(fr.command[i]);
+      closure_known = closure_known && std::isfinite(fr.closure[i]);
+    }
+    if (!command && !closure_known) {
+      slots.push_back({{"slot", k},
+                       {"not_applicable",
+                        "the end effector has no finger joints and no gripper command: its "
+                        "closure is unknown"}});
+      continue;
+    }
     int64_t frames = 0, mismatches = 0, first = -1;
     for (int64_t t = 0; t < T; ++t) {
       if (!g.Valid(t, k)) continue;

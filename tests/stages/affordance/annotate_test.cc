@@ -94,6 +94,16 @@ TEST(BinarizeClosure, AMissingCommandOnOneFrameFallsBackToTravel) {
   EXPECT_EQ(c.closed[0], (std::vector<uint8_t>{0, 1}));
 }
 
+TEST(BinarizeClosure, AToolWithoutFingersOrCommandIsNeverClosed) {
+  // Replay records NaN closure for an end effector without finger joints (a wiping tool).
+  Fixture f = MakeEpisode({"cube"}, {"right"}, 3);
+  f.motion.finger_travel.assign(3, std::nanf(""));
+  f.motion.gripper_command.assign(3, std::nanf(""));
+  const BinaryClosure c = BinarizeClosure(f.motion, ClosureThresholds{});
+  EXPECT_EQ(c.from[0], "none");
+  EXPECT_EQ(c.closed[0], (std::vector<uint8_t>{0, 0, 0}));
+}
+
 class SelectAnchorTest : public ::testing::Test {
  protected:
   // Two relevant objects; the gripper closes at frame 2 next to `bowl` (1 cm), 30 cm from

@@ -369,6 +369,8 @@ TEST(Entities, BodiesAndGeomsMapByRootAndLongestPrefix) {
   qpos[index->ee_fingers[0][0].qpos_address] = 0.01;
   qpos[index->ee_fingers[0][1].qpos_address] = -0.01;
   EXPECT_DOUBLE_EQ(replay::Closure(index->ee_fingers[0], qpos.data()), 0.75);
+  // Without finger joints the closure is unknown, not "open".
+  EXPECT_TRUE(std::isnan(replay::Closure({}, qpos.data())));
   // A relevant entity the model lacks is an error naming it.
   specs[0].name = "plate_2";
   auto missing = replay::IndexEntities(m, specs, {}, "tiny");
