@@ -3,6 +3,7 @@
 #include <Eigen/Eigenvalues>
 #include <chrono>
 #include <cmath>
+#include <functional>
 #include <map>
 #include <set>
 #include <sstream>
@@ -114,6 +115,8 @@ struct ObjectContext {
   const EpisodeInput& input;
   const EstimatorOptions& options;
   const std::vector<Eigen::Vector2f>& rays;
+  // Called with the frame just registered; empty when nobody listens.
+  std::function<void(int frame)> frame_done;
 };
 
 // The closest closed gripper within reach of `object_center` at frame k, or -1.
@@ -338,6 +341,7 @@ TrackState RegisterFrames(const ObjectContext& ctx, const ObjectSpec& spec,
       s.holder[k] = HoldingGripper(input, ctx.options, k, center_of(s.current[k]));
       q.held = s.holder[k] >= 0;
     }
+    if (ctx.frame_done) ctx.frame_done(k);
   }
   return s;
 }
@@ -629,15 +633,23 @@ Status EstimatorOptions::Validate(const std::string& prefix) const {
   return c.status();
 }
 
-StatusOr<EpisodeResult> EstimateEpisode(const EpisodeInput& input,
-                                        const EstimatorOptions& options) {
+StatusOr<EpisodeResult> EstimateEpisode(const EpisodeInput& input, const EstimatorOptions& options,
+                                        const EstimateProgress& progress) {
   const auto start = Clock::now();
   GP_RETURN_IF_ERROR(options.Validate());
   GP_RETURN_IF_ERROR(ValidateInput(input));
   GP_ASSIGN_OR_RETURN(const std::vector<Eigen::Vector2f> rays, ComputePixelRays(input.camera));
   EpisodeResult result;
-  const ObjectContext ctx{input, options, rays};
-  for (const ObjectSpec& spec : input.objects) {
+  const uint64_t frames = input.frames.size();
+  const uint64_t total = frames * input.objects.size();
+  for (size_t o = 0; o < input.objects.size(); ++o) {
+    const ObjectSpec& spec = input.objects[o];
+    ObjectContext ctx{input, options, rays, {}};
+    if (progress) {
+      ctx.frame_done = [&progress, o, frames, total](int k) {
+        progress(o * frames + static_cast<uint64_t>(k) + 1, total);
+      };
+    }
     auto track = EstimateObject(ctx, spec);
     if (!track.ok()) return track.status().WithContext("object '" + spec.name + "'");
     result.objects.push_back(std::move(track).value());

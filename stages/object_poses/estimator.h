@@ -28,6 +28,7 @@
 #include <Eigen/Geometry>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -244,9 +245,13 @@ struct EpisodeResult {
   double total_ms = 0;
 };
 
+// Called after each registered object-frame with (done, total) over every object's frames.
+using EstimateProgress = std::function<void(uint64_t done, uint64_t total)>;
+
 // Runs the estimator on one episode. Errors (bad options, a NaN world_from_cam, a mesh that fails
 // to load, ...) name the field, frame or file; per-frame trouble is reported in the quality.
 [[nodiscard]] StatusOr<EpisodeResult> EstimateEpisode(const EpisodeInput& input,
-                                                      const EstimatorOptions& options);
+                                                      const EstimatorOptions& options,
+                                                      const EstimateProgress& progress = {});
 
 }  // namespace giftprep::object_poses

@@ -289,8 +289,20 @@ TEST(ObjectPosesEstimator, EmptyMaskInManyFramesIsFlaggedAndInterpolated) {
   // And one object never seen at all.
   op::EpisodeInput input = ep->Input(true);
   input.objects.push_back({"ghost", 200, std::nullopt, op::Symmetry::None()});
-  auto result = op::EstimateEpisode(input, op::EstimatorOptions{});
+  // Progress counts every object-frame, in order, up to objects x frames.
+  uint64_t calls = 0, last_done = 0, last_total = 0;
+  bool in_order = true;
+  auto result =
+      op::EstimateEpisode(input, op::EstimatorOptions{}, [&](uint64_t done, uint64_t total) {
+        in_order = in_order && done == last_done + 1;
+        ++calls, last_done = done, last_total = total;
+      });
   ASSERT_TRUE(result.ok()) << result.status().message();
+  const uint64_t object_frames = input.objects.size() * input.frames.size();
+  EXPECT_TRUE(in_order);
+  EXPECT_EQ(calls, object_frames);
+  EXPECT_EQ(last_done, object_frames);
+  EXPECT_EQ(last_total, object_frames);
   for (const op::ObjectTrack& track : result->objects) {
     if (track.name == "ghost") {
       EXPECT_EQ(track.observed_frames, 0);
