@@ -15,20 +15,25 @@ namespace fs = std::filesystem;
 
 namespace {
 std::string Errno() { return std::strerror(errno); }
-}  // namespace
 
-FileStat StatFile(const fs::path& path) {
-  struct stat st {};
+FileStat FromStat(const struct stat& st) {
   FileStat out;
-  if (::stat(path.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) return out;
+  if (!S_ISREG(st.st_mode)) return out;
   out.exists = true;
   out.size = static_cast<uint64_t>(st.st_size);
   out.mtime_ns = static_cast<int64_t>(st.st_mtim.tv_sec) * 1000000000LL + st.st_mtim.tv_nsec;
   out.inode = static_cast<uint64_t>(st.st_ino);
   return out;
 }
+}  // namespace
 
-StatusOr<std::string> ReadFile(const fs::path& path, size_t spare_capacity) {
+FileStat StatFile(const fs::path& path) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) return {};
+  return FromStat(st);
+}
+
+StatusOr<std::string> ReadFile(const fs::path& path, size_t spare_capacity, FileStat* identity) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) {
     if (errno == ENOENT) return NotFound(path.string() + ": no such file");
@@ -38,8 +43,9 @@ StatusOr<std::string> ReadFile(const fs::path& path, size_t spare_capacity) {
   // file, which matters when a no-op make reads 10,000 manifest records. Files read this way are
   // replaced by rename, never grown in place; without a size, read until read() returns 0.
   struct stat st {};
-  const size_t expected =
-      ::fstat(fd, &st) == 0 && st.st_size > 0 ? static_cast<size_t>(st.st_size) : 0;
+  const bool have_stat = ::fstat(fd, &st) == 0;
+  const size_t expected = have_stat && st.st_size > 0 ? static_cast<size_t>(st.st_size) : 0;
+  if (identity) *identity = have_stat ? FromStat(st) : FileStat{};
   std::string out;
   out.reserve(expected + spare_capacity);
   out.resize(expected > 0 ? expected : 65536);
@@ -89,28 +95,31 @@ Status MakeDirs(const fs::path& path) {
   return Status::Ok();
 }
 
-Status WriteFileAtomic(const fs::path& path, std::string_view bytes, const fs::path& temp_dir) {
-  const fs::path tmp =
-      temp_dir.empty() ? TempSibling(path) : TempSibling(temp_dir / path.filename());
+Status WriteFileAtomic(const fs::path& path, std::string_view bytes, const WriteOptions& options) {
+  const fs::path tmp = options.temp_dir.empty() ? TempSibling(path)
+                                                : TempSibling(options.temp_dir / path.filename());
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd < 0) return IoError(tmp.string() + ": cannot create: " + Errno());
+  auto fail = [&](const std::string& what) {
+    const std::string err = Errno();
+    ::close(fd);
+    ::unlink(tmp.c_str());
+    return IoError(tmp.string() + ": " + what + " failed: " + err);
+  };
   size_t done = 0;
   while (done < bytes.size()) {
     const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
     if (n < 0) {
       if (errno == EINTR) continue;
-      const std::string err = Errno();
-      ::close(fd);
-      ::unlink(tmp.c_str());
-      return IoError(tmp.string() + ": write failed: " + err);
+      return fail("write");
     }
     done += static_cast<size_t>(n);
   }
-  if (::fsync(fd) != 0) {
-    const std::string err = Errno();
-    ::close(fd);
-    ::unlink(tmp.c_str());
-    return IoError(tmp.string() + ": fsync failed: " + err);
+  if (options.durable && ::fsync(fd) != 0) return fail("fsync");
+  if (options.identity) {
+    struct stat st {};
+    if (::fstat(fd, &st) != 0) return fail("fstat");
+    *options.identity = FromStat(st);
   }
   ::close(fd);
   if (::rename(tmp.c_str(), path.c_str()) != 0) {
@@ -118,7 +127,22 @@ Status WriteFileAtomic(const fs::path& path, std::string_view bytes, const fs::p
     ::unlink(tmp.c_str());
     return IoError(path.string() + ": rename failed: " + err);
   }
+  if (!options.durable) return Status::Ok();
   return FsyncPath(path.parent_path().empty() ? fs::path(".") : path.parent_path());
+}
+
+Status WriteFileAtomic(const fs::path& path, std::string_view bytes, const fs::path& temp_dir) {
+  return WriteFileAtomic(path, bytes, WriteOptions{.temp_dir = temp_dir});
+}
+
+Status SyncFilesystem(const fs::path& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return IoError(path.string() + ": cannot open for syncfs: " + Errno());
+  const int rc = ::syncfs(fd);
+  const std::string err = rc != 0 ? Errno() : "";
+  ::close(fd);
+  if (rc != 0) return IoError(path.string() + ": syncfs failed: " + err);
+  return Status::Ok();
 }
 
 bool PathIsWithin(const std::filesystem::path& path, const std::filesystem::path& root) {

@@ -26,14 +26,34 @@ struct FileStat {
 FileStat StatFile(const std::filesystem::path& path);
 
 // `spare_capacity`: extra bytes reserved past the end (simdjson wants padding, saving a copy).
+// `identity`, when given, receives the stat identity of the file that was read (taken from the
+// open descriptor, so it belongs to exactly the bytes returned).
 [[nodiscard]] StatusOr<std::string> ReadFile(const std::filesystem::path& path,
-                                             size_t spare_capacity = 0);
+                                             size_t spare_capacity = 0,
+                                             FileStat* identity = nullptr);
 
-// Writes bytes to a temp file, fsyncs, renames over `path`, fsyncs the folder. The temp file is
-// `path.tmp-<host>-<pid>-<n>`, or a file of that name in `temp_dir` (same filesystem) so that a
-// killed writer's leftovers sit where the next exclusive run sweeps them.
+struct WriteOptions {
+  // Where the temp file goes (same filesystem); empty: next to the target. A killed writer's
+  // leftovers then sit where the next exclusive run sweeps them.
+  std::filesystem::path temp_dir;
+  // false: no fsync of the file or its folder. For writes whose durability comes from a later
+  // SyncFilesystem, or that are only a cache: a lost or torn file must then be harmless.
+  bool durable = true;
+  // When given, receives the stat identity of the file now at `path` (rename keeps mtime and
+  // inode, so it is taken from the temp file's descriptor).
+  FileStat* identity = nullptr;
+};
+
+// Writes bytes to a temp file, fsyncs, renames over `path`, fsyncs the folder (the fsyncs only
+// when `options.durable`). The temp file is `<name>.tmp-<host>-<pid>-<n>`.
+[[nodiscard]] Status WriteFileAtomic(const std::filesystem::path& path, std::string_view bytes,
+                                     const WriteOptions& options);
 [[nodiscard]] Status WriteFileAtomic(const std::filesystem::path& path, std::string_view bytes,
                                      const std::filesystem::path& temp_dir = {});
+
+// syncfs(2) on the filesystem holding `path`: every write and rename made on it so far is durable
+// when this returns Ok. One call stands for the fsyncs of a whole batch of files and folders.
+[[nodiscard]] Status SyncFilesystem(const std::filesystem::path& path);
 
 [[nodiscard]] Status FsyncPath(const std::filesystem::path& path);
 [[nodiscard]] Status MakeDirs(const std::filesystem::path& path);

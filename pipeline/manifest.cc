@@ -239,16 +239,11 @@ fs::path EpisodeRecordPath(const fs::path& manifest_dir, const std::string& epis
   return manifest_dir / (episode_id + ".json");
 }
 
-StatusOr<std::optional<EpisodeRecord>> LoadEpisodeRecord(const fs::path& manifest_dir,
-                                                         const std::string& episode_id) {
-  const fs::path path = EpisodeRecordPath(manifest_dir, episode_id);
-  auto text = ReadFile(path, simdjson::SIMDJSON_PADDING);
-  if (!text.ok()) {
-    if (text.status().code() == StatusCode::kNotFound) return std::optional<EpisodeRecord>();
-    return text.status();
-  }
+namespace {
+
+StatusOr<EpisodeRecord> ParseEpisodeRecord(const fs::path& path, const std::string& text) {
   try {
-    const element j = Parser().parse(*text);
+    const element j = Parser().parse(text);
     if (std::string_view(j["schema"]) != kManifestSchema) {
       return InvalidInput(path.string() + ": schema: expected " + kManifestSchema);
     }
@@ -262,21 +257,51 @@ StatusOr<std::optional<EpisodeRecord>> LoadEpisodeRecord(const fs::path& manifes
       const std::string stage(name);
       r.stages[stage] = StageFromDom(stage, sj);
     }
-    return std::optional<EpisodeRecord>(std::move(r));
+    return r;
   } catch (const simdjson::simdjson_error& e) {
     return InvalidInput(path.string() + ": corrupt manifest record: " + e.what());
   }
+}
+
+std::string RecordText(const EpisodeRecord& record) {
+  return ToJson(record).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+}
+
+}  // namespace
+
+StatusOr<std::optional<EpisodeRecord>> LoadEpisodeRecord(const fs::path& manifest_dir,
+                                                         const std::string& episode_id,
+                                                         FileStat* identity) {
+  const fs::path path = EpisodeRecordPath(manifest_dir, episode_id);
+  auto text = ReadFile(path, simdjson::SIMDJSON_PADDING, identity);
+  if (!text.ok()) {
+    if (text.status().code() == StatusCode::kNotFound) return std::optional<EpisodeRecord>();
+    return text.status();
+  }
+  GP_ASSIGN_OR_RETURN(EpisodeRecord r, ParseEpisodeRecord(path, *text));
+  return std::optional<EpisodeRecord>(std::move(r));
 }
 
 // Records hold error messages, which quote data (a file name, an attribute value) that need not
 // be UTF-8: invalid bytes are written as U+FFFD instead of failing the dump (and the engine).
 Status StoreEpisodeRecord(const fs::path& manifest_dir, const EpisodeRecord& record,
                           const fs::path& temp_dir) {
+  return StoreEpisodeRecord(manifest_dir, record, StoreOptions{.temp_dir = temp_dir});
+}
+
+Status StoreEpisodeRecord(const fs::path& manifest_dir, const EpisodeRecord& record,
+                          const StoreOptions& options) {
   const fs::path path = EpisodeRecordPath(manifest_dir, record.episode);
   GP_RETURN_IF_ERROR(MakeDirs(path.parent_path()));
-  return WriteFileAtomic(
-      path, ToJson(record).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace),
-      temp_dir);
+  std::string text = RecordText(record);
+  GP_RETURN_IF_ERROR(WriteFileAtomic(
+      path, text,
+      {.temp_dir = options.temp_dir, .durable = options.durable, .identity = options.identity}));
+  if (options.as_stored) {
+    text.reserve(text.size() + simdjson::SIMDJSON_PADDING);
+    GP_ASSIGN_OR_RETURN(*options.as_stored, ParseEpisodeRecord(path, text));
+  }
+  return Status::Ok();
 }
 
 StatusOr<std::optional<StageRecord>> LoadDatasetRecord(const fs::path& dataset_dir,
@@ -295,11 +320,12 @@ StatusOr<std::optional<StageRecord>> LoadDatasetRecord(const fs::path& dataset_d
 }
 
 Status StoreDatasetRecord(const fs::path& dataset_dir, const std::string& stage,
-                          const StageRecord& record, const fs::path& temp_dir) {
+                          const StageRecord& record, const fs::path& temp_dir, bool durable) {
   GP_RETURN_IF_ERROR(MakeDirs(dataset_dir));
   return WriteFileAtomic(
       dataset_dir / (stage + ".json"),
-      ToJson(record).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace), temp_dir);
+      ToJson(record).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace),
+      {.temp_dir = temp_dir, .durable = durable});
 }
 
 std::string NowUtcIso8601() {

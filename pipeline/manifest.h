@@ -80,18 +80,32 @@ std::filesystem::path EpisodeRecordPath(const std::filesystem::path& manifest_di
                                         const std::string& episode_id);
 
 // Missing record -> nullopt; unreadable or corrupt record -> error naming the file.
+// `identity`, when given, receives the stat identity of the record file that was parsed.
 [[nodiscard]] StatusOr<std::optional<EpisodeRecord>> LoadEpisodeRecord(
-    const std::filesystem::path& manifest_dir, const std::string& episode_id);
+    const std::filesystem::path& manifest_dir, const std::string& episode_id,
+    FileStat* identity = nullptr);
 // `temp_dir`: where the temp file of the atomic write goes (see WriteFileAtomic).
 [[nodiscard]] Status StoreEpisodeRecord(const std::filesystem::path& manifest_dir,
                                         const EpisodeRecord& record,
                                         const std::filesystem::path& temp_dir = {});
 
+struct StoreOptions {
+  std::filesystem::path temp_dir;  // see WriteOptions
+  bool durable = true;             // false: the caller makes it durable (SyncFilesystem)
+  FileStat* identity = nullptr;    // receives the stat identity of the written record file
+  // Receives the record as a later load will read it (text fields that were not UTF-8 are
+  // written as U+FFFD, so this can differ from `record`).
+  EpisodeRecord* as_stored = nullptr;
+};
+[[nodiscard]] Status StoreEpisodeRecord(const std::filesystem::path& manifest_dir,
+                                        const EpisodeRecord& record, const StoreOptions& options);
+
 [[nodiscard]] StatusOr<std::optional<StageRecord>> LoadDatasetRecord(
     const std::filesystem::path& dataset_dir, const std::string& stage);
 [[nodiscard]] Status StoreDatasetRecord(const std::filesystem::path& dataset_dir,
                                         const std::string& stage, const StageRecord& record,
-                                        const std::filesystem::path& temp_dir = {});
+                                        const std::filesystem::path& temp_dir = {},
+                                        bool durable = true);
 
 nlohmann::json ToJson(const StageRecord& r);
 nlohmann::json ToJson(const EpisodeRecord& r);

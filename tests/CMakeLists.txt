@@ -14,6 +14,7 @@ giftprep_test(pipeline/yaml_schema SOURCES pipeline/yaml_schema_test.cc DEPS ${e
 giftprep_test(pipeline/options SOURCES pipeline/options_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/selection SOURCES pipeline/selection_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/manifest SOURCES pipeline/manifest_test.cc DEPS ${engine_test_deps})
+giftprep_test(pipeline/index SOURCES pipeline/index_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/progress SOURCES pipeline/progress_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/engine SOURCES pipeline/engine_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/parallel SOURCES pipeline/parallel_test.cc DEPS ${engine_test_deps})
