@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cassert>
 #include <chrono>
 #include <exception>
 #include <functional>
@@ -16,6 +17,7 @@
 
 #include "pipeline/fs.h"
 #include "pipeline/hash.h"
+#include "pipeline/index.h"
 #include "pipeline/lock.h"
 #include "pipeline/manifest.h"
 #include "pipeline/parallel.h"
@@ -94,7 +96,15 @@ struct EpisodeState {
   const EpisodeRef* ref = nullptr;
   std::optional<EpisodeRecord> record;
   std::string load_error;
-  bool dirty = false;  // record needs rewriting (refreshed stat identities)
+  bool dirty = false;          // record needs writing (new results, refreshed stat identities)
+  bool wrote_outputs = false;  // outputs were committed that the unwritten record describes
+  // `record` is exactly what the record file of identity `record_identity` holds.
+  bool record_synced = false;
+  FileStat record_identity;
+  // Settled from the workspace index alone: every stage fresh, and `record` holds only what
+  // dependents read (outputs and digests), so it must never be written.
+  bool from_index = false;
+  std::optional<IndexEntry> stored_entry;  // the index entry of the record this run wrote
   std::map<std::string, Outcome> outcomes;
 };
 
@@ -205,19 +215,107 @@ class StagingSink : public OutputSink {
 
 class Runner {
  public:
-  Runner(const Workspace& ws, const Registry& registry, std::vector<StagePlan> plans, int jobs)
-      : ws_(ws), registry_(registry), plans_(std::move(plans)), jobs_(jobs) {}
+  Runner(const Workspace& ws, const Registry& registry, std::vector<StagePlan> plans, int jobs,
+         const IndexReader* index)
+      : ws_(ws), registry_(registry), plans_(std::move(plans)), jobs_(jobs), index_(index) {}
 
   const std::vector<StagePlan>& plans() const { return plans_; }
   int jobs() const { return jobs_; }
+  const IndexReader* index() const { return index_; }
 
   void LoadRecord(EpisodeState& ep) const {
-    auto rec = LoadEpisodeRecord(ws_.ManifestDir(), ep.ref->id);
+    auto rec = LoadEpisodeRecord(ws_.ManifestDir(), ep.ref->id, &ep.record_identity);
     if (rec.ok()) {
       ep.record = std::move(*rec);
+      ep.record_synced = ep.record.has_value();
     } else {
       ep.load_error = rec.status().message();
     }
+  }
+
+  // Settles every per-episode stage of the episode as fresh from its index entry, when the entry
+  // proves it: the record file is still the one the entry was made from, each stage's current
+  // fingerprint equals the recorded one, and the source, every output and every extra input keep
+  // their recorded identities. Short of that it returns false with `ep` untouched, and the
+  // episode is judged from its record, which also names the reasons.
+  bool SettleFromIndex(EpisodeState& ep, bool selected) const {
+    if (!index_ || index_->empty()) return false;
+    const std::optional<IndexEntry> entry = index_->Find(ep.ref->id);
+    if (!entry ||
+        !StatFile(EpisodeRecordPath(ws_.ManifestDir(), ep.ref->id)).SameIdentity(entry->record)) {
+      return false;
+    }
+    std::map<std::string, Outcome> outcomes;
+    EpisodeRecord record{ep.ref->id, entry->source, {}};
+    for (const auto& plan : plans_) {
+      if (plan.info->scope != StageScope::kPerEpisode) continue;
+      const IndexStage* st = FindIndexStage(*entry, plan.info->name);
+      if (!AppliesTo(*plan.info, *ep.ref)) {
+        if (st) return false;  // the record still holds a stage to forget
+        continue;
+      }
+      if (!st || !st->ok || (plan.forced && selected) ||
+          !IndexedStageFresh(ep, plan, *entry, *st, outcomes)) {
+        return false;
+      }
+      outcomes[plan.info->name] = {ItemState::kFresh, {}, st->output_digest, false};
+      StageRecord& r = record.stages[plan.info->name];
+      r.fingerprint = st->fingerprint;
+      r.outputs = st->outputs;
+      r.output_digest = st->output_digest;
+    }
+    ep.outcomes = std::move(outcomes);
+    ep.record = std::move(record);
+    ep.from_index = true;
+    return true;
+  }
+
+  static const IndexStage* FindIndexStage(const IndexEntry& entry, const std::string& stage) {
+    for (const auto& s : entry.stages) {
+      if (s.name == stage) return &s;
+    }
+    return nullptr;
+  }
+
+  // Whether the indexed stage is fresh: what Evaluate and Judge decide from the record, for the
+  // case where nothing needs re-hashing.
+  bool IndexedStageFresh(const EpisodeState& ep, const StagePlan& plan, const IndexEntry& entry,
+                         const IndexStage& st,
+                         const std::map<std::string, Outcome>& outcomes) const {
+    FingerprintParts parts = DeclaredParts(plan);
+    if (plan.info->reads_source) {
+      parts.config["sources." + ep.ref->source_name] = ep.ref->source_config.dump();
+      if (!entry.has_source || entry.source.path != ep.ref->source_path.string() ||
+          !StatFile(ep.ref->source_path).SameIdentity(entry.source.stat)) {
+        return false;
+      }
+      parts.source_digest = entry.source.digest;
+    }
+    for (const StageInfo* up : plan.episode_upstream) {
+      if (!AppliesTo(*up, *ep.ref)) continue;
+      auto it = outcomes.find(up->name);
+      if (it == outcomes.end()) return false;
+      parts.upstream[up->name] = it->second.output_digest;
+    }
+    for (const fs::path& path : plan.stage->ExtraInputs(*ep.ref, ws_.config)) {
+      const std::string key = InputKey(path);
+      auto it = std::find_if(st.inputs.begin(), st.inputs.end(),
+                             [&](const OutputRecord& in) { return in.path == key; });
+      const FileStat now = StatFile(path);
+      if (it == st.inputs.end() || !now.SameIdentity(it->stat)) return false;
+      parts.inputs[key] = {key, now, it->digest};
+    }
+    if (parts.Fingerprint() != st.fingerprint) return false;
+    return std::all_of(st.outputs.begin(), st.outputs.end(), [&](const OutputRecord& o) {
+      return StatFile(ws_.output_dir / o.path).SameIdentity(o.stat);
+    });
+  }
+
+  // Extra inputs are keyed relative to the workspace, so the same workspace mounted elsewhere
+  // stays fresh.
+  std::string InputKey(const fs::path& path) const {
+    const fs::path rel = path.lexically_relative(ws_.root);
+    return !rel.empty() && *rel.begin() != ".." ? rel.generic_string() : path.string();
   }
 
   StatusOr<std::string> SourceDigest(EpisodeState& ep) const {
@@ -303,10 +401,7 @@ class Runner {
   Status HashExtraInputs(const EpisodeRef& episode, const StagePlan& plan, const StageRecord* rec,
                          FingerprintParts& parts) const {
     for (const fs::path& path : plan.stage->ExtraInputs(episode, ws_.config)) {
-      // Keyed relative to the workspace, so the same workspace mounted elsewhere stays fresh.
-      const fs::path rel = path.lexically_relative(ws_.root);
-      const std::string key =
-          !rel.empty() && *rel.begin() != ".." ? rel.generic_string() : path.string();
+      const std::string key = InputKey(path);
       const FileStat st = StatFile(path);
       if (!st.exists) {
         return NotFound(path.string() + ": input file is missing (read by " + plan.info->name +
@@ -375,19 +470,17 @@ class Runner {
     }
     if (ec) return IoError(sink.dir().string() + ": cannot list staged outputs: " + ec.message());
     std::sort(staged.begin(), staged.end());
-    std::set<fs::path> parents;
+    // No fsync here: the batch's SyncFilesystem makes these renames durable before any record
+    // that names them is written.
     for (const auto& file : staged) {
       const std::string rel = stage + "/" + file.lexically_relative(sink.dir()).generic_string();
       const fs::path final_path = ws_.output_dir / rel;
       GP_ASSIGN_OR_RETURN(std::string digest, HashFile(file));
-      GP_RETURN_IF_ERROR(FsyncPath(file));
       GP_RETURN_IF_ERROR(MakeDirs(final_path.parent_path()));
       fs::rename(file, final_path, ec);
       if (ec) return IoError(final_path.string() + ": cannot commit output: " + ec.message());
-      parents.insert(final_path.parent_path());
       outputs.push_back({rel, StatFile(final_path), std::move(digest)});
     }
-    for (const auto& p : parents) GP_RETURN_IF_ERROR(FsyncPath(p));
     return outputs;
   }
 
@@ -464,7 +557,8 @@ class Runner {
     return rec;
   }
 
-  // Runs one per-episode stage and records the result. Returns the new outcome.
+  // Runs one per-episode stage and records the result in memory; the record is written when the
+  // episode's batch commits. Returns the new outcome.
   Outcome Execute(EpisodeState& ep, const StagePlan& plan, FingerprintParts parts) const {
     std::map<std::string, UpstreamOutputs> upstream;
     for (const StageInfo* up : plan.episode_upstream) {
@@ -482,24 +576,44 @@ class Runner {
     std::vector<OutputRecord> old_outputs = slot.outputs;
     if (!rec.ok) rec.outputs = old_outputs;  // kept for `clean`; a failed record is never fresh
     slot = rec;
-    Status stored = StoreEpisodeRecord(ws_.ManifestDir(), *ep.record, ws_.RecordTempDir());
-    if (!stored.ok()) {
-      slot.ok = false;
-      slot.error = "cannot write manifest record: " + stored.message();
-      return {ItemState::kFailed, {slot.error}, "", false};
-    }
-    ep.dirty = false;
+    ep.dirty = true;
     if (!rec.ok) return {ItemState::kFailed, {rec.error}, "", false};
+    ep.wrote_outputs = true;
+    // Removed before the record that drops them is written: a crash in between leaves the old
+    // record naming a missing file, which is stale, not fresh.
     RemoveStaleOutputs(old_outputs, rec.outputs);
     return {ItemState::kFresh, {}, rec.output_digest, false};
   }
 
-  void StoreIfDirty(EpisodeState& ep) const {
-    if (ep.dirty && ep.record) {
-      StoreEpisodeRecord(ws_.ManifestDir(), *ep.record, ws_.RecordTempDir())
-          .IgnoreError();  // only a cache refresh
-      ep.dirty = false;
-    }
+  // Makes the outputs committed so far durable: the one durable point of a batch.
+  [[nodiscard]] Status SyncOutputs() const { return SyncFilesystem(ws_.output_dir); }
+  // Makes the records written so far durable.
+  [[nodiscard]] Status SyncRecords() const { return SyncFilesystem(ws_.state_dir); }
+
+  // Writes the episode's record, not durably (SyncRecords or the next batch's SyncOutputs makes
+  // it so). The caller has made the outputs it names durable.
+  [[nodiscard]] Status StoreRecord(EpisodeState& ep) const {
+    if (!ep.dirty || !ep.record) return Status::Ok();
+    assert(!ep.from_index);
+    ep.record_synced = false;
+    EpisodeRecord stored;
+    GP_RETURN_IF_ERROR(StoreEpisodeRecord(ws_.ManifestDir(), *ep.record,
+                                          {.temp_dir = ws_.RecordTempDir(),
+                                           .durable = false,
+                                           .identity = &ep.record_identity,
+                                           .as_stored = &stored}));
+    ep.stored_entry = IndexEntryFromRecord(stored, ep.record_identity);
+    ep.dirty = false;
+    ep.wrote_outputs = false;
+    return Status::Ok();
+  }
+
+  // The entry of the episode in the next index, or nullopt when its record on disk is unknown
+  // or differs from what this run holds.
+  std::optional<IndexEntry> NextIndexEntry(const EpisodeState& ep) const {
+    if (ep.stored_entry) return ep.stored_entry;
+    if (ep.from_index || ep.dirty || !ep.record_synced || !ep.record) return std::nullopt;
+    return IndexEntryFromRecord(*ep.record, ep.record_identity);
   }
 
   // Records a failure found before the stage could run (an unreadable source or input), keeping
@@ -516,7 +630,7 @@ class Runner {
       failure.outputs = it->second.outputs;
     }
     ep.record->stages[stage] = failure;
-    StoreEpisodeRecord(ws_.ManifestDir(), *ep.record, ws_.RecordTempDir()).IgnoreError();
+    ep.dirty = true;
   }
 
   // Drops what the record holds of a stage that is not for the episode's source kind (a record
@@ -659,8 +773,9 @@ class Runner {
     }
     bool dirty = false;
     if (reasons.empty()) VerifyOutputs(record, reasons, dirty);
-    if (dirty && !dry_run) {
-      StoreDatasetRecord(ws_.DatasetRecordDir(), stage, record, ws_.RecordTempDir()).IgnoreError();
+    if (dirty && !dry_run) {  // only a stat refresh: durable with the run's last sync
+      StoreDatasetRecord(ws_.DatasetRecordDir(), stage, record, ws_.RecordTempDir(), false)
+          .IgnoreError();
     }
     return reasons;
   }
@@ -732,8 +847,12 @@ class Runner {
     std::vector<OutputRecord> old_outputs;
     if (de.record) old_outputs = de.record->outputs;
     if (!rec.ok) rec.outputs = old_outputs;
-    Status stored =
-        StoreDatasetRecord(ws_.DatasetRecordDir(), plan.info->name, rec, ws_.RecordTempDir());
+    // The outputs are durable before the record that names them is written.
+    Status stored = SyncOutputs();
+    if (stored.ok()) {
+      stored = StoreDatasetRecord(ws_.DatasetRecordDir(), plan.info->name, rec, ws_.RecordTempDir(),
+                                  false);
+    }
     if (!stored.ok())
       return {ItemState::kFailed, {"cannot write record: " + stored.message()}, "", false};
     if (!rec.ok) return {ItemState::kFailed, {rec.error}, "", false};
@@ -746,6 +865,7 @@ class Runner {
   const Registry& registry_;
   std::vector<StagePlan> plans_;
   int jobs_;
+  const IndexReader* index_;
   mutable std::mutex source_mu_;
   mutable std::map<std::string, std::pair<FileStat, std::string>> source_memo_;
 };
@@ -879,6 +999,83 @@ nlohmann::json RunEntry(const std::string& stage, const std::string& episode,
   return entry;
 }
 
+// Episode records waiting to be written, committed in batches. A batch's durable point is one
+// SyncFilesystem of the outputs its episodes committed; only then are their records written. So
+// after a crash at any moment a record names only outputs that are durable (its items are fresh
+// and right) or is the older one (its items are stale: the outputs it names were replaced or
+// removed, which the digest check sees), and a record lost or torn with the machine is stale or
+// unreadable, never fresh. Records themselves are made durable by the next batch's sync or by
+// Finish.
+class CommitBatch {
+ public:
+  using OnFailure = std::function<void(EpisodeState&, const Status&)>;
+  CommitBatch(const Runner& runner, size_t max_episodes, double max_interval_s, OnFailure failed)
+      : runner_(runner),
+        max_episodes_(max_episodes),
+        max_interval_s_(max_interval_s),
+        failed_(std::move(failed)),
+        last_commit_(Clock::now()) {}
+
+  // Queues the episode's record; commits the batch when it is full or the last commit is
+  // `max_interval_s` old. Safe from any worker.
+  void Add(EpisodeState& ep) {
+    std::vector<EpisodeState*> batch;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      pending_.push_back(&ep);
+      const double since = std::chrono::duration<double>(Clock::now() - last_commit_).count();
+      if (pending_.size() < max_episodes_ && since < max_interval_s_) return;
+      batch.swap(pending_);
+      last_commit_ = Clock::now();
+    }
+    Commit(batch);
+  }
+
+  // Commits what is queued and makes every record written so far durable.
+  void Finish() {
+    std::vector<EpisodeState*> batch;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      batch.swap(pending_);
+    }
+    Commit(batch);
+    std::lock_guard<std::mutex> lock(commit_mu_);
+    if (!records_unsynced_) return;
+    if (Status s = runner_.SyncRecords(); !s.ok()) failed_(sync_failure_, s);
+    records_unsynced_ = false;
+  }
+
+ private:
+  void Commit(const std::vector<EpisodeState*>& batch) {
+    if (batch.empty()) return;
+    std::lock_guard<std::mutex> lock(commit_mu_);  // batches commit one at a time, in order
+    const bool outputs = std::any_of(batch.begin(), batch.end(),
+                                     [](const EpisodeState* ep) { return ep->wrote_outputs; });
+    if (outputs) {
+      if (Status s = runner_.SyncOutputs(); !s.ok()) {
+        for (EpisodeState* ep : batch) failed_(*ep, s);  // records stay unwritten: stale
+        return;
+      }
+    }
+    for (EpisodeState* ep : batch) {
+      Status s = runner_.StoreRecord(*ep);
+      if (!s.ok()) failed_(*ep, s.WithContext("cannot write manifest record"));
+      records_unsynced_ = true;
+    }
+  }
+
+  const Runner& runner_;
+  const size_t max_episodes_;
+  const double max_interval_s_;
+  OnFailure failed_;
+  std::mutex mu_;  // guards pending_ and last_commit_
+  std::vector<EpisodeState*> pending_;
+  Clock::time_point last_commit_;
+  std::mutex commit_mu_;  // guards records_unsynced_
+  bool records_unsynced_ = false;
+  EpisodeState sync_failure_;  // stands for "no one episode" in a failure of the last sync
+};
+
 // One `make` over a catalog: what it decides and does for each item, and the tallies, streams
 // and stop flag that the episode workers share.
 class MakeRun {
@@ -891,7 +1088,10 @@ class MakeRun {
         err_(options.err ? *options.err : std::cerr),
         log_(log),
         progress_(err_, n_selected, options.tty_progress,
-                  ws.config["make"]["progress_interval_s"].get<double>(), "episodes") {}
+                  ws.config["make"]["progress_interval_s"].get<double>(), "episodes"),
+        commits_(runner, ws.config["make"]["commit_batch"].get<size_t>(),
+                 ws.config["make"]["commit_interval_s"].get<double>(),
+                 [this](EpisodeState& ep, const Status& s) { CommitFailed(ep, s); }) {}
 
   // Every per-episode stage of every episode. Selected episodes go first so that progress and a
   // stop at a failure apply to them; the rest are only checked, for the dataset stages. A dry run
@@ -903,7 +1103,13 @@ class MakeRun {
 
   MakeSummary Finish(Clock::time_point started);
 
+  // The next workspace index: the entries this run can vouch for, and the old entries of the
+  // episodes it did not look at. Written only when it differs from the one read.
+  void WriteIndex(const Workspace& ws, const Catalog& catalog) const;
+
  private:
+  void CommitFailed(EpisodeState& ep, const Status& s);
+  void CountFreshEpisode(const EpisodeState& ep);
   std::string ProcessEpisode(EpisodeState& ep, bool selected);
   std::string ProcessItem(EpisodeState& ep, const StagePlan& plan, bool selected);
   std::string CountPlanned(const std::string& stage, const std::string& episode,
@@ -933,6 +1139,7 @@ class MakeRun {
   std::atomic<bool> stop_{false};
   bool stopped_ = false;  // stop_ once the selected episodes are done
   std::atomic<size_t> done_{0};
+  CommitBatch commits_;  // last: its failure callback uses the members above
 };
 
 Status MakeRun::BuildEpisodes(Catalog& catalog) {
@@ -950,6 +1157,7 @@ Status MakeRun::BuildEpisodes(Catalog& catalog) {
   if (s.ok() && !stopped_) {
     s = ParallelFor(order.size() - n_selected, jobs, [&](size_t k) { process(n_selected + k); });
   }
+  commits_.Finish();  // dataset stages read the records, and a run ends durable
   progress_.Finish();
   for (const auto& lines : plan_lines) out_ << lines;
   return s;
@@ -957,6 +1165,10 @@ Status MakeRun::BuildEpisodes(Catalog& catalog) {
 
 // Returns the episode's dry-run plan lines.
 std::string MakeRun::ProcessEpisode(EpisodeState& ep, bool selected) {
+  if (runner_.SettleFromIndex(ep, selected)) {
+    if (selected) CountFreshEpisode(ep);
+    return "";
+  }
   runner_.LoadRecord(ep);
   const bool build = selected && !options_.dry_run;
   std::string plan_lines;
@@ -968,9 +1180,57 @@ std::string MakeRun::ProcessEpisode(EpisodeState& ep, bool selected) {
       runner_.ForgetStage(ep, plan.info->name);
     }
   }
-  if (build) runner_.StoreIfDirty(ep);
+  if (build && ep.dirty) commits_.Add(ep);
   if (selected) EpisodeDone();
   return plan_lines;
+}
+
+void MakeRun::CountFreshEpisode(const EpisodeState& ep) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (const auto& [stage, outcome] : ep.outcomes) {
+      ++summary_.up_to_date;
+      ++up_to_date_per_stage_[stage];
+    }
+  }
+  EpisodeDone();
+}
+
+// A batch whose record could not be written: its items are not done (a later make redoes them).
+void MakeRun::CommitFailed(EpisodeState& ep, const Status& s) {
+  std::lock_guard<std::mutex> lock(mu_);
+  ++summary_.failed;
+  PrintFailed("commit", ep.ref ? ep.ref->id : "(all)", s.message());
+  log_.Write({{"decision", "failed"},
+              {"episode", ep.ref ? ep.ref->id : ""},
+              {"reason", "commit"},
+              {"error", s.message()}});
+  if (!options_.keep_going) stop_ = true;
+}
+
+void MakeRun::WriteIndex(const Workspace& ws, const Catalog& catalog) const {
+  const IndexReader* old = runner_.index();
+  IndexWriter next;
+  bool changed = false;
+  std::set<std::string> seen;
+  for (const EpisodeState& ep : catalog.episodes) {
+    seen.insert(ep.ref->id);
+    if (ep.from_index) {
+      next.AddRaw(old->Raw(ep.ref->id));
+    } else if (std::optional<IndexEntry> entry = runner_.NextIndexEntry(ep)) {
+      next.Add(*entry);
+      changed = true;
+    } else {
+      changed = changed || !old->Raw(ep.ref->id).empty();
+    }
+  }
+  for (const EpisodeRef& e : ws.episodes) {
+    if (seen.contains(e.id)) continue;
+    const std::string_view raw = old->Raw(e.id);
+    if (!raw.empty()) next.AddRaw(raw);
+  }
+  if (!changed && next.size() == old->size()) return;
+  next.Write(ws.IndexPath(), ws.RecordTempDir()).IgnoreError();  // only a cache
 }
 
 // Decides what one stage of one episode needs and does it; returns its dry-run plan line.
@@ -1146,10 +1406,12 @@ StatusOr<std::vector<ItemStatus>> Engine::Status(const PlanOptions& options) con
   GP_ASSIGN_OR_RETURN(std::vector<StagePlan> plans, BuildPlans(ws_, registry_, options));
   const bool dataset = HasDatasetStage(plans) && !options.shard.active();
   GP_ASSIGN_OR_RETURN(Catalog catalog, PrepareCatalog(ws_, options, dataset));
-  Runner runner(ws_, registry_, plans, ResolveJobs(ws_, options.jobs));
+  const IndexReader index = IndexReader::Load(ws_.IndexPath());
+  Runner runner(ws_, registry_, plans, ResolveJobs(ws_, options.jobs), &index);
   const auto jobs = static_cast<size_t>(runner.jobs());
   GP_RETURN_IF_ERROR(ParallelFor(catalog.episodes.size(), jobs, [&](size_t i) {
     EpisodeState& ep = catalog.episodes[i];
+    if (runner.SettleFromIndex(ep, catalog.selected[i])) return;
     runner.LoadRecord(ep);
     for (const auto& plan : plans) {
       if (plan.info->scope != StageScope::kPerEpisode || !AppliesTo(*plan.info, *ep.ref)) continue;
@@ -1180,7 +1442,8 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
   WorkspaceLock lock;  // declared first: released after the run log is closed
   RunLog log;
   GP_ASSIGN_OR_RETURN(lock, BeginRun(ws_, options, log));
-  Runner runner(ws_, registry_, plans, ResolveJobs(ws_, options.jobs));
+  const IndexReader index = IndexReader::Load(ws_.IndexPath());
+  Runner runner(ws_, registry_, plans, ResolveJobs(ws_, options.jobs), &index);
   const auto n_selected =
       static_cast<size_t>(std::count(catalog.selected.begin(), catalog.selected.end(), true));
   log.Write({{"event", "start"},
@@ -1191,6 +1454,7 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
   MakeRun run(ws_, runner, options, log, n_selected);
   GP_RETURN_IF_ERROR(run.BuildEpisodes(catalog));
   run.BuildDatasetStages(catalog);
+  if (!options.dry_run) run.WriteIndex(ws_, catalog);
   return run.Finish(started);
 }
 

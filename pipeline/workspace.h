@@ -27,6 +27,8 @@ struct Workspace {
   std::filesystem::path DatasetRecordDir() const { return state_dir / "dataset"; }
   std::filesystem::path RunLogDir() const { return state_dir / "runs"; }
   std::filesystem::path StagingDir() const { return state_dir / "staging"; }
+  // The binary index of the manifest records, a cache that `make` rewrites (pipeline/index.h).
+  std::filesystem::path IndexPath() const { return state_dir / "index.bin"; }
   // Temp files of atomic record writes: swept with the staging folder by an exclusive make.
   std::filesystem::path RecordTempDir() const { return StagingDir() / "records"; }
 };

@@ -10,6 +10,7 @@
 #include <set>
 #include <sstream>
 
+#include "pipeline/index.h"
 #include "pipeline/manifest.h"
 #include "tests/support/process.h"
 #include "tests/support/test_stages.h"
@@ -194,6 +195,115 @@ TEST_F(EngineTest, StageOutputsAreCommittedUnderStageAndEpisode) {
   EXPECT_TRUE(testing::ReadText(out).starts_with("alpha v1 alpha.factor=3 in="));
   for (const auto& e : fs::recursive_directory_iterator(ws_->StagingDir())) {
     EXPECT_FALSE(e.is_regular_file()) << "left in staging: " << e.path();
+  }
+}
+
+// The workspace index speeds up the no-op; the records stay the truth.
+class EngineIndexTest : public EngineTest {
+ protected:
+  size_t IndexSize() const { return IndexReader::Load(ws_->IndexPath()).size(); }
+  fs::path RecordPath(const std::string& episode) const {
+    return EpisodeRecordPath(ws_->ManifestDir(), episode);
+  }
+};
+
+TEST_F(EngineIndexTest, TheFirstMakeWritesTheIndexAndANoOpLeavesItAlone) {
+  Make();
+  ASSERT_EQ(IndexSize(), 4u);
+  const FileStat written = StatFile(ws_->IndexPath());
+  MakeSummary s = Make();
+  EXPECT_EQ(s.built, 0u);
+  EXPECT_EQ(s.up_to_date, 13u);
+  EXPECT_TRUE(StatFile(ws_->IndexPath()).SameIdentity(written)) << "a no-op rewrote the index";
+}
+
+TEST_F(EngineIndexTest, ARecordChangedBehindTheIndexIsJudgedFromTheRecord) {
+  Make();
+  // Edit the record by hand: alpha of ep_01 now claims another config. The index still says
+  // fresh, but its entry no longer matches the record file, so the record decides.
+  nlohmann::json rec = nlohmann::json::parse(testing::ReadText(RecordPath("demos/ep_01")));
+  rec["stages"]["alpha"]["parts"]["config"]["alpha.factor"] = "99";
+  testing::WriteText(RecordPath("demos/ep_01"), rec.dump());
+  auto st = Status();
+  EXPECT_EQ(st["alpha demos/ep_01"].state, ItemState::kStale);
+  ASSERT_FALSE(st["alpha demos/ep_01"].reasons.empty());
+  EXPECT_EQ(st["alpha demos/ep_01"].reasons[0], "config alpha.factor 99→3");
+  EXPECT_EQ(st["alpha demos/ep_00"].state, ItemState::kFresh);
+  MakeSummary s = Make();
+  EXPECT_EQ(s.built, 1u);  // alpha reruns to the same output: beta, gamma and summary are cut off
+  EXPECT_EQ(Make().built, 0u);
+}
+
+TEST_F(EngineIndexTest, AnOutputChangedBehindTheIndexIsStale) {
+  Make();
+  testing::WriteText(ws_->output_dir / "beta" / "demos" / "ep_02" / "out.txt", "tampered\n");
+  auto st = Status();
+  EXPECT_EQ(st["beta demos/ep_02"].state, ItemState::kStale);
+  EXPECT_EQ(st["gamma demos/ep_02"].state, ItemState::kStale);  // until beta is rebuilt
+  EXPECT_EQ(st["gamma demos/ep_01"].state, ItemState::kFresh);
+  EXPECT_EQ(Make().built, 1u);  // beta rebuilt to the same bytes; gamma and summary cut off
+}
+
+TEST_F(EngineIndexTest, ACorruptTruncatedOrForeignIndexIsRebuilt) {
+  Make();
+  const std::string good = testing::ReadText(ws_->IndexPath());
+  for (const std::string& bad : {std::string("garbage"), good.substr(0, good.size() / 2),
+                                 std::string(), good.substr(0, 60) + std::string(500, '\0')}) {
+    testing::WriteText(ws_->IndexPath(), bad);
+    for (const auto& [key, item] : Status()) EXPECT_EQ(item.state, ItemState::kFresh) << key;
+    MakeSummary s = Make();
+    EXPECT_EQ(s.built, 0u);
+    EXPECT_EQ(s.up_to_date, 13u);
+    EXPECT_EQ(IndexSize(), 4u) << "not rebuilt";
+  }
+}
+
+TEST_F(EngineIndexTest, AnIndexFromAnEarlierStateIsNotTrusted) {
+  Make();
+  const std::string before = testing::ReadText(ws_->IndexPath());
+  testing::SetToyConfig(dir_.path(), "make:\n  jobs: 2\nalpha:\n  factor: 4\n");
+  Reload();
+  EXPECT_EQ(Make().built, 4u * 3 + 1);
+  // As if a crash had left the old index behind.
+  testing::WriteText(ws_->IndexPath(), before);
+  for (const auto& [key, item] : Status()) EXPECT_EQ(item.state, ItemState::kFresh) << key;
+  // Back to the old config: the old index's fingerprints match again, but its records are gone.
+  testing::SetToyConfig(dir_.path(), "make:\n  jobs: 2\n");
+  Reload();
+  testing::WriteText(ws_->IndexPath(), before);
+  auto st = Status();
+  EXPECT_EQ(st["alpha demos/ep_00"].state, ItemState::kStale);
+  EXPECT_EQ(Make().built, 4u * 3 + 1);
+}
+
+TEST_F(EngineIndexTest, AMissingRecordIsNeverBuiltWhateverTheIndexSays) {
+  Make();
+  fs::remove(RecordPath("demos/ep_03"));
+  auto st = Status();
+  EXPECT_EQ(st["alpha demos/ep_03"].state, ItemState::kNeverBuilt);
+  EXPECT_EQ(st["summary "].state, ItemState::kWaiting);
+  EXPECT_EQ(Make().built, 3u);  // the same outputs again: the summary stays fresh
+}
+
+// Records are written per batch of episodes; whatever the batch size, the results are the same.
+TEST_F(EngineIndexTest, BatchSizeChangesNoOutputOrRecord) {
+  Make();
+  const auto reference = testing::TreeDigests(ws_->output_dir);
+  for (const char* batch : {"1", "3", "1000"}) {
+    testing::SetToyConfig(dir_.path(), std::string("make:\n  jobs: 2\n  commit_batch: ") + batch +
+                                           "\nalpha:\n  factor: 5\n");
+    Reload();
+    EXPECT_EQ(Make().built, 4u * 3 + 1) << batch;
+    testing::SetToyConfig(dir_.path(),
+                          std::string("make:\n  jobs: 2\n  commit_batch: ") + batch + "\n");
+    Reload();
+    EXPECT_EQ(Make().built, 4u * 3 + 1) << batch;
+    EXPECT_EQ(testing::TreeDigests(ws_->output_dir), reference) << batch;
+    for (int i = 0; i < 4; ++i) {
+      auto rec = LoadEpisodeRecord(ws_->ManifestDir(), "demos/ep_0" + std::to_string(i));
+      ASSERT_TRUE(rec.ok() && rec->has_value());
+      EXPECT_EQ((*rec)->stages.size(), 3u);
+    }
   }
 }
 

@@ -3,7 +3,8 @@
 // --wait, queues and then finds everything up to date; `--shard I/N` runs share the workspace lock,
 // run side by side, split the episodes without overlap, and leave the dataset stages to a plain
 // make, which a running shard keeps out. Whatever the interleaving, the end state equals a clean
-// single-process build.
+// single-process build, and every entry of the workspace index (which concurrent shards overwrite,
+// each with the entries it can vouch for) that matches its record file agrees with the record.
 #include <gtest/gtest.h>
 #include <sys/types.h>
 #include <sys/wait.h>
@@ -21,6 +22,7 @@
 #include <thread>
 #include <vector>
 
+#include "pipeline/index.h"
 #include "pipeline/manifest.h"
 #include "tests/support/process.h"
 
@@ -192,6 +194,30 @@ class ConcurrencyTest : public ::testing::Test {
     EXPECT_EQ(items.size(), kItems);
     for (const auto& [key, j] : items) EXPECT_EQ(State(j), "fresh") << j.dump();
     EXPECT_EQ(gt::TreeDigests(ws_ / "out"), Reference());
+    ExpectIndexAgrees();
+  }
+
+  size_t IndexSize() const {
+    return giftprep::IndexReader::Load(ws_ / ".giftprep" / "index.bin").size();
+  }
+
+  void ExpectIndexAgrees() {
+    const auto index = giftprep::IndexReader::Load(ws_ / ".giftprep" / "index.bin");
+    for (int i = 0; i < kEpisodes; ++i) {
+      auto entry = index.Find(EpisodeId(i));
+      giftprep::FileStat identity;
+      auto rec =
+          giftprep::LoadEpisodeRecord(ws_ / ".giftprep" / "manifest", EpisodeId(i), &identity);
+      if (!entry || !rec.ok() || !rec->has_value() || !identity.SameIdentity(entry->record)) {
+        continue;
+      }
+      for (const auto& st : entry->stages) {
+        ASSERT_TRUE((**rec).stages.count(st.name)) << EpisodeId(i) << " " << st.name;
+        const auto& r = (**rec).stages.at(st.name);
+        EXPECT_EQ(st.fingerprint, r.parts.Fingerprint()) << EpisodeId(i) << " " << st.name;
+        EXPECT_EQ(st.output_digest, r.output_digest) << EpisodeId(i) << " " << st.name;
+      }
+    }
   }
 
   const std::map<std::string, std::string>& Reference() {
@@ -379,11 +405,15 @@ TEST_F(ConcurrencyTest, FourShardsSplitTheEpisodesThenAPlainMakeBuildsTheDataset
     EXPECT_EQ(State(j), key == "summary " ? "never built" : "fresh") << j.dump();
   }
 
+  ExpectIndexAgrees();  // the last shard to finish wrote it
+  EXPECT_LE(IndexSize(), static_cast<size_t>(kEpisodes));
+
   auto plain = gt::RunTestCli(ws_, {"make"});
   ASSERT_EQ(plain.exit_code, 0) << plain.err;
   const auto after = RunLogs();
   ASSERT_EQ(after.size(), 5u);
   EXPECT_EQ(after.back().Ran(), std::vector<std::string>{"summary "});
+  EXPECT_EQ(IndexSize(), static_cast<size_t>(kEpisodes)) << "the plain make completes the index";
   ExpectCleanEndState();
 }
 

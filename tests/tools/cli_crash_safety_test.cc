@@ -1,10 +1,14 @@
-// Crash safety of `make`: outputs are staged, fsynced and renamed, and the manifest
-// record is written last, so a `make` killed at any moment leaves work stale, never falsely fresh,
-// and the next `make` repairs everything to what a clean build produces.
+// Crash safety of `make`: outputs are staged and renamed into place, a batch of finished episodes
+// is made durable by one sync and only then are their manifest records written, and the
+// workspace index is rewritten at the end; so a `make` killed at any moment leaves work stale,
+// never falsely fresh, and the next `make` repairs everything to what a clean build produces.
 //
 // The test kills `giftprep-testcli make -j 2` with SIGKILL at random moments (fixed seed), over
 // first builds and over rebuilds after a config change, sometimes twice before recovering, and
-// checks after every kill:
+// checks after every kill (the commit batch is 1, 3 or 7 episodes, so kills land between batches;
+// one kill in four then puts back an index from an earlier state or a truncated one, as a crash
+// might leave it):
+//   * every index entry whose record file is still the one it was made from agrees with it;
 //   * every manifest record parses and is consistent with itself (fingerprint, output digest) and
 //     with the output on disk when that output still carries the recorded digest; an output the
 //     killed run already replaced (renamed over, record not yet written) must not be called fresh;
@@ -32,6 +36,7 @@
 #include <vector>
 
 #include "pipeline/hash.h"
+#include "pipeline/index.h"
 #include "pipeline/manifest.h"
 #include "tests/support/process.h"
 
@@ -162,8 +167,45 @@ class CrashSafetyTest : public ::testing::Test {
     ASSERT_FALSE(init_text_.empty());
   }
 
-  void SetConfig(const fs::path& dir, const Config& c) {
-    gt::WriteText(dir / "giftprep.yaml", init_text_ + c.Tail());
+  // `init` ends with the `make:` section, so the batch size is appended to it.
+  void SetConfig(const fs::path& dir, const Config& c, int commit_batch = 3) {
+    gt::WriteText(dir / "giftprep.yaml",
+                  init_text_ + "  commit_batch: " + std::to_string(commit_batch) + "\n" + c.Tail());
+  }
+
+  // Entries of the index whose record file has not changed since must say what the record says.
+  // Returns how many such entries there are.
+  int CheckIndex(const std::string& when) {
+    const fs::path manifest = ws_ / ".giftprep" / "manifest";
+    giftprep::IndexReader index = giftprep::IndexReader::Load(ws_ / ".giftprep" / "index.bin");
+    int trusted = 0;
+    for (int i = 0; i < kEpisodes; ++i) {
+      const std::string id = EpisodeId(i);
+      auto entry = index.Find(id);
+      if (!entry) continue;
+      giftprep::FileStat identity;
+      auto loaded = giftprep::LoadEpisodeRecord(manifest, id, &identity);
+      if (!loaded.ok() || !loaded->has_value() || !identity.SameIdentity(entry->record)) continue;
+      ++trusted;
+      const giftprep::EpisodeRecord& rec = **loaded;
+      EXPECT_EQ(entry->stages.size(), rec.stages.size()) << when << ": index entry of " << id;
+      for (const auto& st : entry->stages) {
+        auto it = rec.stages.find(st.name);
+        if (it == rec.stages.end()) {
+          ADD_FAILURE() << when << ": index has " << st.name << " " << id << ", record not";
+          continue;
+        }
+        EXPECT_EQ(st.ok, it->second.ok) << when << ": " << st.name << " " << id;
+        EXPECT_EQ(st.fingerprint, it->second.parts.Fingerprint()) << when << ": " << st.name;
+        EXPECT_EQ(st.output_digest, it->second.output_digest) << when << ": " << st.name;
+        EXPECT_EQ(st.outputs.size(), it->second.outputs.size()) << when;
+        for (size_t k = 0; k < std::min(st.outputs.size(), it->second.outputs.size()); ++k) {
+          EXPECT_EQ(st.outputs[k].digest, it->second.outputs[k].digest) << when;
+          EXPECT_TRUE(st.outputs[k].stat.SameIdentity(it->second.outputs[k].stat)) << when;
+        }
+      }
+    }
+    return trusted;
   }
 
   static fs::path Source(const fs::path& dir, const std::string& id) {
@@ -437,6 +479,9 @@ TEST_F(CrashSafetyTest, KilledMakeNeverLeavesFalselyFreshWorkAndRecovers) {
   int killed_mid_run = 0;
   int partial_states = 0;
   int superseded_total = 0;
+  int index_trusted = 0;
+  int index_replaced = 0;
+  std::vector<std::string> old_indexes;  // the index after each recovery, to put back later
   std::string superseded_example;
   size_t cfg = 0;
   bool first = true;
@@ -448,16 +493,17 @@ TEST_F(CrashSafetyTest, KilledMakeNeverLeavesFalselyFreshWorkAndRecovers) {
         cfg = (cfg + 1 + rng() % (kConfigs.size() - 1)) % kConfigs.size();
       }
       first = false;
-      SetConfig(ws_, kConfigs[cfg]);
+      const int batch = std::vector<int>{1, 3, 7}[rng() % 3];
+      SetConfig(ws_, kConfigs[cfg], batch);
       // One kill in five at a time from the start (startup, locking, the first items); the others
       // after `items` items were logged, `extra_ms` into the next ones.
       const bool by_time = rng() % 5 == 0;
       const int items = by_time ? 0 : static_cast<int>(rng() % 61);
       const int extra_ms = static_cast<int>(rng() % (by_time ? 41 : 2 * item_ms + 1));
       const std::string when = "trial " + std::to_string(trial) + " kill " + std::to_string(k) +
-                               " (config " + std::to_string(cfg) + ", after " +
-                               std::to_string(items) + " items + " + std::to_string(extra_ms) +
-                               " ms)";
+                               " (config " + std::to_string(cfg) + ", batch " +
+                               std::to_string(batch) + ", after " + std::to_string(items) +
+                               " items + " + std::to_string(extra_ms) + " ms)";
       const pid_t pid = gt::SpawnCommand(
           {Cli(), "-w", ws_.string(), "make", "-j", "2"}, sleep_env,
           (logs / ("t" + std::to_string(trial) + "-" + std::to_string(k))).string());
@@ -491,6 +537,15 @@ TEST_F(CrashSafetyTest, KilledMakeNeverLeavesFalselyFreshWorkAndRecovers) {
       }
       const auto superseded = CheckManifest(when);
       superseded_total += static_cast<int>(superseded.size());
+      index_trusted += CheckIndex(when);
+      // What a crash can leave of the index: one from an earlier state, or a torn one.
+      if (rng() % 4 == 0 && !old_indexes.empty()) {
+        const std::string& old = old_indexes[rng() % old_indexes.size()];
+        gt::WriteText(ws_ / ".giftprep" / "index.bin",
+                      rng() % 2 ? old : old.substr(0, rng() % (old.size() + 1)));
+        ++index_replaced;
+        index_trusted += CheckIndex(when + ", index put back");
+      }
       before = StatusItems(when);
       CheckFreshItems(before, kConfigs[cfg], superseded, when);
       if (!superseded.empty() && superseded_example.empty() &&
@@ -504,14 +559,21 @@ TEST_F(CrashSafetyTest, KilledMakeNeverLeavesFalselyFreshWorkAndRecovers) {
     }
     RecoverAndVerify(cfg, before, "trial " + std::to_string(trial) + " recovery");
     if (HasFatalFailure()) return;
+    old_indexes.push_back(gt::ReadText(ws_ / ".giftprep" / "index.bin"));
+    EXPECT_EQ(giftprep::IndexReader::Load(ws_ / ".giftprep" / "index.bin").size(),
+              static_cast<size_t>(kEpisodes))
+        << "trial " << trial << ": the recovering make did not write a full index";
   }
+  EXPECT_GT(index_replaced, 0) << "no trial put back an old index";
   // The kills must have landed inside runs, leaving half-built states, for the checks to mean much.
   EXPECT_GE(killed_mid_run, kills * 3 / 4) << "most kills should land inside a run";
   EXPECT_GE(partial_states, kills / 2) << "too few kills left a mix of fresh and stale work";
   std::cout << "[ info ] full run " << full_ms << " ms; " << kills << " kills, " << killed_mid_run
             << " mid-run, " << partial_states << " left partial work, " << superseded_total
             << " output(s) replaced before their record (e.g. " << superseded_example << "); "
-            << stray_manifest_files_.size() << " stray file(s) left in the manifest folder"
+            << index_trusted << " index entries matched their record, " << index_replaced
+            << " index(es) put back; " << stray_manifest_files_.size()
+            << " stray file(s) left in the manifest folder"
             << (stray_manifest_files_.empty() ? ""
                                               : " (e.g. " + *stray_manifest_files_.begin() + ")")
             << "\n";
