@@ -307,7 +307,7 @@ class Runner {
     }
     if (parts.Fingerprint() != st.fingerprint) return false;
     return std::all_of(st.outputs.begin(), st.outputs.end(), [&](const OutputRecord& o) {
-      return StatFile(ws_.output_dir / o.path).SameIdentity(o.stat);
+      return output_dir_.Stat(o.path).SameIdentity(o.stat);
     });
   }
 
@@ -648,7 +648,8 @@ class Runner {
   // Dataset stages read every episode's outcome of their per-episode upstream stages.
   struct DatasetEvaluation {
     Evaluation ev;
-    std::vector<DatasetEpisode> inputs;
+    const std::vector<EpisodeState>* episodes = nullptr;
+    std::vector<DatasetEpisode> inputs;  // filled only when the stage runs
     std::map<std::string, std::string> episode_inputs;
     std::optional<StageRecord> record;
   };
@@ -658,6 +659,7 @@ class Runner {
                                     const std::map<std::string, Outcome>& dataset_outcomes,
                                     bool dry_run) const {
     DatasetEvaluation de;
+    de.episodes = &episodes;
     de.ev.parts = DeclaredParts(plan);
     auto loaded = LoadDatasetRecord(ws_.DatasetRecordDir(), plan.info->name);
     std::string load_error;
@@ -679,8 +681,8 @@ class Runner {
     return de;
   }
 
-  // Every episode's input, and the digest of them all into the parts; or, while some episode is
-  // not settled (an upstream stage of it is still to build), the waiting outcome.
+  // Every episode's input digest, and the digest of them all into the parts; or, while some
+  // episode is not settled (an upstream stage of it is still to build), the waiting outcome.
   std::optional<Outcome> CollectEpisodes(const std::vector<EpisodeState>& episodes,
                                          const StagePlan& plan, bool dry_run,
                                          DatasetEvaluation& de) const {
@@ -689,14 +691,12 @@ class Runner {
     Hasher all;
     for (const auto& ep : episodes) {
       std::string digest;
-      std::optional<DatasetEpisode> input = EpisodeInput(ep, plan, digest);
-      if (!input) {
+      if (!EpisodeInput(ep, plan, digest, nullptr)) {
         if (unsettled++ == 0) example = ep.ref->id;
         continue;
       }
       all.AddField(ep.ref->id).AddField(digest);
-      de.episode_inputs[ep.ref->id] = digest;
-      de.inputs.push_back(std::move(*input));
+      de.episode_inputs.emplace_hint(de.episode_inputs.end(), ep.ref->id, digest);
     }
     if (unsettled > 0) {
       return Outcome{ItemState::kWaiting,
@@ -709,11 +709,11 @@ class Runner {
     return std::nullopt;
   }
 
-  // What a dataset stage is given of one episode, and the digest of that in `digest`; nothing
-  // while an upstream stage of the episode is still to build.
-  std::optional<DatasetEpisode> EpisodeInput(const EpisodeState& ep, const StagePlan& plan,
-                                             std::string& digest) const {
-    DatasetEpisode input{*ep.ref, true, "", {}};
+  // The digest of what a dataset stage is given of one episode, and that (into `input`, when
+  // given); false while an upstream stage of the episode is still to build.
+  bool EpisodeInput(const EpisodeState& ep, const StagePlan& plan, std::string& digest,
+                    DatasetEpisode* given) const {
+    DatasetEpisode input{EpisodeRef{}, true, "", {}};
     Hasher one;
     one.AddField(ep.ref->id);
     for (const StageInfo* up : plan.episode_upstream) {
@@ -721,18 +721,24 @@ class Runner {
       const Outcome& uo = ep.outcomes.at(up->name);
       if (uo.state == ItemState::kFresh) {
         one.AddField(up->name).AddField(uo.output_digest);
-        input.upstream[up->name] =
-            OutputsOf(ws_.output_dir, ep.record->stages.at(up->name), up->provides_episode);
+        if (given) {
+          input.upstream[up->name] =
+              OutputsOf(ws_.output_dir, ep.record->stages.at(up->name), up->provides_episode);
+        }
       } else if (!uo.pending) {  // failed or blocked: settled, passed on as a failure
         input.ok = false;
         if (input.error.empty()) input.error = RootFailure(ep);
         one.AddField(up->name).AddField("failed:" + input.error);
       } else {
-        return std::nullopt;
+        return false;
       }
     }
     digest = one.HexDigest();
-    return input;
+    if (given) {
+      input.episode = *ep.ref;
+      *given = std::move(input);
+    }
+    return true;
   }
 
   // Compares the parts with the dataset stage's record, as Judge does for an episode's stage.
@@ -828,6 +834,11 @@ class Runner {
   }
 
   Outcome ExecuteDataset(DatasetEvaluation& de, const StagePlan& plan) const {
+    for (const auto& ep : *de.episodes) {  // all settled: EvaluateDataset checked
+      std::string digest;
+      DatasetEpisode input;
+      if (EpisodeInput(ep, plan, digest, &input)) de.inputs.push_back(std::move(input));
+    }
     std::map<std::string, UpstreamOutputs> dataset_upstream;
     for (const auto& up : plan.dataset_upstream) {
       // Fresh (EvaluateDataset checked), so its record was stored before this stage runs.
@@ -866,6 +877,7 @@ class Runner {
   std::vector<StagePlan> plans_;
   int jobs_;
   const IndexReader* index_;
+  const OpenFolder output_dir_{ws_.output_dir};
   mutable std::mutex source_mu_;
   mutable std::map<std::string, std::pair<FileStat, std::string>> source_memo_;
 };
@@ -919,15 +931,18 @@ struct Catalog {
 };
 
 StatusOr<Catalog> PrepareCatalog(const Workspace& ws, const PlanOptions& options, bool need_all) {
-  GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> chosen,
-                      SelectEpisodes(ws.episodes, options.episode_patterns));
+  // Without -e every episode is chosen: no copies of the catalog then.
   std::set<std::string> chosen_ids;
-  for (const auto& e : chosen) {
-    if (InShard(e.id, options.shard)) chosen_ids.insert(e.id);
+  const bool all = options.episode_patterns.empty();
+  if (!all) {
+    GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> chosen,
+                        SelectEpisodes(ws.episodes, options.episode_patterns));
+    for (const auto& e : chosen) chosen_ids.insert(e.id);
   }
   Catalog c;
+  c.episodes.reserve(ws.episodes.size());
   for (const auto& e : ws.episodes) {
-    const bool sel = chosen_ids.contains(e.id);
+    const bool sel = (all || chosen_ids.contains(e.id)) && InShard(e.id, options.shard);
     if (!sel && !need_all) continue;
     EpisodeState st;
     st.ref = &e;
@@ -1210,8 +1225,12 @@ void MakeRun::CommitFailed(EpisodeState& ep, const Status& s) {
 
 void MakeRun::WriteIndex(const Workspace& ws, const Catalog& catalog) const {
   const IndexReader* old = runner_.index();
+  // Unchanged when every episode was settled from it and it holds no one else.
+  const bool unchanged = old->size() == catalog.episodes.size() &&
+                         std::all_of(catalog.episodes.begin(), catalog.episodes.end(),
+                                     [](const EpisodeState& ep) { return ep.from_index; });
+  if (unchanged) return;
   IndexWriter next;
-  bool changed = false;
   std::set<std::string> seen;
   for (const EpisodeState& ep : catalog.episodes) {
     seen.insert(ep.ref->id);
@@ -1219,9 +1238,6 @@ void MakeRun::WriteIndex(const Workspace& ws, const Catalog& catalog) const {
       next.AddRaw(old->Raw(ep.ref->id));
     } else if (std::optional<IndexEntry> entry = runner_.NextIndexEntry(ep)) {
       next.Add(*entry);
-      changed = true;
-    } else {
-      changed = changed || !old->Raw(ep.ref->id).empty();
     }
   }
   for (const EpisodeRef& e : ws.episodes) {
@@ -1229,7 +1245,6 @@ void MakeRun::WriteIndex(const Workspace& ws, const Catalog& catalog) const {
     const std::string_view raw = old->Raw(e.id);
     if (!raw.empty()) next.AddRaw(raw);
   }
-  if (!changed && next.size() == old->size()) return;
   next.Write(ws.IndexPath(), ws.RecordTempDir()).IgnoreError();  // only a cache
 }
 

@@ -33,6 +33,20 @@ FileStat StatFile(const fs::path& path) {
   return FromStat(st);
 }
 
+OpenFolder::OpenFolder(const fs::path& path)
+    : path_(path), fd_(::open(path.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC)) {}
+
+OpenFolder::~OpenFolder() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+FileStat OpenFolder::Stat(const std::string& relative) const {
+  if (fd_ < 0 || relative.empty() || relative.front() == '/') return StatFile(path_ / relative);
+  struct stat st {};
+  if (::fstatat(fd_, relative.c_str(), &st, 0) != 0) return {};
+  return FromStat(st);
+}
+
 StatusOr<std::string> ReadFile(const fs::path& path, size_t spare_capacity, FileStat* identity) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) {

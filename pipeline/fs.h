@@ -25,6 +25,22 @@ struct FileStat {
 
 FileStat StatFile(const std::filesystem::path& path);
 
+// A folder held open, so that files under it are looked up from it rather than from the root
+// (tens of thousands of stats in a no-op make).
+class OpenFolder {
+ public:
+  explicit OpenFolder(const std::filesystem::path& path);
+  ~OpenFolder();
+  OpenFolder(const OpenFolder&) = delete;
+  OpenFolder& operator=(const OpenFolder&) = delete;
+  // StatFile of `path / relative`; without the folder (it could not be opened), by full path.
+  FileStat Stat(const std::string& relative) const;
+
+ private:
+  std::filesystem::path path_;
+  int fd_ = -1;
+};
+
 // `spare_capacity`: extra bytes reserved past the end (simdjson wants padding, saving a copy).
 // `identity`, when given, receives the stat identity of the file that was read (taken from the
 // open descriptor, so it belongs to exactly the bytes returned).
