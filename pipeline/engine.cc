@@ -101,8 +101,8 @@ struct EpisodeState {
   // `record` is exactly what the record file of identity `record_identity` holds.
   bool record_synced = false;
   FileStat record_identity;
-  // Settled from the workspace index alone: every stage fresh, and `record` holds only what
-  // dependents read (outputs and digests), so it must never be written.
+  // Settled from the workspace index alone: every stage fresh, and no `record` in memory (what
+  // dependents read of it comes from the index).
   bool from_index = false;
   std::optional<IndexEntry> stored_entry;  // the index entry of the record this run wrote
   std::map<std::string, Outcome> outcomes;
@@ -188,7 +188,9 @@ std::string HostName() {
 // committed by rename only after the stage returns Ok.
 class StagingSink : public OutputSink {
  public:
-  explicit StagingSink(fs::path dir) : dir_(std::move(dir)) {}
+  using ProgressHook = std::function<void(uint64_t, uint64_t, const std::string&)>;
+  StagingSink(fs::path dir, ProgressHook progress)
+      : dir_(std::move(dir)), progress_(std::move(progress)) {}
   fs::path StagePath(const std::string& relative) override {
     const fs::path rel = fs::path(relative).lexically_normal();
     if (relative.empty() || rel.is_absolute() || rel.begin()->string() == "..") {
@@ -201,6 +203,9 @@ class StagingSink : public OutputSink {
   }
   void Warn(std::string message) override { warnings_.push_back(std::move(message)); }
   void Metrics(nlohmann::json metrics) override { metrics_ = std::move(metrics); }
+  void ReportProgress(uint64_t done, uint64_t total, const std::string& unit) override {
+    if (progress_) progress_(done, total, unit);
+  }
   const fs::path& dir() const { return dir_; }
   const std::vector<std::string>& warnings() const { return warnings_; }
   const nlohmann::json& metrics() const { return metrics_; }
@@ -208,6 +213,7 @@ class StagingSink : public OutputSink {
 
  private:
   fs::path dir_;
+  ProgressHook progress_;
   std::vector<std::string> warnings_;
   nlohmann::json metrics_;
   std::string bad_path_;
@@ -222,6 +228,8 @@ class Runner {
   const std::vector<StagePlan>& plans() const { return plans_; }
   int jobs() const { return jobs_; }
   const IndexReader* index() const { return index_; }
+  // Where stages' in-item progress goes (make only).
+  void set_progress(Progress* progress) { progress_ = progress; }
 
   void LoadRecord(EpisodeState& ep) const {
     auto rec = LoadEpisodeRecord(ws_.ManifestDir(), ep.ref->id, &ep.record_identity);
@@ -246,7 +254,6 @@ class Runner {
       return false;
     }
     std::map<std::string, Outcome> outcomes;
-    EpisodeRecord record{ep.ref->id, entry->source, {}};
     for (const auto& plan : plans_) {
       if (plan.info->scope != StageScope::kPerEpisode) continue;
       const IndexStage* st = FindIndexStage(*entry, plan.info->name);
@@ -259,15 +266,24 @@ class Runner {
         return false;
       }
       outcomes[plan.info->name] = {ItemState::kFresh, {}, st->output_digest, false};
-      StageRecord& r = record.stages[plan.info->name];
-      r.fingerprint = st->fingerprint;
-      r.outputs = st->outputs;
-      r.output_digest = st->output_digest;
     }
+    // No record in memory: a dataset stage that runs reads the outputs from the index again, so
+    // a no-op over 100,000 episodes holds no records at all.
     ep.outcomes = std::move(outcomes);
-    ep.record = std::move(record);
     ep.from_index = true;
     return true;
+  }
+
+  // What the index says of an episode's committed outputs of `up` (settled from the index).
+  UpstreamOutputs IndexedOutputs(const EpisodeState& ep, const StageInfo& up) const {
+    StageRecord r;
+    if (std::optional<IndexEntry> entry = index_->Find(ep.ref->id)) {
+      if (const IndexStage* st = FindIndexStage(*entry, up.name)) {
+        r.outputs = st->outputs;
+        r.output_digest = st->output_digest;
+      }
+    }
+    return OutputsOf(ws_.output_dir, r, up.provides_episode);
   }
 
   static const IndexStage* FindIndexStage(const IndexEntry& entry, const std::string& stage) {
@@ -516,13 +532,21 @@ class Runner {
     }
   }
 
-  // Runs `stage_body` into a staging folder and turns the result into a record.
-  StageRecord RunInto(const std::string& output_folder, FingerprintParts parts,
+  // Runs `stage_body` into a staging folder and turns the result into a record. `item` names it
+  // on the progress line.
+  StageRecord RunInto(const std::string& item, const std::string& output_folder,
+                      FingerprintParts parts,
                       const std::function<Status(OutputSink&)>& stage_body) const {
     StageRecord rec;
     rec.fingerprint = parts.Fingerprint();
     rec.parts = std::move(parts);
-    StagingSink sink(NewStagingDir());
+    StagingSink::ProgressHook hook;
+    if (progress_) {
+      hook = [this, &item](uint64_t done, uint64_t total, const std::string& unit) {
+        progress_->ReportWork(item, done, total, unit);
+      };
+    }
+    StagingSink sink(NewStagingDir(), std::move(hook));
     const auto t0 = Clock::now();
     Status s = MakeDirs(sink.dir());
     if (s.ok()) {
@@ -533,6 +557,7 @@ class Runner {
       } catch (...) {
         s = Internal("uncaught exception of unknown type");
       }
+      if (progress_) progress_->WorkDone();
     }
     if (s.ok() && !sink.bad_path().empty()) {
       s = Internal("stage asked for output path '" + sink.bad_path() + "' outside its folder");
@@ -568,10 +593,12 @@ class Runner {
     }
     if (!ep.record) ep.record = EpisodeRecord{ep.ref->id, {}, {}};
     const std::string source_digest = parts.source_digest;
-    StageRecord rec = RunInto(plan.info->OutputFolder(), std::move(parts), [&](OutputSink& sink) {
-      EpisodeContext ctx{*ep.ref, ws_.config, upstream, sink, source_digest};
-      return plan.stage->RunEpisode(ctx);
-    });
+    StageRecord rec =
+        RunInto(plan.info->name + " " + ep.ref->id, plan.info->OutputFolder(), std::move(parts),
+                [&](OutputSink& sink) {
+                  EpisodeContext ctx{*ep.ref, ws_.config, upstream, sink, source_digest};
+                  return plan.stage->RunEpisode(ctx);
+                });
     StageRecord& slot = ep.record->stages[plan.info->name];
     std::vector<OutputRecord> old_outputs = slot.outputs;
     if (!rec.ok) rec.outputs = old_outputs;  // kept for `clean`; a failed record is never fresh
@@ -586,7 +613,11 @@ class Runner {
   }
 
   // Makes the outputs committed so far durable: the one durable point of a batch.
-  [[nodiscard]] Status SyncOutputs() const { return SyncFilesystem(ws_.output_dir); }
+  // (The output folder can be missing when nothing was built yet; staging is on its filesystem.)
+  [[nodiscard]] Status SyncOutputs() const {
+    std::error_code ec;
+    return SyncFilesystem(fs::is_directory(ws_.output_dir, ec) ? ws_.output_dir : ws_.state_dir);
+  }
   // Makes the records written so far durable.
   [[nodiscard]] Status SyncRecords() const { return SyncFilesystem(ws_.state_dir); }
 
@@ -723,7 +754,9 @@ class Runner {
         one.AddField(up->name).AddField(uo.output_digest);
         if (given) {
           input.upstream[up->name] =
-              OutputsOf(ws_.output_dir, ep.record->stages.at(up->name), up->provides_episode);
+              ep.from_index
+                  ? IndexedOutputs(ep, *up)
+                  : OutputsOf(ws_.output_dir, ep.record->stages.at(up->name), up->provides_episode);
         }
       } else if (!uo.pending) {  // failed or blocked: settled, passed on as a failure
         input.ok = false;
@@ -849,11 +882,12 @@ class Runner {
     // A failed last run keeps the outputs of the run before it, which are still on disk.
     UpstreamOutputs previous =
         de.record ? OutputsOf(ws_.output_dir, *de.record, false) : UpstreamOutputs{};
-    StageRecord rec = RunInto(plan.info->OutputFolder(), de.ev.parts, [&](OutputSink& sink) {
-      DatasetContext ctx{de.inputs, ws_.config, sink, std::move(dataset_upstream),
-                         std::move(previous)};
-      return plan.stage->RunDataset(ctx);
-    });
+    StageRecord rec =
+        RunInto(plan.info->name, plan.info->OutputFolder(), de.ev.parts, [&](OutputSink& sink) {
+          DatasetContext ctx{de.inputs, ws_.config, sink, std::move(dataset_upstream),
+                             std::move(previous)};
+          return plan.stage->RunDataset(ctx);
+        });
     rec.episode_inputs = de.episode_inputs;
     std::vector<OutputRecord> old_outputs;
     if (de.record) old_outputs = de.record->outputs;
@@ -877,6 +911,7 @@ class Runner {
   std::vector<StagePlan> plans_;
   int jobs_;
   const IndexReader* index_;
+  Progress* progress_ = nullptr;
   const OpenFolder output_dir_{ws_.output_dir};
   mutable std::mutex source_mu_;
   mutable std::map<std::string, std::pair<FileStat, std::string>> source_memo_;
@@ -1106,7 +1141,11 @@ class MakeRun {
                   ws.config["make"]["progress_interval_s"].get<double>(), "episodes"),
         commits_(runner, ws.config["make"]["commit_batch"].get<size_t>(),
                  ws.config["make"]["commit_interval_s"].get<double>(),
-                 [this](EpisodeState& ep, const Status& s) { CommitFailed(ep, s); }) {}
+                 [this](EpisodeState& ep, const Status& s) { CommitFailed(ep, s); }) {
+    if (!options.dry_run) progress_.StartTicker();
+  }
+
+  Progress& progress() { return progress_; }
 
   // Every per-episode stage of every episode. Selected episodes go first so that progress and a
   // stop at a failure apply to them; the rest are only checked, for the dataset stages. A dry run
@@ -1140,7 +1179,6 @@ class MakeRun {
                           const std::string& reason);
   // Callers hold mu_.
   void PrintFailed(const std::string& stage, const std::string& episode, const std::string& why);
-  const char* ClearLine() const { return options_.tty_progress ? "\r\033[K" : ""; }
 
   const Runner& runner_;
   const MakeOptions& options_;
@@ -1303,12 +1341,13 @@ void MakeRun::SettleWithoutRunning(EpisodeState& ep, const std::string& stage,
 void MakeRun::ReportRun(const EpisodeState& ep, const std::string& stage, const std::string& reason,
                         const Outcome& outcome) {
   const StageRecord& rec = ep.record->stages.at(stage);
+  progress_.AddStageTime(stage, rec.duration_s);
   std::lock_guard<std::mutex> lock(mu_);
   if (outcome.state == ItemState::kFresh) {
     ++summary_.built;
     // Shown once, when the work is done; the record keeps them for `status` and the report.
     for (const std::string& w : rec.warnings) {
-      err_ << ClearLine() << "warning: " << stage << " " << ep.ref->id << ": " << w << "\n";
+      progress_.Print("warning: " + stage + " " + ep.ref->id + ": " + w + "\n");
     }
     log_.Write(RunEntry(stage, ep.ref->id, reason, rec));
     return;
@@ -1327,7 +1366,7 @@ void MakeRun::ReportRun(const EpisodeState& ep, const std::string& stage, const 
 
 void MakeRun::PrintFailed(const std::string& stage, const std::string& episode,
                           const std::string& why) {
-  err_ << ClearLine() << "FAILED " << stage << " " << episode << ": " << why << "\n";
+  progress_.Print("FAILED " + stage + " " + episode + ": " + why + "\n");
 }
 
 void MakeRun::CountUpToDate(const std::string& stage) {
@@ -1390,7 +1429,7 @@ Outcome MakeRun::RunDatasetStage(Runner::DatasetEvaluation& de, const StagePlan&
     log_.Write({{"stage", stage}, {"decision", "run"}, {"reason", reason}});
   } else {
     ++summary_.failed;
-    err_ << "FAILED " << stage << ": " << o.reasons.front() << "\n";
+    progress_.Print("FAILED " + stage + ": " + o.reasons.front() + "\n");
     log_.Write({{"stage", stage},
                 {"decision", "failed"},
                 {"reason", reason},
@@ -1400,6 +1439,7 @@ Outcome MakeRun::RunDatasetStage(Runner::DatasetEvaluation& de, const StagePlan&
 }
 
 MakeSummary MakeRun::Finish(Clock::time_point started) {
+  progress_.Summary();
   for (const auto& [stage, n] : up_to_date_per_stage_) {
     log_.Write({{"stage", stage}, {"decision", "up_to_date"}, {"count", n}});
   }
@@ -1467,6 +1507,7 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
              {"jobs", runner.jobs()},
              {"shard", options.shard.ToString()}});
   MakeRun run(ws_, runner, options, log, n_selected);
+  runner.set_progress(&run.progress());
   GP_RETURN_IF_ERROR(run.BuildEpisodes(catalog));
   run.BuildDatasetStages(catalog);
   if (!options.dry_run) run.WriteIndex(ws_, catalog);

@@ -84,6 +84,14 @@ class OutputSink {
   // Figures that differ from run to run (timings): written to the run log only, never into an
   // artifact, which must come out byte-identical when its inputs are the same.
   virtual void Metrics(nlohmann::json metrics) { (void)metrics; }
+  // Progress inside the item, for stages that take long per episode (frames replayed, poses
+  // solved): `done` of `total` `unit`. Shown on the progress line with its rate, and counted in
+  // the ETA. Cheap enough to call once per frame.
+  virtual void ReportProgress(uint64_t done, uint64_t total, const std::string& unit = "frames") {
+    (void)done;
+    (void)total;
+    (void)unit;
+  }
 };
 
 struct EpisodeContext {

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Engine benchmark: giftprep's no-op cost on a large workspace, and a comparison with
-# Snakemake 7 on an equivalent workflow.
+# Engine benchmark: giftprep's initial build, no-op and one-changed-episode cost on a large
+# workspace, optionally against a baseline binary in the same run, and a comparison with Snakemake 7
+# on an equivalent workflow.
 #
 #   tests/bench/engine_bench.sh [BINARY] [EPISODES]
 #
@@ -16,13 +17,19 @@
 #   SNAKE_REPS=3       repetitions of each timed no-op snakemake command
 #   SNAKE_MAX_S=300    if a no-op snakemake at EPISODES is predicted (from 1,000 and 2,000
 #                      episodes) to take longer than this, it is extrapolated, not measured
+#   BASELINE_BIN=PATH  another build of the CLI (e.g. main's) timed in the same run: its no-op
+#                      make and status on the same workspace, right after BINARY's
+#   BASELINE_INIT=1    also time BASELINE_BIN's initial build, in a second workspace of EPISODES
+#                      (slow: the baseline fsyncs every file); gives the initial-build speedup
 #   KEEP=1             keep the temporary folder (its path is printed)
 #
 # Workspace: EPISODES tiny source files, six chained per-episode stages s1..s6 and one dataset
 # stage `summary` (the "bench" test layout, tests/support/test_stages.cc).
-# Targets: no-op `make` and `status` <= 1 s wall and <= 200 MiB peak RSS at 10,000
-# episodes; Snakemake's no-op >= 20x slower than giftprep's. PASS/MISS is printed next to each
-# target (judged on the median), but the script exits 0 either way: it is a benchmark, not a test.
+# Targets: no-op `make` and `status` <= 0.15 s wall per 10,000 episodes (1.5 s at 100,000);
+# peak RSS <= 300 MiB (set for 100,000 episodes); one changed episode <= 0.3 s (set for 10,000);
+# the initial build >= 3x faster than BASELINE_BIN's (with BASELINE_INIT=1); Snakemake's no-op
+# >= 20x slower than giftprep's. PASS/MISS is printed next to each target (judged on the median),
+# but the script exits 0 either way: it is a benchmark, not a test.
 # It exits non-zero only when something it relies on breaks (a command fails, a wrong count).
 set -euo pipefail
 export LC_ALL=C
@@ -35,14 +42,22 @@ CHANGE_REPS=${CHANGE_REPS:-3}
 SNAKEMAKE=${SNAKEMAKE:-1}
 SNAKE_REPS=${SNAKE_REPS:-3}
 SNAKE_MAX_S=${SNAKE_MAX_S:-300}
-TARGET_WALL_S=1
-TARGET_RSS_MIB=200
+BASELINE_BIN=${BASELINE_BIN:-}
+BASELINE_INIT=${BASELINE_INIT:-0}
+TARGET_WALL_S=$(awk -v n="$N" 'BEGIN { printf "%.3f", 0.15 * n / 10000 }')
+TARGET_RSS_MIB=300
+TARGET_CHANGE_S=0.3
+TARGET_INIT_SPEEDUP=3
 TARGET_RATIO=20
 
 die() { echo "engine_bench: $*" >&2; exit 1; }
 
 [[ -x $BIN ]] || die "no executable at '$BIN' (build it: ninja -C build giftprep-testcli)"
 BIN=$(cd "$(dirname "$BIN")" && pwd)/$(basename "$BIN")
+if [[ -n $BASELINE_BIN ]]; then
+  [[ -x $BASELINE_BIN ]] || die "no executable at BASELINE_BIN='$BASELINE_BIN'"
+  BASELINE_BIN=$(cd "$(dirname "$BASELINE_BIN")" && pwd)/$(basename "$BASELINE_BIN")
+fi
 [[ $N =~ ^[0-9]+$ ]] && (( N >= 1 )) || die "EPISODES must be a positive integer, got '$N'"
 export GIFTPREP_TEST_LAYOUT=bench  # every giftprep command on the workspace needs it
 
@@ -125,7 +140,8 @@ echo "binary:   $BIN"
 echo "episodes: $N x 6 stages + 1 dataset stage; jobs $JOBS; reps $REPS"
 echo "machine:  $(nproc) cores, load average $(cut -d' ' -f1-3 /proc/loadavg), $(uname -sr)"
 echo "work dir: $WORK"
-(( N == 10000 )) || echo "note:     the targets are set for 10,000 episodes; here they are only indicative"
+echo "baseline: ${BASELINE_BIN:-none}"
+echo "note:     no-op target scales with EPISODES; RSS target set at 100,000, change target at 10,000"
 echo
 
 # ---------------------------------------------------------------- 1. workspace + initial build
@@ -195,8 +211,57 @@ read -r CHANGE_MIN CHANGE_MED <<<"$(min_med "${walls[@]}")"
 timed "${GP[@]}" make -j "$JOBS"
 parse_make "$WORK/last.out"
 (( BUILT == 0 )) || die "make after the changed-episode runs built $BUILT (want 0)"
-note "one changed episode: min $CHANGE_MIN s, median $CHANGE_MED s; exactly 7 built each time (s1..s6 + summary)"
+note "one changed episode: min $CHANGE_MIN s, median $CHANGE_MED s; exactly 7 built each time (s1..s6 + summary)   (target <= $TARGET_CHANGE_S s: $(verdict "$CHANGE_MED" "<=" "$TARGET_CHANGE_S"))"
 echo
+
+# ---------------------------------------------------------------- 3b. the baseline binary
+
+# noop_series BINARY: REPS no-op makes and statuses of BINARY on $WS; sets B_NOOP_MED B_STATUS_MED
+# B_RSS (the baseline has no index: its no-op reads every manifest record).
+noop_series() {
+  local bin=$1 r walls=() swalls=() rsss=()
+  for (( r = 1; r <= REPS; r++ )); do
+    timed "$bin" -w "$WS" make -j "$JOBS"
+    parse_make "$WORK/last.out"
+    (( BUILT == 0 )) || die "baseline no-op make built $BUILT"
+    walls+=("$WALL"); rsss+=("$RSS_KIB")
+    timed "$bin" -w "$WS" status
+    swalls+=("$WALL"); rsss+=("$RSS_KIB")
+    echo "  baseline run $r: make ${walls[-1]} s, status $WALL s"
+  done
+  read -r _ B_NOOP_MED <<<"$(min_med "${walls[@]}")"
+  read -r _ B_STATUS_MED <<<"$(min_med "${swalls[@]}")"
+  B_RSS=$(max_of "${rsss[@]}")
+}
+
+if [[ -n $BASELINE_BIN ]]; then
+  echo "== 3b. baseline $BASELINE_BIN on the same workspace, $REPS runs"
+  noop_series "$BASELINE_BIN"
+  note "baseline no-op make: median $B_NOOP_MED s; status: median $B_STATUS_MED s; peak RSS $(mib "$B_RSS") MiB   (speedup make $(div "$B_NOOP_MED" "$NOOP_MED")x, status $(div "$B_STATUS_MED" "$STATUS_MED")x)"
+  timed "${GP[@]}" make -j "$JOBS"  # the baseline changed nothing the index vouches for
+  parse_make "$WORK/last.out"
+  (( BUILT == 0 )) || die "make after the baseline's runs built $BUILT (want 0)"
+  if [[ $BASELINE_INIT == 1 ]]; then
+    BWS=$WORK/baseline
+    mkdir -p "$BWS"
+    cp -r "$WS/data" "$BWS/data"  # the sources as section 3 left them, for the byte comparison
+    "$BASELINE_BIN" init "$BWS" --source data --pattern '*.txt' >/dev/null
+    t0=$EPOCHREALTIME
+    "$BASELINE_BIN" -w "$BWS" make -j "$JOBS" >"$WORK/last.out" 2>"$WORK/last.err" \
+      || die "baseline initial make failed"
+    B_INIT_WALL=$(awk -v a="$t0" -v b="$EPOCHREALTIME" 'BEGIN { printf "%.1f", b - a }')
+    echo "  baseline initial make: $B_INIT_WALL s"
+    parse_make "$WORK/last.out"
+    (( BUILT == 6 * N + 1 )) || die "baseline initial make built $BUILT"
+    cmp <(cd "$WS/out" && find . -type f -exec md5sum {} + | sort) \
+        <(cd "$BWS/out" && find . -type f -exec md5sum {} + | sort) >/dev/null \
+      || die "baseline and new builds differ in their outputs"
+    SPEEDUP=$(div "$B_INIT_WALL" "$INIT_WALL")
+    note "baseline initial make -j $JOBS: $B_INIT_WALL s (outputs byte-identical to this build's); speedup ${SPEEDUP}x   (target >= ${TARGET_INIT_SPEEDUP}x: $(verdict "$SPEEDUP" ">=" "$TARGET_INIT_SPEEDUP"))"
+    rm -rf "$BWS"
+  fi
+  echo
+fi
 
 # ---------------------------------------------------------------- 4. Snakemake comparison
 

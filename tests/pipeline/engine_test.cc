@@ -198,6 +198,29 @@ TEST_F(EngineTest, StageOutputsAreCommittedUnderStageAndEpisode) {
   }
 }
 
+// A stage reporting frames through its sink shows on the plain progress lines, which come every
+// progress_interval_s while it works; the run ends with the slowest stage.
+TEST_F(EngineTest, ProgressShowsFramesOfLongStagesAndNamesTheSlowestStage) {
+  testing::SetToyConfig(dir_.path(), "make:\n  jobs: 1\n  progress_interval_s: 0.02\n");
+  Reload();
+  ::setenv("GIFTPREP_TEST_FRAMES", "30", 1);
+  ::setenv("GIFTPREP_TEST_FRAME_MS", "3", 1);
+  MakeOptions opt;
+  opt.episode_patterns = {"demos/ep_00"};
+  MakeSummary s = Make(opt);
+  ::unsetenv("GIFTPREP_TEST_FRAMES");
+  ::unsetenv("GIFTPREP_TEST_FRAME_MS");
+  EXPECT_EQ(s.built, 3u);
+  const std::string err = err_.str();
+  EXPECT_NE(err.find("progress: 0/1 episodes"), std::string::npos) << err;
+  EXPECT_NE(err.find("; alpha demos/ep_00 "), std::string::npos) << err;
+  EXPECT_NE(err.find("/30 frames "), std::string::npos) << err;
+  EXPECT_NE(err.find("frames/s"), std::string::npos) << err;
+  EXPECT_NE(err.find("progress: done, 1/1 episodes in "), std::string::npos) << err;
+  EXPECT_NE(err.find("; slowest stage: "), std::string::npos) << err;
+  EXPECT_NE(err.find(" over 1 items)\n"), std::string::npos) << err;
+}
+
 // The workspace index speeds up the no-op; the records stay the truth.
 class EngineIndexTest : public EngineTest {
  protected:

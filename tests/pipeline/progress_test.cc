@@ -37,9 +37,84 @@ TEST(Progress, TerminalBarRedrawsInPlace) {
   p.Update(5, 5, 0);
   p.Finish();
   const std::string s = out.str();
-  EXPECT_NE(s.find("\r\033[K[###############...............] 5/10 episodes (50%)"), std::string::npos)
+  EXPECT_NE(s.find("\r\033[K[###############...............] 5/10 episodes (50%)"),
+            std::string::npos)
       << s;
   EXPECT_TRUE(s.ends_with("\r\033[K")) << "the bar is cleared for the summary line";
+}
+
+// Slurm logs: a line every interval while nothing finishes, so a long item still shows life.
+TEST(Progress, PlainLinesComeEveryIntervalEvenWhenNoItemFinishes) {
+  std::ostringstream out;
+  Progress p(out, 10, /*tty=*/false, /*interval_s=*/0.05, "episodes");
+  p.StartTicker();
+  std::this_thread::sleep_for(std::chrono::milliseconds(400));
+  p.Finish();
+  const std::string s = out.str();
+  size_t lines = 0;
+  for (size_t at = s.find("progress: 0/10 episodes (0%)"); at != std::string::npos;
+       at = s.find("progress: 0/10 episodes (0%)", at + 1)) {
+    ++lines;
+  }
+  EXPECT_GE(lines, 3u) << s;
+  const size_t before = s.size();
+  std::this_thread::sleep_for(std::chrono::milliseconds(120));
+  EXPECT_EQ(out.str().size(), before) << "the ticker outlived Finish";
+}
+
+TEST(Progress, TheBarIsDrawnFromTheFirstSecond) {
+  std::ostringstream out;
+  Progress p(out, 10, /*tty=*/true, 10, "episodes");
+  p.StartTicker();
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  p.Finish();
+  EXPECT_NE(out.str().find("\r\033[K[..............................] 0/10 episodes (0%)"),
+            std::string::npos)
+      << out.str();
+}
+
+TEST(Progress, WorkInsideAnItemShowsOnTheLineAndMovesTheEta) {
+  std::ostringstream out;
+  Progress p(out, 4, /*tty=*/false, /*interval_s=*/1e-9, "episodes");
+  p.Update(0, 0, 0);
+  EXPECT_NE(out.str().find("ETA ?,"), std::string::npos) << "no rate yet: " << out.str();
+  p.ReportWork("replay demos/ep_0", 150, 300, "frames");
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  p.Update(0, 0, 0);
+  std::string s = out.str();
+  const std::string last = s.substr(s.rfind("progress: "));
+  EXPECT_NE(last.find("0/4 episodes (12%)"), std::string::npos) << last;  // half an episode
+  EXPECT_EQ(last.find("ETA ?"), std::string::npos) << "frames give a rate: " << last;
+  EXPECT_NE(last.find("; replay demos/ep_0 150/300 frames "), std::string::npos) << last;
+  EXPECT_NE(last.find(" frames/s\n"), std::string::npos) << last;
+  p.WorkDone();
+  p.Update(1, 1, 0);
+  s = out.str();
+  EXPECT_EQ(s.substr(s.rfind("progress: ")).find("replay"), std::string::npos) << s;
+  p.Finish();
+}
+
+TEST(Progress, TheSummaryNamesTheSlowestStage) {
+  std::ostringstream out;
+  Progress p(out, 2, /*tty=*/false, 3600, "episodes");
+  p.AddStageTime("alpha", 0.25);
+  p.AddStageTime("alpha", 0.25);
+  p.AddStageTime("replay", 1.5);
+  p.Update(2, 3, 0);
+  p.Finish();
+  p.Summary();
+  EXPECT_NE(out.str().find("progress: done, 2/2 episodes in 0:00, built 3, failed 0; slowest "
+                           "stage: replay (1.5 s in all, 1500.0 ms per item over 1 items)\n"),
+            std::string::npos)
+      << out.str();
+}
+
+TEST(Progress, NoSummaryWithoutStageTimes) {
+  std::ostringstream out;
+  Progress p(out, 2, false, 3600, "episodes");
+  p.Finish();
+  p.Summary();
+  EXPECT_EQ(out.str(), "");
 }
 
 TEST(Progress, FormatsDurations) {

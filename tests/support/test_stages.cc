@@ -52,6 +52,19 @@ void MaybeSleep() {
   if (!ms.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(std::stoi(ms)));
 }
 
+// GIFTPREP_TEST_FRAMES=N: the stage works through N "frames" (GIFTPREP_TEST_FRAME_MS each,
+// default 1), reporting each to the engine as a long stage would. Changes no output.
+void MaybeWorkThroughFrames(OutputSink& sink) {
+  const std::string frames = Env("GIFTPREP_TEST_FRAMES");
+  if (frames.empty()) return;
+  const std::string ms = Env("GIFTPREP_TEST_FRAME_MS");
+  const int n = std::stoi(frames);
+  for (int i = 1; i <= n; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(ms.empty() ? 1 : std::stoi(ms)));
+    sink.ReportProgress(static_cast<uint64_t>(i), static_cast<uint64_t>(n), "frames");
+  }
+}
+
 Status WriteText(const std::filesystem::path& path, const std::string& text) {
   std::ofstream f(path, std::ios::binary);
   f << text;
@@ -79,6 +92,7 @@ class ChainStage : public Stage {
 
   Status RunEpisode(EpisodeContext& ctx) override {
     MaybeSleep();
+    MaybeWorkThroughFrames(ctx.sink);
     if (ShouldFail(info_.name, ctx.episode.id)) {
       // GIFTPREP_TEST_FAIL_TEXT: bytes quoted in the message, as a real stage quotes its data.
       return {StatusCode::kStageFailed,

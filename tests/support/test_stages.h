@@ -4,6 +4,8 @@
 // Fault injection through the environment (never through config, which would enter fingerprints):
 //   GIFTPREP_TEST_FAIL=stage:glob[,stage:glob]  the stage fails for matching episodes
 //   GIFTPREP_TEST_SLEEP_MS=N                    every stage run sleeps N ms (crash tests)
+//   GIFTPREP_TEST_FRAMES=N                      chain stages report N frames of in-item progress
+//   GIFTPREP_TEST_FRAME_MS=M                    ... taking M ms each (default 1)
 //   GIFTPREP_TEST_CODE_VERSION=stage:N          overrides a stage's code version
 //   GIFTPREP_TEST_LAYOUT=bench                  six per-episode stages s1..s6 and a dataset stage
 #pragma once
