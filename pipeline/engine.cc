@@ -1081,6 +1081,23 @@ class CommitBatch {
     Commit(batch);
   }
 
+  // Called by the worker of `ep` when one of its items has finished: once `max_interval_s` has
+  // passed since the last commit, commits the queue together with `ep`'s record as it stands, so
+  // a crash in an episode of long stages loses at most that long of its finished work.
+  void AddPartial(EpisodeState& ep) {
+    std::vector<EpisodeState*> batch;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (std::chrono::duration<double>(Clock::now() - last_commit_).count() < max_interval_s_) {
+        return;
+      }
+      batch.swap(pending_);
+      last_commit_ = Clock::now();
+    }
+    batch.push_back(&ep);  // only its worker touches it, and that worker is here
+    Commit(batch);
+  }
+
   // Commits what is queued and makes every record written so far durable.
   void Finish() {
     std::vector<EpisodeState*> batch;
@@ -1303,6 +1320,7 @@ std::string MakeRun::ProcessItem(EpisodeState& ep, const StagePlan& plan, bool s
   }
   ep.outcomes[stage] = runner_.Execute(ep, plan, ev.parts);
   ReportRun(ep, stage, JoinReasons(ev.outcome.reasons), ep.outcomes[stage]);
+  commits_.AddPartial(ep);
   return "";
 }
 
