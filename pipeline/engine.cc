@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cassert>
 #include <chrono>
 #include <exception>
 #include <functional>
@@ -16,6 +17,7 @@
 
 #include "pipeline/fs.h"
 #include "pipeline/hash.h"
+#include "pipeline/index.h"
 #include "pipeline/lock.h"
 #include "pipeline/manifest.h"
 #include "pipeline/parallel.h"
@@ -94,7 +96,15 @@ struct EpisodeState {
   const EpisodeRef* ref = nullptr;
   std::optional<EpisodeRecord> record;
   std::string load_error;
-  bool dirty = false;  // record needs rewriting (refreshed stat identities)
+  bool dirty = false;          // record needs writing (new results, refreshed stat identities)
+  bool wrote_outputs = false;  // outputs were committed that the unwritten record describes
+  // `record` is exactly what the record file of identity `record_identity` holds.
+  bool record_synced = false;
+  FileStat record_identity;
+  // Settled from the workspace index alone: every stage fresh, and no `record` in memory (what
+  // dependents read of it comes from the index).
+  bool from_index = false;
+  std::optional<IndexEntry> stored_entry;  // the index entry of the record this run wrote
   std::map<std::string, Outcome> outcomes;
 };
 
@@ -178,7 +188,9 @@ std::string HostName() {
 // committed by rename only after the stage returns Ok.
 class StagingSink : public OutputSink {
  public:
-  explicit StagingSink(fs::path dir) : dir_(std::move(dir)) {}
+  using ProgressHook = std::function<void(uint64_t, uint64_t, const std::string&)>;
+  StagingSink(fs::path dir, ProgressHook progress)
+      : dir_(std::move(dir)), progress_(std::move(progress)) {}
   fs::path StagePath(const std::string& relative) override {
     const fs::path rel = fs::path(relative).lexically_normal();
     if (relative.empty() || rel.is_absolute() || rel.begin()->string() == "..") {
@@ -191,6 +203,9 @@ class StagingSink : public OutputSink {
   }
   void Warn(std::string message) override { warnings_.push_back(std::move(message)); }
   void Metrics(nlohmann::json metrics) override { metrics_ = std::move(metrics); }
+  void ReportProgress(uint64_t done, uint64_t total, const std::string& unit) override {
+    if (progress_) progress_(done, total, unit);
+  }
   const fs::path& dir() const { return dir_; }
   const std::vector<std::string>& warnings() const { return warnings_; }
   const nlohmann::json& metrics() const { return metrics_; }
@@ -198,6 +213,7 @@ class StagingSink : public OutputSink {
 
  private:
   fs::path dir_;
+  ProgressHook progress_;
   std::vector<std::string> warnings_;
   nlohmann::json metrics_;
   std::string bad_path_;
@@ -205,19 +221,117 @@ class StagingSink : public OutputSink {
 
 class Runner {
  public:
-  Runner(const Workspace& ws, const Registry& registry, std::vector<StagePlan> plans, int jobs)
-      : ws_(ws), registry_(registry), plans_(std::move(plans)), jobs_(jobs) {}
+  Runner(const Workspace& ws, const Registry& registry, std::vector<StagePlan> plans, int jobs,
+         const IndexReader* index)
+      : ws_(ws), registry_(registry), plans_(std::move(plans)), jobs_(jobs), index_(index) {}
 
   const std::vector<StagePlan>& plans() const { return plans_; }
   int jobs() const { return jobs_; }
+  const IndexReader* index() const { return index_; }
+  // Where stages' in-item progress goes (make only).
+  void set_progress(Progress* progress) { progress_ = progress; }
 
   void LoadRecord(EpisodeState& ep) const {
-    auto rec = LoadEpisodeRecord(ws_.ManifestDir(), ep.ref->id);
+    auto rec = LoadEpisodeRecord(ws_.ManifestDir(), ep.ref->id, &ep.record_identity);
     if (rec.ok()) {
       ep.record = std::move(*rec);
+      ep.record_synced = ep.record.has_value();
     } else {
       ep.load_error = rec.status().message();
     }
+  }
+
+  // Settles every per-episode stage of the episode as fresh from its index entry, when the entry
+  // proves it: the record file is still the one the entry was made from, each stage's current
+  // fingerprint equals the recorded one, and the source, every output and every extra input keep
+  // their recorded identities. Short of that it returns false with `ep` untouched, and the
+  // episode is judged from its record, which also names the reasons.
+  bool SettleFromIndex(EpisodeState& ep, bool selected) const {
+    if (!index_ || index_->empty()) return false;
+    const std::optional<IndexEntry> entry = index_->Find(ep.ref->id);
+    if (!entry ||
+        !StatFile(EpisodeRecordPath(ws_.ManifestDir(), ep.ref->id)).SameIdentity(entry->record)) {
+      return false;
+    }
+    std::map<std::string, Outcome> outcomes;
+    for (const auto& plan : plans_) {
+      if (plan.info->scope != StageScope::kPerEpisode) continue;
+      const IndexStage* st = FindIndexStage(*entry, plan.info->name);
+      if (!AppliesTo(*plan.info, *ep.ref)) {
+        if (st) return false;  // the record still holds a stage to forget
+        continue;
+      }
+      if (!st || !st->ok || (plan.forced && selected) ||
+          !IndexedStageFresh(ep, plan, *entry, *st, outcomes)) {
+        return false;
+      }
+      outcomes[plan.info->name] = {ItemState::kFresh, {}, st->output_digest, false};
+    }
+    // No record in memory: a dataset stage that runs reads the outputs from the index again, so
+    // a no-op over 100,000 episodes holds no records at all.
+    ep.outcomes = std::move(outcomes);
+    ep.from_index = true;
+    return true;
+  }
+
+  // What the index says of an episode's committed outputs of `up` (settled from the index).
+  UpstreamOutputs IndexedOutputs(const EpisodeState& ep, const StageInfo& up) const {
+    StageRecord r;
+    if (std::optional<IndexEntry> entry = index_->Find(ep.ref->id)) {
+      if (const IndexStage* st = FindIndexStage(*entry, up.name)) {
+        r.outputs = st->outputs;
+        r.output_digest = st->output_digest;
+      }
+    }
+    return OutputsOf(ws_.output_dir, r, up.provides_episode);
+  }
+
+  static const IndexStage* FindIndexStage(const IndexEntry& entry, const std::string& stage) {
+    for (const auto& s : entry.stages) {
+      if (s.name == stage) return &s;
+    }
+    return nullptr;
+  }
+
+  // Whether the indexed stage is fresh: what Evaluate and Judge decide from the record, for the
+  // case where nothing needs re-hashing.
+  bool IndexedStageFresh(const EpisodeState& ep, const StagePlan& plan, const IndexEntry& entry,
+                         const IndexStage& st,
+                         const std::map<std::string, Outcome>& outcomes) const {
+    FingerprintParts parts = DeclaredParts(plan);
+    if (plan.info->reads_source) {
+      parts.config["sources." + ep.ref->source_name] = ep.ref->source_config.dump();
+      if (!entry.has_source || entry.source.path != ep.ref->source_path.string() ||
+          !StatFile(ep.ref->source_path).SameIdentity(entry.source.stat)) {
+        return false;
+      }
+      parts.source_digest = entry.source.digest;
+    }
+    for (const StageInfo* up : plan.episode_upstream) {
+      if (!AppliesTo(*up, *ep.ref)) continue;
+      auto it = outcomes.find(up->name);
+      if (it == outcomes.end()) return false;
+      parts.upstream[up->name] = it->second.output_digest;
+    }
+    for (const fs::path& path : plan.stage->ExtraInputs(*ep.ref, ws_.config)) {
+      const std::string key = InputKey(path);
+      auto it = std::find_if(st.inputs.begin(), st.inputs.end(),
+                             [&](const OutputRecord& in) { return in.path == key; });
+      const FileStat now = StatFile(path);
+      if (it == st.inputs.end() || !now.SameIdentity(it->stat)) return false;
+      parts.inputs[key] = {key, now, it->digest};
+    }
+    if (parts.Fingerprint() != st.fingerprint) return false;
+    return std::all_of(st.outputs.begin(), st.outputs.end(), [&](const OutputRecord& o) {
+      return output_dir_.Stat(o.path).SameIdentity(o.stat);
+    });
+  }
+
+  // Extra inputs are keyed relative to the workspace, so the same workspace mounted elsewhere
+  // stays fresh.
+  std::string InputKey(const fs::path& path) const {
+    const fs::path rel = path.lexically_relative(ws_.root);
+    return !rel.empty() && *rel.begin() != ".." ? rel.generic_string() : path.string();
   }
 
   StatusOr<std::string> SourceDigest(EpisodeState& ep) const {
@@ -303,10 +417,7 @@ class Runner {
   Status HashExtraInputs(const EpisodeRef& episode, const StagePlan& plan, const StageRecord* rec,
                          FingerprintParts& parts) const {
     for (const fs::path& path : plan.stage->ExtraInputs(episode, ws_.config)) {
-      // Keyed relative to the workspace, so the same workspace mounted elsewhere stays fresh.
-      const fs::path rel = path.lexically_relative(ws_.root);
-      const std::string key =
-          !rel.empty() && *rel.begin() != ".." ? rel.generic_string() : path.string();
+      const std::string key = InputKey(path);
       const FileStat st = StatFile(path);
       if (!st.exists) {
         return NotFound(path.string() + ": input file is missing (read by " + plan.info->name +
@@ -375,19 +486,17 @@ class Runner {
     }
     if (ec) return IoError(sink.dir().string() + ": cannot list staged outputs: " + ec.message());
     std::sort(staged.begin(), staged.end());
-    std::set<fs::path> parents;
+    // No fsync here: the batch's SyncFilesystem makes these renames durable before any record
+    // that names them is written.
     for (const auto& file : staged) {
       const std::string rel = stage + "/" + file.lexically_relative(sink.dir()).generic_string();
       const fs::path final_path = ws_.output_dir / rel;
       GP_ASSIGN_OR_RETURN(std::string digest, HashFile(file));
-      GP_RETURN_IF_ERROR(FsyncPath(file));
       GP_RETURN_IF_ERROR(MakeDirs(final_path.parent_path()));
       fs::rename(file, final_path, ec);
       if (ec) return IoError(final_path.string() + ": cannot commit output: " + ec.message());
-      parents.insert(final_path.parent_path());
       outputs.push_back({rel, StatFile(final_path), std::move(digest)});
     }
-    for (const auto& p : parents) GP_RETURN_IF_ERROR(FsyncPath(p));
     return outputs;
   }
 
@@ -423,13 +532,21 @@ class Runner {
     }
   }
 
-  // Runs `stage_body` into a staging folder and turns the result into a record.
-  StageRecord RunInto(const std::string& output_folder, FingerprintParts parts,
+  // Runs `stage_body` into a staging folder and turns the result into a record. `item` names it
+  // on the progress line.
+  StageRecord RunInto(const std::string& item, const std::string& output_folder,
+                      FingerprintParts parts,
                       const std::function<Status(OutputSink&)>& stage_body) const {
     StageRecord rec;
     rec.fingerprint = parts.Fingerprint();
     rec.parts = std::move(parts);
-    StagingSink sink(NewStagingDir());
+    StagingSink::ProgressHook hook;
+    if (progress_) {
+      hook = [this, &item](uint64_t done, uint64_t total, const std::string& unit) {
+        progress_->ReportWork(item, done, total, unit);
+      };
+    }
+    StagingSink sink(NewStagingDir(), std::move(hook));
     const auto t0 = Clock::now();
     Status s = MakeDirs(sink.dir());
     if (s.ok()) {
@@ -440,6 +557,7 @@ class Runner {
       } catch (...) {
         s = Internal("uncaught exception of unknown type");
       }
+      if (progress_) progress_->WorkDone();
     }
     if (s.ok() && !sink.bad_path().empty()) {
       s = Internal("stage asked for output path '" + sink.bad_path() + "' outside its folder");
@@ -464,7 +582,8 @@ class Runner {
     return rec;
   }
 
-  // Runs one per-episode stage and records the result. Returns the new outcome.
+  // Runs one per-episode stage and records the result in memory; the record is written when the
+  // episode's batch commits. Returns the new outcome.
   Outcome Execute(EpisodeState& ep, const StagePlan& plan, FingerprintParts parts) const {
     std::map<std::string, UpstreamOutputs> upstream;
     for (const StageInfo* up : plan.episode_upstream) {
@@ -474,32 +593,58 @@ class Runner {
     }
     if (!ep.record) ep.record = EpisodeRecord{ep.ref->id, {}, {}};
     const std::string source_digest = parts.source_digest;
-    StageRecord rec = RunInto(plan.info->OutputFolder(), std::move(parts), [&](OutputSink& sink) {
-      EpisodeContext ctx{*ep.ref, ws_.config, upstream, sink, source_digest};
-      return plan.stage->RunEpisode(ctx);
-    });
+    StageRecord rec =
+        RunInto(plan.info->name + " " + ep.ref->id, plan.info->OutputFolder(), std::move(parts),
+                [&](OutputSink& sink) {
+                  EpisodeContext ctx{*ep.ref, ws_.config, upstream, sink, source_digest};
+                  return plan.stage->RunEpisode(ctx);
+                });
     StageRecord& slot = ep.record->stages[plan.info->name];
     std::vector<OutputRecord> old_outputs = slot.outputs;
     if (!rec.ok) rec.outputs = old_outputs;  // kept for `clean`; a failed record is never fresh
     slot = rec;
-    Status stored = StoreEpisodeRecord(ws_.ManifestDir(), *ep.record, ws_.RecordTempDir());
-    if (!stored.ok()) {
-      slot.ok = false;
-      slot.error = "cannot write manifest record: " + stored.message();
-      return {ItemState::kFailed, {slot.error}, "", false};
-    }
-    ep.dirty = false;
+    ep.dirty = true;
     if (!rec.ok) return {ItemState::kFailed, {rec.error}, "", false};
+    ep.wrote_outputs = true;
+    // Removed before the record that drops them is written: a crash in between leaves the old
+    // record naming a missing file, which is stale, not fresh.
     RemoveStaleOutputs(old_outputs, rec.outputs);
     return {ItemState::kFresh, {}, rec.output_digest, false};
   }
 
-  void StoreIfDirty(EpisodeState& ep) const {
-    if (ep.dirty && ep.record) {
-      StoreEpisodeRecord(ws_.ManifestDir(), *ep.record, ws_.RecordTempDir())
-          .IgnoreError();  // only a cache refresh
-      ep.dirty = false;
-    }
+  // Makes the outputs committed so far durable: the one durable point of a batch.
+  // (The output folder can be missing when nothing was built yet; staging is on its filesystem.)
+  [[nodiscard]] Status SyncOutputs() const {
+    std::error_code ec;
+    return SyncFilesystem(fs::is_directory(ws_.output_dir, ec) ? ws_.output_dir : ws_.state_dir);
+  }
+  // Makes the records written so far durable.
+  [[nodiscard]] Status SyncRecords() const { return SyncFilesystem(ws_.state_dir); }
+
+  // Writes the episode's record, not durably (SyncRecords or the next batch's SyncOutputs makes
+  // it so). The caller has made the outputs it names durable.
+  [[nodiscard]] Status StoreRecord(EpisodeState& ep) const {
+    if (!ep.dirty || !ep.record) return Status::Ok();
+    assert(!ep.from_index);
+    ep.record_synced = false;
+    EpisodeRecord stored;
+    GP_RETURN_IF_ERROR(StoreEpisodeRecord(ws_.ManifestDir(), *ep.record,
+                                          {.temp_dir = ws_.RecordTempDir(),
+                                           .durable = false,
+                                           .identity = &ep.record_identity,
+                                           .as_stored = &stored}));
+    ep.stored_entry = IndexEntryFromRecord(stored, ep.record_identity);
+    ep.dirty = false;
+    ep.wrote_outputs = false;
+    return Status::Ok();
+  }
+
+  // The entry of the episode in the next index, or nullopt when its record on disk is unknown
+  // or differs from what this run holds.
+  std::optional<IndexEntry> NextIndexEntry(const EpisodeState& ep) const {
+    if (ep.stored_entry) return ep.stored_entry;
+    if (ep.from_index || ep.dirty || !ep.record_synced || !ep.record) return std::nullopt;
+    return IndexEntryFromRecord(*ep.record, ep.record_identity);
   }
 
   // Records a failure found before the stage could run (an unreadable source or input), keeping
@@ -516,7 +661,7 @@ class Runner {
       failure.outputs = it->second.outputs;
     }
     ep.record->stages[stage] = failure;
-    StoreEpisodeRecord(ws_.ManifestDir(), *ep.record, ws_.RecordTempDir()).IgnoreError();
+    ep.dirty = true;
   }
 
   // Drops what the record holds of a stage that is not for the episode's source kind (a record
@@ -534,7 +679,8 @@ class Runner {
   // Dataset stages read every episode's outcome of their per-episode upstream stages.
   struct DatasetEvaluation {
     Evaluation ev;
-    std::vector<DatasetEpisode> inputs;
+    const std::vector<EpisodeState>* episodes = nullptr;
+    std::vector<DatasetEpisode> inputs;  // filled only when the stage runs
     std::map<std::string, std::string> episode_inputs;
     std::optional<StageRecord> record;
   };
@@ -544,6 +690,7 @@ class Runner {
                                     const std::map<std::string, Outcome>& dataset_outcomes,
                                     bool dry_run) const {
     DatasetEvaluation de;
+    de.episodes = &episodes;
     de.ev.parts = DeclaredParts(plan);
     auto loaded = LoadDatasetRecord(ws_.DatasetRecordDir(), plan.info->name);
     std::string load_error;
@@ -565,8 +712,8 @@ class Runner {
     return de;
   }
 
-  // Every episode's input, and the digest of them all into the parts; or, while some episode is
-  // not settled (an upstream stage of it is still to build), the waiting outcome.
+  // Every episode's input digest, and the digest of them all into the parts; or, while some
+  // episode is not settled (an upstream stage of it is still to build), the waiting outcome.
   std::optional<Outcome> CollectEpisodes(const std::vector<EpisodeState>& episodes,
                                          const StagePlan& plan, bool dry_run,
                                          DatasetEvaluation& de) const {
@@ -575,14 +722,12 @@ class Runner {
     Hasher all;
     for (const auto& ep : episodes) {
       std::string digest;
-      std::optional<DatasetEpisode> input = EpisodeInput(ep, plan, digest);
-      if (!input) {
+      if (!EpisodeInput(ep, plan, digest, nullptr)) {
         if (unsettled++ == 0) example = ep.ref->id;
         continue;
       }
       all.AddField(ep.ref->id).AddField(digest);
-      de.episode_inputs[ep.ref->id] = digest;
-      de.inputs.push_back(std::move(*input));
+      de.episode_inputs.emplace_hint(de.episode_inputs.end(), ep.ref->id, digest);
     }
     if (unsettled > 0) {
       return Outcome{ItemState::kWaiting,
@@ -595,11 +740,11 @@ class Runner {
     return std::nullopt;
   }
 
-  // What a dataset stage is given of one episode, and the digest of that in `digest`; nothing
-  // while an upstream stage of the episode is still to build.
-  std::optional<DatasetEpisode> EpisodeInput(const EpisodeState& ep, const StagePlan& plan,
-                                             std::string& digest) const {
-    DatasetEpisode input{*ep.ref, true, "", {}};
+  // The digest of what a dataset stage is given of one episode, and that (into `input`, when
+  // given); false while an upstream stage of the episode is still to build.
+  bool EpisodeInput(const EpisodeState& ep, const StagePlan& plan, std::string& digest,
+                    DatasetEpisode* given) const {
+    DatasetEpisode input{EpisodeRef{}, true, "", {}};
     Hasher one;
     one.AddField(ep.ref->id);
     for (const StageInfo* up : plan.episode_upstream) {
@@ -607,18 +752,26 @@ class Runner {
       const Outcome& uo = ep.outcomes.at(up->name);
       if (uo.state == ItemState::kFresh) {
         one.AddField(up->name).AddField(uo.output_digest);
-        input.upstream[up->name] =
-            OutputsOf(ws_.output_dir, ep.record->stages.at(up->name), up->provides_episode);
+        if (given) {
+          input.upstream[up->name] =
+              ep.from_index
+                  ? IndexedOutputs(ep, *up)
+                  : OutputsOf(ws_.output_dir, ep.record->stages.at(up->name), up->provides_episode);
+        }
       } else if (!uo.pending) {  // failed or blocked: settled, passed on as a failure
         input.ok = false;
         if (input.error.empty()) input.error = RootFailure(ep);
         one.AddField(up->name).AddField("failed:" + input.error);
       } else {
-        return std::nullopt;
+        return false;
       }
     }
     digest = one.HexDigest();
-    return input;
+    if (given) {
+      input.episode = *ep.ref;
+      *given = std::move(input);
+    }
+    return true;
   }
 
   // Compares the parts with the dataset stage's record, as Judge does for an episode's stage.
@@ -659,8 +812,9 @@ class Runner {
     }
     bool dirty = false;
     if (reasons.empty()) VerifyOutputs(record, reasons, dirty);
-    if (dirty && !dry_run) {
-      StoreDatasetRecord(ws_.DatasetRecordDir(), stage, record, ws_.RecordTempDir()).IgnoreError();
+    if (dirty && !dry_run) {  // only a stat refresh: durable with the run's last sync
+      StoreDatasetRecord(ws_.DatasetRecordDir(), stage, record, ws_.RecordTempDir(), false)
+          .IgnoreError();
     }
     return reasons;
   }
@@ -713,6 +867,11 @@ class Runner {
   }
 
   Outcome ExecuteDataset(DatasetEvaluation& de, const StagePlan& plan) const {
+    for (const auto& ep : *de.episodes) {  // all settled: EvaluateDataset checked
+      std::string digest;
+      DatasetEpisode input;
+      if (EpisodeInput(ep, plan, digest, &input)) de.inputs.push_back(std::move(input));
+    }
     std::map<std::string, UpstreamOutputs> dataset_upstream;
     for (const auto& up : plan.dataset_upstream) {
       // Fresh (EvaluateDataset checked), so its record was stored before this stage runs.
@@ -723,17 +882,22 @@ class Runner {
     // A failed last run keeps the outputs of the run before it, which are still on disk.
     UpstreamOutputs previous =
         de.record ? OutputsOf(ws_.output_dir, *de.record, false) : UpstreamOutputs{};
-    StageRecord rec = RunInto(plan.info->OutputFolder(), de.ev.parts, [&](OutputSink& sink) {
-      DatasetContext ctx{de.inputs, ws_.config, sink, std::move(dataset_upstream),
-                         std::move(previous)};
-      return plan.stage->RunDataset(ctx);
-    });
+    StageRecord rec =
+        RunInto(plan.info->name, plan.info->OutputFolder(), de.ev.parts, [&](OutputSink& sink) {
+          DatasetContext ctx{de.inputs, ws_.config, sink, std::move(dataset_upstream),
+                             std::move(previous)};
+          return plan.stage->RunDataset(ctx);
+        });
     rec.episode_inputs = de.episode_inputs;
     std::vector<OutputRecord> old_outputs;
     if (de.record) old_outputs = de.record->outputs;
     if (!rec.ok) rec.outputs = old_outputs;
-    Status stored =
-        StoreDatasetRecord(ws_.DatasetRecordDir(), plan.info->name, rec, ws_.RecordTempDir());
+    // The outputs are durable before the record that names them is written.
+    Status stored = SyncOutputs();
+    if (stored.ok()) {
+      stored = StoreDatasetRecord(ws_.DatasetRecordDir(), plan.info->name, rec, ws_.RecordTempDir(),
+                                  false);
+    }
     if (!stored.ok())
       return {ItemState::kFailed, {"cannot write record: " + stored.message()}, "", false};
     if (!rec.ok) return {ItemState::kFailed, {rec.error}, "", false};
@@ -746,6 +910,9 @@ class Runner {
   const Registry& registry_;
   std::vector<StagePlan> plans_;
   int jobs_;
+  const IndexReader* index_;
+  Progress* progress_ = nullptr;
+  const OpenFolder output_dir_{ws_.output_dir};
   mutable std::mutex source_mu_;
   mutable std::map<std::string, std::pair<FileStat, std::string>> source_memo_;
 };
@@ -799,15 +966,18 @@ struct Catalog {
 };
 
 StatusOr<Catalog> PrepareCatalog(const Workspace& ws, const PlanOptions& options, bool need_all) {
-  GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> chosen,
-                      SelectEpisodes(ws.episodes, options.episode_patterns));
+  // Without -e every episode is chosen: no copies of the catalog then.
   std::set<std::string> chosen_ids;
-  for (const auto& e : chosen) {
-    if (InShard(e.id, options.shard)) chosen_ids.insert(e.id);
+  const bool all = options.episode_patterns.empty();
+  if (!all) {
+    GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> chosen,
+                        SelectEpisodes(ws.episodes, options.episode_patterns));
+    for (const auto& e : chosen) chosen_ids.insert(e.id);
   }
   Catalog c;
+  c.episodes.reserve(ws.episodes.size());
   for (const auto& e : ws.episodes) {
-    const bool sel = chosen_ids.contains(e.id);
+    const bool sel = (all || chosen_ids.contains(e.id)) && InShard(e.id, options.shard);
     if (!sel && !need_all) continue;
     EpisodeState st;
     st.ref = &e;
@@ -879,6 +1049,100 @@ nlohmann::json RunEntry(const std::string& stage, const std::string& episode,
   return entry;
 }
 
+// Episode records waiting to be written, committed in batches. A batch's durable point is one
+// SyncFilesystem of the outputs its episodes committed; only then are their records written. So
+// after a crash at any moment a record names only outputs that are durable (its items are fresh
+// and right) or is the older one (its items are stale: the outputs it names were replaced or
+// removed, which the digest check sees), and a record lost or torn with the machine is stale or
+// unreadable, never fresh. Records themselves are made durable by the next batch's sync or by
+// Finish.
+class CommitBatch {
+ public:
+  using OnFailure = std::function<void(EpisodeState&, const Status&)>;
+  CommitBatch(const Runner& runner, size_t max_episodes, double max_interval_s, OnFailure failed)
+      : runner_(runner),
+        max_episodes_(max_episodes),
+        max_interval_s_(max_interval_s),
+        failed_(std::move(failed)),
+        last_commit_(Clock::now()) {}
+
+  // Queues the episode's record; commits the batch when it is full or the last commit is
+  // `max_interval_s` old. Safe from any worker.
+  void Add(EpisodeState& ep) {
+    std::vector<EpisodeState*> batch;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      pending_.push_back(&ep);
+      const double since = std::chrono::duration<double>(Clock::now() - last_commit_).count();
+      if (pending_.size() < max_episodes_ && since < max_interval_s_) return;
+      batch.swap(pending_);
+      last_commit_ = Clock::now();
+    }
+    Commit(batch);
+  }
+
+  // Called by the worker of `ep` when one of its items has finished: once `max_interval_s` has
+  // passed since the last commit, commits the queue together with `ep`'s record as it stands, so
+  // a crash in an episode of long stages loses at most that long of its finished work.
+  void AddPartial(EpisodeState& ep) {
+    std::vector<EpisodeState*> batch;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (std::chrono::duration<double>(Clock::now() - last_commit_).count() < max_interval_s_) {
+        return;
+      }
+      batch.swap(pending_);
+      last_commit_ = Clock::now();
+    }
+    batch.push_back(&ep);  // only its worker touches it, and that worker is here
+    Commit(batch);
+  }
+
+  // Commits what is queued and makes every record written so far durable.
+  void Finish() {
+    std::vector<EpisodeState*> batch;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      batch.swap(pending_);
+    }
+    Commit(batch);
+    std::lock_guard<std::mutex> lock(commit_mu_);
+    if (!records_unsynced_) return;
+    if (Status s = runner_.SyncRecords(); !s.ok()) failed_(sync_failure_, s);
+    records_unsynced_ = false;
+  }
+
+ private:
+  void Commit(const std::vector<EpisodeState*>& batch) {
+    if (batch.empty()) return;
+    std::lock_guard<std::mutex> lock(commit_mu_);  // batches commit one at a time, in order
+    const bool outputs = std::any_of(batch.begin(), batch.end(),
+                                     [](const EpisodeState* ep) { return ep->wrote_outputs; });
+    if (outputs) {
+      if (Status s = runner_.SyncOutputs(); !s.ok()) {
+        for (EpisodeState* ep : batch) failed_(*ep, s);  // records stay unwritten: stale
+        return;
+      }
+    }
+    for (EpisodeState* ep : batch) {
+      Status s = runner_.StoreRecord(*ep);
+      if (!s.ok()) failed_(*ep, s.WithContext("cannot write manifest record"));
+      records_unsynced_ = true;
+    }
+  }
+
+  const Runner& runner_;
+  const size_t max_episodes_;
+  const double max_interval_s_;
+  OnFailure failed_;
+  std::mutex mu_;  // guards pending_ and last_commit_
+  std::vector<EpisodeState*> pending_;
+  Clock::time_point last_commit_;
+  std::mutex commit_mu_;  // guards records_unsynced_
+  bool records_unsynced_ = false;
+  EpisodeState sync_failure_;  // stands for "no one episode" in a failure of the last sync
+};
+
 // One `make` over a catalog: what it decides and does for each item, and the tallies, streams
 // and stop flag that the episode workers share.
 class MakeRun {
@@ -891,7 +1155,14 @@ class MakeRun {
         err_(options.err ? *options.err : std::cerr),
         log_(log),
         progress_(err_, n_selected, options.tty_progress,
-                  ws.config["make"]["progress_interval_s"].get<double>(), "episodes") {}
+                  ws.config["make"]["progress_interval_s"].get<double>(), "episodes"),
+        commits_(runner, ws.config["make"]["commit_batch"].get<size_t>(),
+                 ws.config["make"]["commit_interval_s"].get<double>(),
+                 [this](EpisodeState& ep, const Status& s) { CommitFailed(ep, s); }) {
+    if (!options.dry_run) progress_.StartTicker();
+  }
+
+  Progress& progress() { return progress_; }
 
   // Every per-episode stage of every episode. Selected episodes go first so that progress and a
   // stop at a failure apply to them; the rest are only checked, for the dataset stages. A dry run
@@ -903,7 +1174,13 @@ class MakeRun {
 
   MakeSummary Finish(Clock::time_point started);
 
+  // The next workspace index: the entries this run can vouch for, and the old entries of the
+  // episodes it did not look at. Written only when it differs from the one read.
+  void WriteIndex(const Workspace& ws, const Catalog& catalog) const;
+
  private:
+  void CommitFailed(EpisodeState& ep, const Status& s);
+  void CountFreshEpisode(const EpisodeState& ep);
   std::string ProcessEpisode(EpisodeState& ep, bool selected);
   std::string ProcessItem(EpisodeState& ep, const StagePlan& plan, bool selected);
   std::string CountPlanned(const std::string& stage, const std::string& episode,
@@ -919,7 +1196,6 @@ class MakeRun {
                           const std::string& reason);
   // Callers hold mu_.
   void PrintFailed(const std::string& stage, const std::string& episode, const std::string& why);
-  const char* ClearLine() const { return options_.tty_progress ? "\r\033[K" : ""; }
 
   const Runner& runner_;
   const MakeOptions& options_;
@@ -933,6 +1209,7 @@ class MakeRun {
   std::atomic<bool> stop_{false};
   bool stopped_ = false;  // stop_ once the selected episodes are done
   std::atomic<size_t> done_{0};
+  CommitBatch commits_;  // last: its failure callback uses the members above
 };
 
 Status MakeRun::BuildEpisodes(Catalog& catalog) {
@@ -950,6 +1227,7 @@ Status MakeRun::BuildEpisodes(Catalog& catalog) {
   if (s.ok() && !stopped_) {
     s = ParallelFor(order.size() - n_selected, jobs, [&](size_t k) { process(n_selected + k); });
   }
+  commits_.Finish();  // dataset stages read the records, and a run ends durable
   progress_.Finish();
   for (const auto& lines : plan_lines) out_ << lines;
   return s;
@@ -957,6 +1235,10 @@ Status MakeRun::BuildEpisodes(Catalog& catalog) {
 
 // Returns the episode's dry-run plan lines.
 std::string MakeRun::ProcessEpisode(EpisodeState& ep, bool selected) {
+  if (runner_.SettleFromIndex(ep, selected)) {
+    if (selected) CountFreshEpisode(ep);
+    return "";
+  }
   runner_.LoadRecord(ep);
   const bool build = selected && !options_.dry_run;
   std::string plan_lines;
@@ -968,9 +1250,57 @@ std::string MakeRun::ProcessEpisode(EpisodeState& ep, bool selected) {
       runner_.ForgetStage(ep, plan.info->name);
     }
   }
-  if (build) runner_.StoreIfDirty(ep);
+  if (build && ep.dirty) commits_.Add(ep);
   if (selected) EpisodeDone();
   return plan_lines;
+}
+
+void MakeRun::CountFreshEpisode(const EpisodeState& ep) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (const auto& [stage, outcome] : ep.outcomes) {
+      ++summary_.up_to_date;
+      ++up_to_date_per_stage_[stage];
+    }
+  }
+  EpisodeDone();
+}
+
+// A batch whose record could not be written: its items are not done (a later make redoes them).
+void MakeRun::CommitFailed(EpisodeState& ep, const Status& s) {
+  std::lock_guard<std::mutex> lock(mu_);
+  ++summary_.failed;
+  PrintFailed("commit", ep.ref ? ep.ref->id : "(all)", s.message());
+  log_.Write({{"decision", "failed"},
+              {"episode", ep.ref ? ep.ref->id : ""},
+              {"reason", "commit"},
+              {"error", s.message()}});
+  if (!options_.keep_going) stop_ = true;
+}
+
+void MakeRun::WriteIndex(const Workspace& ws, const Catalog& catalog) const {
+  const IndexReader* old = runner_.index();
+  // Unchanged when every episode was settled from it and it holds no one else.
+  const bool unchanged = old->size() == catalog.episodes.size() &&
+                         std::all_of(catalog.episodes.begin(), catalog.episodes.end(),
+                                     [](const EpisodeState& ep) { return ep.from_index; });
+  if (unchanged) return;
+  IndexWriter next;
+  std::set<std::string> seen;
+  for (const EpisodeState& ep : catalog.episodes) {
+    seen.insert(ep.ref->id);
+    if (ep.from_index) {
+      next.AddRaw(old->Raw(ep.ref->id));
+    } else if (std::optional<IndexEntry> entry = runner_.NextIndexEntry(ep)) {
+      next.Add(*entry);
+    }
+  }
+  for (const EpisodeRef& e : ws.episodes) {
+    if (seen.contains(e.id)) continue;
+    const std::string_view raw = old->Raw(e.id);
+    if (!raw.empty()) next.AddRaw(raw);
+  }
+  next.Write(ws.IndexPath(), ws.RecordTempDir()).IgnoreError();  // only a cache
 }
 
 // Decides what one stage of one episode needs and does it; returns its dry-run plan line.
@@ -990,6 +1320,7 @@ std::string MakeRun::ProcessItem(EpisodeState& ep, const StagePlan& plan, bool s
   }
   ep.outcomes[stage] = runner_.Execute(ep, plan, ev.parts);
   ReportRun(ep, stage, JoinReasons(ev.outcome.reasons), ep.outcomes[stage]);
+  commits_.AddPartial(ep);
   return "";
 }
 
@@ -1028,12 +1359,13 @@ void MakeRun::SettleWithoutRunning(EpisodeState& ep, const std::string& stage,
 void MakeRun::ReportRun(const EpisodeState& ep, const std::string& stage, const std::string& reason,
                         const Outcome& outcome) {
   const StageRecord& rec = ep.record->stages.at(stage);
+  progress_.AddStageTime(stage, rec.duration_s);
   std::lock_guard<std::mutex> lock(mu_);
   if (outcome.state == ItemState::kFresh) {
     ++summary_.built;
     // Shown once, when the work is done; the record keeps them for `status` and the report.
     for (const std::string& w : rec.warnings) {
-      err_ << ClearLine() << "warning: " << stage << " " << ep.ref->id << ": " << w << "\n";
+      progress_.Print("warning: " + stage + " " + ep.ref->id + ": " + w + "\n");
     }
     log_.Write(RunEntry(stage, ep.ref->id, reason, rec));
     return;
@@ -1052,7 +1384,7 @@ void MakeRun::ReportRun(const EpisodeState& ep, const std::string& stage, const 
 
 void MakeRun::PrintFailed(const std::string& stage, const std::string& episode,
                           const std::string& why) {
-  err_ << ClearLine() << "FAILED " << stage << " " << episode << ": " << why << "\n";
+  progress_.Print("FAILED " + stage + " " + episode + ": " + why + "\n");
 }
 
 void MakeRun::CountUpToDate(const std::string& stage) {
@@ -1115,7 +1447,7 @@ Outcome MakeRun::RunDatasetStage(Runner::DatasetEvaluation& de, const StagePlan&
     log_.Write({{"stage", stage}, {"decision", "run"}, {"reason", reason}});
   } else {
     ++summary_.failed;
-    err_ << "FAILED " << stage << ": " << o.reasons.front() << "\n";
+    progress_.Print("FAILED " + stage + ": " + o.reasons.front() + "\n");
     log_.Write({{"stage", stage},
                 {"decision", "failed"},
                 {"reason", reason},
@@ -1125,6 +1457,7 @@ Outcome MakeRun::RunDatasetStage(Runner::DatasetEvaluation& de, const StagePlan&
 }
 
 MakeSummary MakeRun::Finish(Clock::time_point started) {
+  progress_.Summary();
   for (const auto& [stage, n] : up_to_date_per_stage_) {
     log_.Write({{"stage", stage}, {"decision", "up_to_date"}, {"count", n}});
   }
@@ -1146,10 +1479,12 @@ StatusOr<std::vector<ItemStatus>> Engine::Status(const PlanOptions& options) con
   GP_ASSIGN_OR_RETURN(std::vector<StagePlan> plans, BuildPlans(ws_, registry_, options));
   const bool dataset = HasDatasetStage(plans) && !options.shard.active();
   GP_ASSIGN_OR_RETURN(Catalog catalog, PrepareCatalog(ws_, options, dataset));
-  Runner runner(ws_, registry_, plans, ResolveJobs(ws_, options.jobs));
+  const IndexReader index = IndexReader::Load(ws_.IndexPath());
+  Runner runner(ws_, registry_, plans, ResolveJobs(ws_, options.jobs), &index);
   const auto jobs = static_cast<size_t>(runner.jobs());
   GP_RETURN_IF_ERROR(ParallelFor(catalog.episodes.size(), jobs, [&](size_t i) {
     EpisodeState& ep = catalog.episodes[i];
+    if (runner.SettleFromIndex(ep, catalog.selected[i])) return;
     runner.LoadRecord(ep);
     for (const auto& plan : plans) {
       if (plan.info->scope != StageScope::kPerEpisode || !AppliesTo(*plan.info, *ep.ref)) continue;
@@ -1180,7 +1515,8 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
   WorkspaceLock lock;  // declared first: released after the run log is closed
   RunLog log;
   GP_ASSIGN_OR_RETURN(lock, BeginRun(ws_, options, log));
-  Runner runner(ws_, registry_, plans, ResolveJobs(ws_, options.jobs));
+  const IndexReader index = IndexReader::Load(ws_.IndexPath());
+  Runner runner(ws_, registry_, plans, ResolveJobs(ws_, options.jobs), &index);
   const auto n_selected =
       static_cast<size_t>(std::count(catalog.selected.begin(), catalog.selected.end(), true));
   log.Write({{"event", "start"},
@@ -1189,8 +1525,10 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
              {"jobs", runner.jobs()},
              {"shard", options.shard.ToString()}});
   MakeRun run(ws_, runner, options, log, n_selected);
+  runner.set_progress(&run.progress());
   GP_RETURN_IF_ERROR(run.BuildEpisodes(catalog));
   run.BuildDatasetStages(catalog);
+  if (!options.dry_run) run.WriteIndex(ws_, catalog);
   return run.Finish(started);
 }
 
