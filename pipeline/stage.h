@@ -87,7 +87,7 @@ class OutputSink {
   // Progress inside the item, for stages that take long per episode (frames replayed, poses
   // solved): `done` of `total` `unit`. Shown on the progress line with its rate, and counted in
   // the ETA. Cheap enough to call once per frame.
-  virtual void ReportProgress(uint64_t done, uint64_t total, const std::string& unit = "frames") {
+  virtual void ReportProgress(uint64_t done, uint64_t total, const std::string& unit) {
     (void)done;
     (void)total;
     (void)unit;

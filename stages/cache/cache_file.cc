@@ -127,7 +127,8 @@ json ToJson(const CacheIndexDoc& index) {
   json out = {{"schema", kCacheIndexSchema}, {"schema_version", kCacheIndexSchemaVersion}};
   if (index.shape) out.update(ToJson(*index.shape));
   json episodes = json::array();
-  uint64_t frames = 0, bytes = 0;
+  uint64_t frames = 0;
+  uint64_t bytes = 0;
   for (const CacheIndexEntry& e : index.episodes) {
     episodes.push_back({{"episode_id", e.episode_id},
                         {"path", e.path},

@@ -693,7 +693,7 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
     RecordContacts(d, entities, t, frames);
     ViewRendering rendering{views, stored, entities, opt, *renderer, *view_writer};
     GP_RETURN_IF_ERROR(RenderViews(m, d, row, t, rendering, img, instance, frames));
-    ctx.sink.ReportProgress(t + 1, T);
+    ctx.sink.ReportProgress(t + 1, T, "frames");
   }
   GP_RETURN_IF_ERROR(view_writer->Finish());
 

@@ -361,7 +361,7 @@ Status TeacherFeaturesStage::Produce(EpisodeContext& ctx, const TeacherFeaturesO
     GP_RETURN_IF_ERROR(
         writer->Write(kFeaturesTensor, tt * stored.size() * 2, stored.data(), stored.size() * 2));
     GP_RETURN_IF_ERROR(writer->Write(kValidTensor, tt * valid.size(), valid.data(), valid.size()));
-    ctx.sink.ReportProgress(static_cast<uint64_t>(t) + 1, static_cast<uint64_t>(T));
+    ctx.sink.ReportProgress(static_cast<uint64_t>(t) + 1, static_cast<uint64_t>(T), "frames");
   }
   GP_RETURN_IF_ERROR(writer->Finish());
   for (size_t v = 0; v < views.size(); ++v) {

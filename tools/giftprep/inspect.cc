@@ -133,22 +133,24 @@ StatusOr<json> InspectHdf5(const fs::path& path, const std::optional<Workspace>&
 }
 
 StatusOr<json> InspectEpisode(const Workspace& ws, const Registry& registry,
-                              const std::string& id) {
+                              const std::string& episode_id) {
   bool known = false;
-  for (const EpisodeRef& e : ws.episodes) known = known || e.id == id;
-  GP_ASSIGN_OR_RETURN(std::optional<EpisodeRecord> record, LoadEpisodeRecord(ws.ManifestDir(), id));
+  for (const EpisodeRef& e : ws.episodes) known = known || e.id == episode_id;
+  GP_ASSIGN_OR_RETURN(std::optional<EpisodeRecord> record,
+                      LoadEpisodeRecord(ws.ManifestDir(), episode_id));
   if (!record) {
-    return NotFound(id + (known
-                              ? ": episode has not been built yet"
-                              : ": not a file, and not an episode of " + ws.config_path.string()));
+    return NotFound(episode_id +
+                    (known ? ": episode has not been built yet"
+                           : ": not a file, and not an episode of " + ws.config_path.string()));
   }
-  json out = {{"kind", "episode"}, {"episode_id", id}, {"source", record->source.path}};
+  json out = {{"kind", "episode"}, {"episode_id", episode_id}, {"source", record->source.path}};
   json stages = json::object();
   for (const auto& [stage, r] : record->stages) stages[stage] = StageSummary(r);
   out["stages"] = stages;
   for (const Stage* stage : registry.TopoOrder()) {
     if (!stage->Info().provides_episode) continue;
-    const fs::path doc_path = ws.output_dir / stage->Info().OutputFolder() / id / episode::kDocFile;
+    const fs::path doc_path =
+        ws.output_dir / stage->Info().OutputFolder() / episode_id / episode::kDocFile;
     if (!fs::exists(doc_path)) continue;
     StatusOr<episode::EpisodeDoc> doc = episode::ReadEpisodeDoc(doc_path);
     out["episode"] =
@@ -156,14 +158,15 @@ StatusOr<json> InspectEpisode(const Workspace& ws, const Registry& registry,
   }
   const Stage* affordance = registry.FindStage("affordance");
   if (affordance != nullptr) {
-    const fs::path aff =
-        ws.output_dir / affordance->Info().OutputFolder() / id / affordance::kAffordanceDocFile;
+    const fs::path aff = ws.output_dir / affordance->Info().OutputFolder() / episode_id /
+                         affordance::kAffordanceDocFile;
     StatusOr<affordance::AffordanceDoc> doc = affordance::ReadAffordanceDoc(aff);
     if (doc.ok()) out["anchor"] = affordance::ToJson(doc->anchor);
   }
   const Stage* report = registry.FindStage("report");
   if (report != nullptr) {
-    out["report"] = ReportEntry(ws.output_dir / report->Info().OutputFolder() / "report.json", id);
+    out["report"] =
+        ReportEntry(ws.output_dir / report->Info().OutputFolder() / "report.json", episode_id);
   }
   return out;
 }
