@@ -486,9 +486,7 @@ int CmdInspect(const Common& common, const std::string& target, bool as_json, Re
   return 0;
 }
 
-}  // namespace
-
-int RunCli(int argc, char** argv, Registry& registry) {
+int RunCommand(int argc, char** argv, Registry& registry) {
   if (Status s = registry.Finalize(); !s.ok()) return Report(s);
   CLI::App app{"giftprep: training targets for GIFT from robot demonstrations (make-style)",
                "giftprep"};
@@ -637,6 +635,22 @@ int RunCli(int argc, char** argv, Registry& registry) {
     return 0;
   }
   return 2;
+}
+
+}  // namespace
+
+// Parsers return status values; an exception escaping a command is a bug. It still ends with a
+// message and exit 1 rather than an abort, and the engine has committed what finished.
+int RunCli(int argc, char** argv, Registry& registry) {
+  try {
+    return RunCommand(argc, argv, registry);
+  } catch (const std::exception& e) {
+    std::cerr << "giftprep: internal error (a bug; please report it with the command): " << e.what()
+              << "\n";
+  } catch (...) {
+    std::cerr << "giftprep: internal error (a bug; please report it with the command)\n";
+  }
+  return 1;
 }
 
 }  // namespace giftprep

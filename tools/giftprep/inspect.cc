@@ -28,6 +28,7 @@ EpisodeRef EpisodeOfFile(const fs::path& file, const std::optional<Workspace>& w
   }
   EpisodeRef e;
   e.source_name = "(none)";
+  e.source_config = json::object();  // no source entry: every option takes its default
   e.source_path = fs::absolute(file, ec);
   e.item = demo;
   return e;
@@ -44,7 +45,9 @@ json DescribeModel(const fs::path& path, const std::string& demo,
   }
   out["from"] = xml->origin;
   const EpisodeRef episode = EpisodeOfFile(path, workspace, demo);
-  const replay::ModelLoadOptions options = replay::ReplayModelLoadOptions(episode);
+  replay::ModelLoadOptions options = replay::ReplayModelLoadOptions(episode);
+  // A file no source lists: the fix names the entry a workspace would give it.
+  if (episode.source_config.empty()) options.source_field = "sources.<name>";
   out["source"] = episode.source_name;
   out["asset_roots"] = options.asset_roots;
   out["missing_assets"] = options.missing_assets;
