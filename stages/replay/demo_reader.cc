@@ -9,6 +9,8 @@ namespace {
 StatusOr<DemoRecord> ReadHdf5Demo(const EpisodeRef& episode, bool stored_images) {
   const std::string path = episode.source_path.string();
   if (episode.item.empty()) {
+    // The listing keeps a file it could not open as one episode; its error is the reason.
+    GP_RETURN_IF_ERROR(OpenSource(path).status());
     return InvalidInput(path + ": holds no demo group under /data (nothing to replay)");
   }
   return ReadDemoRecord(path, episode.item, stored_images);

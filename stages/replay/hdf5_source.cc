@@ -8,9 +8,11 @@
 #include <filesystem>
 #include <fstream>
 #include <mutex>
+#include <set>
 #include <sstream>
 #include <utility>
 
+#include "pipeline/isolation.h"
 #include "stages/replay/bddl.h"
 
 namespace giftprep::replay {
@@ -567,62 +569,105 @@ StatusOr<ImageStack> ReadObsImagesIn(const Hid& file, const std::string& path,
 
 }  // namespace
 
-StatusOr<SourceFile> OpenSource(const std::string& path) {
+namespace {
+
+// Reads already checked in a child process by this process: (path, size, mtime, read) keys.
+// Guarded by the HDF5 lock.
+std::set<std::string>& CheckedReads() {
+  static std::set<std::string> checked;
+  return checked;
+}
+
+std::string CheckKey(const std::string& path, const std::string& read) {
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(path, ec);
+  const auto mtime = std::filesystem::last_write_time(path, ec).time_since_epoch().count();
+  return path + '\0' + std::to_string(size) + '\0' + std::to_string(mtime) + '\0' + read;
+}
+
+// Runs `read` (which opens the file itself) under the HDF5 lock, after running it once in a
+// checking process: libhdf5 can crash on a corrupt file (a damaged variable-length string
+// attribute makes H5Aread copy from a garbage address), and a crash there must cost the file,
+// not the process reading a whole dataset. The child holds no lock (the parent holds the HDF5
+// lock across the fork, so no other thread is inside libhdf5). `what` names the read.
+template <typename Read>
+auto Guarded(const std::string& path, const std::string& what, Read read) -> decltype(read()) {
   std::lock_guard<std::mutex> lock(Hdf5Mutex());
-  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
-  return OpenSourceIn(file, path);
+  const std::string key = CheckKey(path, what);
+  if (!CheckedReads().contains(key)) {
+    GP_RETURN_IF_ERROR(RunIsolated([&read] { (void)read(); }, path + ": reading " + what));
+    CheckedReads().insert(key);
+  }
+  return read();
+}
+
+StatusOr<DemoRecord> ReadDemoRecordIn(const Hid& file, const std::string& path,
+                                      const std::string& demo, bool with_stored_images,
+                                      std::string& model) {
+  DemoRecord r;
+  GP_ASSIGN_OR_RETURN(r.source, OpenSourceIn(file, path));
+  const SourceDemo* found = nullptr;
+  for (const SourceDemo& d : r.source.demos) {
+    if (d.name == demo) found = &d;
+  }
+  if (found == nullptr) return NotFound(path + ": " + DemoPath(demo) + ": no such demo");
+  r.demo = *found;
+  GP_ASSIGN_OR_RETURN(r.states, ReadStatesIn(file, path, demo));
+  GP_ASSIGN_OR_RETURN(r.actions, ReadActionsIn(file, path, demo));
+  GP_ASSIGN_OR_RETURN(model, ReadModelAttrIn(file, path, demo));
+  if (r.demo.has_rewards) {
+    GP_ASSIGN_OR_RETURN(r.rewards, ReadVectorIn(file, path, demo, "rewards"));
+  }
+  if (r.demo.has_dones) {
+    GP_ASSIGN_OR_RETURN(r.dones, ReadVectorIn(file, path, demo, "dones"));
+  }
+  for (size_t c = 0; with_stored_images && c < r.source.camera_obs_keys.size(); ++c) {
+    const std::string& key = r.source.camera_obs_keys[c];
+    GP_ASSIGN_OR_RETURN(r.stored_images[key], ReadObsImagesIn(file, path, demo, key));
+  }
+  return r;
+}
+
+}  // namespace
+
+StatusOr<SourceFile> OpenSource(const std::string& path) {
+  return Guarded(path, "the demo list", [&]() -> StatusOr<SourceFile> {
+    GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+    return OpenSourceIn(file, path);
+  });
 }
 
 StatusOr<Matrix> ReadDemoStates(const std::string& path, const std::string& demo) {
-  std::lock_guard<std::mutex> lock(Hdf5Mutex());
-  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
-  return ReadStatesIn(file, path, demo);
+  return Guarded(path, DemoPath(demo) + "/states", [&]() -> StatusOr<Matrix> {
+    GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+    return ReadStatesIn(file, path, demo);
+  });
 }
 
 StatusOr<Matrix> ReadDemoActions(const std::string& path, const std::string& demo) {
-  std::lock_guard<std::mutex> lock(Hdf5Mutex());
-  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
-  return ReadActionsIn(file, path, demo);
+  return Guarded(path, DemoPath(demo) + "/actions", [&]() -> StatusOr<Matrix> {
+    GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+    return ReadActionsIn(file, path, demo);
+  });
 }
 
 StatusOr<ModelXml> ReadDemoModel(const std::string& path, const std::string& demo) {
-  std::string model;
-  {
-    std::lock_guard<std::mutex> lock(Hdf5Mutex());
-    GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
-    GP_ASSIGN_OR_RETURN(model, ReadModelAttrIn(file, path, demo));
-  }
+  GP_ASSIGN_OR_RETURN(std::string model,
+                      Guarded(path, DemoPath(demo) + " model_file", [&]() -> StatusOr<std::string> {
+                        GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+                        return ReadModelAttrIn(file, path, demo);
+                      }));
   return ModelFromAttr(path, demo, model);
 }
 
 StatusOr<DemoRecord> ReadDemoRecord(const std::string& path, const std::string& demo,
                                     bool with_stored_images) {
-  DemoRecord r;
   std::string model;
-  {
-    std::lock_guard<std::mutex> lock(Hdf5Mutex());
-    GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
-    GP_ASSIGN_OR_RETURN(r.source, OpenSourceIn(file, path));
-    const SourceDemo* found = nullptr;
-    for (const SourceDemo& d : r.source.demos) {
-      if (d.name == demo) found = &d;
-    }
-    if (found == nullptr) return NotFound(path + ": " + DemoPath(demo) + ": no such demo");
-    r.demo = *found;
-    GP_ASSIGN_OR_RETURN(r.states, ReadStatesIn(file, path, demo));
-    GP_ASSIGN_OR_RETURN(r.actions, ReadActionsIn(file, path, demo));
-    GP_ASSIGN_OR_RETURN(model, ReadModelAttrIn(file, path, demo));
-    if (r.demo.has_rewards) {
-      GP_ASSIGN_OR_RETURN(r.rewards, ReadVectorIn(file, path, demo, "rewards"));
-    }
-    if (r.demo.has_dones) {
-      GP_ASSIGN_OR_RETURN(r.dones, ReadVectorIn(file, path, demo, "dones"));
-    }
-    for (size_t c = 0; with_stored_images && c < r.source.camera_obs_keys.size(); ++c) {
-      const std::string& key = r.source.camera_obs_keys[c];
-      GP_ASSIGN_OR_RETURN(r.stored_images[key], ReadObsImagesIn(file, path, demo, key));
-    }
-  }
+  const std::string what = DemoPath(demo) + (with_stored_images ? " with images" : "");
+  GP_ASSIGN_OR_RETURN(DemoRecord r, Guarded(path, what, [&]() -> StatusOr<DemoRecord> {
+                        GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+                        return ReadDemoRecordIn(file, path, demo, with_stored_images, model);
+                      }));
   GP_ASSIGN_OR_RETURN(r.model, ModelFromAttr(path, demo, model));
   return r;
 }
@@ -633,22 +678,25 @@ StatusOr<std::string> ReadModelXml(const std::string& path, const std::string& d
 }
 
 StatusOr<std::vector<double>> ReadDones(const std::string& path, const std::string& demo) {
-  std::lock_guard<std::mutex> lock(Hdf5Mutex());
-  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
-  return ReadVectorIn(file, path, demo, "dones");
+  return Guarded(path, DemoPath(demo) + "/dones", [&]() -> StatusOr<std::vector<double>> {
+    GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+    return ReadVectorIn(file, path, demo, "dones");
+  });
 }
 
 StatusOr<std::vector<double>> ReadRewards(const std::string& path, const std::string& demo) {
-  std::lock_guard<std::mutex> lock(Hdf5Mutex());
-  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
-  return ReadVectorIn(file, path, demo, "rewards");
+  return Guarded(path, DemoPath(demo) + "/rewards", [&]() -> StatusOr<std::vector<double>> {
+    GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+    return ReadVectorIn(file, path, demo, "rewards");
+  });
 }
 
 StatusOr<ImageStack> ReadObsImages(const std::string& path, const std::string& demo,
                                    const std::string& camera) {
-  std::lock_guard<std::mutex> lock(Hdf5Mutex());
-  GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
-  return ReadObsImagesIn(file, path, demo, camera);
+  return Guarded(path, DemoPath(demo) + "/obs " + camera, [&]() -> StatusOr<ImageStack> {
+    GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
+    return ReadObsImagesIn(file, path, demo, camera);
+  });
 }
 
 namespace {

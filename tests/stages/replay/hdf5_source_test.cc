@@ -12,6 +12,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -379,6 +380,29 @@ TEST_F(Hdf5SourceTest, TruncatedFileIsNotReadable) {
   auto none = OpenSource(P("absent.hdf5"));
   ExpectError(none.status(), {"absent.hdf5", "no such file"});
   EXPECT_EQ(none.status().code(), StatusCode::kNotFound);
+  ExpectNoOpenHdf5Objects();
+}
+
+// A file on which libhdf5 itself crashes (one byte of the Lift demo changed, found by mutating it:
+// H5Aread of model_file copies from a garbage global-heap address): every reader returns an
+// error naming the file, and this process lives on.
+TEST_F(Hdf5SourceTest, FileThatCrashesTheLibraryIsAnErrorNotACrash) {
+  const std::string path = P("crashes_libhdf5.hdf5");
+  {
+    std::ifstream in(LiftPath(), std::ios::binary);
+    std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    ASSERT_GT(bytes.size(), 2995u);
+    bytes[2995] = 4;
+    std::ofstream(path, std::ios::binary) << bytes;
+  }
+  const std::vector<std::string> crashed = {path, "crashed (signal 11", "corrupt or truncated"};
+  ExpectError(OpenSource(path).status(), crashed);
+  ExpectError(ReadModelXml(path, "demo_1").status(), crashed);
+  ExpectError(ReadDemoRecord(path, "demo_1", false).status(), crashed);
+  // The intact file still reads in the same process.
+  auto lift = OpenSource(LiftPath());
+  ASSERT_TRUE(lift.ok()) << lift.status().message();
+  EXPECT_EQ(lift->demos.size(), 3u);
   ExpectNoOpenHdf5Objects();
 }
 

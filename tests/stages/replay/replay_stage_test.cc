@@ -563,6 +563,13 @@ TEST(ReplayBadInput, ClearErrorsAndNoPartialArtifact) {
     std::ofstream(src / "truncated" / "demo.hdf5", std::ios::binary)
         .write(good.data(), static_cast<std::streamsize>(good.size() / 2));
   }
+  // A file on which libhdf5 itself segfaults (one byte of the Lift demo changed).
+  fs::create_directories(src / "crash");
+  {
+    std::string lift = ReadText(SharedData() / "robosuite-lift" / "demo.hdf5");
+    lift[2995] = 4;
+    WriteText(src / "crash" / "demo.hdf5", lift);
+  }
   const fs::path ws = dir.path() / "ws";
   fs::create_directories(ws);
   WriteText(ws / "giftprep.yaml",
@@ -589,13 +596,26 @@ TEST(ReplayBadInput, ClearErrorsAndNoPartialArtifact) {
       {"s/width/demo_1", "width 13, the model needs 1 + nq 7 + nv 6 = 14"},
       {"s/nomodel/demo_1", "model_file"},
       {"s/escape/demo_1", "giftprep_outside.stl"},
-      {"s/truncated", "truncated/demo.hdf5"}};
+      {"s/truncated", "truncated/demo.hdf5"},
+      {"s/crash", "crash/demo.hdf5: reading the demo list: the library crashed (signal 11"}};
   for (const BadCase& c : cases) {
     SCOPED_TRACE(c.name);
     ASSERT_TRUE(errors.contains(c.name)) << st.out;
     EXPECT_NE(errors[c.name].find(c.expect), std::string::npos) << errors[c.name];
     EXPECT_FALSE(fs::exists(ws / "out" / "replay" / c.name));
   }
+  // `inspect` of that file: the same error, exit 2; of the intact demo outside any workspace:
+  // its demos and what its model needs.
+  const CommandResult bad = RunCommand(
+      {BinaryPath("giftprep").string(), "inspect", (src / "crash" / "demo.hdf5").string()});
+  EXPECT_EQ(bad.exit_code, 2) << bad.out << bad.err;
+  EXPECT_NE(bad.err.find("the library crashed"), std::string::npos) << bad.err;
+  const CommandResult lift = RunCommand({BinaryPath("giftprep").string(), "inspect",
+                                         (SharedData() / "robosuite-lift" / "demo.hdf5").string()});
+  EXPECT_EQ(lift.exit_code, 0) << lift.out << lift.err;
+  EXPECT_NE(lift.out.find("demos[2].name: demo_3"), std::string::npos) << lift.out;
+  EXPECT_NE(lift.out.find("set sources.<name>.asset_roots"), std::string::npos) << lift.out;
+
   // An unknown camera names the config field and the cameras the model has.
   WriteText(ws / "giftprep.yaml",
             "version: 1\n"

@@ -23,13 +23,11 @@ TEST(DemoReader, EachSourceKindHasItsReader) {
   EXPECT_EQ(other.status().message(),
             "sources.robocasa.kind: replay has no demo reader for 'lerobot'");
   // sim_hdf5: a file listed without a demo group (it did not open as a demo file) is refused
-  // with the file's name, before anything is read.
+  // with the reason it did not open.
   ep.source_config = {{"kind", "sim_hdf5"}};
   auto no_demo = ReadDemo(ep, false);
   ASSERT_FALSE(no_demo.ok());
-  EXPECT_NE(no_demo.status().message().find("/nonexistent/dataset: holds no demo group"),
-            std::string::npos)
-      << no_demo.status().message();
+  EXPECT_EQ(no_demo.status().message(), "/nonexistent/dataset: no such file");
   ep.item = "demo_1";
   auto missing = ReadDemo(ep, false);
   ASSERT_FALSE(missing.ok());
