@@ -115,6 +115,9 @@ StatusOr<Hid> OpenObject(hid_t file, const std::string& file_label, const std::s
   return owned;
 }
 
+// The longest string attribute read: the largest, a composed model's XML, is a few MB.
+constexpr size_t kMaxStringAttrBytes = size_t{256} << 20;
+
 // Reads a string attribute: variable- or fixed-length, ASCII or UTF-8, scalar or one element.
 StatusOr<std::string> ReadStringAttr(hid_t obj, const std::string& name,
                                      const std::string& file_label, const std::string& hpath) {
@@ -142,6 +145,11 @@ StatusOr<std::string> ReadStringAttr(hid_t obj, const std::string& name,
     return out;
   }
   size_t size = H5Tget_size(ftype.get());
+  if (size > kMaxStringAttrBytes) {
+    return Bad(file_label, where,
+               "claims " + std::to_string(size) + " bytes, more than the " +
+                   std::to_string(kMaxStringAttrBytes >> 20) + " MiB a string attribute may hold");
+  }
   H5Tset_size(mtype.get(), size);
   H5Tset_strpad(mtype.get(), H5Tget_strpad(ftype.get()));
   std::string buf(size, '\0');
@@ -244,6 +252,26 @@ StatusOr<DatasetInfo> GetInfo(hid_t dset, const std::string& file_label, const s
 
 bool IsNumeric(const DatasetInfo& info) { return info.cls == H5T_FLOAT || info.cls == H5T_INTEGER; }
 
+// The largest buffer one read may allocate. A demo's biggest dataset, its stored camera images,
+// is hundreds of MB; a corrupt header can claim exabytes, and the shape is known before the read.
+constexpr uint64_t kMaxReadBytes = uint64_t{4} << 30;
+
+// The element count of the dataset's shape, refused when `element_bytes` per element would pass
+// kMaxReadBytes (or overflow).
+StatusOr<size_t> ElementsWithinLimit(const DatasetInfo& info, uint64_t element_bytes,
+                                     const std::string& file_label, const std::string& hpath) {
+  uint64_t elements = 1;
+  for (hsize_t d : info.dims) {
+    if (d != 0 && elements > kMaxReadBytes / element_bytes / d) {
+      return Bad(file_label, hpath,
+                 info.Describe() + " needs more than the " + std::to_string(kMaxReadBytes >> 30) +
+                     " GiB one read may use (a corrupt shape?)");
+    }
+    elements *= d;
+  }
+  return static_cast<size_t>(elements);
+}
+
 // Reads the whole dataset, converted by HDF5 to `mem_type`, into `out` (already sized).
 Status ReadAll(hid_t dset, hid_t mem_type, void* out, const std::string& file_label,
                const std::string& hpath) {
@@ -289,10 +317,12 @@ StatusOr<StatesCheck> OpenActions(hid_t file, const std::string& file_label,
 
 StatusOr<Matrix> ReadMatrix(const StatesCheck& c, const std::string& file_label,
                             const std::string& hpath) {
+  GP_ASSIGN_OR_RETURN(const size_t elements,
+                      ElementsWithinLimit(c.info, sizeof(double), file_label, hpath));
   Matrix m;
   m.rows = c.info.dims[0];
   m.cols = c.info.dims[1];
-  m.data.resize(m.rows * m.cols);
+  m.data.resize(elements);
   if (!m.data.empty()) {
     GP_RETURN_IF_ERROR(ReadAll(c.dset.get(), H5T_NATIVE_DOUBLE, m.data.data(), file_label, hpath));
   }
@@ -348,7 +378,9 @@ StatusOr<std::vector<double>> ReadVectorIn(const Hid& file, const std::string& p
     return Bad(path, hpath,
                "expected a numeric [frames] or [frames, 1] dataset, found " + info.Describe());
   }
-  std::vector<double> out(info.dims[0]);
+  GP_ASSIGN_OR_RETURN(const size_t elements,
+                      ElementsWithinLimit(info, sizeof(double), path, hpath));
+  std::vector<double> out(elements);
   if (!out.empty())
     GP_RETURN_IF_ERROR(ReadAll(dset.get(), H5T_NATIVE_DOUBLE, out.data(), path, hpath));
   return out;
@@ -733,7 +765,8 @@ StatusOr<ImageStack> ReadObsImagesIn(const Hid& file, const std::string& path,
   img.height = info.dims[1];
   img.width = info.dims[2];
   img.channels = info.dims[3];
-  img.data.resize(img.frames * img.height * img.width * img.channels);
+  GP_ASSIGN_OR_RETURN(const size_t bytes, ElementsWithinLimit(info, 1, path, hpath));
+  img.data.resize(bytes);
   if (!img.data.empty()) {
     GP_RETURN_IF_ERROR(ReadAll(dset.get(), H5T_NATIVE_UINT8, img.data.data(), path, hpath));
   }

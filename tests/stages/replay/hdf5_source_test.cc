@@ -438,6 +438,38 @@ TEST_F(Hdf5SourceTest, WrongStateRankOrType) {
               {path + ": /data/demo_2/states", "2-D float64", "found 2-D float32 [3, 10]"});
 }
 
+// A shape that claims more than a read may allocate (chunked, never written: the file is tiny) is
+// refused before any buffer is made.
+TEST_F(Hdf5SourceTest, HugeClaimedShapeIsRefusedBeforeAllocating) {
+  const std::string path = P("huge.hdf5");
+  {
+    H5Writer w(path);
+    w.F64("/data/demo_1/actions", {3, 7}, Ramp(21));
+    w.StrAttr("/data", "env", "Lift");
+  }
+  {
+    hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    ASSERT_GE(file, 0);
+    const hsize_t dims[2] = {hsize_t{1} << 40, 32};
+    const hsize_t chunk[2] = {1, 32};
+    hid_t space = H5Screate_simple(2, dims, nullptr);
+    hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
+    H5Pset_chunk(dcpl, 2, chunk);
+    hid_t dset = H5Dcreate2(file, "/data/demo_1/states", H5T_IEEE_F64LE, space, H5P_DEFAULT, dcpl,
+                            H5P_DEFAULT);
+    ASSERT_GE(dset, 0);
+    H5Dclose(dset);
+    H5Pclose(dcpl);
+    H5Sclose(space);
+    H5Fclose(file);
+  }
+  EXPECT_LT(fs::file_size(path), 1u << 20);
+  ExpectError(ReadDemoStates(path, "demo_1").status(),
+              {path + ": /data/demo_1/states", "2-D float64 [1099511627776, 32]",
+               "more than the 4 GiB one read may use"});
+  ExpectNoOpenHdf5Objects();
+}
+
 TEST_F(Hdf5SourceTest, ActionRowCountMismatch) {
   const std::string path = P("mismatch.hdf5");
   {
