@@ -33,6 +33,7 @@ find_package(HDF5 REQUIRED COMPONENTS C)
 giftprep_test(stages/replay_hdf5_source SOURCES stages/replay/hdf5_source_test.cc DEPS giftprep_replay hdf5::hdf5 ${engine_test_deps})
 giftprep_test(stages/replay_model_loader SOURCES stages/replay/model_loader_test.cc DEPS giftprep_replay hdf5::hdf5 ${engine_test_deps})
 
+giftprep_test(tools/explain SOURCES tools/explain_test.cc DEPS giftprep_cli)
 giftprep_test(tools/cli_sample_world SOURCES tools/cli_sample_world_test.cc DEPS ${engine_test_deps})
 # Stage options refused when the workspace opens, through the real CLI and its stages.
 giftprep_test(tools/cli_options SOURCES tools/cli_options_test.cc DEPS ${engine_test_deps})

@@ -99,6 +99,12 @@ TEST_F(StalenessTest, ConfigKeyRerunsItsStageAndDownstreamForEveryEpisode) {
   EXPECT_NE(explain.find("stale  beta demos/ep_00: config beta.offset 0→2"), std::string::npos)
       << explain;
   EXPECT_EQ(explain.find("alpha demos"), std::string::npos) << explain;
+  // Grouped: one cause, with the stages waiting on it counted under it.
+  EXPECT_NE(explain.find("  config beta.offset 0→2: 6 episodes, 2 stages each (beta, gamma); "
+                         "dataset stage summary\n"),
+            std::string::npos)
+      << explain;
+  EXPECT_EQ(explain.find("  upstream"), std::string::npos) << explain;
   std::set<std::string> expected = {"summary "};
   for (int i = 0; i < kEpisodes; ++i) {
     const auto c = Chain({"beta", "gamma"}, "demos/ep_0" + std::to_string(i));

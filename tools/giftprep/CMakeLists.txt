@@ -1,5 +1,5 @@
 giftprep_library(giftprep_cli
-  SOURCES cli.cc inspect.cc
+  SOURCES cli.cc explain.cc inspect.cc
   PUBLIC_DEPS giftprep_pipeline giftprep_replay
   PRIVATE_DEPS CLI11::CLI11 giftprep_episode giftprep_affordance)
 target_compile_definitions(giftprep_cli PRIVATE GIFTPREP_VERSION="${PROJECT_VERSION}")

@@ -17,6 +17,7 @@
 #include "pipeline/workspace.h"
 #include "stages/replay/bddl.h"
 #include "stages/replay/hdf5_source.h"
+#include "tools/giftprep/explain.h"
 #include "tools/giftprep/inspect.h"
 
 #ifndef GIFTPREP_VERSION
@@ -125,6 +126,34 @@ int CmdMake(const Common& common, const MakeArgs& a, bool force_given, Registry&
   return s.failed > 0 ? 1 : 0;
 }
 
+// Item lines `status --explain` prints before pointing at --json: enough to read a small change
+// whole, few enough that a 10k-episode change stays a screenful.
+constexpr size_t kExplainedItems = 40;
+
+// The causes with their counts, then the first items one per line.
+void PrintExplanation(const std::vector<ItemStatus>& items) {
+  const std::vector<cli::CauseGroup> groups = cli::GroupByCause(items);
+  if (groups.empty()) return;
+  std::cout << "why, by cause (an item waiting on an upstream rebuild counts under its cause):\n";
+  for (const cli::CauseGroup& g : groups) std::cout << "  " << cli::DescribeCauseGroup(g) << "\n";
+  size_t shown = 0;
+  size_t total = 0;
+  std::string lines;
+  for (const auto& it : items) {
+    if (it.state == ItemState::kFresh) continue;
+    if (++total > kExplainedItems) continue;
+    ++shown;
+    lines += ItemStateName(it.state) + std::string("  ") + it.stage;
+    if (!it.episode.empty()) lines += " " + it.episode;
+    lines += ": " + Join(it.reasons, "; ") + "\n";
+  }
+  std::cout << "items:\n" << lines;
+  if (shown < total) {
+    std::cout << "... " << shown << " of " << total
+              << " items shown; `giftprep status --json` lists every one\n";
+  }
+}
+
 int CmdStatus(const Common& common, const StatusArgs& a, Registry& registry) {
   auto ws = OpenWorkspace(common.workspace, registry);
   if (!ws.ok()) return Report(ws.status());
@@ -161,14 +190,7 @@ int CmdStatus(const Common& common, const StatusArgs& a, Registry& registry) {
     }
     std::cout << "\n";
   }
-  if (a.explain) {
-    for (const auto& it : *items) {
-      if (it.state == ItemState::kFresh) continue;
-      std::cout << ItemStateName(it.state) << "  " << it.stage;
-      if (!it.episode.empty()) std::cout << " " << it.episode;
-      std::cout << ": " << Join(it.reasons, "; ") << "\n";
-    }
-  }
+  if (a.explain) PrintExplanation(*items);
   return 0;
 }
 
@@ -555,7 +577,9 @@ int RunCommand(int argc, char** argv, Registry& registry) {
   status->add_option("targets", status_args.targets, "stages (with their upstream); default all");
   status->add_option("-e,--episodes", status_args.episodes, "episodes, as for make")
       ->allow_extra_args(false);
-  status->add_flag("--explain", status_args.explain, "one line per stale item with the reason");
+  status->add_flag(
+      "--explain", status_args.explain,
+      "what will run grouped by cause, with counts, then the items with their reasons");
   status->add_flag("--json", status_args.json, "one JSON record per (stage, episode)");
   status->add_option("--shard", status_args.shard, "I/N, as for make");
   status->footer(
