@@ -33,6 +33,9 @@ Status RunIsolated(const std::function<void()>& work, const std::string& what,
   const pid_t pid = ::fork();
   if (pid < 0) return IoError(what + ": cannot start a checking process: " + std::strerror(errno));
   if (pid == 0) {
+    // Die plainly on a crash: handlers installed by the parent (a sanitizer's, a fuzzer's) would
+    // report the child's crash as the parent's.
+    for (int sig : {SIGSEGV, SIGBUS, SIGABRT, SIGFPE, SIGILL}) ::signal(sig, SIG_DFL);
     int code = 0;
     try {
       work();
