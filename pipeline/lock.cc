@@ -5,9 +5,11 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <chrono>
 #include <csignal>
 #include <cstring>
 #include <regex>
+#include <thread>
 
 #include "pipeline/fs.h"
 #include "pipeline/manifest.h"
@@ -29,7 +31,13 @@ void WriteHolder(int fd, const std::string& who) {
 void ClearHolder(int fd) { (void)!::ftruncate(fd, 0); }
 
 std::string Holder(const fs::path& path) {
+  // A holder writes its text just after it takes the lock: a refusal in between would see an
+  // empty file, so an empty one is read again for a moment before giving up on a name.
   auto text = ReadFile(path);
+  for (int retry = 0; retry < 20 && text.ok() && text->empty(); ++retry) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    text = ReadFile(path);
+  }
   if (!text.ok() || text->empty()) return "another giftprep process";
   std::string s = *text;
   while (!s.empty() && s.back() == '\n') s.pop_back();
