@@ -47,6 +47,8 @@ class Validator {
   }
 
   StatusOr<json> Convert(const YAML::Node& node, const json& schema, const std::string& path) {
+    GP_RETURN_IF_ERROR(Visit(node, path));
+    const DepthGuard guard(depth_);
     const std::string type = schema.value("type", "");
     json out;
     if (type == "object") {
@@ -63,6 +65,28 @@ class Validator {
   }
 
  private:
+  struct DepthGuard {
+    explicit DepthGuard(size_t& depth) : depth(depth) { ++depth; }
+    ~DepthGuard() { --depth; }
+    DepthGuard(const DepthGuard&) = delete;
+    DepthGuard& operator=(const DepthGuard&) = delete;
+    size_t& depth;
+  };
+
+  // Aliases make a small document stand for a huge (or, through an anchor inside itself, an
+  // endless) tree; each converted value counts, so such a document is an error, not a hang.
+  Status Visit(const YAML::Node& node, const std::string& path) {
+    if (++values_ > kMaxYamlValues) {
+      return Fail(node, path,
+                  "the document expands to more than " + std::to_string(kMaxYamlValues) +
+                      " values (aliases repeating a large anchor?)");
+    }
+    if (depth_ >= kMaxYamlDepth) {
+      return Fail(node, path, "nested more than " + std::to_string(kMaxYamlDepth) + " levels deep");
+    }
+    return Status::Ok();
+  }
+
   static std::string Describe(const YAML::Node& node) {
     if (node.IsMap()) return "a mapping";
     if (node.IsSequence()) return "a list";
@@ -140,6 +164,8 @@ class Validator {
   }
 
   StatusOr<json> ConvertUntyped(const YAML::Node& node, const std::string& path) {
+    GP_RETURN_IF_ERROR(Visit(node, path));
+    const DepthGuard guard(depth_);
     if (node.IsMap()) {
       json out = json::object();
       for (const auto& kv : node) {
@@ -262,6 +288,8 @@ class Validator {
   }
 
   std::string file_;
+  size_t values_ = 0;
+  size_t depth_ = 0;
 };
 
 }  // namespace

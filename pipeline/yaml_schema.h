@@ -19,6 +19,11 @@
 
 namespace giftprep {
 
+// Bounds on what one document may expand to once its aliases are followed: no configuration comes
+// near them, and a document beyond them is refused before it costs the process its memory or stack.
+inline constexpr size_t kMaxYamlValues = 100000;
+inline constexpr size_t kMaxYamlDepth = 64;
+
 [[nodiscard]] StatusOr<nlohmann::json> ValidateYaml(const YAML::Node& node,
                                                     const nlohmann::json& schema,
                                                     const std::string& file_label,

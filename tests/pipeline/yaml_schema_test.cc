@@ -105,6 +105,46 @@ TEST(YamlSchema, NumbersKeepIntegers) {
   EXPECT_DOUBLE_EQ((*r)["affordance"]["threshold"].get<double>(), 0.25);
 }
 
+// An untyped section (any keys) under the root, where aliases could build anything.
+const json kOpenSchema = json::parse(R"({"type": "object", "properties": {
+  "version": {"type": "integer"}}, "additionalProperties": true})");
+
+StatusOr<json> ValidateOpen(const std::string& yaml) {
+  auto node = ParseYaml(yaml, "giftprep.yaml");
+  if (!node.ok()) return node.status();
+  return ValidateYaml(*node, kOpenSchema, "giftprep.yaml");
+}
+
+TEST(YamlSchema, AliasExpansionIsBounded) {
+  // Nine levels of ten aliases each: 10^9 values from a document of a few hundred bytes.
+  std::string doc = "a0: &a0 [x, x, x, x, x, x, x, x, x, x]\n";
+  for (int i = 1; i <= 9; ++i) {
+    const std::string prev = "*a" + std::to_string(i - 1);
+    doc += "a" + std::to_string(i) + ": &a" + std::to_string(i) + " [";
+    for (int j = 0; j < 10; ++j) doc += (j ? ", " : "") + prev;
+    doc += "]\n";
+  }
+  auto r = ValidateOpen(doc);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("expands to more than 100000 values"), std::string::npos)
+      << r.status().message();
+  EXPECT_TRUE(r.status().message().starts_with("giftprep.yaml:")) << r.status().message();
+  // A few aliases, as a user writes them to share a block, are fine.
+  r = ValidateOpen("base: &b {k: 1, m: [1, 2]}\nfirst: *b\nsecond: *b\n");
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  EXPECT_EQ((*r)["second"]["m"][1], 2);
+}
+
+TEST(YamlSchema, DeepNestingIsAnErrorNotAStackOverflow) {
+  const std::string deep = "deep: " + std::string(100, '[') + std::string(100, ']') + "\n";
+  auto r = ValidateOpen(deep);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("nested"), std::string::npos) << r.status().message();
+  // An alias to the mapping that holds it would make the tree endless.
+  r = ValidateOpen("loop: &self {again: *self}\n");
+  EXPECT_FALSE(r.ok());
+}
+
 TEST(ClosestMatch, OnlySuggestsNearWords) {
   EXPECT_EQ(ClosestMatch("afordance", {"affordance", "replay"}), "affordance");
   EXPECT_EQ(ClosestMatch("xyz", {"affordance", "replay"}), "");
