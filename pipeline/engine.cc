@@ -84,6 +84,8 @@ struct Outcome {
   std::vector<std::string> reasons;
   std::string output_digest;  // valid when fresh
   bool pending = false;       // stale and not (yet) rebuilt in this run
+  bool planned = false;       // dry run: pending, and this make would run it
+  bool config_error = false;  // failed because of a mistake in the configuration
 };
 
 struct Evaluation {
@@ -167,11 +169,16 @@ std::optional<Outcome> DatasetUpstreamStop(const StagePlan& plan,
   for (const auto& up : plan.dataset_upstream) {
     const Outcome& uo = dataset_outcomes.at(up);
     if (uo.state != ItemState::kFresh) {
-      return Outcome{uo.pending ? (built_before ? ItemState::kStale : ItemState::kNeverBuilt)
-                                : ItemState::kBlocked,
-                     {"upstream " + up + (uo.pending ? " is not up to date" : " failed")},
-                     "",
-                     true};
+      const char* why = !uo.pending  ? " failed"
+                        : uo.planned ? " will rebuild"
+                                     : " is not up to date";
+      Outcome stop{uo.pending ? (built_before ? ItemState::kStale : ItemState::kNeverBuilt)
+                              : ItemState::kBlocked,
+                   {"upstream " + up + why},
+                   "",
+                   true};
+      stop.planned = uo.planned;  // a dry run would build this one after it
+      return stop;
     }
     parts.upstream[up] = uo.output_digest;
   }
@@ -577,7 +584,10 @@ class Runner {
     rec.warnings = sink.warnings();
     rec.metrics = sink.metrics();
     rec.ok = s.ok();
-    if (!s.ok()) rec.error = s.message();
+    if (!s.ok()) {
+      rec.error = s.message();
+      rec.config_error = s.code() == StatusCode::kInvalidConfig;
+    }
     rec.output_digest = OutputDigest(rec.outputs);
     return rec;
   }
@@ -604,7 +614,7 @@ class Runner {
     if (!rec.ok) rec.outputs = old_outputs;  // kept for `clean`; a failed record is never fresh
     slot = rec;
     ep.dirty = true;
-    if (!rec.ok) return {ItemState::kFailed, {rec.error}, "", false};
+    if (!rec.ok) return {ItemState::kFailed, {rec.error}, "", false, false, rec.config_error};
     ep.wrote_outputs = true;
     // Removed before the record that drops them is written: a crash in between leaves the old
     // record naming a missing file, which is stale, not fresh.
@@ -701,6 +711,7 @@ class Runner {
     }
     if (auto stop =
             DatasetUpstreamStop(plan, dataset_outcomes, de.record.has_value(), de.ev.parts)) {
+      de.ev.can_run = dry_run && stop->planned;
       de.ev.outcome = std::move(*stop);
       return de;
     }
@@ -718,26 +729,49 @@ class Runner {
                                          const StagePlan& plan, bool dry_run,
                                          DatasetEvaluation& de) const {
     size_t unsettled = 0;
+    size_t unplanned = 0;  // unsettled, and not built by this make
     std::string example;
+    std::string example_left;  // the first of those
     Hasher all;
     for (const auto& ep : episodes) {
       std::string digest;
       if (!EpisodeInput(ep, plan, digest, nullptr)) {
         if (unsettled++ == 0) example = ep.ref->id;
+        if (!PendingUpstreamPlanned(ep, plan) && unplanned++ == 0) example_left = ep.ref->id;
         continue;
       }
       all.AddField(ep.ref->id).AddField(digest);
       de.episode_inputs.emplace_hint(de.episode_inputs.end(), ep.ref->id, digest);
     }
+    if (dry_run && unsettled > 0 && unplanned == 0) {
+      // Every episode it waits for builds earlier in this make: a real run would build it too.
+      de.ev.can_run = true;
+      return Outcome{
+          de.record ? ItemState::kStale : ItemState::kNeverBuilt,
+          {std::to_string(unsettled) + " episode(s) rebuild first (e.g. " + example + ")"},
+          "",
+          true};
+    }
     if (unsettled > 0) {
-      return Outcome{ItemState::kWaiting,
-                     {std::to_string(unsettled) + " episode(s) not up to date (e.g. " + example +
-                      ")" + (dry_run ? "; they build first" : "")},
-                     "",
-                     true};
+      std::string why = std::to_string(unsettled) + " episode(s) not up to date (e.g. " +
+                        (example_left.empty() ? example : example_left) + ")";
+      if (dry_run && unplanned < unsettled) {  // status plans no build: nothing to say there
+        why += ", " + std::to_string(unsettled - unplanned) + " of them built by this make";
+      }
+      return Outcome{ItemState::kWaiting, {std::move(why)}, "", true};
     }
     de.ev.parts.episodes_digest = all.HexDigest();
     return std::nullopt;
+  }
+
+  // True when every upstream item of `ep` still pending is one this (dry) run would build.
+  static bool PendingUpstreamPlanned(const EpisodeState& ep, const StagePlan& plan) {
+    for (const StageInfo* up : plan.episode_upstream) {
+      if (!AppliesTo(*up, *ep.ref)) continue;
+      const Outcome& uo = ep.outcomes.at(up->name);
+      if (uo.pending && !uo.planned) return false;
+    }
+    return true;
   }
 
   // The digest of what a dataset stage is given of one episode, and that (into `input`, when
@@ -900,7 +934,7 @@ class Runner {
     }
     if (!stored.ok())
       return {ItemState::kFailed, {"cannot write record: " + stored.message()}, "", false};
-    if (!rec.ok) return {ItemState::kFailed, {rec.error}, "", false};
+    if (!rec.ok) return {ItemState::kFailed, {rec.error}, "", false, false, rec.config_error};
     RemoveStaleOutputs(old_outputs, rec.outputs);
     return {ItemState::kFresh, {}, rec.output_digest, false};
   }
@@ -1313,7 +1347,10 @@ std::string MakeRun::ProcessItem(EpisodeState& ep, const StagePlan& plan, bool s
     CountUpToDate(stage);
     return "";
   }
-  if (options_.dry_run) return CountPlanned(stage, ep.ref->id, ev.outcome);
+  if (options_.dry_run) {
+    ep.outcomes[stage].planned = ev.outcome.state != ItemState::kBlocked;
+    return CountPlanned(stage, ep.ref->id, ev.outcome);
+  }
   if (!ev.can_run || stop_.load()) {
     SettleWithoutRunning(ep, stage, ev);
     return "";
@@ -1371,6 +1408,7 @@ void MakeRun::ReportRun(const EpisodeState& ep, const std::string& stage, const 
     return;
   }
   ++summary_.failed;
+  if (outcome.config_error) ++summary_.failed_on_config;
   const std::string why = FirstReason(outcome);
   PrintFailed(stage, ep.ref->id, why);
   log_.Write({{"stage", stage},
@@ -1432,6 +1470,9 @@ Outcome MakeRun::BuildDatasetStage(const Catalog& catalog, const StagePlan& plan
   } else if (options_.dry_run) {
     ++summary_.would_run;
     out_ << "would run " << stage << ": " << reason << "\n";
+    Outcome planned = o;
+    planned.planned = true;
+    return planned;
   } else {
     return RunDatasetStage(de, plan, reason);
   }
@@ -1447,6 +1488,7 @@ Outcome MakeRun::RunDatasetStage(Runner::DatasetEvaluation& de, const StagePlan&
     log_.Write({{"stage", stage}, {"decision", "run"}, {"reason", reason}});
   } else {
     ++summary_.failed;
+    if (o.config_error) ++summary_.failed_on_config;
     progress_.Print("FAILED " + stage + ": " + o.reasons.front() + "\n");
     log_.Write({{"stage", stage},
                 {"decision", "failed"},
@@ -1532,26 +1574,34 @@ StatusOr<MakeSummary> Engine::Make(const MakeOptions& options) const {
   return run.Finish(started);
 }
 
-StatusOr<size_t> Engine::Clean(const std::vector<std::string>& stages,
-                               const std::vector<std::string>& episode_patterns,
-                               bool wait_for_lock) const {
-  for (const auto& s : stages) {
+StatusOr<CleanResult> Engine::Clean(const CleanOptions& options) const {
+  for (const auto& s : options.stages) {
     if (!registry_.FindStage(s)) return InvalidInput("clean " + s + ": no such stage");
   }
   GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> chosen,
-                      SelectEpisodes(ws_.episodes, episode_patterns));
+                      SelectEpisodes(ws_.episodes, options.episodes));
+  CleanResult result;
   std::error_code ec;
-  if (!fs::exists(ws_.state_dir, ec)) return size_t{0};
-  GP_ASSIGN_OR_RETURN(WorkspaceLock lock, WorkspaceLock::Acquire(ws_.state_dir, "", wait_for_lock));
-  GP_RETURN_IF_ERROR(MakeDirs(ws_.RecordTempDir()));
+  if (!fs::exists(ws_.state_dir, ec)) return result;
+  std::optional<WorkspaceLock> lock;
+  if (!options.dry_run) {
+    GP_ASSIGN_OR_RETURN(lock, WorkspaceLock::Acquire(ws_.state_dir, "", options.wait_for_lock));
+    GP_RETURN_IF_ERROR(MakeDirs(ws_.RecordTempDir()));
+  }
   auto wanted = [&](const std::string& s) {
-    return stages.empty() || std::find(stages.begin(), stages.end(), s) != stages.end();
+    return options.stages.empty() ||
+           std::find(options.stages.begin(), options.stages.end(), s) != options.stages.end();
   };
-  size_t removed = 0;
+  auto remove_output = [&](const std::string& path) {
+    if (options.dry_run ? fs::exists(ws_.output_dir / path, ec)
+                        : fs::remove(ws_.output_dir / path, ec)) {
+      result.files.push_back(path);
+    }
+  };
   for (const auto& e : chosen) {
     auto rec = LoadEpisodeRecord(ws_.ManifestDir(), e.id);
     if (!rec.ok()) {  // unreadable record: drop it, its outputs are re-derived on the next make
-      fs::remove(EpisodeRecordPath(ws_.ManifestDir(), e.id), ec);
+      if (!options.dry_run) fs::remove(EpisodeRecordPath(ws_.ManifestDir(), e.id), ec);
       continue;
     }
     if (!rec->has_value()) continue;
@@ -1561,24 +1611,23 @@ StatusOr<size_t> Engine::Clean(const std::vector<std::string>& stages,
         ++it;
         continue;
       }
-      for (const auto& o : it->second.outputs)
-        removed += fs::remove(ws_.output_dir / o.path, ec) ? 1 : 0;
+      for (const auto& o : it->second.outputs) remove_output(o.path);
       it = r.stages.erase(it);
     }
-    GP_RETURN_IF_ERROR(StoreEpisodeRecord(ws_.ManifestDir(), r, ws_.RecordTempDir()));
-  }
-  if (episode_patterns.empty()) {
-    for (const Stage* s : registry_.TopoOrder()) {
-      if (s->Info().scope != StageScope::kDataset || !wanted(s->Info().name)) continue;
-      auto rec = LoadDatasetRecord(ws_.DatasetRecordDir(), s->Info().name);
-      if (rec.ok() && rec->has_value()) {
-        for (const auto& o : (*rec)->outputs)
-          removed += fs::remove(ws_.output_dir / o.path, ec) ? 1 : 0;
-      }
-      fs::remove(ws_.DatasetRecordDir() / (s->Info().name + ".json"), ec);
+    if (!options.dry_run) {
+      GP_RETURN_IF_ERROR(StoreEpisodeRecord(ws_.ManifestDir(), r, ws_.RecordTempDir()));
     }
   }
-  return removed;
+  if (!options.episodes.empty()) return result;
+  for (const Stage* s : registry_.TopoOrder()) {
+    if (s->Info().scope != StageScope::kDataset || !wanted(s->Info().name)) continue;
+    auto rec = LoadDatasetRecord(ws_.DatasetRecordDir(), s->Info().name);
+    if (rec.ok() && rec->has_value()) {
+      for (const auto& o : (*rec)->outputs) remove_output(o.path);
+    }
+    if (!options.dry_run) fs::remove(ws_.DatasetRecordDir() / (s->Info().name + ".json"), ec);
+  }
+  return result;
 }
 
 }  // namespace giftprep

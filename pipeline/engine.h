@@ -53,11 +53,25 @@ struct MakeSummary {
   size_t built = 0;
   size_t up_to_date = 0;
   size_t failed = 0;
-  size_t blocked = 0;    // skipped because an upstream stage failed
-  size_t waiting = 0;    // dataset stages left for later (some episodes unbuilt, or --shard)
-  size_t would_run = 0;  // dry run
+  size_t failed_on_config = 0;  // of `failed`: the configuration names what an episode lacks
+  size_t blocked = 0;           // skipped because an upstream stage failed
+  size_t waiting = 0;           // dataset stages left for later (some episodes unbuilt, or --shard)
+  size_t would_run = 0;         // dry run
   double seconds = 0;
   std::string run_log;
+};
+
+struct CleanOptions {
+  std::vector<std::string> stages;    // empty: every stage
+  std::vector<std::string> episodes;  // patterns as for make; empty: every episode
+  bool wait_for_lock = false;
+  bool dry_run = false;
+};
+
+struct CleanResult {
+  // Output files removed (or, in a dry run, that would be), relative to the output folder, in
+  // the order they were found: episodes in workspace order, then the dataset stages.
+  std::vector<std::string> files;
 };
 
 class Engine {
@@ -71,10 +85,9 @@ class Engine {
   // error only when the run could not proceed (bad options, lock, unwritable workspace).
   [[nodiscard]] StatusOr<MakeSummary> Make(const MakeOptions& options) const;
 
-  // Removes the outputs and records of `stages` (all if empty) for the selected episodes.
-  [[nodiscard]] StatusOr<size_t> Clean(const std::vector<std::string>& stages,
-                                       const std::vector<std::string>& episode_patterns,
-                                       bool wait_for_lock) const;
+  // Removes the outputs and records of `options.stages` (all if empty) for the selected
+  // episodes; a dry run removes nothing, takes no lock, and reports what it would remove.
+  [[nodiscard]] StatusOr<CleanResult> Clean(const CleanOptions& options) const;
 
  private:
   const Workspace& ws_;

@@ -50,6 +50,8 @@ struct StageRecord {
   std::string finished_at;  // UTC, ISO 8601
   std::vector<std::string> warnings;
   std::string error;
+  // The failure was a mistake of the configuration (StatusCode::kInvalidConfig); not stored.
+  bool config_error = false;
   // Dataset stages: per-episode input digests, to name the episodes whose inputs changed.
   std::map<std::string, std::string> episode_inputs;
   // OutputSink::Metrics of the last run, for the run log; not stored in the manifest.

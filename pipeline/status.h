@@ -11,11 +11,14 @@ namespace giftprep {
 enum class StatusCode {
   kOk = 0,
   kInvalidInput,  // bad config, bad source data, bad command line: exit code 2
-  kNotFound,      // a file or record that must exist does not
-  kIoError,       // the filesystem refused
-  kLocked,        // another process holds the workspace
-  kStageFailed,   // a stage reported failure for an episode
-  kInternal,      // a bug
+  // The configuration names what an episode lacks (a camera, an entity), found only once the
+  // episode is read: the item fails, and make exits 2 because giftprep.yaml must change.
+  kInvalidConfig,
+  kNotFound,     // a file or record that must exist does not
+  kIoError,      // the filesystem refused
+  kLocked,       // another process holds the workspace
+  kStageFailed,  // a stage reported failure for an episode
+  kInternal,     // a bug
 };
 
 class [[nodiscard]] Status {
@@ -41,6 +44,7 @@ class [[nodiscard]] Status {
 };
 
 inline Status InvalidInput(std::string m) { return {StatusCode::kInvalidInput, std::move(m)}; }
+inline Status InvalidConfig(std::string m) { return {StatusCode::kInvalidConfig, std::move(m)}; }
 inline Status NotFound(std::string m) { return {StatusCode::kNotFound, std::move(m)}; }
 inline Status IoError(std::string m) { return {StatusCode::kIoError, std::move(m)}; }
 inline Status Internal(std::string m) { return {StatusCode::kInternal, std::move(m)}; }
@@ -52,6 +56,7 @@ inline int ExitCodeFor(const Status& s) {
     case StatusCode::kOk:
       return 0;
     case StatusCode::kInvalidInput:
+    case StatusCode::kInvalidConfig:
     case StatusCode::kNotFound:
       return 2;
     case StatusCode::kLocked:

@@ -67,8 +67,8 @@ StatusOr<size_t> ChooseCamera(const episode::EpisodeDoc& doc, const std::string&
   if (wanted.empty()) return size_t{0};
   const int found = doc.CameraIndex(wanted);
   if (found < 0) {
-    return InvalidInput("object_poses.camera: '" + wanted + "' is not a camera of episode " +
-                        episode_id);
+    return InvalidConfig("object_poses.camera: '" + wanted + "' is not a camera of episode " +
+                         episode_id);
   }
   return static_cast<size_t>(found);
 }

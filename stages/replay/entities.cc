@@ -109,8 +109,8 @@ StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpe
     }
     if (pose_body < 0) {
       if (entities[e].relevant) {
-        return InvalidInput(label + ": entity '" + name + "' has no body '" + name + "_main', '" +
-                            name + "' or '" + name + "_*' in the model");
+        return InvalidConfig(label + ": entity '" + name + "' has no body '" + name + "_main', '" +
+                             name + "' or '" + name + "_*' in the model");
       }
       index.warnings.push_back("entity '" + name + "' is not in the model; dropped");
       continue;
@@ -124,15 +124,15 @@ StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpe
     const EndEffectorSpec& ee = end_effectors[a];
     const int site = mj_name2id(m, mjOBJ_SITE, ee.site.c_str());
     if (site < 0) {
-      return InvalidInput(label + ": end effector '" + ee.name + "': site '" + ee.site +
-                          "' is not in the model");
+      return InvalidConfig(label + ": end effector '" + ee.name + "': site '" + ee.site +
+                           "' is not in the model");
     }
     std::vector<FingerJoint> fingers;
     for (const auto& jn : ee.finger_joints) {
       const int j = mj_name2id(m, mjOBJ_JOINT, jn.c_str());
       if (j < 0) {
-        return InvalidInput(label + ": end effector '" + ee.name + "': finger joint '" + jn +
-                            "' is not in the model");
+        return InvalidConfig(label + ": end effector '" + ee.name + "': finger joint '" + jn +
+                             "' is not in the model");
       }
       if ((m->jnt_type[j] != mjJNT_SLIDE && m->jnt_type[j] != mjJNT_HINGE) || !m->jnt_limited[j]) {
         return InvalidInput(label + ": end effector '" + ee.name + "': finger joint '" + jn +
@@ -160,9 +160,9 @@ StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpe
         const std::string& name = k == 0 ? ee.thumb_site : ee.index_site;
         tips[k] = mj_name2id(m, mjOBJ_SITE, name.c_str());
         if (tips[k] < 0) {
-          return InvalidInput(label + ": end effector '" + ee.name +
-                              "': " + (k == 0 ? "thumb_site '" : "index_site '") + name +
-                              "' is not in the model");
+          return InvalidConfig(label + ": end effector '" + ee.name +
+                               "': " + (k == 0 ? "thumb_site '" : "index_site '") + name +
+                               "' is not in the model");
         }
       }
     }

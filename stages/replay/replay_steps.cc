@@ -53,8 +53,8 @@ StatusOr<std::vector<ViewLayout>> ResolveViews(const std::vector<std::string>& m
   std::vector<ViewLayout> views;
   for (const auto& c : cameras) {
     if (!Contains(model_cameras, c)) {
-      return InvalidInput(cameras_field + ": camera '" + c + "' is not in the model of " + label +
-                          " (it has: " + Join(model_cameras) + ")");
+      return InvalidConfig(cameras_field + ": camera '" + c + "' is not in the model of " + label +
+                           " (it has: " + Join(model_cameras) + ")");
     }
     ViewLayout v{c, ""};
     for (size_t k = 0; k < source.cameras.size(); ++k) {

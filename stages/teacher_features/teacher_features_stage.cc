@@ -140,8 +140,8 @@ Status TeacherFeaturesStage::RunEpisode(EpisodeContext& ctx) {
   for (const std::string& name : order) {
     auto it = std::find(camera_names.begin(), camera_names.end(), name);
     if (it == camera_names.end()) {
-      return InvalidInput("teacher_features.views: '" + name + "' is not a camera of episode " +
-                          ctx.episode.id + " (it has: " + json(camera_names).dump() + ")");
+      return InvalidConfig("teacher_features.views: '" + name + "' is not a camera of episode " +
+                           ctx.episode.id + " (it has: " + json(camera_names).dump() + ")");
     }
     const auto index = static_cast<size_t>(it - camera_names.begin());
     const episode::CameraDoc& cam = episode_doc.cameras[index];

@@ -179,7 +179,8 @@ TEST_F(EngineTest, DryRunChangesNothing) {
   MakeOptions opt;
   opt.dry_run = true;
   MakeSummary s = Make(opt);
-  EXPECT_EQ(s.would_run, 12u);
+  // Twelve episode items and the dataset stage that summarises them: all run in this make.
+  EXPECT_EQ(s.would_run, 13u);
   EXPECT_EQ(s.built, 0u);
   EXPECT_FALSE(fs::exists(ws_->state_dir));
   EXPECT_NE(out_.str().find("would run alpha demos/ep_00: never built"), std::string::npos)
@@ -409,8 +410,8 @@ TEST_F(SourceKindTest, AStageIsNotRunListedOrCountedForAnotherSourceKind) {
   MakeOptions dry;
   dry.dry_run = true;
   MakeSummary s = Make(dry);
-  // from_files and from_notes twice each, copy and reader four times.
-  EXPECT_EQ(s.would_run, 2u + 2u + 4u + 4u);
+  // from_files and from_notes twice each, copy and reader four times, and the dataset stage.
+  EXPECT_EQ(s.would_run, 2u + 2u + 4u + 4u + 1u);
   EXPECT_NE(out_.str().find("would run from_notes notes/ep_00"), std::string::npos) << out_.str();
   EXPECT_EQ(out_.str().find("from_notes demos/"), std::string::npos) << out_.str();
   EXPECT_EQ(out_.str().find("from_files notes/"), std::string::npos) << out_.str();

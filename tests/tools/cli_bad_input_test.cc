@@ -156,6 +156,25 @@ TEST_F(BadInputTest, BareCleanNeedsAll) {
             0);
   ExpectRejected({"clean"},
                  {"clean: with no stage and no -e it removes every output", "pass --all for that"});
+  // -n lists every file it would remove and removes none of them.
+  const auto before = Snapshot(ws_.path());
+  size_t outputs = 0;
+  CommandResult dry = RunCommand(
+      {BinaryPath("giftprep-testcli").string(), "-w", ws_.path().string(), "clean", "-n", "--all"});
+  EXPECT_EQ(dry.exit_code, 0) << dry.err;
+  for (const auto& [rel, digest] : before) {
+    if (!rel.starts_with("out/") || digest == "dir") continue;
+    ++outputs;
+    EXPECT_NE(dry.out.find("would remove " + (ws_.path() / rel).string() + "\n"), std::string::npos)
+        << rel << " not listed in:\n"
+        << dry.out;
+  }
+  EXPECT_GT(outputs, 0u);
+  EXPECT_NE(dry.out.find("clean -n: would remove " + std::to_string(outputs) +
+                         " output file(s) and the state folder"),
+            std::string::npos)
+      << dry.out;
+  EXPECT_EQ(Snapshot(ws_.path()), before);
   CommandResult all = RunCommand(
       {BinaryPath("giftprep-testcli").string(), "-w", ws_.path().string(), "clean", "--all"});
   EXPECT_EQ(all.exit_code, 0) << all.err;

@@ -113,6 +113,28 @@ TEST_F(StalenessTest, ConfigKeyRerunsItsStageAndDownstreamForEveryEpisode) {
   EXPECT_EQ(Make(), expected);
 }
 
+// make -n counts what the make would run: the dataset stage too when every episode it waits for
+// builds in the same make, and not when some of them are outside the chosen episodes.
+TEST_F(StalenessTest, DryRunCountsWhatTheMakeRuns) {
+  SetToyConfig(ws_.path(), "beta:\n  offset: 2\n");
+  CommandResult dry = Cli({"make", "-n"});
+  EXPECT_EQ(dry.exit_code, 0) << dry.err;
+  EXPECT_NE(dry.out.find("would run summary: 6 episode(s) rebuild first (e.g. demos/ep_00)"),
+            std::string::npos)
+      << dry.out;
+  EXPECT_NE(dry.out.find("make: 13 would run, 6 up to date, 0 blocked (dry run"), std::string::npos)
+      << dry.out;
+  CommandResult one = Cli({"make", "-n", "-e", "demos/ep_03"});
+  EXPECT_NE(one.out.find("waiting   summary: 6 episode(s) not up to date (e.g. demos/ep_00), 1 of "
+                         "them built by this make"),
+            std::string::npos)
+      << one.out;
+  EXPECT_NE(one.out.find("make: 2 would run, 1 up to date, 0 blocked, 1 waiting"),
+            std::string::npos)
+      << one.out;
+  EXPECT_EQ(Make().size(), 13u);  // what the dry run counted
+}
+
 TEST_F(StalenessTest, WritingADefaultExplicitlyRunsNothing) {
   SetToyConfig(ws_.path(), "alpha:\n  factor: 3\nbeta: {}\n");
   EXPECT_TRUE(Make().empty());

@@ -19,8 +19,8 @@ TEST(GroupByCause, DownstreamItemsCountUnderTheirRootCause) {
     items.push_back(Item("cache", ep, {"upstream affordance will rebuild"}));
   }
   items.push_back(Item("report", "", {"upstream cache is not up to date"}));
-  items.push_back(Item("stats", "", {"3 episode(s) not up to date (e.g. a/1); they build first"},
-                       ItemState::kWaiting));
+  items.push_back(
+      Item("stats", "", {"3 episode(s) not up to date (e.g. a/1)"}, ItemState::kWaiting));
   const std::vector<CauseGroup> groups = GroupByCause(items);
   ASSERT_EQ(groups.size(), 1u);
   EXPECT_EQ(groups[0].episodes, 3u);

@@ -123,6 +123,11 @@ int CmdMake(const Common& common, const MakeArgs& a, bool force_given, Registry&
   std::cout << " (" << secs << ")";
   if (!s.run_log.empty()) std::cout << "; log " << fs::relative(s.run_log, ws->root).string();
   std::cout << "\n";
+  if (s.failed_on_config > 0) {
+    std::cerr << "make: " << s.failed_on_config << " of the failures name what an episode lacks "
+              << "in giftprep.yaml (above); fix the configuration and run make again\n";
+    return 2;
+  }
   return s.failed > 0 ? 1 : 0;
 }
 
@@ -281,25 +286,35 @@ bool ConfirmCleanEverything(const Workspace& ws) {
   return answer == "y" || answer == "Y" || answer == "yes";
 }
 
-int CmdClean(const Common& common, const std::vector<std::string>& stages,
-             const std::vector<std::string>& episodes, bool all, bool wait, Registry& registry) {
+int CmdClean(const Common& common, const CleanOptions& options, bool all, Registry& registry) {
   auto ws = OpenWorkspace(common.workspace, registry);
   if (!ws.ok()) return Report(ws.status());
-  if (stages.empty() && episodes.empty() && !all && !ConfirmCleanEverything(*ws)) {
+  const bool everything = options.stages.empty() && options.episodes.empty();
+  if (everything && !all && !options.dry_run && !ConfirmCleanEverything(*ws)) {
     return Report(InvalidInput(
         "clean: with no stage and no -e it removes every output under " + ws->output_dir.string() +
         "; pass --all for that (it also removes the .giftprep state folder), or name the "
-        "stages or -e episodes to clean"));
+        "stages or -e episodes to clean; clean -n lists what it would remove"));
   }
   Engine engine(*ws, registry);
-  auto removed = engine.Clean(stages, episodes, wait);
-  if (!removed.ok()) return Report(removed.status());
-  if (all && stages.empty() && episodes.empty()) {
+  auto result = engine.Clean(options);
+  if (!result.ok()) return Report(result.status());
+  const bool state_too = all && everything;
+  if (options.dry_run) {
+    for (const std::string& file : result->files) {
+      std::cout << "would remove " << (ws->output_dir / file).string() << "\n";
+    }
+    std::cout << "clean -n: would remove " << result->files.size() << " output file(s)"
+              << (state_too ? " and the state folder " + ws->state_dir.string() : "")
+              << "; nothing was removed\n";
+    return 0;
+  }
+  if (state_too) {
     std::error_code ec;
     fs::remove_all(ws->state_dir, ec);
     if (ec) return Report(IoError(ws->state_dir.string() + ": " + ec.message()));
   }
-  std::cout << "clean: removed " << *removed << " output file(s)\n";
+  std::cout << "clean: removed " << result->files.size() << " output file(s)\n";
   return 0;
 }
 
@@ -520,7 +535,9 @@ int RunCommand(int argc, char** argv, Registry& registry) {
       ->capture_default_str();
   app.fallthrough();
   app.footer(
-      "Exit codes: 0 ok, 1 an item failed, 2 bad input or usage, 3 workspace locked, 4 a report\n"
+      "Exit codes: 0 ok, 1 an item failed, 2 bad input or usage (also when an item failed because\n"
+      "giftprep.yaml names what an episode lacks, such as a camera), 3 workspace locked, 4 a "
+      "report\n"
       "check of --fail-on severity failed (report --fail-on).\n"
       "Run `giftprep COMMAND --help` for each command's options and examples.");
 
@@ -586,19 +603,21 @@ int RunCommand(int argc, char** argv, Registry& registry) {
       "Examples:\n  giftprep status --explain\n  giftprep status --json | jq "
       "'select(.state!=\"fresh\")'");
 
-  std::vector<std::string> clean_stages;
-  std::vector<std::string> clean_episodes;
+  CleanOptions clean_options;
   bool clean_all = false;
-  bool clean_wait = false;
   auto* clean = app.add_subcommand("clean", "remove outputs and records (then they rebuild)");
-  clean->add_option("stages", clean_stages, "stages to clean; default all");
-  clean->add_option("-e,--episodes", clean_episodes, "episodes, as for make")
+  clean->add_option("stages", clean_options.stages, "stages to clean; default all");
+  clean->add_option("-e,--episodes", clean_options.episodes, "episodes, as for make")
       ->allow_extra_args(false);
   clean->add_flag("--all", clean_all,
                   "every output and the .giftprep state folder (a bare clean needs it, or asks "
                   "at a terminal)");
-  clean->add_flag("--wait", clean_wait, "wait for the workspace lock");
-  clean->footer("Examples:\n  giftprep clean affordance -e 'lift/*'\n  giftprep clean --all");
+  clean->add_flag("-n,--dry-run", clean_options.dry_run,
+                  "list the files it would remove, remove nothing");
+  clean->add_flag("--wait", clean_options.wait_for_lock, "wait for the workspace lock");
+  clean->footer(
+      "Examples:\n  giftprep clean -n affordance\n  giftprep clean affordance -e 'lift/*'\n"
+      "  giftprep clean --all");
 
   std::string inspect_target;
   bool inspect_json = false;
@@ -650,8 +669,7 @@ int RunCommand(int argc, char** argv, Registry& registry) {
   }
   if (*make) return CmdMake(common, make_args, force_opt->count() > 0, registry);
   if (*status) return CmdStatus(common, status_args, registry);
-  if (*clean)
-    return CmdClean(common, clean_stages, clean_episodes, clean_all, clean_wait, registry);
+  if (*clean) return CmdClean(common, clean_options, clean_all, registry);
   if (*inspect) return CmdInspect(common, inspect_target, inspect_json, registry);
   if (*report) return CmdReport(common, report_args, registry);
   if (*schema) {

@@ -616,7 +616,8 @@ TEST(ReplayBadInput, ClearErrorsAndNoPartialArtifact) {
   EXPECT_NE(lift.out.find("demos[2].name: demo_3"), std::string::npos) << lift.out;
   EXPECT_NE(lift.out.find("set sources.<name>.asset_roots"), std::string::npos) << lift.out;
 
-  // An unknown camera names the config field and the cameras the model has.
+  // An unknown camera names the config field and the cameras the model has; it is a mistake of
+  // the configuration, so make exits 2 (fix giftprep.yaml), not 1 (an item failed).
   WriteText(ws / "giftprep.yaml",
             "version: 1\n"
             "sources:\n"
@@ -625,7 +626,8 @@ TEST(ReplayBadInput, ClearErrorsAndNoPartialArtifact) {
                 ", entities: [cube]}\n"
                 "replay: {cameras: [frontview], width: 32, height: 32}\n");
   CommandResult cam = Giftprep(ws, {"make", "replay"});
-  EXPECT_EQ(cam.exit_code, 1);
+  EXPECT_EQ(cam.exit_code, 2);
+  EXPECT_NE(cam.err.find("fix the configuration and run make again"), std::string::npos) << cam.err;
   EXPECT_NE((cam.out + cam.err).find("replay.cameras: camera 'frontview' is not in the model"),
             std::string::npos)
       << cam.out << cam.err;
@@ -708,7 +710,7 @@ TEST(DexterousHand, ClosureFollowsTheFingertipDistanceWithHysteresis) {
       "  end_effectors:\n"
       "    - {name: hand0, site: hand0_grip_site, thumb_site: pinky_tip, index_site: index_tip}\n");
   CommandResult bad = Giftprep(dir.path(), {"make", "replay"});
-  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_EQ(bad.exit_code, 2);
   EXPECT_NE((bad.out + bad.err).find("thumb_site 'pinky_tip' is not in the model"),
             std::string::npos)
       << bad.out << bad.err;

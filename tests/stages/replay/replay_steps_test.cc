@@ -69,6 +69,7 @@ TEST(ResolveViews, TheSourceEntryWinsOverReplayCameras) {
 TEST(ResolveViews, AnUnknownCameraIsNamedWithTheFieldAndTheModelsCameras) {
   auto views = ResolveViews(kModelCameras, Libero(), {}, "sources.libero", {"birdview"}, "d0");
   ASSERT_FALSE(views.ok());
+  EXPECT_EQ(views.status().code(), StatusCode::kInvalidConfig);
   EXPECT_EQ(views.status().message(),
             "replay.cameras: camera 'birdview' is not in the model of d0 (it has: frontview, "
             "agentview, robot0_eye_in_hand)");

@@ -465,7 +465,12 @@ TEST_F(TeacherCache, PrecomputedFilesAreFingerprintedAndOverflowFallsBackToBf16)
   EXPECT_NE(st.out.find("input features/libero/pick_place/demo_0.safetensors changed"),
             std::string::npos)
       << st.out;
-  EXPECT_EQ(st.out.find("demo_0.safetensors changed"), st.out.rfind("demo_0.safetensors changed"));
+  EXPECT_NE(st.out.find("demo_0.safetensors changed: 1 episode, "), std::string::npos) << st.out;
+  const size_t items_at = st.out.find("\nitems:\n");
+  ASSERT_NE(items_at, std::string::npos) << st.out;
+  const std::string items = st.out.substr(items_at);
+  EXPECT_EQ(items.find("demo_0.safetensors changed"), items.rfind("demo_0.safetensors changed"))
+      << st.out;
   // A missing file fails its episode, naming the file.
   fs::remove(ws / "features" / "libero/bimanual_insert/demo_0.safetensors");
   CommandResult missing = Giftprep(ws, {"make", "-k", "cache_index"});
