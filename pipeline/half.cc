@@ -1,5 +1,6 @@
 #include "pipeline/half.h"
 
+#include <cpuid.h>
 #include <immintrin.h>
 
 #include <bit>
@@ -108,8 +109,14 @@ __attribute__((target("avx,f16c"))) void HalvesToFloatsF16c(const uint16_t* in, 
   for (; i < n; ++i) out[i] = HalfToFloat(in[i]);
 }
 
+// F16C from CPUID leaf 1 rather than __builtin_cpu_supports("f16c"), which clang does not know;
+// "avx" (both compilers) also checks that the OS saves the AVX registers.
 bool HasF16c() {
-  static const bool has = __builtin_cpu_supports("avx") && __builtin_cpu_supports("f16c");
+  static const bool has = [] {
+    unsigned eax = 0, ebx = 0, ecx = 0, edx = 0;
+    return __builtin_cpu_supports("avx") && __get_cpuid(1, &eax, &ebx, &ecx, &edx) != 0 &&
+           (ecx & bit_F16C) != 0;
+  }();
   return has;
 }
 
