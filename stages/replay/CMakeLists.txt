@@ -13,9 +13,12 @@ giftprep_library(giftprep_render
   PRIVATE_DEPS mujoco::mujoco Threads::Threads ${CMAKE_DL_LIBS})
 target_include_directories(giftprep_render PRIVATE ${GIFTPREP_EGL_INCLUDE} ${GIFTPREP_OSMESA_INCLUDE})
 
+# The BDDL parser alone: it needs nothing of MuJoCo or HDF5 (the fuzz target links only this).
+giftprep_library(giftprep_bddl SOURCES bddl.cc PUBLIC_DEPS giftprep_pipeline)
+
 giftprep_library(giftprep_replay
-  SOURCES bddl.cc demo_reader.cc hdf5_source.cc model_loader.cc entities.cc frame_filter.cc sim_source.cc
+  SOURCES demo_reader.cc hdf5_source.cc model_loader.cc entities.cc frame_filter.cc sim_source.cc
           replay_options.cc replay_steps.cc replay_stage.cc
-  PUBLIC_DEPS giftprep_pipeline
+  PUBLIC_DEPS giftprep_pipeline giftprep_bddl
   PRIVATE_DEPS giftprep_episode giftprep_render hdf5::hdf5 mujoco::mujoco tinyxml2::tinyxml2
                nlohmann_json::nlohmann_json)
