@@ -70,6 +70,12 @@ find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 giftprep_test(stages/ingest SOURCES stages/ingest/ingest_test.cc DEPS giftprep_ingest giftprep_samples_rgbd opencv_core opencv_imgcodecs ${engine_test_deps})
 add_dependencies(test_stages_ingest giftprep giftprep-samples)
 giftprep_test(stages/ingest_frame_names SOURCES stages/ingest/frame_names_test.cc DEPS giftprep_ingest)
+# The folder's files read one at a time, without the CLI or the sample world: masks, episode.json,
+# camera.json and robot.jsonl straight through the ingest stage (inputs the fuzzers found).
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
+giftprep_test(stages/ingest_inputs SOURCES stages/ingest/ingest_inputs_test.cc
+  DEPS giftprep_ingest giftprep_test_support giftprep_pipeline opencv_core opencv_imgcodecs
+    nlohmann_json::nlohmann_json)
 # Every stage's options: parse, defaults, rules (pipeline/options.h field tables).
 giftprep_test(stages/options
   SOURCES stages/affordance/affordance_options_test.cc stages/cache/cache_options_test.cc
@@ -124,3 +130,9 @@ endif()
 # the script stops its daemons itself before its own 420 s limit.
 add_test(NAME tools/slurm_cluster COMMAND bash ${PROJECT_SOURCE_DIR}/tools/slurm/test_cluster.sh ${PROJECT_BINARY_DIR})
 set_tests_properties(tools/slurm_cluster PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
+
+# The fuzz targets and the sanitized unit tests (GIFTPREP_FUZZ=ON, build-fuzz/).
+if(GIFTPREP_FUZZ)
+  add_subdirectory(fuzz)
+  include(fuzz/sanitized_tests.cmake)
+endif()
