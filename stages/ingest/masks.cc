@@ -348,6 +348,13 @@ StatusOr<std::unique_ptr<MaskReader>> OpenMaskReader(const fs::path& folder, con
                                                      const std::vector<MaskObject>& objects,
                                                      int64_t frames, int width, int height,
                                                      const std::string& field) {
+  if (!masks.is_object()) {
+    return InvalidInput(field + ": expected an object such as {\"format\": \"palette_png\"}, got " +
+                        masks.type_name());
+  }
+  if (masks.contains("format") && !masks["format"].is_string()) {
+    return InvalidInput(field + ".format: expected a string, got " + masks["format"].type_name());
+  }
   const std::string format = masks.value("format", "palette_png");
   if (masks.contains("dir") && !masks["dir"].is_string()) {
     return InvalidInput(field + ".dir: expected a string");
