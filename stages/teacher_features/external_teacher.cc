@@ -39,6 +39,10 @@ constexpr size_t kStderrTailBytes = 4096;
 constexpr size_t kStderrTailLines = 12;
 constexpr int64_t kMaxGridSide = 4096;
 constexpr int64_t kMaxDim = int64_t{1} << 20;
+// The most feature values one view of one frame may have (Hg * Wg * dim): 2^25, 128 MiB of F32,
+// about twelve times VGGT's 37 x 37 x 2048. The client sizes each reply's buffer from the hello, so
+// the sides and dim, each within its own bound, must not multiply into gigabytes.
+constexpr int64_t kMaxFeatureValuesPerView = int64_t{1} << 25;
 
 Status TeacherFailed(std::string message) { return {StatusCode::kStageFailed, std::move(message)}; }
 
@@ -463,6 +467,11 @@ Status ExternalTeacher::ReadHello() {
   if (!dim.is_number_integer() || dim.get<int64_t>() <= 0 || dim.get<int64_t>() > kMaxDim)
     return bad("'dim' is " + JsonText(hello, "dim") + ", expected an integer in 1.." +
                std::to_string(kMaxDim));
+  const int64_t per_view = grid[0].get<int64_t>() * grid[1].get<int64_t>() * dim.get<int64_t>();
+  if (per_view > kMaxFeatureValuesPerView)
+    return bad("'grid' " + JsonText(hello, "grid") + " times 'dim' " + JsonText(hello, "dim") +
+               " is " + std::to_string(per_view) + " feature values per view, more than the " +
+               std::to_string(kMaxFeatureValuesPerView) + " a reply may carry");
   const json inputs = hello.value("inputs", json());
   bool has_rgb = false;
   bool has_depth = false;

@@ -330,6 +330,22 @@ TEST_F(ExternalTeacherTest, HelloThatIsNotJsonOrIncompleteIsRejected) {
       << bad_input.status().message();
 }
 
+TEST_F(ExternalTeacherTest, HelloWhoseFeaturesWouldNotFitInMemoryIsRejected) {
+  // Each side and dim is within its own bound, but a reply of this shape is 4096 x 4096 x 25 F32
+  // values (1.7 GB), which the client allocated for every frame before reading a byte of it.
+  const std::string hello =
+      R"({"type": "hello", "protocol": "giftprep-teacher/1", "teacher_id": "x", )"
+      R"("grid": [4096, 4096], "dim": 25, "inputs": ["rgb"]})";
+  auto started = ExternalTeacher::Start(
+      Options(InlinePython("import sys\nprint('" + hello + "', flush=True)\nsys.stdin.read()\n")));
+  ASSERT_FALSE(started.ok());
+  EXPECT_EQ(started.status().code(), StatusCode::kInvalidInput);
+  EXPECT_TRUE(Contains(started.status().message(),
+                       "'grid' [4096,4096] times 'dim' 25 is 419430400 feature values per view, "
+                       "more than the 33554432 a reply may carry"))
+      << started.status().message();
+}
+
 TEST_F(ExternalTeacherTest, NoHelloWithinTheStartupTimeout) {
   ExternalTeacherOptions o = Options(InlinePython("import time; time.sleep(60)"));
   o.startup_timeout_s = 1;
