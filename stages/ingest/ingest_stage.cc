@@ -103,11 +103,23 @@ struct Folder {
   std::vector<double> timestamps;
   std::vector<MaskObject> objects;
   std::vector<fs::path> meshes;  // absolute, empty when none
+  std::string episode_name, instruction;
+  double fps = 20.0;
+  json masks = json::object();
 };
+
+// obj[key] when it is an object (`fallback` when absent); InvalidInput naming `field` otherwise.
+StatusOr<json> ObjectField(const json& obj, const char* key, const std::string& field) {
+  if (!obj.contains(key)) return json::object();
+  if (!obj[key].is_object()) {
+    return InvalidInput(field + "." + key + ": expected an object, got " + obj[key].type_name());
+  }
+  return obj[key];
+}
 
 // episode.json's frame count, image naming and depth storage.
 Status ReadFrameLayout(const json& e, const json& source, const std::string& where, Folder& f) {
-  if (e.value("schema", "") != kEpisodeSchema) {
+  if (!e.contains("schema") || e["schema"] != kEpisodeSchema) {
     return InvalidInput(where + ": schema: expected \"" + std::string(kEpisodeSchema) + "\"");
   }
   if (!e.contains("num_frames") || !e["num_frames"].is_number_integer() ||
@@ -122,7 +134,7 @@ Status ReadFrameLayout(const json& e, const json& source, const std::string& whe
   auto names = ParseFrameNamePattern(e.value("frame_name_format", "%06d.png"));
   if (!names.ok()) return names.status().WithContext(where + ": frame_name_format");
   f.frame_names = *std::move(names);
-  const json depth = e.value("depth", json::object());
+  GP_ASSIGN_OR_RETURN(const json depth, ObjectField(e, "depth", where));
   double scale = 0;
   if (depth.contains("depth_scale") && depth["depth_scale"].is_number()) {
     scale = depth["depth_scale"].get<double>();
@@ -180,7 +192,8 @@ Status ReadCameraModel(const json& c, const std::string& cw, Folder& f) {
          0,
          0,
          1};
-  const json coeffs = c.value("distortion", json::object()).value("coeffs", json::array());
+  GP_ASSIGN_OR_RETURN(const json distortion, ObjectField(c, "distortion", cw));
+  const json coeffs = distortion.value("coeffs", json::array());
   const size_t nd = coeffs.is_array() ? coeffs.size() : 1;
   if (nd != 0 && nd != 4 && nd != 5 && nd != 8 && nd != 12 && nd != 14) {
     return InvalidInput(cw + ": distortion.coeffs has " + std::to_string(nd) +
@@ -224,7 +237,7 @@ StatusOr<std::vector<json>> ReadFrameLines(const fs::path& path, int64_t frames,
 
 // camera.json's extrinsics: one pose, or one per frame from a JSON-lines file.
 Status ReadExtrinsics(const json& c, const std::string& cw, Folder& f) {
-  const json ext = c.value("extrinsics", json::object());
+  GP_ASSIGN_OR_RETURN(const json ext, ObjectField(c, "extrinsics", cw));
   const json mode_json = ext.value("mode", json(""));
   const std::string mode = mode_json.is_string() ? mode_json.get<std::string>() : "";
   if (mode == "static") {
@@ -273,8 +286,7 @@ Status ReadRobot(const json& e, const std::string& where, Folder& f) {
                       FileInFolder(f.dir, robot_name, where + ": robot"));
   GP_ASSIGN_OR_RETURN(const std::vector<json> lines,
                       ReadFrameLines(robot_path, f.frames, "episode.json robot"));
-  const json fps = e.value("fps", json(20.0));
-  const double rate = fps.is_number() && fps.get<double>() > 0 ? fps.get<double>() : 20.0;
+  const double rate = f.fps;
   for (size_t n = 0; n < lines.size(); ++n) {
     const json& j = lines[n];
     const std::string lw = robot_path.string() + ": frame " + std::to_string(n);
@@ -356,6 +368,22 @@ Status CheckFrameImages(const Folder& f) {
   return Status::Ok();
 }
 
+// episode.json's free text, rate and mask description, checked here so that the artifact is never
+// half written when one of them has the wrong type.
+Status ReadDescription(const json& e, const std::string& where, Folder& f) {
+  GP_ASSIGN_OR_RETURN(f.episode_name, StringField(e, "episode_name", "", where));
+  GP_ASSIGN_OR_RETURN(f.instruction, StringField(e, "instruction", "", where));
+  if (e.contains("fps")) {
+    if (!e["fps"].is_number() || !(e["fps"].get<double>() > 0) ||
+        !std::isfinite(e["fps"].get<double>())) {
+      return InvalidInput(where + ": fps: expected a number > 0, got " + e["fps"].dump());
+    }
+    f.fps = e["fps"].get<double>();
+  }
+  GP_ASSIGN_OR_RETURN(f.masks, ObjectField(e, "masks", where));
+  return Status::Ok();
+}
+
 StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
   Folder f;
   f.dir = episode_json.parent_path();
@@ -364,6 +392,7 @@ StatusOr<Folder> ReadFolder(const fs::path& episode_json, const json& source) {
   const json& e = f.episode;
   if (!e.is_object()) return InvalidInput(where + ": expected a JSON object");
   GP_RETURN_IF_ERROR(ReadFrameLayout(e, source, where, f));
+  GP_RETURN_IF_ERROR(ReadDescription(e, where, f));
   GP_ASSIGN_OR_RETURN(const std::string camera_name,
                       StringField(e, "camera", "camera.json", where));
   GP_ASSIGN_OR_RETURN(const fs::path camera_path,
@@ -480,7 +509,9 @@ StatusOr<episode::EntityDoc> ObjectEntity(const json& object, const MaskObject& 
                                           const std::string& field) {
   episode::EntityDoc d;
   d.name = mask_object.name;
-  const std::string kind = object.value("kind", "object");
+  const std::string kind = object.contains("kind") && object["kind"].is_string()
+                               ? object["kind"].get<std::string>()
+                               : "object";
   d.kind = episode::ParseEntityKind(kind).value_or(episode::EntityKind::kObject);
   d.mask_id = mask_object.id;
   d.relevant = any_relevant ? Relevant(object) : kind != "fixture";
@@ -650,15 +681,15 @@ StatusOr<episode::EpisodeDoc> EpisodeDocOf(const EpisodeContext& ctx, const Fold
   doc.source = {episode::WorkspaceRelative(ep.source_path, ep.workspace_root),
                 ctx.source_digest,
                 "rgbd_episode",
-                e.value("episode_name", ""),
+                f.episode_name,
                 "",
                 T,
                 "upright"};
-  doc.fps = e.value("fps", 20.0);
+  doc.fps = f.fps;
   doc.success_from = "none";
   doc.filters = {false, false, std::nullopt, T, T};
   doc.instruction = ep.source_config.value("instruction", "");
-  if (doc.instruction.empty()) doc.instruction = e.value("instruction", "");
+  if (doc.instruction.empty()) doc.instruction = f.instruction;
   doc.entities_from = "episode.json objects";
   bool any_relevant = false;
   for (const json& o : e["objects"]) any_relevant |= Relevant(o);
@@ -704,9 +735,8 @@ StatusOr<episode::EpisodeDoc> EpisodeDocOf(const EpisodeContext& ctx, const Fold
 Status IngestStage::RunEpisode(EpisodeContext& ctx) {
   const EpisodeRef& ep = ctx.episode;
   GP_ASSIGN_OR_RETURN(Folder f, ReadFolder(ep.source_path, ep.source_config));
-  GP_ASSIGN_OR_RETURN(
-      auto masks, OpenMaskReader(f.dir, f.episode.value("masks", json::object()), f.objects,
-                                 f.frames, f.width, f.height, ep.source_path.string() + ": masks"));
+  GP_ASSIGN_OR_RETURN(auto masks, OpenMaskReader(f.dir, f.masks, f.objects, f.frames, f.width,
+                                                 f.height, ep.source_path.string() + ": masks"));
   GP_ASSIGN_OR_RETURN(const ImageStats stats,
                       WriteViews(ctx.Output(episode::kViewsFile), f, *masks, ep.id));
   GP_RETURN_IF_ERROR(WriteFrames(ctx.Output(episode::kFramesFile), f, ep.id));

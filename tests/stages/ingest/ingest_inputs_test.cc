@@ -3,15 +3,19 @@
 // Every input here is one a fuzzer (tests/fuzz) found, kept as it was found.
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <tuple>
+#include <vector>
 
 #include "pipeline/stage.h"
 #include "stages/ingest/ingest_stage.h"
 #include "stages/ingest/masks.h"
 #include "tests/fuzz/fuzz_support.h"
+#include "tests/fuzz/rgbd_folder.h"
 #include "tests/support/process.h"
 
 namespace giftprep::ingest {
@@ -53,6 +57,39 @@ TEST(OpenMaskReader, MasksThatIsNotAnObjectIsAnErrorNamingTheField) {
   EXPECT_EQ(
       reader.status().message(),
       "episode.json: masks: expected an object such as {\"format\": \"palette_png\"}, got number");
+}
+
+// episode.json / camera.json fields of the wrong JSON type escaped the stage as nlohmann's
+// type_error, which the engine reports as "uncaught exception: ..." without the file or the key.
+// Hand-made from the fuzz seed tests/fuzz/corpus/rgbd_episode/coco_rle, one field changed each.
+TEST(IngestStage, FieldsOfTheWrongTypeAreErrorsNamingTheFileAndKey) {
+  const std::string seed =
+      testing::ReadText(std::filesystem::path(std::getenv("GIFTPREP_SOURCE_DIR")) /
+                        "tests/fuzz/corpus/rgbd_episode/coco_rle");
+  const std::vector<std::tuple<std::string, std::string, std::string>> cases = {
+      {"\"schema\": \"giftprep.rgbd_episode\"", "\"schema\": 1", "episode.json: schema"},
+      {"\"episode_name\": \"seed\"", "\"episode_name\": [1]", "episode.json.episode_name"},
+      {"\"fps\": 10", "\"fps\": \"10\"", "episode.json: fps"},
+      {"\"instruction\": \"put", "\"instruction\": {}, \"x\": \"put", "episode.json.instruction"},
+      {"\"depth\": {", "\"depth\": 5, \"d\": {", "episode.json.depth: expected an object"},
+      {"\"distortion\": {", "\"distortion\": 0, \"d\": {", "camera.json.distortion"},
+      {"\"extrinsics\": {", "\"extrinsics\": \"static\", \"e\": {", "camera.json.extrinsics"},
+      {"\"kind\": \"fixture\"", "\"kind\": null", ""},
+  };
+  for (const auto& [from, to, expected] : cases) {
+    std::string input = seed;
+    const size_t at = input.find(from);
+    ASSERT_NE(at, std::string::npos) << from;
+    input.replace(at, from.size(), to);
+    testing::TempDir dir;
+    const Status s = fuzz::IngestPackedFolder(input, dir.path());
+    if (expected.empty()) {
+      EXPECT_TRUE(s.ok()) << to << ": " << s.message();
+    } else {
+      EXPECT_EQ(s.code(), StatusCode::kInvalidInput) << to << ": " << s.message();
+      EXPECT_NE(s.message().find(expected), std::string::npos) << to << ": " << s.message();
+    }
+  }
 }
 
 }  // namespace
