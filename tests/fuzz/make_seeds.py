@@ -216,7 +216,7 @@ def coco_masks():
     return json.dumps({"frames": [
         {"frame": 0, "objects": [
             {"id": 1, "segmentation": {"size": [3, 4], "counts": [2, 3, 7]}},
-            {"id": 2, "segmentation": {"size": [3, 4], "counts": "52"}}]},
+            {"id": 2, "segmentation": {"size": [3, 4], "counts": "534"}}]},
         {"frame": 1, "objects": []}]})
 
 
