@@ -19,6 +19,9 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
+// Characters of one count in a COCO RLE string: 7 x 5 bits hold any uint32 run (and its delta).
+constexpr int kMaxCocoRleCharsPerCount = 7;
+
 std::string FrameName(int64_t frame, const std::string& ext) {
   char buf[32];
   std::snprintf(buf, sizeof(buf), "%06lld", static_cast<long long>(frame));
@@ -325,6 +328,13 @@ StatusOr<std::vector<uint32_t>> DecodeCocoRleString(const std::string& s) {
     bool more = true;
     while (more) {
       if (p >= s.size()) return InvalidInput("COCO RLE string ends inside a count");
+      // A run is below 2^32 (a uint32 in pycocotools), so its delta needs at most 7 characters of
+      // 5 bits; more is corruption, and would shift past the 64 bits of `x`.
+      if (k == kMaxCocoRleCharsPerCount) {
+        return InvalidInput("COCO RLE string has a count of more than " +
+                            std::to_string(kMaxCocoRleCharsPerCount) + " characters at offset " +
+                            std::to_string(p));
+      }
       const int c = static_cast<int>(s[p]) - 48;
       if (c < 0 || c > 63) return InvalidInput("COCO RLE string has a character outside '0'..'o'");
       x |= static_cast<int64_t>(c & 0x1f) << (5 * k);
@@ -339,6 +349,10 @@ StatusOr<std::vector<uint32_t>> DecodeCocoRleString(const std::string& s) {
   std::vector<uint32_t> out;
   for (int64_t c : counts) {
     if (c < 0) return InvalidInput("COCO RLE string decodes to a negative run");
+    if (c > std::numeric_limits<uint32_t>::max()) {
+      return InvalidInput("COCO RLE string decodes to a run of " + std::to_string(c) +
+                          ", above 2^32 - 1");
+    }
     out.push_back(static_cast<uint32_t>(c));
   }
   return out;

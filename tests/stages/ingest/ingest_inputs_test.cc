@@ -92,5 +92,18 @@ TEST(IngestStage, FieldsOfTheWrongTypeAreErrorsNamingTheFileAndKey) {
   }
 }
 
+// A count of more than 7 characters shifted a 64-bit value by 5 x 13 bits (undefined; UBSan stops
+// there), and a run above 2^32 - 1 was truncated to a wrong one. Hand-made.
+TEST(CocoRle, OverlongCountsAreErrors) {
+  auto shifted = DecodeCocoRleString("ooooooooooooo0");
+  ASSERT_FALSE(shifted.ok());
+  EXPECT_NE(shifted.status().message().find("more than 7 characters"), std::string::npos)
+      << shifted.status().message();
+  auto big = DecodeCocoRleString("oooooo?");  // 2^34 - 1
+  ASSERT_FALSE(big.ok());
+  EXPECT_NE(big.status().message().find("above 2^32 - 1"), std::string::npos)
+      << big.status().message();
+}
+
 }  // namespace
 }  // namespace giftprep::ingest
