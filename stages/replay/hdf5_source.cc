@@ -5,6 +5,8 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <mutex>
@@ -617,6 +619,20 @@ std::string CheckKey(const std::string& path, const std::string& read) {
   return path + '\0' + std::to_string(size) + '\0' + std::to_string(mtime) + '\0' + read;
 }
 
+// How long a checking process may read before the file counts as hanging libhdf5 (some corrupt
+// headers send it into an endless loop): 30 s plus 1 s per 20 MB of file, which a healthy read of
+// one demo never comes near; GIFTPREP_HDF5_CHECK_TIMEOUT_S (seconds, > 0) replaces it.
+double CheckTimeoutSeconds(const std::string& path) {
+  if (const char* env = std::getenv("GIFTPREP_HDF5_CHECK_TIMEOUT_S")) {
+    char* end = nullptr;
+    const double v = std::strtod(env, &end);
+    if (end != env && *end == '\0' && std::isfinite(v) && v > 0) return v;
+  }
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(path, ec);
+  return 30.0 + (ec ? 0.0 : static_cast<double>(size) / 20e6);
+}
+
 // Runs `read` (which opens the file itself) under the HDF5 lock, after running it once in a
 // checking process: libhdf5 can crash on a corrupt file (a damaged variable-length string
 // attribute makes H5Aread copy from a garbage address), and a crash there must cost the file,
@@ -627,7 +643,8 @@ auto Guarded(const std::string& path, const std::string& what, Read read) -> dec
   std::lock_guard<std::mutex> lock(Hdf5Mutex());
   const std::string key = CheckKey(path, what);
   if (!CheckedReads().contains(key)) {
-    GP_RETURN_IF_ERROR(RunIsolated([&read] { (void)read(); }, path + ": reading " + what));
+    GP_RETURN_IF_ERROR(RunIsolated([&read] { (void)read(); }, path + ": reading " + what,
+                                   {.timeout_s = CheckTimeoutSeconds(path)}));
     CheckedReads().insert(key);
   }
   return read();

@@ -12,6 +12,10 @@
 //   HDF5 is built without thread safety and the scheduler runs episodes in parallel.
 // - OpenSource checks the structure of every demo (states 2-D float64, actions 2-D with the same
 //   row count) and fails on the first bad one: a broken source file is reported before any work.
+// - Every read runs first in a forked checking process, once per file (path, size, mtime) and
+//   read per process: libhdf5 can crash or loop forever on a corrupt file, and that must cost the
+//   file, not the process. A check past 30 s plus 1 s per 20 MB of file counts as a hang
+//   (GIFTPREP_HDF5_CHECK_TIMEOUT_S replaces the limit).
 // - Demo groups are the children of /data whose names start with "demo", in natural order
 //   (demo_2 before demo_10).
 // - `image_convention`: the file's `macros_image_convention` attribute where present; otherwise

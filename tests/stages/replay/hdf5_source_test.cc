@@ -349,6 +349,20 @@ void ExpectError(const Status& s, const std::vector<std::string>& parts) {
   }
 }
 
+// A 6 KB file (found by the fuzz target) on which libhdf5 loops forever: the checking process is
+// killed at the timeout and the read is an error naming the file.
+TEST_F(Hdf5SourceTest, FileThatHangsTheLibraryIsAnErrorNotAHang) {
+  const char* root = std::getenv("GIFTPREP_SOURCE_DIR");
+  const fs::path base = root != nullptr ? fs::path(root) : fs::current_path();
+  const std::string path = (base / "tests" / "data" / "hangs_libhdf5.hdf5").string();
+  ASSERT_TRUE(fs::exists(path)) << path;
+  ::setenv("GIFTPREP_HDF5_CHECK_TIMEOUT_S", "2", 1);
+  const Status s = OpenSource(path).status();
+  ::unsetenv("GIFTPREP_HDF5_CHECK_TIMEOUT_S");
+  ExpectError(s, {path, "did not finish in 2 s in a checking process"});
+  ExpectNoOpenHdf5Objects();
+}
+
 TEST_F(Hdf5SourceTest, TruncatedFileIsNotReadable) {
   const std::string path = P("truncated.hdf5");
   {
@@ -395,7 +409,10 @@ TEST_F(Hdf5SourceTest, FileThatCrashesTheLibraryIsAnErrorNotACrash) {
     bytes[2995] = 4;
     std::ofstream(path, std::ios::binary) << bytes;
   }
-  const std::vector<std::string> crashed = {path, "crashed (signal 11", "corrupt or truncated"};
+  // libhdf5 reads past a buffer there: a segfault (signal 11), or, under AddressSanitizer, whose
+  // memcpy interceptor sees the overflow first, an abort or an exit with its error code.
+  const std::vector<std::string> crashed = {
+      path, "the library ", "in a checking process: the file is corrupt or truncated"};
   ExpectError(OpenSource(path).status(), crashed);
   ExpectError(ReadModelXml(path, "demo_1").status(), crashed);
   ExpectError(ReadDemoRecord(path, "demo_1", false).status(), crashed);
