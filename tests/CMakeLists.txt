@@ -30,7 +30,7 @@ endforeach()
 giftprep_test(stages/replay_steps SOURCES stages/replay/replay_steps_test.cc DEPS giftprep_replay)
 giftprep_test(stages/replay_bddl SOURCES stages/replay/bddl_test.cc DEPS giftprep_bddl ${engine_test_deps})
 find_package(HDF5 REQUIRED COMPONENTS C)
-giftprep_test(stages/replay_hdf5_source SOURCES stages/replay/hdf5_source_test.cc DEPS giftprep_replay hdf5::hdf5 ${engine_test_deps})
+giftprep_test(stages/replay_hdf5_source SOURCES stages/replay/hdf5_source_test.cc DEPS giftprep_hdf5_source hdf5::hdf5 ${engine_test_deps})
 giftprep_test(stages/replay_model_loader SOURCES stages/replay/model_loader_test.cc DEPS giftprep_replay hdf5::hdf5 ${engine_test_deps})
 
 giftprep_test(tools/explain SOURCES tools/explain_test.cc DEPS giftprep_cli)

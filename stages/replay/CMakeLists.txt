@@ -16,9 +16,15 @@ target_include_directories(giftprep_render PRIVATE ${GIFTPREP_EGL_INCLUDE} ${GIF
 # The BDDL parser alone: it needs nothing of MuJoCo or HDF5 (the fuzz target links only this).
 giftprep_library(giftprep_bddl SOURCES bddl.cc PUBLIC_DEPS giftprep_pipeline)
 
-giftprep_library(giftprep_replay
-  SOURCES demo_reader.cc hdf5_source.cc model_loader.cc entities.cc frame_filter.cc sim_source.cc
-          replay_options.cc replay_steps.cc replay_stage.cc
+# The HDF5 demo readers alone (HDF5 stays private here): the fuzz target links them without MuJoCo.
+giftprep_library(giftprep_hdf5_source
+  SOURCES hdf5_source.cc
   PUBLIC_DEPS giftprep_pipeline giftprep_bddl
-  PRIVATE_DEPS giftprep_episode giftprep_render hdf5::hdf5 mujoco::mujoco tinyxml2::tinyxml2
+  PRIVATE_DEPS hdf5::hdf5 nlohmann_json::nlohmann_json)
+
+giftprep_library(giftprep_replay
+  SOURCES demo_reader.cc model_loader.cc entities.cc frame_filter.cc sim_source.cc
+          replay_options.cc replay_steps.cc replay_stage.cc
+  PUBLIC_DEPS giftprep_pipeline giftprep_bddl giftprep_hdf5_source
+  PRIVATE_DEPS giftprep_episode giftprep_render mujoco::mujoco tinyxml2::tinyxml2
                nlohmann_json::nlohmann_json)

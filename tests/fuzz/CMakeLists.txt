@@ -46,3 +46,6 @@ giftprep_fuzzer(rgbd_episode MAX_LEN 32768
 giftprep_fuzzer(masks MAX_LEN 32768 DEPS giftprep_ingest giftprep_pipeline)
 giftprep_fuzzer(frame_names MAX_LEN 256 DEPS giftprep_ingest)
 giftprep_fuzzer(teacher_protocol MAX_LEN 65536 DEPS giftprep_teacher_features giftprep_pipeline)
+# Each input is read first in a forked checking process (a crash inside libhdf5 must come back
+# as an error); the seeds are small files of each layout (make_hdf5_seeds.py).
+giftprep_fuzzer(hdf5_source MAX_LEN 16384 DEPS giftprep_hdf5_source giftprep_pipeline)

@@ -25,6 +25,13 @@ crashes="$build/fuzz/crashes/$target"
 mkdir -p "$scratch" "$crashes"
 export ASAN_OPTIONS="${ASAN_OPTIONS:-halt_on_error=1:detect_leaks=1:abort_on_error=1}"
 export UBSAN_OPTIONS="${UBSAN_OPTIONS:-halt_on_error=1:print_stacktrace=1}"
+# hdf5_source forks a checking process per read: a small quarantine keeps this process, and so
+# each fork, small (40 inputs/s instead of 25). A file that makes libhdf5 loop costs its check 2 s.
+if [ "$target" = hdf5_source ]; then
+  ASAN_OPTIONS="$ASAN_OPTIONS:quarantine_size_mb=8"
+  export GIFTPREP_HDF5_CHECK_TIMEOUT_S=2
+fi
+export LSAN_OPTIONS="${LSAN_OPTIONS:-suppressions=$source_dir/tests/fuzz/lsan.supp:print_suppressions=0}"
 # Temp files of the targets go to a private folder, removed afterwards.
 tmp=$(mktemp -d "${TMPDIR:-/tmp}/giftprep-fuzz-$target.XXXXXX")
 trap 'rm -rf "$tmp"' EXIT

@@ -5,9 +5,9 @@
 # stages' documents, whose libraries (and the build time CI pays for them) the fuzz targets do not
 # need. `giftprep_fuzz` builds exactly what tools/test runs here.
 set(giftprep_sanitized_tests
-  pipeline/hash pipeline/yaml_schema pipeline/options pipeline/tensor_file
-  stages/replay_bddl stages/ingest_frame_names stages/ingest_inputs stages/teacher_resample
-  stages/teacher_external)
+  pipeline/hash pipeline/yaml_schema pipeline/options pipeline/tensor_file pipeline/isolation
+  stages/replay_bddl stages/replay_hdf5_source stages/ingest_frame_names stages/ingest_inputs
+  stages/teacher_resample stages/teacher_external)
 add_custom_target(giftprep_fuzz)
 add_dependencies(giftprep_fuzz giftprep_fuzz_targets)
 foreach(t ${giftprep_sanitized_tests})
@@ -16,5 +16,6 @@ foreach(t ${giftprep_sanitized_tests})
   set_property(TEST ${t} APPEND PROPERTY LABELS sanitized)
   set_property(TEST ${t} APPEND PROPERTY ENVIRONMENT
     "ASAN_OPTIONS=halt_on_error=1:detect_leaks=1:abort_on_error=1"
-    "UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1")
+    "UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1"
+    "LSAN_OPTIONS=suppressions=${PROJECT_SOURCE_DIR}/tests/fuzz/lsan.supp:print_suppressions=0")
 endforeach()
