@@ -99,7 +99,8 @@ StatusOr<EpisodeMotion> ReadMotion(const episode::EpisodeArtifact& artifact,
 // frame (an estimated pose of an object never seen is NaN; one that is not used may stay so).
 Status CheckUsedPosesFinite(const episode::EpisodeDoc& doc, const EpisodeMotion& m, int anchor,
                             const fs::path& poses_path) {
-  std::vector<int> used = {anchor};
+  std::vector<int> used;
+  if (anchor >= 0) used.push_back(anchor);
   for (size_t e = 0; e < m.E; ++e) {
     if (doc.entities[e].relevant) used.push_back(static_cast<int>(e));
   }
@@ -125,11 +126,15 @@ AffordanceDoc DocOf(const episode::EpisodeDoc& doc, const std::string& episode_i
   out.frames = doc.NumFrames();
   out.slots = static_cast<int64_t>(K);
   out.rotation_layout = layout;
-  out.anchor = {doc.entities[static_cast<size_t>(anchor.entity)].name, anchor.frame, anchor.from};
+  // The world as the anchor has no entity name.
+  const std::string anchor_name =
+      anchor.entity < 0 ? "" : doc.entities[static_cast<size_t>(anchor.entity)].name;
+  out.anchor = {anchor_name, anchor.frame, anchor.from};
   for (size_t k = 0; k < slots.size(); ++k) {
     const Slot& s = slots[k];
-    out.slot_assignment.push_back({static_cast<int64_t>(k), s.role, s.name,
-                                   doc.end_effectors[static_cast<size_t>(s.ee)].name});
+    if (s.role == kPadding) continue;  // only assigned slots are listed
+    const std::string ee_name = s.ee < 0 ? "" : doc.end_effectors[static_cast<size_t>(s.ee)].name;
+    out.slot_assignment.push_back({static_cast<int64_t>(k), s.role, s.name, ee_name});
   }
   out.closure_from = closure.from;
   out.translation_sums = {

@@ -134,6 +134,10 @@ StatusOr<Anchor> SelectAnchor(
     const std::vector<std::pair<std::string, std::string>>& anchor_overrides,
     const EpisodeMotion& motion, const BinaryClosure& closure, double grasp_distance_m) {
   Anchor anchor;
+  if (doc.NumSceneEntities() == 0) {
+    anchor.from = "world: the scene has no objects; tokens are in the world frame";
+    return anchor;
+  }
   for (const auto& [pattern, name] : anchor_overrides) {
     if (::fnmatch(pattern.c_str(), episode_id.c_str(), 0) != 0) continue;
     anchor.entity = doc.EntityIndex(name);
@@ -191,8 +195,12 @@ std::vector<Slot> AssignSlots(const episode::EpisodeDoc& doc, const EpisodeMotio
   std::vector<Slot> slots;
   const size_t object_capacity = K > A ? K - A : 1;
   const auto& ents = doc.entities;
-  slots.push_back({kAnchor, anchor, AssociatedEndEffector(doc, motion, anchor),
-                   ents[static_cast<size_t>(anchor)].name});
+  if (anchor < 0) {
+    slots.push_back({kPadding, -1, -1, ""});
+  } else {
+    slots.push_back({kAnchor, anchor, AssociatedEndEffector(doc, motion, anchor),
+                     ents[static_cast<size_t>(anchor)].name});
+  }
   for (int e : RelevantEntities(doc)) {
     if (e == anchor || slots.size() >= object_capacity) continue;
     slots.push_back(
@@ -212,17 +220,19 @@ EpisodeTokens ComputeTokens(const EpisodeMotion& m, const BinaryClosure& closure
   const size_t T = m.T;
   const size_t E = m.E;
   const size_t A = m.A;
-  const auto anchor_index = static_cast<size_t>(anchor);
   EpisodeTokens out;
   out.tokens.assign(T * K * kTokenWidth, 0.0f);
   out.valid.assign(T * K, 0);
   out.closure_binary.resize(T * A);
   for (size_t t = 0; t < T; ++t) {
     const Eigen::Isometry3d world_from_anchor =
-        episode::PoseFromXyzWxyz(&m.world_from_entity[(t * E + anchor_index) * 7]);
+        anchor < 0 ? Eigen::Isometry3d::Identity()
+                   : episode::PoseFromXyzWxyz(
+                         &m.world_from_entity[(t * E + static_cast<size_t>(anchor)) * 7]);
     for (size_t a = 0; a < A; ++a) out.closure_binary[t * A + a] = closure.closed[a][t];
     for (size_t k = 0; k < slots.size(); ++k) {
       const Slot& s = slots[k];
+      if (s.role == kPadding) continue;  // zeros, not valid
       const auto ee = static_cast<size_t>(s.ee);
       const Eigen::Isometry3d world_from_ee =
           episode::PoseFromXyzWxyz(&m.world_from_ee[(t * A + ee) * 7]);

@@ -46,13 +46,14 @@ struct BinaryClosure {
 BinaryClosure BinarizeClosure(const EpisodeMotion& motion, const ClosureThresholds& thresholds);
 
 struct Anchor {
-  int entity = -1;   // scene entity index
+  int entity = -1;   // scene entity index; -1: the world (a scene without objects)
   int frame = -1;    // the grasp or first contact; -1 when none
   std::string from;  // override <glob> / role_hint / first_contact / grasp_proximity / none: ...
 };
 // The anchor entity: an override whose glob matches `episode_id` (first match in the given
 // order), a recording's role hint "anchor", the first contact, the nearest relevant entity at
-// the first grasp within `grasp_distance_m`, else the first relevant entity.
+// the first grasp within `grasp_distance_m`, else the first relevant entity. A scene without
+// entities (robosuite Wipe) has the world as its anchor: entity -1, from "world: ...".
 [[nodiscard]] StatusOr<Anchor> SelectAnchor(
     const episode::EpisodeDoc& doc, const std::string& episode_id,
     const std::vector<std::pair<std::string, std::string>>& anchor_overrides,
@@ -65,7 +66,8 @@ struct Slot {
   std::string name;
 };
 // Slots in order: the anchor, other relevant entities in instruction order, end effectors
-// (left, then right); at most `K`, keeping room for the end effectors.
+// (left, then right); at most `K`, keeping room for the end effectors. With the world as the
+// anchor (-1), slot 0 is padding: slot 0 always means the anchor.
 std::vector<Slot> AssignSlots(const episode::EpisodeDoc& doc, const EpisodeMotion& motion,
                               int anchor, size_t K);
 

@@ -65,6 +65,18 @@ std::vector<EntitySpec> EntitiesFromList(const std::vector<std::string>& names) 
   return out;
 }
 
+std::vector<std::string> FreeBodyNames(const mjModel_* model) {
+  const mjModel* m = model;
+  std::vector<std::string> out;
+  for (int j = 0; j < m->njnt; ++j) {
+    if (m->jnt_type[j] != mjJNT_FREE) continue;
+    std::string name = Name(m, mjOBJ_BODY, m->jnt_bodyid[j]);
+    if (name.ends_with("_main")) name.resize(name.size() - 5);
+    if (!name.empty()) out.push_back(std::move(name));
+  }
+  return out;
+}
+
 std::vector<EndEffectorSpec> DefaultEndEffectors(const mjModel_* model) {
   const mjModel* m = model;
   std::vector<EndEffectorSpec> out;

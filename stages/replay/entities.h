@@ -45,6 +45,10 @@ std::vector<EntitySpec> EntitiesFromBddl(const BddlTask& task);
 // An explicit list (sources without BDDL, e.g. robosuite Lift: `cube`): objects, all relevant.
 std::vector<EntitySpec> EntitiesFromList(const std::vector<std::string>& names);
 
+// The bodies that move freely (own a free joint), "_main" dropped as an entity name would have
+// it ("cube_main" -> "cube"), in model order: the candidate entities of a source without BDDL.
+std::vector<std::string> FreeBodyNames(const mjModel_* model);
+
 // `gripperK_grip_site` for every K the model has, with `gripperK_finger_joint1/2`; arm 0 is
 // "right" (a single arm is "right"), arm 1 "left".
 std::vector<EndEffectorSpec> DefaultEndEffectors(const mjModel_* model);

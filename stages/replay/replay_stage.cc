@@ -186,9 +186,16 @@ StatusOr<SceneEntities> ResolveEntities(const EpisodeRef& ep, const SourceFile& 
     specs = EntitiesFromBddl(task);
     if (out.instruction.empty()) out.instruction = task.language;
     out.entities_from = "bddl";
+  } else if (const std::vector<std::string> free = FreeBodyNames(m); !free.empty()) {
+    std::string names;
+    for (size_t i = 0; i < free.size() && i < 5; ++i) names += (i ? ", " : "") + free[i];
+    if (free.size() > 5) names += ", … (" + std::to_string(free.size()) + " in all)";
+    return InvalidConfig(label + ": the source has no BDDL; list its entities in " + src_field +
+                         ".entities (the model's free bodies: " + names + ")");
   } else {
-    return InvalidInput(label + ": the source has no BDDL; list its entities in " + src_field +
-                        ".entities (robosuite Lift: [cube])");
+    // A scene without objects (robosuite Wipe): nothing moves but the robot, so there is nothing
+    // to list; the episode holds the end effectors alone.
+    out.entities_from = "none: no BDDL, no " + src_field + ".entities, and no free body";
   }
   std::vector<EndEffectorSpec> ee_specs;
   for (const auto& e : opt.end_effectors)

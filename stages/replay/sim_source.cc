@@ -58,7 +58,8 @@ class SimHdf5SourceAdapter : public SourceAdapter {
         {"entities",
          with(strings, json::array(),
               "Entity names for sources without a BDDL (robosuite Lift: [cube]); all are "
-              "instruction-relevant objects. Overrides the BDDL when given.")},
+              "instruction-relevant objects. Overrides the BDDL when given. A scene whose "
+              "model has no free body (robosuite Wipe) needs none.")},
         {"instruction",
          {{"type", "string"},
           {"default", ""},

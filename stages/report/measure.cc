@@ -543,6 +543,9 @@ void MeasureGoalMasks(const Episode& ep, const std::map<std::string, UpstreamOut
     }
   }
   m["goal_masks"] = {{"views", views}};
+  if (doc && doc->relevant_entities.empty()) {
+    m["goal_masks"] = NotApplicable("the episode has no instruction-relevant entity to mask");
+  }
   m["mask_area_histogram"] = area_hist;
 }
 
@@ -772,6 +775,10 @@ json MeasureClosure(const Episode& ep, const Frames& fr, const SlotRoles& roles,
 int64_t MeasureAnchor(const Episode& ep, const affordance::AffordanceDoc& doc,
                       const std::string& label, json& m, Problems& p) {
   int64_t index = -1;
+  if (doc.anchor.entity.empty()) {  // the world: a scene without objects
+    m["anchor"] = NotApplicable("the anchor is the world (" + doc.anchor.from + ")");
+    return index;
+  }
   for (size_t e = 0; e < ep.entity_names.size(); ++e) {
     if (ep.entity_names[e] == doc.anchor.entity) index = static_cast<int64_t>(e);
   }

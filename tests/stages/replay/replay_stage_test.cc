@@ -716,5 +716,94 @@ TEST(DexterousHand, ClosureFollowsTheFingertipDistanceWithHysteresis) {
       << bad.out << bad.err;
 }
 
+// A robot that wipes a table: no BDDL, no entities listed, no free body. The episode holds the end
+// effector alone; the tokens are in the world frame with slot 0 (the anchor's) padding, and the
+// report calls the anchor and goal-mask checks not applicable instead of failing them.
+TEST(SceneWithoutObjects, BuildsWithTheWorldAsAnchor) {
+  const std::string robot = R"(
+    <camera name="agentview" pos="0 -1 0.5" xyaxes="1 0 0 0 0.4 1"/>
+    <geom name="table" type="box" pos="0 0 -0.05" size="0.4 0.4 0.05"/>
+    <body name="gripper0_base" pos="0 0 0.3">
+      <joint name="lift" type="slide" axis="0 0 1" range="-0.2 0.2"/>
+      <geom size="0.02"/><site name="gripper0_grip_site"/>
+      <body name="gripper0_finger"><joint name="gripper0_finger_joint1" type="slide" axis="1 0 0"
+        range="0 0.04"/><geom size="0.005"/></body>
+    </body>)";
+  auto model = [](const std::string& body) {
+    return R"(<mujoco model="wipe"><visual><global offwidth="64" offheight="64"/></visual>
+      <worldbody>)" +
+           body + "</worldbody></mujoco>";
+  };
+  TempDir dir;
+  const size_t T = 6;
+  // [time, qpos, qvel]: the lift and finger slides, and a free joint's 7 + 6 when there is one.
+  auto write_demo = [&](const fs::path& path, const std::string& xml, size_t width) {
+    fs::create_directories(path.parent_path());
+    H5Writer w(path);
+    w.StrAttr("data", "env", "Wipe");
+    w.StrAttr("data", "repository_version", "1.4.0");
+    w.StrAttr("data/demo_1", "model_file", xml);
+    std::vector<double> states(T * width, 0.0);
+    for (size_t t = 0; t < T; ++t) {
+      states[t * width] = 0.05 * static_cast<double>(t);
+      states[t * width + 1] = -0.02 * static_cast<double>(t);  // the gripper moves down
+    }
+    w.F64("data/demo_1/states", {T, width}, states);
+    w.F64("data/demo_1/actions", {T, 7}, std::vector<double>(T * 7, 0.0));
+  };
+  write_demo(dir.path() / "wipe" / "demo.hdf5", model(robot), 1 + 2 + 2);
+  WriteText(dir.path() / "giftprep.yaml",
+            "version: 1\n"
+            "sources:\n"
+            "  - {name: s, kind: sim_hdf5, path: wipe}\n"
+            "replay: {cameras: [agentview], width: 64, height: 64}\n");
+  CommandResult r = Giftprep(dir.path(), {"make", "report"});
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  const fs::path out = dir.path() / "out";
+  const json episode = ReadJson(out / "replay/s/wipe/demo_1/episode.json");
+  EXPECT_TRUE(episode["entities_from"].get<std::string>().starts_with("none:")) << episode.dump();
+  const json aff = ReadJson(out / "affordance/s/wipe/demo_1/affordance.json");
+  EXPECT_EQ(aff["anchor"]["entity"], "");
+  EXPECT_TRUE(aff["anchor"]["from"].get<std::string>().starts_with("world:")) << aff.dump();
+  auto file = SafetensorsFile::Open(out / "affordance/s/wipe/demo_1/affordance.safetensors");
+  ASSERT_TRUE(file.ok());
+  const auto valid = Tensor<uint8_t>(*file, "valid");
+  const size_t K = aff["slots"];
+  ASSERT_EQ(valid.size(), T * K);
+  for (size_t t = 0; t < T; ++t) {
+    EXPECT_EQ(valid[t * K], 0) << "frame " << t << ": slot 0 (the anchor's) is padding";
+    EXPECT_EQ(valid[t * K + 1], 1) << "frame " << t << ": slot 1 is the end effector";
+  }
+  // The end effector's position in the world frame: it starts 0.3 m up and moves down.
+  const auto tokens = Tensor<float>(*file, "tokens");
+  EXPECT_NEAR(tokens[(0 * K + 1) * 20 + 3], 0.3f, 1e-5);
+  EXPECT_NEAR(tokens[((T - 1) * K + 1) * 20 + 3], 0.3f - 0.02f * (T - 1), 1e-5);
+  const json report = ReadJson(out / "report/report.json");
+  EXPECT_TRUE(report["summary"]["passed"]) << report.dump(1);
+  for (const json& c : report["checks"]) {
+    if (c["name"] == "anchor_missing" || c["name"] == "goal_mask_empty") {
+      EXPECT_EQ(c["status"], "not_applicable") << c.dump();
+    }
+  }
+
+  // With a free body in the scene, entities must be listed: the error names the candidates.
+  const std::string cube =
+      R"(<body name="cube_main" pos="0 0 0.02"><freejoint/><geom type="box" size="0.02 0.02 0.02"/></body>)";
+  TempDir lift;
+  write_demo(lift.path() / "lift" / "demo.hdf5", model(robot + cube), 1 + 9 + 8);
+  WriteText(lift.path() / "giftprep.yaml",
+            "version: 1\n"
+            "sources:\n"
+            "  - {name: s, kind: sim_hdf5, path: lift}\n"
+            "replay: {cameras: [agentview], width: 64, height: 64}\n");
+  CommandResult bad = Giftprep(lift.path(), {"make", "replay"});
+  EXPECT_EQ(bad.exit_code, 2) << bad.out << bad.err;
+  EXPECT_NE((bad.out + bad.err)
+                .find("list its entities in sources.s.entities (the model's free "
+                      "bodies: cube)"),
+            std::string::npos)
+      << bad.out << bad.err;
+}
+
 }  // namespace
 }  // namespace giftprep::testing
