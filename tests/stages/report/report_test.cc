@@ -748,5 +748,82 @@ TEST_F(Report, ScriptInAnInstructionRendersAsTextInChromium) {
   EXPECT_GT(green_badge, 500);
 }
 
+// The failing-episodes table as a browser renders it: episodes with error findings first, then
+// those with warnings only, although report.json lists them by id (libero/... before
+// mislabeled/...). The mislabeled source names a distractor the robot never touches (errors:
+// anchor missing, goal mask empty); a tiny pose-step limit gives every episode a warning.
+TEST_F(Report, FailingEpisodesAreShownMostSevereFirstInChromium) {
+  ASSERT_TRUE(fs::exists(kChromium)) << kChromium << " is missing: run tools/bootstrap";
+  const fs::path ws = Workspace(
+      "ws", Config("report: {poses: {max_translation_step_m: 0.000001}}\n",
+                   "  - {name: libero, kind: sim_hdf5, path: libero, pattern: 'bimanual*'}\n"
+                   "  - {name: mislabeled, kind: sim_hdf5, path: libero/pick_place_demo.hdf5,"
+                   " entities: [green_cylinder_1]}\n"));
+  CommandResult r = Giftprep(ws, {"report"});
+  ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  const json report = ReadJson(ws / "out" / "report" / "report.json");
+  std::vector<std::string> listed;  // report.json's order
+  for (const json& e : report["episodes"]) listed.push_back(e["episode_id"]);
+  const std::vector<std::string> warned = {"libero/bimanual_insert/demo_0",
+                                           "libero/bimanual_insert/demo_1"};
+  const std::vector<std::string> erred = {"mislabeled/pick_place/demo_0",
+                                          "mislabeled/pick_place/demo_1"};
+  std::vector<std::string> by_id = warned;
+  by_id.insert(by_id.end(), erred.begin(), erred.end());
+  ASSERT_EQ(listed, by_id);
+  EXPECT_EQ(Failing(Check(report, "pose_jumps")), by_id);
+  EXPECT_EQ(Failing(Check(report, "anchor_missing")), erred);
+
+  const std::string url = "file://" + (ws / "out" / "report" / "report.html").string();
+  CommandResult dom = Chromium(dir_.path() / "profile", {"--dump-dom", url});
+  ASSERT_EQ(dom.exit_code, 0) << dom.err;
+  std::vector<std::string> shown;
+  const std::string row = "<tr class=\"failing-episode\"><td class=\"id\">";
+  for (size_t p = dom.out.find(row); p != std::string::npos; p = dom.out.find(row, p + 1)) {
+    const size_t start = p + row.size();
+    shown.push_back(dom.out.substr(start, dom.out.find('<', start) - start));
+  }
+  std::vector<std::string> most_severe_first = erred;
+  most_severe_first.insert(most_severe_first.end(), warned.begin(), warned.end());
+  EXPECT_EQ(shown, most_severe_first) << dom.out.substr(0, 4000);
+
+  // On screen: in the failing table, the first row carries a red (error) badge and the last row
+  // only orange (warning) ones. The page is cut down to that table so that rows map to bands.
+  const fs::path only_table = dir_.path() / "failing.html";
+  const std::string html = ReadText(ws / "out" / "report" / "report.html");
+  const size_t table = html.find("<tr class=\"failing-episode\">");
+  ASSERT_NE(table, std::string::npos);
+  const size_t head_end = html.find("</head>");
+  ASSERT_NE(head_end, std::string::npos);
+  WriteText(only_table, html.substr(0, head_end) + "</head><body><table>" +
+                            html.substr(table, html.find("</table>", table) - table) +
+                            "</table></body></html>");
+  const fs::path shot = dir_.path() / "failing.png";
+  CommandResult png = Chromium(
+      dir_.path() / "profile",
+      {"--screenshot=" + shot.string(), "--window-size=1280,900", "file://" + only_table.string()});
+  ASSERT_EQ(png.exit_code, 0) << png.err;
+  const cv::Mat image = cv::imread(shot.string(), cv::IMREAD_COLOR);
+  ASSERT_FALSE(image.empty());
+  auto rows_with = [&](int r, int g, int b) {  // image rows holding that badge colour
+    std::vector<int> ys;
+    for (int y = 0; y < image.rows; ++y) {
+      int n = 0;
+      for (int x = 0; x < image.cols; ++x) {
+        const cv::Vec3b p = image.at<cv::Vec3b>(y, x);  // BGR
+        n += std::abs(p[2] - r) < 12 && std::abs(p[1] - g) < 12 && std::abs(p[0] - b) < 12;
+      }
+      if (n > 3) ys.push_back(y);
+    }
+    return ys;
+  };
+  const std::vector<int> red = rows_with(0xc6, 0x28, 0x28);     // .fail-error
+  const std::vector<int> orange = rows_with(0xef, 0x8f, 0x00);  // .fail-warning
+  ASSERT_FALSE(red.empty());
+  ASSERT_FALSE(orange.empty());
+  EXPECT_LT(red.back(), orange.back()) << "the lowest row holds an error badge";
+  EXPECT_LE(red.front(), orange.front()) << "a warning-only row is above every error row";
+}
+
 }  // namespace
 }  // namespace giftprep::testing
