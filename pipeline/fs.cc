@@ -7,7 +7,9 @@
 #include <atomic>
 #include <cerrno>
 #include <cstring>
+#include <set>
 #include <system_error>
+#include <utility>
 
 namespace giftprep {
 
@@ -173,6 +175,38 @@ std::filesystem::path ResolvedPath(const std::filesystem::path& path) {
   std::error_code ec;
   std::filesystem::path resolved = std::filesystem::weakly_canonical(path, ec);
   return ec ? path.lexically_normal() : resolved.lexically_normal();
+}
+
+std::error_code ForEachEntryBelow(
+    const std::filesystem::path& root, bool recursive,
+    const std::function<bool(const std::filesystem::directory_entry&)>& visit) {
+  std::error_code ec;
+  if (!recursive) {
+    for (auto it = fs::directory_iterator(root, ec); !ec && it != fs::end(it); it.increment(ec)) {
+      (void)visit(*it);
+    }
+    return ec;
+  }
+  // Folders entered, by device and inode: a folder reached again (a link cycle, or two links to
+  // one dataset) is neither visited nor entered twice.
+  std::set<std::pair<dev_t, ino_t>> entered;
+  auto first_time = [&entered](const fs::path& folder) {
+    struct stat st {};
+    return ::stat(folder.c_str(), &st) != 0 || entered.emplace(st.st_dev, st.st_ino).second;
+  };
+  (void)first_time(root);
+  for (auto it = fs::recursive_directory_iterator(
+           root, fs::directory_options::follow_directory_symlink, ec);
+       !ec && it != fs::end(it); it.increment(ec)) {
+    std::error_code type_ec;
+    if (it->is_directory(type_ec) && !first_time(it->path())) {
+      it.disable_recursion_pending();
+      continue;
+    }
+    const bool descend = visit(*it);
+    if (!descend || it.depth() + 1 >= kMaxListDepth) it.disable_recursion_pending();
+  }
+  return ec;
 }
 
 }  // namespace giftprep

@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <string>
 #include <string_view>
 
@@ -81,6 +82,16 @@ std::filesystem::path TempSibling(const std::filesystem::path& path);
 // True when `path` equals `root` or lies below it, comparing components (both absolute and
 // lexically normal; symlinks are the caller's to resolve). Confines paths that data names.
 bool PathIsWithin(const std::filesystem::path& path, const std::filesystem::path& root);
+
+// Calls `visit` for every entry below `root` (its children only unless `recursive`), following
+// symlinked folders: datasets are often linked into a workspace. A folder reached a second time
+// (a link cycle, two links to one dataset) is skipped. Descends into a folder only when `visit`
+// returns true for it, and no deeper than kMaxListDepth levels. The error is the first the
+// listing met (the entries before it were visited).
+inline constexpr int kMaxListDepth = 32;
+std::error_code ForEachEntryBelow(
+    const std::filesystem::path& root, bool recursive,
+    const std::function<bool(const std::filesystem::directory_entry&)>& visit);
 
 // `path` with symlinks resolved as far as it exists (weakly_canonical), lexically normal; on an
 // error, `path` lexically normalised.

@@ -6,6 +6,7 @@
 #include <map>
 #include <set>
 
+#include "pipeline/fs.h"
 #include "pipeline/yaml_schema.h"
 
 extern const char kGiftprepConfigSchema[];
@@ -47,23 +48,15 @@ class FilesSourceAdapter : public SourceAdapter {
     if (!fs::is_directory(path, ec)) {
       return NotFound(field + ".path: " + path.string() + " does not exist");
     }
-    auto consider = [&](const fs::directory_entry& e) {
-      if (!e.is_regular_file()) return;
-      const std::string fname = e.path().filename().string();
-      if (fname.starts_with(".")) return;
-      if (::fnmatch(pattern.c_str(), fname.c_str(), 0) != 0) return;
-      add(e.path(), e.path().lexically_relative(path));  // no syscalls, unlike fs::relative
-    };
-    if (source.value("recursive", false)) {
-      for (auto it = fs::recursive_directory_iterator(path, ec); !ec && it != fs::end(it);
-           it.increment(ec)) {
-        consider(*it);
-      }
-    } else {
-      for (auto it = fs::directory_iterator(path, ec); !ec && it != fs::end(it); it.increment(ec)) {
-        consider(*it);
-      }
-    }
+    ec = ForEachEntryBelow(
+        path, source.value("recursive", false), [&](const fs::directory_entry& e) {
+          if (!e.is_regular_file()) return true;
+          const std::string fname = e.path().filename().string();
+          if (fname.starts_with(".")) return true;
+          if (::fnmatch(pattern.c_str(), fname.c_str(), 0) != 0) return true;
+          add(e.path(), e.path().lexically_relative(path));  // no syscalls, unlike fs::relative
+          return true;
+        });
     if (ec) return IoError(field + ".path: " + path.string() + ": cannot list: " + ec.message());
     return out;
   }

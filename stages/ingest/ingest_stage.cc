@@ -439,13 +439,11 @@ class RgbdSourceAdapter : public SourceAdapter {
       return NotFound(field + ".path: " + path.string() + " is not a folder");
     std::vector<fs::path> found;
     if (fs::exists(path / "episode.json")) found.push_back(path / "episode.json");
-    for (auto it = fs::recursive_directory_iterator(path, ec); !ec && it != fs::end(it);
-         it.increment(ec)) {
-      if (it->is_directory() && fs::exists(it->path() / "episode.json")) {
-        found.push_back(it->path() / "episode.json");
-        it.disable_recursion_pending();  // an episode's own folders hold no episodes
-      }
-    }
+    ec = ForEachEntryBelow(path, /*recursive=*/true, [&](const fs::directory_entry& e) {
+      if (!e.is_directory() || !fs::exists(e.path() / "episode.json")) return true;
+      found.push_back(e.path() / "episode.json");
+      return false;  // an episode's own folders hold no episodes
+    });
     if (ec) return IoError(field + ".path: " + path.string() + ": cannot list: " + ec.message());
     std::sort(found.begin(), found.end());
     std::vector<EpisodeRef> out;

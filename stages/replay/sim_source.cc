@@ -7,6 +7,7 @@
 #include <optional>
 #include <set>
 
+#include "pipeline/fs.h"
 #include "stages/replay/hdf5_source.h"
 
 namespace giftprep::replay {
@@ -84,23 +85,15 @@ class SimHdf5SourceAdapter : public SourceAdapter {
     if (fs::is_regular_file(path, ec)) {
       files.emplace_back(path, path.filename());
     } else if (fs::is_directory(path, ec)) {
-      auto consider = [&](const fs::directory_entry& e) {
-        if (!e.is_regular_file()) return;
-        const std::string fname = e.path().filename().string();
-        if (fname.starts_with(".") || ::fnmatch(pattern.c_str(), fname.c_str(), 0) != 0) return;
-        files.emplace_back(e.path(), e.path().lexically_relative(path));
-      };
-      if (source.value("recursive", true)) {
-        for (auto it = fs::recursive_directory_iterator(path, ec); !ec && it != fs::end(it);
-             it.increment(ec)) {
-          consider(*it);
-        }
-      } else {
-        for (auto it = fs::directory_iterator(path, ec); !ec && it != fs::end(it);
-             it.increment(ec)) {
-          consider(*it);
-        }
-      }
+      ec = ForEachEntryBelow(
+          path, source.value("recursive", true), [&](const fs::directory_entry& e) {
+            if (!e.is_regular_file()) return true;
+            const std::string fname = e.path().filename().string();
+            if (fname.starts_with(".") || ::fnmatch(pattern.c_str(), fname.c_str(), 0) != 0)
+              return true;
+            files.emplace_back(e.path(), e.path().lexically_relative(path));
+            return true;
+          });
       if (ec) return IoError(field + ".path: " + path.string() + ": cannot list: " + ec.message());
     } else {
       return NotFound(field + ".path: " + path.string() + " does not exist");

@@ -82,6 +82,21 @@ TEST(SampleWorld, InitFindsTheKindOfDataInTheSourceFolder) {
   EXPECT_EQ(rgbd.config.find("pattern:"), std::string::npos) << rgbd.config;
   EXPECT_EQ(EpisodesOf(rgbd_ws), 2);
 
+  // A dataset linked in below the source folder (data/robosuite-lift -> /datasets/...) is
+  // followed, once: a link cycle and a second link to the same dataset add nothing.
+  const fs::path linked_ws = out.path() / "linked_ws";
+  fs::create_directories(linked_ws / "demos");
+  fs::create_directory_symlink(world / "libero", linked_ws / "demos" / "libero-linked");
+  fs::create_directory_symlink(world / "libero", linked_ws / "demos" / "libero-again");
+  fs::create_directory_symlink(linked_ws / "demos", linked_ws / "demos" / "loop");
+  InitResult linked = Init(linked_ws, "demos");
+  ASSERT_EQ(linked.run.exit_code, 0) << linked.run.out << linked.run.err;
+  EXPECT_NE(linked.config.find("kind: sim_hdf5"), std::string::npos)
+      << linked.run.out << linked.config;
+  EXPECT_NE(linked.run.out.find("found 1 HDF5 demo file(s) holding 2 demo(s)"), std::string::npos)
+      << linked.run.out;
+  EXPECT_EQ(EpisodesOf(linked_ws), 2);
+
   // Nothing recognisable: every file, and a note that says what to set.
   const fs::path other = out.path() / "other";
   fs::create_directories(other / "notes");
