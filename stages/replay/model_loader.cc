@@ -444,7 +444,10 @@ Status CheckAssets(const AssetScan& scan, const ModelLoadOptions& options,
   if (scan.missing_lines.size() > kListedMissing) {
     msg += "\n  ... and " + std::to_string(scan.missing_lines.size() - kListedMissing) + " more";
   }
-  return NotFound(msg + "\n" + MissingAssetsFix(scan, roots.roots, options.source_field, drop));
+  // The files exist somewhere or are not needed: giftprep.yaml says which (asset_roots,
+  // missing_assets), so this is a configuration mistake.
+  return InvalidConfig(msg + "\n" +
+                       MissingAssetsFix(scan, roots.roots, options.source_field, drop));
 }
 
 // The geoms and contact pairs that use a missing mesh (to delete), with the patches of defaults

@@ -129,7 +129,7 @@ class ReplayStage : public Stage {
 Status ReplayStage::ShortenRepeatedMissingAssets(const Status& error,
                                                  const std::string& label) const {
   const std::string& msg = error.message();
-  if (error.code() != StatusCode::kNotFound || !msg.starts_with(label + ": ") ||
+  if (error.code() != StatusCode::kInvalidConfig || !msg.starts_with(label + ": ") ||
       msg.find(" asset file(s) missing under the asset roots") == std::string::npos) {
     return error;
   }
@@ -142,9 +142,9 @@ Status ReplayStage::ShortenRepeatedMissingAssets(const Status& error,
     first = it->second;
   }
   const std::string count = body.substr(2, body.find(" missing") - 2);  // "7 asset file(s)"
-  return NotFound(label + ": the " + count + " missing for " + first +
-                  " are missing here too (listed in that error)\n" +
-                  body.substr(body.rfind('\n') + 1));
+  return InvalidConfig(label + ": the " + count + " missing for " + first +
+                       " are missing here too (listed in that error)\n" +
+                       body.substr(body.rfind('\n') + 1));
 }
 
 // The model of a demo, compiled for rendering at the configured size.

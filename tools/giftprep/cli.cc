@@ -124,8 +124,9 @@ int CmdMake(const Common& common, const MakeArgs& a, bool force_given, Registry&
   if (!s.run_log.empty()) std::cout << "; log " << fs::relative(s.run_log, ws->root).string();
   std::cout << "\n";
   if (s.failed_on_config > 0) {
-    std::cerr << "make: " << s.failed_on_config << " of the failures name what an episode lacks "
-              << "in giftprep.yaml (above); fix the configuration and run make again\n";
+    std::cerr << "make: " << s.failed_on_config
+              << " of the failures come from giftprep.yaml (above: what it names is not in the "
+                 "episode, or not where it says); fix the configuration and run make again\n";
     return 2;
   }
   return s.failed > 0 ? 1 : 0;
@@ -536,9 +537,8 @@ int RunCommand(int argc, char** argv, Registry& registry) {
   app.fallthrough();
   app.footer(
       "Exit codes: 0 ok, 1 an item failed, 2 bad input or usage (also when an item failed because\n"
-      "giftprep.yaml names what an episode lacks, such as a camera), 3 workspace locked, 4 a "
-      "report\n"
-      "check of --fail-on severity failed (report --fail-on).\n"
+      "of giftprep.yaml: a camera the episode lacks, assets not under asset_roots),\n"
+      "3 workspace locked, 4 a report check of --fail-on severity failed (report --fail-on).\n"
       "Run `giftprep COMMAND --help` for each command's options and examples.");
 
   std::string init_dir;

@@ -110,7 +110,7 @@ TEST(LiftModelTest, MissingAssetsErrorListsBothFilesInOneMessage) {
   StatusOr<LoadedModel> m = LoadModel(LiftModelXml(), LiftOptions("error"), "demo.hdf5 demo_1");
   ASSERT_FALSE(m.ok());
   const std::string msg = m.status().message();
-  EXPECT_EQ(m.status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(m.status().code(), StatusCode::kInvalidConfig);
   EXPECT_NE(msg.find("demo.hdf5 demo_1"), std::string::npos) << msg;
   EXPECT_NE(msg.find("2 asset file(s) missing"), std::string::npos) << msg;
   EXPECT_NE(msg.find("robots/panda/obj_meshes/link5_vis/link5_vis_2.obj"), std::string::npos)
@@ -208,7 +208,7 @@ TEST_F(ScratchRoot, CubeTextureFacesAreRebasedAndMissingHfieldIsAlwaysAnError) {
       WithBody(R"(<hfield name="h" file="terrain.png"/>)", R"(<geom type="hfield" hfield="h"/>)"),
       o, "hfield.xml");
   ASSERT_FALSE(h.ok());
-  EXPECT_EQ(h.status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(h.status().code(), StatusCode::kInvalidConfig);
   EXPECT_NE(h.status().message().find("<hfield name=\"h\">"), std::string::npos)
       << h.status().message();
   EXPECT_NE(h.status().message().find("terrain.png"), std::string::npos) << h.status().message();
