@@ -480,7 +480,7 @@ TEST(LiftReplay, MissingAssetsUnderErrorNameBothMeshesAndWriteNothing) {
   TempDir ws;
   WriteText(ws.path() / "giftprep.yaml", LiftConfig("error"));
   CommandResult r = Giftprep(ws.path(), {"make", "replay", "-e", "lift/robosuite-lift/demo_1"});
-  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_EQ(r.exit_code, 2) << r.out << r.err;  // a configuration mistake
   const std::string all = r.out + r.err;
   EXPECT_NE(all.find("link5_vis_2.obj"), std::string::npos) << all;
   EXPECT_NE(all.find("link6_vis_16.obj"), std::string::npos) << all;
@@ -494,7 +494,7 @@ TEST(LiftReplay, MissingAssetsAreListedOncePerFile) {
   TempDir ws;
   WriteText(ws.path() / "giftprep.yaml", LiftConfig("error"));
   CommandResult r = Giftprep(ws.path(), {"make", "replay", "-k", "-j", "1"});
-  EXPECT_EQ(r.exit_code, 1) << r.out << r.err;
+  EXPECT_EQ(r.exit_code, 2) << r.out << r.err;  // fixed in giftprep.yaml (asset_roots)
   const std::string all = r.out + r.err;
   size_t listed = 0;
   for (size_t at = all.find("link5_vis_2.obj"); at != std::string::npos;
@@ -751,12 +751,14 @@ TEST(SceneWithoutObjects, BuildsWithTheWorldAsAnchor) {
     w.F64("data/demo_1/states", {T, width}, states);
     w.F64("data/demo_1/actions", {T, 7}, std::vector<double>(T * 7, 0.0));
   };
+  // A workspace whose one source, named s and listing no entities, is the folder `folder`.
+  auto write_config = [](const fs::path& ws, const std::string& folder) {
+    WriteText(ws / "giftprep.yaml",
+              "version: 1\nsources:\n  - {name: s, kind: sim_hdf5, path: " + folder +
+                  "}\nreplay: {cameras: [agentview], width: 64, height: 64}\n");
+  };
   write_demo(dir.path() / "wipe" / "demo.hdf5", model(robot), 1 + 2 + 2);
-  WriteText(dir.path() / "giftprep.yaml",
-            "version: 1\n"
-            "sources:\n"
-            "  - {name: s, kind: sim_hdf5, path: wipe}\n"
-            "replay: {cameras: [agentview], width: 64, height: 64}\n");
+  write_config(dir.path(), "wipe");
   CommandResult r = Giftprep(dir.path(), {"make", "report"});
   ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
   const fs::path out = dir.path() / "out";
@@ -791,11 +793,7 @@ TEST(SceneWithoutObjects, BuildsWithTheWorldAsAnchor) {
       R"(<body name="cube_main" pos="0 0 0.02"><freejoint/><geom type="box" size="0.02 0.02 0.02"/></body>)";
   TempDir lift;
   write_demo(lift.path() / "lift" / "demo.hdf5", model(robot + cube), 1 + 9 + 8);
-  WriteText(lift.path() / "giftprep.yaml",
-            "version: 1\n"
-            "sources:\n"
-            "  - {name: s, kind: sim_hdf5, path: lift}\n"
-            "replay: {cameras: [agentview], width: 64, height: 64}\n");
+  write_config(lift.path(), "lift");
   CommandResult bad = Giftprep(lift.path(), {"make", "replay"});
   EXPECT_EQ(bad.exit_code, 2) << bad.out << bad.err;
   EXPECT_NE((bad.out + bad.err)
