@@ -57,6 +57,8 @@ void Progress::Tick() {
 
 void Progress::Update(size_t done, size_t built, size_t failed) {
   std::lock_guard<std::mutex> lock(mu_);
+  auto mine = work_.find(std::this_thread::get_id());
+  if (mine != work_.end() && mine->second.committing) work_.erase(mine);
   last_done_ = done;
   last_built_ = built;
   last_failed_ = failed;
@@ -76,7 +78,10 @@ void Progress::ReportWork(const std::string& item, uint64_t done, uint64_t total
 
 void Progress::WorkDone() {
   std::lock_guard<std::mutex> lock(mu_);
-  work_.erase(std::this_thread::get_id());
+  auto mine = work_.find(std::this_thread::get_id());
+  if (mine == work_.end()) return;
+  mine->second.committing = true;
+  mine->second.done = mine->second.total;
 }
 
 void Progress::AddStageTime(const std::string& stage, double seconds) {
@@ -131,7 +136,10 @@ std::string Progress::SlowestStage() const {
 double Progress::WorkFraction() const {
   double sum = 0;
   for (const auto& [id, w] : work_) {
-    if (w.total > 0) sum += static_cast<double>(w.done) / static_cast<double>(w.total);
+    // Short of a whole item: one in progress is not counted done until it is committed.
+    if (w.total > 0) {
+      sum += std::min(0.99, static_cast<double>(w.done) / static_cast<double>(w.total));
+    }
   }
   return sum;
 }
@@ -143,8 +151,13 @@ std::string Progress::WorkText() const {
   for (const auto& [id, w] : work_) {
     const double s = Seconds(now - w.started);
     char buf[96];
-    std::snprintf(buf, sizeof(buf), " %" PRIu64 "/%" PRIu64 " %s %.1f %s/s", w.done, w.total,
-                  w.unit.c_str(), s > 0 ? static_cast<double>(w.done) / s : 0.0, w.unit.c_str());
+    if (w.committing) {  // the rest of the episode (commit, later stages) is under way
+      std::snprintf(buf, sizeof(buf), " %" PRIu64 "/%" PRIu64 " %s done, episode finishing", w.done,
+                    w.total, w.unit.c_str());
+    } else {
+      std::snprintf(buf, sizeof(buf), " %" PRIu64 "/%" PRIu64 " %s %.1f %s/s", w.done, w.total,
+                    w.unit.c_str(), s > 0 ? static_cast<double>(w.done) / s : 0.0, w.unit.c_str());
+    }
     text += "; " + w.item + buf;
   }
   return text;

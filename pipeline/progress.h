@@ -25,12 +25,14 @@ class Progress {
 
   // Draws every interval from now on, whether or not Update is called (0.1 s on a terminal).
   void StartTicker();
+  // `done` items counted; the calling thread's finished work, if any, is now among them.
   void Update(size_t done, size_t built, size_t failed);
 
   // Progress inside the item the calling thread works on: `done` of `total` `unit` (frames).
   // `item` names it on the line ("replay demos/ep_3").
   void ReportWork(const std::string& item, uint64_t done, uint64_t total, const std::string& unit);
-  // The calling thread's item is over: its work leaves the line and the ETA.
+  // The calling thread's item has done its work and is being committed: it stays on the line
+  // ("committing") and in the ETA until the next Update from that thread counts it.
   void WorkDone();
   // Time one item of `stage` took, for the summary.
   void AddStageTime(const std::string& stage, double seconds);
@@ -53,6 +55,7 @@ class Progress {
     uint64_t total = 0;
     std::string unit;
     std::chrono::steady_clock::time_point started;
+    bool committing = false;  // its work is done, the item not yet counted
   };
   struct StageTime {
     double seconds = 0;

@@ -94,6 +94,30 @@ TEST(Progress, WorkInsideAnItemShowsOnTheLineAndMovesTheEta) {
   p.Finish();
 }
 
+// Between an item's last frame and the count of its episode (commit, the episode's later
+// stages), the line keeps the item as finishing instead of falling back to 0%.
+TEST(Progress, WorkDoneStaysOnTheLineUntilTheEpisodeIsCounted) {
+  std::ostringstream out;
+  Progress p(out, 1, /*tty=*/false, /*interval_s=*/1e-9, "episodes");
+  p.ReportWork("replay demos/ep_0", 482, 482, "frames");
+  p.WorkDone();
+  std::thread other([&] { p.Update(0, 0, 0); });  // a draw from another thread: not counted
+  other.join();
+  std::string s = out.str();
+  std::string last = s.substr(s.rfind("progress: "));
+  EXPECT_NE(last.find("0/1 episodes (99%)"), std::string::npos) << last;
+  EXPECT_EQ(last.find("ETA ?"), std::string::npos) << last;
+  EXPECT_NE(last.find("; replay demos/ep_0 482/482 frames done, episode finishing\n"),
+            std::string::npos)
+      << last;
+  p.Update(1, 1, 0);  // the worker counts its episode
+  s = out.str();
+  last = s.substr(s.rfind("progress: "));
+  EXPECT_NE(last.find("1/1 episodes (100%)"), std::string::npos) << last;
+  EXPECT_EQ(last.find("replay"), std::string::npos) << last;
+  p.Finish();
+}
+
 TEST(Progress, TheSummaryNamesTheSlowestStage) {
   std::ostringstream out;
   Progress p(out, 2, /*tty=*/false, 3600, "episodes");
