@@ -17,20 +17,50 @@ constexpr char kMagic[8] = {'G', 'P', 'I', 'N', 'D', 'E', 'X', '\n'};
 constexpr size_t kDigestChars = 32;                            // XXH3-128 hex of the payload
 constexpr size_t kHeaderBytes = 8 + 4 + 4 + 8 + kDigestChars;  // magic version count size digest
 constexpr size_t kStatBytes = 24;
+constexpr size_t kRawDigestBytes = 16;  // a 32-character hex digest, stored as its bytes
+constexpr char kHexDigits[] = "0123456789abcdef";
 
-// Appends little-endian fields.
+int HexValue(char c) {
+  if (c >= '0' && c <= '9') return c - '0';
+  if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+  return -1;
+}
+
+// Appends little-endian fields. Lengths and counts are LEB128 varints; digests (lowercase hex of
+// 16 bytes, as every digest the engine makes is) are stored as their 16 bytes, which halves an
+// entry. A digest of another form cannot be stored: `ok()` is then false.
 class Encoder {
  public:
   explicit Encoder(std::string& out) : out_(out) {}
+  bool ok() const { return ok_; }
   template <typename T>
   void Put(T v) {
     char b[sizeof(T)];
     std::memcpy(b, &v, sizeof(T));
     out_.append(b, sizeof(T));
   }
+  void Varint(uint64_t v) {
+    while (v >= 0x80) {
+      out_.push_back(static_cast<char>((v & 0x7f) | 0x80));
+      v >>= 7;
+    }
+    out_.push_back(static_cast<char>(v));
+  }
   void Str(std::string_view s) {
-    Put(static_cast<uint32_t>(s.size()));
+    Varint(s.size());
     out_.append(s);
+  }
+  void Digest(std::string_view hex) {
+    if (hex.size() != 2 * kRawDigestBytes) {
+      ok_ = false;
+      return;
+    }
+    for (size_t i = 0; i < kRawDigestBytes; ++i) {
+      const int hi = HexValue(hex[2 * i]);
+      const int lo = HexValue(hex[2 * i + 1]);
+      if (hi < 0 || lo < 0) ok_ = false;
+      out_.push_back(static_cast<char>((hi << 4) | (lo & 15)));
+    }
   }
   void Stat(const FileStat& s) {
     Put(s.size);
@@ -40,11 +70,12 @@ class Encoder {
   void File(const OutputRecord& o) {
     Str(o.path);
     Stat(o.stat);
-    Str(o.digest);
+    Digest(o.digest);
   }
 
  private:
   std::string& out_;
+  bool ok_ = true;
 };
 
 // Reads what Encoder wrote; every read is bounds-checked and a failed one sticks.
@@ -63,13 +94,38 @@ class Decoder {
     pos_ += sizeof(T);
     return v;
   }
+  // At most 10 bytes; a longer or unterminated one fails.
+  uint64_t Varint() {
+    uint64_t v = 0;
+    for (int shift = 0; shift < 64; shift += 7) {
+      if (!Need(1)) return 0;
+      const auto byte = static_cast<uint8_t>(in_[pos_++]);
+      v |= static_cast<uint64_t>(byte & 0x7f) << shift;
+      if ((byte & 0x80) == 0) return v;
+    }
+    ok_ = false;
+    return 0;
+  }
   std::string Str() { return std::string(View()); }
+  // Into an existing string, reusing its buffer (a worker decodes thousands of entries).
+  void StrInto(std::string& out) { out.assign(View()); }
   std::string_view View() {
-    const auto n = Get<uint32_t>();
-    if (n > kMaxIndexString || !Need(n)) return {};
+    const uint64_t n = Varint();
+    if (n > kMaxIndexString) ok_ = false;
+    if (!ok_ || !Need(n)) return {};
     const std::string_view s = in_.substr(pos_, n);
     pos_ += n;
     return s;
+  }
+  void DigestInto(std::string& hex) {
+    if (!Need(kRawDigestBytes)) return;
+    hex.resize(2 * kRawDigestBytes);
+    for (size_t i = 0; i < kRawDigestBytes; ++i) {
+      const auto byte = static_cast<uint8_t>(in_[pos_ + i]);
+      hex[2 * i] = kHexDigits[byte >> 4];
+      hex[2 * i + 1] = kHexDigits[byte & 15];
+    }
+    pos_ += kRawDigestBytes;
   }
   FileStat Stat() {
     FileStat s;
@@ -79,18 +135,16 @@ class Decoder {
     s.exists = ok_;
     return s;
   }
-  OutputRecord File() {
-    OutputRecord o;
-    o.path = Str();
+  void FileInto(OutputRecord& o) {
+    StrInto(o.path);
     o.stat = Stat();
-    o.digest = Str();
-    return o;
+    DigestInto(o.digest);
   }
   // A count of items of at least `min_bytes` each, refused when the rest cannot hold them.
   uint32_t Count(size_t min_bytes) {
-    const auto n = Get<uint32_t>();
+    const uint64_t n = Varint();
     if (ok_ && n > left() / min_bytes) ok_ = false;
-    return ok_ ? n : 0;
+    return ok_ ? static_cast<uint32_t>(n) : 0;
   }
 
  private:
@@ -104,28 +158,25 @@ class Decoder {
   bool ok_ = true;
 };
 
-constexpr size_t kMinFileBytes = 4 + kStatBytes + 4;
+constexpr size_t kMinFileBytes = 1 + kStatBytes + kRawDigestBytes;
 
-std::vector<OutputRecord> DecodeFiles(Decoder& d) {
-  std::vector<OutputRecord> files;
+void DecodeFilesInto(Decoder& d, std::vector<OutputRecord>& files) {
   const uint32_t n = d.Count(kMinFileBytes);
-  for (uint32_t i = 0; i < n && d.ok(); ++i) files.push_back(d.File());
-  return files;
+  files.resize(n);
+  for (uint32_t i = 0; i < n && d.ok(); ++i) d.FileInto(files[i]);
 }
 
-IndexStage DecodeStage(Decoder& d) {
-  IndexStage s;
-  s.name = d.Str();
+void DecodeStageInto(Decoder& d, IndexStage& s) {
+  d.StrInto(s.name);
   s.ok = d.Get<uint8_t>() == 1;
-  s.fingerprint = d.Str();
-  s.output_digest = d.Str();
-  s.outputs = DecodeFiles(d);
-  s.inputs = DecodeFiles(d);
-  return s;
+  d.DigestInto(s.fingerprint);
+  d.DigestInto(s.output_digest);
+  DecodeFilesInto(d, s.outputs);
+  DecodeFilesInto(d, s.inputs);
 }
 
 void EncodeFiles(Encoder& e, const std::vector<OutputRecord>& files) {
-  e.Put(static_cast<uint32_t>(files.size()));
+  e.Varint(files.size());
   for (const auto& f : files) e.File(f);
 }
 
@@ -150,23 +201,32 @@ IndexEntry IndexEntryFromRecord(const EpisodeRecord& record, const FileStat& rec
   return e;
 }
 
-std::optional<IndexEntry> DecodeIndexEntry(std::string_view encoded) {
+namespace {
+bool DecodeIndexEntryInto(std::string_view encoded, IndexEntry& e) {
   Decoder outer(encoded);
   const std::string_view body = outer.View();
-  if (!outer.done()) return std::nullopt;
+  if (!outer.done()) return false;
   Decoder d(body);
-  IndexEntry e;
-  e.episode = d.Str();
+  d.StrInto(e.episode);
   e.record = d.Stat();
   e.has_source = d.Get<uint8_t>() == 1;
   if (e.has_source) {
-    e.source.path = d.Str();
+    d.StrInto(e.source.path);
     e.source.stat = d.Stat();
-    e.source.digest = d.Str();
+    d.DigestInto(e.source.digest);
+  } else {
+    e.source = {};
   }
-  const uint32_t n = d.Count(4 + 1 + 4 + 4 + 4 + 4);
-  for (uint32_t i = 0; i < n && d.ok(); ++i) e.stages.push_back(DecodeStage(d));
-  if (!d.done()) return std::nullopt;
+  const uint32_t n = d.Count(1 + 1 + 2 * kRawDigestBytes + 1 + 1);
+  e.stages.resize(n);
+  for (uint32_t i = 0; i < n && d.ok(); ++i) DecodeStageInto(d, e.stages[i]);
+  return d.done();
+}
+}  // namespace
+
+std::optional<IndexEntry> DecodeIndexEntry(std::string_view encoded) {
+  IndexEntry e;
+  if (!DecodeIndexEntryInto(encoded, e)) return std::nullopt;
   return e;
 }
 
@@ -221,10 +281,11 @@ bool IndexReader::Parse(std::string* why) {
   for (uint32_t i = 0; i < count && !malformed; ++i) {
     const size_t at = payload.size() - d.left();
     const std::string_view body = d.View();
+    const size_t end = payload.size() - d.left();
     Decoder id(body);
     const std::string_view episode = id.View();
     malformed = !d.ok() || !id.ok();
-    if (!malformed) entries_[episode] = payload.substr(at, 4 + body.size());
+    if (!malformed) entries_[episode] = payload.substr(at, end - at);
   }
   if (malformed || !d.done()) {
     entries_.clear();
@@ -237,6 +298,11 @@ bool IndexReader::Parse(std::string* why) {
 std::string_view IndexReader::Raw(const std::string& episode) const {
   auto it = entries_.find(episode);
   return it == entries_.end() ? std::string_view() : it->second;
+}
+
+bool IndexReader::FindInto(const std::string& episode, IndexEntry& entry) const {
+  const std::string_view raw = Raw(episode);
+  return !raw.empty() && DecodeIndexEntryInto(raw, entry) && entry.episode == episode;
 }
 
 std::optional<IndexEntry> IndexReader::Find(const std::string& episode) const {
@@ -252,7 +318,7 @@ void IndexWriter::AddRaw(std::string_view encoded) {
   ++count_;
 }
 
-void IndexWriter::Add(const IndexEntry& entry) {
+bool IndexWriter::Add(const IndexEntry& entry) {
   std::string body;
   Encoder e(body);
   e.Str(entry.episode);
@@ -261,19 +327,21 @@ void IndexWriter::Add(const IndexEntry& entry) {
   if (entry.has_source) {
     e.Str(entry.source.path);
     e.Stat(entry.source.stat);
-    e.Str(entry.source.digest);
+    e.Digest(entry.source.digest);
   }
-  e.Put(static_cast<uint32_t>(entry.stages.size()));
+  e.Varint(entry.stages.size());
   for (const auto& s : entry.stages) {
     e.Str(s.name);
     e.Put(static_cast<uint8_t>(s.ok ? 1 : 0));
-    e.Str(s.fingerprint);
-    e.Str(s.output_digest);
+    e.Digest(s.fingerprint);
+    e.Digest(s.output_digest);
     EncodeFiles(e, s.outputs);
     EncodeFiles(e, s.inputs);
   }
+  if (!e.ok()) return false;
   Encoder(payload_).Str(body);
   ++count_;
+  return true;
 }
 
 std::string IndexWriter::Encode() const {

@@ -23,7 +23,7 @@
 
 namespace giftprep {
 
-inline constexpr uint32_t kIndexVersion = 1;
+inline constexpr uint32_t kIndexVersion = 2;
 // Bounds on what a file may claim, so a corrupt one cannot make the reader allocate or loop
 // without end. Far above a real workspace (about 1 KiB per episode).
 inline constexpr uint64_t kMaxIndexBytes = uint64_t{1} << 32;
@@ -65,6 +65,9 @@ class IndexReader {
   std::string_view Raw(const std::string& episode) const;
   // nullopt if absent or malformed.
   std::optional<IndexEntry> Find(const std::string& episode) const;
+  // Find into `entry`, reusing its strings and vectors (false: absent or malformed, `entry`
+  // then holds garbage).
+  bool FindInto(const std::string& episode, IndexEntry& entry) const;
 
  private:
   [[nodiscard]] bool Parse(std::string* why);
@@ -76,7 +79,9 @@ class IndexReader {
 class IndexWriter {
  public:
   void AddRaw(std::string_view encoded);
-  void Add(const IndexEntry& entry);
+  // False (and nothing added) when the entry holds a digest that is not 32 lowercase hex
+  // characters, which the compact format cannot store: that episode is judged from its record.
+  [[nodiscard]] bool Add(const IndexEntry& entry);
   size_t size() const { return count_; }
   // The whole file: header and entries.
   std::string Encode() const;

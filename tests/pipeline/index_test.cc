@@ -21,15 +21,15 @@ IndexEntry SampleEntry(const std::string& id, int salt) {
   e.episode = id;
   e.record = {true, 100u + static_cast<uint64_t>(salt), 1765660000123456789LL + salt, 42};
   e.has_source = salt % 2 == 0;
-  if (e.has_source) e.source = {"/data/" + id + ".txt", {true, 7, 8, 9}, "d0"};
+  if (e.has_source) e.source = {"/data/" + id + ".txt", {true, 7, 8, 9}, HashBytes("d0" + id)};
   for (int s = 0; s < 3; ++s) {
     IndexStage st;
     st.name = "stage" + std::to_string(s);
     st.ok = s != 1;
     st.fingerprint = HashBytes(id + st.name);
     st.output_digest = HashBytes(st.fingerprint);
-    st.outputs.push_back({st.name + "/" + id + "/out.txt", {true, 10, 11, 12}, "od"});
-    if (s == 2) st.inputs.push_back({"assets/x.bin", {true, 1, 2, 3}, "id"});
+    st.outputs.push_back({st.name + "/" + id + "/out.txt", {true, 10, 11, 12}, HashBytes("od")});
+    if (s == 2) st.inputs.push_back({"assets/x.bin", {true, 1, 2, 3}, HashBytes("id")});
     e.stages.push_back(std::move(st));
   }
   return e;
@@ -59,7 +59,10 @@ void ExpectSame(const IndexEntry& a, const IndexEntry& b) {
       EXPECT_TRUE(x.outputs[k].stat.SameIdentity(y.outputs[k].stat));
       EXPECT_EQ(x.outputs[k].digest, y.outputs[k].digest);
     }
-    for (size_t k = 0; k < x.inputs.size(); ++k) EXPECT_EQ(x.inputs[k].path, y.inputs[k].path);
+    for (size_t k = 0; k < x.inputs.size(); ++k) {
+      EXPECT_EQ(x.inputs[k].path, y.inputs[k].path);
+      EXPECT_EQ(x.inputs[k].digest, y.inputs[k].digest);
+    }
   }
 }
 
@@ -69,7 +72,7 @@ class IndexTest : public ::testing::Test {
 
   std::string WriteSample(int n) {
     IndexWriter w;
-    for (int i = 0; i < n; ++i) w.Add(SampleEntry("demos/ep_" + std::to_string(i), i));
+    for (int i = 0; i < n; ++i) EXPECT_TRUE(w.Add(SampleEntry("demos/ep_" + std::to_string(i), i)));
     EXPECT_TRUE(w.Write(Path(), dir_.path()).ok());
     return testing::ReadText(Path());
   }
@@ -164,7 +167,7 @@ TEST_F(IndexTest, WrongVersionIsRefused) {
   std::memcpy(bytes.data() + 8, &version, sizeof(version));
   std::string why;
   EXPECT_EQ(LoadBytes(bytes, &why), 0u);
-  EXPECT_EQ(why, "index version 2, expected 1");
+  EXPECT_EQ(why, "index version 3, expected 2");
 }
 
 TEST_F(IndexTest, FailedChecksumIsRefused) {
@@ -188,25 +191,38 @@ TEST_F(IndexTest, LyingCountsAndLengthsAreRefusedDespiteTheChecksum) {
   std::string why;
   EXPECT_EQ(LoadBytes(with_payload(1000000, ""), &why), 0u);
   EXPECT_EQ(why, "index entries malformed");
-  std::string huge_len(4, '\xff');
-  EXPECT_EQ(LoadBytes(with_payload(1, huge_len + "abc"), &why), 0u);
+  // A length that never ends (every byte has its continuation bit), and one of 2^32.
+  EXPECT_EQ(LoadBytes(with_payload(1, std::string(12, '\xff') + "abc"), &why), 0u);
+  EXPECT_EQ(LoadBytes(with_payload(1, "\x80\x80\x80\x80\x10abc"), &why), 0u);
   // An entry whose body claims a billion stages: listed, but refused when decoded.
-  std::string body;
-  auto put = [&](auto v) { body.append(reinterpret_cast<const char*>(&v), sizeof(v)); };
   const std::string id = "demos/ep_0";
-  put(static_cast<uint32_t>(id.size()));
-  body += id;
-  body += std::string(24, '\0');  // the record's identity
-  put(uint8_t{0});                // no source
-  put(uint32_t{1000000000});      // stages
-  std::string entry;
-  const auto body_size = static_cast<uint32_t>(body.size());
-  entry.append(reinterpret_cast<const char*>(&body_size), 4);
-  entry += body;
+  std::string body = static_cast<char>(id.size()) + id;
+  body += std::string(24, '\0');   // the record's identity
+  body += '\0';                    // no source
+  body += "\x80\x94\xeb\xdc\x03";  // 1,000,000,000 stages, as a varint
+  const std::string entry = static_cast<char>(body.size()) + body;
   EXPECT_EQ(LoadBytes(with_payload(1, entry), &why), 1u) << why;
   testing::WriteText(Path(), with_payload(1, entry));
   EXPECT_FALSE(IndexReader::Load(Path()).Find(id).has_value());
   EXPECT_FALSE(DecodeIndexEntry(std::string(8, '\xff')).has_value());
+}
+
+// Digests are stored as their 16 bytes; an entry with one of another form (a record edited by
+// hand) is not indexed, so its episode is judged from the record.
+TEST_F(IndexTest, AnEntryWithADigestThatIsNotHexIsNotIndexed) {
+  IndexWriter w;
+  IndexEntry odd = SampleEntry("demos/ep_0", 0);
+  odd.stages[0].outputs[0].digest = "not-a-digest";
+  EXPECT_FALSE(w.Add(odd));
+  odd.stages[0].outputs[0].digest = std::string(32, 'A');  // upper case: not what HashBytes makes
+  EXPECT_FALSE(w.Add(odd));
+  EXPECT_TRUE(w.Add(SampleEntry("demos/ep_1", 1)));
+  ASSERT_TRUE(w.Write(Path(), dir_.path()).ok());
+  const IndexReader r = IndexReader::Load(Path());
+  EXPECT_EQ(r.size(), 1u);
+  EXPECT_FALSE(r.Find("demos/ep_0").has_value());
+  ASSERT_TRUE(r.Find("demos/ep_1").has_value());
+  ExpectSame(*r.Find("demos/ep_1"), SampleEntry("demos/ep_1", 1));
 }
 
 TEST_F(IndexTest, RandomDamageNeverCrashesOrMisreads) {
