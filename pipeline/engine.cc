@@ -62,7 +62,7 @@ struct StagePlan {
 // Whether the stage is for the episode's source kind. The engine passes over it otherwise: it
 // neither runs nor lists nor counts it, and its dependents see no entry for it.
 bool AppliesTo(const StageInfo& info, const EpisodeRef& episode) {
-  return info.AppliesToSourceKind(episode.source_config.value("kind", std::string()));
+  return info.AppliesToSourceKind(episode.source_kind());
 }
 
 // What a stage reading the committed outputs that `record` lists is given of them.
@@ -226,6 +226,18 @@ class StagingSink : public OutputSink {
   std::string bad_path_;
 };
 
+// Each plan's per-episode upstream stages, sorted by name.
+std::vector<std::vector<const StageInfo*>> SortedUpstream(const std::vector<StagePlan>& plans) {
+  std::vector<std::vector<const StageInfo*>> out;
+  for (const StagePlan& plan : plans) {
+    std::vector<const StageInfo*> ups = plan.episode_upstream;
+    std::sort(ups.begin(), ups.end(),
+              [](const StageInfo* a, const StageInfo* b) { return a->name < b->name; });
+    out.push_back(std::move(ups));
+  }
+  return out;
+}
+
 class Runner {
  public:
   Runner(const Workspace& ws, const Registry& registry, std::vector<StagePlan> plans, int jobs,
@@ -255,21 +267,23 @@ class Runner {
   // episode is judged from its record, which also names the reasons.
   bool SettleFromIndex(EpisodeState& ep, bool selected) const {
     if (!index_ || index_->empty()) return false;
-    const std::optional<IndexEntry> entry = index_->Find(ep.ref->id);
-    if (!entry ||
-        !StatFile(EpisodeRecordPath(ws_.ManifestDir(), ep.ref->id)).SameIdentity(entry->record)) {
+    // Reused by each worker, so decoding an entry allocates nothing once warm.
+    thread_local IndexEntry entry;
+    if (!index_->FindInto(ep.ref->id, entry) ||
+        !manifest_dir_.Stat(ep.ref->id + ".json").SameIdentity(entry.record)) {
       return false;
     }
     std::map<std::string, Outcome> outcomes;
-    for (const auto& plan : plans_) {
+    for (size_t p = 0; p < plans_.size(); ++p) {
+      const StagePlan& plan = plans_[p];
       if (plan.info->scope != StageScope::kPerEpisode) continue;
-      const IndexStage* st = FindIndexStage(*entry, plan.info->name);
+      const IndexStage* st = FindIndexStage(entry, plan.info->name);
       if (!AppliesTo(*plan.info, *ep.ref)) {
         if (st) return false;  // the record still holds a stage to forget
         continue;
       }
       if (!st || !st->ok || (plan.forced && selected) ||
-          !IndexedStageFresh(ep, plan, *entry, *st, outcomes)) {
+          !IndexedStageFresh(ep, p, entry, *st, outcomes)) {
         return false;
       }
       outcomes[plan.info->name] = {ItemState::kFresh, {}, st->output_digest, false};
@@ -301,37 +315,95 @@ class Runner {
   }
 
   // Whether the indexed stage is fresh: what Evaluate and Judge decide from the record, for the
-  // case where nothing needs re-hashing.
-  bool IndexedStageFresh(const EpisodeState& ep, const StagePlan& plan, const IndexEntry& entry,
+  // case where nothing needs re-hashing. Outputs are looked at last: their stats are most of a
+  // no-op's system time, and a changed fingerprint makes them moot.
+  bool IndexedStageFresh(const EpisodeState& ep, size_t plan_index, const IndexEntry& entry,
                          const IndexStage& st,
                          const std::map<std::string, Outcome>& outcomes) const {
-    FingerprintParts parts = DeclaredParts(plan);
+    const StagePlan& plan = plans_[plan_index];
+    std::string_view source_digest;
     if (plan.info->reads_source) {
-      parts.config["sources." + ep.ref->source_name] = ep.ref->source_config.dump();
-      if (!entry.has_source || entry.source.path != ep.ref->source_path.string() ||
-          !StatFile(ep.ref->source_path).SameIdentity(entry.source.stat)) {
+      if (!entry.has_source || entry.source.path != ep.ref->source_path.native() ||
+          !root_dir_.StatBelow(ep.ref->source_path).SameIdentity(entry.source.stat)) {
         return false;
       }
-      parts.source_digest = entry.source.digest;
+      source_digest = entry.source.digest;
     }
-    for (const StageInfo* up : plan.episode_upstream) {
+    FingerprintPrefix::Pairs upstream;
+    for (const StageInfo* up : sorted_upstream_[plan_index]) {
       if (!AppliesTo(*up, *ep.ref)) continue;
       auto it = outcomes.find(up->name);
       if (it == outcomes.end()) return false;
-      parts.upstream[up->name] = it->second.output_digest;
+      upstream.emplace_back(up->name, it->second.output_digest);
     }
-    for (const fs::path& path : plan.stage->ExtraInputs(*ep.ref, ws_.config)) {
-      const std::string key = InputKey(path);
+    FingerprintPrefix::Pairs inputs;
+    std::vector<std::string> keys;
+    const std::vector<fs::path> extra = plan.stage->ExtraInputs(*ep.ref, ws_.config);
+    keys.reserve(extra.size());
+    for (const fs::path& path : extra) {
+      keys.push_back(InputKey(path));
       auto it = std::find_if(st.inputs.begin(), st.inputs.end(),
-                             [&](const OutputRecord& in) { return in.path == key; });
-      const FileStat now = StatFile(path);
-      if (it == st.inputs.end() || !now.SameIdentity(it->stat)) return false;
-      parts.inputs[key] = {key, now, it->digest};
+                             [&](const OutputRecord& in) { return in.path == keys.back(); });
+      if (it == st.inputs.end() || !StatFile(path).SameIdentity(it->stat)) return false;
+      inputs.emplace_back(keys.back(), it->digest);
     }
-    if (parts.Fingerprint() != st.fingerprint) return false;
+    std::sort(inputs.begin(), inputs.end());
+    inputs.erase(std::unique(inputs.begin(), inputs.end(),
+                             [](const auto& a, const auto& b) { return a.first == b.first; }),
+                 inputs.end());
+    std::optional<FingerprintPrefix> scratch;
+    const FingerprintPrefix& prefix = PrefixFor(plan_index, *ep.ref, scratch);
+    if (prefix.Finish(upstream, source_digest, "", inputs) != st.fingerprint) return false;
     return std::all_of(st.outputs.begin(), st.outputs.end(), [&](const OutputRecord& o) {
       return output_dir_.Stat(o.path).SameIdentity(o.stat);
     });
+  }
+
+  // The declared parts of plan `plan_index`'s fingerprint, with the episode's source entry for a
+  // stage that reads the source: hashed once per stage and source when the runner is made.
+  const FingerprintPrefix& PrefixFor(size_t plan_index, const EpisodeRef& episode,
+                                     std::optional<FingerprintPrefix>& scratch) const {
+    const StagePlan& plan = plans_[plan_index];
+    const EpisodeSource* key = plan.info->reads_source ? episode.source.get() : nullptr;
+    for (const auto& [source, prefix] : prefixes_[plan_index]) {
+      if (source == key) return prefix;
+    }
+    scratch.emplace(PrefixParts(plan, episode));  // an episode from outside the workspace
+    return *scratch;
+  }
+
+  static FingerprintParts PrefixParts(const StagePlan& plan, const EpisodeRef& episode) {
+    FingerprintParts parts = DeclaredParts(plan);
+    if (plan.info->reads_source) {
+      parts.config["sources." + episode.source_name()] = episode.source_config_text();
+    }
+    return parts;
+  }
+
+  // Per plan: (source, prefix) for each source of the workspace's episodes (one entry with a
+  // null source for a stage that does not read the source).
+  using Prefixes = std::vector<std::vector<std::pair<const EpisodeSource*, FingerprintPrefix>>>;
+  static Prefixes MakePrefixes(const std::vector<StagePlan>& plans,
+                               const std::vector<EpisodeRef>& episodes) {
+    std::vector<const EpisodeRef*> one_per_source;
+    for (const EpisodeRef& e : episodes) {
+      if (one_per_source.empty() || one_per_source.back()->source != e.source) {
+        const bool seen = std::any_of(one_per_source.begin(), one_per_source.end(),
+                                      [&](const EpisodeRef* o) { return o->source == e.source; });
+        if (!seen) one_per_source.push_back(&e);
+      }
+    }
+    Prefixes out(plans.size());
+    for (size_t p = 0; p < plans.size(); ++p) {
+      if (!plans[p].info->reads_source) {
+        out[p].emplace_back(nullptr, FingerprintPrefix(DeclaredParts(plans[p])));
+        continue;
+      }
+      for (const EpisodeRef* e : one_per_source) {
+        out[p].emplace_back(e->source.get(), FingerprintPrefix(PrefixParts(plans[p], *e)));
+      }
+    }
+    return out;
   }
 
   // Extra inputs are keyed relative to the workspace, so the same workspace mounted elsewhere
@@ -395,7 +467,7 @@ class Runner {
     // A stage that reads the source also reads its `sources[]` entry (a per-source option such as
     // an asset root changes its output), so the entry is part of its fingerprint.
     if (info.reads_source) {
-      ev.parts.config["sources." + ep.ref->source_name] = ep.ref->source_config.dump();
+      ev.parts.config["sources." + ep.ref->source_name()] = ep.ref->source_config_text();
     }
     const bool built_before = FindStageRecord(ep, info.name) != nullptr;
     if (auto stop = UpstreamStop(ep, plan, built_before, dry_run, ev.parts)) {
@@ -900,11 +972,29 @@ class Runner {
     return out.empty() ? "episode inputs changed" : out;
   }
 
+  // The episode inputs of the dataset stage's last successful run, when its declared parts
+  // (code, schema, configuration) are the ones it runs with now; else null.
+  static const std::map<std::string, std::string>* ReusableInputs(const DatasetEvaluation& de) {
+    if (!de.record || !de.record->ok) return nullptr;
+    const FingerprintParts& was = de.record->parts;
+    const FingerprintParts& now = de.ev.parts;
+    const bool same = was.stage == now.stage && was.code_version == now.code_version &&
+                      was.schema_version == now.schema_version && was.config == now.config;
+    return same ? &de.record->episode_inputs : nullptr;
+  }
+
   Outcome ExecuteDataset(DatasetEvaluation& de, const StagePlan& plan) const {
+    const std::map<std::string, std::string>* before = ReusableInputs(de);
     for (const auto& ep : *de.episodes) {  // all settled: EvaluateDataset checked
       std::string digest;
       DatasetEpisode input;
-      if (EpisodeInput(ep, plan, digest, &input)) de.inputs.push_back(std::move(input));
+      if (EpisodeInput(ep, plan, digest, &input)) {
+        if (before) {
+          auto was = before->find(ep.ref->id);
+          input.changed = was == before->end() || was->second != digest;
+        }
+        de.inputs.push_back(std::move(input));
+      }
     }
     std::map<std::string, UpstreamOutputs> dataset_upstream;
     for (const auto& up : plan.dataset_upstream) {
@@ -947,6 +1037,12 @@ class Runner {
   const IndexReader* index_;
   Progress* progress_ = nullptr;
   const OpenFolder output_dir_{ws_.output_dir};
+  // Record files and sources are looked up from these, with short relative paths.
+  const OpenFolder manifest_dir_{ws_.ManifestDir()};
+  const OpenFolder root_dir_{ws_.root};
+  // Per plan: its per-episode upstream stages in name order (the order a fingerprint hashes them).
+  std::vector<std::vector<const StageInfo*>> sorted_upstream_ = SortedUpstream(plans_);
+  const Prefixes prefixes_ = MakePrefixes(plans_, ws_.episodes);
   mutable std::mutex source_mu_;
   mutable std::map<std::string, std::pair<FileStat, std::string>> source_memo_;
 };
@@ -1326,7 +1422,7 @@ void MakeRun::WriteIndex(const Workspace& ws, const Catalog& catalog) const {
     if (ep.from_index) {
       next.AddRaw(old->Raw(ep.ref->id));
     } else if (std::optional<IndexEntry> entry = runner_.NextIndexEntry(ep)) {
-      next.Add(*entry);
+      (void)next.Add(*entry);  // one it cannot hold is judged from its record next time
     }
   }
   for (const EpisodeRef& e : ws.episodes) {

@@ -49,6 +49,21 @@ FileStat OpenFolder::Stat(const std::string& relative) const {
   return FromStat(st);
 }
 
+FileStat OpenFolder::StatBelow(const fs::path& path) const {
+  const std::string& folder = path_.native();
+  const std::string& full = path.native();
+  if (fd_ < 0 || folder.empty() || full.size() <= folder.size() + 1 ||
+      full.compare(0, folder.size(), folder) != 0 ||
+      (folder.back() != '/' && full[folder.size()] != '/')) {
+    return StatFile(path);
+  }
+  const char* relative = full.c_str() + folder.size() + (folder.back() == '/' ? 0 : 1);
+  if (*relative == '/' || std::strstr(relative, "..") != nullptr) return StatFile(path);
+  struct stat st {};
+  if (::fstatat(fd_, relative, &st, 0) != 0) return {};
+  return FromStat(st);
+}
+
 StatusOr<std::string> ReadFile(const fs::path& path, size_t spare_capacity, FileStat* identity) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) {

@@ -36,6 +36,9 @@ class OpenFolder {
   OpenFolder& operator=(const OpenFolder&) = delete;
   // StatFile of `path / relative`; without the folder (it could not be opened), by full path.
   FileStat Stat(const std::string& relative) const;
+  // StatFile of `path`, looked up from the folder when it lies below it (fewer path components
+  // for the kernel to walk than from the root).
+  FileStat StatBelow(const std::filesystem::path& path) const;
 
  private:
   std::filesystem::path path_;

@@ -15,8 +15,11 @@ class Hasher {
  public:
   Hasher();
   ~Hasher();
-  Hasher(const Hasher&) = delete;
+  // A copy continues from the same state: what a shared prefix was hashed into once.
+  Hasher(const Hasher& other);
   Hasher& operator=(const Hasher&) = delete;
+  // Forgets what was hashed and continues from `prefix`'s state, reusing this one's memory.
+  void ContinueFrom(const Hasher& prefix);
 
   Hasher& AddField(std::string_view bytes);
   Hasher& AddRaw(const void* data, size_t size);

@@ -11,21 +11,36 @@ namespace giftprep {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-std::string FingerprintParts::Fingerprint() const {
-  Hasher h;
-  h.AddField("giftprep.fingerprint/1").AddField(stage).AddField(std::to_string(code_version));
-  h.AddField(schema_version);
-  h.AddField("config").AddField(std::to_string(config.size()));
-  for (const auto& [k, v] : config) h.AddField(k).AddField(v);
+FingerprintPrefix::FingerprintPrefix(const FingerprintParts& declared) {
+  Hasher& h = declared_;
+  h.AddField("giftprep.fingerprint/1").AddField(declared.stage);
+  h.AddField(std::to_string(declared.code_version));
+  h.AddField(declared.schema_version);
+  h.AddField("config").AddField(std::to_string(declared.config.size()));
+  for (const auto& [k, v] : declared.config) h.AddField(k).AddField(v);
+}
+
+std::string FingerprintPrefix::Finish(const Pairs& upstream, std::string_view source_digest,
+                                      std::string_view episodes_digest, const Pairs& inputs) const {
+  thread_local Hasher h;  // a worker checks thousands of items: no state allocated for each
+  h.ContinueFrom(declared_);
   h.AddField("upstream").AddField(std::to_string(upstream.size()));
   for (const auto& [k, v] : upstream) h.AddField(k).AddField(v);
   h.AddField(source_digest).AddField(episodes_digest);
   // Added only when present, so the fingerprints of stages without extra inputs are unchanged.
   if (!inputs.empty()) {
     h.AddField("inputs").AddField(std::to_string(inputs.size()));
-    for (const auto& [path, in] : inputs) h.AddField(path).AddField(in.digest);
+    for (const auto& [path, digest] : inputs) h.AddField(path).AddField(digest);
   }
   return h.HexDigest();
+}
+
+std::string FingerprintParts::Fingerprint() const {
+  FingerprintPrefix::Pairs up(upstream.begin(), upstream.end());
+  FingerprintPrefix::Pairs in;
+  in.reserve(inputs.size());
+  for (const auto& [path, record] : inputs) in.emplace_back(path, record.digest);
+  return FingerprintPrefix(*this).Finish(up, source_digest, episodes_digest, in);
 }
 
 std::string OutputDigest(const std::vector<OutputRecord>& outputs) {

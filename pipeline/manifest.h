@@ -9,9 +9,12 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <string_view>
+#include <utility>
 #include <vector>
 
 #include "pipeline/fs.h"
+#include "pipeline/hash.h"
 #include "pipeline/status.h"
 
 namespace giftprep {
@@ -38,6 +41,21 @@ struct FingerprintParts {
   std::map<std::string, OutputRecord> inputs;
 
   std::string Fingerprint() const;
+};
+
+// A fingerprint hashed in two steps: the declared parts (stage, versions, config) once, then for
+// each episode what differs between episodes. Equal to FingerprintParts::Fingerprint; a no-op
+// make checks 60,000 items with it without re-hashing the configuration of each.
+class FingerprintPrefix {
+ public:
+  using Pairs = std::vector<std::pair<std::string_view, std::string_view>>;
+  explicit FingerprintPrefix(const FingerprintParts& declared);
+  // `upstream` (stage, output digest) and `inputs` (path, digest) sorted by their first.
+  std::string Finish(const Pairs& upstream, std::string_view source_digest,
+                     std::string_view episodes_digest, const Pairs& inputs) const;
+
+ private:
+  Hasher declared_;
 };
 
 struct StageRecord {

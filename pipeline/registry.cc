@@ -39,7 +39,7 @@ class FilesSourceAdapter : public SourceAdapter {
     auto add = [&](const fs::path& file, const fs::path& rel) {
       fs::path stem = rel;
       stem.replace_extension();
-      out.push_back({name + "/" + stem.generic_string(), name, file, source});
+      out.push_back({name + "/" + stem.generic_string(), file, "", nullptr});
     };
     if (fs::is_regular_file(path, ec)) {
       add(path, path.filename());

@@ -2,6 +2,36 @@
 
 namespace giftprep {
 
+std::shared_ptr<const EpisodeSource> EpisodeSource::Make(std::string name, nlohmann::json config,
+                                                         std::filesystem::path workspace_root) {
+  auto source = std::make_shared<EpisodeSource>();
+  source->name = std::move(name);
+  source->kind = config.is_object() ? config.value("kind", std::string()) : std::string();
+  source->config_text = config.dump();
+  source->config = std::move(config);
+  source->workspace_root = std::move(workspace_root);
+  return source;
+}
+
+namespace {
+const EpisodeSource& NoSource() {
+  static const EpisodeSource none;
+  return none;
+}
+}  // namespace
+
+const std::string& EpisodeRef::source_name() const { return (source ? *source : NoSource()).name; }
+const std::string& EpisodeRef::source_kind() const { return (source ? *source : NoSource()).kind; }
+const nlohmann::json& EpisodeRef::source_config() const {
+  return (source ? *source : NoSource()).config;
+}
+const std::string& EpisodeRef::source_config_text() const {
+  return (source ? *source : NoSource()).config_text;
+}
+const std::filesystem::path& EpisodeRef::workspace_root() const {
+  return (source ? *source : NoSource()).workspace_root;
+}
+
 const nlohmann::json& LookupDotted(const nlohmann::json& root, const std::string& dotted_key) {
   static const nlohmann::json kNull;
   const nlohmann::json* cur = &root;

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <filesystem>
 #include <map>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -44,16 +45,35 @@ struct StageInfo {
   }
 };
 
+// One `sources[]` entry of the workspace, shared by all of its episodes: a workspace of 100,000
+// episodes holds it once, not once per episode.
+struct EpisodeSource {
+  std::string name;         // `sources[].name`
+  std::string kind;         // `sources[].kind`
+  nlohmann::json config;    // the resolved entry
+  std::string config_text;  // config.dump(): what stages that read the source fingerprint
+  // The workspace folder: relative paths in `config` are taken relative to it.
+  std::filesystem::path workspace_root;
+
+  static std::shared_ptr<const EpisodeSource> Make(std::string name, nlohmann::json config,
+                                                   std::filesystem::path workspace_root);
+};
+
 struct EpisodeRef {
-  std::string id;           // "<source>/<demo>"
-  std::string source_name;  // the `sources[].name` it came from
+  std::string id;  // "<source>/<demo>"
   std::filesystem::path source_path;
-  nlohmann::json source_config;  // the resolved `sources[]` entry
   // What the episode is inside `source_path` when a file holds several (an HDF5 demo group such
   // as "demo_3"); empty when the file is the episode.
   std::string item;
-  // The workspace folder: relative paths in `source_config` are taken relative to it.
-  std::filesystem::path workspace_root;
+  // The `sources[]` entry it came from (set by the workspace once an adapter has listed it).
+  std::shared_ptr<const EpisodeSource> source;
+
+  // Of `source`; empty values while it is unset.
+  const std::string& source_name() const;
+  const std::string& source_kind() const;
+  const nlohmann::json& source_config() const;
+  const std::string& source_config_text() const;
+  const std::filesystem::path& workspace_root() const;
 };
 
 // What a stage sees of an upstream stage's committed outputs for one episode.
@@ -113,6 +133,11 @@ struct DatasetEpisode {
   bool ok = true;  // false: an upstream stage failed for it (error says why)
   std::string error;
   std::map<std::string, UpstreamOutputs> upstream;
+  // False when the stage's last successful run (whose outputs are DatasetContext::previous) saw
+  // this episode with the same upstream outputs, and the stage's code and configuration are the
+  // same: what that run made of the episode can be reused, so a stage over 100,000 episodes
+  // needs to read only the ones that changed.
+  bool changed = true;
 };
 
 struct DatasetContext {

@@ -3,6 +3,8 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <map>
+#include <memory>
 #include <optional>
 #include <set>
 
@@ -194,26 +196,35 @@ StatusOr<Workspace> OpenWorkspace(const fs::path& dir_or_file, const Registry& r
   ws.state_dir = ws.root / ".giftprep";
   ws.output_dir = ws.root / ws.config["output_dir"].get<std::string>();
 
-  std::set<std::string> seen;
+  std::map<const EpisodeSource*, std::string> field_of;  // for the duplicate-id message
   for (size_t i = 0; i < ws.config["sources"].size(); ++i) {
     const json& source = ws.config["sources"][i];
     const std::string field = ws.config_path.string() + ": sources[" + std::to_string(i) + "]";
     const SourceAdapter* adapter = registry.FindSourceAdapter(source["kind"].get<std::string>());
     const fs::path path = (ws.root / source["path"].get<std::string>()).lexically_normal();
     GP_ASSIGN_OR_RETURN(std::vector<EpisodeRef> refs, adapter->List(source, path, field));
+    std::shared_ptr<const EpisodeSource> shared =
+        EpisodeSource::Make(source["name"].get<std::string>(), source, ws.root);
+    field_of[shared.get()] = field;
+    ws.episodes.reserve(ws.episodes.size() + refs.size());
     for (auto& ref : refs) {
-      ref.workspace_root = ws.root;
       if (Status s = ValidateEpisodeId(ref.id); !s.ok()) {
         return InvalidInput(field + ": " + ref.source_path.string() + ": " + s.message());
       }
-      if (!seen.insert(ref.id).second) {
-        return InvalidInput(field + ": episode id '" + ref.id + "' appears twice");
-      }
+      ref.source = shared;
       ws.episodes.push_back(std::move(ref));
     }
   }
   std::sort(ws.episodes.begin(), ws.episodes.end(),
             [](const EpisodeRef& a, const EpisodeRef& b) { return a.id < b.id; });
+  // Sorted, so a repeated id sits next to itself.
+  const auto repeated =
+      std::adjacent_find(ws.episodes.begin(), ws.episodes.end(),
+                         [](const EpisodeRef& a, const EpisodeRef& b) { return a.id == b.id; });
+  if (repeated != ws.episodes.end()) {
+    return InvalidInput(field_of[repeated->source.get()] + ": episode id '" + repeated->id +
+                        "' appears twice");
+  }
   return ws;
 }
 

@@ -450,7 +450,7 @@ class RgbdSourceAdapter : public SourceAdapter {
     for (const fs::path& file : found) {
       const fs::path rel = file.parent_path().lexically_relative(path);
       const std::string id = rel == "." ? name : name + "/" + rel.generic_string();
-      out.push_back({id, name, file, source, "", {}});
+      out.push_back({id, file, "", nullptr});
     }
     return out;
   }
@@ -676,7 +676,7 @@ StatusOr<episode::EpisodeDoc> EpisodeDocOf(const EpisodeContext& ctx, const Fold
   const int64_t T = f.frames;
   episode::EpisodeDoc doc;
   doc.episode_id = ep.id;
-  doc.source = {episode::WorkspaceRelative(ep.source_path, ep.workspace_root),
+  doc.source = {episode::WorkspaceRelative(ep.source_path, ep.workspace_root()),
                 ctx.source_digest,
                 "rgbd_episode",
                 f.episode_name,
@@ -686,7 +686,7 @@ StatusOr<episode::EpisodeDoc> EpisodeDocOf(const EpisodeContext& ctx, const Fold
   doc.fps = f.fps;
   doc.success_from = "none";
   doc.filters = {false, false, std::nullopt, T, T};
-  doc.instruction = ep.source_config.value("instruction", "");
+  doc.instruction = ep.source_config().value("instruction", "");
   if (doc.instruction.empty()) doc.instruction = f.instruction;
   doc.entities_from = "episode.json objects";
   bool any_relevant = false;
@@ -694,7 +694,7 @@ StatusOr<episode::EpisodeDoc> EpisodeDocOf(const EpisodeContext& ctx, const Fold
   for (size_t i = 0; i < f.objects.size(); ++i) {
     GP_ASSIGN_OR_RETURN(
         episode::EntityDoc d,
-        ObjectEntity(e["objects"][i], f.objects[i], f.meshes[i], any_relevant, ep.workspace_root,
+        ObjectEntity(e["objects"][i], f.objects[i], f.meshes[i], any_relevant, ep.workspace_root(),
                      ep.source_path.string() + ": objects[" + std::to_string(i) + "]"));
     d.instance_id = static_cast<int>(i + 1);
     d.visible_frames = stats.visible_frames[i];
@@ -732,7 +732,7 @@ StatusOr<episode::EpisodeDoc> EpisodeDocOf(const EpisodeContext& ctx, const Fold
 
 Status IngestStage::RunEpisode(EpisodeContext& ctx) {
   const EpisodeRef& ep = ctx.episode;
-  GP_ASSIGN_OR_RETURN(Folder f, ReadFolder(ep.source_path, ep.source_config));
+  GP_ASSIGN_OR_RETURN(Folder f, ReadFolder(ep.source_path, ep.source_config()));
   GP_ASSIGN_OR_RETURN(auto masks, OpenMaskReader(f.dir, f.masks, f.objects, f.frames, f.width,
                                                  f.height, ep.source_path.string() + ": masks"));
   GP_ASSIGN_OR_RETURN(const ImageStats stats,

@@ -298,7 +298,7 @@ Status ObjectPosesStage::RunEpisode(EpisodeContext& ctx) {
   GP_ASSIGN_OR_RETURN(SafetensorsFile frames, SafetensorsFile::Open(artifact->frames_path));
   GP_ASSIGN_OR_RETURN(SafetensorsFile views, SafetensorsFile::Open(artifact->views_path));
   GP_ASSIGN_OR_RETURN(const EpisodeInput input,
-                      EstimatorInputOf(doc, v, frames, views, ctx.episode.workspace_root));
+                      EstimatorInputOf(doc, v, frames, views, ctx.episode.workspace_root()));
   auto estimated = EstimateEpisode(input, options, [&ctx](uint64_t done, uint64_t total) {
     ctx.sink.ReportProgress(done, total, "object-frames");
   });

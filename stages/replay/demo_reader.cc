@@ -32,12 +32,12 @@ std::vector<std::string> DemoSourceKinds() {
 }
 
 StatusOr<DemoRecord> ReadDemo(const EpisodeRef& episode, bool stored_images) {
-  const std::string kind = episode.source_config.value("kind", std::string());
+  const std::string& kind = episode.source_kind();
   for (const ReaderEntry& r : kReaders) {
     if (kind == r.source_kind) return r.read(episode, stored_images);
   }
-  return InvalidInput("sources." + episode.source_name + ".kind: replay has no demo reader for '" +
-                      kind + "'");
+  return InvalidInput("sources." + episode.source_name() +
+                      ".kind: replay has no demo reader for '" + kind + "'");
 }
 
 }  // namespace giftprep::replay

@@ -170,8 +170,8 @@ struct SceneEntities {
 StatusOr<SceneEntities> ResolveEntities(const EpisodeRef& ep, const SourceFile& src,
                                         const mjModel* m, const ReplayOptions& opt,
                                         const std::string& label, OutputSink& sink) {
-  const json& src_cfg = ep.source_config;
-  const std::string src_field = "sources." + ep.source_name;
+  const json& src_cfg = ep.source_config();
+  const std::string src_field = "sources." + ep.source_name();
   SceneEntities out;
   out.instruction = src_cfg.value("instruction", "");
   if (out.instruction.empty()) out.instruction = src.instruction;
@@ -541,7 +541,7 @@ episode::EpisodeDoc EpisodeDocOf(const EpisodeContext& ctx, const ReplayOptions&
   const size_t A = entities.end_effectors.size();
   episode::EpisodeDoc doc;
   doc.episode_id = ep.id;
-  doc.source = {episode::WorkspaceRelative(ep.source_path, ep.workspace_root),
+  doc.source = {episode::WorkspaceRelative(ep.source_path, ep.workspace_root()),
                 ctx.source_digest,
                 r.record.source.layout,
                 ep.item,
@@ -649,14 +649,14 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
   const size_t E = entities.num_scene_entities;
   const size_t A = entities.end_effectors.size();
 
-  const std::string convention_cfg = ep.source_config.value("image_convention", "auto");
+  const std::string convention_cfg = ep.source_config().value("image_convention", "auto");
   const std::string convention = convention_cfg != "auto"       ? convention_cfg
                                  : src.image_convention.empty() ? "opengl"
                                                                 : src.image_convention;
   GP_ASSIGN_OR_RETURN(std::vector<ViewLayout> views,
                       ResolveViews(ModelCameras(m), src,
-                                   ep.source_config.value("cameras", std::vector<std::string>{}),
-                                   "sources." + ep.source_name, opt.cameras, label));
+                                   ep.source_config().value("cameras", std::vector<std::string>{}),
+                                   "sources." + ep.source_name(), opt.cameras, label));
   const size_t V = views.size();
 
   GP_ASSIGN_OR_RETURN(
@@ -716,15 +716,15 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
 }  // namespace
 
 ModelLoadOptions ReplayModelLoadOptions(const EpisodeRef& ep) {
-  const json& src_cfg = ep.source_config;
+  const json& src_cfg = ep.source_config();
   ModelLoadOptions load;
   for (const auto& root : src_cfg.value("asset_roots", std::vector<std::string>{})) {
-    load.asset_roots.push_back((ep.workspace_root / root).lexically_normal().string());
+    load.asset_roots.push_back((ep.workspace_root() / root).lexically_normal().string());
   }
   if (load.asset_roots.empty()) load.asset_roots.push_back(ep.source_path.parent_path().string());
   load.missing_assets = src_cfg.value("missing_assets", "error");
   load.size_limit = kReplaySizeLimit;
-  load.source_field = "sources." + ep.source_name;
+  load.source_field = "sources." + ep.source_name();
   return load;
 }
 

@@ -104,11 +104,11 @@ class SimHdf5SourceAdapter : public SourceAdapter {
       const std::string task = TaskName(file, rel);
       auto opened = OpenSource(file.string());
       if (!opened.ok() || opened->demos.empty()) {
-        out.push_back({name + "/" + task, name, file, source, "", {}});
+        out.push_back({name + "/" + task, file, "", nullptr});
         continue;
       }
       for (const SourceDemo& demo : opened->demos) {
-        out.push_back({name + "/" + task + "/" + demo.name, name, file, source, demo.name, {}});
+        out.push_back({name + "/" + task + "/" + demo.name, file, demo.name, nullptr});
       }
     }
     return out;

@@ -100,7 +100,7 @@ class TeacherFeaturesStage : public Stage {
     auto opt = ParseTeacherFeaturesOptions(LookupDotted(config, "teacher_features"));
     if (!opt.ok() || opt->teacher != "precomputed") return {};
     PrecomputedTeacherOptions p = opt->precomputed;
-    p.workspace_root = episode.workspace_root;
+    p.workspace_root = episode.workspace_root();
     return {p.PathFor(episode.id)};
   }
   Status RunEpisode(EpisodeContext& ctx) override;
@@ -124,8 +124,8 @@ Status TeacherFeaturesStage::RunEpisode(EpisodeContext& ctx) {
   const episode::EpisodeDoc& episode_doc = artifact->doc;
   GP_ASSIGN_OR_RETURN(TeacherFeaturesOptions o,
                       ParseTeacherFeaturesOptions(ctx.Option("teacher_features")));
-  o.external.working_dir = ctx.episode.workspace_root;
-  o.precomputed.workspace_root = ctx.episode.workspace_root;
+  o.external.working_dir = ctx.episode.workspace_root();
+  o.precomputed.workspace_root = ctx.episode.workspace_root();
   const int64_t T = episode_doc.NumFrames();
   GP_ASSIGN_OR_RETURN(SafetensorsFile frames, SafetensorsFile::Open(artifact->frames_path));
   GP_ASSIGN_OR_RETURN(SafetensorsFile images, SafetensorsFile::Open(artifact->views_path));

@@ -115,11 +115,11 @@ inline Status IngestPackedFolder(std::string_view input, const std::filesystem::
 
   EpisodeRef ref;
   ref.id = "recordings/ep";
-  ref.source_name = "recordings";
   ref.source_path = folder / "episode.json";
-  ref.source_config = {
-      {"name", "recordings"}, {"kind", "rgbd_episode"}, {"path", "source"}, {"instruction", ""}};
-  ref.workspace_root = root;
+  ref.source = EpisodeSource::Make(
+      "recordings",
+      {{"name", "recordings"}, {"kind", "rgbd_episode"}, {"path", "source"}, {"instruction", ""}},
+      root);
   const json config = {{"ingest", json::object()}};
   const std::map<std::string, UpstreamOutputs> upstream;
   rgbd_detail::ScratchSink sink(root / "out");

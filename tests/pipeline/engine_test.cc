@@ -115,6 +115,39 @@ TEST_F(EngineTest, KeepGoingBuildsTheRestAndDatasetSeesTheFailure) {
             std::string::npos);
 }
 
+// A dataset stage learns which episodes changed since its last successful run, so it need read
+// only those; a change of its code (or configuration) or a failed last run makes them all changed.
+TEST_F(EngineTest, ADatasetStageRereadsOnlyTheEpisodesThatChanged) {
+  using testing::SummaryEpisodesRead;
+  Make();
+  const std::vector<std::string> all = {"demos/ep_00", "demos/ep_01", "demos/ep_02", "demos/ep_03"};
+  EXPECT_EQ(SummaryEpisodesRead(), all) << "first run: every episode is new";
+  const std::string first_index = testing::ReadText(ws_->output_dir / "summary" / "index.txt");
+
+  testing::WriteText(dir_.path() / "data" / "ep_02.txt", "toy episode 2, edited\n");
+  EXPECT_EQ(Make().built, 3u + 1);
+  EXPECT_EQ(SummaryEpisodesRead(), std::vector<std::string>{"demos/ep_02"});
+  testing::WriteText(dir_.path() / "data" / "ep_02.txt", "toy episode 2\n");
+  EXPECT_EQ(Make().built, 3u + 1);
+  EXPECT_EQ(SummaryEpisodesRead(), std::vector<std::string>{"demos/ep_02"});
+  EXPECT_EQ(testing::ReadText(ws_->output_dir / "summary" / "index.txt"), first_index)
+      << "reused lines and reread ones make what a full run makes";
+
+  ::setenv("GIFTPREP_TEST_CODE_VERSION", "summary:7", 1);
+  Reload();
+  EXPECT_EQ(Make().built, 1u);
+  EXPECT_EQ(SummaryEpisodesRead(), all) << "new code: nothing of the last run is reused";
+  ::unsetenv("GIFTPREP_TEST_CODE_VERSION");
+
+  ::setenv("GIFTPREP_TEST_FAIL", "summary:dataset", 1);
+  Reload();
+  EXPECT_EQ(Make().failed, 1u);
+  ::unsetenv("GIFTPREP_TEST_FAIL");
+  EXPECT_EQ(Make().built, 1u);
+  EXPECT_EQ(SummaryEpisodesRead(), all) << "after a failed run: nothing is reused";
+  EXPECT_EQ(testing::ReadText(ws_->output_dir / "summary" / "index.txt"), first_index);
+}
+
 // An error message quoting bytes that are not UTF-8 (a corrupt file's name or content) is recorded
 // with U+FFFD in their place; it once aborted the engine while writing the failure record, so that
 // every rerun of make -k died and the dataset stages were never built.

@@ -6,6 +6,8 @@
 #include <chrono>
 #include <cstdlib>
 #include <fstream>
+#include <map>
+#include <sstream>
 #include <thread>
 
 #include "pipeline/fs.h"
@@ -128,11 +130,28 @@ class SummaryStage : public Stage {
     info_.scope = StageScope::kDataset;
   }
   const StageInfo& Info() const override { return info_; }
+  // Incremental, as a dataset stage over many episodes should be: the line of an episode whose
+  // inputs did not change since the last run is taken from that run's index.txt, and only the
+  // others are read.
   Status RunDataset(DatasetContext& ctx) override {
     MaybeSleep();
     if (ShouldFail("summary", "dataset")) return {StatusCode::kStageFailed, "injected failure"};
+    std::map<std::string, std::string> last_lines;
+    if (const std::filesystem::path last = ctx.previous.Find("index.txt"); !last.empty()) {
+      GP_ASSIGN_OR_RETURN(std::string last_text, ReadFile(last));
+      std::istringstream lines(last_text);
+      for (std::string line; std::getline(lines, line);) {
+        last_lines[line.substr(0, line.find(' '))] = line + "\n";
+      }
+    }
     std::string text;
+    std::vector<std::string> read;
     for (const auto& e : ctx.episodes) {
+      if (auto it = last_lines.find(e.episode.id); !e.changed && it != last_lines.end()) {
+        text += it->second;
+        continue;
+      }
+      read.push_back(e.episode.id);
       if (!e.ok) {
         text += e.episode.id + " FAILED " + e.error + "\n";
         continue;
@@ -140,6 +159,7 @@ class SummaryStage : public Stage {
       GP_ASSIGN_OR_RETURN(std::string d, HashFile(e.upstream.at(upstream_).Find("out.txt")));
       text += e.episode.id + " " + d + "\n";
     }
+    SummaryEpisodesRead() = std::move(read);
     return WriteText(ctx.Output("index.txt"), text);
   }
 
@@ -258,6 +278,11 @@ std::unique_ptr<Stage> MakeArtifactReaderStage(std::string name, std::vector<std
 
 std::unique_ptr<Stage> MakeArtifactIndexStage(std::string name, std::vector<std::string> upstream) {
   return std::make_unique<ArtifactIndexStage>(std::move(name), std::move(upstream));
+}
+
+std::vector<std::string>& SummaryEpisodesRead() {
+  static std::vector<std::string> read;
+  return read;
 }
 
 Status RegisterTestStages(Registry& registry) {

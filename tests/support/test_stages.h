@@ -21,6 +21,9 @@ namespace giftprep::testing {
 // Default layout: alpha (reads the source; config alpha.factor) -> beta (config beta.offset)
 // -> gamma, and the dataset stage `summary` over gamma.
 [[nodiscard]] Status RegisterTestStages(Registry& registry);
+// The episodes the last run of `summary` in this process read (the others it took from its last
+// index.txt, their inputs unchanged).
+std::vector<std::string>& SummaryEpisodesRead();
 
 // Parts for registries with several source kinds, which each test assembles itself.
 //

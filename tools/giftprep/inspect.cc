@@ -27,8 +27,7 @@ EpisodeRef EpisodeOfFile(const fs::path& file, const std::optional<Workspace>& w
     }
   }
   EpisodeRef e;
-  e.source_name = "(none)";
-  e.source_config = json::object();  // no source entry: every option takes its default
+  e.source = EpisodeSource::Make("(none)", json::object(), {});  // every option its default
   e.source_path = fs::absolute(file, ec);
   e.item = demo;
   return e;
@@ -47,8 +46,8 @@ json DescribeModel(const fs::path& path, const std::string& demo,
   const EpisodeRef episode = EpisodeOfFile(path, workspace, demo);
   replay::ModelLoadOptions options = replay::ReplayModelLoadOptions(episode);
   // A file no source lists: the fix names the entry a workspace would give it.
-  if (episode.source_config.empty()) options.source_field = "sources.<name>";
-  out["source"] = episode.source_name;
+  if (episode.source_config().empty()) options.source_field = "sources.<name>";
+  out["source"] = episode.source_name();
   out["asset_roots"] = options.asset_roots;
   out["missing_assets"] = options.missing_assets;
   StatusOr<replay::LoadedModel> model = replay::LoadModel(xml->xml, options, xml->origin);

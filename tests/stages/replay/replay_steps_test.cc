@@ -15,16 +15,15 @@ namespace {
 TEST(DemoReader, EachSourceKindHasItsReader) {
   EXPECT_EQ(DemoSourceKinds(), std::vector<std::string>{"sim_hdf5"});
   EpisodeRef ep;
-  ep.source_name = "robocasa";
   ep.source_path = "/nonexistent/dataset";
-  ep.source_config = {{"kind", "lerobot"}};
+  ep.source = EpisodeSource::Make("robocasa", {{"kind", "lerobot"}}, {});
   auto other = ReadDemo(ep, false);
   ASSERT_FALSE(other.ok());
   EXPECT_EQ(other.status().message(),
             "sources.robocasa.kind: replay has no demo reader for 'lerobot'");
   // sim_hdf5: a file listed without a demo group (it did not open as a demo file) is refused
   // with the reason it did not open.
-  ep.source_config = {{"kind", "sim_hdf5"}};
+  ep.source = EpisodeSource::Make("robocasa", {{"kind", "sim_hdf5"}}, {});
   auto no_demo = ReadDemo(ep, false);
   ASSERT_FALSE(no_demo.ok());
   EXPECT_EQ(no_demo.status().message(), "/nonexistent/dataset: no such file");
