@@ -103,8 +103,9 @@ struct EpisodeState {
   // `record` is exactly what the record file of identity `record_identity` holds.
   bool record_synced = false;
   FileStat record_identity;
-  // Settled from the workspace index alone: every stage fresh, and no `record` in memory (what
-  // dependents read of it comes from the index).
+  // Settled from the workspace index alone: every stage that applies is fresh, with neither a
+  // `record` nor `outcomes` in memory (what dependents read of it comes from the index), so a
+  // no-op over 100,000 episodes holds neither.
   bool from_index = false;
   std::optional<IndexEntry> stored_entry;  // the index entry of the record this run wrote
   std::map<std::string, Outcome> outcomes;
@@ -273,7 +274,7 @@ class Runner {
         !manifest_dir_.Stat(ep.ref->id + ".json").SameIdentity(entry.record)) {
       return false;
     }
-    std::map<std::string, Outcome> outcomes;
+    std::vector<const IndexStage*> fresh;  // the stages found fresh so far, upstream first
     for (size_t p = 0; p < plans_.size(); ++p) {
       const StagePlan& plan = plans_[p];
       if (plan.info->scope != StageScope::kPerEpisode) continue;
@@ -283,23 +284,29 @@ class Runner {
         continue;
       }
       if (!st || !st->ok || (plan.forced && selected) ||
-          !IndexedStageFresh(ep, p, entry, *st, outcomes)) {
+          !IndexedStageFresh(ep, p, entry, *st, fresh)) {
         return false;
       }
-      outcomes[plan.info->name] = {ItemState::kFresh, {}, st->output_digest, false};
+      fresh.push_back(st);
     }
-    // No record in memory: a dataset stage that runs reads the outputs from the index again, so
-    // a no-op over 100,000 episodes holds no records at all.
-    ep.outcomes = std::move(outcomes);
     ep.from_index = true;
     return true;
+  }
+
+  // The output digest of stage `up` of an episode settled from the index.
+  std::string IndexedDigest(const EpisodeState& ep, const std::string& up) const {
+    thread_local IndexEntry entry;
+    if (!index_->FindInto(ep.ref->id, entry)) return "";
+    const IndexStage* st = FindIndexStage(entry, up);
+    return st ? st->output_digest : "";
   }
 
   // What the index says of an episode's committed outputs of `up` (settled from the index).
   UpstreamOutputs IndexedOutputs(const EpisodeState& ep, const StageInfo& up) const {
     StageRecord r;
-    if (std::optional<IndexEntry> entry = index_->Find(ep.ref->id)) {
-      if (const IndexStage* st = FindIndexStage(*entry, up.name)) {
+    thread_local IndexEntry entry;
+    if (index_->FindInto(ep.ref->id, entry)) {
+      if (const IndexStage* st = FindIndexStage(entry, up.name)) {
         r.outputs = st->outputs;
         r.output_digest = st->output_digest;
       }
@@ -318,8 +325,7 @@ class Runner {
   // case where nothing needs re-hashing. Outputs are looked at last: their stats are most of a
   // no-op's system time, and a changed fingerprint makes them moot.
   bool IndexedStageFresh(const EpisodeState& ep, size_t plan_index, const IndexEntry& entry,
-                         const IndexStage& st,
-                         const std::map<std::string, Outcome>& outcomes) const {
+                         const IndexStage& st, const std::vector<const IndexStage*>& fresh) const {
     const StagePlan& plan = plans_[plan_index];
     std::string_view source_digest;
     if (plan.info->reads_source) {
@@ -332,9 +338,10 @@ class Runner {
     FingerprintPrefix::Pairs upstream;
     for (const StageInfo* up : sorted_upstream_[plan_index]) {
       if (!AppliesTo(*up, *ep.ref)) continue;
-      auto it = outcomes.find(up->name);
-      if (it == outcomes.end()) return false;
-      upstream.emplace_back(up->name, it->second.output_digest);
+      auto it = std::find_if(fresh.begin(), fresh.end(),
+                             [&](const IndexStage* f) { return f->name == up->name; });
+      if (it == fresh.end()) return false;
+      upstream.emplace_back(up->name, (*it)->output_digest);
     }
     FingerprintPrefix::Pairs inputs;
     std::vector<std::string> keys;
@@ -838,6 +845,7 @@ class Runner {
 
   // True when every upstream item of `ep` still pending is one this (dry) run would build.
   static bool PendingUpstreamPlanned(const EpisodeState& ep, const StagePlan& plan) {
+    if (ep.from_index) return true;  // nothing pending
     for (const StageInfo* up : plan.episode_upstream) {
       if (!AppliesTo(*up, *ep.ref)) continue;
       const Outcome& uo = ep.outcomes.at(up->name);
@@ -855,6 +863,11 @@ class Runner {
     one.AddField(ep.ref->id);
     for (const StageInfo* up : plan.episode_upstream) {
       if (!AppliesTo(*up, *ep.ref)) continue;
+      if (ep.from_index) {
+        one.AddField(up->name).AddField(IndexedDigest(ep, up->name));
+        if (given) input.upstream[up->name] = IndexedOutputs(ep, *up);
+        continue;
+      }
       const Outcome& uo = ep.outcomes.at(up->name);
       if (uo.state == ItemState::kFresh) {
         one.AddField(up->name).AddField(uo.output_digest);
@@ -1129,16 +1142,32 @@ std::vector<size_t> SelectedFirst(const std::vector<bool>& selected) {
   return order;
 }
 
+// Counts the item into `summary` when given; lists it otherwise, and when it is not fresh.
+void AddItem(ItemStatus item, StatusSummary* summary, std::vector<ItemStatus>& items) {
+  if (summary) {
+    auto [counts, first] = summary->counts.try_emplace(item.stage);
+    if (first) summary->stages.push_back(item.stage);
+    ++counts->second[item.state];
+    if (item.state == ItemState::kFresh) return;
+  }
+  items.push_back(std::move(item));
+}
+
 // The per-episode items of the selected episodes, stage by stage.
-std::vector<ItemStatus> EpisodeItems(const std::vector<StagePlan>& plans, const Catalog& catalog) {
+std::vector<ItemStatus> EpisodeItems(const std::vector<StagePlan>& plans, const Catalog& catalog,
+                                     StatusSummary* summary) {
   std::vector<ItemStatus> items;
   for (const auto& plan : plans) {
     if (plan.info->scope != StageScope::kPerEpisode) continue;
     for (size_t i = 0; i < catalog.episodes.size(); ++i) {
       const EpisodeState& ep = catalog.episodes[i];
       if (!catalog.selected[i] || !AppliesTo(*plan.info, *ep.ref)) continue;
+      if (ep.from_index) {
+        AddItem({plan.info->name, ep.ref->id, ItemState::kFresh, {}}, summary, items);
+        continue;
+      }
       const Outcome& o = ep.outcomes.at(plan.info->name);
-      items.push_back({plan.info->name, ep.ref->id, o.state, o.reasons});
+      AddItem({plan.info->name, ep.ref->id, o.state, o.reasons}, summary, items);
     }
   }
   return items;
@@ -1388,9 +1417,10 @@ std::string MakeRun::ProcessEpisode(EpisodeState& ep, bool selected) {
 void MakeRun::CountFreshEpisode(const EpisodeState& ep) {
   {
     std::lock_guard<std::mutex> lock(mu_);
-    for (const auto& [stage, outcome] : ep.outcomes) {
+    for (const auto& plan : runner_.plans()) {  // settled from the index: every stage fresh
+      if (plan.info->scope != StageScope::kPerEpisode || !AppliesTo(*plan.info, *ep.ref)) continue;
       ++summary_.up_to_date;
-      ++up_to_date_per_stage_[stage];
+      ++up_to_date_per_stage_[plan.info->name];
     }
   }
   EpisodeDone();
@@ -1614,6 +1644,17 @@ MakeSummary MakeRun::Finish(Clock::time_point started) {
 }  // namespace
 
 StatusOr<std::vector<ItemStatus>> Engine::Status(const PlanOptions& options) const {
+  return Judge(options, nullptr);
+}
+
+StatusOr<StatusSummary> Engine::Summarize(const PlanOptions& options) const {
+  StatusSummary summary;
+  GP_ASSIGN_OR_RETURN(summary.not_fresh, Judge(options, &summary));
+  return summary;
+}
+
+StatusOr<std::vector<ItemStatus>> Engine::Judge(const PlanOptions& options,
+                                                StatusSummary* summary) const {
   GP_ASSIGN_OR_RETURN(std::vector<StagePlan> plans, BuildPlans(ws_, registry_, options));
   const bool dataset = HasDatasetStage(plans) && !options.shard.active();
   GP_ASSIGN_OR_RETURN(Catalog catalog, PrepareCatalog(ws_, options, dataset));
@@ -1629,7 +1670,7 @@ StatusOr<std::vector<ItemStatus>> Engine::Status(const PlanOptions& options) con
       ep.outcomes[plan.info->name] = runner.Evaluate(ep, plan, false, catalog.selected[i]).outcome;
     }
   }));
-  std::vector<ItemStatus> items = EpisodeItems(plans, catalog);
+  std::vector<ItemStatus> items = EpisodeItems(plans, catalog, summary);
   std::map<std::string, Outcome> dataset_outcomes;
   for (const auto& plan : plans) {
     if (plan.info->scope != StageScope::kDataset) continue;
@@ -1639,7 +1680,7 @@ StatusOr<std::vector<ItemStatus>> Engine::Status(const PlanOptions& options) con
     } else {
       o = runner.EvaluateDataset(catalog.episodes, plan, dataset_outcomes, true).ev.outcome;
     }
-    items.push_back({plan.info->name, "", o.state, o.reasons});
+    AddItem({plan.info->name, "", o.state, o.reasons}, summary, items);
     dataset_outcomes[plan.info->name] = o;
   }
   return items;

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <iosfwd>
+#include <map>
 #include <set>
 #include <string>
 #include <vector>
@@ -29,6 +30,15 @@ struct ItemStatus {
   std::string episode;  // empty for dataset stages
   ItemState state = ItemState::kNeverBuilt;
   std::vector<std::string> reasons;
+};
+
+// `status` without a listing of every item: the count of each state per stage (stages in plan
+// order) and the items that are not fresh. At 100,000 episodes the fresh items alone would be
+// 600,000 entries.
+struct StatusSummary {
+  std::vector<std::string> stages;
+  std::map<std::string, std::map<ItemState, size_t>> counts;
+  std::vector<ItemStatus> not_fresh;
 };
 
 struct PlanOptions {
@@ -80,6 +90,8 @@ class Engine {
 
   // Read-only: the state of every (stage, episode) in the plan, and of each dataset stage.
   [[nodiscard]] StatusOr<std::vector<ItemStatus>> Status(const PlanOptions& options) const;
+  // The same judgement, counted: fresh items are counted, not listed.
+  [[nodiscard]] StatusOr<StatusSummary> Summarize(const PlanOptions& options) const;
 
   // Builds what is stale. A failed item is recorded and counted; the returned status is an
   // error only when the run could not proceed (bad options, lock, unwritable workspace).
@@ -90,6 +102,10 @@ class Engine {
   [[nodiscard]] StatusOr<CleanResult> Clean(const CleanOptions& options) const;
 
  private:
+  // Status, with fresh items counted into `summary` instead of listed when it is given.
+  [[nodiscard]] StatusOr<std::vector<ItemStatus>> Judge(const PlanOptions& options,
+                                                        StatusSummary* summary) const;
+
   const Workspace& ws_;
   const Registry& registry_;
 };

@@ -166,9 +166,9 @@ int CmdStatus(const Common& common, const StatusArgs& a, Registry& registry) {
   PlanOptions opt;
   if (int rc = Report(FillPlan(a.targets, a.episodes, a.shard, opt)); rc) return rc;
   Engine engine(*ws, registry);
-  auto items = engine.Status(opt);
-  if (!items.ok()) return Report(items.status());
   if (a.json) {
+    auto items = engine.Status(opt);
+    if (!items.ok()) return Report(items.status());
     std::string buf;
     for (const auto& it : *items) {
       json j = {{"stage", it.stage}, {"state", ItemStateName(it.state)}, {"reasons", it.reasons}};
@@ -179,24 +179,20 @@ int CmdStatus(const Common& common, const StatusArgs& a, Registry& registry) {
     return 0;
   }
   // Per-stage counts, then (with --explain) one line per item that is not fresh.
-  std::vector<std::string> order;
-  std::map<std::string, std::map<ItemState, size_t>> counts;
-  for (const auto& it : *items) {
-    if (!counts.contains(it.stage)) order.push_back(it.stage);
-    ++counts[it.stage][it.state];
-  }
+  auto summary = engine.Summarize(opt);
+  if (!summary.ok()) return Report(summary.status());
   std::cout << ws->episodes.size() << " episodes in " << ws->config_path.filename().string()
             << "\n";
-  for (const auto& stage : order) {
+  for (const auto& stage : summary->stages) {
     std::cout << "  " << stage << ":";
     bool first = true;
-    for (const auto& [state, n] : counts[stage]) {
+    for (const auto& [state, n] : summary->counts.at(stage)) {
       std::cout << (first ? " " : ", ") << n << " " << ItemStateName(state);
       first = false;
     }
     std::cout << "\n";
   }
-  if (a.explain) PrintExplanation(*items);
+  if (a.explain) PrintExplanation(summary->not_fresh);
   return 0;
 }
 
