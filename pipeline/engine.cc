@@ -13,7 +13,9 @@
 #include <mutex>
 #include <optional>
 #include <random>
+#include <string_view>
 #include <thread>
+#include <unordered_set>
 
 #include "pipeline/fs.h"
 #include "pipeline/hash.h"
@@ -293,23 +295,12 @@ class Runner {
     return true;
   }
 
-  // The output digest of stage `up` of an episode settled from the index.
-  std::string IndexedDigest(const EpisodeState& ep, const std::string& up) const {
-    thread_local IndexEntry entry;
-    if (!index_->FindInto(ep.ref->id, entry)) return "";
-    const IndexStage* st = FindIndexStage(entry, up);
-    return st ? st->output_digest : "";
-  }
-
-  // What the index says of an episode's committed outputs of `up` (settled from the index).
-  UpstreamOutputs IndexedOutputs(const EpisodeState& ep, const StageInfo& up) const {
+  // What the index says of an episode's committed outputs of `up` (its entry's stage `st`).
+  UpstreamOutputs IndexedOutputs(const IndexStage* st, const StageInfo& up) const {
     StageRecord r;
-    thread_local IndexEntry entry;
-    if (index_->FindInto(ep.ref->id, entry)) {
-      if (const IndexStage* st = FindIndexStage(entry, up.name)) {
-        r.outputs = st->outputs;
-        r.output_digest = st->output_digest;
-      }
+    if (st) {
+      r.outputs = st->outputs;
+      r.output_digest = st->output_digest;
     }
     return OutputsOf(ws_.output_dir, r, up.provides_episode);
   }
@@ -861,11 +852,15 @@ class Runner {
     DatasetEpisode input{EpisodeRef{}, true, "", {}};
     Hasher one;
     one.AddField(ep.ref->id);
+    // Settled from the index: its entry is decoded once here, for every upstream stage.
+    thread_local IndexEntry entry;
+    const bool indexed = ep.from_index && index_->FindInto(ep.ref->id, entry);
     for (const StageInfo* up : plan.episode_upstream) {
       if (!AppliesTo(*up, *ep.ref)) continue;
       if (ep.from_index) {
-        one.AddField(up->name).AddField(IndexedDigest(ep, up->name));
-        if (given) input.upstream[up->name] = IndexedOutputs(ep, *up);
+        const IndexStage* st = indexed ? FindIndexStage(entry, up->name) : nullptr;
+        one.AddField(up->name).AddField(st ? st->output_digest : "");
+        if (given) input.upstream[up->name] = IndexedOutputs(st, *up);
         continue;
       }
       const Outcome& uo = ep.outcomes.at(up->name);
@@ -873,9 +868,7 @@ class Runner {
         one.AddField(up->name).AddField(uo.output_digest);
         if (given) {
           input.upstream[up->name] =
-              ep.from_index
-                  ? IndexedOutputs(ep, *up)
-                  : OutputsOf(ws_.output_dir, ep.record->stages.at(up->name), up->provides_episode);
+              OutputsOf(ws_.output_dir, ep.record->stages.at(up->name), up->provides_episode);
         }
       } else if (!uo.pending) {  // failed or blocked: settled, passed on as a failure
         input.ok = false;
@@ -1446,7 +1439,9 @@ void MakeRun::WriteIndex(const Workspace& ws, const Catalog& catalog) const {
                                      [](const EpisodeState& ep) { return ep.from_index; });
   if (unchanged) return;
   IndexWriter next;
-  std::set<std::string> seen;
+  next.Reserve(old->bytes());
+  std::unordered_set<std::string_view> seen;
+  seen.reserve(catalog.episodes.size());
   for (const EpisodeState& ep : catalog.episodes) {
     seen.insert(ep.ref->id);
     if (ep.from_index) {

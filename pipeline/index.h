@@ -60,6 +60,7 @@ class IndexReader {
   static IndexReader Load(const std::filesystem::path& path, std::string* why = nullptr);
 
   bool empty() const { return entries_.empty(); }
+  size_t bytes() const { return buffer_.size(); }
   size_t size() const { return entries_.size(); }
   // The encoded entry, for copying into the next index unchanged; empty if absent.
   std::string_view Raw(const std::string& episode) const;
@@ -78,6 +79,7 @@ class IndexReader {
 
 class IndexWriter {
  public:
+  void Reserve(size_t bytes) { payload_.reserve(bytes); }
   void AddRaw(std::string_view encoded);
   // False (and nothing added) when the entry holds a digest that is not 32 lowercase hex
   // characters, which the compact format cannot store: that episode is judged from its record.
