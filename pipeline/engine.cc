@@ -978,14 +978,22 @@ class Runner {
     return out.empty() ? "episode inputs changed" : out;
   }
 
-  // The episode inputs of the dataset stage's last successful run, when its declared parts
-  // (code, schema, configuration) are the ones it runs with now; else null.
+  // The episode inputs of the dataset stage's last successful run, when every part of its
+  // fingerprint but the episodes (code, schema, configuration, upstream dataset stages, extra
+  // inputs) is what it runs with now; else null.
   static const std::map<std::string, std::string>* ReusableInputs(const DatasetEvaluation& de) {
     if (!de.record || !de.record->ok) return nullptr;
     const FingerprintParts& was = de.record->parts;
     const FingerprintParts& now = de.ev.parts;
+    const auto digests = [](const FingerprintParts& p) {
+      std::map<std::string, std::string> out;
+      for (const auto& [path, in] : p.inputs) out[path] = in.digest;
+      return out;
+    };
     const bool same = was.stage == now.stage && was.code_version == now.code_version &&
-                      was.schema_version == now.schema_version && was.config == now.config;
+                      was.schema_version == now.schema_version && was.config == now.config &&
+                      was.upstream == now.upstream && was.source_digest == now.source_digest &&
+                      digests(was) == digests(now);
     return same ? &de.record->episode_inputs : nullptr;
   }
 
