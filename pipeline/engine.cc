@@ -763,6 +763,10 @@ class Runner {
     std::vector<DatasetEpisode> inputs;  // filled only when the stage runs
     std::map<std::string, std::string> episode_inputs;
     std::optional<StageRecord> record;
+    // What the run (when the stage ran) took and reported, for the run log.
+    double duration_s = 0;
+    std::vector<std::string> warnings;
+    nlohmann::json metrics;
   };
 
   DatasetEvaluation EvaluateDataset(const std::vector<EpisodeState>& episodes,
@@ -1027,6 +1031,9 @@ class Runner {
           return plan.stage->RunDataset(ctx);
         });
     rec.episode_inputs = de.episode_inputs;
+    de.duration_s = rec.duration_s;
+    de.warnings = rec.warnings;
+    de.metrics = rec.metrics;
     std::vector<OutputRecord> old_outputs;
     if (de.record) old_outputs = de.record->outputs;
     if (!rec.ok) rec.outputs = old_outputs;
@@ -1614,7 +1621,11 @@ Outcome MakeRun::RunDatasetStage(Runner::DatasetEvaluation& de, const StagePlan&
   Outcome o = runner_.ExecuteDataset(de, plan);
   if (o.state == ItemState::kFresh) {
     ++summary_.built;
-    log_.Write({{"stage", stage}, {"decision", "run"}, {"reason", reason}});
+    nlohmann::json entry = {
+        {"stage", stage}, {"decision", "run"}, {"reason", reason}, {"duration_s", de.duration_s}};
+    if (!de.warnings.empty()) entry["warnings"] = de.warnings;
+    if (!de.metrics.is_null()) entry["metrics"] = de.metrics;
+    log_.Write(entry);
   } else {
     ++summary_.failed;
     if (o.config_error) ++summary_.failed_on_config;

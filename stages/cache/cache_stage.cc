@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <map>
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -302,9 +303,46 @@ class CacheIndexStage : public Stage {
   StageInfo info_;
 };
 
+// What the last index.json said of each episode, for the episodes whose cache file did not change
+// since (DatasetEpisode::changed false): re-opening 100,000 files to re-read the same headers is
+// most of a cache_index run. An unreadable last index just means reading every file.
+struct LastIndex {
+  std::optional<DatasetShape> shape;
+  std::map<std::string, CacheIndexEntry> entries;
+  std::set<std::string> skipped;
+};
+
+LastIndex ReadLastIndex(const DatasetContext& ctx) {
+  LastIndex last;
+  const fs::path path = ctx.previous.Find(kCacheIndexFile);
+  if (path.empty()) return last;
+  StatusOr<nlohmann::json> j = ReadJsonFile(path);
+  if (!j.ok()) return last;
+  StatusOr<CacheIndexDoc> doc = ParseCacheIndex(*j, path.string());
+  if (!doc.ok()) return last;
+  last.shape = doc->shape;
+  for (CacheIndexEntry& e : doc->episodes) last.entries[e.episode_id] = std::move(e);
+  last.skipped.insert(doc->skipped.begin(), doc->skipped.end());
+  return last;
+}
+
 Status CacheIndexStage::RunDataset(DatasetContext& ctx) {
   const fs::path index_path = ctx.Output(kCacheIndexFile);
+  const LastIndex last = ReadLastIndex(ctx);
   CacheIndexDoc index;
+  uint64_t read = 0;
+  uint64_t reused = 0;
+  // One episode's cache file of this shape: in the index, or failed when the dataset has another.
+  auto add = [&](const std::string& id, const fs::path& file, const DatasetShape& shape,
+                 CacheIndexEntry entry) {
+    if (!index.shape) index.shape = shape;
+    if (!(shape == *index.shape)) {
+      index.failed.push_back({id, "cache: " + file.string() + " has " + ToJson(shape).dump() +
+                                      ", the dataset has " + ToJson(*index.shape).dump()});
+      return;
+    }
+    index.episodes.push_back(std::move(entry));
+  };
   for (const DatasetEpisode& de : ctx.episodes) {
     const std::string& id = de.episode.id;
     if (!de.ok) {
@@ -316,10 +354,26 @@ Status CacheIndexStage::RunDataset(DatasetContext& ctx) {
     for (size_t i = 0; i < up.files.size(); ++i) {
       if (up.files[i].extension() == ".safetensors") which = i;
     }
+    if (!de.changed) {
+      // Listed before with this very file, so with the dataset's shape of then.
+      auto was = last.entries.find(id);
+      if (which < up.files.size() && was != last.entries.end() && last.shape &&
+          was->second.digest == up.file_digests[which]) {
+        ++reused;
+        add(id, up.files[which], *last.shape, was->second);
+        continue;
+      }
+      if (which == up.files.size() && last.skipped.contains(id)) {
+        ++reused;
+        index.skipped.push_back(id);
+        continue;
+      }
+    }
     if (which == up.files.size()) {
       index.skipped.push_back(id);  // excluded by the filters, or not an episode of a root stage
       continue;
     }
+    ++read;
     const fs::path& file = up.files[which];
     GP_ASSIGN_OR_RETURN(SafetensorsFile st, SafetensorsFile::Open(file));
     StatusOr<CacheFileHeader> header = ParseCacheFileHeader(st.metadata(), file.string());
@@ -327,16 +381,11 @@ Status CacheIndexStage::RunDataset(DatasetContext& ctx) {
       index.failed.push_back({id, "cache: " + header.status().message()});
       continue;
     }
-    const DatasetShape shape = DatasetShape::Of(*header);
-    if (!index.shape) index.shape = shape;
-    if (!(shape == *index.shape)) {
-      index.failed.push_back({id, "cache: " + file.string() + " has " + ToJson(shape).dump() +
-                                      ", the dataset has " + ToJson(*index.shape).dump()});
-      continue;
-    }
-    index.episodes.push_back({id, PathInCache(file, id), static_cast<uint64_t>(header->frames),
-                              static_cast<uint64_t>(fs::file_size(file)), up.file_digests[which]});
+    add(id, file, DatasetShape::Of(*header),
+        {id, PathInCache(file, id), static_cast<uint64_t>(header->frames),
+         static_cast<uint64_t>(fs::file_size(file)), up.file_digests[which]});
   }
+  ctx.sink.Metrics({{"episodes_read", read}, {"episodes_reused", reused}});
   return WriteFileAtomic(index_path, ToJson(index).dump(1) + "\n", index_path.parent_path());
 }
 

@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -283,6 +284,24 @@ std::map<std::string, FileIdentity> Identities(const fs::path& root) {
   return out;
 }
 
+// The metrics of the latest run of `stage` recorded in the workspace's run logs.
+json LastRunMetrics(const fs::path& ws, const std::string& stage) {
+  json latest;
+  double latest_t = -1;
+  for (const auto& log : fs::directory_iterator(ws / ".giftprep" / "runs")) {
+    std::istringstream lines(ReadText(log.path()));
+    for (std::string line; std::getline(lines, line);) {
+      const json e = json::parse(line);
+      if (e.value("stage", "") == stage && e.value("decision", "") == "run" &&
+          e.value("t", 0.0) > latest_t) {
+        latest_t = e.value("t", 0.0);
+        latest = e.value("metrics", json());
+      }
+    }
+  }
+  return latest;
+}
+
 TEST_F(TeacherCache, ReannotatingOneEpisodeRewritesOnlyItsFileAndEntryAndEqualsAFreshBuild) {
   const fs::path ws = Workspace("ws", Config(""));
   ASSERT_EQ(Giftprep(ws, {"make", "cache_index"}).exit_code, 0);
@@ -299,6 +318,13 @@ TEST_F(TeacherCache, ReannotatingOneEpisodeRewritesOnlyItsFileAndEntryAndEqualsA
   WriteText(ws / "giftprep.yaml", config);
   CommandResult r = Giftprep(ws, {"make", "cache_index"});
   ASSERT_EQ(r.exit_code, 0) << r.out << r.err;
+  // cache_index opened only the re-annotated episode's file; the entries of the others came
+  // from its last index.json.
+  const json metrics = LastRunMetrics(ws, "cache_index");
+  EXPECT_EQ(metrics["episodes_read"], 1) << metrics;
+  EXPECT_EQ(metrics["episodes_reused"],
+            index_before["episodes"].size() - 1 + index_before["skipped"].size())
+      << metrics;
   const auto digests_after = TreeDigests(cache);
   const auto ids_after = Identities(cache);
   const json index_after = ReadJson(cache / "index.json");
