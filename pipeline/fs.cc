@@ -1,5 +1,6 @@
 #include "pipeline/fs.h"
 
+#include <dirent.h>
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -190,6 +191,31 @@ std::filesystem::path ResolvedPath(const std::filesystem::path& path) {
   std::error_code ec;
   std::filesystem::path resolved = std::filesystem::weakly_canonical(path, ec);
   return ec ? path.lexically_normal() : resolved.lexically_normal();
+}
+
+std::error_code ListRegularFiles(const fs::path& folder, std::vector<std::string>& names) {
+  DIR* dir = ::opendir(folder.c_str());
+  if (dir == nullptr) return {errno, std::generic_category()};
+  const int fd = ::dirfd(dir);
+  std::error_code ec;
+  while (true) {
+    errno = 0;
+    const struct dirent* e = ::readdir(dir);
+    if (e == nullptr) {
+      if (errno != 0) ec = {errno, std::generic_category()};
+      break;
+    }
+    const std::string_view name = e->d_name;
+    if (name == "." || name == "..") continue;
+    bool regular = e->d_type == DT_REG;
+    if (e->d_type == DT_LNK || e->d_type == DT_UNKNOWN) {  // the type of what it names
+      struct stat st {};
+      regular = ::fstatat(fd, e->d_name, &st, 0) == 0 && S_ISREG(st.st_mode);
+    }
+    if (regular) names.emplace_back(name);
+  }
+  ::closedir(dir);
+  return ec;
 }
 
 std::error_code ForEachEntryBelow(

@@ -7,6 +7,7 @@
 #include <functional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "pipeline/status.h"
 
@@ -85,6 +86,12 @@ std::filesystem::path TempSibling(const std::filesystem::path& path);
 // True when `path` equals `root` or lies below it, comparing components (both absolute and
 // lexically normal; symlinks are the caller's to resolve). Confines paths that data names.
 bool PathIsWithin(const std::filesystem::path& path, const std::filesystem::path& root);
+
+// The regular files directly in `folder` (symlinks followed), by name, in no particular order.
+// Read with readdir and the entry types it gives, without a path object per entry: a source
+// folder of 100,000 episodes is listed on every make.
+[[nodiscard]] std::error_code ListRegularFiles(const std::filesystem::path& folder,
+                                               std::vector<std::string>& names);
 
 // Calls `visit` for every entry below `root` (its children only unless `recursive`), following
 // symlinked folders: datasets are often linked into a workspace. A folder reached a second time

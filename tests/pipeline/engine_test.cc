@@ -115,6 +115,26 @@ TEST_F(EngineTest, KeepGoingBuildsTheRestAndDatasetSeesTheFailure) {
             std::string::npos);
 }
 
+// A files source lists the regular files of its folder, and files linked into it (a dataset is
+// often linked into a workspace); a linked folder, a hidden file and a name the pattern does not
+// match are not episodes.
+TEST_F(EngineTest, AFilesSourceListsLinkedFilesButNotFoldersOrHiddenFiles) {
+  const fs::path data = dir_.path() / "data";
+  fs::create_symlink(data / "ep_00.txt", data / "linked.txt");
+  fs::create_directory(dir_.path() / "elsewhere");
+  fs::create_directory_symlink(dir_.path() / "elsewhere", data / "folder.txt");
+  testing::WriteText(data / ".hidden.txt", "not an episode\n");
+  fs::create_symlink(data / "missing.txt", data / "dangling.txt");
+  Reload();
+  std::vector<std::string> ids;
+  for (const EpisodeRef& e : ws_->episodes) ids.push_back(e.id);
+  EXPECT_EQ(ids, (std::vector<std::string>{"demos/ep_00", "demos/ep_01", "demos/ep_02",
+                                           "demos/ep_03", "demos/linked"}));
+  EXPECT_EQ(ws_->episodes.back().source_path, data / "linked.txt");
+  EXPECT_EQ(ws_->episodes.back().source_name(), "demos");
+  EXPECT_EQ(ws_->episodes.back().source_kind(), "files");
+}
+
 // A dataset stage learns which episodes changed since its last successful run, so it need read
 // only those; a change of its code (or configuration) or a failed last run makes them all changed.
 TEST_F(EngineTest, ADatasetStageRereadsOnlyTheEpisodesThatChanged) {

@@ -193,7 +193,11 @@ TEST_F(IndexTest, LyingCountsAndLengthsAreRefusedDespiteTheChecksum) {
   EXPECT_EQ(why, "index entries malformed");
   // A length that never ends (every byte has its continuation bit), and one of 2^32.
   EXPECT_EQ(LoadBytes(with_payload(1, std::string(12, '\xff') + "abc"), &why), 0u);
-  EXPECT_EQ(LoadBytes(with_payload(1, "\x80\x80\x80\x80\x10abc"), &why), 0u);
+  EXPECT_EQ(LoadBytes(with_payload(1,
+                                   "\x80\x80\x80\x80\x10"
+                                   "abc"),
+                      &why),
+            0u);
   // An entry whose body claims a billion stages: listed, but refused when decoded.
   const std::string id = "demos/ep_0";
   std::string body = static_cast<char>(id.size()) + id;
