@@ -2,6 +2,7 @@
 
 #include <dirent.h>
 #include <fcntl.h>
+#include <fnmatch.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -219,15 +220,9 @@ std::error_code ListRegularFiles(const fs::path& folder, std::vector<std::string
 }
 
 std::error_code ForEachEntryBelow(
-    const std::filesystem::path& root, bool recursive,
+    const std::filesystem::path& root,
     const std::function<bool(const std::filesystem::directory_entry&)>& visit) {
   std::error_code ec;
-  if (!recursive) {
-    for (auto it = fs::directory_iterator(root, ec); !ec && it != fs::end(it); it.increment(ec)) {
-      (void)visit(*it);
-    }
-    return ec;
-  }
   // Folders entered, by device and inode: a folder reached again (a link cycle, or two links to
   // one dataset) is neither visited nor entered twice.
   std::set<std::pair<dev_t, ino_t>> entered;
@@ -248,6 +243,28 @@ std::error_code ForEachEntryBelow(
     if (!descend || it.depth() + 1 >= kMaxListDepth) it.disable_recursion_pending();
   }
   return ec;
+}
+
+std::error_code ListMatchingFiles(const fs::path& folder, const std::string& pattern,
+                                  bool recursive, std::vector<ListedFile>& files) {
+  auto matches = [&](const std::string& name) {
+    return !name.starts_with(".") && ::fnmatch(pattern.c_str(), name.c_str(), 0) == 0;
+  };
+  if (!recursive) {
+    std::vector<std::string> names;
+    const std::error_code ec = ListRegularFiles(folder, names);
+    files.reserve(files.size() + names.size());
+    for (const std::string& name : names) {
+      if (matches(name)) files.push_back({folder / name, fs::path(name)});
+    }
+    return ec;
+  }
+  return ForEachEntryBelow(folder, [&](const fs::directory_entry& e) {
+    if (e.is_regular_file() && matches(e.path().filename().string())) {
+      files.push_back({e.path(), e.path().lexically_relative(folder)});  // no syscalls
+    }
+    return true;
+  });
 }
 
 }  // namespace giftprep

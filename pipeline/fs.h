@@ -93,15 +93,26 @@ bool PathIsWithin(const std::filesystem::path& path, const std::filesystem::path
 [[nodiscard]] std::error_code ListRegularFiles(const std::filesystem::path& folder,
                                                std::vector<std::string>& names);
 
-// Calls `visit` for every entry below `root` (its children only unless `recursive`), following
-// symlinked folders: datasets are often linked into a workspace. A folder reached a second time
-// (a link cycle, two links to one dataset) is skipped. Descends into a folder only when `visit`
-// returns true for it, and no deeper than kMaxListDepth levels. The error is the first the
-// listing met (the entries before it were visited).
+// Calls `visit` for every entry below `root` at any depth, following symlinked folders: datasets
+// are often linked into a workspace. A folder reached a second time (a link cycle, two links to
+// one dataset) is skipped. Descends into a folder only when `visit` returns true for it, and no
+// deeper than kMaxListDepth levels. The error is the first the listing met (the entries before it
+// were visited).
 inline constexpr int kMaxListDepth = 32;
 std::error_code ForEachEntryBelow(
-    const std::filesystem::path& root, bool recursive,
+    const std::filesystem::path& root,
     const std::function<bool(const std::filesystem::directory_entry&)>& visit);
+
+// What a source lists as its files: the regular files in `folder` (below it, by
+// ForEachEntryBelow, when `recursive`) whose names match the glob `pattern`, hidden ones left
+// out, each as (path, path relative to `folder`), in no particular order.
+struct ListedFile {
+  std::filesystem::path path;
+  std::filesystem::path relative;
+};
+[[nodiscard]] std::error_code ListMatchingFiles(const std::filesystem::path& folder,
+                                                const std::string& pattern, bool recursive,
+                                                std::vector<ListedFile>& files);
 
 // `path` with symlinks resolved as far as it exists (weakly_canonical), lexically normal; on an
 // error, `path` lexically normalised.

@@ -29,10 +29,7 @@ std::string ToHex(XXH128_hash_t h) {
 Hasher::Hasher() : state_(XXH3_createState()) {
   XXH3_128bits_reset(static_cast<XXH3_state_t*>(state_));
 }
-Hasher::Hasher(const Hasher& other) : state_(XXH3_createState()) {
-  XXH3_copyState(static_cast<XXH3_state_t*>(state_),
-                 static_cast<const XXH3_state_t*>(other.state_));
-}
+Hasher::Hasher(const Hasher& other) : state_(XXH3_createState()) { ContinueFrom(other); }
 void Hasher::ContinueFrom(const Hasher& prefix) {
   XXH3_copyState(static_cast<XXH3_state_t*>(state_),
                  static_cast<const XXH3_state_t*>(prefix.state_));

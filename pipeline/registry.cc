@@ -1,6 +1,5 @@
 #include "pipeline/registry.h"
 
-#include <fnmatch.h>
 
 #include <algorithm>
 #include <map>
@@ -48,26 +47,11 @@ class FilesSourceAdapter : public SourceAdapter {
     if (!fs::is_directory(path, ec)) {
       return NotFound(field + ".path: " + path.string() + " does not exist");
     }
-    if (!source.value("recursive", false)) {
-      std::vector<std::string> names;
-      ec = ListRegularFiles(path, names);
-      if (ec) return IoError(field + ".path: " + path.string() + ": cannot list: " + ec.message());
-      out.reserve(names.size());
-      for (const std::string& fname : names) {
-        if (fname.starts_with(".") || ::fnmatch(pattern.c_str(), fname.c_str(), 0) != 0) continue;
-        add(path / fname, fs::path(fname));
-      }
-      return out;
-    }
-    ec = ForEachEntryBelow(path, true, [&](const fs::directory_entry& e) {
-      if (!e.is_regular_file()) return true;
-      const std::string fname = e.path().filename().string();
-      if (fname.starts_with(".")) return true;
-      if (::fnmatch(pattern.c_str(), fname.c_str(), 0) != 0) return true;
-      add(e.path(), e.path().lexically_relative(path));  // no syscalls, unlike fs::relative
-      return true;
-    });
+    std::vector<ListedFile> files;
+    ec = ListMatchingFiles(path, pattern, source.value("recursive", false), files);
     if (ec) return IoError(field + ".path: " + path.string() + ": cannot list: " + ec.message());
+    out.reserve(files.size());
+    for (const ListedFile& f : files) add(f.path, f.relative);
     return out;
   }
 };

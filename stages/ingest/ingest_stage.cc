@@ -439,7 +439,7 @@ class RgbdSourceAdapter : public SourceAdapter {
       return NotFound(field + ".path: " + path.string() + " is not a folder");
     std::vector<fs::path> found;
     if (fs::exists(path / "episode.json")) found.push_back(path / "episode.json");
-    ec = ForEachEntryBelow(path, /*recursive=*/true, [&](const fs::directory_entry& e) {
+    ec = ForEachEntryBelow(path, [&](const fs::directory_entry& e) {
       if (!e.is_directory() || !fs::exists(e.path() / "episode.json")) return true;
       found.push_back(e.path() / "episode.json");
       return false;  // an episode's own folders hold no episodes

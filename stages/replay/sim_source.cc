@@ -1,6 +1,5 @@
 #include "stages/replay/sim_source.h"
 
-#include <fnmatch.h>
 
 #include <algorithm>
 #include <filesystem>
@@ -80,25 +79,18 @@ class SimHdf5SourceAdapter : public SourceAdapter {
                                          const std::string& field) const override {
     const std::string name = source["name"].get<std::string>();
     const std::string pattern = source.value("pattern", "*.hdf5");
-    std::vector<std::pair<fs::path, fs::path>> files;  // absolute, relative
+    std::vector<ListedFile> files;
     std::error_code ec;
     if (fs::is_regular_file(path, ec)) {
-      files.emplace_back(path, path.filename());
+      files.push_back({path, path.filename()});
     } else if (fs::is_directory(path, ec)) {
-      ec = ForEachEntryBelow(
-          path, source.value("recursive", true), [&](const fs::directory_entry& e) {
-            if (!e.is_regular_file()) return true;
-            const std::string fname = e.path().filename().string();
-            if (fname.starts_with(".") || ::fnmatch(pattern.c_str(), fname.c_str(), 0) != 0)
-              return true;
-            files.emplace_back(e.path(), e.path().lexically_relative(path));
-            return true;
-          });
+      ec = ListMatchingFiles(path, pattern, source.value("recursive", true), files);
       if (ec) return IoError(field + ".path: " + path.string() + ": cannot list: " + ec.message());
     } else {
       return NotFound(field + ".path: " + path.string() + " does not exist");
     }
-    std::sort(files.begin(), files.end());
+    std::sort(files.begin(), files.end(),
+              [](const ListedFile& a, const ListedFile& b) { return a.path < b.path; });
     std::vector<EpisodeRef> out;
     for (const auto& [file, rel] : files) {
       const std::string task = TaskName(file, rel);
