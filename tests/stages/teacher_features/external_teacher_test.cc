@@ -84,8 +84,15 @@ std::vector<pid_t> ChildPids() {
   for (const auto& entry : fs::directory_iterator("/proc")) {
     const std::string name = entry.path().filename().string();
     if (name.find_first_not_of("0123456789") != std::string::npos) continue;
-    std::ifstream stat(entry.path() / "stat");
-    std::string text((std::istreambuf_iterator<char>(stat)), std::istreambuf_iterator<char>());
+    // Any process on the machine may exit between the listing and the read (the read then
+    // throws, "No such process"): it was no child of ours still running.
+    std::string text;
+    try {
+      std::ifstream stat(entry.path() / "stat");
+      text.assign(std::istreambuf_iterator<char>(stat), std::istreambuf_iterator<char>());
+    } catch (const std::exception&) {
+      continue;
+    }
     const size_t paren = text.rfind(')');  // the command name may hold spaces and parentheses
     if (paren == std::string::npos) continue;
     std::istringstream rest(text.substr(paren + 1));
