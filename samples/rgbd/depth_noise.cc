@@ -23,6 +23,48 @@ bool ValidDepth(float z, const DepthNoiseOptions& o) {
   return std::isfinite(z) && z > 0 && z >= o.min_depth_m && z <= o.max_depth_m;
 }
 
+// Nearest valid clean depth within `r` pixels (Chebyshev) of every pixel, +inf where there is
+// none: a separable min filter (rows, then columns), O(n r).
+std::vector<float> NearestWithin(const std::vector<float>& clean, int width, int height, int r,
+                                 const DepthNoiseOptions& o) {
+  const float inf = std::numeric_limits<float>::infinity();
+  std::vector<float> rows(clean.size(), inf), out(clean.size(), inf);
+  for (int v = 0; v < height; ++v) {
+    const size_t row = static_cast<size_t>(v) * width;
+    for (int u = 0; u < width; ++u) {
+      float m = inf;
+      for (int uu = std::max(0, u - r); uu <= std::min(width - 1, u + r); ++uu) {
+        if (ValidDepth(clean[row + uu], o)) m = std::min(m, clean[row + uu]);
+      }
+      rows[row + u] = m;
+    }
+  }
+  for (int v = 0; v < height; ++v) {
+    for (int u = 0; u < width; ++u) {
+      float m = inf;
+      for (int vv = std::max(0, v - r); vv <= std::min(height - 1, v + r); ++vv) {
+        m = std::min(m, rows[static_cast<size_t>(vv) * width + u]);
+      }
+      out[static_cast<size_t>(v) * width + u] = m;
+    }
+  }
+  return out;
+}
+
+// Effect 5: holes on the far side of depth discontinuities. One draw per candidate pixel in
+// raster order, so the stream depends only on the clean image and the options.
+void MarkOccluderBand(const std::vector<float>& clean, int width, int height,
+                      const DepthNoiseOptions& o, DeterministicRng& rng, NoisyDepth& out) {
+  const std::vector<float> nearest = NearestWithin(clean, width, height, o.occluder_band_px, o);
+  for (size_t i = 0; i < clean.size(); ++i) {
+    if (out.label[i] != 0) continue;  // already a hole (invalid, range, shadow, grazing)
+    if (clean[i] - nearest[i] <= o.edge_threshold_m) continue;  // no nearer surface in the band
+    if (rng.Bernoulli(o.occluder_band_probability)) {
+      out.label[i] = static_cast<uint8_t>(DepthPixelLabel::kHoleOccluderBand);
+    }
+  }
+}
+
 }  // namespace
 
 uint64_t MixSeed(uint64_t seed, uint64_t stream) {
@@ -91,6 +133,11 @@ Status DepthNoiseOptions::Validate() const {
     return FieldError(
         "hole_blob_max_radius_px", hole_blob_max_radius_px,
         "must be in [hole_blob_min_radius_px (" + Num(hole_blob_min_radius_px) + "), 64]");
+  if (occluder_band_px < 0 || occluder_band_px > 64)
+    return FieldError("occluder_band_px", occluder_band_px, "must be in [0, 64] (0 = off)");
+  if (!Finite(occluder_band_probability) || occluder_band_probability < 0 ||
+      occluder_band_probability > 1)
+    return FieldError("occluder_band_probability", occluder_band_probability, "must be in [0, 1]");
   return Status::Ok();
 }
 
@@ -206,7 +253,10 @@ StatusOr<NoisyDepth> ApplyDepthNoise(const std::vector<float>& clean, int width,
 
   DeterministicRng rng(seed);
 
-  // 5: random hole blobs (a fixed number of draws per blob keeps the stream aligned).
+  // 5: holes beside occluders (no draws when off: the streams below stay those of older output).
+  if (o.occluder_band_px > 0) MarkOccluderBand(clean, width, height, o, rng, out);
+
+  // 6: random hole blobs (a fixed number of draws per blob keeps the stream aligned).
   {
     const double expected = o.hole_blobs_per_megapixel * static_cast<double>(n) / 1e6;
     int count = static_cast<int>(std::floor(expected));
@@ -226,7 +276,7 @@ StatusOr<NoisyDepth> ApplyDepthNoise(const std::vector<float>& clean, int width,
     }
   }
 
-  // 6-8: flying pixels, axial noise, quantisation (raster order).
+  // 7-9: flying pixels, axial noise, quantisation (raster order).
   for (int v = 0; v < height; ++v) {
     for (int u = 0; u < width; ++u) {
       const size_t i = idx(u, v);

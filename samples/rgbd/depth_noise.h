@@ -10,22 +10,29 @@
 //                                                 -> hole, label kHoleShadow
 //   4. grazing surface (angle between surface normal and viewing ray > grazing_max_angle_deg)
 //                                                 -> hole, label kHoleGrazing
-//   5. random hole blobs (discs)                  -> hole, label kHoleBlob
-//   6. flying pixel: a pixel whose 8-neighbourhood spans a clean depth jump > edge_threshold_m
+//   5. occluder band (off unless occluder_band_px > 0): a pixel of the farther surface within
+//      occluder_band_px pixels (Chebyshev distance) of a pixel nearer by more than
+//      edge_threshold_m becomes a hole with probability occluder_band_probability. A real D435
+//      loses matches on both sides of a foreground object, not only in the one-sided shadow:
+//      the matching window straddles the edge there and the left-right check rejects it.
+//                                                 -> hole, label kHoleOccluderBand
+//   6. random hole blobs (discs)                  -> hole, label kHoleBlob
+//   7. flying pixel: a pixel whose 8-neighbourhood spans a clean depth jump > edge_threshold_m
 //      becomes, with probability flying_pixel_probability, a random mix z_here + t (z_other -
 //      z_here), t ~ U(0, 1), of its own and the far side's depth      -> label kFlying
-//   7. axial noise in the disparity domain: d = f b / z, d' = d + subpixel_px * N(0, 1),
+//   8. axial noise in the disparity domain: d = f b / z, d' = d + subpixel_px * N(0, 1),
 //      z' = f b / d'. To first order RMS(z) = z^2 * subpixel_px / (f * b), the D435 formula
 //      "RMS ~ z^2 * 0.08 / (f * baseline)" with subpixel_px = 0.08 (f in pixels, z, b in metres).
 //      Noise is independent per pixel (the real sensor's is spatially correlated over the
 //      matching window; this model does not try to reproduce that).
-//   8. quantisation: stored = round(z' / depth_scale_m); values that round to 0 or exceed 65535
+//   9. quantisation: stored = round(z' / depth_scale_m); values that round to 0 or exceed 65535
 //      become holes (kHoleRange).
 //
 // Determinism: every random draw comes from std::mt19937_64 (whose sequence the standard fixes)
 // through this file's own uniform / Box-Muller normal conversions, never through <random>
 // distributions (whose algorithms are implementation-defined), so a seed gives bit-identical
-// output with any standard library.
+// output with any standard library. An effect that is off draws nothing, so turning on a new one
+// (the occluder band) never moves the draws of the others in output made without it.
 #pragma once
 
 #include <cstdint>
@@ -67,6 +74,10 @@ struct DepthNoiseOptions {
   int hole_blob_max_radius_px = 4;
   // Master switch for the random axial noise (quantisation always applies).
   bool axial_noise = true;
+  // Holes beside occluders (effect 5): band width in pixels, 0 = off (the default, so output
+  // made before the option existed is unchanged), and the per-pixel hole probability in it.
+  int occluder_band_px = 0;
+  double occluder_band_probability = 0.5;
 
   // Error names the field, its value and the rule, e.g.
   // "depth_noise.baseline_m = -1: must be > 0".
@@ -87,6 +98,7 @@ enum class DepthPixelLabel : uint8_t {
   kHoleGrazing = 4,
   kHoleBlob = 5,
   kFlying = 6,
+  kHoleOccluderBand = 7,
 };
 
 struct NoisyDepth {

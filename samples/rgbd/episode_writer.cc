@@ -96,6 +96,36 @@ json Conventions() {
   };
 }
 
+// Keeps an object pixel only when every pixel within `radius_px` (Euclidean, inside the image)
+// has the same id; the rest become background (0).
+std::vector<uint8_t> ErodeMasks(const std::vector<uint8_t>& ids, int width, int height,
+                                int radius_px) {
+  std::vector<std::pair<int, int>> disc;
+  for (int dv = -radius_px; dv <= radius_px; ++dv) {
+    for (int du = -radius_px; du <= radius_px; ++du) {
+      if (du * du + dv * dv <= radius_px * radius_px) disc.push_back({du, dv});
+    }
+  }
+  std::vector<uint8_t> out(ids.size(), 0);
+  for (int v = 0; v < height; ++v) {
+    for (int u = 0; u < width; ++u) {
+      const size_t i = static_cast<size_t>(v) * width + u;
+      if (ids[i] == 0) continue;
+      bool inside = true;
+      for (auto [du, dv] : disc) {
+        const int uu = u + du, vv = v + dv;
+        if (uu < 0 || vv < 0 || uu >= width || vv >= height) continue;
+        if (ids[static_cast<size_t>(vv) * width + uu] != ids[i]) {
+          inside = false;
+          break;
+        }
+      }
+      if (inside) out[i] = ids[i];
+    }
+  }
+  return out;
+}
+
 }  // namespace
 
 Status ValidateEpisodeSpec(const EpisodeSpec& s) {
@@ -135,6 +165,9 @@ Status ValidateEpisodeSpec(const EpisodeSpec& s) {
     return InvalidInput("episode.json depth.depth_scale = " + Num(s.depth_scale_m) +
                         " differs from depth_noise.depth_scale_m = " + Num(s.noise.depth_scale_m));
   GP_RETURN_IF_ERROR(s.noise.Validate());
+  if (s.mask_erosion_px < 0 || s.mask_erosion_px > 32)
+    return InvalidInput("episode.json masks.erosion_px = " + std::to_string(s.mask_erosion_px) +
+                        ": must be in 0..32 (0 = masks as given)");
 
   if (s.objects.empty()) return InvalidInput("episode.json objects: must list at least one object");
   std::set<int> ids;
@@ -306,6 +339,8 @@ Status EpisodeWriter::AddFrameImpl(const RgbdFrame& fr) {
                           " is not an object id in episode.json objects");
     }
   }
+  if (spec_.mask_erosion_px > 0)
+    mask.indices = ErodeMasks(mask.indices, cam.width, cam.height, spec_.mask_erosion_px);
   // Depth.
   PinholeIntrinsics k{cam.fx, cam.fy, cam.cx, cam.cy};
   auto noisy = ApplyDepthNoise(fr.depth_m, cam.width, cam.height, k, spec_.noise,
@@ -460,6 +495,12 @@ Status EpisodeWriter::FinishImpl() {
       {"end_effectors", ees},
       {"conventions", Conventions()},
   };
+  // Written only when on, so the episode.json of output made without them stays byte-identical.
+  if (nz.occluder_band_px > 0) {
+    episode["depth"]["noise"]["occluder_band_px"] = nz.occluder_band_px;
+    episode["depth"]["noise"]["occluder_band_probability"] = nz.occluder_band_probability;
+  }
+  if (s.mask_erosion_px > 0) episode["masks"]["erosion_px"] = s.mask_erosion_px;
   if (!truth_jsonl_.empty())
     episode["ground_truth"] = {{"object_poses", "ground_truth/object_poses.jsonl"},
                                {"note", "sample world only; not an ingest input"}};

@@ -78,6 +78,11 @@ struct EpisodeSpec {
   // Instance ids not listed in `objects` become background (0) instead of an error; for renders
   // where the robot or the table also carry ids.
   bool unlisted_ids_to_background = false;
+  // Erodes every object's mask by this many pixels (disc of that radius; 0 = off) before it is
+  // written, as a SAM2-style tool under-segments: the object's outermost pixels, at its
+  // silhouette and where it meets another object, become background. Out-of-image pixels do not
+  // erode. Depth, RGB and ground truth are untouched; recorded as episode.json masks.erosion_px.
+  int mask_erosion_px = 0;
   bool overwrite = false;  // replace an existing out_dir (otherwise an error)
 };
 

@@ -27,4 +27,8 @@ if(GIFTPREP_BUILD_TESTS)
   find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)  # imported targets are folder-scoped
   giftprep_test(samples/sim_rgbd SOURCES ${PROJECT_SOURCE_DIR}/tests/samples/sim_rgbd_test.cc
     DEPS ${sim_test_deps} giftprep_samples_rgbd opencv_core opencv_imgcodecs)
+  # carry_occlude on the real robosuite meshes of ../shared/datasets; runs the CLI for bad input.
+  giftprep_test(samples/sim_carry SOURCES ${PROJECT_SOURCE_DIR}/tests/samples/sim_carry_test.cc
+    DEPS ${sim_test_deps} giftprep_samples_rgbd giftprep_test_support opencv_core opencv_imgcodecs)
+  add_dependencies(test_samples_sim_carry giftprep-samples)
 endif()

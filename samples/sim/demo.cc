@@ -41,6 +41,40 @@ struct ArmController {
 
 double Clamp(double v, double lim) { return std::max(-lim, std::min(lim, v)); }
 
+// carry_occlude: grasp the upside-down hand, lift it, turn it by carry_turn_rad while moving
+// to the front of the static objects, sweep across in front of both (slowly: a stretch of
+// occluded frames), set it down broadside in front of the small box. The failure skips the turn
+// and sets the hand down 13 cm beside its goal, so the box stays visible.
+std::vector<Waypoint> CarryOccludeScript(const Scene& s, bool fail,
+                                         const std::array<double, 3>& start) {
+  const auto grasp = s.points.at("grasp");
+  const auto carry_start = s.points.at("carry_start");
+  const auto carry_end = s.points.at("carry_end");
+  auto set_down = s.points.at("set_down");
+  const double yaw0 = s.values.at("grasp_yaw_rad");
+  const double yaw1 = fail ? yaw0 : yaw0 + s.values.at("carry_turn_rad");
+  if (fail) set_down[1] -= 0.13;
+  const double lift = carry_start[2] - grasp[2];
+  auto up = [](std::array<double, 3> p, double dz) {
+    p[2] += dz;
+    return p;
+  };
+  std::vector<Waypoint> w;
+  w.push_back({start, 0, -1, 3});
+  w.push_back({up(grasp, 0.12), yaw0, -1, 1});
+  w.push_back({grasp, yaw0, -1, 1, 0.015});
+  w.push_back({grasp, yaw0, 1, 6});  // close: the latch engages when both pads touch
+  w.push_back({up(grasp, lift), yaw0, 1, 0});
+  w.push_back({carry_start, yaw1, 1, 1});
+  w.push_back({carry_end, yaw1, 1, 1, 0.01});
+  w.push_back({up(set_down, lift), yaw1, 1, 1});
+  // 3 mm above the grasp height: the hand drops onto the table, never pressed into it.
+  w.push_back({up(set_down, 0.003), yaw1, 1, 2, 0.01});
+  w.push_back({up(set_down, 0.003), yaw1, -1, 5});  // open
+  w.push_back({up(set_down, 0.12), yaw1, -1, 3});
+  return w;
+}
+
 // Scene-specific script per arm.
 std::vector<std::vector<Waypoint>> MakeScript(const Scene& s, bool fail,
                                               const std::vector<std::array<double, 3>>& start) {
@@ -75,6 +109,8 @@ std::vector<std::vector<Waypoint>> MakeScript(const Scene& s, bool fail,
     w.push_back({{h[0] + pull, h[1], h[2]}, yaw, 1, 2, 0.01});
     w.push_back({{h[0] + pull, h[1], h[2]}, yaw, open, 4});
     w.push_back({{h[0] + pull + 0.03, h[1], h[2] + 0.1}, yaw, open, 2});
+  } else if (s.task == "carry_occlude") {
+    arms[0] = CarryOccludeScript(s, fail, start[0]);
   } else {  // bimanual_insert: arm 0 = right (tube_2), arm 1 = left (tube_1)
     for (int a = 0; a < 2; ++a) {
       const auto t = s.points.at(a == 1 ? "tube_1" : "tube_2");
@@ -107,6 +143,18 @@ bool Success(const Scene& s, const mjModel* m, const mjData* d) {
     const mjtNum* b = d->xpos + 3 * body("basket_1");
     return std::abs(c[0] - b[0]) < 0.075 && std::abs(c[1] - b[1]) < 0.075 && c[2] > b[2] &&
            c[2] < b[2] + 0.06;
+  }
+  if (s.task == "carry_occlude") {
+    // On the table broadside in front of the box: 4-12 cm towards the camera, within 4 cm
+    // sideways, upright (flipped: body z down), long axis (body y) within 20 deg of world y.
+    const int hand = body("panda_hand_1");
+    const mjtNum* h = d->xpos + 3 * hand;
+    const mjtNum* b = d->xpos + 3 * body("small_box_1");
+    const mjtNum* R = d->xmat + 9 * hand;
+    const double dx = h[0] - b[0], dy = h[1] - b[1];
+    return dx > 0.04 && dx < 0.12 && std::abs(dy) < 0.04 && R[8] < -0.98 &&
+           std::abs(R[1]) < std::sin(20 * M_PI / 180) &&
+           h[2] < s.values.at("panda_hand_1_rest_z") + 0.01;
   }
   if (s.task == "open_drawer") {
     const int j = mj_name2id(m, mjOBJ_JOINT, "wooden_cabinet_1_top_level_joint");

@@ -1,9 +1,12 @@
 // giftprep-samples OUT [--seed N] [--tasks a,b,c] [--demos N] [--no-images] [--no-rgbd]
-//                      [--rgbd-demos N] [--rgbd-size WxH]
+//                      [--rgbd-demos N] [--rgbd-size WxH] [--mesh-assets DIR]
 // Generates the sample world (see samples/sim/generator.h): HDF5 demos, ground truth and RGB-D
-// episode folders OUT/rgbd/<task>/demo_<i>/.
+// episode folders OUT/rgbd/<task>/demo_<i>/. --mesh-assets is robosuite's models/assets folder,
+// read by carry_occlude only; default ../shared/datasets/robosuite-lift/assets from the current
+// directory, else from the project root above the binary's folder (build/).
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <sstream>
 #include <string>
 
@@ -14,11 +17,26 @@ namespace {
 int Usage(const char* why) {
   std::fprintf(stderr,
                "giftprep-samples: %s\nusage: giftprep-samples OUT [--seed N] [--tasks "
-               "pick_place,open_drawer,bimanual_insert] [--demos N] [--no-images]\n"
-               "       [--no-rgbd] [--rgbd-demos N (first N demos per task; default all)]\n"
-               "       [--rgbd-size WxH (default 320x240)]\n",
+               "pick_place,open_drawer,bimanual_insert; also carry_occlude] [--demos N]\n"
+               "       [--no-images] [--no-rgbd] [--rgbd-demos N (first N demos per task; "
+               "default all)]\n"
+               "       [--rgbd-size WxH (default 320x240)] [--mesh-assets DIR (robosuite "
+               "models/assets, for carry_occlude)]\n",
                why);
   return 2;
+}
+
+// The default mesh folder: ../shared/datasets/... from the current directory (the project root,
+// where the README's commands run), else from the project root above build/giftprep-samples.
+std::string DefaultMeshAssets(const char* argv0) {
+  namespace fs = std::filesystem;
+  const std::string rel = giftprep::samples::SceneOptions().mesh_assets_dir;
+  std::error_code ec;
+  if (fs::is_directory(rel, ec)) return rel;
+  fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (ec) exe = fs::absolute(argv0, ec);
+  const fs::path beside = exe.parent_path().parent_path() / rel;
+  return fs::is_directory(beside, ec) ? beside.lexically_normal().string() : rel;
 }
 
 }  // namespace
@@ -26,6 +44,7 @@ int Usage(const char* why) {
 int main(int argc, char** argv) {
   using giftprep::samples::GeneratorOptions;
   GeneratorOptions options;
+  bool mesh_assets_given = false;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     auto value = [&]() -> const char* { return i + 1 < argc ? argv[++i] : nullptr; };
@@ -39,6 +58,11 @@ int main(int argc, char** argv) {
       }
       options.rgbd_options.width = w;
       options.rgbd_options.height = h;
+    } else if (arg == "--mesh-assets") {
+      const char* v = value();
+      if (v == nullptr || *v == '\0') return Usage("--mesh-assets needs a folder");
+      options.scene.mesh_assets_dir = v;
+      mesh_assets_given = true;
     } else if (arg == "--seed" || arg == "--demos" || arg == "--tasks" || arg == "--rgbd-demos") {
       const char* v = value();
       if (v == nullptr) return Usage((arg + " needs a value").c_str());
@@ -72,6 +96,7 @@ int main(int argc, char** argv) {
     }
   }
   if (options.out_dir.empty()) return Usage("missing OUT");
+  if (!mesh_assets_given) options.scene.mesh_assets_dir = DefaultMeshAssets(argv[0]);
   auto result = giftprep::samples::Generate(options);
   if (!result.ok()) {
     std::fprintf(stderr, "giftprep-samples: %s\n", result.status().message().c_str());

@@ -30,6 +30,26 @@ RigidTransform PoseFrom7(const double* p) {  // pos (3) + quat wxyz (4)
   return t;
 }
 
+// Mesh `id` of the model in its geom's frame: MuJoCo recentres a mesh on its centre of mass and
+// aligns it with its principal axes, moving the geom frame to match, so world = geom_xpos +
+// geom_xmat v. The file's scale is already applied.
+TriangleMesh ModelMesh(const mjModel* m, int id) {
+  TriangleMesh part;
+  const int v0 = m->mesh_vertadr[id], nv = m->mesh_vertnum[id];
+  const int f0 = m->mesh_faceadr[id], nf = m->mesh_facenum[id];
+  part.vertices.reserve(nv);
+  for (int i = 0; i < nv; ++i) {
+    const float* v = m->mesh_vert + 3 * (v0 + i);
+    part.vertices.push_back({v[0], v[1], v[2]});
+  }
+  part.triangles.reserve(nf);
+  for (int i = 0; i < nf; ++i) {
+    const int* f = m->mesh_face + 3 * (f0 + i);  // indices into this mesh's vertices
+    part.triangles.push_back({f[0], f[1], f[2]});
+  }
+  return part;
+}
+
 // The mesh of all geoms of root body `root`, in that body's frame, at the state in `d`.
 StatusOr<TriangleMesh> EntityMesh(const mjModel* m, const mjData* d, int root,
                                   const std::string& name) {
@@ -44,6 +64,8 @@ StatusOr<TriangleMesh> EntityMesh(const mjModel* m, const mjData* d, int root,
       part = BoxMesh(s[0], s[1], s[2]);
     } else if (m->geom_type[g] == mjGEOM_CYLINDER) {
       part = CylinderMesh(s[0], s[1], 32);
+    } else if (m->geom_type[g] == mjGEOM_MESH && m->geom_dataid[g] >= 0) {
+      part = ModelMesh(m, m->geom_dataid[g]);
     } else {
       return InvalidInput(name + ": geom " + std::to_string(g) + " of type " +
                           std::to_string(m->geom_type[g]) + " has no mesh export");
@@ -106,6 +128,19 @@ bool ZRotationSymmetric(const TriangleMesh& mesh, int order) {
   const double a = 2 * M_PI / order;
   const double c = std::cos(a);
   const double s = std::sin(a);
+  // Necessary condition first, O(V): the rotated vertices stay inside the mesh's bounding box.
+  // It rejects a real mesh (tens of thousands of triangles) at once instead of after a vertex-
+  // by-triangle search.
+  std::array<double, 2> lo = {1e30, 1e30}, hi = {-1e30, -1e30};
+  for (const auto& v : mesh.vertices) {
+    for (int i = 0; i < 2; ++i) lo[i] = std::min(lo[i], v[i]), hi[i] = std::max(hi[i], v[i]);
+  }
+  for (const auto& v : mesh.vertices) {
+    const double r[2] = {c * v[0] - s * v[1], s * v[0] + c * v[1]};
+    for (int i = 0; i < 2; ++i) {
+      if (r[i] < lo[i] - 1e-6 || r[i] > hi[i] + 1e-6) return false;
+    }
+  }
   for (const auto& v : mesh.vertices) {
     const std::array<double, 3> r = {c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]};
     bool found = false;
@@ -120,6 +155,9 @@ bool ZRotationSymmetric(const TriangleMesh& mesh, int order) {
   return true;
 }
 
+// Symmetry from the geometry: a lone centred cylinder is continuous, else the 4- and 2-fold
+// z-rotation tests; mesh geoms (real scanned / CAD meshes) get the same test, so they are
+// "none" unless their triangles really map onto themselves.
 Symmetry EntitySymmetry(const mjModel* m, int root, const TriangleMesh& mesh) {
   Symmetry sym;
   int geoms = 0, last = -1;
@@ -147,6 +185,7 @@ Symmetry EntitySymmetry(const mjModel* m, int root, const TriangleMesh& mesh) {
 std::string TargetEntity(const std::string& task) {
   if (task == "pick_place") return "basket_1";
   if (task == "bimanual_insert") return "rack_1";
+  if (task == "carry_occlude") return "small_box_1";
   return "";
 }
 
@@ -204,6 +243,9 @@ Status WriteRgbdDemoEpisode(const std::string& episode_dir, const Scene& scene,
   spec.fps = 1.0 / kControlDt;
   spec.seed = noise_seed;
   spec.noise = options.noise ? DepthNoiseOptions() : DepthNoiseOptions::Clean();
+  spec.noise.occluder_band_px = options.occluder_band_px;
+  spec.noise.occluder_band_probability = options.occluder_band_probability;
+  spec.mask_erosion_px = options.mask_erosion_px;
   spec.depth_scale_m = spec.noise.depth_scale_m;
   spec.overwrite = true;
 

@@ -18,6 +18,14 @@ struct RgbdExportOptions {
   int width = 320;                   // render size; the model's offscreen buffer is resized
   int height = 240;
   bool noise = true;  // D435-like noise; false = only quantisation
+  // Harder observations, off by default (the existing tasks' episodes do not change); the
+  // generator turns them on per task and demo (generator.h). Masks eroded by this many pixels
+  // per object, as a SAM2-style tool under-segments (EpisodeSpec::mask_erosion_px):
+  int mask_erosion_px = 0;
+  // Depth holes on the far side of occluding edges: band width (px, 0 = off) and probability
+  // (DepthNoiseOptions::occluder_band_px / occluder_band_probability; with noise or without).
+  int occluder_band_px = 0;
+  double occluder_band_probability = 0.5;
 };
 
 // Seed of the depth noise of demo `index` of `task`.
@@ -26,8 +34,9 @@ uint64_t RgbdEpisodeSeed(uint64_t seed, const std::string& task, int index);
 // Writes one episode folder `episode_dir` (replaced if it exists) for `demo` of `scene` (the
 // scene the demo ran in). Objects are the scene's entities except the table, with mask ids
 // 1..N in entity order; the robot, the table and the floor are background (0). Meshes are built
-// from the entities' box and cylinder geoms in the root-body (object) frame; ground-truth object
-// poses are the root bodies' world poses.
+// from the entities' box, cylinder and mesh geoms (a mesh geom: the triangles MuJoCo renders, not
+// its collision hull) in the root-body (object) frame; ground-truth object poses are the root
+// bodies' world poses.
 [[nodiscard]] Status WriteRgbdDemoEpisode(const std::string& episode_dir, const Scene& scene,
                                           const DemoRecord& demo, uint64_t noise_seed,
                                           const RgbdExportOptions& options);

@@ -2,6 +2,9 @@
 
 #include <cmath>
 #include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <random>
 #include <sstream>
 
@@ -41,10 +44,15 @@ class XmlBuilder {
  public:
   void BeginEntity(const std::string& name, const std::array<double, 3>& pos, double yaw,
                    bool free_joint) {
+    BeginEntityQuat(name, pos, YawQuat(yaw), free_joint);
+  }
+  // `quat` is MJCF text, wxyz.
+  void BeginEntityQuat(const std::string& name, const std::array<double, 3>& pos,
+                       const std::string& quat, bool free_joint) {
     prefix_ = name;
     geom_index_ = 0;
-    os_ << "    <body name=\"" << name << "_main\" pos=\"" << V3(pos) << "\" quat=\""
-        << YawQuat(yaw) << "\">\n";
+    os_ << "    <body name=\"" << name << "_main\" pos=\"" << V3(pos) << "\" quat=\"" << quat
+        << "\">\n";
     if (free_joint) os_ << "      <joint name=\"" << name << "_joint0\" type=\"free\"/>\n";
   }
   void EndBody() { os_ << "    </body>\n"; }
@@ -54,6 +62,11 @@ class XmlBuilder {
     os_ << "      <geom name=\"" << prefix_ << "_g" << geom_index_++ << "\" type=\"" << type
         << "\" pos=\"" << pos << "\" size=\"" << size << "\" rgba=\"" << rgba << "\" " << extra
         << "/>\n";
+  }
+  // Adds mesh geom `<prefix>_g<i>` of asset `mesh` at the body origin.
+  void MeshGeom(const std::string& mesh, const std::string& rgba, const std::string& extra) {
+    os_ << "      <geom name=\"" << prefix_ << "_g" << geom_index_++ << "\" type=\"mesh\" mesh=\""
+        << mesh << "\" rgba=\"" << rgba << "\" " << extra << "/>\n";
   }
   std::ostringstream& os() { return os_; }
 
@@ -65,13 +78,22 @@ class XmlBuilder {
 
 const char* kObjectContact = "friction=\"1.2 0.02 0.001\" condim=\"3\"";
 
-void AddTable(XmlBuilder& b) {
+// With `plane_top`, the top collides as a plane (geom g5, group 3: not drawn) and its box only
+// looks: MuJoCo collides a mesh with a box through one general convex contact, and the
+// carry_occlude meshes rocked on it, sank 4-7 mm and slid (link0 5.6 cm in 8 s); a plane gives a
+// mesh several contacts and they rest within a millimetre.
+void AddTable(XmlBuilder& b, bool plane_top = false) {
   b.BeginEntity("main_table", {0, 0, kTableZ}, 0, false);
-  b.Geom("box", V3(0, 0, -0.025), "0.45 0.6 0.025", "0.55 0.4 0.25 1", kObjectContact);
+  b.Geom("box", V3(0, 0, -0.025), "0.45 0.6 0.025", "0.55 0.4 0.25 1",
+         plane_top ? "contype=\"0\" conaffinity=\"0\"" : kObjectContact);
   for (int i = 0; i < 4; ++i) {
     const double x = (i & 1) ? 0.4 : -0.4, y = (i & 2) ? 0.55 : -0.55;
     b.Geom("box", V3(x, y, -kTableZ / 2), F(0.02) + " 0.02 " + F(kTableZ / 2 - 0.03),
            "0.4 0.3 0.2 1");
+  }
+  if (plane_top) {
+    b.Geom("plane", "0 0 0", "0.45 0.6 0.01", "0.55 0.4 0.25 1",
+           std::string(kObjectContact) + " group=\"3\"");
   }
   b.EndBody();
 }
@@ -233,15 +255,19 @@ std::string LookAt(const std::string& name, std::array<double, 3> pos, std::arra
          V3(x[0], x[1], x[2]) + " " + V3(y[0], y[1], y[2]) + "\" fovy=\"" + F(fovy) + "\"/>\n";
 }
 
+// `assets` (mesh elements) gets an <asset> section only when non-empty, so the scenes without
+// meshes keep the XML text of earlier sample worlds.
 std::string AssembleXml(const std::string& task, const std::string& bodies,
-                        const std::string& actuators, const std::string& contacts) {
+                        const std::string& actuators, const std::string& contacts,
+                        const std::string& assets = "") {
   std::ostringstream os;
   os << "<mujoco model=\"giftprep_" << task << "\">\n"
      << "  <compiler angle=\"radian\"/>\n"
      << "  <option timestep=\"0.002\" gravity=\"0 0 -9.81\"/>\n"
      << "  <visual>\n    <global offwidth=\"" << kImageSize << "\" offheight=\"" << kImageSize
-     << "\"/>\n    <quality shadowsize=\"0\"/>\n  </visual>\n"
-     << "  <worldbody>\n"
+     << "\"/>\n    <quality shadowsize=\"0\"/>\n  </visual>\n";
+  if (!assets.empty()) os << "  <asset>\n" << assets << "  </asset>\n";
+  os << "  <worldbody>\n"
      << "    <light name=\"key\" pos=\"0.5 0 2.5\" dir=\"-0.2 0 -1\" directional=\"true\" "
         "diffuse=\"0.7 0.7 0.7\"/>\n"
      << "    <geom name=\"floor\" type=\"plane\" size=\"3 3 0.1\" rgba=\"0.75 0.75 0.75 1\"/>\n"
@@ -420,6 +446,189 @@ Scene BimanualInsert(Rng& rng) {
   return s;
 }
 
+// ---- carry_occlude: real robosuite meshes.
+
+const char* const kHandStl = "grippers/meshes/panda_gripper/hand.stl";
+const char* const kPedestalStl = "mounts/meshes/rethink_mount/pedestal.stl";
+const char* const kLink0Stl = "robots/panda/meshes/link0.stl";
+// Scales to tabletop size: the hand stays 6.3 x 20.4 x 9.2 cm (6.3 cm fits the 8 cm opening),
+// the pedestal becomes 15 x 14 x 19 cm, link0 16 x 13 x 10 cm.
+constexpr double kHandScale = 1.0;
+constexpr double kPedestalScale = 0.2;
+constexpr double kLink0Scale = 0.7;
+constexpr double kSmallBoxHalf = 0.0125;
+constexpr double kPalmHalfHeight = 0.01;  // gripperK_palm half height
+
+struct ZRange {
+  double min_m = 0, max_m = 0;  // in the file's frame, before scaling
+};
+
+// Reads the z extent of an STL file (binary, or ASCII "vertex x y z" lines), the one number the
+// scene needs from a mesh before MuJoCo compiles it: how far below the origin the mesh reaches,
+// so the object is placed resting on the table.
+StatusOr<ZRange> StlZRange(const std::filesystem::path& path, const std::string& what) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return InvalidInput(what + ": mesh file not found: " + path.string());
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  ZRange r{1e30, -1e30};
+  auto add = [&r](double z) { r.min_m = std::min(r.min_m, z), r.max_m = std::max(r.max_m, z); };
+  uint32_t n = 0;
+  if (bytes.size() >= 84) std::memcpy(&n, bytes.data() + 80, 4);  // little-endian hosts only
+  if (bytes.size() >= 84 && bytes.size() == 84 + 50ull * n) {
+    for (uint32_t t = 0; t < n; ++t) {
+      for (int k = 0; k < 3; ++k) {
+        float z = 0;
+        std::memcpy(&z, bytes.data() + 84 + 50ull * t + 12 + 12 * k + 8, 4);
+        add(z);
+      }
+    }
+  } else {
+    std::istringstream text(bytes);
+    for (std::string word; text >> word;) {
+      double x, y, z;
+      if (word == "vertex" && text >> x >> y >> z) add(z);
+    }
+  }
+  if (!(r.min_m <= r.max_m) || !std::isfinite(r.min_m) || !std::isfinite(r.max_m))
+    return InvalidInput(what + ": " + path.string() + " is not an STL mesh with vertices");
+  return r;
+}
+
+std::string MeshAsset(const std::string& name, const std::filesystem::path& file, double scale) {
+  return "    <mesh name=\"" + name + "\" file=\"" + file.string() + "\" scale=\"" +
+         V3(scale, scale, scale) + "\"/>\n";
+}
+
+// Upside down (rotated by pi about x: the flat finger-mount face is the one that rests stably),
+// then yawed by `yaw` about world z: MJCF wxyz of yaw(yaw) * rotx(pi).
+std::string FlippedYawQuat(double yaw) {
+  return "0 " + F(std::cos(yaw / 2)) + " " + F(std::sin(yaw / 2)) + " 0";
+}
+
+// The z extents of the three STL files, in CarryOccludeMeshFiles() order; InvalidInput names the
+// folder or the file that is missing.
+StatusOr<std::array<ZRange, 3>> ReadCarryMeshes(const std::filesystem::path& dir) {
+  const std::string what = "carry_occlude (--mesh-assets " + dir.string() + ")";
+  if (!std::filesystem::is_directory(dir)) {
+    return InvalidInput(what + ": folder not found; it must hold robosuite 1.4's " + kHandStl +
+                        ", " + kPedestalStl + " and " + kLink0Stl);
+  }
+  std::array<ZRange, 3> z;
+  const char* const files[3] = {kHandStl, kPedestalStl, kLink0Stl};
+  for (int i = 0; i < 3; ++i) {
+    GP_ASSIGN_OR_RETURN(z[i], StlZRange(dir / files[i], what));
+  }
+  return z;
+}
+
+// Placements of carry_occlude, resting on the table (body z from the meshes' z extents).
+struct CarryPlacement {
+  double turn_rad = 0, grasp_yaw_rad = 0, box_yaw = 0, pedestal_yaw = 0, link_yaw = 0;
+  std::array<double, 3> hand{}, box{}, pedestal{}, link{};
+};
+
+const std::vector<Region>& CarryRegions() {
+  static const std::vector<Region> regions = {{"hand_region", 0.13, -0.27, 0.17, -0.23},
+                                              {"small_box_region", -0.02, -0.04, 0.02, 0.04},
+                                              {"pedestal_region", -0.24, 0.1, -0.2, 0.14},
+                                              {"link_region", -0.24, -0.14, -0.2, -0.1}};
+  return regions;
+}
+
+CarryPlacement DrawCarryPlacement(Rng& rng, const std::array<ZRange, 3>& z) {
+  const auto& r = CarryRegions();
+  CarryPlacement p;
+  // The turn is drawn first; the start yaw makes the hand end broadside to the camera (its long
+  // axis within 5 degrees of world y) for every turn, which is what hides the box.
+  p.turn_rad = rng.Uniform(65.0, 85.0) * M_PI / 180.0;
+  p.grasp_yaw_rad = M_PI / 2 - p.turn_rad + rng.Uniform(-0.087, 0.087);
+  p.hand = Sample(rng, r[0], kTableZ + kHandScale * z[0].max_m);  // upside down: max rests
+  p.box = Sample(rng, r[1], kTableZ + kSmallBoxHalf);
+  p.box_yaw = rng.Uniform(-0.5, 0.5);
+  p.pedestal = Sample(rng, r[2], kTableZ - kPedestalScale * z[1].min_m);
+  p.pedestal_yaw = rng.Uniform(-0.15, 0.15);  // its +x extent stays 5 cm behind the carry
+  p.link = Sample(rng, r[3], kTableZ - kLink0Scale * z[2].min_m);
+  p.link_yaw = rng.Uniform(-0.4, 0.4);
+  return p;
+}
+
+std::string CarryOccludeXml(const std::filesystem::path& dir, const CarryPlacement& p) {
+  std::ostringstream assets;
+  assets << MeshAsset("panda_hand_1_mesh", dir / kHandStl, kHandScale)
+         << MeshAsset("pedestal_1_mesh", dir / kPedestalStl, kPedestalScale)
+         << MeshAsset("panda_link0_1_mesh", dir / kLink0Stl, kLink0Scale);
+  const std::string contact = kObjectContact;
+  XmlBuilder b;
+  AddTable(b, /*plane_top=*/true);
+  // Hand yaw = grasp yaw + 90 deg: its 6.3 cm width lies across the fingers (gripper y).
+  b.BeginEntityQuat("panda_hand_1", p.hand, FlippedYawQuat(p.grasp_yaw_rad + M_PI / 2), true);
+  b.MeshGeom("panda_hand_1_mesh", "0.85 0.85 0.88 1", contact + " mass=\"0.3\"");
+  b.EndBody();
+  b.BeginEntity("small_box_1", p.box, p.box_yaw, true);
+  b.Geom("box", "0 0 0", V3(kSmallBoxHalf, kSmallBoxHalf, kSmallBoxHalf), "0.9 0.45 0.1 1",
+         contact + " mass=\"0.05\"");
+  b.EndBody();
+  b.BeginEntity("pedestal_1", p.pedestal, p.pedestal_yaw, true);
+  b.MeshGeom("pedestal_1_mesh", "0.25 0.25 0.28 1", contact + " mass=\"2\"");
+  b.EndBody();
+  b.BeginEntity("panda_link0_1", p.link, p.link_yaw, true);
+  b.MeshGeom("panda_link0_1_mesh", "0.92 0.92 0.92 1", contact + " mass=\"1\"");
+  b.EndBody();
+  AddGripper(b.os(), 0, {0.1, 0, kTableZ + 0.25});
+  std::ostringstream act, contacts;
+  AddGripperActuators(act, 0);
+  contacts << "    <exclude body1=\"gripper0_finger1\" body2=\"gripper0_finger2\"/>\n";
+  return AssembleXml("carry_occlude", b.os().str(), act.str(), contacts.str(), assets.str());
+}
+
+// The key points and scalars of the scripted demo (demo.cc CarryOccludeScript).
+void SetCarryPoints(const CarryPlacement& p, double hand_height_m, Scene& s) {
+  // Grip site at grasp: the palm 8 mm above the hand's top, the pads over its upper 4.7 cm.
+  const double grasp_z = kTableZ + hand_height_m - (kGripSiteBelowBase - kPalmHalfHeight) + 0.008;
+  s.points["panda_hand_1"] = p.hand;
+  s.points["small_box_1"] = p.box;
+  s.points["grasp"] = {p.hand[0], p.hand[1], grasp_z};
+  // Set down broadside 6.5 cm in front of the box (towards the camera at +x): the 9.2 cm tall
+  // hand then covers the 2.5 cm box from agentview's 36 degree elevation.
+  s.points["set_down"] = {p.box[0] + 0.065, p.box[1], grasp_z};
+  // The carry passes 16-20 cm in front of the static objects, lifted 11 cm, across both.
+  s.points["carry_start"] = {-0.04, -0.26, grasp_z + 0.11};
+  s.points["carry_end"] = {-0.04, 0.24, grasp_z + 0.11};
+  s.values["carry_turn_rad"] = p.turn_rad;
+  s.values["grasp_yaw_rad"] = p.grasp_yaw_rad;
+  s.values["panda_hand_1_rest_z"] = p.hand[2];
+}
+
+StatusOr<Scene> CarryOcclude(Rng& rng, const SceneOptions& options) {
+  Scene s;
+  s.task = "carry_occlude";
+  s.instruction = "put the robot hand down in front of the small box";
+  s.entities = {{"panda_hand_1", "robot_hand", EntityKind::kObject, true, ""},
+                {"small_box_1", "small_box", EntityKind::kObject, true, ""},
+                {"pedestal_1", "pedestal", EntityKind::kObject, false, ""},
+                {"panda_link0_1", "robot_link", EntityKind::kObject, false, ""},
+                {"main_table", "table", EntityKind::kFixture, false, ""}};
+  // MuJoCo reads the meshes from the temporary folder the XML is loaded from: absolute paths.
+  const std::filesystem::path dir =
+      std::filesystem::absolute(options.mesh_assets_dir).lexically_normal();
+  GP_ASSIGN_OR_RETURN(const auto z, ReadCarryMeshes(dir));
+  const CarryPlacement p = DrawCarryPlacement(rng, z);
+  s.xml = CarryOccludeXml(dir, p);
+  SetCarryPoints(p, kHandScale * (z[0].max_m - z[0].min_m), s);
+
+  s.bddl_file_name = "put_the_robot_hand_down_in_front_of_the_small_box.bddl";
+  std::vector<Region> regions = CarryRegions();
+  regions.push_back(
+      {"hand_goal_region", p.box[0] + 0.04, p.box[1] - 0.04, p.box[0] + 0.12, p.box[1] + 0.04});
+  s.bddl = BddlProblem(s, regions, "", "    panda_hand_1\n    small_box_1\n",
+                       "    (On panda_hand_1 main_table_hand_region)\n"
+                       "    (On small_box_1 main_table_small_box_region)\n"
+                       "    (On pedestal_1 main_table_pedestal_region)\n"
+                       "    (On panda_link0_1 main_table_link_region)\n",
+                       "(And (On panda_hand_1 main_table_hand_goal_region))");
+  return s;
+}
+
 }  // namespace
 
 const std::vector<std::string>& AllTasks() {
@@ -427,11 +636,22 @@ const std::vector<std::string>& AllTasks() {
   return tasks;
 }
 
+const std::vector<std::string>& KnownTasks() {
+  static const std::vector<std::string> tasks = {"pick_place", "open_drawer", "bimanual_insert",
+                                                 "carry_occlude"};
+  return tasks;
+}
+
+const std::vector<std::string>& CarryOccludeMeshFiles() {
+  static const std::vector<std::string> files = {kHandStl, kPedestalStl, kLink0Stl};
+  return files;
+}
+
 std::string ArmName(int arm) { return arm == 0 ? "right" : "left"; }
 std::string GripperPrefix(int arm) { return "gripper" + std::to_string(arm); }
 std::string RobotPrefix(int arm) { return "robot" + std::to_string(arm); }
 
-StatusOr<Scene> BuildScene(const std::string& task, uint64_t seed) {
+StatusOr<Scene> BuildScene(const std::string& task, uint64_t seed, const SceneOptions& options) {
   // Each task draws from its own stream so adding a task never moves another's placements.
   uint64_t task_salt = 0;
   for (char c : task) task_salt = task_salt * 131 + static_cast<unsigned char>(c);
@@ -439,8 +659,9 @@ StatusOr<Scene> BuildScene(const std::string& task, uint64_t seed) {
   if (task == "pick_place") return PickPlace(rng);
   if (task == "open_drawer") return OpenDrawer(rng);
   if (task == "bimanual_insert") return BimanualInsert(rng);
+  if (task == "carry_occlude") return CarryOcclude(rng, options);
   return InvalidInput("unknown sample task '" + task +
-                      "' (expected pick_place, open_drawer or bimanual_insert)");
+                      "' (expected pick_place, open_drawer, bimanual_insert or carry_occlude)");
 }
 
 }  // namespace giftprep::samples

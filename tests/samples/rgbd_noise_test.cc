@@ -207,6 +207,57 @@ TEST(RgbdNoise, OcclusionShadowLeftOfANearSurface) {
   for (uint16_t q : e->depth) ASSERT_NE(q, 0);
 }
 
+TEST(RgbdNoise, OccluderBandHolesOnTheFarSideOfEdges) {
+  // Near surface left (0.5 m), far right (0.8 m): only the far side's first 3 columns (320..322,
+  // within 3 px of column 319) may become holes, each with probability 0.5.
+  DepthNoiseOptions o = DepthNoiseOptions::Clean();
+  o.occluder_band_px = 3;
+  o.occluder_band_probability = 0.5;
+  const auto clean = Step(0.5, 0.8);
+  auto d = ApplyDepthNoise(clean, kW, kH, kK, o, 21);
+  ASSERT_TRUE(d.ok()) << d.status().message();
+  int holes = 0;
+  for (int v = 0; v < kH; ++v) {
+    for (int u = 0; u < kW; ++u) {
+      const DepthPixelLabel l = Label(*d, u, v);
+      if (l == DepthPixelLabel::kHoleOccluderBand) {
+        ASSERT_TRUE(u >= kW / 2 && u < kW / 2 + 3) << "band hole at column " << u;
+        ASSERT_EQ(d->depth[v * kW + u], 0);
+        ++holes;
+      } else {
+        ASSERT_EQ(l, DepthPixelLabel::kClean) << u << "," << v;
+        ASSERT_NE(d->depth[v * kW + u], 0);
+      }
+    }
+  }
+  // 3 * 480 = 1440 candidates at p = 0.5: 720 +- 19 (1 sigma).
+  EXPECT_GT(holes, 620);
+  EXPECT_LT(holes, 820);
+  // Deterministic, and the default (off) labels nothing and draws nothing: with every other
+  // effect on, the output equals that of a model without the band.
+  auto again = ApplyDepthNoise(clean, kW, kH, kK, o, 21);
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(again->label, d->label);
+  DepthNoiseOptions with_off;
+  ASSERT_EQ(with_off.occluder_band_px, 0);
+  auto off = ApplyDepthNoise(clean, kW, kH, kK, with_off, 21);
+  ASSERT_TRUE(off.ok());
+  for (uint8_t l : off->label)
+    ASSERT_NE(l, static_cast<uint8_t>(DepthPixelLabel::kHoleOccluderBand));
+  // A wider band reaches further; probability 0 takes nothing.
+  o.occluder_band_px = 6;
+  o.occluder_band_probability = 1.0;
+  auto wide = ApplyDepthNoise(clean, kW, kH, kK, o, 21);
+  ASSERT_TRUE(wide.ok());
+  for (int u = kW / 2; u < kW / 2 + 8; ++u) {
+    EXPECT_EQ(Label(*wide, u, 100) == DepthPixelLabel::kHoleOccluderBand, u < kW / 2 + 6) << u;
+  }
+  o.occluder_band_probability = 0.0;
+  auto zero = ApplyDepthNoise(clean, kW, kH, kK, o, 21);
+  ASSERT_TRUE(zero.ok());
+  for (uint8_t l : zero->label) ASSERT_EQ(l, 0);
+}
+
 // Plane through (0, 0, z0) tilted about the camera y axis by `deg`.
 std::vector<float> Tilted(double z0, double deg) {
   const double t = std::tan(deg * std::numbers::pi / 180.0);
@@ -287,6 +338,14 @@ TEST(RgbdNoise, ValidateNamesFieldValueAndRule) {
   o = {};
   o.flying_pixel_probability = 1.5;
   EXPECT_NE(o.Validate().message().find("flying_pixel_probability = 1.5: must be in [0, 1]"),
+            std::string::npos);
+  o = {};
+  o.occluder_band_px = -1;
+  EXPECT_EQ(o.Validate().message(),
+            "depth_noise.occluder_band_px = -1: must be in [0, 64] (0 = off)");
+  o = {};
+  o.occluder_band_probability = 2;
+  EXPECT_NE(o.Validate().message().find("occluder_band_probability = 2: must be in [0, 1]"),
             std::string::npos);
   o = {};
   o.depth_scale_m = 0.00001;  // 3 m does not fit uint16 at 10 um

@@ -367,5 +367,40 @@ TEST(RgbdWriter, ExistingFolderIsKeptUnlessOverwrite) {
   fs::remove_all(parent);
 }
 
+TEST(RgbdWriter, MaskErosionShrinksEachObjectAndIsRecorded) {
+  const fs::path parent = TempParent("erosion");
+  std::vector<RgbdFrame> frames = {Frame(0)};
+  EpisodeSpec spec = Spec();
+  spec.mask_erosion_px = 2;
+  ASSERT_TRUE(WriteRgbdEpisode(parent / "eroded", spec, frames).ok());
+  std::ifstream in(parent / "eroded" / "masks" / "000000.png", std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  auto mask = DecodeIndexedPng(bytes, "mask");
+  ASSERT_TRUE(mask.ok()) << mask.status().message();
+  // Frame 0: cube 40 x 40 at u 20..59, v 30..69; basket 60 x 60 at u 90..149, v 50..109. A disc
+  // of radius 2 takes two pixels off every side.
+  for (int v = 0; v < kH; ++v) {
+    for (int u = 0; u < kW; ++u) {
+      int want = 0;
+      if (u >= 22 && u < 58 && v >= 32 && v < 68) want = 1;
+      if (u >= 92 && u < 148 && v >= 52 && v < 108) want = 7;
+      ASSERT_EQ(mask->indices[v * kW + u], want) << u << "," << v;
+    }
+  }
+  EXPECT_EQ(ReadJson(parent / "eroded" / "episode.json")["masks"]["erosion_px"], 2);
+  // Off (the default): no key, so older episode.json files are unchanged.
+  ASSERT_TRUE(WriteRgbdEpisode(parent / "plain", Spec(), frames).ok());
+  const json plain = ReadJson(parent / "plain" / "episode.json");
+  EXPECT_FALSE(plain["masks"].contains("erosion_px"));
+  EXPECT_FALSE(plain["depth"]["noise"].contains("occluder_band_px"));
+  spec.mask_erosion_px = 33;
+  const Status st = WriteRgbdEpisode(parent / "bad", spec, frames);
+  EXPECT_EQ(st.code(), StatusCode::kInvalidInput);
+  EXPECT_NE(st.message().find("masks.erosion_px = 33: must be in 0..32"), std::string::npos)
+      << st.message();
+  EXPECT_FALSE(fs::exists(parent / "bad"));
+  fs::remove_all(parent);
+}
+
 }  // namespace
 }  // namespace giftprep::samples

@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdlib>
+#include <filesystem>
 #include <string>
 
 #include "samples/sim/demo.h"
@@ -10,6 +12,16 @@
 
 namespace giftprep::samples {
 namespace {
+
+// carry_occlude's robosuite meshes (../shared/datasets, as in CI).
+SceneOptions Assets() {
+  const char* src = std::getenv("GIFTPREP_SOURCE_DIR");
+  SceneOptions o;
+  o.mesh_assets_dir =
+      (std::filesystem::path(src ? src : ".") / "../shared/datasets/robosuite-lift/assets")
+          .string();
+  return o;
+}
 
 struct Expected {
   std::string task;
@@ -23,8 +35,8 @@ TEST_P(SimDemo, ScriptedDemosSucceedAndTheFailedOneFails) {
   const Expected& ex = GetParam();
   for (bool fail : {false, true}) {
     SCOPED_TRACE(ex.task + (fail ? " failed demo" : " successful demo"));
-    StatusOr<Scene> scene = BuildScene(ex.task, 11);
-    ASSERT_TRUE(scene.ok());
+    StatusOr<Scene> scene = BuildScene(ex.task, 11, Assets());
+    ASSERT_TRUE(scene.ok()) << scene.status().message();
     DemoOptions options;
     options.scripted_failure = fail;
     options.render = false;
@@ -73,7 +85,8 @@ TEST_P(SimDemo, ScriptedDemosSucceedAndTheFailedOneFails) {
 INSTANTIATE_TEST_SUITE_P(Tasks, SimDemo,
                          testing::Values(Expected{"pick_place", "red_cube_1", "right"},
                                          Expected{"open_drawer", "wooden_cabinet_1", "right"},
-                                         Expected{"bimanual_insert", "tube_1", "left"}),
+                                         Expected{"bimanual_insert", "tube_1", "left"},
+                                         Expected{"carry_occlude", "panda_hand_1", "right"}),
                          [](const auto& info) { return info.param.task; });
 
 TEST(SimDemoDrawer, OpeningIsRecorded) {

@@ -2,7 +2,10 @@
 #include <gtest/gtest.h>
 #include <mujoco/mujoco.h>
 
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <string>
 
@@ -11,6 +14,16 @@
 
 namespace giftprep::samples {
 namespace {
+
+// carry_occlude's robosuite meshes (../shared/datasets, as in CI).
+SceneOptions Assets() {
+  const char* src = std::getenv("GIFTPREP_SOURCE_DIR");
+  SceneOptions o;
+  o.mesh_assets_dir =
+      (std::filesystem::path(src ? src : ".") / "../shared/datasets/robosuite-lift/assets")
+          .string();
+  return o;
+}
 
 mjModel* Load(const std::string& xml) {
   const std::string path = testing::TempDir() + "/sim_scene_test.xml";
@@ -23,9 +36,9 @@ mjModel* Load(const std::string& xml) {
 }
 
 TEST(SimScene, EveryTaskLoadsWithLiberoNaming) {
-  for (const std::string& task : AllTasks()) {
+  for (const std::string& task : KnownTasks()) {
     SCOPED_TRACE(task);
-    StatusOr<Scene> scene = BuildScene(task, 3);
+    StatusOr<Scene> scene = BuildScene(task, 3, Assets());
     ASSERT_TRUE(scene.ok()) << scene.status().message();
     mjModel* m = Load(scene->xml);
     ASSERT_NE(m, nullptr);
@@ -93,10 +106,46 @@ TEST(SimScene, BimanualTaskHasThreeObjectsWithArms) {
 }
 
 TEST(SimScene, PlacementIsSeeded) {
-  for (const std::string& task : AllTasks()) {
-    EXPECT_EQ(BuildScene(task, 5)->xml, BuildScene(task, 5)->xml) << task;
-    EXPECT_NE(BuildScene(task, 5)->xml, BuildScene(task, 6)->xml) << task;
+  for (const std::string& task : KnownTasks()) {
+    EXPECT_EQ(BuildScene(task, 5, Assets())->xml, BuildScene(task, 5, Assets())->xml) << task;
+    EXPECT_NE(BuildScene(task, 5, Assets())->xml, BuildScene(task, 6, Assets())->xml) << task;
   }
+}
+
+TEST(SimScene, CarryOccludeUsesScaledRobosuiteMeshesAndASeededTurn) {
+  for (uint64_t seed = 0; seed < 20; ++seed) {
+    StatusOr<Scene> scene = BuildScene("carry_occlude", seed, Assets());
+    ASSERT_TRUE(scene.ok()) << scene.status().message();
+    const double turn_deg = scene->values.at("carry_turn_rad") * 180 / M_PI;
+    EXPECT_GE(turn_deg, 65);
+    EXPECT_LE(turn_deg, 85);
+  }
+  StatusOr<Scene> scene = BuildScene("carry_occlude", 1, Assets());
+  ASSERT_TRUE(scene.ok());
+  mjModel* m = Load(scene->xml);
+  ASSERT_NE(m, nullptr);
+  // Mesh geoms with the file's scale; every mesh object rests on the table: its lowest vertex at
+  // the table top (MuJoCo's mesh vertices are in the geom frame).
+  mjData* d = mj_makeData(m);
+  mj_forward(m, d);
+  for (const char* name : {"panda_hand_1", "pedestal_1", "panda_link0_1"}) {
+    SCOPED_TRACE(name);
+    const int g = mj_name2id(m, mjOBJ_GEOM, (std::string(name) + "_g0").c_str());
+    ASSERT_GE(g, 0);
+    ASSERT_EQ(m->geom_type[g], mjGEOM_MESH);
+    const int mesh = m->geom_dataid[g];
+    double lowest = 1e9;
+    for (int i = 0; i < m->mesh_vertnum[mesh]; ++i) {
+      const float* v = m->mesh_vert + 3 * (m->mesh_vertadr[mesh] + i);
+      const mjtNum* R = d->geom_xmat + 9 * g;
+      lowest = std::min(lowest, d->geom_xpos[3 * g + 2] + R[6] * v[0] + R[7] * v[1] + R[8] * v[2]);
+    }
+    EXPECT_NEAR(lowest, kTableZ, 1e-4);
+  }
+  const int pedestal = m->geom_dataid[mj_name2id(m, mjOBJ_GEOM, "pedestal_1_g0")];
+  EXPECT_NEAR(m->mesh_scale[3 * pedestal], 0.2, 1e-9);
+  mj_deleteData(d);
+  mj_deleteModel(m);
 }
 
 TEST(SimScene, UnknownTaskIsInvalidInput) {
