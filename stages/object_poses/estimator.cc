@@ -14,6 +14,7 @@
 #include "stages/object_poses/observation.h"
 #include "stages/object_poses/registration.h"
 #include "stages/object_poses/smoother.h"
+#include "stages/object_poses/visibility.h"
 
 namespace giftprep::object_poses {
 namespace {
@@ -24,6 +25,10 @@ using Clock = std::chrono::steady_clock;
 constexpr int kSilhouetteMarginPx = 40;
 // A frame whose inlier ratio falls below this fraction of the recent ones is re-initialised.
 constexpr double kLostFraction = 0.75;
+
+// A mask whose border continues the object's surface on more than this fraction of it stops
+// short of the object's edge (see Silhouette::border_continuation).
+constexpr double kUndersegmentedBorder = 0.4;
 
 // Frame-to-frame motion (metres at the object's radius) above which an object counts as moving.
 constexpr double kMovingM = 0.003;
@@ -255,13 +260,31 @@ RegistrationResult RegisterFirst(const ObjectContext& ctx, const ObjectSpec& spe
   return fit;
 }
 
+// A fit with the frame's evidence about it.
+struct JudgedFit {
+  RegistrationResult fit;
+  ModelVisibility visibility;
+};
+
+JudgedFit Judge(const ObjectContext& ctx, const ObjectSpec& spec, const ModelIndex& model,
+                const FrameObservation& frame, RegistrationResult fit) {
+  const ModelVisibility visibility =
+      MeasureVisibility(model.cloud(), model.spacing(), ctx.input.camera, frame, spec.instance_id,
+                        fit.world_from_object, ctx.options.icp.free_space_margin_m);
+  return {std::move(fit), visibility};
+}
+
+bool SeesThrough(const EstimatorOptions& options, const JudgedFit& j) {
+  return j.visibility.free_space_fraction() > options.quality.max_free_space_fraction;
+}
+
 // A later measurement, warm-started from the prediction. Times go to track.track_ms.
-RegistrationResult RegisterNext(const ObjectContext& ctx, const ObjectSpec& spec,
-                                const ModelIndex& model, const Points& points,
-                                const Eigen::Vector3d& camera, const Silhouette* silhouette,
-                                const Prediction& prediction, double recent_inliers,
-                                ObjectTrack& track) {
+JudgedFit RegisterNext(const ObjectContext& ctx, const ObjectSpec& spec, const ModelIndex& model,
+                       const Points& points, const FrameObservation& frame,
+                       const Silhouette* silhouette, const Prediction& prediction,
+                       double recent_inliers, ObjectTrack& track) {
   const EstimatorOptions& options = ctx.options;
+  const Eigen::Vector3d camera = frame.world_from_cam.translation();
   const auto t0 = Clock::now();
   RegistrationResult fit = RegisterPointToPlane(model, points, camera, prediction.pose, options.icp,
                                                 options.icp.max_iterations, silhouette);
@@ -271,39 +294,67 @@ RegistrationResult RegisterNext(const ObjectContext& ctx, const ObjectSpec& spec
                              options.icp.max_iterations, silhouette);
     if (still.score < fit.score) fit = still;
   }
-  // Lost (too few inliers, or far fewer than lately: a dropped object, a bad warm start): start
+  JudgedFit judged = Judge(ctx, spec, model, frame, std::move(fit));
+  // Lost (too few inliers, or far fewer than lately: a dropped object, a bad warm start), or
+  // contradicted by the depth (the warm start slid it where the camera sees through it): start
   // again from every hypothesis and keep whichever explains the frame better.
-  if (fit.inlier_ratio < std::max(options.icp.min_inlier_ratio, kLostFraction * recent_inliers)) {
-    RegistrationResult again =
-        InitializePose(model, points, camera, options, silhouette, spec.symmetry, &prediction.pose);
-    if (again.score < fit.score) fit = again;
+  const double inliers = judged.fit.inlier_ratio;
+  if (inliers < std::max(options.icp.min_inlier_ratio, kLostFraction * recent_inliers) ||
+      SeesThrough(options, judged)) {
+    JudgedFit again = Judge(ctx, spec, model, frame,
+                            InitializePose(model, points, camera, options, silhouette,
+                                           spec.symmetry, &prediction.pose));
+    const bool fixes_free_space = SeesThrough(options, judged) && !SeesThrough(options, again);
+    if (fixes_free_space || again.fit.score < judged.fit.score) judged = std::move(again);
   }
   track.track_ms += MsSince(t0);
-  return fit;
+  return judged;
 }
 
-// Records a fit that converged as frame k's measurement; flags it diverged otherwise.
-void AcceptFit(const ObjectContext& ctx, const ObjectSpec& spec, const RegistrationResult& fit,
-               const Prediction& prediction, bool initial, int k, TrackState& s,
+// Whether frame k's fit counts as a measurement, and if not why.
+PoseFlag Verdict(const EstimatorOptions& options, const JudgedFit& j, double innovation_m,
+                 double allowed_innovation_m) {
+  if (j.fit.inlier_ratio < options.icp.min_inlier_ratio ||
+      !IsValidIsometry(j.fit.world_from_object, 1e-4)) {
+    return PoseFlag::kIcpDiverged;
+  }
+  const double visible = j.visibility.visible_fraction();
+  if (visible < options.quality.min_visible_fraction) return PoseFlag::kOccluded;
+  if (SeesThrough(options, j)) return PoseFlag::kInconsistent;
+  if (innovation_m > allowed_innovation_m && visible < options.quality.jump_min_visible_fraction) {
+    return PoseFlag::kInconsistent;
+  }
+  return PoseFlag::kOk;
+}
+
+// Frame k's fit: its evidence in the quality, and the measurement when the verdict is kOk.
+void AcceptFit(const ObjectContext& ctx, const ObjectSpec& spec, const JudgedFit& judged,
+               const Prediction& prediction, bool initial, double radius, int k, TrackState& s,
                ObjectTrack& track) {
   FrameQuality& q = track.quality[k];
+  const RegistrationResult& fit = judged.fit;
   q.inlier_ratio = fit.inlier_ratio;
   q.rmse_m = fit.rmse_m;
-  if (fit.inlier_ratio < ctx.options.icp.min_inlier_ratio ||
-      !IsValidIsometry(fit.world_from_object, 1e-4)) {
-    q.measurement = PoseFlag::kIcpDiverged;
-    return;
-  }
+  q.visible_fraction = judged.visibility.visible_fraction();
+  q.free_space_fraction = judged.visibility.free_space_fraction();
   Eigen::Isometry3d pose = fit.world_from_object;
   Matrix6d info = fit.information;
-  if (!initial) {
+  if (!initial && IsValidIsometry(pose, 1e-4)) {
     // One representative of a symmetric object's poses: the one nearest the prediction.
     const Eigen::Isometry3d relabelled =
         ClosestSymmetricEquivalent(pose, prediction.pose, spec.symmetry);
     info = RotateInformation(info, pose.linear().transpose() * relabelled.linear());
     pose = relabelled;
+    q.innovation_m = Speed(prediction.pose, pose, radius);
   }
+  // The prediction is only as good as its last measurement, unless a gripper carries it.
+  const bool carried = k > 0 && s.holder[k - 1] >= 0;
+  const double allowed = ctx.options.quality.max_innovation_m * (carried ? 1 : k - s.last);
+  q.measurement = Verdict(ctx.options, judged, initial ? 0.0 : q.innovation_m, allowed);
+  if (q.measurement != PoseFlag::kOk) return;
+  q.confidence = q.visible_fraction * (1 - q.free_space_fraction);
   track.world_from_object_raw[k] = pose;
+  // Evidence weighs by how much of the object backs it.
   s.information[k] = info;
   s.recent_inliers = initial ? fit.inlier_ratio : 0.8 * s.recent_inliers + 0.2 * fit.inlier_ratio;
   s.current[k] = pose;
@@ -325,16 +376,45 @@ TrackState RegisterFrames(const ObjectContext& ctx, const ObjectSpec& spec,
   for (int k = 0; k < n; ++k) {
     FrameQuality& q = track.quality[k];
     const Eigen::Vector3d camera = input.frames[k].world_from_cam.translation();
-    const Prediction prediction = Predict(input, s, k, model ? model->radius() : 0.05);
+    const double radius = model ? model->radius() : 0.05;
+    const Prediction prediction = Predict(input, s, k, radius);
+    const FrameObservation& frame = input.frames[k];
+    if (q.measurement == PoseFlag::kOk && s.last >= 0 &&
+        VisibleFractionBound(model->cloud(), model->spacing(), input.camera, frame,
+                             spec.instance_id,
+                             prediction.pose) < ctx.options.quality.min_visible_fraction) {
+      q.measurement = PoseFlag::kOccluded;  // no pose could show enough of it: not worth a fit
+    }
     if (q.measurement == PoseFlag::kOk) {
-      const Silhouette silhouette =
-          BuildSilhouette(input.camera, input.frames[k], spec.instance_id, kSilhouetteMarginPx);
+      const Silhouette built =
+          BuildSilhouette(input.camera, frame, spec.instance_id, kSilhouetteMarginPx);
+      // The free-space term takes the mask for the object's silhouette. A mask that stops short
+      // of the object's edge all round (under-segmented) would pull the model inwards or turn a
+      // nearly round one about its axis: that frame goes without the term.
+      const Silhouette* silhouette =
+          built.border_continuation > kUndersegmentedBorder ? nullptr : &built;
       const bool initial = s.last < 0;
-      const RegistrationResult fit =
-          initial ? RegisterFirst(ctx, spec, clouds[k], camera, &silhouette, k, model, track)
-                  : RegisterNext(ctx, spec, *model, clouds[k], camera, &silhouette, prediction,
-                                 s.recent_inliers, track);
-      AcceptFit(ctx, spec, fit, prediction, initial, k, s, track);
+      if (initial) {
+        RegistrationResult fit =
+            RegisterFirst(ctx, spec, clouds[k], camera, silhouette, k, model, track);
+        if (model) {
+          AcceptFit(ctx, spec, Judge(ctx, spec, *model, frame, std::move(fit)), prediction, true,
+                    model->radius(), k, s, track);
+        } else {
+          q.inlier_ratio = fit.inlier_ratio;
+          q.measurement = PoseFlag::kIcpDiverged;
+        }
+      } else {
+        AcceptFit(ctx, spec,
+                  RegisterNext(ctx, spec, *model, clouds[k], frame, silhouette, prediction,
+                               s.recent_inliers, track),
+                  prediction, false, radius, k, s, track);
+      }
+      if (s.last < 0 && track.first_observed_frame >= 0 && !spec.mesh) {
+        // A model-free object frame whose first fit was refused: the next frame defines it.
+        model.reset();
+        track.first_observed_frame = -1;
+      }
     }
     if (s.last >= 0 && !s.information[k]) s.current[k] = prediction.pose;
     if (s.last >= 0) {
@@ -586,6 +666,10 @@ const char* PoseFlagName(PoseFlag flag) {
       return "icp_diverged";
     case PoseFlag::kInterpolated:
       return "interpolated";
+    case PoseFlag::kOccluded:
+      return "occluded";
+    case PoseFlag::kInconsistent:
+      return "inconsistent";
   }
   return "?";
 }
@@ -629,6 +713,10 @@ Status EstimatorOptions::Validate(const std::string& prefix) const {
   c.InRange("smoothing.max_iterations", smoothing.max_iterations, 1, 10000);
   c.InRange("grasp.closure_threshold", grasp.closure_threshold, 0, 1);
   c.NonNegative("grasp.max_ee_distance_m", grasp.max_ee_distance_m);
+  c.InRange("quality.min_visible_fraction", quality.min_visible_fraction, 0, 1);
+  c.InRange("quality.max_free_space_fraction", quality.max_free_space_fraction, 0, 1);
+  c.Positive("quality.max_innovation_m", quality.max_innovation_m);
+  c.InRange("quality.jump_min_visible_fraction", quality.jump_min_visible_fraction, 0, 1);
   c.InRange("min_visible_points", min_visible_points, 6, 1e7);
   return c.status();
 }

@@ -5,13 +5,21 @@
 //     inside the object's mask where the camera sees behind it (point-to-plane alone slides along
 //     large flat faces); multi-hypothesis initialisation on the first observed frame; warm start
 //     afterwards (the gripper's motion while it holds the object, constant velocity while the
-//     object clearly moves, else its last pose), re-initialised when the inliers collapse;
+//     object clearly moves, else its last pose), re-initialised when the inliers collapse or the
+//     depth contradicts the fit;
 //   - model-free (no mesh): the object frame is the first observed frame's centroid and principal
 //     axes; later frames are registered against that first cloud (normals estimated);
 // and the raw per-frame poses are smoothed over the episode in Ceres (robust measurement factors
 // weighted by each frame's ICP information, constant-velocity factors, grasp-latch factors while a
 // gripper holds the object). Frames without a usable measurement are filled by the smoother and
 // flagged, never left as silent garbage.
+//
+// A measurement is used only when the frame's evidence supports it (visibility.h): enough of the
+// model visible at the fitted pose, no free space seen through it, and, where the motion model
+// predicts well (the last frame was measured, or a gripper carries the object), no jump away from
+// the prediction that only a partly hidden object could hide. Depth holes are unknown, never free
+// space. Frames that fail are flagged with the reason and filled like the unmeasured ones, so a
+// wrong fit is neither flagged ok nor carried forward by the warm start.
 //
 // Frames are named X_from_Y (p_X = X_from_Y · p_Y, COLMAP style); metres, radians. Camera axes are
 // OpenCV (+z forward, y down); depth is z-depth; pixel centres are at integer coordinates.
@@ -26,6 +34,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <cmath>
 #include <cstdint>
 #include <filesystem>
 #include <functional>
@@ -181,6 +190,20 @@ struct EstimatorOptions {
     double closure_threshold = 0.5;   // gripper_closure >= this: closed
     double max_ee_distance_m = 0.08;  // EE to object centre, for the latch to engage
   } grasp;
+  // What a frame's fit must show to count as a measurement (see FrameQuality).
+  struct Quality {
+    // Of the model's projected area at the fitted pose, the fraction on the object's mask.
+    // Below: occluded (an object mostly hidden constrains its pose too little to trust).
+    double min_visible_fraction = 0.5;
+    // Of the model's projected area, the fraction where the camera sees through it (measured
+    // depth behind the model, off the mask). Above: inconsistent (the pose is wrong there).
+    double max_free_space_fraction = 0.1;
+    // Motion away from the prediction (metres at the object's radius, per frame since the last
+    // measurement while no gripper carries it) above which the fit is trusted only when at
+    // least `jump_min_visible_fraction` of the model is visible. Else: inconsistent.
+    double max_innovation_m = 0.02;
+    double jump_min_visible_fraction = 0.8;
+  } quality;
   int min_visible_points = 30;  // fewer cleaned points: no measurement (few_points)
 
   // Checks every field; the error names it with `prefix`, e.g.
@@ -199,6 +222,8 @@ enum class PoseFlag {
   kNoMask,        // no pixel of the object in the mask
   kIcpDiverged,   // registration failed its inlier test
   kInterpolated,  // no usable measurement: pose filled by the smoother from its neighbours
+  kOccluded,      // less than quality.min_visible_fraction of the model visible
+  kInconsistent,  // the fit contradicts the depth (free space) or jumps against the motion model
 };
 const char* PoseFlagName(PoseFlag flag);
 
@@ -210,6 +235,14 @@ struct FrameQuality {
   int mask_pixels = 0;                       // before clean-up
   int visible_points = 0;                    // after clean-up
   bool held = false;                         // a closed gripper is within reach (grasp latch)
+  // The fit's evidence (visibility.h), at the fitted pose; 0 where nothing was fitted.
+  double visible_fraction = 0;
+  double free_space_fraction = 0;
+  // Motion from the prediction to the fit, metres at the object's radius; NaN without one.
+  double innovation_m = std::nan("");
+  // visible_fraction · (1 − free_space_fraction) for a measurement (flag kOk), else 0: how much
+  // of the object's surface backs its pose this frame.
+  double confidence = 0;
 };
 
 struct ObjectTrack {

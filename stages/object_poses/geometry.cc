@@ -128,4 +128,14 @@ double RotationErrorModuloSymmetry(const Eigen::Matrix3d& world_from_object_a,
   return 0;
 }
 
+Eigen::Vector2d DistortNormalized(const std::vector<double>& k, double x, double y) {
+  if (k.empty()) return {x, y};
+  const auto c = [&](size_t i) { return i < k.size() ? k[i] : 0.0; };
+  const double r2 = x * x + y * y, r4 = r2 * r2, r6 = r4 * r2;
+  const double radial =
+      (1 + c(0) * r2 + c(1) * r4 + c(4) * r6) / (1 + c(5) * r2 + c(6) * r4 + c(7) * r6);
+  return {x * radial + 2 * c(2) * x * y + c(3) * (r2 + 2 * x * x) + c(8) * r2 + c(9) * r4,
+          y * radial + c(2) * (r2 + 2 * y * y) + 2 * c(3) * x * y + c(10) * r2 + c(11) * r4};
+}
+
 }  // namespace giftprep::object_poses

@@ -31,6 +31,11 @@ Eigen::Isometry3d ClosestSymmetricEquivalent(const Eigen::Isometry3d& pose,
                                              const Eigen::Isometry3d& reference,
                                              const Symmetry& symmetry);
 
+// OpenCV's distortion of normalised coordinates (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4; the
+// tilt of 14-coefficient models is left out, a sub-pixel effect on the penalty and evidence
+// terms that use it). Empty coefficients: (x, y) unchanged.
+Eigen::Vector2d DistortNormalized(const std::vector<double>& k, double x, double y);
+
 // Deterministic, near-uniform rotations (super-Fibonacci spirals, Alexa 2022).
 std::vector<Eigen::Matrix3d> SampleRotations(int count);
 

@@ -94,6 +94,28 @@ void AddTracking(FieldTable<ObjectPosesOptions>& t) {
   t.Field("grasp.max_ee_distance_m",
           [](auto& o) -> auto& { return o.estimator.grasp.max_ee_distance_m; },
           {.min = 0, .max = 10});
+  t.Field("quality.min_visible_fraction",
+          [](auto& o) -> auto& { return o.estimator.quality.min_visible_fraction; },
+          {.doc = "A fit counts as a measurement only when at least this fraction of the model's "
+                  "projected area lies on the object's mask (else: occluded).",
+           .min = 0,
+           .max = 1});
+  t.Field("quality.max_free_space_fraction",
+          [](auto& o) -> auto& { return o.estimator.quality.max_free_space_fraction; },
+          {.doc = "A fit counts as a measurement only when at most this fraction of the model's "
+                  "projected area is seen through: measured depth behind the model, off the mask "
+                  "(else: inconsistent).",
+           .min = 0,
+           .max = 1});
+  t.Field("quality.max_innovation_m",
+          [](auto& o) -> auto& { return o.estimator.quality.max_innovation_m; },
+          {.doc = "Motion away from the prediction (metres at the object's radius) beyond which "
+                  "a fit needs quality.jump_min_visible_fraction of the model visible.",
+           .max = 10,
+           .above = 0});
+  t.Field("quality.jump_min_visible_fraction",
+          [](auto& o) -> auto& { return o.estimator.quality.jump_min_visible_fraction; },
+          {.min = 0, .max = 1});
   t.Field("min_visible_points", [](auto& o) -> auto& { return o.estimator.min_visible_points; },
           {.min = 6, .max = 1000000});
 }

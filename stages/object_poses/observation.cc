@@ -137,6 +137,78 @@ PointCloud CleanObservation(const CameraModel& camera, const std::vector<Eigen::
   return cloud;
 }
 
+namespace {
+
+// Depth of the silhouette's region. A hole off the mask is filled with the farther of the
+// nearest valid depths left and right in the row, where those lie off the mask too (the scan
+// stops at the mask): the stereo shadow beside an object's edge has no depth, but what lies there
+// is what the mask says is not the object, the background; without it the free-space term cannot
+// stop a large flat face from sliding into the shadow. A hole on the mask stays a hole (0,
+// unknown). Leaving the first pixels beside the mask unknown too (a mask eroded by a pixel or two
+// leaves object there) let the sample cabinet slide: 1.5 px raised its translation median from
+// 1.05 to 2.64 mm. Under-segmented masks are handled where the term is used instead (their
+// border continues the object's surface, Silhouette::border_continuation).
+constexpr int kShadowFillPx = 16;  // wider than the D435 shadow at table-top distances
+
+void FillShadowHoles(const float* depth_m, int image_width, Silhouette& s) {
+  const auto valid = [](float z) { return std::isfinite(z) && z > 0; };
+  s.depth_m.resize(static_cast<size_t>(s.width) * s.height);
+  for (int v = 0; v < s.height; ++v) {
+    const float* row = depth_m + static_cast<size_t>(v + s.v0) * image_width;
+    const float* distance = &s.distance_px[static_cast<size_t>(v) * s.width];
+    float* out = &s.depth_m[static_cast<size_t>(v) * s.width];
+    // The nearest valid depth off the mask along the row from region column u, or 0.
+    const auto scan = [&](int u, int step) {
+      for (int d = 1; d <= kShadowFillPx; ++d) {
+        const int x = u + step * d;
+        if (x < 0 || x >= s.width || distance[x] <= 0) return 0.0f;
+        if (valid(row[x + s.u0])) return row[x + s.u0];
+      }
+      return 0.0f;
+    };
+    for (int u = 0; u < s.width; ++u) {
+      const float z = row[u + s.u0];
+      if (valid(z)) {
+        out[u] = z;
+      } else {
+        out[u] = distance[u] <= 0 ? 0.0f : std::max(scan(u, -1), scan(u, 1));
+      }
+    }
+  }
+}
+
+// The fraction of the mask's border pixels whose outside 4-neighbour continues their surface
+// (valid depth within kSameSurfaceM): near 1 for a mask that stops short of the object's edge (a
+// SAM2-like tool under-segments by a pixel or two), low for one that follows it (the outside is
+// background, beyond a depth step, except where the object touches the table).
+constexpr float kSameSurfaceM = 0.01f;
+
+double BorderContinuation(const float* depth_m, int image_width, const Silhouette& s,
+                          const cv::Mat& outside) {
+  const auto depth = [&](int u, int v) {
+    return depth_m[static_cast<size_t>(v + s.v0) * image_width + (u + s.u0)];
+  };
+  const auto valid = [](float z) { return std::isfinite(z) && z > 0; };
+  int border = 0, continued = 0;
+  for (int v = 1; v + 1 < s.height; ++v) {
+    for (int u = 1; u + 1 < s.width; ++u) {
+      if (outside.at<uint8_t>(v, u) != 0) continue;
+      const float z = depth(u, v);
+      constexpr int kDu[] = {1, -1, 0, 0}, kDv[] = {0, 0, 1, -1};
+      for (int n = 0; n < 4; ++n) {
+        const int uu = u + kDu[n], vv = v + kDv[n];
+        if (outside.at<uint8_t>(vv, uu) == 0) continue;
+        ++border;
+        const float zn = depth(uu, vv);
+        continued += valid(z) && valid(zn) && std::abs(zn - z) < kSameSurfaceM;
+      }
+    }
+  }
+  return border > 0 ? static_cast<double>(continued) / border : 0.0;
+}
+
+}  // namespace
+
 Silhouette BuildSilhouette(const CameraModel& camera, const FrameObservation& frame,
                            uint16_t instance_id, int margin_px) {
   Silhouette s;
@@ -171,37 +243,11 @@ Silhouette BuildSilhouette(const CameraModel& camera, const FrameObservation& fr
     uint8_t* out = outside.ptr<uint8_t>(v);
     for (int u = 0; u < s.width; ++u) out[u] = row[u] == instance_id ? 0 : 255;
   }
+  s.border_continuation = BorderContinuation(frame.depth_m, w, s, outside);
   cv::Mat distance;
   cv::distanceTransform(outside, distance, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
   s.distance_px.assign(distance.begin<float>(), distance.end<float>());
-  constexpr int kFillPx = 16;  // wider than the D435 shadow at table-top distances
-  const auto valid = [](float z) { return std::isfinite(z) && z > 0; };
-  s.depth_m.resize(static_cast<size_t>(s.width) * s.height);
-  for (int v = 0; v < s.height; ++v) {
-    const float* row = frame.depth_m + static_cast<size_t>(v + s.v0) * w;
-    float* out = &s.depth_m[static_cast<size_t>(v) * s.width];
-    for (int u = 0; u < s.width; ++u) {
-      const int x = u + s.u0;
-      float z = row[x];
-      if (!valid(z)) {
-        float left = 0, right = 0;
-        for (int d = 1; d <= kFillPx && x - d >= 0; ++d) {
-          if (valid(row[x - d])) {
-            left = row[x - d];
-            break;
-          }
-        }
-        for (int d = 1; d <= kFillPx && x + d < w; ++d) {
-          if (valid(row[x + d])) {
-            right = row[x + d];
-            break;
-          }
-        }
-        z = std::max(left, right);  // 0 (no evidence) when neither side has depth
-      }
-      out[u] = z;
-    }
-  }
+  FillShadowHoles(frame.depth_m, w, s);
   return s;
 }
 

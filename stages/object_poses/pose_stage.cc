@@ -147,9 +147,9 @@ StatusOr<EpisodeInput> EstimatorInputOf(const episode::EpisodeDoc& doc, size_t v
 // The poses and per-frame quality of every entity, [T, E, ...] frame-major.
 struct PoseTensors {
   std::vector<double> poses, raw;  // [T,E,7]
-  std::vector<float> inliers, rmse;
+  std::vector<float> inliers, rmse, visible_fraction, confidence;
   std::vector<int32_t> visible;
-  std::vector<uint8_t> flags, held;
+  std::vector<uint8_t> flags, measurement, held;
   std::vector<float> ee_surface;  // [T,E,A]
 };
 
@@ -161,7 +161,10 @@ PoseTensors TensorsOf(const EpisodeResult& result, int64_t T, size_t E, size_t A
   p.inliers.resize(n);
   p.rmse.resize(n);
   p.visible.resize(n);
+  p.visible_fraction.resize(n);
+  p.confidence.resize(n);
   p.flags.resize(n);
+  p.measurement.resize(n);
   p.held.resize(n);
   p.ee_surface.assign(n * A, std::nanf(""));
   for (size_t e = 0; e < E; ++e) {
@@ -174,7 +177,10 @@ PoseTensors TensorsOf(const EpisodeResult& result, int64_t T, size_t E, size_t A
       p.inliers[i] = static_cast<float>(q.inlier_ratio);
       p.rmse[i] = static_cast<float>(q.rmse_m);
       p.visible[i] = q.visible_points;
+      p.visible_fraction[i] = static_cast<float>(q.visible_fraction);
+      p.confidence[i] = static_cast<float>(q.confidence);
       p.flags[i] = static_cast<uint8_t>(q.flag);
+      p.measurement[i] = static_cast<uint8_t>(q.measurement);
       p.held[i] = q.held ? 1 : 0;
       const std::vector<double>& surface = track.ee_surface_distance_m[static_cast<size_t>(t)];
       for (size_t a = 0; a < A && a < surface.size(); ++a)
@@ -194,7 +200,11 @@ Status WritePoseTensors(const fs::path& path, const PoseTensors& p, int64_t T, s
        MakeTensorView("inlier_ratio", p.inliers, {T, Ei}),
        MakeTensorView("rmse_m", p.rmse, {T, Ei}),
        MakeTensorView("visible_points", p.visible, {T, Ei}),
-       MakeTensorView("flag", p.flags, {T, Ei}), MakeTensorView("held", p.held, {T, Ei}),
+       MakeTensorView("visible_fraction", p.visible_fraction, {T, Ei}),
+       MakeTensorView("confidence", p.confidence, {T, Ei}),
+       MakeTensorView("flag", p.flags, {T, Ei}),
+       MakeTensorView("measurement", p.measurement, {T, Ei}),
+       MakeTensorView("held", p.held, {T, Ei}),
        MakeTensorView("ee_surface_distance_m", p.ee_surface, {T, Ei, static_cast<int64_t>(A)})},
       {{"schema", "giftprep.object_poses"}, {"schema_version", "1"}, {"episode_id", episode_id}});
 }
@@ -232,15 +242,19 @@ json ErrorVsPrivileged(const ObjectTrack& track, size_t e, size_t E,
 // One entity's entry in poses.json: method, measured frames and the count of each flag.
 json EntryOf(const ObjectTrack& track) {
   json counts = json::object();
+  json reasons = json::object();
   for (const FrameQuality& q : track.quality) {
     const std::string flag = PoseFlagName(q.flag);
     counts[flag] = counts.value(flag, 0) + 1;
+    const std::string reason = PoseFlagName(q.measurement);
+    reasons[reason] = reasons.value(reason, 0) + 1;
   }
   json entry = {{"name", track.name},
                 {"method", track.model_based ? "model_based" : "model_free"},
                 {"observed_frames", track.observed_frames},
                 {"first_observed_frame", track.first_observed_frame},
-                {"flags", counts}};
+                {"flags", counts},
+                {"measurements", reasons}};
   if (!track.smoothing_error.empty()) entry["smoothing_error"] = track.smoothing_error;
   return entry;
 }
@@ -270,7 +284,9 @@ json PosesDoc(const std::string& episode_id, int64_t T, const std::string& camer
           {"camera", camera},
           {"source", recording ? "recording" : "simulation (estimate on rendered depth)"},
           {"entities", std::move(per_entity)},
-          {"flags", "0 ok, 1 few_points, 2 no_mask, 3 icp_diverged, 4 interpolated"},
+          {"flags",
+           "0 ok, 1 few_points, 2 no_mask, 3 icp_diverged, 4 interpolated, 5 occluded, "
+           "6 inconsistent"},
           {"conventions",
            {{"world_from_entity", "x y z qw qx qy qz, metres; NaN for an entity never measured"},
             {"raw", "per-frame registration before smoothing (NaN where unmeasured)"}}}};

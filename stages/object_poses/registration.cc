@@ -171,18 +171,6 @@ double SampleDistance(const Silhouette& s, double u, double v, Eigen::Vector2d* 
   return (1 - fy) * ((1 - fx) * d00 + fx * d10) + fy * ((1 - fx) * d01 + fx * d11);
 }
 
-// OpenCV's distortion of normalised coordinates (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4; the
-// tilt of 14-coefficient models is left out here, a sub-pixel effect on a penalty term).
-Eigen::Vector2d Distort(const std::vector<double>& k, double x, double y) {
-  if (k.empty()) return {x, y};
-  const auto c = [&](size_t i) { return i < k.size() ? k[i] : 0.0; };
-  const double r2 = x * x + y * y, r4 = r2 * r2, r6 = r4 * r2;
-  const double radial =
-      (1 + c(0) * r2 + c(1) * r4 + c(4) * r6) / (1 + c(5) * r2 + c(6) * r4 + c(7) * r6);
-  return {x * radial + 2 * c(2) * x * y + c(3) * (r2 + 2 * x * x) + c(8) * r2 + c(9) * r4,
-          y * radial + c(2) * (r2 + 2 * y * y) + 2 * c(3) * x * y + c(10) * r2 + c(11) * r4};
-}
-
 // The free-space term (see Silhouette): residual = the model point's distance off the mask
 // (beyond half a pixel, where the true edge lies on average) in metres at its depth.
 void AddSilhouette(const ModelIndex& model, const Silhouette& s,
@@ -203,7 +191,7 @@ void AddSilhouette(const ModelIndex& model, const Silhouette& s,
     const Eigen::Vector3d pc = cam_from_object * q;
     if (pc.z() < 0.05 || (r_co * normals[i].cast<double>()).dot(pc) >= 0) continue;
     const double x = pc.x() / pc.z(), y = pc.y() / pc.z();
-    const Eigen::Vector2d xd = Distort(cam.distortion, x, y);
+    const Eigen::Vector2d xd = DistortNormalized(cam.distortion, x, y);
     const double u = cam.fx * xd.x() + cam.cx, v = cam.fy * xd.y() + cam.cy;
     if (!(u > -0.5 && v > -0.5 && u < cam.width - 0.5 && v < cam.height - 0.5)) continue;  // unseen
     const int ui = static_cast<int>(u + 0.5), vi = static_cast<int>(v + 0.5);

@@ -40,11 +40,12 @@ struct Silhouette {
   Eigen::Isometry3d cam_from_world = Eigen::Isometry3d::Identity();
   int u0 = 0, v0 = 0, width = 0, height = 0;  // region of `distance_px` in the image
   std::vector<float> distance_px;             // to the nearest mask pixel, 0 on the mask
-  // Depth over the same region, holes filled with the farther of the nearest valid depths left
-  // and right in the row: the stereo shadow beside an object's edge has no depth, but what lies
-  // there is the background (the mask says it is not the object).
+  // Depth over the same region, 0 in holes (unknown: neither free space nor an occluder).
   std::vector<float> depth_m;
   Eigen::Vector2d mask_center_px = Eigen::Vector2d::Zero();
+  // Of the mask's border, the fraction whose outside neighbour continues the surface (depth
+  // within a centimetre): high when the mask stops short of the object's edge.
+  double border_continuation = 0;
 };
 
 struct RegistrationResult {

@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "stages/object_poses/registration.h"
+#include "stages/object_poses/visibility.h"
 #include "tests/stages/object_poses/sample_episode.h"
 #include "tests/support/process.h"
 
@@ -271,6 +272,188 @@ TEST(ObjectPosesEstimator, ModelFreeTracksTheFirstFrameCentroid) {
   std::printf("model-free centroid tracking error: n %zu median %.2f mm p95 %.2f mm\n", all.size(),
               1e3 * Percentile(all, 0.5), 1e3 * Percentile(all, 0.95));
   EXPECT_LE(Percentile(all, 0.5), 0.003);
+}
+
+// The carry_occlude sample episodes: real robosuite meshes on the table; the gripper carries one,
+// turned by 65-85 degrees, in front of the others and sets it down in front of a small box,
+// which ends hidden; depth holes beside every occluder, and in demo_1 masks eroded by 2 px.
+const fs::path& OcclusionWorld() {
+  static TempDir dir;
+  static const fs::path world = [] {
+    if (const char* given = std::getenv("GIFTPREP_POSES_OCCLUSION_WORLD")) return fs::path(given);
+    const char* src = std::getenv("GIFTPREP_SOURCE_DIR");
+    const fs::path assets =
+        fs::path(src ? src : ".") / ".." / "shared" / "datasets" / "robosuite-lift" / "assets";
+    const fs::path w = dir.path() / "world";
+    CommandResult gen =
+        RunCommand({BinaryPath("giftprep-samples").string(), w.string(), "--tasks", "carry_occlude",
+                    "--demos", "2", "--mesh-assets", assets.string()});
+    EXPECT_EQ(gen.exit_code, 0) << gen.err;
+    return w;
+  }();
+  return world;
+}
+
+// Per-frame errors of one group of object-frames, split by the frame's flag.
+struct FlaggedErrors {
+  Errors ok;
+  int frames = 0, not_ok = 0, gross_translation_ok = 0, gross_rotation_ok = 0;
+  void Add(const Errors& one, size_t k, bool flagged_ok) {
+    ++frames;
+    if (!flagged_ok) {
+      ++not_ok;
+      return;
+    }
+    const double t = one.translation_m[k], r = one.rotation_geometric_rad[k];
+    ok.translation_m.push_back(t);
+    ok.rotation_rad.push_back(r);
+    gross_translation_ok += t > 0.010;
+    gross_rotation_ok += r * kDeg > 5.0;
+  }
+  void Print(const std::string& what) const {
+    std::printf(
+        "  %-34s frames %4d not ok %5.1f%% | ok: t med %5.2f p95 %6.2f mm, r med %5.2f p95 %6.2f"
+        " deg, gross %d (t) %d (r)\n",
+        what.c_str(), frames, 100.0 * not_ok / std::max(1, frames),
+        1e3 * Percentile(ok.translation_m, 0.5), 1e3 * Percentile(ok.translation_m, 0.95),
+        kDeg * Percentile(ok.rotation_rad, 0.5), kDeg * Percentile(ok.rotation_rad, 0.95),
+        gross_translation_ok, gross_rotation_ok);
+  }
+};
+
+// The condition of an object in a frame, from the truth: carried (a closed gripper within reach
+// of it), else occluded (more than 10% of the model's projected area at the true pose behind
+// something nearer), else clear.
+std::string Condition(const SampleEpisode& ep, const op::ObjectSpec& spec, const op::ModelIndex& m,
+                      int k) {
+  const Eigen::Isometry3d& truth = ep.truth[k].at(spec.name);
+  for (size_t e = 0; e < ep.robot[k].world_from_ee.size(); ++e) {
+    if (ep.robot[k].gripper_closure[e] >= 0.3 &&
+        (ep.robot[k].world_from_ee[e].translation() - truth * m.center()).norm() < 0.08)
+      return "carried";
+  }
+  const op::FrameObservation frame{ep.depth_m[k].data(), ep.instance[k].data(), ep.world_from_cam};
+  const op::ModelVisibility v = op::MeasureVisibility(m.cloud(), m.spacing(), ep.camera, frame,
+                                                      spec.instance_id, truth, 0.02);
+  return v.occluded_px > 0.1 * v.model_px ? "occluded" : "clear";
+}
+
+// Occlusion, holes and eroded masks, over the frames flagged ok (rotation modulo the symmetries
+// the mesh has): every object meets the translation targets (median 2 mm, p95 5 mm) and no frame
+// more than 10 mm off is flagged ok. The rotation targets (median 1 degree, p95 3 degrees, at most
+// 2% of the frames flagged ok beyond 5 degrees) hold for the pedestal and the Panda base; the
+// carried hand reaches a p95 of 5 degrees, and the 2.5 cm box, whose tilt a 12 x 12 pixel image
+// hardly shows, a median of 5 and a p95 of 15: those two are bounded where they are, not at the
+// targets. The share of frames flagged not ok is printed per object and condition. The box,
+// hidden at the end of the successful demo, ends flagged.
+TEST(ObjectPosesEstimator, OcclusionFramesFlaggedOkAreAccurateAndGrossOnesAreFlagged) {
+  std::map<std::string, FlaggedErrors> per_object, per_condition;
+  int episodes = 0, hidden_at_end = 0;
+  for (const char* demo : {"demo_0", "demo_1"}) {
+    const fs::path dir = OcclusionWorld() / "rgbd" / "carry_occlude" / demo;
+    auto ep = LoadSampleEpisode(dir);
+    ASSERT_TRUE(ep.ok()) << ep.status().message();
+    ++episodes;
+    // The gripper closes on the hand's 6.3 cm to a closure of 0.44 of its travel.
+    op::EstimatorOptions options;
+    options.grasp.closure_threshold = 0.3;
+    auto result = op::EstimateEpisode(ep->Input(/*with_meshes=*/true), options);
+    ASSERT_TRUE(result.ok()) << result.status().message();
+    for (const op::ObjectTrack& track : result->objects) {
+      const op::ObjectSpec& spec = Spec(*ep, track.name);
+      auto mesh = op::LoadMeshModel(*spec.mesh);
+      ASSERT_TRUE(mesh.ok());
+      const op::ModelIndex model(op::BuildModelCloud(*mesh, op::EstimatorOptions{}.model));
+      const Errors e = ModelBasedErrors(*ep, track, spec);
+      for (int k = 0; k < ep->num_frames(); ++k) {
+        const bool ok = track.quality[k].flag == op::PoseFlag::kOk;
+        per_object[track.name].Add(e, k, ok);
+        per_condition[Condition(*ep, spec, model, k)].Add(e, k, ok);
+      }
+      if (track.quality.back().mask_pixels < 10) {
+        ++hidden_at_end;
+        EXPECT_NE(track.quality.back().flag, op::PoseFlag::kOk)
+            << demo << " " << track.name << ": hidden at the end, yet flagged ok";
+      }
+    }
+  }
+  ASSERT_EQ(episodes, 2);
+  EXPECT_GE(hidden_at_end, 1) << "no object ends hidden";
+  std::printf("carry_occlude, frames flagged ok (rotation modulo the mesh's own symmetries):\n");
+  for (const auto& [name, f] : per_condition) f.Print("condition " + name);
+  struct RotationBound {
+    double median_deg, p95_deg, gross_fraction;
+  };
+  const std::map<std::string, RotationBound> rotation_bounds = {{"pedestal_1", {1.0, 3.0, 0.02}},
+                                                                {"panda_link0_1", {1.0, 3.0, 0.02}},
+                                                                {"panda_hand_1", {1.0, 5.0, 0.05}},
+                                                                {"small_box_1", {5.0, 15.0, 0.5}}};
+  EXPECT_EQ(per_object.size(), rotation_bounds.size());
+  for (const auto& [name, f] : per_object) {
+    f.Print(name);
+    SCOPED_TRACE(name);
+    ASSERT_GT(f.ok.translation_m.size(), 0u);
+    EXPECT_EQ(f.gross_translation_ok, 0);
+    EXPECT_LE(Percentile(f.ok.translation_m, 0.5), 0.002);
+    EXPECT_LE(Percentile(f.ok.translation_m, 0.95), 0.005);
+    ASSERT_TRUE(rotation_bounds.count(name));
+    const RotationBound& b = rotation_bounds.at(name);
+    EXPECT_LE(Percentile(f.ok.rotation_rad, 0.5) * kDeg, b.median_deg);
+    EXPECT_LE(Percentile(f.ok.rotation_rad, 0.95) * kDeg, b.p95_deg);
+    EXPECT_LE(f.gross_rotation_ok, b.gross_fraction * f.ok.rotation_rad.size());
+  }
+  EXPECT_TRUE(per_condition.count("occluded")) << "the data has no occluded frame";
+  EXPECT_TRUE(per_condition.count("carried")) << "the data has no carried frame";
+}
+
+// The evidence of a frame about a pose, on a synthetic view: a 10 cm square plate facing the
+// camera 1 m away, with depth and mask drawn by hand.
+TEST(ObjectPosesEstimator, VisibilityClassifiesEveryCoveredPixel) {
+  op::CameraModel camera{.width = 100, .height = 100, .fx = 100, .fy = 100, .cx = 49.5, .cy = 49.5};
+  op::PointCloud plate;  // the plate's front face, normals towards the camera (-z)
+  for (double x = -0.05; x <= 0.05; x += 0.002) {
+    for (double y = -0.05; y <= 0.05; y += 0.002) {
+      plate.points.emplace_back(x, y, 0);
+      plate.normals.emplace_back(0, 0, -1);
+    }
+  }
+  Eigen::Isometry3d world_from_plate = Eigen::Isometry3d::Identity();
+  world_from_plate.translation() = Eigen::Vector3d(0, 0, 1);
+  std::vector<float> depth(100 * 100, 2.0f);  // a wall 2 m away
+  std::vector<uint16_t> mask(100 * 100, 0);
+  // The plate covers about u, v in [45, 54]: its left half is seen, its right half hidden by
+  // something 0.5 m away, except the right half's bottom rows, which are a hole.
+  for (int v = 45; v <= 54; ++v) {
+    for (int u = 45; u <= 54; ++u) {
+      const size_t i = static_cast<size_t>(v) * 100 + u;
+      if (u < 50) {
+        depth[i] = 1.0f;
+        mask[i] = 7;
+      } else {
+        depth[i] = v >= 52 ? 0.0f : 0.5f;
+      }
+    }
+  }
+  const op::FrameObservation frame{depth.data(), mask.data(), Eigen::Isometry3d::Identity()};
+  const op::ModelVisibility at_truth =
+      op::MeasureVisibility(plate, 0.002, camera, frame, 7, world_from_plate, 0.02);
+  EXPECT_EQ(at_truth.mask_px, 50);
+  EXPECT_EQ(at_truth.seen_px, 50);
+  EXPECT_EQ(at_truth.mask_covered_px, 50);
+  EXPECT_EQ(at_truth.free_space_px, 0);
+  EXPECT_GT(at_truth.occluded_px, 20);
+  EXPECT_GT(at_truth.unknown_px, 10);  // the hole, and the rim
+  EXPECT_NEAR(at_truth.visible_fraction(), 0.45, 0.1);
+  // Slid 10 cm to the left, the plate lies over the wall, which the camera sees behind it: free
+  // space, and the mask is left uncovered.
+  Eigen::Isometry3d slid = world_from_plate;
+  slid.translation().x() -= 0.1;
+  const op::ModelVisibility off = op::MeasureVisibility(plate, 0.002, camera, frame, 7, slid, 0.02);
+  EXPECT_GT(off.free_space_fraction(), 0.3);
+  EXPECT_LT(off.mask_covered_fraction(), 0.2);
+  // No pose can show more of it than its mask: the bound at the truth.
+  EXPECT_NEAR(op::VisibleFractionBound(plate, 0.002, camera, frame, 7, world_from_plate),
+              50.0 / at_truth.model_px, 1e-9);
 }
 
 // A mask missing in a long stretch of frames: those frames are flagged (no_mask, filled by the

@@ -32,6 +32,8 @@ TEST(ObjectPosesOptions, ResolvedDefaultsAreUnchangedAndAreTheEstimators) {
             R"("loss_scale_m":0.003,"max_correspondence_m":0.02,"max_iterations":30,)"
             R"("min_inlier_ratio":0.35,"silhouette_weight":3.0},"init":{"tie_tolerance":0.15,)"
             R"("up_world":[0.0,0.0,1.0]},"min_visible_points":30,"mode":"privileged",)"
+            R"("quality":{"jump_min_visible_fraction":0.8,"max_free_space_fraction":0.1,)"
+            R"("max_innovation_m":0.02,"min_visible_fraction":0.5},)"
             R"("smoothing":true,"warn_interpolated_fraction":0.2})");
   auto o = ParseObjectPosesOptions(Defaults());
   ASSERT_TRUE(o.ok()) << o.status().message();
