@@ -211,6 +211,15 @@ void Poses(const ReportOptions& o, const json& m, EpisodeResult& r) {
                                 e.value("min_inlier_frame", json()).dump() + " < " +
                                 Num(o.min_inlier_ratio));
     }
+    const json& unconfident = e.value("unconfident_fraction", json());
+    if (e.value("relevant", false) && unconfident.is_number() &&
+        unconfident.get<double>() > o.max_unconfident_fraction) {
+      r.Add("pose_quality", "entity " + e.value("name", "") + ": no confident pose in " +
+                                e.value("unconfident_frames", json()).dump() + " frames, " +
+                                Num(unconfident.get<double>()) + " of the episode > " +
+                                Num(o.max_unconfident_fraction) + " (" +
+                                e.value("unconfident_reasons", json::object()).dump() + ")");
+    }
     if (hi.is_number() && hi.get<double>() > o.max_rmse) {
       r.Add("pose_quality", "entity " + e.value("name", "") + ": fit RMSE " +
                                 Num(hi.get<double>()) + " m at frame " +

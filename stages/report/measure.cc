@@ -246,6 +246,8 @@ struct PoseSource {
   std::string source = "replay world_from_entity (privileged simulator poses)";
   std::vector<float> inlier, rmse;  // [T,E] when object_poses records its fit quality
   std::vector<uint8_t> flags;       // [T,E] object_poses' per-frame flag (0 = measured)
+  std::vector<uint8_t> reasons;     // [T,E] why a frame has no measurement (0 = it has one)
+  std::vector<float> confidence;    // [T,E] 0 on frames without a confident measurement
   std::string quality_reason;       // why there is no fit quality
 };
 
@@ -284,6 +286,10 @@ PoseSource ReadPoseSource(const Episode& ep, const Frames& fr,
         s.rmse = tf.Read<float>(name);
     }
     if (tf.Expect("flag", {DType::kU8}, {T, E}, true, false)) s.flags = tf.Read<uint8_t>("flag");
+    if (tf.Expect("measurement", {DType::kU8}, {T, E}, true, false))
+      s.reasons = tf.Read<uint8_t>("measurement");
+    if (tf.Expect("confidence", {DType::kF32}, {T, E}, true, false))
+      s.confidence = tf.Read<float>("confidence");
     if (s.inlier.empty() && s.rmse.empty())
       s.quality_reason = tf.file().path().filename().string() + " records no fit quality";
     break;
@@ -340,6 +346,40 @@ bool Fitted(const std::vector<uint8_t>& flags, size_t i) {
   return flags.empty() || flags[i] == 0 || flags[i] == 3;
 }
 
+// object_poses' names of its `measurement` reasons (schemas/object_poses).
+std::string ReasonName(uint8_t reason) {
+  static const char* const kNames[] = {"ok",           "few_points", "no_mask",     "icp_diverged",
+                                       "interpolated", "occluded",   "inconsistent"};
+  return reason < std::size(kNames) ? kNames[reason] : "reason " + std::to_string(reason);
+}
+
+// The frames without a confident measurement (their share of the episode, the count of each
+// reason) and the lowest confidence among the confident ones, where object_poses records them.
+void AddConfidence(const Episode& ep, const PoseSource& s, int64_t e, json& entry) {
+  if (s.flags.empty()) return;
+  const int64_t T = ep.T;
+  const auto E = static_cast<int64_t>(ep.entity_names.size());
+  int64_t unconfident = 0, lowest_at = -1;
+  double lowest = std::numeric_limits<double>::infinity();
+  json reasons = json::object();
+  for (int64_t t = 0; t < T; ++t) {
+    const auto i = static_cast<size_t>(t * E + e);
+    if (s.flags[i] != 0) {
+      ++unconfident;
+      const std::string why = s.reasons.empty() ? "interpolated" : ReasonName(s.reasons[i]);
+      reasons[why] = reasons.value(why, 0) + 1;
+    } else if (!s.confidence.empty() && s.confidence[i] < lowest) {
+      lowest = s.confidence[i];
+      lowest_at = t;
+    }
+  }
+  entry["unconfident_frames"] = unconfident;
+  entry["unconfident_fraction"] = T > 0 ? static_cast<double>(unconfident) / T : 0.0;
+  entry["unconfident_reasons"] = reasons;
+  entry["min_confidence"] = lowest_at >= 0 ? json(lowest) : json();
+  entry["min_confidence_frame"] = lowest_at;
+}
+
 // Fit quality (object_poses): the worst frame per entity.
 json PoseQuality(const Episode& ep, const PoseSource& s) {
   if (s.inlier.empty() && s.rmse.empty()) return NotApplicable(s.quality_reason);
@@ -362,13 +402,16 @@ json PoseQuality(const Episode& ep, const PoseSource& s) {
       if (has_r && s.rmse[i] > hi) hi = s.rmse[i], hi_at = t;
     }
     if (frames == 0) continue;  // an entity the estimator did not track (a fixture)
-    q.push_back({{"name", ep.entity_names[static_cast<size_t>(e)]},
-                 {"frames", frames},
-                 {"unmeasured_frames", unmeasured},
-                 {"min_inlier_ratio", lo_at >= 0 ? json(lo) : json()},
-                 {"min_inlier_frame", lo_at},
-                 {"max_rmse_m", hi_at >= 0 ? json(hi) : json()},
-                 {"max_rmse_frame", hi_at}});
+    json entry = {{"name", ep.entity_names[static_cast<size_t>(e)]},
+                  {"relevant", static_cast<bool>(ep.relevant[static_cast<size_t>(e)])},
+                  {"frames", frames},
+                  {"unmeasured_frames", unmeasured},
+                  {"min_inlier_ratio", lo_at >= 0 ? json(lo) : json()},
+                  {"min_inlier_frame", lo_at},
+                  {"max_rmse_m", hi_at >= 0 ? json(hi) : json()},
+                  {"max_rmse_frame", hi_at}};
+    AddConfidence(ep, s, e, entry);
+    q.push_back(std::move(entry));
   }
   return {{"source", "object_poses inlier_ratio / rmse"}, {"entities", q}};
 }

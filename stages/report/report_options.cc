@@ -53,6 +53,11 @@ void AddPoseAndFeatureChecks(FieldTable<O>& t) {
           {.doc = "object_poses: lowest acceptable per-frame inlier ratio.", .min = 0, .max = 1});
   t.Field("poses.max_rmse_m", &O::max_rmse,
           {.doc = "object_poses: highest acceptable RMSE (m).", .above = 0});
+  t.Field("poses.max_unconfident_fraction", &O::max_unconfident_fraction,
+          {.doc = "object_poses: largest share of an instruction-relevant entity's frames "
+                  "without a confident pose (occluded, inconsistent, unmeasured).",
+           .min = 0,
+           .max = 1});
   t.Group("features", "features_finite (error) and features_fp16_saturation (warning)");
   t.Field(
       "features.saturation_level", &O::saturation_level,

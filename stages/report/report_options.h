@@ -33,6 +33,9 @@ struct ReportOptions {
   // pose_quality (object_poses): per frame.
   double min_inlier_ratio = 0.5;
   double max_rmse = 0.01;
+  // ... and per instruction-relevant entity: the share of frames without a confident pose
+  // (object_poses flags them; their poses are filled from the neighbouring measurements).
+  double max_unconfident_fraction = 0.5;
   // features: |v| >= saturation_level * 65504 counts as saturated; more than
   // max_saturated_fraction of the values saturated is a finding.
   double saturation_level = 0.99;

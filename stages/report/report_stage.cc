@@ -290,7 +290,8 @@ std::string ThresholdText(const std::string& check, const ReportOptions& o) {
   if (check == "pose_jumps")
     return n(o.max_translation_step) + " m, " + n(o.max_rotation_step) + " rad per step";
   if (check == "pose_quality")
-    return "inlier ratio >= " + n(o.min_inlier_ratio) + ", RMSE <= " + n(o.max_rmse) + " m";
+    return "inlier ratio >= " + n(o.min_inlier_ratio) + ", RMSE <= " + n(o.max_rmse) +
+           " m, unconfident frames <= " + n(o.max_unconfident_fraction) + " (relevant entities)";
   if (check == "features_fp16_saturation")
     return "level " + n(o.saturation_level) + " x 65504, tolerance " + n(o.max_saturated_fraction);
   if (check == "artifact_integrity" && !o.verify_artifact_digests) return "headers only";

@@ -29,7 +29,8 @@ TEST(ReportOptions, ResolvedDefaultsAreUnchangedAndParseToTheStructDefaults) {
             R"("grasp":{"max_distance_m":0.1,"min_distance_m":0.0},)"
             R"("html":{"max_failing_thumbnails":60,"max_table_rows":500,"sample_thumbnails":12,)"
             R"("thumbnail_frame":"anchor"},"poses":{"max_rmse_m":0.01,)"
-            R"("max_rotation_step_rad":2.0,"max_translation_step_m":0.1,"min_inlier_ratio":0.5},)"
+            R"("max_rotation_step_rad":2.0,"max_translation_step_m":0.1,)"
+            R"("max_unconfident_fraction":0.5,"min_inlier_ratio":0.5},)"
             R"("rotation":{"max_decode_error":0.0001},"verify_digests":true})");
   auto o = ParseReportOptions(Defaults());
   ASSERT_TRUE(o.ok()) << o.status().message();

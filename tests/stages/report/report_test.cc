@@ -247,6 +247,35 @@ TEST(ReportChecks, ThresholdsTurnMeasurementsIntoFindings) {
   EXPECT_FALSE(q.FailingChecks().contains("goal_mask_empty"));
   EXPECT_FALSE(q.ran.contains("pose_quality"));
   EXPECT_EQ(q.not_applicable["pose_quality"], "no object_poses artifact");
+
+  // Frames without a confident pose: a finding for a relevant entity beyond the threshold, with
+  // the reasons; a distractor hidden as long is no finding.
+  report::EpisodeResult c;
+  const json good_fit = {{"min_inlier_ratio", 0.9}, {"max_rmse_m", 0.001}};
+  json cube = good_fit, mug = good_fit;
+  cube.update({{"name", "cube"},
+               {"relevant", true},
+               {"unconfident_frames", 7},
+               {"unconfident_fraction", 0.7},
+               {"unconfident_reasons", {{"occluded", 5}, {"inconsistent", 2}}}});
+  mug.update({{"name", "mug"}, {"relevant", false}, {"unconfident_fraction", 0.9}});
+  c.measurements = {{"pose_quality", {{"entities", {cube, mug}}}}};
+  report::EvaluateMeasurements(report::ReportOptions{}, c);
+  std::vector<std::string> messages;
+  for (const auto& f : c.findings) {
+    if (f.check == "pose_quality") messages.push_back(f.message);
+  }
+  ASSERT_EQ(messages.size(), 1u);
+  EXPECT_NE(messages[0].find("entity cube: no confident pose in 7 frames, 0.7 of the episode"),
+            std::string::npos)
+      << messages[0];
+  EXPECT_NE(messages[0].find("\"occluded\":5"), std::string::npos) << messages[0];
+  report::ReportOptions lenient;
+  lenient.max_unconfident_fraction = 0.8;
+  report::EpisodeResult d;
+  d.measurements = c.measurements;
+  report::EvaluateMeasurements(lenient, d);
+  EXPECT_FALSE(d.FailingChecks().contains("pose_quality"));
 }
 
 TEST_F(Report, CleanSamplesPassEveryErrorCheckAndTheReportIsComplete) {
