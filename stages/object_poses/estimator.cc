@@ -26,10 +26,6 @@ constexpr int kSilhouetteMarginPx = 40;
 // A frame whose inlier ratio falls below this fraction of the recent ones is re-initialised.
 constexpr double kLostFraction = 0.75;
 
-// A mask whose border continues the object's surface on more than this fraction of it stops
-// short of the object's edge (see Silhouette::border_continuation).
-constexpr double kUndersegmentedBorder = 0.4;
-
 // Frame-to-frame motion (metres at the object's radius) above which an object counts as moving.
 constexpr double kMovingM = 0.003;
 
@@ -311,6 +307,21 @@ JudgedFit RegisterNext(const ObjectContext& ctx, const ObjectSpec& spec, const M
   return judged;
 }
 
+// FrameQuality::rotation_sigma_rad of a fit's information.
+double RotationSigma(const Matrix6d& information, const Symmetry& symmetry) {
+  const Matrix6d info = 0.5 * (information + information.transpose());
+  const double eps = 1e-9 * std::max(info.trace(), 1e-12);
+  const Matrix6d covariance = (info + eps * Matrix6d::Identity()).inverse();
+  Eigen::Matrix3d rotation = covariance.topLeftCorner<3, 3>();
+  if (symmetry.kind == Symmetry::Kind::kContinuous) {
+    const Eigen::Matrix3d off_axis =
+        Eigen::Matrix3d::Identity() - symmetry.axis * symmetry.axis.transpose();
+    rotation = off_axis * rotation * off_axis;
+  }
+  const double largest = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(rotation).eigenvalues()(2);
+  return std::isfinite(largest) ? std::sqrt(std::max(largest, 0.0)) : std::nan("");
+}
+
 // Whether frame k's fit counts as a measurement, and if not why.
 PoseFlag Verdict(const EstimatorOptions& options, const JudgedFit& j, double innovation_m,
                  double allowed_innovation_m) {
@@ -336,6 +347,7 @@ void AcceptFit(const ObjectContext& ctx, const ObjectSpec& spec, const JudgedFit
   q.inlier_ratio = fit.inlier_ratio;
   q.rmse_m = fit.rmse_m;
   q.visible_fraction = judged.visibility.visible_fraction();
+  q.rotation_sigma_rad = RotationSigma(fit.information, spec.symmetry);
   q.free_space_fraction = judged.visibility.free_space_fraction();
   Eigen::Isometry3d pose = fit.world_from_object;
   Matrix6d info = fit.information;
@@ -352,7 +364,11 @@ void AcceptFit(const ObjectContext& ctx, const ObjectSpec& spec, const JudgedFit
   const double allowed = ctx.options.quality.max_innovation_m * (carried ? 1 : k - s.last);
   q.measurement = Verdict(ctx.options, judged, initial ? 0.0 : q.innovation_m, allowed);
   if (q.measurement != PoseFlag::kOk) return;
-  q.confidence = q.visible_fraction * (1 - q.free_space_fraction);
+  if (!(q.rotation_sigma_rad <= ctx.options.quality.max_rotation_sigma_rad)) {
+    q.measurement = PoseFlag::kUncertain;
+  } else {
+    q.confidence = q.visible_fraction * (1 - q.free_space_fraction);
+  }
   track.world_from_object_raw[k] = pose;
   // Evidence weighs by how much of the object backs it.
   s.information[k] = info;
@@ -388,11 +404,9 @@ TrackState RegisterFrames(const ObjectContext& ctx, const ObjectSpec& spec,
     if (q.measurement == PoseFlag::kOk) {
       const Silhouette built =
           BuildSilhouette(input.camera, frame, spec.instance_id, kSilhouetteMarginPx);
-      // The free-space term takes the mask for the object's silhouette. A mask that stops short
-      // of the object's edge all round (under-segmented) would pull the model inwards or turn a
-      // nearly round one about its axis: that frame goes without the term.
-      const Silhouette* silhouette =
-          built.border_continuation > kUndersegmentedBorder ? nullptr : &built;
+      // The free-space term takes the mask for the object's silhouette: a frame whose mask stops
+      // short of the object's edge goes without it.
+      const Silhouette* silhouette = MaskFollowsEdge(built) ? &built : nullptr;
       const bool initial = s.last < 0;
       if (initial) {
         RegistrationResult fit =
@@ -503,7 +517,7 @@ int FlagFrames(const TrackState& s, ObjectTrack& track) {
     if (s.information[k]) {
       if (first < 0) first = static_cast<int>(k);
       ++track.observed_frames;
-      track.quality[k].flag = PoseFlag::kOk;
+      track.quality[k].flag = track.quality[k].measurement;  // kOk or kUncertain
     } else {
       track.quality[k].flag = track.quality[k].measurement;
     }
@@ -537,7 +551,7 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
   for (int k = first; k <= state.last; ++k) track.world_from_object[k] = smoothed[k - first];
   ExtendOutsideSpan(ctx.input, state, first, track);
   for (FrameQuality& q : track.quality) {
-    if (q.flag != PoseFlag::kOk) q.flag = PoseFlag::kInterpolated;
+    if (q.flag != PoseFlag::kOk && q.flag != PoseFlag::kUncertain) q.flag = PoseFlag::kInterpolated;
   }
   FillSurfaceDistances(ctx.input, model.get(), &track);
   return track;
@@ -670,6 +684,8 @@ const char* PoseFlagName(PoseFlag flag) {
       return "occluded";
     case PoseFlag::kInconsistent:
       return "inconsistent";
+    case PoseFlag::kUncertain:
+      return "uncertain";
   }
   return "?";
 }
@@ -717,6 +733,7 @@ Status EstimatorOptions::Validate(const std::string& prefix) const {
   c.InRange("quality.max_free_space_fraction", quality.max_free_space_fraction, 0, 1);
   c.Positive("quality.max_innovation_m", quality.max_innovation_m);
   c.InRange("quality.jump_min_visible_fraction", quality.jump_min_visible_fraction, 0, 1);
+  c.Positive("quality.max_rotation_sigma_rad", quality.max_rotation_sigma_rad);
   c.InRange("min_visible_points", min_visible_points, 6, 1e7);
   return c.status();
 }

@@ -203,6 +203,9 @@ struct EstimatorOptions {
     // least `jump_min_visible_fraction` of the model is visible. Else: inconsistent.
     double max_innovation_m = 0.02;
     double jump_min_visible_fraction = 0.8;
+    // The fit's own rotation uncertainty (FrameQuality::rotation_sigma_rad) above which a
+    // measured frame is flagged uncertain rather than ok.
+    double max_rotation_sigma_rad = 0.035;
   } quality;
   int min_visible_points = 30;  // fewer cleaned points: no measurement (few_points)
 
@@ -224,22 +227,31 @@ enum class PoseFlag {
   kInterpolated,  // no usable measurement: pose filled by the smoother from its neighbours
   kOccluded,      // less than quality.min_visible_fraction of the model visible
   kInconsistent,  // the fit contradicts the depth (free space) or jumps against the motion model
+  // Measured (the smoother uses it, weighted by its information), but the data pin its rotation
+  // down no better than quality.max_rotation_sigma_rad (a small object a few pixels wide).
+  kUncertain,
 };
 const char* PoseFlagName(PoseFlag flag);
 
 struct FrameQuality {
-  PoseFlag flag = PoseFlag::kNoMask;         // kOk or kInterpolated once the track is filled
-  PoseFlag measurement = PoseFlag::kNoMask;  // why there is no measurement (kOk if there is)
-  double inlier_ratio = 0;                   // of the cleaned points, after registration
-  double rmse_m = 0;                         // point-to-plane RMS of the inliers
-  int mask_pixels = 0;                       // before clean-up
-  int visible_points = 0;                    // after clean-up
-  bool held = false;                         // a closed gripper is within reach (grasp latch)
+  // kOk, kUncertain or kInterpolated once the track is filled.
+  PoseFlag flag = PoseFlag::kNoMask;
+  // Why there is no measurement (kOk if there is; kUncertain if there is one, too uncertain).
+  PoseFlag measurement = PoseFlag::kNoMask;
+  double inlier_ratio = 0;  // of the cleaned points, after registration
+  double rmse_m = 0;        // point-to-plane RMS of the inliers
+  int mask_pixels = 0;      // before clean-up
+  int visible_points = 0;   // after clean-up
+  bool held = false;        // a closed gripper is within reach (grasp latch)
   // The fit's evidence (visibility.h), at the fitted pose; 0 where nothing was fitted.
   double visible_fraction = 0;
   double free_space_fraction = 0;
   // Motion from the prediction to the fit, metres at the object's radius; NaN without one.
   double innovation_m = std::nan("");
+  // The fit's own rotation uncertainty (radians, the largest standard deviation of the rotation
+  // from the registration's information, translation marginalised, the continuous symmetry's
+  // axis left out); NaN where nothing was fitted.
+  double rotation_sigma_rad = std::nan("");
   // visible_fraction · (1 − free_space_fraction) for a measurement (flag kOk), else 0: how much
   // of the object's surface backs its pose this frame.
   double confidence = 0;
@@ -252,7 +264,7 @@ struct ObjectTrack {
   std::vector<Eigen::Isometry3d> world_from_object;
   std::vector<Eigen::Isometry3d> world_from_object_raw;  // before smoothing (NaN if unmeasured)
   std::vector<FrameQuality> quality;
-  int observed_frames = 0;        // frames with flag kOk
+  int observed_frames = 0;        // frames with a measurement (flag kOk or kUncertain)
   int first_observed_frame = -1;  // model-free: the frame that defined the object frame
   // [frame][end effector]: from the end effector to the nearest point of the object's surface
   // (mesh samples, or the model-free first-frame cloud) at the final pose; NaN where the pose is

@@ -116,6 +116,12 @@ void AddTracking(FieldTable<ObjectPosesOptions>& t) {
   t.Field("quality.jump_min_visible_fraction",
           [](auto& o) -> auto& { return o.estimator.quality.jump_min_visible_fraction; },
           {.min = 0, .max = 1});
+  t.Field("quality.max_rotation_sigma_rad",
+          [](auto& o) -> auto& { return o.estimator.quality.max_rotation_sigma_rad; },
+          {.doc = "A measured frame whose fit leaves its rotation more uncertain than this (one "
+                  "standard deviation, rad) is flagged uncertain instead of ok.",
+           .max = 10,
+           .above = 0});
   t.Field("min_visible_points", [](auto& o) -> auto& { return o.estimator.min_visible_points; },
           {.min = 6, .max = 1000000});
 }

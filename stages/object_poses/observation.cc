@@ -177,11 +177,13 @@ void FillShadowHoles(const float* depth_m, int image_width, Silhouette& s) {
   }
 }
 
-// The fraction of the mask's border pixels whose outside 4-neighbour continues their surface
-// (valid depth within kSameSurfaceM): near 1 for a mask that stops short of the object's edge (a
-// SAM2-like tool under-segments by a pixel or two), low for one that follows it (the outside is
-// background, beyond a depth step, except where the object touches the table).
+// Of the mask's border pixels with nothing in front outside, the fraction whose outside
+// 4-neighbour continues their surface (valid depth within kSameSurfaceM of theirs): near
+// 1 for a mask that stops short of the object's edge (a SAM2-like tool under-segments by a pixel
+// or two), low for one that follows it (the outside is background, beyond a depth step, except
+// where the object touches the table).
 constexpr float kSameSurfaceM = 0.01f;
+constexpr float kOccluderStepM = 0.02f;
 
 double BorderContinuation(const float* depth_m, int image_width, const Silhouette& s,
                           const cv::Mat& outside) {
@@ -198,8 +200,10 @@ double BorderContinuation(const float* depth_m, int image_width, const Silhouett
       for (int n = 0; n < 4; ++n) {
         const int uu = u + kDu[n], vv = v + kDv[n];
         if (outside.at<uint8_t>(vv, uu) == 0) continue;
-        ++border;
         const float zn = depth(uu, vv);
+        // An occluder in front outside: an occlusion boundary, not the object's edge.
+        if (valid(z) && valid(zn) && zn < z - kOccluderStepM) continue;
+        ++border;
         continued += valid(z) && valid(zn) && std::abs(zn - z) < kSameSurfaceM;
       }
     }

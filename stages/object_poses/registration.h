@@ -43,10 +43,17 @@ struct Silhouette {
   // Depth over the same region, 0 in holes (unknown: neither free space nor an occluder).
   std::vector<float> depth_m;
   Eigen::Vector2d mask_center_px = Eigen::Vector2d::Zero();
-  // Of the mask's border, the fraction whose outside neighbour continues the surface (depth
-  // within a centimetre): high when the mask stops short of the object's edge.
+  // Of the mask's border (where no occluder stands outside),
+  // the fraction whose outside neighbour continues the surface (depth within a centimetre):
+  // high when the mask stops short of the object's edge.
   double border_continuation = 0;
 };
+
+// Whether the free-space term may use `s`: its mask follows the object's edge. On more than 40%
+// of an under-segmented mask's border the outside continues the object's surface (a mask that
+// follows the edge has background there, except where the object touches the table), and the
+// term would pull the model inwards or turn a nearly round one about its axis.
+inline bool MaskFollowsEdge(const Silhouette& s) { return s.border_continuation <= 0.4; }
 
 struct RegistrationResult {
   Eigen::Isometry3d world_from_object = Eigen::Isometry3d::Identity();

@@ -348,8 +348,8 @@ bool Fitted(const std::vector<uint8_t>& flags, size_t i) {
 
 // object_poses' names of its `measurement` reasons (schemas/object_poses).
 std::string ReasonName(uint8_t reason) {
-  static const char* const kNames[] = {"ok",           "few_points", "no_mask",     "icp_diverged",
-                                       "interpolated", "occluded",   "inconsistent"};
+  static const char* const kNames[] = {"ok",           "few_points", "no_mask",      "icp_diverged",
+                                       "interpolated", "occluded",   "inconsistent", "uncertain"};
   return reason < std::size(kNames) ? kNames[reason] : "reason " + std::to_string(reason);
 }
 

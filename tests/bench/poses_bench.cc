@@ -2,7 +2,8 @@
 //
 // Benchmark of the object_poses estimator; prints figures, is not a test.
 //  1. Per-frame registration time per object with a warm start, on the sample RGB-D episodes
-//     (generated with giftprep-samples unless --world names a generated sample world): every
+//     (generated with giftprep-samples unless --world names a generated sample world; with the
+//     carry_occlude task, which reads ../shared's robosuite meshes): every
 //     model-based object, every frame from the second on, starting from the previous frame's
 //     true pose; at most cleanup.max_points (5,000) observed points. Accuracy of that single
 //     registration against the truth, with and without the silhouette (free-space) term.
@@ -121,7 +122,8 @@ void RegistrationBench(const fs::path& world, const fs::path& dump) {
                 {"models", json::object()}};
   if (!dump.empty()) fs::create_directories(dump);
   int model_count = 0, frame_count = 0;
-  for (const char* task : {"pick_place", "open_drawer", "bimanual_insert"}) {
+  for (const char* task : {"pick_place", "open_drawer", "bimanual_insert", "carry_occlude"}) {
+    if (!fs::is_directory(world / "rgbd" / task)) continue;
     for (const fs::path& dir : fs::directory_iterator(world / "rgbd" / task)) {
       auto ep = giftprep::testing::LoadSampleEpisode(dir);
       if (!ep.ok()) {
@@ -175,7 +177,8 @@ void RegistrationBench(const fs::path& world, const fs::path& dump) {
                 fit.world_from_object.linear(), truth.linear(), spec.symmetry));
             return fit;
           };
-          const op::RegistrationResult fit = run(options.icp, &silhouette, ours);
+          const op::RegistrationResult fit =
+              run(options.icp, op::MaskFollowsEdge(silhouette) ? &silhouette : nullptr, ours);
           const op::RegistrationResult fit_plain = run(plain, nullptr, ours_plain);
           if (!dump.empty()) {
             const std::string file = "obs_" + std::to_string(frame_count++) + ".npy";
@@ -323,7 +326,7 @@ int main(int argc, char** argv) {
     world = temp->path() / "world";
     const auto gen = giftprep::testing::RunCommand(
         {(SelfDir() / "giftprep-samples").string(), world.string(), "--tasks",
-         "pick_place,open_drawer,bimanual_insert", "--demos", "2"});
+         "pick_place,open_drawer,bimanual_insert,carry_occlude", "--demos", "2"});
     if (gen.exit_code != 0) {
       std::fprintf(stderr, "giftprep-samples failed: %s\n", gen.err.c_str());
       return 1;

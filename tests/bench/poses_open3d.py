@@ -46,6 +46,34 @@ def stats(values, scale=1.0):
     return np.median(v), np.percentile(v, 95), np.mean(v)
 
 
+def report(label, records):
+    """Accuracy and time of each method over `records`, and the ratios Open3D / ours."""
+    methods = {}
+    for _, name, t, r, ms in records:
+        m = methods.setdefault(name, {"t": [], "r": [], "ms": []})
+        m["t"].append(t)
+        m["r"].append(r)
+        m["ms"].append(ms)
+    print(f"{label}: {len(methods['ours']['t'])} object-frames")
+    labels = {"ours": "ours (point-to-plane + silhouette)", "ours_plain": "ours (point-to-plane)",
+              "open3d": "Open3D point-to-plane"}
+    for name in ("ours", "ours_plain", "open3d"):
+        m = methods[name]
+        tm, tp, _ = stats(m["t"], 1e3)
+        rm, rp, _ = stats(m["r"], 180 / np.pi)
+        msm, msp, msa = stats(m["ms"])
+        print(f"  {labels[name]:36s} t median {tm:5.2f} p95 {tp:5.2f} mm | r median {rm:5.2f} "
+              f"p95 {rp:5.2f} deg | time median {msm:6.2f} p95 {msp:6.2f} mean {msa:6.2f} ms")
+    o = methods["open3d"]
+    for name, what in (("ours", "ours"), ("ours_plain", "ours point-to-plane only")):
+        u = methods[name]
+        print("  ratios Open3D / %s: translation p95 %.2f, rotation p95 %.2f, time median %.2f, "
+              "time mean %.2f" % (what, np.percentile(o["t"], 95) / np.percentile(u["t"], 95),
+                                  np.percentile(o["r"], 95) / np.percentile(u["r"], 95),
+                                  np.median(o["ms"]) / np.median(u["ms"]),
+                                  np.mean(o["ms"]) / np.mean(u["ms"])))
+
+
 def main():
     if len(sys.argv) != 2:
         print(__doc__)
@@ -65,8 +93,7 @@ def main():
         cloud.normals = o3d.utility.Vector3dVector(data[:, 3:])
         models[key] = (cloud, m["symmetry"])
 
-    methods = {"open3d": {"t": [], "r": [], "ms": []}, "ours": {"t": [], "r": [], "ms": []},
-               "ours_plain": {"t": [], "r": [], "ms": []}}
+    records = []  # (task, method, translation error, rotation error, ms)
     for f in index["frames"]:
         target, symmetry = models[f["model"]]
         obs = np.load(os.path.join(dump, f["observed"])).astype(np.float64)
@@ -83,37 +110,18 @@ def main():
             "ours_plain": (np.asarray(f["ours_plain_world_from_object"]).reshape(4, 4),
                            f["ours_plain_ms"]),
         }
+        task = f["model"].split("/")[0]
         for name, (pose, t) in estimates.items():
-            methods[name]["t"].append(np.linalg.norm(pose[:3, 3] - truth[:3, 3]))
-            methods[name]["r"].append(rotation_error(pose[:3, :3], truth[:3, :3], symmetry))
-            methods[name]["ms"].append(t)
+            records.append((task, name, np.linalg.norm(pose[:3, 3] - truth[:3, 3]),
+                            rotation_error(pose[:3, :3], truth[:3, :3], symmetry), t))
 
-    n = len(index["frames"])
     threads = os.environ.get("OMP_NUM_THREADS", "all cores")
-    print(f"{n} object-frames, warm start from the previous frame's true pose, "
-          f"Open3D {o3d.__version__} (OpenMP threads: {threads}), kernel "
-          f"{'Cauchy' if kernel is not None else 'none'}")
-    labels = {"ours": "ours (point-to-plane + silhouette)", "ours_plain": "ours (point-to-plane)",
-              "open3d": "Open3D point-to-plane"}
-    for name in ("ours", "ours_plain", "open3d"):
-        m = methods[name]
-        tm, tp, _ = stats(m["t"], 1e3)
-        rm, rp, _ = stats(m["r"], 180 / np.pi)
-        msm, msp, msa = stats(m["ms"])
-        print(f"  {labels[name]:36s} t median {tm:5.2f} p95 {tp:5.2f} mm | r median {rm:5.2f} "
-              f"p95 {rp:5.2f} deg | time median {msm:6.2f} p95 {msp:6.2f} mean {msa:6.2f} ms")
-    o, u = methods["open3d"], methods["ours"]
-    print("  ratios Open3D / ours: translation p95 %.2f, rotation p95 %.2f, time median %.2f, "
-          "time mean %.2f" % (np.percentile(o["t"], 95) / np.percentile(u["t"], 95),
-                              np.percentile(o["r"], 95) / np.percentile(u["r"], 95),
-                              np.median(o["ms"]) / np.median(u["ms"]),
-                              np.mean(o["ms"]) / np.mean(u["ms"])))
-    p = methods["ours_plain"]
-    print("  ratios Open3D / ours point-to-plane only: translation p95 %.2f, rotation p95 %.2f, "
-          "time median %.2f, time mean %.2f" % (
-              np.percentile(o["t"], 95) / np.percentile(p["t"], 95),
-              np.percentile(o["r"], 95) / np.percentile(p["r"], 95),
-              np.median(o["ms"]) / np.median(p["ms"]), np.mean(o["ms"]) / np.mean(p["ms"])))
+    print(f"warm start from the previous frame's true pose, Open3D {o3d.__version__} "
+          f"(OpenMP threads: {threads}), kernel {'Cauchy' if kernel is not None else 'none'}")
+    tasks = sorted({r[0] for r in records})
+    groups = [("all tasks", tasks)] + ([(t, [t]) for t in tasks] if len(tasks) > 1 else [])
+    for label, members in groups:
+        report(label, [r for r in records if r[0] in members])
     return 0
 
 

@@ -298,8 +298,10 @@ const fs::path& OcclusionWorld() {
 struct FlaggedErrors {
   Errors ok;
   int frames = 0, not_ok = 0, gross_translation_ok = 0, gross_rotation_ok = 0;
-  void Add(const Errors& one, size_t k, bool flagged_ok) {
+  std::vector<double> rotation_sigma_rad;
+  void Add(const Errors& one, size_t k, bool flagged_ok, double sigma = std::nan("")) {
     ++frames;
+    if (std::isfinite(sigma)) rotation_sigma_rad.push_back(sigma);
     if (!flagged_ok) {
       ++not_ok;
       return;
@@ -313,11 +315,11 @@ struct FlaggedErrors {
   void Print(const std::string& what) const {
     std::printf(
         "  %-34s frames %4d not ok %5.1f%% | ok: t med %5.2f p95 %6.2f mm, r med %5.2f p95 %6.2f"
-        " deg, gross %d (t) %d (r)\n",
+        " deg, gross %d (t) %d (r), fit rotation sigma med %.2f deg\n",
         what.c_str(), frames, 100.0 * not_ok / std::max(1, frames),
         1e3 * Percentile(ok.translation_m, 0.5), 1e3 * Percentile(ok.translation_m, 0.95),
         kDeg * Percentile(ok.rotation_rad, 0.5), kDeg * Percentile(ok.rotation_rad, 0.95),
-        gross_translation_ok, gross_rotation_ok);
+        gross_translation_ok, gross_rotation_ok, kDeg * Percentile(rotation_sigma_rad, 0.5));
   }
 };
 
@@ -342,10 +344,11 @@ std::string Condition(const SampleEpisode& ep, const op::ObjectSpec& spec, const
 // the mesh has): every object meets the translation targets (median 2 mm, p95 5 mm) and no frame
 // more than 10 mm off is flagged ok. The rotation targets (median 1 degree, p95 3 degrees, at most
 // 2% of the frames flagged ok beyond 5 degrees) hold for the pedestal and the Panda base; the
-// carried hand reaches a p95 of 5 degrees, and the 2.5 cm box, whose tilt a 12 x 12 pixel image
-// hardly shows, a median of 5 and a p95 of 15: those two are bounded where they are, not at the
-// targets. The share of frames flagged not ok is printed per object and condition. The box,
-// hidden at the end of the successful demo, ends flagged.
+// carried hand reaches a p95 of 5 degrees, a bound where it is, not the target. The 2.5 cm box, a
+// 12 x 12 pixel image, is flagged uncertain on nearly every frame (its fit's rotation sigma is
+// about 4 degrees, as large as its error); on the few left ok its bounds are loose. The share of
+// frames flagged not ok is printed per object and condition. The box, hidden at the end of the
+// successful demo, ends flagged.
 TEST(ObjectPosesEstimator, OcclusionFramesFlaggedOkAreAccurateAndGrossOnesAreFlagged) {
   std::map<std::string, FlaggedErrors> per_object, per_condition;
   int episodes = 0, hidden_at_end = 0;
@@ -367,7 +370,7 @@ TEST(ObjectPosesEstimator, OcclusionFramesFlaggedOkAreAccurateAndGrossOnesAreFla
       const Errors e = ModelBasedErrors(*ep, track, spec);
       for (int k = 0; k < ep->num_frames(); ++k) {
         const bool ok = track.quality[k].flag == op::PoseFlag::kOk;
-        per_object[track.name].Add(e, k, ok);
+        per_object[track.name].Add(e, k, ok, track.quality[k].rotation_sigma_rad);
         per_condition[Condition(*ep, spec, model, k)].Add(e, k, ok);
       }
       if (track.quality.back().mask_pixels < 10) {
@@ -387,7 +390,7 @@ TEST(ObjectPosesEstimator, OcclusionFramesFlaggedOkAreAccurateAndGrossOnesAreFla
   const std::map<std::string, RotationBound> rotation_bounds = {{"pedestal_1", {1.0, 3.0, 0.02}},
                                                                 {"panda_link0_1", {1.0, 3.0, 0.02}},
                                                                 {"panda_hand_1", {1.0, 5.0, 0.05}},
-                                                                {"small_box_1", {5.0, 15.0, 0.5}}};
+                                                                {"small_box_1", {5.0, 10.0, 0.5}}};
   EXPECT_EQ(per_object.size(), rotation_bounds.size());
   for (const auto& [name, f] : per_object) {
     f.Print(name);
@@ -500,7 +503,7 @@ TEST(ObjectPosesEstimator, EmptyMaskInManyFramesIsFlaggedAndInterpolated) {
       if (q.flag == op::PoseFlag::kOk) {
         EXPECT_EQ(q.measurement, op::PoseFlag::kOk);
       } else {
-        EXPECT_EQ(q.flag, op::PoseFlag::kInterpolated);
+        EXPECT_TRUE(q.flag == op::PoseFlag::kInterpolated || q.flag == op::PoseFlag::kUncertain);
         EXPECT_NE(q.measurement, op::PoseFlag::kOk);
       }
     }
