@@ -130,4 +130,17 @@ StatusOr<TriangleMesh> ReadObjMesh(const std::filesystem::path& path) {
   return mesh;
 }
 
+double SignedVolume(const TriangleMesh& mesh) {
+  double v = 0;
+  for (const auto& t : mesh.triangles) {
+    const auto& a = mesh.vertices[t[0]];
+    const auto& b = mesh.vertices[t[1]];
+    const auto& c = mesh.vertices[t[2]];
+    v += (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) +
+          a[2] * (b[0] * c[1] - b[1] * c[0])) /
+         6.0;
+  }
+  return v;
+}
+
 }  // namespace giftprep::samples

@@ -25,6 +25,10 @@ TriangleMesh BoxMesh(double half_x, double half_y, double half_z);
 // + 2 cap centres, 4 * segments triangles. segments >= 3.
 TriangleMesh CylinderMesh(double radius, double half_height, int segments = 32);
 
+// Signed volume by the divergence theorem (cubic metres): positive iff the triangles wind
+// outward.
+double SignedVolume(const TriangleMesh& mesh);
+
 // Checks indices are in range and coordinates finite; `what` names the mesh in the error.
 [[nodiscard]] Status ValidateMesh(const TriangleMesh& mesh, const std::string& what);
 

@@ -22,20 +22,6 @@ fs::path TempDir(const std::string& name) {
   return p;
 }
 
-// Signed volume by the divergence theorem: positive iff triangles wind outward.
-double SignedVolume(const TriangleMesh& m) {
-  double v = 0;
-  for (const auto& t : m.triangles) {
-    const auto& a = m.vertices[t[0]];
-    const auto& b = m.vertices[t[1]];
-    const auto& c = m.vertices[t[2]];
-    v += (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) +
-          a[2] * (b[0] * c[1] - b[1] * c[0])) /
-         6.0;
-  }
-  return v;
-}
-
 TEST(RgbdMesh, BoxAndCylinderShapes) {
   const TriangleMesh box = BoxMesh(0.02, 0.03, 0.04);
   EXPECT_EQ(box.vertices.size(), 8u);

@@ -27,6 +27,7 @@
 #include "samples/sim/generator.h"
 #include "samples/sim/mjcf_load.h"
 #include "tests/support/process.h"
+#include "tests/support/shared_data.h"
 
 namespace giftprep::samples {
 namespace {
@@ -37,10 +38,7 @@ using json = nlohmann::json;
 constexpr uint64_t kSeed = 3;
 const char* const kTask = "carry_occlude";
 
-fs::path MeshAssets() {
-  const char* src = std::getenv("GIFTPREP_SOURCE_DIR");
-  return fs::path(src ? src : ".") / ".." / "shared" / "datasets" / "robosuite-lift" / "assets";
-}
+fs::path MeshAssets() { return test_data::RobosuiteMeshAssets(); }
 
 SceneOptions Assets() {
   SceneOptions o;
@@ -293,20 +291,6 @@ std::vector<double> RasterDepth(const TriangleMesh& mesh, const std::array<doubl
     }
   }
   return z;
-}
-
-// Signed volume by the divergence theorem: positive iff triangles wind outward.
-double SignedVolume(const TriangleMesh& m) {
-  double v = 0;
-  for (const auto& t : m.triangles) {
-    const auto& a = m.vertices[t[0]];
-    const auto& b = m.vertices[t[1]];
-    const auto& c = m.vertices[t[2]];
-    v += (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) +
-          a[2] * (b[0] * c[1] - b[1] * c[0])) /
-         6.0;
-  }
-  return v;
 }
 
 TEST_F(SimCarry, MeshObjOverlaysTheRenderedDepth) {

@@ -11,17 +11,15 @@
 
 #include "samples/sim/demo.h"
 #include "samples/sim/scene.h"
+#include "tests/support/shared_data.h"
 
 namespace giftprep::samples {
 namespace {
 
 // carry_occlude's robosuite meshes (../shared/datasets, as in CI).
 SceneOptions Assets() {
-  const char* src = std::getenv("GIFTPREP_SOURCE_DIR");
   SceneOptions o;
-  o.mesh_assets_dir =
-      (std::filesystem::path(src ? src : ".") / "../shared/datasets/robosuite-lift/assets")
-          .string();
+  o.mesh_assets_dir = test_data::RobosuiteMeshAssets().string();
   return o;
 }
 

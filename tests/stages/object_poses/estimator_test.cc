@@ -25,6 +25,7 @@
 #include "stages/object_poses/visibility.h"
 #include "tests/stages/object_poses/sample_episode.h"
 #include "tests/support/process.h"
+#include "tests/support/shared_data.h"
 
 namespace giftprep::testing {
 namespace {
@@ -281,9 +282,7 @@ const fs::path& OcclusionWorld() {
   static TempDir dir;
   static const fs::path world = [] {
     if (const char* given = std::getenv("GIFTPREP_POSES_OCCLUSION_WORLD")) return fs::path(given);
-    const char* src = std::getenv("GIFTPREP_SOURCE_DIR");
-    const fs::path assets =
-        fs::path(src ? src : ".") / ".." / "shared" / "datasets" / "robosuite-lift" / "assets";
+    const fs::path assets = test_data::RobosuiteMeshAssets();
     const fs::path w = dir.path() / "world";
     CommandResult gen =
         RunCommand({BinaryPath("giftprep-samples").string(), w.string(), "--tasks", "carry_occlude",
