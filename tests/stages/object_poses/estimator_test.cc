@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "stages/object_poses/registration.h"
+#include "stages/object_poses/smoother.h"
 #include "stages/object_poses/visibility.h"
 #include "tests/stages/object_poses/sample_episode.h"
 #include "tests/support/process.h"
@@ -456,6 +457,54 @@ TEST(ObjectPosesEstimator, VisibilityClassifiesEveryCoveredPixel) {
   // No pose can show more of it than its mask: the bound at the truth.
   EXPECT_NEAR(op::VisibleFractionBound(plate, 0.002, camera, frame, 7, world_from_plate),
               50.0 / at_truth.model_px, 1e-9);
+}
+
+// With the default options, the grasp latch holds a carried object's pose through two glitched
+// fits (8 degrees off), and the smoothed track still follows a real slip of the object in the
+// gripper (12 degrees at once) within three frames: the latch's robust loss gives way to a step
+// the measurements agree on.
+TEST(ObjectPosesEstimator, SmootherHoldsTheGraspThroughAGlitchAndFollowsASlip) {
+  constexpr int kFrames = 80, kSlipFrame = 60;
+  const auto rotation = [](double deg, const Eigen::Vector3d& axis) {
+    return Eigen::AngleAxisd(deg / kDeg, axis.normalized()).toRotationMatrix();
+  };
+  Eigen::Isometry3d ee_from_object = Eigen::Isometry3d::Identity();
+  ee_from_object.translation() = Eigen::Vector3d(0, 0, 0.1);
+  Eigen::Isometry3d slipped = ee_from_object;
+  slipped.linear() = rotation(12, Eigen::Vector3d::UnitX());
+  const op::EstimatorOptions options;
+  Eigen::Matrix<double, 6, 1> information;
+  const double sigma_rad = 0.6 / kDeg, sigma_m = 0.0005;  // a typical carried-frame fit
+  information << Eigen::Vector3d::Constant(1 / (sigma_rad * sigma_rad)),
+      Eigen::Vector3d::Constant(1 / (sigma_m * sigma_m));
+  std::vector<Eigen::Isometry3d> ee(kFrames), truth(kFrames);
+  std::vector<op::SmootherFrame> frames(kFrames);
+  for (int k = 0; k < kFrames; ++k) {
+    ee[k] = Eigen::Isometry3d::Identity();
+    ee[k].linear() = rotation(1.0 * k, Eigen::Vector3d(0.3, 0.2, 1));  // turning as it carries
+    ee[k].translation() = Eigen::Vector3d(0.4 + 0.003 * k, 0.1, 0.2 + 0.002 * k);
+  }
+  for (int k = 0; k < kFrames; ++k) {
+    truth[k] = ee[k] * (k < kSlipFrame ? ee_from_object : slipped);
+    Eigen::Isometry3d measured = truth[k];
+    if (k >= 30 && k < 32) {  // two glitched fits, the grasp unchanged
+      measured.linear() = measured.linear() * rotation(8, Eigen::Vector3d(0, 1, 0.2));
+    }
+    frames[k].measurement = op::TrackMeasurement{
+        measured, op::MeasurementSqrtInformation(information.asDiagonal(), options.smoothing)};
+    frames[k].initial = measured;
+    if (k + 1 < kFrames) frames[k].latch_to_next = std::make_pair(ee[k], ee[k + 1]);
+  }
+  auto smoothed = op::SmoothTrack(frames, options.smoothing);
+  ASSERT_TRUE(smoothed.ok()) << smoothed.status().message();
+  std::vector<double> before_slip_deg;
+  for (int k = 0; k < kFrames; ++k) {
+    const double error_deg =
+        kDeg * Eigen::AngleAxisd((*smoothed)[k].linear().transpose() * truth[k].linear()).angle();
+    if (k < 50) before_slip_deg.push_back(error_deg);
+    if (k >= kSlipFrame + 3) EXPECT_LT(error_deg, 1.0) << "after the slip, frame " << k;
+  }
+  EXPECT_LT(*std::max_element(before_slip_deg.begin(), before_slip_deg.end()), 2.5);
 }
 
 // A mask missing in a long stretch of frames: those frames are flagged (no_mask, filled by the
