@@ -1,6 +1,7 @@
 #include "stages/object_poses/estimator.h"
 
 #include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <functional>
@@ -440,6 +441,101 @@ TrackState RegisterFrames(const ObjectContext& ctx, const ObjectSpec& spec,
   return s;
 }
 
+// Fewer measured frames in a held stretch leave no consensus to check them against.
+constexpr int kMinGraspConsensusFrames = 10;
+// The consensus counts when at least this fraction of the stretch's fits agree with it.
+constexpr double kGraspConsensusFraction = 2.0 / 3.0;
+
+// The ee_from_object most of `ee_from_object` agree on: the median rotation, and the median (per
+// axis) of where they put the object's centre.
+Eigen::Isometry3d ConsensusGrasp(const std::vector<Eigen::Isometry3d>& ee_from_object,
+                                 const Eigen::Vector3d& object_center) {
+  std::vector<Eigen::Matrix3d> rotations;
+  std::vector<double> x, y, z;
+  for (const Eigen::Isometry3d& p : ee_from_object) {
+    rotations.push_back(p.linear());
+    const Eigen::Vector3d c = p * object_center;
+    x.push_back(c.x());
+    y.push_back(c.y());
+    z.push_back(c.z());
+  }
+  const auto median = [](std::vector<double>& v) {
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  Eigen::Isometry3d grasp = Eigen::Isometry3d::Identity();
+  grasp.linear() = MedianRotation(rotations);
+  grasp.translation() =
+      Eigen::Vector3d(median(x), median(y), median(z)) - grasp.linear() * object_center;
+  return grasp;
+}
+
+// The measured frames of [begin, end), held by gripper `e`, checked against the grasp most of
+// them agree on (EstimatorOptions::Quality::max_grasp_deviation_rad). A frame that leaves it
+// loses its measurement (inconsistent) and is carried along the grasp instead. Without a
+// consensus (the object does not follow the gripper, or slips halfway) nothing changes.
+void CheckHeldStretch(const ObjectContext& ctx, const ObjectSpec& spec,
+                      const Eigen::Vector3d& object_center, int e, int begin, int end,
+                      TrackState& s, ObjectTrack& track) {
+  const EstimatorOptions::Quality& options = ctx.options.quality;
+  std::vector<int> measured;
+  std::vector<Eigen::Isometry3d> ee_from_object;
+  for (int k = begin; k < end; ++k) {
+    if (!s.information[k]) continue;
+    measured.push_back(k);
+    ee_from_object.push_back(ctx.input.robot[k].world_from_ee[e].inverse() *
+                             track.world_from_object_raw[k]);
+  }
+  if (static_cast<int>(measured.size()) < kMinGraspConsensusFrames) return;
+  const Eigen::Isometry3d grasp = ConsensusGrasp(ee_from_object, object_center);
+  std::vector<bool> leaves(measured.size());
+  int agreeing = 0;
+  for (size_t i = 0; i < measured.size(); ++i) {
+    const FrameQuality& q = track.quality[measured[i]];
+    const double allowed_rad =
+        std::max(options.max_grasp_deviation_rad,
+                 3 * (std::isfinite(q.rotation_sigma_rad) ? q.rotation_sigma_rad : 0));
+    const double rotation_rad =
+        RotationErrorModuloSymmetry(ee_from_object[i].linear(), grasp.linear(), spec.symmetry);
+    const double translation_m = (ee_from_object[i] * object_center - grasp * object_center).norm();
+    leaves[i] = rotation_rad > allowed_rad || translation_m > options.max_grasp_deviation_m;
+    agreeing += !leaves[i];
+  }
+  if (agreeing < kGraspConsensusFraction * measured.size()) return;
+  for (size_t i = 0; i < measured.size(); ++i) {
+    if (!leaves[i]) continue;
+    const int k = measured[i];
+    FrameQuality& q = track.quality[k];
+    q.measurement = PoseFlag::kInconsistent;
+    q.confidence = 0;
+    s.information[k].reset();
+    track.world_from_object_raw[k] = NanIsometry();
+    s.current[k] = ctx.input.robot[k].world_from_ee[e] * grasp;
+  }
+}
+
+// Every held stretch of the track through CheckHeldStretch; the latest measured frames are
+// found again after.
+void CheckGraspConsistency(const ObjectContext& ctx, const ObjectSpec& spec,
+                           const Eigen::Vector3d& object_center, TrackState& s,
+                           ObjectTrack& track) {
+  if (ctx.input.robot.empty()) return;
+  const int n = static_cast<int>(s.holder.size());
+  for (int begin = 0; begin < n;) {
+    int end = begin + 1;
+    while (end < n && s.holder[end] == s.holder[begin]) ++end;
+    if (s.holder[begin] >= 0)
+      CheckHeldStretch(ctx, spec, object_center, s.holder[begin], begin, end, s, track);
+    begin = end;
+  }
+  s.last = s.before_last = -1;
+  for (int k = 0; k < n; ++k) {
+    if (!s.information[k]) continue;
+    s.before_last = s.last;
+    s.last = k;
+  }
+}
+
 // Starting values in [first, last]: measurements; gaps carried by the gripper while it holds
 // the object, else interpolated between the measurements around them.
 std::vector<SmootherFrame> SmootherFramesOf(const ObjectContext& ctx, const TrackState& s,
@@ -540,7 +636,8 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
     model = std::make_unique<ModelIndex>(BuildModelCloud(mesh, ctx.options.model));
   }
   const std::vector<Points> clouds = CleanFrames(ctx, spec, track);
-  const TrackState state = RegisterFrames(ctx, spec, clouds, model, track);
+  TrackState state = RegisterFrames(ctx, spec, clouds, model, track);
+  if (model) CheckGraspConsistency(ctx, spec, model->center(), state, track);
   const int first = FlagFrames(state, track);
   if (first < 0) {  // never measured: NaN poses, every frame flagged with its reason
     FillSurfaceDistances(ctx.input, nullptr, &track);
@@ -734,6 +831,8 @@ Status EstimatorOptions::Validate(const std::string& prefix) const {
   c.Positive("quality.max_innovation_m", quality.max_innovation_m);
   c.InRange("quality.jump_min_visible_fraction", quality.jump_min_visible_fraction, 0, 1);
   c.Positive("quality.max_rotation_sigma_rad", quality.max_rotation_sigma_rad);
+  c.Positive("quality.max_grasp_deviation_rad", quality.max_grasp_deviation_rad);
+  c.Positive("quality.max_grasp_deviation_m", quality.max_grasp_deviation_m);
   c.InRange("min_visible_points", min_visible_points, 6, 1e7);
   return c.status();
 }

@@ -210,6 +210,12 @@ struct EstimatorOptions {
     // The fit's own rotation uncertainty (FrameQuality::rotation_sigma_rad) above which a
     // measured frame is flagged uncertain rather than ok.
     double max_rotation_sigma_rad = 0.035;
+    // While one gripper holds the object, ee_from_object stays put. A measured frame whose fit
+    // turns or moves away from what most of the held stretch's fits agree on by more than this
+    // (and than three of its own rotation sigmas) is flagged inconsistent: a run of fits that
+    // turns away together, a little each frame, passes the one-step innovation test.
+    double max_grasp_deviation_rad = 0.05;
+    double max_grasp_deviation_m = 0.005;
   } quality;
   int min_visible_points = 30;  // fewer cleaned points: no measurement (few_points)
 
@@ -230,7 +236,9 @@ enum class PoseFlag {
   kIcpDiverged,   // registration failed its inlier test
   kInterpolated,  // no usable measurement: pose filled by the smoother from its neighbours
   kOccluded,      // less than quality.min_visible_fraction of the model visible
-  kInconsistent,  // the fit contradicts the depth (free space) or jumps against the motion model
+  // The fit contradicts the depth (free space), jumps against the motion model, or leaves the
+  // grasp the rest of the carry shows.
+  kInconsistent,
   // Measured (the smoother uses it, weighted by its information), but the data pin its rotation
   // down no better than quality.max_rotation_sigma_rad (a small object a few pixels wide).
   kUncertain,

@@ -138,4 +138,32 @@ Eigen::Vector2d DistortNormalized(const std::vector<double>& k, double x, double
           y * radial + c(2) * (r2 + 2 * y * y) + 2 * c(3) * x * y + c(10) * r2 + c(11) * r4};
 }
 
+namespace {
+
+// The rotation nearest (Frobenius) a 3x3 matrix.
+Eigen::Matrix3d ProjectToRotation(const Eigen::Matrix3d& m) {
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d u = svd.matrixU();
+  if ((u * svd.matrixV().transpose()).determinant() < 0) u.col(2) = -u.col(2);
+  return u * svd.matrixV().transpose();
+}
+
+}  // namespace
+
+Eigen::Matrix3d MedianRotation(const std::vector<Eigen::Matrix3d>& rotations) {
+  if (rotations.empty()) return Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d sum = Eigen::Matrix3d::Zero();
+  for (const Eigen::Matrix3d& r : rotations) sum += r;
+  Eigen::Matrix3d median = ProjectToRotation(sum);
+  constexpr double kFloorRad = 1e-4;  // a sample at the estimate must not take all the weight
+  for (int iteration = 0; iteration < 20; ++iteration) {
+    sum.setZero();
+    for (const Eigen::Matrix3d& r : rotations) {
+      sum += r / std::max(RotationAngle(median, r), kFloorRad);
+    }
+    median = ProjectToRotation(sum);
+  }
+  return median;
+}
+
 }  // namespace giftprep::object_poses

@@ -31,6 +31,11 @@ Eigen::Isometry3d ClosestSymmetricEquivalent(const Eigen::Isometry3d& pose,
                                              const Eigen::Isometry3d& reference,
                                              const Symmetry& symmetry);
 
+// The rotation most of `rotations` agree on: their geodesic median, approximated by chordal
+// means reweighted by the inverse angle to the current estimate (Weiszfeld's iteration). A
+// minority turned away, however far, moves it little. Identity when `rotations` is empty.
+Eigen::Matrix3d MedianRotation(const std::vector<Eigen::Matrix3d>& rotations);
+
 // OpenCV's distortion of normalised coordinates (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4; the
 // tilt of 14-coefficient models is left out, a sub-pixel effect on the penalty and evidence
 // terms that use it). Empty coefficients: (x, y) unchanged.

@@ -122,6 +122,18 @@ void AddTracking(FieldTable<ObjectPosesOptions>& t) {
                   "standard deviation, rad) is flagged uncertain instead of ok.",
            .max = 10,
            .above = 0});
+  t.Field("quality.max_grasp_deviation_rad",
+          [](auto& o) -> auto& { return o.estimator.quality.max_grasp_deviation_rad; },
+          {.doc = "While a gripper holds the object, a fit whose ee_from_object turns away from "
+                  "what most of the held stretch's fits agree on by more than this (rad; and than "
+                  "three of its rotation sigmas) is flagged inconsistent.",
+           .max = 10,
+           .above = 0});
+  t.Field("quality.max_grasp_deviation_m",
+          [](auto& o) -> auto& { return o.estimator.quality.max_grasp_deviation_m; },
+          {.doc = "The same for the object's centre in the gripper's frame (metres).",
+           .max = 10,
+           .above = 0});
   t.Field("min_visible_points", [](auto& o) -> auto& { return o.estimator.min_visible_points; },
           {.min = 6, .max = 1000000});
 }

@@ -21,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "stages/object_poses/geometry.h"
 #include "stages/object_poses/registration.h"
 #include "stages/object_poses/smoother.h"
 #include "stages/object_poses/visibility.h"
@@ -343,8 +344,9 @@ std::string Condition(const SampleEpisode& ep, const op::ObjectSpec& spec, const
 // Occlusion, holes and eroded masks, over the frames flagged ok (rotation modulo the symmetries
 // the mesh has): every object meets the translation targets (median 2 mm, p95 5 mm) and no frame
 // more than 10 mm off is flagged ok. The rotation targets (median 1 degree, p95 3 degrees, at most
-// 2% of the frames flagged ok beyond 5 degrees) hold for the pedestal and the Panda base; the
-// carried hand reaches a p95 of 5 degrees, a bound where it is, not the target. The 2.5 cm box, a
+// 2% of the frames flagged ok beyond 5 degrees) hold for the pedestal, the Panda base and the
+// carried hand (whose fits, in one stretch of the eroded-mask demo, turn up to 6 degrees away
+// from the grasp together: the grasp check flags them). The 2.5 cm box, a
 // 12 x 12 pixel image, is flagged uncertain on nearly every frame (its fit's rotation sigma is
 // about 4 degrees, as large as its error); on the few left ok its bounds are loose. The share of
 // frames flagged not ok is printed per object and condition. The box, hidden at the end of the
@@ -389,7 +391,7 @@ TEST(ObjectPosesEstimator, OcclusionFramesFlaggedOkAreAccurateAndGrossOnesAreFla
   };
   const std::map<std::string, RotationBound> rotation_bounds = {{"pedestal_1", {1.0, 3.0, 0.02}},
                                                                 {"panda_link0_1", {1.0, 3.0, 0.02}},
-                                                                {"panda_hand_1", {1.0, 5.0, 0.05}},
+                                                                {"panda_hand_1", {1.0, 3.0, 0.02}},
                                                                 {"small_box_1", {5.0, 10.0, 0.5}}};
   EXPECT_EQ(per_object.size(), rotation_bounds.size());
   for (const auto& [name, f] : per_object) {
@@ -407,6 +409,26 @@ TEST(ObjectPosesEstimator, OcclusionFramesFlaggedOkAreAccurateAndGrossOnesAreFla
   }
   EXPECT_TRUE(per_condition.count("occluded")) << "the data has no occluded frame";
   EXPECT_TRUE(per_condition.count("carried")) << "the data has no carried frame";
+}
+
+// The rotation most samples agree on, whatever a minority says: seven fits within a degree of
+// the truth and three turned 40 degrees away (their chordal mean is 11 degrees off).
+TEST(ObjectPosesEstimator, MedianRotationIgnoresAMinorityTurnedAway) {
+  const Eigen::Matrix3d truth =
+      Eigen::AngleAxisd(0.7, Eigen::Vector3d(0.2, -0.5, 1).normalized()).toRotationMatrix();
+  std::vector<Eigen::Matrix3d> samples;
+  for (int i = 0; i < 7; ++i) {
+    const Eigen::Vector3d axis(std::cos(i), std::sin(i), 0.3 * i - 1);
+    samples.push_back(truth * Eigen::AngleAxisd(0.8 / kDeg, axis.normalized()).toRotationMatrix());
+  }
+  for (int i = 0; i < 3; ++i) {
+    samples.push_back(truth *
+                      Eigen::AngleAxisd(40 / kDeg, Eigen::Vector3d::UnitX()).toRotationMatrix());
+  }
+  const Eigen::Matrix3d median = op::MedianRotation(samples);
+  EXPECT_LT(kDeg * Eigen::AngleAxisd(truth.transpose() * median).angle(), 1.0);
+  EXPECT_NEAR(median.determinant(), 1.0, 1e-9);
+  EXPECT_TRUE(op::MedianRotation({}).isIdentity());
 }
 
 // The evidence of a frame about a pose, on a synthetic view: a 10 cm square plate facing the
@@ -502,7 +524,9 @@ TEST(ObjectPosesEstimator, SmootherHoldsTheGraspThroughAGlitchAndFollowsASlip) {
     const double error_deg =
         kDeg * Eigen::AngleAxisd((*smoothed)[k].linear().transpose() * truth[k].linear()).angle();
     if (k < 50) before_slip_deg.push_back(error_deg);
-    if (k >= kSlipFrame + 3) EXPECT_LT(error_deg, 1.0) << "after the slip, frame " << k;
+    if (k >= kSlipFrame + 3) {
+      EXPECT_LT(error_deg, 1.0) << "after the slip, frame " << k;
+    }
   }
   EXPECT_LT(*std::max_element(before_slip_deg.begin(), before_slip_deg.end()), 2.5);
 }
