@@ -184,9 +184,10 @@ struct EstimatorOptions {
     double constant_velocity_sigma_rad = 0.01;  // angular acceleration per frame²
     double grasp_latch_sigma_m = 0.001;         // change of ee_from_object between held frames
     // Stiffer (0.001) holds a carried object through a longer drift of its fits (on the sample
-    // carry_occlude hand, 28 frames turned up to 6 degrees: rotation p95 4.6 -> 2.4 degrees), but
-    // smears a real slip in the grasp over ten frames and leaves the solver unconverged after
-    // 50 iterations; 0.01 follows a slip within three frames.
+    // carry_occlude hand, 28 frames turned up to 6 degrees, before quality.max_grasp_deviation_rad
+    // flagged them: rotation p95 4.6 -> 2.4 degrees), but smears a real slip in the grasp over
+    // ten frames and leaves the solver unconverged after 50 iterations; 0.01 follows a slip
+    // within three frames.
     double grasp_latch_sigma_rad = 0.01;
     int max_iterations = 50;
   } smoothing;

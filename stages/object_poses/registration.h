@@ -53,6 +53,12 @@ struct Silhouette {
 // of an under-segmented mask's border the outside continues the object's surface (a mask that
 // follows the edge has background there, except where the object touches the table), and the
 // term would pull the model inwards or turn a nearly round one about its axis.
+// The measure separates poorly: exact masks of low objects on the table (the sample L-block,
+// cubes, rack) reach 0.35-0.6 at their bottom edges, masks eroded by 2 px round curved objects
+// 0.26-0.6 (grazing depth steps beyond a centimetre), so the L-block loses the term on about
+// half its frames (translation p95 0.55 -> 3.9 mm; with the term always on, the eroded Panda
+// base turns up to 20 degrees). Growing eroded masks back along the surface, or a hysteresis
+// on the verdict, did worse.
 inline bool MaskFollowsEdge(const Silhouette& s) { return s.border_continuation <= 0.4; }
 
 struct RegistrationResult {
