@@ -10,8 +10,8 @@ find_package(assimp REQUIRED)
 # PCL_LIBRARIES are imported targets carrying PCL's include folders (PCL_INCLUDE_DIRS lists
 # /usr/include itself, which breaks #include_next in libstdc++ when added with -isystem).
 giftprep_library(giftprep_object_poses_core
-  SOURCES cloud_ops.cc estimator.cc geometry.cc mesh_model.cc observation.cc registration.cc
-          smoother.cc visibility.cc
+  SOURCES cloud_ops.cc estimator.cc geometry.cc grasp_consistency.cc mesh_model.cc observation.cc
+          registration.cc smoother.cc visibility.cc
   PUBLIC_DEPS giftprep_pipeline Eigen3::Eigen
   PRIVATE_DEPS ${PCL_LIBRARIES} Ceres::ceres assimp::assimp opencv_core opencv_imgproc
                opencv_calib3d)

@@ -12,6 +12,7 @@
 #include "pipeline/format.h"
 #include "stages/object_poses/cloud_ops.h"
 #include "stages/object_poses/geometry.h"
+#include "stages/object_poses/grasp_consistency.h"
 #include "stages/object_poses/observation.h"
 #include "stages/object_poses/registration.h"
 #include "stages/object_poses/smoother.h"
@@ -441,91 +442,52 @@ TrackState RegisterFrames(const ObjectContext& ctx, const ObjectSpec& spec,
   return s;
 }
 
-// Fewer measured frames in a held stretch leave no consensus to check them against.
-constexpr int kMinGraspConsensusFrames = 10;
-// The consensus counts when at least this fraction of the stretch's fits agree with it.
-constexpr double kGraspConsensusFraction = 2.0 / 3.0;
-
-// The ee_from_object most of `ee_from_object` agree on: the median rotation, and the median (per
-// axis) of where they put the object's centre.
-Eigen::Isometry3d ConsensusGrasp(const std::vector<Eigen::Isometry3d>& ee_from_object,
-                                 const Eigen::Vector3d& object_center) {
-  std::vector<Eigen::Matrix3d> rotations;
-  std::vector<double> x, y, z;
-  for (const Eigen::Isometry3d& p : ee_from_object) {
-    rotations.push_back(p.linear());
-    const Eigen::Vector3d c = p * object_center;
-    x.push_back(c.x());
-    y.push_back(c.y());
-    z.push_back(c.z());
-  }
-  const auto median = [](std::vector<double>& v) {
-    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-    return v[v.size() / 2];
-  };
-  Eigen::Isometry3d grasp = Eigen::Isometry3d::Identity();
-  grasp.linear() = MedianRotation(rotations);
-  grasp.translation() =
-      Eigen::Vector3d(median(x), median(y), median(z)) - grasp.linear() * object_center;
-  return grasp;
-}
-
 // The measured frames of [begin, end), held by gripper `e`, checked against the grasp most of
-// them agree on (EstimatorOptions::Quality::max_grasp_deviation_rad). A frame that leaves it
-// loses its measurement (inconsistent) and is carried along the grasp instead. Without a
-// consensus (the object does not follow the gripper, or slips halfway) nothing changes.
+// them agree on (grasp_consistency.h). A frame that leaves it loses its measurement
+// (inconsistent); it and the stretch's other unmeasured frames start the smoother from the grasp.
 void CheckHeldStretch(const ObjectContext& ctx, const ObjectSpec& spec,
                       const Eigen::Vector3d& object_center, int e, int begin, int end,
                       TrackState& s, ObjectTrack& track) {
   const EstimatorOptions::Quality& options = ctx.options.quality;
+  const std::vector<RobotFrame>& robot = ctx.input.robot;
   std::vector<int> measured;
-  std::vector<Eigen::Isometry3d> ee_from_object;
+  std::vector<HeldFit> fits;
   for (int k = begin; k < end; ++k) {
     if (!s.information[k]) continue;
     measured.push_back(k);
-    ee_from_object.push_back(ctx.input.robot[k].world_from_ee[e].inverse() *
-                             track.world_from_object_raw[k]);
+    fits.push_back({robot[k].world_from_ee[e].inverse() * track.world_from_object_raw[k],
+                    track.quality[k].rotation_sigma_rad});
   }
-  if (static_cast<int>(measured.size()) < kMinGraspConsensusFrames) return;
-  const Eigen::Isometry3d grasp = ConsensusGrasp(ee_from_object, object_center);
-  std::vector<bool> leaves(measured.size());
-  int agreeing = 0;
+  const GraspConsistency check =
+      CheckGraspConsistency(fits, object_center, spec.symmetry, options.max_grasp_deviation_rad,
+                            options.max_grasp_deviation_m);
+  if (!check.has_consensus) return;
   for (size_t i = 0; i < measured.size(); ++i) {
-    const FrameQuality& q = track.quality[measured[i]];
-    const double allowed_rad =
-        std::max(options.max_grasp_deviation_rad,
-                 3 * (std::isfinite(q.rotation_sigma_rad) ? q.rotation_sigma_rad : 0));
-    const double rotation_rad =
-        RotationErrorModuloSymmetry(ee_from_object[i].linear(), grasp.linear(), spec.symmetry);
-    const double translation_m = (ee_from_object[i] * object_center - grasp * object_center).norm();
-    leaves[i] = rotation_rad > allowed_rad || translation_m > options.max_grasp_deviation_m;
-    agreeing += !leaves[i];
-  }
-  if (agreeing < kGraspConsensusFraction * measured.size()) return;
-  for (size_t i = 0; i < measured.size(); ++i) {
-    if (!leaves[i]) continue;
+    if (!check.leaves[i]) continue;
     const int k = measured[i];
     FrameQuality& q = track.quality[k];
     q.measurement = PoseFlag::kInconsistent;
     q.confidence = 0;
     s.information[k].reset();
     track.world_from_object_raw[k] = NanIsometry();
-    s.current[k] = ctx.input.robot[k].world_from_ee[e] * grasp;
+  }
+  for (int k = begin; k < end; ++k) {
+    if (!s.information[k]) s.current[k] = robot[k].world_from_ee[e] * check.grasp;
   }
 }
 
 // Every held stretch of the track through CheckHeldStretch; the latest measured frames are
 // found again after.
-void CheckGraspConsistency(const ObjectContext& ctx, const ObjectSpec& spec,
-                           const Eigen::Vector3d& object_center, TrackState& s,
-                           ObjectTrack& track) {
+void CheckHeldStretches(const ObjectContext& ctx, const ObjectSpec& spec,
+                        const Eigen::Vector3d& object_center, TrackState& s, ObjectTrack& track) {
   if (ctx.input.robot.empty()) return;
   const int n = static_cast<int>(s.holder.size());
   for (int begin = 0; begin < n;) {
     int end = begin + 1;
     while (end < n && s.holder[end] == s.holder[begin]) ++end;
-    if (s.holder[begin] >= 0)
+    if (s.holder[begin] >= 0) {
       CheckHeldStretch(ctx, spec, object_center, s.holder[begin], begin, end, s, track);
+    }
     begin = end;
   }
   s.last = s.before_last = -1;
@@ -590,19 +552,20 @@ std::vector<Eigen::Isometry3d> Smooth(const std::vector<SmootherFrame>& frames,
 }
 
 // Outside the measured span [first, last]: held still, or carried by the gripper that holds the
-// object.
+// object (a held frame before the first measurement: one whose fit left the grasp).
 void ExtendOutsideSpan(const EpisodeInput& input, const TrackState& s, int first,
                        ObjectTrack& track) {
   const int n = static_cast<int>(track.world_from_object.size());
-  for (int k = first - 1; k >= 0; --k) track.world_from_object[k] = track.world_from_object[k + 1];
-  for (int k = s.last + 1; k < n; ++k) {
-    const int e = s.holder[k - 1];
-    track.world_from_object[k] = e >= 0 && e == s.holder[k]
-                                     ? input.robot[k].world_from_ee[e] *
-                                           input.robot[k - 1].world_from_ee[e].inverse() *
-                                           track.world_from_object[k - 1]
-                                     : track.world_from_object[k - 1];
-  }
+  // The pose at `k` from that at `from`, moved with the gripper holding the object at both.
+  const auto carried = [&](int k, int from) {
+    const int e = s.holder[k];
+    return e >= 0 && e == s.holder[from]
+               ? input.robot[k].world_from_ee[e] * input.robot[from].world_from_ee[e].inverse() *
+                     track.world_from_object[from]
+               : track.world_from_object[from];
+  };
+  for (int k = first - 1; k >= 0; --k) track.world_from_object[k] = carried(k, k + 1);
+  for (int k = s.last + 1; k < n; ++k) track.world_from_object[k] = carried(k, k - 1);
 }
 
 // Final flags: kOk where measured, the measurement's reason elsewhere. Returns the first
@@ -637,7 +600,7 @@ StatusOr<ObjectTrack> EstimateObject(const ObjectContext& ctx, const ObjectSpec&
   }
   const std::vector<Points> clouds = CleanFrames(ctx, spec, track);
   TrackState state = RegisterFrames(ctx, spec, clouds, model, track);
-  if (model) CheckGraspConsistency(ctx, spec, model->center(), state, track);
+  if (model) CheckHeldStretches(ctx, spec, model->center(), state, track);
   const int first = FlagFrames(state, track);
   if (first < 0) {  // never measured: NaN poses, every frame flagged with its reason
     FillSurfaceDistances(ctx.input, nullptr, &track);

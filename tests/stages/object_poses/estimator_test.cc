@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "stages/object_poses/geometry.h"
+#include "stages/object_poses/grasp_consistency.h"
 #include "stages/object_poses/registration.h"
 #include "stages/object_poses/smoother.h"
 #include "stages/object_poses/visibility.h"
@@ -429,6 +430,52 @@ TEST(ObjectPosesEstimator, MedianRotationIgnoresAMinorityTurnedAway) {
   EXPECT_LT(kDeg * Eigen::AngleAxisd(truth.transpose() * median).angle(), 1.0);
   EXPECT_NEAR(median.determinant(), 1.0, 1e-9);
   EXPECT_TRUE(op::MedianRotation({}).isIdentity());
+}
+
+// The grasp check on plain fits of a held stretch (40 frames, the fits within half a degree
+// and a millimetre of the grasp): a run in the middle that turns away together (up to 6 degrees)
+// leaves it; a run that ends the stretch turned 12 degrees, and agrees within itself, is a slip
+// and is kept; too few fits, or no majority, leave nothing to check against.
+TEST(ObjectPosesEstimator, GraspConsistencyFlagsADriftAndKeepsASlip) {
+  Eigen::Isometry3d grasp = Eigen::Isometry3d::Identity();
+  grasp.linear() = Eigen::AngleAxisd(0.4, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+  grasp.translation() = Eigen::Vector3d(0, 0.01, 0.09);
+  const Eigen::Vector3d center(0.01, 0, 0.02);
+  const auto turned = [&](int k, double deg) {
+    const Eigen::Vector3d wobble(std::cos(k), std::sin(k), 0.5);
+    Eigen::Isometry3d p = grasp;
+    p.linear() = p.linear() * Eigen::AngleAxisd(0.5 / kDeg, wobble.normalized()) *
+                 Eigen::AngleAxisd(deg / kDeg, Eigen::Vector3d::UnitY());
+    p.translation() += 0.001 * wobble.normalized();
+    return p;
+  };
+  const auto check = [&](const std::vector<op::HeldFit>& fits) {
+    return op::CheckGraspConsistency(fits, center, op::Symmetry::None(), 0.05, 0.005);
+  };
+  std::vector<op::HeldFit> drift, slip;
+  for (int k = 0; k < 40; ++k) {
+    const double drift_deg = k >= 15 && k < 25 ? 6.0 * std::sin((k - 14) * 0.3) : 0.0;
+    drift.push_back({turned(k, drift_deg), 0.01});
+    slip.push_back({turned(k, k >= 30 ? 12.0 : 0.0), 0.01});
+  }
+  const op::GraspConsistency d = check(drift);
+  ASSERT_TRUE(d.has_consensus);
+  EXPECT_LT(op::RotationErrorModuloSymmetry(d.grasp.linear(), grasp.linear(), {}) * kDeg, 0.5);
+  int left = 0;
+  for (int k = 0; k < 40; ++k) {
+    left += d.leaves[k];
+    if (k < 15 || k >= 25) {
+      EXPECT_FALSE(d.leaves[k]) << k;
+    }
+  }
+  EXPECT_GE(left, 6);
+  const op::GraspConsistency s = check(slip);
+  ASSERT_TRUE(s.has_consensus);
+  for (int k = 0; k < 40; ++k) EXPECT_FALSE(s.leaves[k]) << k;
+  EXPECT_FALSE(check(std::vector<op::HeldFit>(drift.begin(), drift.begin() + 9)).has_consensus);
+  std::vector<op::HeldFit> split = drift;  // half of it turned 20 degrees: no majority
+  for (int k = 0; k < 20; ++k) split[k].ee_from_object = turned(k, 20);
+  EXPECT_FALSE(check(split).has_consensus);
 }
 
 // The evidence of a frame about a pose, on a synthetic view: a 10 cm square plate facing the
