@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
 
 #include "stages/object_poses/geometry.h"
 
@@ -12,17 +13,20 @@ namespace {
 Eigen::Isometry3d ConsensusGrasp(const std::vector<HeldFit>& fits,
                                  const Eigen::Vector3d& object_center) {
   std::vector<Eigen::Matrix3d> rotations;
-  std::vector<double> x, y, z;
+  std::vector<double> x;
+  std::vector<double> y;
+  std::vector<double> z;
   for (const HeldFit& f : fits) {
-    rotations.push_back(f.ee_from_object.linear());
+    rotations.emplace_back(f.ee_from_object.linear());
     const Eigen::Vector3d c = f.ee_from_object * object_center;
     x.push_back(c.x());
     y.push_back(c.y());
     z.push_back(c.z());
   }
   const auto median = [](std::vector<double>& v) {
-    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-    return v[v.size() / 2];
+    const auto middle = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+    std::nth_element(v.begin(), middle, v.end());
+    return *middle;
   };
   Eigen::Isometry3d grasp = Eigen::Isometry3d::Identity();
   grasp.linear() = MedianRotation(rotations);
@@ -86,7 +90,8 @@ GraspConsistency CheckGraspConsistency(const std::vector<HeldFit>& fits,
     return out;
   }
   out.has_consensus = true;
-  size_t head = 0, tail = fits.size();
+  size_t head = 0;
+  size_t tail = fits.size();
   while (head < fits.size() && out.leaves[head]) ++head;
   while (tail > 0 && out.leaves[tail - 1]) --tail;
   if (head > 0) KeepIfAGraspOfItsOwn(fits, 0, head, bounds, out.leaves);
