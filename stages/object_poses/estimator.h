@@ -209,8 +209,10 @@ struct EstimatorOptions {
     double max_innovation_m = 0.02;
     double jump_min_visible_fraction = 0.8;
     // The fit's own rotation uncertainty (FrameQuality::rotation_sigma_rad) above which a
-    // measured frame is flagged uncertain rather than ok.
-    double max_rotation_sigma_rad = 0.035;
+    // measured frame is flagged uncertain rather than ok. 1.4 degrees puts a gross rotation
+    // error (5 degrees) 3.5 sigma out: at 2 degrees, two frames of the 2.5 cm sample box were
+    // flagged ok 7 degrees off.
+    double max_rotation_sigma_rad = 0.025;
     // While one gripper holds the object, ee_from_object stays put. A measured frame whose fit
     // turns or moves away from what most of the held stretch's fits agree on by more than this
     // (and than three of its own rotation sigmas) is flagged inconsistent: a run of fits that

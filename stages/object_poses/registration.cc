@@ -145,6 +145,7 @@ struct Pass {
   Matrix6d hessian = Matrix6d::Zero();
   Eigen::Matrix<double, 6, 1> gradient = Eigen::Matrix<double, 6, 1>::Zero();
   double weighted_r2 = 0, weight_sum = 0, inlier_r2 = 0, score = 0;
+  double depth_score = 0;  // `score` without the seen-through fraction
   int matched = 0, inliers = 0;
   int silhouette_points = 0, silhouette_violations = 0;
 };
@@ -293,6 +294,7 @@ Pass Linearize(const ModelIndex& model, const Points& observed_world,
     pass.score /= static_cast<double>(observed_world.size());
   else
     pass.score = 1;
+  pass.depth_score = pass.score;
   if (pass.silhouette_points > 0) {
     pass.score += static_cast<double>(pass.silhouette_violations) / pass.silhouette_points;
   }
@@ -307,6 +309,7 @@ void Record(const Pass& pass, int points, RegistrationResult& result) {
   result.inlier_ratio = points > 0 ? static_cast<double>(pass.inliers) / points : 0;
   result.rmse_m = pass.inliers > 0 ? std::sqrt(pass.inlier_r2 / pass.inliers) : 0;
   result.score = pass.score;
+  result.depth_score = pass.depth_score;
   result.information.setZero();
   if (pass.weight_sum > 0) {
     // The residual variance, floored so a noise-free fit does not claim infinite information.
@@ -335,7 +338,8 @@ namespace {
 RegistrationResult Register(const ModelIndex& model, const Points& observed_world,
                             const Eigen::Vector3d& camera_world, const Eigen::Isometry3d& initial,
                             const EstimatorOptions::Icp& options, int max_iterations,
-                            bool point_to_point, const Silhouette* silhouette) {
+                            bool point_to_point, const Silhouette* silhouette,
+                            double* start_depth_score = nullptr) {
   RegistrationResult result;
   result.world_from_object = initial;
   const int points = static_cast<int>(observed_world.size());
@@ -347,6 +351,7 @@ RegistrationResult Register(const ModelIndex& model, const Points& observed_worl
     const Pass pass = Linearize(model, observed_world, camera_world, object_from_world, options,
                                 point_to_point, silhouette);
     Record(pass, points, result);
+    if (it == 0 && start_depth_score != nullptr) *start_depth_score = pass.depth_score;
     result.world_from_object = object_from_world.inverse();
     moved_since_pass = false;
     result.iterations = it + 1;
@@ -385,8 +390,32 @@ RegistrationResult RegisterPointToPlane(const ModelIndex& model, const Points& o
                                         const Eigen::Isometry3d& initial,
                                         const EstimatorOptions::Icp& options, int max_iterations,
                                         const Silhouette* silhouette) {
-  return Register(model, observed_world, camera_world, initial, options, max_iterations, false,
-                  silhouette);
+  // Depth scores closer than this are a tie: on a large flat face, where the term matters, the
+  // depth prefers no pose, and its score wanders by a few thousandths (on the sample cabinet,
+  // deciding ties for the depth took the translation p95 from 2.4 to 4.7 mm).
+  constexpr double kDepthScoreMargin = 0.005;
+  double start_depth_score = 1;
+  RegistrationResult fit = Register(model, observed_world, camera_world, initial, options,
+                                    max_iterations, false, silhouette, &start_depth_score);
+  // The free-space term is there to choose among poses the depth cannot tell apart (sliding on
+  // a flat face). Where it moved the model to a worse depth fit than its start, it pulled against
+  // the depth (a mask eroded round a curved edge, whose grazing holes the shadow fill gives the
+  // background behind): the fit is redone on the depth alone, and whichever explains the depth
+  // better is kept. On the carry_occlude samples this took the warm-started Panda base's
+  // translation p95 from 8.5 to 3.5 mm (Open3D's point-to-plane: 2.7 mm); on the other samples
+  // it moved p95 from 2.11 to 2.17 mm.
+  if (silhouette == nullptr || fit.depth_score <= start_depth_score + kDepthScoreMargin) {
+    return fit;
+  }
+  const RegistrationResult depth_only = Register(model, observed_world, camera_world, initial,
+                                                 options, max_iterations, false, nullptr);
+  if (depth_only.depth_score + kDepthScoreMargin >= fit.depth_score) return fit;
+  // Its statistics with the free-space part, so that its score ranks with other fits'.
+  RegistrationResult kept = EvaluatePose(model, observed_world, camera_world,
+                                         depth_only.world_from_object, options, silhouette);
+  kept.iterations = fit.iterations + depth_only.iterations;
+  kept.converged = depth_only.converged;
+  return kept;
 }
 
 RegistrationResult RegisterCoarseToFine(const ModelIndex& model, const Points& observed_world,

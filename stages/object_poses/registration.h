@@ -74,6 +74,7 @@ struct RegistrationResult {
   // τ = inlier_threshold_m; unmatched = 1), plus the fraction of camera-facing model points seen
   // through (silhouette): lower is better, for ranking hypotheses.
   double score = 1;
+  double depth_score = 1;  // `score` without the seen-through fraction: the depth's verdict
   // Information (inverse covariance) of the right perturbation of world_from_object,
   // R' = R·Exp(δω), t' = t + R·δt, ordered (δω, δt): Gauss-Newton Hessian over the IRLS residual
   // variance. Near-zero along unobservable directions (a cylinder's spin).
@@ -82,7 +83,9 @@ struct RegistrationResult {
 };
 
 // Runs up to `max_iterations` Gauss-Newton steps from `initial`. `camera_world` is the camera
-// centre: model points whose normals face away from it are not matched (back faces).
+// centre: model points whose normals face away from it are not matched (back faces). With a
+// silhouette, a fit that ends explaining the depth worse than `initial` did (depth_score) is
+// redone without it, and the one the depth prefers is returned.
 RegistrationResult RegisterPointToPlane(const ModelIndex& model, const Points& observed_world,
                                         const Eigen::Vector3d& camera_world,
                                         const Eigen::Isometry3d& initial,

@@ -18,11 +18,13 @@
 #include <cstdlib>
 #include <map>
 #include <numbers>
+#include <set>
 #include <string>
 #include <vector>
 
 #include "stages/object_poses/geometry.h"
 #include "stages/object_poses/grasp_consistency.h"
+#include "stages/object_poses/observation.h"
 #include "stages/object_poses/registration.h"
 #include "stages/object_poses/smoother.h"
 #include "stages/object_poses/visibility.h"
@@ -299,12 +301,14 @@ const fs::path& OcclusionWorld() {
 // Per-frame errors of one group of object-frames, split by the frame's flag.
 struct FlaggedErrors {
   Errors ok;
+  std::vector<double> uncertain_translation_m;  // frames flagged uncertain
   int frames = 0, not_ok = 0, gross_translation_ok = 0, gross_rotation_ok = 0;
   std::vector<double> rotation_sigma_rad;
-  void Add(const Errors& one, size_t k, bool flagged_ok, double sigma = std::nan("")) {
+  void Add(const Errors& one, size_t k, op::PoseFlag flag, double sigma = std::nan("")) {
     ++frames;
     if (std::isfinite(sigma)) rotation_sigma_rad.push_back(sigma);
-    if (!flagged_ok) {
+    if (flag == op::PoseFlag::kUncertain) uncertain_translation_m.push_back(one.translation_m[k]);
+    if (flag != op::PoseFlag::kOk) {
       ++not_ok;
       return;
     }
@@ -343,15 +347,14 @@ std::string Condition(const SampleEpisode& ep, const op::ObjectSpec& spec, const
 }
 
 // Occlusion, holes and eroded masks, over the frames flagged ok (rotation modulo the symmetries
-// the mesh has): every object meets the translation targets (median 2 mm, p95 5 mm) and no frame
-// more than 10 mm off is flagged ok. The rotation targets (median 1 degree, p95 3 degrees, at most
-// 2% of the frames flagged ok beyond 5 degrees) hold for the pedestal, the Panda base and the
-// carried hand (whose fits, in one stretch of the eroded-mask demo, turn up to 6 degrees away
-// from the grasp together: the grasp check flags them). The 2.5 cm box, a
-// 12 x 12 pixel image, is flagged uncertain on nearly every frame (its fit's rotation sigma is
-// about 4 degrees, as large as its error); on the few left ok its bounds are loose. The share of
-// frames flagged not ok is printed per object and condition. The box, hidden at the end of the
-// successful demo, ends flagged.
+// the mesh has): the pedestal, the Panda base and the carried hand (whose fits, in one stretch of
+// the eroded-mask demo, turn up to 6 degrees away from the grasp together: the grasp check flags
+// them) meet the targets, median 2 mm / 1 degree and p95 5 mm / 3 degrees, and no frame more than
+// 10 mm or 5 degrees off is flagged ok. The 2.5 cm box, a 12 x 12 pixel image, is flagged
+// uncertain on nearly every frame it is measured (its fit's rotation sigma is about 4 degrees, as
+// large as its error), yet its translation there is still good to 2 mm; any frame of it left ok
+// meets the same bounds. The share of frames flagged not ok is printed per object and condition.
+// The box, hidden at the end of the successful demo, ends flagged.
 TEST(ObjectPosesEstimator, OcclusionFramesFlaggedOkAreAccurateAndGrossOnesAreFlagged) {
   std::map<std::string, FlaggedErrors> per_object, per_condition;
   int episodes = 0, hidden_at_end = 0;
@@ -372,9 +375,9 @@ TEST(ObjectPosesEstimator, OcclusionFramesFlaggedOkAreAccurateAndGrossOnesAreFla
       const op::ModelIndex model(op::BuildModelCloud(*mesh, op::EstimatorOptions{}.model));
       const Errors e = ModelBasedErrors(*ep, track, spec);
       for (int k = 0; k < ep->num_frames(); ++k) {
-        const bool ok = track.quality[k].flag == op::PoseFlag::kOk;
-        per_object[track.name].Add(e, k, ok, track.quality[k].rotation_sigma_rad);
-        per_condition[Condition(*ep, spec, model, k)].Add(e, k, ok);
+        const op::PoseFlag flag = track.quality[k].flag;
+        per_object[track.name].Add(e, k, flag, track.quality[k].rotation_sigma_rad);
+        per_condition[Condition(*ep, spec, model, k)].Add(e, k, flag);
       }
       if (track.quality.back().mask_pixels < 10) {
         ++hidden_at_end;
@@ -387,26 +390,27 @@ TEST(ObjectPosesEstimator, OcclusionFramesFlaggedOkAreAccurateAndGrossOnesAreFla
   EXPECT_GE(hidden_at_end, 1) << "no object ends hidden";
   std::printf("carry_occlude, frames flagged ok (rotation modulo the mesh's own symmetries):\n");
   for (const auto& [name, f] : per_condition) f.Print("condition " + name);
-  struct RotationBound {
-    double median_deg, p95_deg, gross_fraction;
-  };
-  const std::map<std::string, RotationBound> rotation_bounds = {{"pedestal_1", {1.0, 3.0, 0.02}},
-                                                                {"panda_link0_1", {1.0, 3.0, 0.02}},
-                                                                {"panda_hand_1", {1.0, 3.0, 0.02}},
-                                                                {"small_box_1", {5.0, 10.0, 0.5}}};
-  EXPECT_EQ(per_object.size(), rotation_bounds.size());
+  const std::set<std::string> tracked = {"pedestal_1", "panda_link0_1", "panda_hand_1"};
+  const std::string too_small = "small_box_1";
+  EXPECT_EQ(per_object.size(), tracked.size() + 1);
   for (const auto& [name, f] : per_object) {
     f.Print(name);
     SCOPED_TRACE(name);
-    ASSERT_GT(f.ok.translation_m.size(), 0u);
+    ASSERT_TRUE(tracked.count(name) || name == too_small);
     EXPECT_EQ(f.gross_translation_ok, 0);
+    EXPECT_EQ(f.gross_rotation_ok, 0);
+    if (name == too_small) {
+      const size_t measured = f.uncertain_translation_m.size() + f.ok.translation_m.size();
+      EXPECT_GE(f.uncertain_translation_m.size(), 50u);
+      EXPECT_GE(f.uncertain_translation_m.size(), 0.9 * measured);
+      EXPECT_LE(Percentile(f.uncertain_translation_m, 0.5), 0.002);
+      if (f.ok.translation_m.empty()) continue;
+    }
+    ASSERT_GT(f.ok.translation_m.size(), 0u);
     EXPECT_LE(Percentile(f.ok.translation_m, 0.5), 0.002);
     EXPECT_LE(Percentile(f.ok.translation_m, 0.95), 0.005);
-    ASSERT_TRUE(rotation_bounds.count(name));
-    const RotationBound& b = rotation_bounds.at(name);
-    EXPECT_LE(Percentile(f.ok.rotation_rad, 0.5) * kDeg, b.median_deg);
-    EXPECT_LE(Percentile(f.ok.rotation_rad, 0.95) * kDeg, b.p95_deg);
-    EXPECT_LE(f.gross_rotation_ok, b.gross_fraction * f.ok.rotation_rad.size());
+    EXPECT_LE(Percentile(f.ok.rotation_rad, 0.5) * kDeg, 1.0);
+    EXPECT_LE(Percentile(f.ok.rotation_rad, 0.95) * kDeg, 3.0);
   }
   EXPECT_TRUE(per_condition.count("occluded")) << "the data has no occluded frame";
   EXPECT_TRUE(per_condition.count("carried")) << "the data has no carried frame";
@@ -526,6 +530,71 @@ TEST(ObjectPosesEstimator, VisibilityClassifiesEveryCoveredPixel) {
   // No pose can show more of it than its mask: the bound at the truth.
   EXPECT_NEAR(op::VisibleFractionBound(plate, 0.002, camera, frame, 7, world_from_plate),
               50.0 / at_truth.model_px, 1e-9);
+}
+
+// A ball in front of a wall whose mask stops 3 px short of its right edge, where the depth has
+// holes (a grazing surface): the shadow fill gives those pixels the wall behind, so the free-space
+// term sees through the ball's right rim and pulls it left, against what the depth says. From
+// the true pose, the registration keeps the pose the depth prefers (with the term alone obeyed,
+// the ball moves 1 mm).
+TEST(ObjectPosesEstimator, FreeSpaceTermDoesNotPullAgainstTheDepth) {
+  constexpr int kSize = 160;
+  constexpr double kRadiusM = 0.04, kWallM = 1.0;
+  const op::CameraModel camera{
+      .width = kSize, .height = kSize, .fx = 200, .fy = 200, .cx = 79.5, .cy = 79.5};
+  const Eigen::Vector3d center(0, 0, 0.6);
+  op::PointCloud ball;  // a Fibonacci sphere, outward normals
+  constexpr int kSamples = 6000;
+  for (int i = 0; i < kSamples; ++i) {
+    const double z = 1 - 2 * (i + 0.5) / kSamples, r = std::sqrt(1 - z * z);
+    const double phi = i * std::numbers::pi * (3 - std::sqrt(5.0));
+    const Eigen::Vector3f n(r * std::cos(phi), r * std::sin(phi), z);
+    ball.points.push_back(kRadiusM * n);
+    ball.normals.push_back(n);
+  }
+  const op::ModelIndex model(std::move(ball));
+  std::vector<float> depth(kSize * kSize, kWallM);
+  std::vector<uint16_t> mask(kSize * kSize, 0);
+  std::vector<int> right_edge(kSize, -1);  // per row, the ball's rightmost pixel
+  for (int v = 0; v < kSize; ++v) {
+    for (int u = 0; u < kSize; ++u) {
+      const Eigen::Vector3d ray =
+          Eigen::Vector3d((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, 1).normalized();
+      const double b = ray.dot(center), c = center.squaredNorm() - kRadiusM * kRadiusM;
+      if (b * b - c < 0) continue;
+      depth[v * kSize + u] = static_cast<float>((b - std::sqrt(b * b - c)) * ray.z());
+      mask[v * kSize + u] = 3;
+      right_edge[v] = u;
+    }
+  }
+  op::Points observed;
+  for (int v = 0; v < kSize; ++v) {
+    for (int u = std::max(0, right_edge[v] - 2); u <= right_edge[v] && right_edge[v] >= 0; ++u) {
+      mask[v * kSize + u] = 0;
+      depth[v * kSize + u] = 0;
+    }
+    for (int u = 0; u < kSize; ++u) {
+      if (mask[v * kSize + u] == 0) continue;
+      const float z = depth[v * kSize + u];
+      observed.emplace_back(z * (u - camera.cx) / camera.fx, z * (v - camera.cy) / camera.fy, z);
+    }
+  }
+  const op::FrameObservation frame{depth.data(), mask.data(), Eigen::Isometry3d::Identity()};
+  const op::Silhouette silhouette = op::BuildSilhouette(camera, frame, 3, 40);
+  ASSERT_TRUE(op::MaskFollowsEdge(silhouette)) << silhouette.border_continuation;
+  Eigen::Isometry3d truth = Eigen::Isometry3d::Identity();
+  truth.translation() = center;
+  const op::EstimatorOptions options;
+  const op::RegistrationResult fit =
+      op::RegisterPointToPlane(model, observed, Eigen::Vector3d::Zero(), truth, options.icp,
+                               options.icp.max_iterations, &silhouette);
+  const double moved_m = (fit.world_from_object.translation() - center).norm();
+  EXPECT_LT(moved_m, 0.00025) << "moved " << 1e3 * moved_m << " mm";
+  EXPECT_LE(
+      fit.depth_score,
+      op::EvaluatePose(model, observed, Eigen::Vector3d::Zero(), truth, options.icp).depth_score +
+          0.005);
+  EXPECT_GT(fit.silhouette_violations, 0);  // the term saw the rim and was overruled
 }
 
 // With the default options, the grasp latch holds a carried object's pose through two glitched

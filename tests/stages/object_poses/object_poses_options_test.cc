@@ -34,7 +34,7 @@ TEST(ObjectPosesOptions, ResolvedDefaultsAreUnchangedAndAreTheEstimators) {
             R"("up_world":[0.0,0.0,1.0]},"min_visible_points":30,"mode":"privileged",)"
             R"("quality":{"jump_min_visible_fraction":0.8,"max_free_space_fraction":0.1,)"
             R"("max_grasp_deviation_m":0.005,"max_grasp_deviation_rad":0.05,)"
-            R"("max_innovation_m":0.02,"max_rotation_sigma_rad":0.035,"min_visible_fraction":0.5},)"
+            R"("max_innovation_m":0.02,"max_rotation_sigma_rad":0.025,"min_visible_fraction":0.5},)"
             R"("smoothing":true,"warn_interpolated_fraction":0.2})");
   auto o = ParseObjectPosesOptions(Defaults());
   ASSERT_TRUE(o.ok()) << o.status().message();
