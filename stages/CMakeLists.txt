@@ -7,6 +7,7 @@ add_subdirectory(affordance)
 add_subdirectory(teacher_features)
 add_subdirectory(cache)
 add_subdirectory(report)
+add_subdirectory(lerobot_export)
 
 giftprep_library(giftprep_stages
   SOURCES builtin.cc

@@ -1,0 +1,7 @@
+# LeRobot export: Parquet tables through Apache Arrow's C++ library (from the pyarrow wheel).
+# Arrow's headers stay inside this library.
+include(${PROJECT_SOURCE_DIR}/tools/cmake/arrow_from_venv.cmake)
+giftprep_library(giftprep_lerobot_export
+  SOURCES parquet_table.cc
+  PUBLIC_DEPS giftprep_pipeline
+  PRIVATE_DEPS Arrow::parquet)

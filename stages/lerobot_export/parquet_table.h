@@ -1,0 +1,74 @@
+// Columnar tables written to and read from Parquet files through Apache Arrow's C++ library
+// (from the pyarrow wheel). This header speaks std:: types only: Arrow's headers stay inside
+// parquet_table.cc.
+//
+// A column holds one value per row: a scalar, or a fixed-shape tensor (shape [N] or [K, D], ...)
+// stored row-major, flat. On disk a tensor row is a nested list, one level per dimension:
+// fixed-size lists (Arrow's fixed_size_list<...>[N]) or plain lists, as the reader expects.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "pipeline/status.h"
+
+namespace giftprep::lerobot_export {
+
+enum class ElementType { kInt64, kFloat32, kBool, kString };
+
+// The Arrow name of an element type ("int64", "float", "bool", "string").
+const char* ElementTypeName(ElementType type);
+
+struct Column {
+  std::string name;
+  ElementType type = ElementType::kFloat32;
+  std::vector<int64_t> shape;  // per row; empty for a scalar
+  bool fixed_size_lists = true;
+  // The values of every row, row-major: the one matching `type` is filled.
+  std::vector<int64_t> int64_values;
+  std::vector<float> float32_values;
+  std::vector<uint8_t> bool_values;  // 0 or 1
+  std::vector<std::string> string_values;
+
+  int64_t ValuesPerRow() const;
+  int64_t ValueCount() const;  // of the vector matching `type`
+};
+
+struct Table {
+  std::vector<Column> columns;
+  // The schema's key-value metadata (what pandas and Hugging Face datasets read their types
+  // from: "pandas", "huggingface").
+  std::vector<std::pair<std::string, std::string>> metadata;
+
+  // Rows of the first column; every column must agree (Validate).
+  int64_t RowCount() const;
+  // Unique non-empty names, positive dimensions, one value vector of the right type and a
+  // whole number of rows in it, the same row count in every column. Errors name the column.
+  [[nodiscard]] Status Validate() const;
+  const Column* Find(const std::string& name) const;
+};
+
+enum class Compression { kSnappy, kZstd, kNone };
+
+struct ParquetWriteOptions {
+  int64_t row_group_rows = 65536;
+  Compression compression = Compression::kSnappy;  // what pandas and pyarrow write by default
+};
+
+// Encodes `table` in memory and commits it to `path` atomically (WriteFileAtomic: temp file,
+// fsync, rename): a failure (a full disk, a bad table) leaves `path` as it was. Errors name the
+// file, and the column where one is at fault.
+[[nodiscard]] Status WriteParquet(const Table& table, const std::filesystem::path& path,
+                                  const ParquetWriteOptions& options = {});
+
+// Reads a whole Parquet file into a Table: int64 / int32 / float / double / bool / string
+// columns, scalar or nested lists of one fixed shape (int32 widened to int64, double narrowed to
+// float). A column of any other type, a ragged list, or a file over `max_bytes`, is an error
+// naming the file and column.
+[[nodiscard]] StatusOr<Table> ReadParquet(const std::filesystem::path& path,
+                                          int64_t max_bytes = int64_t{4} << 30);
+
+}  // namespace giftprep::lerobot_export

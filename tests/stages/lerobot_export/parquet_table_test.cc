@@ -1,0 +1,229 @@
+#include "stages/lerobot_export/parquet_table.h"
+
+#include <gtest/gtest.h>
+#include <sys/resource.h>
+
+#include <csignal>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "tests/support/process.h"
+
+namespace giftprep::lerobot_export {
+namespace {
+
+namespace fs = std::filesystem;
+using giftprep::testing::ProjectPython;
+using giftprep::testing::ReadText;
+using giftprep::testing::RunCommand;
+using giftprep::testing::TempDir;
+using giftprep::testing::WriteText;
+using nlohmann::json;
+
+// Three rows of every kind of column the export writes.
+Table SampleTable() {
+  Table t;
+  Column index{.name = "index", .type = ElementType::kInt64};
+  index.int64_values = {0, 1, 2};
+  Column timestamp{.name = "timestamp", .type = ElementType::kFloat32};
+  timestamp.float32_values = {0.0f, 0.05f, 0.1f};
+  Column valid{.name = "valid", .type = ElementType::kBool};
+  valid.bool_values = {1, 0, 1};
+  Column task{.name = "task", .type = ElementType::kString};
+  task.string_values = {"lift the cube", "lift the cube", "open the drawer"};
+  Column state{.name = "observation.state", .type = ElementType::kFloat32, .shape = {3}};
+  for (int i = 0; i < 9; ++i) state.float32_values.push_back(0.5f * i);
+  Column tokens{
+      .name = "tokens", .type = ElementType::kFloat32, .shape = {2, 4}, .fixed_size_lists = false};
+  for (int i = 0; i < 24; ++i) tokens.float32_values.push_back(-1.0f + 0.25f * i);
+  t.columns = {index, timestamp, valid, task, state, tokens};
+  t.metadata = {{"huggingface", R"({"info": {"features": {}}})"}};
+  return t;
+}
+
+void ExpectSameTable(const Table& a, const Table& b) {
+  ASSERT_EQ(a.columns.size(), b.columns.size());
+  for (size_t i = 0; i < a.columns.size(); ++i) {
+    const Column &x = a.columns[i], &y = b.columns[i];
+    SCOPED_TRACE(x.name);
+    EXPECT_EQ(x.name, y.name);
+    EXPECT_EQ(x.type, y.type);
+    EXPECT_EQ(x.shape, y.shape);
+    EXPECT_EQ(x.fixed_size_lists, y.fixed_size_lists);
+    EXPECT_EQ(x.int64_values, y.int64_values);
+    EXPECT_EQ(x.float32_values, y.float32_values);
+    EXPECT_EQ(x.bool_values, y.bool_values);
+    EXPECT_EQ(x.string_values, y.string_values);
+  }
+}
+
+TEST(ParquetTable, RoundTripsEveryColumnKindAndTheMetadata) {
+  TempDir dir;
+  const Table table = SampleTable();
+  const fs::path path = dir.path() / "t.parquet";
+  ASSERT_TRUE(WriteParquet(table, path).ok());
+  auto read = ReadParquet(path);
+  ASSERT_TRUE(read.ok()) << read.status().message();
+  ExpectSameTable(table, *read);
+  bool found = false;
+  for (const auto& [key, value] : read->metadata) {
+    if (key == "huggingface") found = value == table.metadata.front().second;
+  }
+  EXPECT_TRUE(found) << "the huggingface metadata did not survive";
+  for (const fs::path& p : fs::directory_iterator(dir.path())) {
+    EXPECT_EQ(p.filename(), "t.parquet") << "left behind: " << p;
+  }
+}
+
+// pyarrow (the reader LeRobot and pandas use) sees the declared types, values and metadata.
+TEST(ParquetTable, PyarrowReadsTheTypesAndValuesWritten) {
+  TempDir dir;
+  const fs::path path = dir.path() / "t.parquet";
+  ASSERT_TRUE(WriteParquet(SampleTable(), path).ok());
+  const fs::path script = dir.path() / "read.py";
+  WriteText(script, R"(import json, sys
+import pyarrow.parquet as pq
+t = pq.read_table(sys.argv[1])
+print(json.dumps({"types": {f.name: str(f.type) for f in t.schema},
+                  "metadata": {k.decode(): v.decode() for k, v in (t.schema.metadata or {}).items()},
+                  "values": t.to_pydict()}))
+)");
+  const auto r = RunCommand({ProjectPython(), script.string(), path.string()});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json got = json::parse(r.out);
+  EXPECT_EQ(got["types"]["index"], "int64");
+  EXPECT_EQ(got["types"]["timestamp"], "float");
+  EXPECT_EQ(got["types"]["valid"], "bool");
+  EXPECT_EQ(got["types"]["task"], "string");
+  EXPECT_EQ(got["types"]["observation.state"], "fixed_size_list<element: float>[3]");
+  EXPECT_EQ(got["types"]["tokens"], "list<element: list<element: float>>");
+  EXPECT_EQ(got["metadata"]["huggingface"], R"({"info": {"features": {}}})");
+  EXPECT_EQ(got["values"]["index"], json::parse("[0, 1, 2]"));
+  EXPECT_EQ(got["values"]["valid"], json::parse("[true, false, true]"));
+  EXPECT_EQ(got["values"]["task"][2], "open the drawer");
+  EXPECT_EQ(got["values"]["observation.state"][1], json::parse("[1.5, 2.0, 2.5]"));
+  EXPECT_EQ(got["values"]["tokens"][2][1], json::parse("[4.0, 4.25, 4.5, 4.75]"));
+}
+
+// A file pandas / pyarrow wrote: int32 widens, double narrows, nested lists unnest; a ragged
+// list column is refused by name.
+TEST(ParquetTable, ReadsWhatPyarrowWritesAndRefusesRaggedLists) {
+  TempDir dir;
+  const fs::path script = dir.path() / "write.py";
+  WriteText(script, R"(import sys
+import pyarrow as pa, pyarrow.parquet as pq
+pq.write_table(pa.table({"a": pa.array([1, 2], pa.int32()), "b": [0.5, 1.5],
+                         "c": [[[1.0, 2.0]], [[3.0, 4.0]]]}), sys.argv[1] + "/good.parquet")
+pq.write_table(pa.table({"ragged": [[1.0, 2.0], [3.0]]}), sys.argv[1] + "/ragged.parquet")
+)");
+  const auto r = RunCommand({ProjectPython(), script.string(), dir.path().string()});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto good = ReadParquet(dir.path() / "good.parquet");
+  ASSERT_TRUE(good.ok()) << good.status().message();
+  ASSERT_EQ(good->columns.size(), 3u);
+  EXPECT_EQ(good->columns[0].int64_values, (std::vector<int64_t>{1, 2}));
+  EXPECT_EQ(good->columns[1].float32_values, (std::vector<float>{0.5f, 1.5f}));
+  EXPECT_EQ(good->columns[2].shape, (std::vector<int64_t>{1, 2}));
+  EXPECT_EQ(good->columns[2].float32_values, (std::vector<float>{1, 2, 3, 4}));
+  EXPECT_FALSE(good->columns[2].fixed_size_lists);
+  auto ragged = ReadParquet(dir.path() / "ragged.parquet");
+  ASSERT_FALSE(ragged.ok());
+  EXPECT_NE(ragged.status().message().find("ragged.parquet"), std::string::npos);
+  EXPECT_NE(ragged.status().message().find("'ragged'"), std::string::npos);
+  EXPECT_NE(ragged.status().message().find("different lengths"), std::string::npos);
+}
+
+TEST(ParquetTable, BadTablesNameTheColumnAndLeaveTheFileAsItWas) {
+  TempDir dir;
+  const fs::path path = dir.path() / "t.parquet";
+  ASSERT_TRUE(WriteParquet(SampleTable(), path).ok());
+  const std::string before = ReadText(path);
+  const auto expect_refused = [&](const Table& t, const std::string& words) {
+    const Status s = WriteParquet(t, path);
+    ASSERT_FALSE(s.ok()) << words;
+    EXPECT_EQ(s.code(), StatusCode::kInvalidInput);
+    EXPECT_NE(s.message().find(path.string()), std::string::npos) << s.message();
+    EXPECT_NE(s.message().find(words), std::string::npos) << s.message();
+    EXPECT_EQ(ReadText(path), before);
+  };
+  Table short_column = SampleTable();
+  short_column.columns[1].float32_values.pop_back();
+  expect_refused(short_column, "column 'timestamp' has 2 rows");
+  Table partial_row = SampleTable();
+  partial_row.columns[4].float32_values.pop_back();
+  expect_refused(partial_row, "column 'observation.state': 8 values are no whole number");
+  Table wrong_type = SampleTable();
+  wrong_type.columns[0].float32_values = {1, 2, 3};
+  expect_refused(wrong_type, "column 'index': values given for a type other than its own");
+  Table twice = SampleTable();
+  twice.columns[2].name = "index";
+  expect_refused(twice, "column 'index' appears twice");
+  Table zero_dim = SampleTable();
+  zero_dim.columns[4].shape = {0};
+  expect_refused(zero_dim, "column 'observation.state': dimension 0");
+}
+
+TEST(ParquetTable, CorruptAndMissingFilesAreErrorsNamingTheFile) {
+  TempDir dir;
+  const fs::path good = dir.path() / "good.parquet";
+  ASSERT_TRUE(WriteParquet(SampleTable(), good).ok());
+  const std::string bytes = ReadText(good);
+  const std::vector<std::pair<std::string, std::string>> bad = {
+      {"empty.parquet", ""},
+      {"garbage.parquet", std::string(4096, 'x')},
+      {"truncated.parquet", bytes.substr(0, bytes.size() / 2)},
+      {"no_footer.parquet", bytes.substr(0, bytes.size() - 8)},
+      {"flipped.parquet", [&] {
+         std::string b = bytes;
+         for (size_t i = 4; i < b.size() - 8; i += 7) b[i] = static_cast<char>(b[i] ^ 0x5a);
+         return b;
+       }()}};
+  for (const auto& [name, content] : bad) {
+    SCOPED_TRACE(name);
+    WriteText(dir.path() / name, content);
+    auto read = ReadParquet(dir.path() / name);
+    ASSERT_FALSE(read.ok());
+    EXPECT_NE(read.status().message().find(name), std::string::npos) << read.status().message();
+  }
+  auto missing = ReadParquet(dir.path() / "missing.parquet");
+  ASSERT_FALSE(missing.ok());
+  EXPECT_EQ(missing.status().code(), StatusCode::kNotFound);
+  auto too_big = ReadParquet(good, 100);
+  ASSERT_FALSE(too_big.ok());
+  EXPECT_NE(too_big.status().message().find("more than the 100 allowed"), std::string::npos);
+}
+
+// A full disk, simulated by a file-size limit (EFBIG instead of ENOSPC): an I/O error naming the
+// file, the old file intact, no temporary file left.
+TEST(ParquetTable, AFullDiskLeavesTheOldFile) {
+  TempDir dir;
+  const fs::path path = dir.path() / "t.parquet";
+  ASSERT_TRUE(WriteParquet(SampleTable(), path).ok());
+  const std::string before = ReadText(path);
+  Table big = SampleTable();
+  Column noise{.name = "noise", .type = ElementType::kFloat32, .shape = {100000}};
+  for (int i = 0; i < 300000; ++i)
+    noise.float32_values.push_back(static_cast<float>(i * 7919LL % 1009));
+  big.columns.push_back(noise);
+  rlimit old{};
+  ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
+  const auto old_handler = std::signal(SIGXFSZ, SIG_IGN);
+  rlimit small = old;
+  small.rlim_cur = 64 * 1024;
+  ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
+  const Status s = WriteParquet(big, path);
+  setrlimit(RLIMIT_FSIZE, &old);
+  std::signal(SIGXFSZ, old_handler);
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.code(), StatusCode::kIoError) << s.message();
+  EXPECT_NE(s.message().find(path.filename().string()), std::string::npos) << s.message();
+  EXPECT_EQ(ReadText(path), before);
+  int files = 0;
+  for ([[maybe_unused]] const auto& p : fs::directory_iterator(dir.path())) ++files;
+  EXPECT_EQ(files, 1);
+}
+
+}  // namespace
+}  // namespace giftprep::lerobot_export
