@@ -67,6 +67,8 @@ add_dependencies(test_stages_teacher_features giftprep giftprep-samples)
 # Parquet through Arrow C++ (the LeRobot export's tables), read back with pyarrow.
 giftprep_test(stages/lerobot_export_parquet SOURCES stages/lerobot_export/parquet_table_test.cc
   DEPS giftprep_lerobot_export ${engine_test_deps} nlohmann_json::nlohmann_json)
+giftprep_test(stages/lerobot_export_dataset SOURCES stages/lerobot_export/lerobot_dataset_test.cc
+  DEPS giftprep_lerobot_export ${engine_test_deps} nlohmann_json::nlohmann_json)
 # The validation report: checks, integrity, drift, escaping; headless Chromium.
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 giftprep_test(stages/report SOURCES stages/report/report_test.cc DEPS giftprep_report giftprep_pipeline opencv_core opencv_imgcodecs ${engine_test_deps})

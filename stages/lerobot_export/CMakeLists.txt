@@ -2,6 +2,6 @@
 # Arrow's headers stay inside this library.
 include(${PROJECT_SOURCE_DIR}/tools/cmake/arrow_from_venv.cmake)
 giftprep_library(giftprep_lerobot_export
-  SOURCES parquet_table.cc
-  PUBLIC_DEPS giftprep_pipeline
+  SOURCES parquet_table.cc lerobot_dataset.cc
+  PUBLIC_DEPS giftprep_pipeline nlohmann_json::nlohmann_json
   PRIVATE_DEPS Arrow::parquet)

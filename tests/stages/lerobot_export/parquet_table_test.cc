@@ -34,10 +34,11 @@ Table SampleTable() {
   Column task{.name = "task", .type = ElementType::kString};
   task.string_values = {"lift the cube", "lift the cube", "open the drawer"};
   Column state{.name = "observation.state", .type = ElementType::kFloat32, .shape = {3}};
-  for (int i = 0; i < 9; ++i) state.float32_values.push_back(0.5f * i);
+  for (int i = 0; i < 9; ++i) state.float32_values.push_back(0.5f * static_cast<float>(i));
   Column tokens{
       .name = "tokens", .type = ElementType::kFloat32, .shape = {2, 4}, .fixed_size_lists = false};
-  for (int i = 0; i < 24; ++i) tokens.float32_values.push_back(-1.0f + 0.25f * i);
+  for (int i = 0; i < 24; ++i)
+    tokens.float32_values.push_back(-1.0f + 0.25f * static_cast<float>(i));
   t.columns = {index, timestamp, valid, task, state, tokens};
   t.metadata = {{"huggingface", R"({"info": {"features": {}}})"}};
   return t;
@@ -46,7 +47,8 @@ Table SampleTable() {
 void ExpectSameTable(const Table& a, const Table& b) {
   ASSERT_EQ(a.columns.size(), b.columns.size());
   for (size_t i = 0; i < a.columns.size(); ++i) {
-    const Column &x = a.columns[i], &y = b.columns[i];
+    const Column& x = a.columns[i];
+    const Column& y = b.columns[i];
     SCOPED_TRACE(x.name);
     EXPECT_EQ(x.name, y.name);
     EXPECT_EQ(x.type, y.type);
@@ -211,7 +213,7 @@ TEST(ParquetTable, AFullDiskLeavesTheOldFile) {
   ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
   const auto old_handler = std::signal(SIGXFSZ, SIG_IGN);
   rlimit small = old;
-  small.rlim_cur = 64 * 1024;
+  small.rlim_cur = rlim_t{64} * 1024;
   ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
   const Status s = WriteParquet(big, path);
   setrlimit(RLIMIT_FSIZE, &old);

@@ -1,0 +1,288 @@
+#include "stages/lerobot_export/lerobot_dataset.h"
+
+#include <cmath>
+#include <map>
+#include <set>
+#include <system_error>
+
+#include "pipeline/fs.h"
+
+namespace giftprep::lerobot_export {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using nlohmann::ordered_json;
+
+constexpr const char* kCodebaseVersion = "v3.0";
+constexpr int kChunksSize = 1000;
+constexpr int kDataFileSizeMb = 100;
+constexpr int kVideoFileSizeMb = 200;
+constexpr const char* kDataPath = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
+constexpr const char* kDefaultFeatures[] = {"timestamp", "frame_index", "episode_index", "index",
+                                            "task_index"};
+
+const char* DtypeName(ElementType type) {
+  switch (type) {
+    case ElementType::kInt64:
+      return "int64";
+    case ElementType::kFloat32:
+      return "float32";
+    case ElementType::kBool:
+      return "bool";
+    case ElementType::kString:
+      return "string";
+  }
+  return "?";
+}
+
+bool IsScalar(const std::vector<int64_t>& shape) { return shape.size() == 1 && shape[0] == 1; }
+
+// The feature's column on disk: a scalar for (1,), fixed-size lists for (N,), plain nested lists
+// for more dimensions (what Hugging Face datasets casts to its Array2D..5D on load).
+Column EmptyColumn(const FeatureSpec& f) {
+  Column c{.name = f.name, .type = f.type};
+  if (!IsScalar(f.shape)) c.shape = f.shape;
+  c.fixed_size_lists = f.shape.size() == 1;
+  return c;
+}
+
+void Append(const Column& from, Column& to) {
+  to.int64_values.insert(to.int64_values.end(), from.int64_values.begin(), from.int64_values.end());
+  to.float32_values.insert(to.float32_values.end(), from.float32_values.begin(),
+                           from.float32_values.end());
+  to.bool_values.insert(to.bool_values.end(), from.bool_values.begin(), from.bool_values.end());
+  to.string_values.insert(to.string_values.end(), from.string_values.begin(),
+                          from.string_values.end());
+}
+
+Column Int64Column(std::string name, std::vector<int64_t> values) {
+  Column c{.name = std::move(name), .type = ElementType::kInt64};
+  c.int64_values = std::move(values);
+  return c;
+}
+
+// Task strings in order of first appearance: task_index = position.
+std::vector<std::string> Tasks(const LeRobotDataset& d) {
+  std::vector<std::string> tasks;
+  std::set<std::string> seen;
+  for (const EpisodeData& e : d.episodes) {
+    if (seen.insert(e.task).second) tasks.push_back(e.task);
+  }
+  return tasks;
+}
+
+Table DataTable(const LeRobotDataset& d, const std::vector<std::string>& tasks) {
+  Table t;
+  for (const FeatureSpec& f : d.features) t.columns.push_back(EmptyColumn(f));
+  Column timestamp{.name = "timestamp", .type = ElementType::kFloat32};
+  std::vector<int64_t> frame_index;
+  std::vector<int64_t> episode_index;
+  std::vector<int64_t> index;
+  std::vector<int64_t> task_index;
+  std::map<std::string, int64_t> task_of;
+  for (size_t i = 0; i < tasks.size(); ++i) task_of[tasks[i]] = static_cast<int64_t>(i);
+  for (size_t e = 0; e < d.episodes.size(); ++e) {
+    const EpisodeData& ep = d.episodes[e];
+    for (size_t c = 0; c < d.features.size(); ++c) Append(ep.columns[c], t.columns[c]);
+    for (int64_t k = 0; k < ep.length; ++k) {
+      timestamp.float32_values.push_back(static_cast<float>(static_cast<double>(k) / d.fps));
+      frame_index.push_back(k);
+      episode_index.push_back(static_cast<int64_t>(e));
+      index.push_back(static_cast<int64_t>(index.size()));
+      task_index.push_back(task_of.at(ep.task));
+    }
+  }
+  t.columns.push_back(std::move(timestamp));
+  t.columns.push_back(Int64Column("frame_index", std::move(frame_index)));
+  t.columns.push_back(Int64Column("episode_index", std::move(episode_index)));
+  t.columns.push_back(Int64Column("index", std::move(index)));
+  t.columns.push_back(Int64Column("task_index", std::move(task_index)));
+  return t;
+}
+
+// One row per episode, episode_index 0..N-1 in order: LeRobot reads these rows by position.
+Table EpisodesTable(const LeRobotDataset& d) {
+  const auto n = static_cast<int64_t>(d.episodes.size());
+  std::vector<int64_t> episode_index;
+  std::vector<int64_t> length;
+  std::vector<int64_t> from;
+  std::vector<int64_t> to;
+  Column tasks{.name = "tasks", .type = ElementType::kString, .shape = {1}};
+  tasks.fixed_size_lists = false;  // list<string>, as LeRobot writes it
+  int64_t rows = 0;
+  for (int64_t e = 0; e < n; ++e) {
+    const EpisodeData& ep = d.episodes[e];
+    episode_index.push_back(e);
+    tasks.string_values.push_back(ep.task);
+    length.push_back(ep.length);
+    from.push_back(rows);
+    rows += ep.length;
+    to.push_back(rows);  // exclusive
+  }
+  const std::vector<int64_t> zeros(n, 0);
+  Table t;
+  t.columns.push_back(Int64Column("episode_index", episode_index));
+  t.columns.push_back(std::move(tasks));
+  t.columns.push_back(Int64Column("length", length));
+  t.columns.push_back(Int64Column("data/chunk_index", zeros));
+  t.columns.push_back(Int64Column("data/file_index", zeros));
+  t.columns.push_back(Int64Column("dataset_from_index", from));
+  t.columns.push_back(Int64Column("dataset_to_index", to));
+  t.columns.push_back(Int64Column("meta/episodes/chunk_index", zeros));
+  t.columns.push_back(Int64Column("meta/episodes/file_index", zeros));
+  return t;
+}
+
+// The tasks, indexed by their string: pandas restores the index from the "pandas" schema
+// metadata (without it LeRobot's item["task"] is the task's number, not its text).
+Table TasksTable(const std::vector<std::string>& tasks) {
+  Table t;
+  std::vector<int64_t> index(tasks.size());
+  for (size_t i = 0; i < tasks.size(); ++i) index[i] = static_cast<int64_t>(i);
+  t.columns.push_back(Int64Column("task_index", std::move(index)));
+  Column task{.name = "task", .type = ElementType::kString};
+  task.string_values = tasks;
+  t.columns.push_back(std::move(task));
+  const ordered_json column_index = {{"name", nullptr},
+                                     {"field_name", nullptr},
+                                     {"pandas_type", "unicode"},
+                                     {"numpy_type", "object"},
+                                     {"metadata", {{"encoding", "UTF-8"}}}};
+  const auto column = [](const char* name, const char* pandas_type, const char* numpy_type) {
+    return ordered_json{{"name", name},
+                        {"field_name", name},
+                        {"pandas_type", pandas_type},
+                        {"numpy_type", numpy_type},
+                        {"metadata", nullptr}};
+  };
+  // pandas_version: the metadata layout pandas has written since 1.x (read by every 2.x).
+  const ordered_json pandas = {
+      {"index_columns", {"task"}},
+      {"column_indexes", {column_index}},
+      {"columns", {column("task_index", "int64", "int64"), column("task", "unicode", "object")}},
+      {"attributes", json::object()},
+      {"creator", {{"library", "giftprep"}, {"version", "1"}}},
+      {"pandas_version", "2.2.0"}};
+  t.metadata = {{"pandas", pandas.dump()}};
+  return t;
+}
+
+ordered_json InfoJson(const LeRobotDataset& d, size_t task_count) {
+  ordered_json features = ordered_json::object();
+  const auto add = [&](const std::string& name, const char* dtype,
+                       const std::vector<int64_t>& shape, const json& names, const json& info) {
+    ordered_json f = {{"dtype", dtype}, {"shape", shape}, {"names", names}};
+    if (!info.is_null()) f["info"] = info;
+    features[name] = std::move(f);
+  };
+  for (const FeatureSpec& f : d.features) add(f.name, DtypeName(f.type), f.shape, f.names, f.info);
+  add("timestamp", "float32", {1}, nullptr, nullptr);
+  for (const char* name : {"frame_index", "episode_index", "index", "task_index"}) {
+    add(name, "int64", {1}, nullptr, nullptr);
+  }
+  int64_t frames = 0;
+  for (const EpisodeData& e : d.episodes) frames += e.length;
+  const auto episodes = static_cast<int64_t>(d.episodes.size());
+  ordered_json info = {{"codebase_version", kCodebaseVersion},
+                       {"fps", d.fps},
+                       {"features", std::move(features)},
+                       {"total_episodes", episodes},
+                       {"total_frames", frames},
+                       {"total_tasks", task_count},
+                       {"chunks_size", kChunksSize},
+                       {"data_files_size_in_mb", kDataFileSizeMb},
+                       {"video_files_size_in_mb", kVideoFileSizeMb},
+                       {"data_path", kDataPath},
+                       {"video_path", nullptr},
+                       {"robot_type", d.robot_type.empty() ? json(nullptr) : json(d.robot_type)},
+                       {"splits", {{"train", "0:" + std::to_string(episodes)}}}};
+  // An integral fps is written as an integer, as LeRobot writes it.
+  if (std::floor(d.fps) == d.fps) info["fps"] = static_cast<int64_t>(d.fps);
+  return info;
+}
+
+Status WriteAll(const LeRobotDataset& d, const fs::path& dir) {
+  const std::vector<std::string> tasks = Tasks(d);
+  for (const char* sub : {"meta/episodes/chunk-000", "data/chunk-000"}) {
+    if (Status s = MakeDirs(dir / sub); !s.ok()) return s;
+  }
+  if (Status s = WriteParquet(DataTable(d, tasks), dir / "data/chunk-000/file-000.parquet");
+      !s.ok()) {
+    return s;
+  }
+  if (Status s = WriteParquet(EpisodesTable(d), dir / "meta/episodes/chunk-000/file-000.parquet");
+      !s.ok()) {
+    return s;
+  }
+  if (Status s = WriteParquet(TasksTable(tasks), dir / "meta/tasks.parquet"); !s.ok()) return s;
+  return WriteFileAtomic(dir / "meta/info.json", InfoJson(d, tasks.size()).dump(4) + "\n");
+}
+
+}  // namespace
+
+Status ValidateDataset(const LeRobotDataset& d) {
+  if (!(d.fps > 0) || !std::isfinite(d.fps)) {
+    return InvalidInput("fps: " + std::to_string(d.fps) + " is not a positive number");
+  }
+  std::set<std::string> names(std::begin(kDefaultFeatures), std::end(kDefaultFeatures));
+  for (const FeatureSpec& f : d.features) {
+    const std::string what = "feature '" + f.name + "'";
+    if (f.name.empty()) return InvalidInput("a feature has no name");
+    if (f.name.find('/') != std::string::npos) return InvalidInput(what + ": '/' in its name");
+    if (!names.insert(f.name).second) {
+      return InvalidInput(what + ": named twice, or as one of LeRobot's default features");
+    }
+    if (f.shape.empty()) return InvalidInput(what + ": no shape");
+    for (int64_t dim : f.shape) {
+      if (dim <= 0) return InvalidInput(what + ": dimension " + std::to_string(dim));
+    }
+    if (f.type == ElementType::kString && !IsScalar(f.shape)) {
+      return InvalidInput(what + ": a string feature has shape (1,)");
+    }
+  }
+  for (size_t e = 0; e < d.episodes.size(); ++e) {
+    const EpisodeData& ep = d.episodes[e];
+    const std::string where = "episode " + std::to_string(e);
+    if (ep.length <= 0) return InvalidInput(where + ": no frames");
+    if (ep.columns.size() != d.features.size()) {
+      return InvalidInput(where + ": " + std::to_string(ep.columns.size()) + " columns for " +
+                          std::to_string(d.features.size()) + " features");
+    }
+    for (size_t c = 0; c < ep.columns.size(); ++c) {
+      const FeatureSpec& f = d.features[c];
+      const Column& col = ep.columns[c];
+      const std::string what = where + ", feature '" + f.name + "'";
+      const std::vector<int64_t> want = IsScalar(f.shape) ? std::vector<int64_t>{} : f.shape;
+      if (col.name != f.name) return InvalidInput(what + ": column named '" + col.name + "'");
+      if (col.type != f.type || col.shape != want) {
+        return InvalidInput(what + ": the column's type or shape is not the feature's");
+      }
+      if (col.ValueCount() != ep.length * col.ValuesPerRow()) {
+        return InvalidInput(what + ": " + std::to_string(col.ValueCount()) + " values for " +
+                            std::to_string(ep.length) + " frames of " +
+                            std::to_string(col.ValuesPerRow()));
+      }
+    }
+  }
+  return Status::Ok();
+}
+
+Status WriteLeRobotDataset(const LeRobotDataset& d, const fs::path& root) {
+  if (Status s = ValidateDataset(d); !s.ok()) return s.WithContext(root.string());
+  std::error_code ec;
+  if (fs::exists(root, ec)) {
+    return InvalidInput(root.string() + ": already exists (the export writes a new dataset)");
+  }
+  const fs::path staging = TempSibling(root);
+  Status written = WriteAll(d, staging);
+  if (written.ok()) {
+    fs::rename(staging, root, ec);
+    if (!ec) return FsyncPath(root.parent_path().empty() ? fs::path(".") : root.parent_path());
+    written = IoError(root.string() + ": rename from " + staging.string() + ": " + ec.message());
+  }
+  fs::remove_all(staging, ec);
+  return written;
+}
+
+}  // namespace giftprep::lerobot_export

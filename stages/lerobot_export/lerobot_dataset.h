@@ -1,0 +1,53 @@
+// A LeRobot dataset (format v3.0, schemas/lerobot_export/README.md) written from plain inputs:
+// the features, the tasks and each episode's columns. The workspace export fills it; this
+// writer knows nothing of stages.
+//
+// Written: meta/info.json, meta/tasks.parquet (with the pandas index that LeRobot reads the task
+// strings from), meta/episodes/chunk-000/file-000.parquet, data/chunk-000/file-000.parquet, with
+// the five features every LeRobot dataset has (timestamp = frame_index / fps, frame_index,
+// episode_index, index, task_index) after the given ones. Not yet written: videos, stats.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "pipeline/status.h"
+#include "stages/lerobot_export/parquet_table.h"
+
+namespace giftprep::lerobot_export {
+
+struct FeatureSpec {
+  std::string name;  // no '/': LeRobot flattens stats keys with it
+  ElementType type = ElementType::kFloat32;
+  std::vector<int64_t> shape = {1};  // (1,) is a scalar column
+  nlohmann::json names;              // null, or a list naming the last dimension's entries
+  nlohmann::json info;               // optional: written as the feature's "info"
+};
+
+struct EpisodeData {
+  std::string task;  // its instruction
+  int64_t length = 0;
+  // One column per feature, named as the feature, `length` rows each.
+  std::vector<Column> columns;
+};
+
+struct LeRobotDataset {
+  double fps = 0;
+  std::string robot_type;
+  std::vector<FeatureSpec> features;  // the given ones, in order
+  std::vector<EpisodeData> episodes;  // episode_index = position
+};
+
+// Checks fps, feature names (unique, no '/', none of the five defaults), each episode's columns
+// against the features (names, types, shapes, rows). Errors name the episode and feature.
+[[nodiscard]] Status ValidateDataset(const LeRobotDataset& dataset);
+
+// Writes the dataset into `root`, which must not exist: the files go into a sibling folder that
+// is renamed to `root` once all are written, so a failure leaves nothing at `root`.
+[[nodiscard]] Status WriteLeRobotDataset(const LeRobotDataset& dataset,
+                                         const std::filesystem::path& root);
+
+}  // namespace giftprep::lerobot_export

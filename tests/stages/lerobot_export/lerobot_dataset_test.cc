@@ -1,0 +1,174 @@
+#include "stages/lerobot_export/lerobot_dataset.h"
+
+#include <gtest/gtest.h>
+#include <sys/resource.h>
+
+#include <csignal>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "tests/support/process.h"
+
+namespace giftprep::lerobot_export {
+namespace {
+
+namespace fs = std::filesystem;
+using giftprep::testing::ProjectPython;
+using giftprep::testing::ReadText;
+using giftprep::testing::RunCommand;
+using giftprep::testing::TempDir;
+using giftprep::testing::WriteText;
+using nlohmann::json;
+
+// Two episodes (3 and 4 frames, two tasks): an action vector, [2, 20] tokens, a done flag.
+LeRobotDataset SampleDataset() {
+  LeRobotDataset d;
+  d.fps = 20;
+  d.robot_type = "panda";
+  d.features = {{.name = "action", .shape = {2}, .names = json{"x", "y"}},
+                {.name = "observation.gift.affordance_tokens", .shape = {2, 20}},
+                {.name = "next.done", .type = ElementType::kBool}};
+  const std::vector<std::string> tasks = {"lift the cube", "open the drawer"};
+  for (int e = 0; e < 2; ++e) {
+    EpisodeData ep{.task = tasks[e], .length = 3 + e};
+    Column action{.name = "action", .type = ElementType::kFloat32, .shape = {2}};
+    Column tokens{.name = "observation.gift.affordance_tokens",
+                  .type = ElementType::kFloat32,
+                  .shape = {2, 20},
+                  .fixed_size_lists = false};
+    Column done{.name = "next.done", .type = ElementType::kBool};
+    for (int k = 0; k < ep.length; ++k) {
+      const auto fe = static_cast<float>(e);
+      const auto fk = static_cast<float>(k);
+      action.float32_values.insert(action.float32_values.end(), {10.0f * fe + fk, -fk});
+      for (int i = 0; i < 40; ++i) {
+        tokens.float32_values.push_back(100.0f * fe + fk + 0.01f * static_cast<float>(i));
+      }
+      done.bool_values.push_back(k + 1 == ep.length);
+    }
+    action.fixed_size_lists = true;
+    ep.columns = {action, tokens, done};
+    d.episodes.push_back(ep);
+  }
+  return d;
+}
+
+TEST(LeRobotDataset, WritesTheV3LayoutPyarrowReads) {
+  TempDir dir;
+  const fs::path root = dir.path() / "ds";
+  const Status s = WriteLeRobotDataset(SampleDataset(), root);
+  ASSERT_TRUE(s.ok()) << s.message();
+  const json info = json::parse(ReadText(root / "meta/info.json"));
+  EXPECT_EQ(info["codebase_version"], "v3.0");
+  EXPECT_EQ(info["fps"], 20);
+  EXPECT_EQ(info["total_episodes"], 2);
+  EXPECT_EQ(info["total_frames"], 7);
+  EXPECT_EQ(info["total_tasks"], 2);
+  EXPECT_EQ(info["features"]["action"],
+            json::parse(R"({"dtype": "float32", "shape": [2], "names": ["x", "y"]})"));
+  EXPECT_EQ(info["features"]["observation.gift.affordance_tokens"]["shape"],
+            json::parse("[2, 20]"));
+  EXPECT_EQ(info["features"]["next.done"]["dtype"], "bool");
+  EXPECT_EQ(info["features"]["task_index"],
+            json::parse(R"({"dtype": "int64", "shape": [1], "names": null})"));
+  EXPECT_EQ(info["features"].size(), 8u);
+  const fs::path script = dir.path() / "read.py";
+  WriteText(script, R"(import json, sys
+import pyarrow.parquet as pq
+root = sys.argv[1]
+def read(p):
+    t = pq.read_table(root + "/" + p)
+    return {"types": {f.name: str(f.type) for f in t.schema}, "values": t.to_pydict(),
+            "pandas": json.loads(t.schema.metadata[b"pandas"]) if t.schema.metadata and b"pandas" in t.schema.metadata else None}
+print(json.dumps({"data": read("data/chunk-000/file-000.parquet"),
+                  "episodes": read("meta/episodes/chunk-000/file-000.parquet"),
+                  "tasks": read("meta/tasks.parquet")}))
+)");
+  const auto r = RunCommand({ProjectPython(), script.string(), root.string()});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json got = json::parse(r.out);
+  const json& data = got["data"];
+  EXPECT_EQ(data["types"]["action"], "fixed_size_list<element: float>[2]");
+  EXPECT_EQ(data["types"]["observation.gift.affordance_tokens"],
+            "list<element: list<element: float>>");
+  EXPECT_EQ(data["types"]["next.done"], "bool");
+  EXPECT_EQ(data["types"]["timestamp"], "float");
+  EXPECT_EQ(data["types"]["index"], "int64");
+  EXPECT_EQ(data["values"]["index"], json::parse("[0, 1, 2, 3, 4, 5, 6]"));
+  EXPECT_EQ(data["values"]["frame_index"], json::parse("[0, 1, 2, 0, 1, 2, 3]"));
+  EXPECT_EQ(data["values"]["episode_index"], json::parse("[0, 0, 0, 1, 1, 1, 1]"));
+  EXPECT_EQ(data["values"]["task_index"], json::parse("[0, 0, 0, 1, 1, 1, 1]"));
+  EXPECT_FLOAT_EQ(data["values"]["timestamp"][6].get<float>(), 0.15f);
+  EXPECT_EQ(data["values"]["action"][4], json::parse("[11.0, -1.0]"));
+  EXPECT_FLOAT_EQ(data["values"]["observation.gift.affordance_tokens"][3][1][0].get<float>(),
+                  100.2f);
+  EXPECT_EQ(data["values"]["next.done"],
+            json::parse("[false, false, true, false, false, false, true]"));
+  const json& episodes = got["episodes"];
+  EXPECT_EQ(episodes["types"]["tasks"], "list<element: string>");
+  EXPECT_EQ(episodes["values"]["episode_index"], json::parse("[0, 1]"));
+  EXPECT_EQ(episodes["values"]["tasks"],
+            json::parse(R"([["lift the cube"], ["open the drawer"]])"));
+  EXPECT_EQ(episodes["values"]["dataset_from_index"], json::parse("[0, 3]"));
+  EXPECT_EQ(episodes["values"]["dataset_to_index"], json::parse("[3, 7]"));
+  EXPECT_EQ(episodes["values"]["length"], json::parse("[3, 4]"));
+  const json& tasks = got["tasks"];
+  EXPECT_EQ(tasks["values"]["task"], json::parse(R"(["lift the cube", "open the drawer"])"));
+  EXPECT_EQ(tasks["values"]["task_index"], json::parse("[0, 1]"));
+  ASSERT_TRUE(tasks["pandas"].is_object());
+  EXPECT_EQ(tasks["pandas"]["index_columns"], json::parse(R"(["task"])"));
+}
+
+TEST(LeRobotDataset, BadInputsNameTheFieldAndWriteNothing) {
+  TempDir dir;
+  const auto expect_refused = [&](const LeRobotDataset& d, const std::string& words) {
+    const fs::path root = dir.path() / "ds";
+    const Status s = WriteLeRobotDataset(d, root);
+    ASSERT_FALSE(s.ok()) << words;
+    EXPECT_NE(s.message().find(words), std::string::npos) << s.message();
+    EXPECT_FALSE(fs::exists(root));
+    EXPECT_TRUE(fs::is_empty(dir.path())) << "left behind in " << dir.path();
+  };
+  LeRobotDataset no_fps = SampleDataset();
+  no_fps.fps = 0;
+  expect_refused(no_fps, "fps");
+  LeRobotDataset slash = SampleDataset();
+  slash.features[0].name = "gift/action";
+  expect_refused(slash, "feature 'gift/action': '/' in its name");
+  LeRobotDataset reserved = SampleDataset();
+  reserved.features[2].name = "index";
+  expect_refused(reserved, "feature 'index': named twice, or as one of LeRobot's default features");
+  LeRobotDataset short_episode = SampleDataset();
+  short_episode.episodes[1].columns[0].float32_values.resize(6);
+  expect_refused(short_episode, "episode 1, feature 'action': 6 values for 4 frames of 2");
+  LeRobotDataset wrong_shape = SampleDataset();
+  wrong_shape.episodes[0].columns[1].shape = {40};
+  expect_refused(wrong_shape, "episode 0, feature 'observation.gift.affordance_tokens'");
+  // A full disk half-way: nothing at the target, no staging folder left.
+  rlimit old{};
+  ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
+  const auto old_handler = std::signal(SIGXFSZ, SIG_IGN);
+  rlimit small = old;
+  small.rlim_cur = 1024;
+  ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
+  LeRobotDataset big = SampleDataset();
+  const Status s = WriteLeRobotDataset(big, dir.path() / "ds");
+  setrlimit(RLIMIT_FSIZE, &old);
+  std::signal(SIGXFSZ, old_handler);
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.code(), StatusCode::kIoError) << s.message();
+  EXPECT_FALSE(fs::exists(dir.path() / "ds"));
+  EXPECT_TRUE(fs::is_empty(dir.path()));
+  // An existing target is left alone.
+  fs::create_directories(dir.path() / "ds");
+  WriteText(dir.path() / "ds" / "keep", "x");
+  const Status exists = WriteLeRobotDataset(SampleDataset(), dir.path() / "ds");
+  ASSERT_FALSE(exists.ok());
+  EXPECT_NE(exists.message().find("already exists"), std::string::npos);
+  EXPECT_EQ(ReadText(dir.path() / "ds" / "keep"), "x");
+}
+
+}  // namespace
+}  // namespace giftprep::lerobot_export
