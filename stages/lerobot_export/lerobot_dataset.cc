@@ -22,20 +22,6 @@ constexpr const char* kDataPath = "data/chunk-{chunk_index:03d}/file-{file_index
 constexpr const char* kDefaultFeatures[] = {"timestamp", "frame_index", "episode_index", "index",
                                             "task_index"};
 
-const char* DtypeName(ElementType type) {
-  switch (type) {
-    case ElementType::kInt64:
-      return "int64";
-    case ElementType::kFloat32:
-      return "float32";
-    case ElementType::kBool:
-      return "bool";
-    case ElementType::kString:
-      return "string";
-  }
-  return "?";
-}
-
 bool IsScalar(const std::vector<int64_t>& shape) { return shape.size() == 1 && shape[0] == 1; }
 
 // The feature's column on disk: a scalar for (1,), fixed-size lists for (N,), plain nested lists
@@ -176,7 +162,8 @@ ordered_json InfoJson(const LeRobotDataset& d, size_t task_count) {
     if (!info.is_null()) f["info"] = info;
     features[name] = std::move(f);
   };
-  for (const FeatureSpec& f : d.features) add(f.name, DtypeName(f.type), f.shape, f.names, f.info);
+  for (const FeatureSpec& f : d.features)
+    add(f.name, ElementTypeName(f.type), f.shape, f.names, f.info);
   add("timestamp", "float32", {1}, nullptr, nullptr);
   for (const char* name : {"frame_index", "episode_index", "index", "task_index"}) {
     add(name, "int64", {1}, nullptr, nullptr);

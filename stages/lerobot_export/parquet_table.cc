@@ -257,7 +257,7 @@ const char* ElementTypeName(ElementType type) {
     case ElementType::kInt64:
       return "int64";
     case ElementType::kFloat32:
-      return "float";
+      return "float32";
     case ElementType::kBool:
       return "bool";
     case ElementType::kString:

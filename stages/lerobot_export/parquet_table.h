@@ -19,7 +19,8 @@ namespace giftprep::lerobot_export {
 
 enum class ElementType { kInt64, kFloat32, kBool, kString };
 
-// The Arrow name of an element type ("int64", "float", "bool", "string").
+// The name of an element type, as numpy and LeRobot spell it: "int64", "float32", "bool",
+// "string".
 const char* ElementTypeName(ElementType type);
 
 struct Column {
