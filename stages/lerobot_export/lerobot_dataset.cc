@@ -1,6 +1,12 @@
 #include "stages/lerobot_export/lerobot_dataset.h"
 
+#include <fcntl.h>
+
+#include <cerrno>
 #include <cmath>
+#include <cstdio>  // renameat2
+#include <cstring>
+#include <exception>
 #include <map>
 #include <set>
 #include <system_error>
@@ -37,6 +43,8 @@ void Append(const Column& from, Column& to) {
   to.int64_values.insert(to.int64_values.end(), from.int64_values.begin(), from.int64_values.end());
   to.float32_values.insert(to.float32_values.end(), from.float32_values.begin(),
                            from.float32_values.end());
+  to.float64_values.insert(to.float64_values.end(), from.float64_values.begin(),
+                           from.float64_values.end());
   to.bool_values.insert(to.bool_values.end(), from.bool_values.begin(), from.bool_values.end());
   to.string_values.insert(to.string_values.end(), from.string_values.begin(),
                           from.string_values.end());
@@ -189,29 +197,59 @@ ordered_json InfoJson(const LeRobotDataset& d, size_t task_count) {
   return info;
 }
 
-Status WriteAll(const LeRobotDataset& d, const fs::path& dir) {
+// Every file of the dataset, built in memory before anything is written.
+struct Files {
+  Table data, episodes, tasks;
+  std::string info;
+};
+
+Files BuildFiles(const LeRobotDataset& d) {
   const std::vector<std::string> tasks = Tasks(d);
+  return {.data = DataTable(d, tasks),
+          .episodes = EpisodesTable(d),
+          .tasks = TasksTable(tasks),
+          .info = InfoJson(d, tasks.size()).dump(4) + "\n"};
+}
+
+Status WriteFiles(const Files& files, const fs::path& dir) {
   for (const char* sub : {"meta/episodes/chunk-000", "data/chunk-000"}) {
     if (Status s = MakeDirs(dir / sub); !s.ok()) return s;
   }
-  if (Status s = WriteParquet(DataTable(d, tasks), dir / "data/chunk-000/file-000.parquet");
+  const WriteOptions lazy{.durable = false};  // one syncfs below stands for every fsync
+  const ParquetWriteOptions parquet;
+  if (Status s = WriteParquet(files.data, dir / "data/chunk-000/file-000.parquet", parquet);
       !s.ok()) {
     return s;
   }
-  if (Status s = WriteParquet(EpisodesTable(d), dir / "meta/episodes/chunk-000/file-000.parquet");
+  if (Status s =
+          WriteParquet(files.episodes, dir / "meta/episodes/chunk-000/file-000.parquet", parquet);
       !s.ok()) {
     return s;
   }
-  if (Status s = WriteParquet(TasksTable(tasks), dir / "meta/tasks.parquet"); !s.ok()) return s;
-  return WriteFileAtomic(dir / "meta/info.json", InfoJson(d, tasks.size()).dump(4) + "\n");
+  if (Status s = WriteParquet(files.tasks, dir / "meta/tasks.parquet", parquet); !s.ok()) return s;
+  if (Status s = WriteFileAtomic(dir / "meta/info.json", files.info, lazy); !s.ok()) return s;
+  return SyncFilesystem(dir);
+}
+
+// `message` with the staging folder's path replaced by the target's, which the user knows.
+Status Retarget(const Status& s, const fs::path& staging, const fs::path& root) {
+  std::string m = s.message();
+  const std::string from = staging.string();
+  for (size_t at = m.find(from); at != std::string::npos; at = m.find(from, at)) {
+    m.replace(at, from.size(), root.string());
+    at += root.string().size();
+  }
+  return {s.code(), m};
 }
 
 }  // namespace
 
 Status ValidateDataset(const LeRobotDataset& d) {
-  if (!(d.fps > 0) || !std::isfinite(d.fps)) {
-    return InvalidInput("fps: " + std::to_string(d.fps) + " is not a positive number");
+  if (!(d.fps > 0) || !(d.fps <= 1e6)) {
+    return InvalidInput("fps: " + std::to_string(d.fps) + " is not in (0, 1e6]");
   }
+  // LeRobot cannot read a dataset without a task (its item["task"] fails).
+  if (d.episodes.empty()) return InvalidInput("no episodes");
   std::set<std::string> names(std::begin(kDefaultFeatures), std::end(kDefaultFeatures));
   for (const FeatureSpec& f : d.features) {
     const std::string what = "feature '" + f.name + "'";
@@ -221,17 +259,23 @@ Status ValidateDataset(const LeRobotDataset& d) {
       return InvalidInput(what + ": named twice, or as one of LeRobot's default features");
     }
     if (f.shape.empty()) return InvalidInput(what + ": no shape");
-    for (int64_t dim : f.shape) {
-      if (dim <= 0) return InvalidInput(what + ": dimension " + std::to_string(dim));
+    if (EmptyColumn(f).ValuesPerRow() <= 0) {
+      return InvalidInput(what + ": a dimension is not in [1, 2^31 - 1], or the shape holds " +
+                          "more than 2^31 - 1 values");
     }
     if (f.type == ElementType::kString && !IsScalar(f.shape)) {
-      return InvalidInput(what + ": a string feature has shape (1,)");
+      return InvalidInput(what + ": a string feature must have shape (1,)");
     }
   }
+  int64_t frames = 0;
   for (size_t e = 0; e < d.episodes.size(); ++e) {
     const EpisodeData& ep = d.episodes[e];
     const std::string where = "episode " + std::to_string(e);
     if (ep.length <= 0) return InvalidInput(where + ": no frames");
+    frames += std::min(ep.length, kMaxValuesPerColumn);
+    if (frames > kMaxValuesPerColumn) {
+      return InvalidInput(where + ": more than 2^31 - 1 frames in the dataset");
+    }
     if (ep.columns.size() != d.features.size()) {
       return InvalidInput(where + ": " + std::to_string(ep.columns.size()) + " columns for " +
                           std::to_string(d.features.size()) + " features");
@@ -245,7 +289,12 @@ Status ValidateDataset(const LeRobotDataset& d) {
       if (col.type != f.type || col.shape != want) {
         return InvalidInput(what + ": the column's type or shape is not the feature's");
       }
-      if (col.ValueCount() != ep.length * col.ValuesPerRow()) {
+      if (!col.OnlyOwnValues()) {
+        return InvalidInput(what + ": values given for a type other than its own");
+      }
+      int64_t want_values = 0;
+      if (__builtin_mul_overflow(ep.length, col.ValuesPerRow(), &want_values) ||
+          col.ValueCount() != want_values) {
         return InvalidInput(what + ": " + std::to_string(col.ValueCount()) + " values for " +
                             std::to_string(ep.length) + " frames of " +
                             std::to_string(col.ValuesPerRow()));
@@ -256,20 +305,39 @@ Status ValidateDataset(const LeRobotDataset& d) {
 }
 
 Status WriteLeRobotDataset(const LeRobotDataset& d, const fs::path& root) {
-  if (Status s = ValidateDataset(d); !s.ok()) return s.WithContext(root.string());
-  std::error_code ec;
-  if (fs::exists(root, ec)) {
-    return InvalidInput(root.string() + ": already exists (the export writes a new dataset)");
+  fs::path target = fs::absolute(root).lexically_normal();
+  if (target.filename().empty()) target = target.parent_path();  // a trailing '/'
+  if (target.filename() == "." || target.filename() == ".." || target == target.root_path()) {
+    return InvalidInput(root.string() + ": not a folder name the dataset can have");
   }
-  const fs::path staging = TempSibling(root);
-  Status written = WriteAll(d, staging);
+  if (Status s = ValidateDataset(d); !s.ok()) return s.WithContext(target.string());
+  std::error_code ec;
+  if (fs::exists(target, ec)) {
+    return InvalidInput(target.string() + ": already exists (the export writes a new dataset)");
+  }
+  if (!fs::is_directory(target.parent_path(), ec)) {
+    return NotFound(target.parent_path().string() + ": no such folder to write the dataset in");
+  }
+  const fs::path staging = TempSibling(target);
+  Status written;
+  try {
+    written = WriteFiles(BuildFiles(d), staging);
+  } catch (const std::exception& e) {  // std::bad_alloc
+    written = IoError(target.string() + ": " + e.what());
+  }
   if (written.ok()) {
-    fs::rename(staging, root, ec);
-    if (!ec) return FsyncPath(root.parent_path().empty() ? fs::path(".") : root.parent_path());
-    written = IoError(root.string() + ": rename from " + staging.string() + ": " + ec.message());
+    // Never over a folder made meanwhile (LeRobot makes an empty one at its root).
+    if (::renameat2(AT_FDCWD, staging.c_str(), AT_FDCWD, target.c_str(), RENAME_NOREPLACE) == 0) {
+      return FsyncPath(target.parent_path());
+    }
+    const int err = errno;
+    written = err == EEXIST || err == ENOTEMPTY
+                  ? InvalidInput(target.string() + ": already exists (made while it was written)")
+                  : IoError(target.string() + ": rename from " + staging.string() + ": " +
+                            std::strerror(err));
   }
   fs::remove_all(staging, ec);
-  return written;
+  return Retarget(written, staging, target);
 }
 
 }  // namespace giftprep::lerobot_export

@@ -41,12 +41,14 @@ struct LeRobotDataset {
   std::vector<EpisodeData> episodes;  // episode_index = position
 };
 
-// Checks fps, feature names (unique, no '/', none of the five defaults), each episode's columns
-// against the features (names, types, shapes, rows). Errors name the episode and feature.
+// Checks fps (in (0, 1e6]), that there are episodes, feature names (unique, no '/', none of the
+// five defaults) and shapes, each episode's columns against the features (names, types, shapes,
+// rows) and the size bounds of parquet_table.h. Errors name the episode and feature.
 [[nodiscard]] Status ValidateDataset(const LeRobotDataset& dataset);
 
-// Writes the dataset into `root`, which must not exist: the files go into a sibling folder that
-// is renamed to `root` once all are written, so a failure leaves nothing at `root`.
+// Writes the dataset into `root`, which must not exist (its parent must): the files go into a
+// sibling folder that is synced and renamed to `root` (never over a folder made meanwhile) once
+// all are written, so a failure leaves nothing at `root` and no staging folder.
 [[nodiscard]] Status WriteLeRobotDataset(const LeRobotDataset& dataset,
                                          const std::filesystem::path& root);
 

@@ -3,10 +3,12 @@
 #include <arrow/api.h>
 #include <arrow/io/file.h>
 #include <arrow/io/memory.h>
+#include <arrow/util/utf8.h>
 #include <parquet/arrow/reader.h>
 #include <parquet/arrow/writer.h>
 #include <parquet/exception.h>
 
+#include <exception>
 #include <memory>
 #include <numeric>
 #include <set>
@@ -19,11 +21,11 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Arrow's status as ours, with the file (and column) it concerns.
-Status FromArrow(const arrow::Status& status, const std::string& context) {
+// Arrow's status as ours, with the file (and column) it concerns. Both directions work in
+// memory: an error decoding is the file's fault, one encoding a validated table is ours.
+Status FromArrow(const arrow::Status& status, const std::string& context, StatusCode code) {
   if (status.ok()) return Status::Ok();
-  if (status.IsIOError()) return IoError(context + ": " + status.ToString());
-  return InvalidInput(context + ": " + status.ToString());
+  return {code, context + ": " + status.ToString()};
 }
 
 // The flat values of `column` as one Arrow array.
@@ -37,6 +39,11 @@ arrow::Result<std::shared_ptr<arrow::Array>> FlatValues(const Column& column) {
     case ElementType::kFloat32: {
       arrow::FloatBuilder b;
       ARROW_RETURN_NOT_OK(b.AppendValues(column.float32_values));
+      return b.Finish();
+    }
+    case ElementType::kFloat64: {
+      arrow::DoubleBuilder b;
+      ARROW_RETURN_NOT_OK(b.AppendValues(column.float64_values));
       return b.Finish();
     }
     case ElementType::kBool: {
@@ -112,124 +119,184 @@ arrow::Result<std::shared_ptr<arrow::Buffer>> Encode(const Table& table,
 
 // --- reading ---
 
-struct Reading {
-  Column column;
-  std::string error;  // non-empty: why the column cannot be read
-};
-
-// Unwraps nested lists into `shape`, checking that every list of a level has one length.
-std::shared_ptr<arrow::Array> Unnest(std::shared_ptr<arrow::Array> array,
+// Unwraps the nested lists of one chunk into `shape` (which an earlier chunk set, unless
+// `first`: then it must agree), checking that every list of a level has one length.
+std::shared_ptr<arrow::Array> Unnest(std::shared_ptr<arrow::Array> array, bool first,
                                      std::vector<int64_t>& shape, bool& fixed, std::string& error) {
-  fixed = true;
   constexpr int kMaxDepth = 8;
+  std::vector<int64_t> found;
   for (int depth = 0;; ++depth) {
     const arrow::Type::type id = array->type_id();
     if (id != arrow::Type::FIXED_SIZE_LIST && id != arrow::Type::LIST &&
         id != arrow::Type::LARGE_LIST) {
-      return array;
+      break;
     }
     if (depth == kMaxDepth) {
       error = "lists nested deeper than 8";
       return nullptr;
     }
-    const int64_t outer = array->length();
     if (array->null_count() > 0) {
       error = "null lists";
       return nullptr;
     }
+    const int64_t outer = array->length();
     if (id == arrow::Type::FIXED_SIZE_LIST) {
-      auto list = std::static_pointer_cast<arrow::FixedSizeListArray>(array);
-      shape.push_back(list->value_length());
-      array = list->values()->Slice(list->value_offset(0), outer * list->value_length());
+      const auto list = std::static_pointer_cast<arrow::FixedSizeListArray>(array);
+      found.push_back(list->value_length());
+      array = list->values()->Slice(outer > 0 ? list->value_offset(0) : 0,
+                                    outer * list->value_length());
       continue;
     }
     fixed = false;
-    const auto length_of = [&](int64_t i) -> int64_t {
-      if (id == arrow::Type::LIST)
-        return std::static_pointer_cast<arrow::ListArray>(array)->value_length(i);
-      return std::static_pointer_cast<arrow::LargeListArray>(array)->value_length(i);
-    };
-    const int64_t length = outer > 0 ? length_of(0) : 0;
-    for (int64_t i = 1; i < outer; ++i) {
-      if (length_of(i) != length) {
-        error = "lists of different lengths (" + std::to_string(length) + " and " +
-                std::to_string(length_of(i)) + ")";
-        return nullptr;
+    // Offsets of either width, read once per level.
+    int64_t first = 0;
+    int64_t length = -1;
+    std::shared_ptr<arrow::Array> values;
+    const auto check = [&](const auto& list) {
+      for (int64_t i = 0; i < outer; ++i) {
+        const int64_t n = list.value_length(i);
+        if (length < 0) length = n;
+        if (n != length) {
+          error = "lists of different lengths (" + std::to_string(length) + " and " +
+                  std::to_string(n) + ")";
+          return;
+        }
       }
-    }
-    shape.push_back(length);
+      first = outer > 0 ? list.value_offset(0) : 0;
+      values = list.values();
+    };
     if (id == arrow::Type::LIST) {
-      auto list = std::static_pointer_cast<arrow::ListArray>(array);
-      array = outer > 0 ? list->values()->Slice(list->value_offset(0), outer * length)
-                        : list->values()->Slice(0, 0);
+      check(static_cast<const arrow::ListArray&>(*array));
     } else {
-      auto list = std::static_pointer_cast<arrow::LargeListArray>(array);
-      array = outer > 0 ? list->values()->Slice(list->value_offset(0), outer * length)
-                        : list->values()->Slice(0, 0);
+      check(static_cast<const arrow::LargeListArray&>(*array));
     }
+    if (!error.empty()) return nullptr;
+    if (length == 0) {
+      error = "empty lists";
+      return nullptr;
+    }
+    if (length < 0) {
+      error = "no rows to tell the length of its lists by";
+      return nullptr;
+    }
+    found.push_back(length);
+    array = values->Slice(first, outer * length);
   }
+  if (!first && found != shape) {
+    error = "chunks of different shapes";
+    return nullptr;
+  }
+  shape = found;
+  return array;
 }
 
 template <typename ArrayType, typename Out>
 void AppendValues(const arrow::Array& array, std::vector<Out>& out) {
   const auto& typed = static_cast<const ArrayType&>(array);
+  out.reserve(out.size() + static_cast<size_t>(typed.length()));
   for (int64_t i = 0; i < typed.length(); ++i) out.push_back(static_cast<Out>(typed.Value(i)));
 }
 
-Reading ReadColumn(const std::string& name, const std::shared_ptr<arrow::Array>& whole) {
-  Reading r;
-  r.column.name = name;
-  bool fixed = true;
-  std::shared_ptr<arrow::Array> values = Unnest(whole, r.column.shape, fixed, r.error);
-  if (!values) return r;
-  r.column.fixed_size_lists = fixed;
-  if (values->null_count() > 0) {
-    r.error = "null values";
-    return r;
-  }
-  switch (values->type_id()) {
-    case arrow::Type::INT64:
-      r.column.type = ElementType::kInt64;
-      AppendValues<arrow::Int64Array>(*values, r.column.int64_values);
-      break;
-    case arrow::Type::INT32:
-      r.column.type = ElementType::kInt64;
-      AppendValues<arrow::Int32Array>(*values, r.column.int64_values);
-      break;
-    case arrow::Type::FLOAT:
-      r.column.type = ElementType::kFloat32;
-      AppendValues<arrow::FloatArray>(*values, r.column.float32_values);
-      break;
-    case arrow::Type::DOUBLE:
-      r.column.type = ElementType::kFloat32;
-      AppendValues<arrow::DoubleArray>(*values, r.column.float32_values);
-      break;
-    case arrow::Type::BOOL:
-      r.column.type = ElementType::kBool;
-      AppendValues<arrow::BooleanArray>(*values, r.column.bool_values);
-      break;
-    case arrow::Type::STRING: {
-      r.column.type = ElementType::kString;
-      const auto& s = static_cast<const arrow::StringArray&>(*values);
-      for (int64_t i = 0; i < s.length(); ++i) r.column.string_values.emplace_back(s.GetView(i));
-      break;
-    }
-    default:
-      r.error = "unsupported type " + values->type()->ToString();
-  }
-  return r;
+template <typename ArrayType>
+void AppendStrings(const arrow::Array& array, std::vector<std::string>& out) {
+  const auto& typed = static_cast<const ArrayType&>(array);
+  for (int64_t i = 0; i < typed.length(); ++i) out.emplace_back(typed.GetView(i));
 }
 
-StatusOr<Table> Decode(const std::shared_ptr<arrow::Buffer>& bytes, const std::string& where) {
+// The element type of a column's values, and whether we read it.
+bool ElementOf(arrow::Type::type id, ElementType& type) {
+  switch (id) {
+    case arrow::Type::INT64:
+    case arrow::Type::INT32:
+      type = ElementType::kInt64;
+      return true;
+    case arrow::Type::FLOAT:
+      type = ElementType::kFloat32;
+      return true;
+    case arrow::Type::DOUBLE:
+      type = ElementType::kFloat64;
+      return true;
+    case arrow::Type::BOOL:
+      type = ElementType::kBool;
+      return true;
+    case arrow::Type::STRING:
+    case arrow::Type::LARGE_STRING:
+      type = ElementType::kString;
+      return true;
+    default:
+      return false;
+  }
+}
+
+// Appends one chunk's values to `column`; returns why not, or "".
+std::string AppendChunk(const std::shared_ptr<arrow::Array>& chunk, bool first_chunk,
+                        Column& column) {
+  std::string error;
+  bool fixed = column.fixed_size_lists;
+  std::shared_ptr<arrow::Array> values = Unnest(chunk, first_chunk, column.shape, fixed, error);
+  if (!values) return error;
+  column.fixed_size_lists = fixed;
+  if (values->null_count() > 0) return "null values";
+  ElementType type = ElementType::kInt64;
+  if (!ElementOf(values->type_id(), type)) return "unsupported type " + values->type()->ToString();
+  if (!first_chunk && type != column.type) return "chunks of different types";
+  column.type = type;
+  switch (values->type_id()) {
+    case arrow::Type::INT64:
+      AppendValues<arrow::Int64Array>(*values, column.int64_values);
+      break;
+    case arrow::Type::INT32:
+      AppendValues<arrow::Int32Array>(*values, column.int64_values);
+      break;
+    case arrow::Type::FLOAT:
+      AppendValues<arrow::FloatArray>(*values, column.float32_values);
+      break;
+    case arrow::Type::DOUBLE:
+      AppendValues<arrow::DoubleArray>(*values, column.float64_values);
+      break;
+    case arrow::Type::BOOL:
+      AppendValues<arrow::BooleanArray>(*values, column.bool_values);
+      break;
+    case arrow::Type::STRING:
+      AppendStrings<arrow::StringArray>(*values, column.string_values);
+      break;
+    default:
+      AppendStrings<arrow::LargeStringArray>(*values, column.string_values);
+  }
+  return "";
+}
+
+// What decoding the file would take, from its footer: 8 bytes per value at least, or the
+// column chunk's uncompressed size if larger (strings).
+int64_t DecodedBytesEstimate(const parquet::FileMetaData& metadata) {
+  int64_t total = 0;
+  for (int g = 0; g < metadata.num_row_groups(); ++g) {
+    const auto group = metadata.RowGroup(g);
+    for (int c = 0; c < group->num_columns(); ++c) {
+      const auto chunk = group->ColumnChunk(c);
+      const int64_t values = std::max<int64_t>(chunk->num_values(), 0);
+      const int64_t bytes = std::max<int64_t>(chunk->total_uncompressed_size(), 0);
+      total += std::max(values > INT64_MAX / 16 ? INT64_MAX / 16 : 8 * values, bytes);
+      if (total > INT64_MAX / 4) return INT64_MAX / 4;
+    }
+  }
+  return total;
+}
+
+StatusOr<Table> Decode(const std::shared_ptr<arrow::Buffer>& bytes, const std::string& where,
+                       int64_t max_bytes) {
+  constexpr StatusCode kBad = StatusCode::kInvalidInput;
   auto input = std::make_shared<arrow::io::BufferReader>(bytes);
   auto opened = parquet::arrow::OpenFile(input, arrow::default_memory_pool());
-  if (!opened.ok()) return FromArrow(opened.status(), where);
+  if (!opened.ok()) return FromArrow(opened.status(), where, kBad);
+  const int64_t decoded = DecodedBytesEstimate(*(*opened)->parquet_reader()->metadata());
+  if (decoded > max_bytes) {
+    return InvalidInput(where + ": would take about " + std::to_string(decoded) +
+                        " bytes decoded, more than the " + std::to_string(max_bytes) + " allowed");
+  }
   auto whole = (*opened)->ReadTable();
-  if (!whole.ok()) return FromArrow(whole.status(), where);
-  std::shared_ptr<arrow::Table> table = *whole;
-  auto combined = table->CombineChunks();
-  if (!combined.ok()) return FromArrow(combined.status(), where);
-  table = *combined;
+  if (!whole.ok()) return FromArrow(whole.status(), where, kBad);
+  const std::shared_ptr<arrow::Table>& table = *whole;
   Table out;
   if (const auto& metadata = table->schema()->metadata()) {
     for (int64_t i = 0; i < metadata->size(); ++i) {
@@ -237,16 +304,24 @@ StatusOr<Table> Decode(const std::shared_ptr<arrow::Buffer>& bytes, const std::s
     }
   }
   for (int c = 0; c < table->num_columns(); ++c) {
-    const std::string& name = table->field(c)->name();
-    const auto& chunks = table->column(c)->chunks();
-    std::shared_ptr<arrow::Array> array =
-        chunks.empty() ? arrow::MakeEmptyArray(table->field(c)->type()).ValueOr(nullptr)
-                       : chunks.front();
-    if (!array) return InvalidInput(where + ": column '" + name + "' could not be read");
-    Reading r = ReadColumn(name, array);
-    if (!r.error.empty()) return InvalidInput(where + ": column '" + name + "': " + r.error);
-    out.columns.push_back(std::move(r.column));
+    Column column{.name = table->field(c)->name()};
+    bool first = true;
+    for (const auto& chunk : table->column(c)->chunks()) {
+      if (chunk->length() == 0) continue;
+      const std::string error = AppendChunk(chunk, first, column);
+      if (!error.empty()) return InvalidInput(where + ": column '" + column.name + "': " + error);
+      first = false;
+    }
+    if (first) {  // no chunk: an empty column of the field's type
+      auto empty = arrow::MakeEmptyArray(table->field(c)->type());
+      if (!empty.ok())
+        return FromArrow(empty.status(), where + ": column '" + column.name + "'", kBad);
+      const std::string error = AppendChunk(*empty, true, column);
+      if (!error.empty()) return InvalidInput(where + ": column '" + column.name + "': " + error);
+    }
+    out.columns.push_back(std::move(column));
   }
+  if (Status valid = out.Validate(); !valid.ok()) return valid.WithContext(where);
   return out;
 }
 
@@ -258,6 +333,8 @@ const char* ElementTypeName(ElementType type) {
       return "int64";
     case ElementType::kFloat32:
       return "float32";
+    case ElementType::kFloat64:
+      return "float64";
     case ElementType::kBool:
       return "bool";
     case ElementType::kString:
@@ -267,7 +344,13 @@ const char* ElementTypeName(ElementType type) {
 }
 
 int64_t Column::ValuesPerRow() const {
-  return std::accumulate(shape.begin(), shape.end(), int64_t{1}, std::multiplies<>());
+  int64_t product = 1;
+  for (int64_t d : shape) {
+    if (d <= 0 || __builtin_mul_overflow(product, d, &product) || product > kMaxValuesPerRow) {
+      return -1;
+    }
+  }
+  return product;
 }
 
 int64_t Column::ValueCount() const {
@@ -276,12 +359,20 @@ int64_t Column::ValueCount() const {
       return static_cast<int64_t>(int64_values.size());
     case ElementType::kFloat32:
       return static_cast<int64_t>(float32_values.size());
+    case ElementType::kFloat64:
+      return static_cast<int64_t>(float64_values.size());
     case ElementType::kBool:
       return static_cast<int64_t>(bool_values.size());
     case ElementType::kString:
       return static_cast<int64_t>(string_values.size());
   }
   return 0;
+}
+
+bool Column::OnlyOwnValues() const {
+  const size_t total = int64_values.size() + float32_values.size() + float64_values.size() +
+                       bool_values.size() + string_values.size();
+  return total == static_cast<size_t>(ValueCount());
 }
 
 int64_t Table::RowCount() const {
@@ -298,34 +389,50 @@ const Column* Table::Find(const std::string& name) const {
 }
 
 Status Table::Validate() const {
+  // Arrow's validator reads a table that this builds once.
+  static const bool utf8_ready = [] {
+    arrow::util::InitializeUTF8();
+    return true;
+  }();
+  (void)utf8_ready;
   std::set<std::string> names;
-  const int64_t rows = RowCount();
   for (const Column& c : columns) {
     const std::string what = "column '" + c.name + "'";
     if (c.name.empty()) return InvalidInput("a column has no name");
+    if (!arrow::util::ValidateUTF8(c.name)) return InvalidInput("a column's name is not UTF-8");
     if (!names.insert(c.name).second) return InvalidInput(what + " appears twice");
     for (int64_t d : c.shape) {
-      if (d <= 0 || d > (int64_t{1} << 31)) {
-        return InvalidInput(what + ": dimension " + std::to_string(d) + " is not in [1, 2^31]");
+      if (d <= 0 || d > kMaxValuesPerRow) {
+        return InvalidInput(what + ": dimension " + std::to_string(d) + " is not in [1, 2^31 - 1]");
       }
     }
-    const size_t filled = !c.int64_values.empty() + !c.float32_values.empty() +
-                          !c.bool_values.empty() + !c.string_values.empty();
-    if (filled > 1 || (filled == 1 && c.ValueCount() == 0)) {
+    if (c.ValuesPerRow() < 0) {
+      return InvalidInput(what + ": more than 2^31 - 1 values per row");
+    }
+    if (!c.OnlyOwnValues()) {
       return InvalidInput(what + ": values given for a type other than its own (" +
                           ElementTypeName(c.type) + ")");
+    }
+    if (c.ValueCount() > kMaxValuesPerColumn) {
+      return InvalidInput(what + ": more than 2^31 - 1 values");
     }
     if (c.ValueCount() % c.ValuesPerRow() != 0) {
       return InvalidInput(what + ": " + std::to_string(c.ValueCount()) +
                           " values are no whole number of rows of " +
                           std::to_string(c.ValuesPerRow()));
     }
-    if (c.ValueCount() / c.ValuesPerRow() != rows) {
-      return InvalidInput(what + " has " + std::to_string(c.ValueCount() / c.ValuesPerRow()) +
-                          " rows, column '" + columns.front().name + "' " + std::to_string(rows));
+    for (size_t i = 0; i < c.string_values.size(); ++i) {
+      if (!arrow::util::ValidateUTF8(c.string_values[i])) {
+        return InvalidInput(what + ": value " + std::to_string(i) + " is not UTF-8");
+      }
     }
-    if (!c.fixed_size_lists && c.ValueCount() > (int64_t{1} << 31) - 1) {
-      return InvalidInput(what + ": too many values for 32-bit list offsets");
+  }
+  const int64_t rows = RowCount();
+  for (const Column& c : columns) {
+    if (c.ValueCount() / c.ValuesPerRow() != rows) {
+      return InvalidInput("column '" + c.name + "' has " +
+                          std::to_string(c.ValueCount() / c.ValuesPerRow()) + " rows, column '" +
+                          columns.front().name + "' " + std::to_string(rows));
     }
   }
   return Status::Ok();
@@ -338,12 +445,13 @@ Status WriteParquet(const Table& table, const fs::path& path, const ParquetWrite
   arrow::Result<std::shared_ptr<arrow::Buffer>> bytes;
   try {
     bytes = Encode(table, options, &failed_column);
-  } catch (const parquet::ParquetException& e) {
-    return Internal(where + ": " + e.what());
+  } catch (const std::exception& e) {  // parquet::ParquetException, std::bad_alloc
+    return Internal(where + ": encoding failed: " + e.what());
   }
   if (!bytes.ok()) {
     return FromArrow(bytes.status(),
-                     failed_column.empty() ? where : where + ": column '" + failed_column + "'");
+                     failed_column.empty() ? where : where + ": column '" + failed_column + "'",
+                     StatusCode::kInternal);
   }
   const auto& buffer = *bytes;
   return WriteFileAtomic(path, std::string_view(reinterpret_cast<const char*>(buffer->data()),
@@ -353,19 +461,26 @@ Status WriteParquet(const Table& table, const fs::path& path, const ParquetWrite
 StatusOr<Table> ReadParquet(const fs::path& path, int64_t max_bytes) {
   const std::string where = path.string();
   std::error_code ec;
+  const bool exists = fs::exists(path, ec);
+  if (!exists && !ec) return NotFound(where + ": no such file");
   const auto size = fs::file_size(path, ec);
-  if (ec) return NotFound(where + ": " + ec.message());
+  if (ec) return IoError(where + ": " + ec.message());
   if (static_cast<int64_t>(size) > max_bytes) {
     return InvalidInput(where + ": " + std::to_string(size) + " bytes, more than the " +
                         std::to_string(max_bytes) + " allowed");
   }
-  StatusOr<std::string> bytes = ReadFile(path);
-  if (!bytes.ok()) return bytes.status();
-  std::shared_ptr<arrow::Buffer> buffer = arrow::Buffer::FromString(std::move(bytes.value()));
   try {
-    return Decode(buffer, where);
+    StatusOr<std::string> bytes = ReadFile(path);
+    if (!bytes.ok()) return bytes.status();
+    if (static_cast<int64_t>(bytes->size()) > max_bytes) {
+      return InvalidInput(where + ": grew past the " + std::to_string(max_bytes) +
+                          " bytes allowed while it was read");
+    }
+    return Decode(arrow::Buffer::FromString(std::move(bytes.value())), where, max_bytes);
   } catch (const parquet::ParquetException& e) {
     return InvalidInput(where + ": not a readable Parquet file (" + e.what() + ")");
+  } catch (const std::bad_alloc&) {
+    return IoError(where + ": out of memory while reading");
   }
 }
 

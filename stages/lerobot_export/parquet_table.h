@@ -17,10 +17,10 @@
 
 namespace giftprep::lerobot_export {
 
-enum class ElementType { kInt64, kFloat32, kBool, kString };
+enum class ElementType { kInt64, kFloat32, kFloat64, kBool, kString };
 
-// The name of an element type, as numpy and LeRobot spell it: "int64", "float32", "bool",
-// "string".
+// The name of an element type, as numpy and LeRobot spell it: "int64", "float32", "float64",
+// "bool", "string".
 const char* ElementTypeName(ElementType type);
 
 struct Column {
@@ -31,12 +31,20 @@ struct Column {
   // The values of every row, row-major: the one matching `type` is filled.
   std::vector<int64_t> int64_values;
   std::vector<float> float32_values;
+  std::vector<double> float64_values;
   std::vector<uint8_t> bool_values;  // 0 or 1
   std::vector<std::string> string_values;
 
+  // The product of `shape`; -1 when it exceeds kMaxValuesPerRow.
   int64_t ValuesPerRow() const;
   int64_t ValueCount() const;  // of the vector matching `type`
+  // Whether only the vector matching `type` holds values.
+  bool OnlyOwnValues() const;
 };
+
+// Bounds that keep every count within Arrow's 32-bit list offsets and sizes.
+inline constexpr int64_t kMaxValuesPerRow = (int64_t{1} << 31) - 1;
+inline constexpr int64_t kMaxValuesPerColumn = (int64_t{1} << 31) - 1;
 
 struct Table {
   std::vector<Column> columns;
@@ -46,8 +54,9 @@ struct Table {
 
   // Rows of the first column; every column must agree (Validate).
   int64_t RowCount() const;
-  // Unique non-empty names, positive dimensions, one value vector of the right type and a
-  // whole number of rows in it, the same row count in every column. Errors name the column.
+  // Unique non-empty names, positive dimensions within the bounds above, values only in the
+  // vector of the column's type and a whole number of rows of them, the same row count in every
+  // column, valid UTF-8 in strings. Errors name the column.
   [[nodiscard]] Status Validate() const;
   const Column* Find(const std::string& name) const;
 };
@@ -65,10 +74,11 @@ struct ParquetWriteOptions {
 [[nodiscard]] Status WriteParquet(const Table& table, const std::filesystem::path& path,
                                   const ParquetWriteOptions& options = {});
 
-// Reads a whole Parquet file into a Table: int64 / int32 / float / double / bool / string
-// columns, scalar or nested lists of one fixed shape (int32 widened to int64, double narrowed to
-// float). A column of any other type, a ragged list, or a file over `max_bytes`, is an error
-// naming the file and column.
+// Reads a whole Parquet file into a Table: int64 / int32 (widened) / float / double / bool /
+// string columns, scalar or nested lists of one fixed shape. A column of any other type, a
+// ragged or empty list, a table that fails Validate, or a file whose size, or decoded size
+// (estimated from its footer before anything is decoded), exceeds `max_bytes` is an error
+// naming the file and column; so is running out of memory.
 [[nodiscard]] StatusOr<Table> ReadParquet(const std::filesystem::path& path,
                                           int64_t max_bytes = int64_t{4} << 30);
 

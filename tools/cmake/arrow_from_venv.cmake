@@ -13,6 +13,9 @@
 # Inputs: GIFTPREP_VENV (set by mujoco_from_venv.cmake).
 # Outputs: targets Arrow::arrow, Arrow::parquet; GIFTPREP_ARROW_VERSION ("25.0.1").
 
+if(NOT GIFTPREP_VENV)
+  message(FATAL_ERROR "arrow_from_venv.cmake needs GIFTPREP_VENV (set by mujoco_from_venv.cmake)")
+endif()
 set(_gp_site_glob "${GIFTPREP_VENV}/lib/python3*/site-packages/pyarrow")
 
 function(_gp_arrow_library out name)
@@ -37,6 +40,8 @@ endforeach()
 file(STRINGS "${_gp_arrow_include}/arrow/util/config.h" _gp_arrow_version_line
      REGEX "^#define ARROW_VERSION_STRING ")
 string(REGEX MATCH "[0-9]+\\.[0-9]+\\.[0-9]+" GIFTPREP_ARROW_VERSION "${_gp_arrow_version_line}")
+# A reinstalled wheel (another version, other library names) reconfigures the build.
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${_gp_arrow_include}/arrow/util/config.h")
 
 foreach(_name arrow parquet)
   if(NOT TARGET Arrow::${_name})

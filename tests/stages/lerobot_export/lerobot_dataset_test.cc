@@ -146,6 +146,23 @@ TEST(LeRobotDataset, BadInputsNameTheFieldAndWriteNothing) {
   LeRobotDataset wrong_shape = SampleDataset();
   wrong_shape.episodes[0].columns[1].shape = {40};
   expect_refused(wrong_shape, "episode 0, feature 'observation.gift.affordance_tokens'");
+  LeRobotDataset mixed = SampleDataset();
+  mixed.episodes[1].columns[2].int64_values = {1};
+  expect_refused(mixed, "episode 1, feature 'next.done': values given for a type other");
+  LeRobotDataset none = SampleDataset();
+  none.episodes.clear();
+  expect_refused(none, "no episodes");
+  LeRobotDataset huge_shape = SampleDataset();
+  huge_shape.features[1].shape = {int64_t{1} << 40, int64_t{1} << 40};
+  expect_refused(huge_shape, "feature 'observation.gift.affordance_tokens': a dimension");
+  LeRobotDataset huge_fps = SampleDataset();
+  huge_fps.fps = 1e30;
+  expect_refused(huge_fps, "fps");
+  // A missing parent folder is not made.
+  const Status no_parent = WriteLeRobotDataset(SampleDataset(), dir.path() / "a" / "ds");
+  ASSERT_FALSE(no_parent.ok());
+  EXPECT_EQ(no_parent.code(), StatusCode::kNotFound);
+  EXPECT_TRUE(fs::is_empty(dir.path()));
   // A full disk half-way: nothing at the target, no staging folder left.
   rlimit old{};
   ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
@@ -161,6 +178,10 @@ TEST(LeRobotDataset, BadInputsNameTheFieldAndWriteNothing) {
   EXPECT_EQ(s.code(), StatusCode::kIoError) << s.message();
   EXPECT_FALSE(fs::exists(dir.path() / "ds"));
   EXPECT_TRUE(fs::is_empty(dir.path()));
+  // A trailing '/' names the same folder.
+  ASSERT_TRUE(WriteLeRobotDataset(SampleDataset(), dir.path().string() + "/slash/").ok());
+  EXPECT_TRUE(fs::exists(dir.path() / "slash" / "meta" / "info.json"));
+  fs::remove_all(dir.path() / "slash");
   // An existing target is left alone.
   fs::create_directories(dir.path() / "ds");
   WriteText(dir.path() / "ds" / "keep", "x");

@@ -29,6 +29,8 @@ Table SampleTable() {
   index.int64_values = {0, 1, 2};
   Column timestamp{.name = "timestamp", .type = ElementType::kFloat32};
   timestamp.float32_values = {0.0f, 0.05f, 0.1f};
+  Column from_s{.name = "from_timestamp", .type = ElementType::kFloat64};
+  from_s.float64_values = {0.0, 2048.0001, 1e300};
   Column valid{.name = "valid", .type = ElementType::kBool};
   valid.bool_values = {1, 0, 1};
   Column task{.name = "task", .type = ElementType::kString};
@@ -39,7 +41,7 @@ Table SampleTable() {
       .name = "tokens", .type = ElementType::kFloat32, .shape = {2, 4}, .fixed_size_lists = false};
   for (int i = 0; i < 24; ++i)
     tokens.float32_values.push_back(-1.0f + 0.25f * static_cast<float>(i));
-  t.columns = {index, timestamp, valid, task, state, tokens};
+  t.columns = {index, timestamp, valid, task, state, tokens, from_s};
   t.metadata = {{"huggingface", R"({"info": {"features": {}}})"}};
   return t;
 }
@@ -101,6 +103,8 @@ print(json.dumps({"types": {f.name: str(f.type) for f in t.schema},
   EXPECT_EQ(got["types"]["task"], "string");
   EXPECT_EQ(got["types"]["observation.state"], "fixed_size_list<element: float>[3]");
   EXPECT_EQ(got["types"]["tokens"], "list<element: list<element: float>>");
+  EXPECT_EQ(got["types"]["from_timestamp"], "double");
+  EXPECT_EQ(got["values"]["from_timestamp"][1], 2048.0001);
   EXPECT_EQ(got["metadata"]["huggingface"], R"({"info": {"features": {}}})");
   EXPECT_EQ(got["values"]["index"], json::parse("[0, 1, 2]"));
   EXPECT_EQ(got["values"]["valid"], json::parse("[true, false, true]"));
@@ -109,8 +113,8 @@ print(json.dumps({"types": {f.name: str(f.type) for f in t.schema},
   EXPECT_EQ(got["values"]["tokens"][2][1], json::parse("[4.0, 4.25, 4.5, 4.75]"));
 }
 
-// A file pandas / pyarrow wrote: int32 widens, double narrows, nested lists unnest; a ragged
-// list column is refused by name.
+// A file pandas / pyarrow wrote: int32 widens, doubles stay doubles, nested lists unnest, row
+// groups join; a ragged, an empty or a null list column is refused by name.
 TEST(ParquetTable, ReadsWhatPyarrowWritesAndRefusesRaggedLists) {
   TempDir dir;
   const fs::path script = dir.path() / "write.py";
@@ -119,6 +123,10 @@ import pyarrow as pa, pyarrow.parquet as pq
 pq.write_table(pa.table({"a": pa.array([1, 2], pa.int32()), "b": [0.5, 1.5],
                          "c": [[[1.0, 2.0]], [[3.0, 4.0]]]}), sys.argv[1] + "/good.parquet")
 pq.write_table(pa.table({"ragged": [[1.0, 2.0], [3.0]]}), sys.argv[1] + "/ragged.parquet")
+pq.write_table(pa.table({"empty": [[], []]}), sys.argv[1] + "/empty.parquet")
+pq.write_table(pa.table({"nulls": [[1.0], None]}), sys.argv[1] + "/nulls.parquet")
+pq.write_table(pa.table({"i": list(range(10)), "v": [[float(i), 0.5] for i in range(10)]}),
+               sys.argv[1] + "/groups.parquet", row_group_size=3)
 )");
   const auto r = RunCommand({ProjectPython(), script.string(), dir.path().string()});
   ASSERT_EQ(r.exit_code, 0) << r.err;
@@ -126,9 +134,22 @@ pq.write_table(pa.table({"ragged": [[1.0, 2.0], [3.0]]}), sys.argv[1] + "/ragged
   ASSERT_TRUE(good.ok()) << good.status().message();
   ASSERT_EQ(good->columns.size(), 3u);
   EXPECT_EQ(good->columns[0].int64_values, (std::vector<int64_t>{1, 2}));
-  EXPECT_EQ(good->columns[1].float32_values, (std::vector<float>{0.5f, 1.5f}));
+  EXPECT_EQ(good->columns[1].type, ElementType::kFloat64);
+  EXPECT_EQ(good->columns[1].float64_values, (std::vector<double>{0.5, 1.5}));
   EXPECT_EQ(good->columns[2].shape, (std::vector<int64_t>{1, 2}));
-  EXPECT_EQ(good->columns[2].float32_values, (std::vector<float>{1, 2, 3, 4}));
+  EXPECT_EQ(good->columns[2].float64_values, (std::vector<double>{1, 2, 3, 4}));
+  auto groups = ReadParquet(dir.path() / "groups.parquet");
+  ASSERT_TRUE(groups.ok()) << groups.status().message();
+  EXPECT_EQ(groups->RowCount(), 10);
+  EXPECT_EQ(groups->columns[0].int64_values.back(), 9);
+  EXPECT_EQ(groups->columns[1].float64_values[14], 7.0);  // row 7, first value
+  for (const char* name : {"empty", "nulls"}) {
+    auto bad = ReadParquet(dir.path() / (std::string(name) + ".parquet"));
+    ASSERT_FALSE(bad.ok()) << name;
+    EXPECT_EQ(bad.status().code(), StatusCode::kInvalidInput);
+    EXPECT_NE(bad.status().message().find(std::string("'") + name + "'"), std::string::npos)
+        << bad.status().message();
+  }
   EXPECT_FALSE(good->columns[2].fixed_size_lists);
   auto ragged = ReadParquet(dir.path() / "ragged.parquet");
   ASSERT_FALSE(ragged.ok());
@@ -165,6 +186,14 @@ TEST(ParquetTable, BadTablesNameTheColumnAndLeaveTheFileAsItWas) {
   Table zero_dim = SampleTable();
   zero_dim.columns[4].shape = {0};
   expect_refused(zero_dim, "column 'observation.state': dimension 0");
+  Table overflowing = SampleTable();  // the product of the dimensions wraps around in 64 bits
+  overflowing.columns[4].shape = {int64_t{1} << 31, int64_t{1} << 31, 4};
+  expect_refused(overflowing, "column 'observation.state': dimension 2147483648");
+  overflowing.columns[4].shape = {65536, 65536, 4};
+  expect_refused(overflowing, "column 'observation.state': more than 2^31 - 1 values per row");
+  Table not_utf8 = SampleTable();
+  not_utf8.columns[3].string_values[1] = "caf\xc3";
+  expect_refused(not_utf8, "column 'task': value 1 is not UTF-8");
 }
 
 TEST(ParquetTable, CorruptAndMissingFilesAreErrorsNamingTheFile) {
@@ -187,6 +216,7 @@ TEST(ParquetTable, CorruptAndMissingFilesAreErrorsNamingTheFile) {
     WriteText(dir.path() / name, content);
     auto read = ReadParquet(dir.path() / name);
     ASSERT_FALSE(read.ok());
+    EXPECT_EQ(read.status().code(), StatusCode::kInvalidInput) << read.status().message();
     EXPECT_NE(read.status().message().find(name), std::string::npos) << read.status().message();
   }
   auto missing = ReadParquet(dir.path() / "missing.parquet");
@@ -195,6 +225,19 @@ TEST(ParquetTable, CorruptAndMissingFilesAreErrorsNamingTheFile) {
   auto too_big = ReadParquet(good, 100);
   ASSERT_FALSE(too_big.ok());
   EXPECT_NE(too_big.status().message().find("more than the 100 allowed"), std::string::npos);
+  // A small file that decodes to a lot (run-length encoded): refused from its footer.
+  Table constant;
+  Column zeros{.name = "zeros", .type = ElementType::kInt64};
+  zeros.int64_values.assign(1 << 20, 0);
+  constant.columns.push_back(zeros);
+  const fs::path small = dir.path() / "constant.parquet";
+  ASSERT_TRUE(WriteParquet(constant, small).ok());
+  ASSERT_LT(fs::file_size(small), 100000u);
+  auto inflated = ReadParquet(small, 1 << 20);
+  ASSERT_FALSE(inflated.ok());
+  EXPECT_NE(inflated.status().message().find("bytes decoded, more than the"), std::string::npos)
+      << inflated.status().message();
+  EXPECT_TRUE(ReadParquet(small).ok());
 }
 
 // A full disk, simulated by a file-size limit (EFBIG instead of ENOSPC): an I/O error naming the
