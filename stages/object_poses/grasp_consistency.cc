@@ -49,14 +49,25 @@ struct Bounds {
   }
 };
 
-// Whether `fits` agree on a grasp: at least two thirds of them within the bounds of their
-// consensus (and at least `min_fits` of them).
+// Marks in `leaves` the fits outside the bounds of `grasp`; returns whether at least two thirds
+// of them are within.
+bool MostWithin(const std::vector<HeldFit>& fits, const Bounds& bounds,
+                const Eigen::Isometry3d& grasp, std::vector<bool>& leaves) {
+  leaves.assign(fits.size(), false);
+  size_t within = 0;
+  for (size_t i = 0; i < fits.size(); ++i) {
+    leaves[i] = bounds.Leaves(fits[i], grasp);
+    within += !leaves[i];
+  }
+  return 3 * within >= 2 * fits.size();
+}
+
+// Whether `fits` (at least `min_fits` of them) agree on a grasp: most within the bounds of their
+// consensus.
 bool Agree(const std::vector<HeldFit>& fits, const Bounds& bounds, size_t min_fits) {
-  if (fits.size() < min_fits) return false;
-  const Eigen::Isometry3d grasp = ConsensusGrasp(fits, bounds.object_center);
-  size_t agreeing = 0;
-  for (const HeldFit& f : fits) agreeing += !bounds.Leaves(f, grasp);
-  return 3 * agreeing >= 2 * fits.size();
+  std::vector<bool> leaves;
+  return fits.size() >= min_fits &&
+         MostWithin(fits, bounds, ConsensusGrasp(fits, bounds.object_center), leaves);
 }
 
 // Keeps (clears `leaves` of) the run of leaving fits [begin, end) when they agree among
@@ -80,12 +91,7 @@ GraspConsistency CheckGraspConsistency(const std::vector<HeldFit>& fits,
   if (static_cast<int>(fits.size()) < GraspConsistency::kMinFits) return out;
   const Bounds bounds{object_center, symmetry, max_deviation_rad, max_deviation_m};
   out.grasp = ConsensusGrasp(fits, object_center);
-  size_t agreeing = 0;
-  for (size_t i = 0; i < fits.size(); ++i) {
-    out.leaves[i] = bounds.Leaves(fits[i], out.grasp);
-    agreeing += !out.leaves[i];
-  }
-  if (3 * agreeing < 2 * fits.size()) {
+  if (!MostWithin(fits, bounds, out.grasp, out.leaves)) {
     out.leaves.assign(fits.size(), false);
     return out;
   }
