@@ -25,6 +25,8 @@ constexpr int kChunksSize = 1000;
 constexpr int kDataFileSizeMb = 100;
 constexpr int kVideoFileSizeMb = 200;
 constexpr const char* kDataPath = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
+// The features every LeRobot dataset has, after the given ones: timestamp (float32), the rest
+// int64.
 constexpr const char* kDefaultFeatures[] = {"timestamp", "frame_index", "episode_index", "index",
                                             "task_index"};
 
@@ -170,11 +172,11 @@ ordered_json InfoJson(const LeRobotDataset& d, size_t task_count) {
     if (!info.is_null()) f["info"] = info;
     features[name] = std::move(f);
   };
-  for (const FeatureSpec& f : d.features)
+  for (const FeatureSpec& f : d.features) {
     add(f.name, ElementTypeName(f.type), f.shape, f.names, f.info);
-  add("timestamp", "float32", {1}, nullptr, nullptr);
-  for (const char* name : {"frame_index", "episode_index", "index", "task_index"}) {
-    add(name, "int64", {1}, nullptr, nullptr);
+  }
+  for (const std::string name : kDefaultFeatures) {
+    add(name, name == "timestamp" ? "float32" : "int64", {1}, nullptr, nullptr);
   }
   int64_t frames = 0;
   for (const EpisodeData& e : d.episodes) frames += e.length;
@@ -215,8 +217,8 @@ Status WriteFiles(const Files& files, const fs::path& dir) {
   for (const char* sub : {"meta/episodes/chunk-000", "data/chunk-000"}) {
     if (Status s = MakeDirs(dir / sub); !s.ok()) return s;
   }
-  const WriteOptions lazy{.durable = false};  // one syncfs below stands for every fsync
-  const ParquetWriteOptions parquet;
+  // One syncfs at the end stands for every file's and folder's fsync.
+  const ParquetWriteOptions parquet{.durable = false};
   if (Status s = WriteParquet(files.data, dir / "data/chunk-000/file-000.parquet", parquet);
       !s.ok()) {
     return s;
@@ -227,7 +229,9 @@ Status WriteFiles(const Files& files, const fs::path& dir) {
     return s;
   }
   if (Status s = WriteParquet(files.tasks, dir / "meta/tasks.parquet", parquet); !s.ok()) return s;
-  if (Status s = WriteFileAtomic(dir / "meta/info.json", files.info, lazy); !s.ok()) return s;
+  if (Status s = WriteFileAtomic(dir / "meta/info.json", files.info, {.durable = false}); !s.ok()) {
+    return s;
+  }
   return SyncFilesystem(dir);
 }
 
@@ -284,9 +288,8 @@ Status ValidateDataset(const LeRobotDataset& d) {
       const FeatureSpec& f = d.features[c];
       const Column& col = ep.columns[c];
       const std::string what = where + ", feature '" + f.name + "'";
-      const std::vector<int64_t> want = IsScalar(f.shape) ? std::vector<int64_t>{} : f.shape;
       if (col.name != f.name) return InvalidInput(what + ": column named '" + col.name + "'");
-      if (col.type != f.type || col.shape != want) {
+      if (col.type != f.type || col.shape != EmptyColumn(f).shape) {
         return InvalidInput(what + ": the column's type or shape is not the feature's");
       }
       if (!col.OnlyOwnValues()) {

@@ -1,7 +1,6 @@
 #include "stages/lerobot_export/parquet_table.h"
 
 #include <arrow/api.h>
-#include <arrow/io/file.h>
 #include <arrow/io/memory.h>
 #include <arrow/util/utf8.h>
 #include <parquet/arrow/reader.h>
@@ -10,7 +9,6 @@
 
 #include <exception>
 #include <memory>
-#include <numeric>
 #include <set>
 #include <string_view>
 
@@ -119,8 +117,8 @@ arrow::Result<std::shared_ptr<arrow::Buffer>> Encode(const Table& table,
 
 // --- reading ---
 
-// Unwraps the nested lists of one chunk into `shape` (which an earlier chunk set, unless
-// `first`: then it must agree), checking that every list of a level has one length.
+// Unwraps the nested lists of one chunk into `shape`, checking that every list of a level has
+// one length. Unless `first`, an earlier chunk set `shape` and this one must agree.
 std::shared_ptr<arrow::Array> Unnest(std::shared_ptr<arrow::Array> array, bool first,
                                      std::vector<int64_t>& shape, bool& fixed, std::string& error) {
   constexpr int kMaxDepth = 8;
@@ -149,7 +147,7 @@ std::shared_ptr<arrow::Array> Unnest(std::shared_ptr<arrow::Array> array, bool f
     }
     fixed = false;
     // Offsets of either width, read once per level.
-    int64_t first = 0;
+    int64_t offset = 0;
     int64_t length = -1;
     std::shared_ptr<arrow::Array> values;
     const auto check = [&](const auto& list) {
@@ -162,7 +160,7 @@ std::shared_ptr<arrow::Array> Unnest(std::shared_ptr<arrow::Array> array, bool f
           return;
         }
       }
-      first = outer > 0 ? list.value_offset(0) : 0;
+      offset = outer > 0 ? list.value_offset(0) : 0;
       values = list.values();
     };
     if (id == arrow::Type::LIST) {
@@ -180,7 +178,7 @@ std::shared_ptr<arrow::Array> Unnest(std::shared_ptr<arrow::Array> array, bool f
       return nullptr;
     }
     found.push_back(length);
-    array = values->Slice(first, outer * length);
+    array = values->Slice(offset, outer * length);
   }
   if (!first && found != shape) {
     error = "chunks of different shapes";
@@ -203,31 +201,6 @@ void AppendStrings(const arrow::Array& array, std::vector<std::string>& out) {
   for (int64_t i = 0; i < typed.length(); ++i) out.emplace_back(typed.GetView(i));
 }
 
-// The element type of a column's values, and whether we read it.
-bool ElementOf(arrow::Type::type id, ElementType& type) {
-  switch (id) {
-    case arrow::Type::INT64:
-    case arrow::Type::INT32:
-      type = ElementType::kInt64;
-      return true;
-    case arrow::Type::FLOAT:
-      type = ElementType::kFloat32;
-      return true;
-    case arrow::Type::DOUBLE:
-      type = ElementType::kFloat64;
-      return true;
-    case arrow::Type::BOOL:
-      type = ElementType::kBool;
-      return true;
-    case arrow::Type::STRING:
-    case arrow::Type::LARGE_STRING:
-      type = ElementType::kString;
-      return true;
-    default:
-      return false;
-  }
-}
-
 // Appends one chunk's values to `column`; returns why not, or "".
 std::string AppendChunk(const std::shared_ptr<arrow::Array>& chunk, bool first_chunk,
                         Column& column) {
@@ -237,33 +210,45 @@ std::string AppendChunk(const std::shared_ptr<arrow::Array>& chunk, bool first_c
   if (!values) return error;
   column.fixed_size_lists = fixed;
   if (values->null_count() > 0) return "null values";
-  ElementType type = ElementType::kInt64;
-  if (!ElementOf(values->type_id(), type)) return "unsupported type " + values->type()->ToString();
-  if (!first_chunk && type != column.type) return "chunks of different types";
-  column.type = type;
+  // Whether the chunk's element type may join the column's.
+  const auto take = [&](ElementType type) {
+    if (!first_chunk && type != column.type) return false;
+    column.type = type;
+    return true;
+  };
+  const char* mixed = "chunks of different types";
   switch (values->type_id()) {
     case arrow::Type::INT64:
+      if (!take(ElementType::kInt64)) return mixed;
       AppendValues<arrow::Int64Array>(*values, column.int64_values);
-      break;
+      return "";
     case arrow::Type::INT32:
+      if (!take(ElementType::kInt64)) return mixed;
       AppendValues<arrow::Int32Array>(*values, column.int64_values);
-      break;
+      return "";
     case arrow::Type::FLOAT:
+      if (!take(ElementType::kFloat32)) return mixed;
       AppendValues<arrow::FloatArray>(*values, column.float32_values);
-      break;
+      return "";
     case arrow::Type::DOUBLE:
+      if (!take(ElementType::kFloat64)) return mixed;
       AppendValues<arrow::DoubleArray>(*values, column.float64_values);
-      break;
+      return "";
     case arrow::Type::BOOL:
+      if (!take(ElementType::kBool)) return mixed;
       AppendValues<arrow::BooleanArray>(*values, column.bool_values);
-      break;
+      return "";
     case arrow::Type::STRING:
+      if (!take(ElementType::kString)) return mixed;
       AppendStrings<arrow::StringArray>(*values, column.string_values);
-      break;
-    default:
+      return "";
+    case arrow::Type::LARGE_STRING:
+      if (!take(ElementType::kString)) return mixed;
       AppendStrings<arrow::LargeStringArray>(*values, column.string_values);
+      return "";
+    default:
+      return "unsupported type " + values->type()->ToString();
   }
-  return "";
 }
 
 // What decoding the file would take, from its footer: 8 bytes per value at least, or the
@@ -305,19 +290,19 @@ StatusOr<Table> Decode(const std::shared_ptr<arrow::Buffer>& bytes, const std::s
   }
   for (int c = 0; c < table->num_columns(); ++c) {
     Column column{.name = table->field(c)->name()};
-    bool first = true;
+    const std::string what = where + ": column '" + column.name + "'";
+    std::vector<std::shared_ptr<arrow::Array>> chunks;
     for (const auto& chunk : table->column(c)->chunks()) {
-      if (chunk->length() == 0) continue;
-      const std::string error = AppendChunk(chunk, first, column);
-      if (!error.empty()) return InvalidInput(where + ": column '" + column.name + "': " + error);
-      first = false;
+      if (chunk->length() > 0) chunks.push_back(chunk);
     }
-    if (first) {  // no chunk: an empty column of the field's type
+    if (chunks.empty()) {  // no rows: one empty array of the field's type
       auto empty = arrow::MakeEmptyArray(table->field(c)->type());
-      if (!empty.ok())
-        return FromArrow(empty.status(), where + ": column '" + column.name + "'", kBad);
-      const std::string error = AppendChunk(*empty, true, column);
-      if (!error.empty()) return InvalidInput(where + ": column '" + column.name + "': " + error);
+      if (!empty.ok()) return FromArrow(empty.status(), what, kBad);
+      chunks.push_back(*empty);
+    }
+    for (size_t i = 0; i < chunks.size(); ++i) {
+      const std::string error = AppendChunk(chunks[i], i == 0, column);
+      if (!error.empty()) return InvalidInput(what + ": " + error);
     }
     out.columns.push_back(std::move(column));
   }
@@ -379,13 +364,6 @@ int64_t Table::RowCount() const {
   if (columns.empty()) return 0;
   const int64_t per_row = columns.front().ValuesPerRow();
   return per_row > 0 ? columns.front().ValueCount() / per_row : 0;
-}
-
-const Column* Table::Find(const std::string& name) const {
-  for (const Column& c : columns) {
-    if (c.name == name) return &c;
-  }
-  return nullptr;
 }
 
 Status Table::Validate() const {
@@ -454,8 +432,10 @@ Status WriteParquet(const Table& table, const fs::path& path, const ParquetWrite
                      StatusCode::kInternal);
   }
   const auto& buffer = *bytes;
-  return WriteFileAtomic(path, std::string_view(reinterpret_cast<const char*>(buffer->data()),
-                                                static_cast<size_t>(buffer->size())));
+  return WriteFileAtomic(path,
+                         std::string_view(reinterpret_cast<const char*>(buffer->data()),
+                                          static_cast<size_t>(buffer->size())),
+                         WriteOptions{.durable = options.durable});
 }
 
 StatusOr<Table> ReadParquet(const fs::path& path, int64_t max_bytes) {

@@ -58,7 +58,6 @@ struct Table {
   // vector of the column's type and a whole number of rows of them, the same row count in every
   // column, valid UTF-8 in strings. Errors name the column.
   [[nodiscard]] Status Validate() const;
-  const Column* Find(const std::string& name) const;
 };
 
 enum class Compression { kSnappy, kZstd, kNone };
@@ -66,6 +65,8 @@ enum class Compression { kSnappy, kZstd, kNone };
 struct ParquetWriteOptions {
   int64_t row_group_rows = 65536;
   Compression compression = Compression::kSnappy;  // what pandas and pyarrow write by default
+  // false: no fsync of the file or its folder, for a batch made durable by one SyncFilesystem.
+  bool durable = true;
 };
 
 // Encodes `table` in memory and commits it to `path` atomically (WriteFileAtomic: temp file,
