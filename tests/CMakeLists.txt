@@ -69,6 +69,8 @@ giftprep_test(stages/lerobot_export_parquet SOURCES stages/lerobot_export/parque
   DEPS giftprep_lerobot_export ${engine_test_deps} nlohmann_json::nlohmann_json)
 giftprep_test(stages/lerobot_export_dataset SOURCES stages/lerobot_export/lerobot_dataset_test.cc
   DEPS giftprep_lerobot_export ${engine_test_deps} nlohmann_json::nlohmann_json)
+giftprep_test(stages/lerobot_export_stats SOURCES stages/lerobot_export/feature_stats_test.cc
+  DEPS giftprep_lerobot_export ${engine_test_deps} nlohmann_json::nlohmann_json)
 # The validation report: checks, integrity, drift, escaping; headless Chromium.
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 giftprep_test(stages/report SOURCES stages/report/report_test.cc DEPS giftprep_report giftprep_pipeline opencv_core opencv_imgcodecs ${engine_test_deps})
@@ -106,6 +108,13 @@ set_tests_properties(python/cache_reader PROPERTIES ENVIRONMENT "PYTHONPATH=${PR
 # Hugging Face's safetensors library opens every file a sample-world build writes.
 add_test(NAME python/safetensors_interop COMMAND ${GIFTPREP_PYTHON} -m unittest discover -s ${PROJECT_SOURCE_DIR}/tests/python -p "test_safetensors_interop.py" -v)
 set_tests_properties(python/safetensors_interop PROPERTIES ENVIRONMENT
+  "GIFTPREP_SOURCE_DIR=${PROJECT_SOURCE_DIR};GIFTPREP_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPYCACHEPREFIX=${PROJECT_BINARY_DIR}/pycache")
+
+# The real LeRobot (its own environment, .venv-lerobot: tools/requirements-lerobot.txt) loads the
+# datasets `giftprep export lerobot` writes from a sample world.
+set(GIFTPREP_LEROBOT_PYTHON ${PROJECT_SOURCE_DIR}/.venv-lerobot/bin/python)
+add_test(NAME python/lerobot_export COMMAND ${GIFTPREP_LEROBOT_PYTHON} -m unittest discover -s ${PROJECT_SOURCE_DIR}/tests/python -p "test_lerobot_export.py" -v)
+set_tests_properties(python/lerobot_export PROPERTIES ENVIRONMENT
   "GIFTPREP_SOURCE_DIR=${PROJECT_SOURCE_DIR};GIFTPREP_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPYCACHEPREFIX=${PROJECT_BINARY_DIR}/pycache")
 
 # The external teacher client against tools/teachers/numpy_teacher.py; the teachers compile.

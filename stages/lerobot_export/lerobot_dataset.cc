@@ -12,6 +12,7 @@
 #include <system_error>
 
 #include "pipeline/fs.h"
+#include "stages/lerobot_export/feature_stats.h"
 
 namespace giftprep::lerobot_export {
 namespace {
@@ -50,6 +51,9 @@ void Append(const Column& from, Column& to) {
   to.bool_values.insert(to.bool_values.end(), from.bool_values.begin(), from.bool_values.end());
   to.string_values.insert(to.string_values.end(), from.string_values.begin(),
                           from.string_values.end());
+  to.uint8_values.insert(to.uint8_values.end(), from.uint8_values.begin(), from.uint8_values.end());
+  to.float16_values.insert(to.float16_values.end(), from.float16_values.begin(),
+                           from.float16_values.end());
 }
 
 Column Int64Column(std::string name, std::vector<int64_t> values) {
@@ -68,37 +72,100 @@ std::vector<std::string> Tasks(const LeRobotDataset& d) {
   return tasks;
 }
 
-Table DataTable(const LeRobotDataset& d, const std::vector<std::string>& tasks) {
-  Table t;
-  for (const FeatureSpec& f : d.features) t.columns.push_back(EmptyColumn(f));
-  Column timestamp{.name = "timestamp", .type = ElementType::kFloat32};
-  std::vector<int64_t> frame_index;
-  std::vector<int64_t> episode_index;
-  std::vector<int64_t> index;
-  std::vector<int64_t> task_index;
+// The five default features' columns of every episode, in kDefaultFeatures order.
+std::vector<std::vector<Column>> DefaultColumns(const LeRobotDataset& d,
+                                                const std::vector<std::string>& tasks) {
   std::map<std::string, int64_t> task_of;
   for (size_t i = 0; i < tasks.size(); ++i) task_of[tasks[i]] = static_cast<int64_t>(i);
+  std::vector<std::vector<Column>> out;
+  int64_t index = 0;
   for (size_t e = 0; e < d.episodes.size(); ++e) {
     const EpisodeData& ep = d.episodes[e];
-    for (size_t c = 0; c < d.features.size(); ++c) Append(ep.columns[c], t.columns[c]);
+    Column timestamp{.name = "timestamp", .type = ElementType::kFloat32};
+    std::vector<int64_t> frame_index, episode_index, global_index, task_index;
     for (int64_t k = 0; k < ep.length; ++k) {
       timestamp.float32_values.push_back(static_cast<float>(static_cast<double>(k) / d.fps));
       frame_index.push_back(k);
       episode_index.push_back(static_cast<int64_t>(e));
-      index.push_back(static_cast<int64_t>(index.size()));
+      global_index.push_back(index++);
       task_index.push_back(task_of.at(ep.task));
     }
+    std::vector<Column> columns;
+    columns.push_back(std::move(timestamp));
+    columns.push_back(Int64Column("frame_index", std::move(frame_index)));
+    columns.push_back(Int64Column("episode_index", std::move(episode_index)));
+    columns.push_back(Int64Column("index", std::move(global_index)));
+    columns.push_back(Int64Column("task_index", std::move(task_index)));
+    out.push_back(std::move(columns));
   }
-  t.columns.push_back(std::move(timestamp));
-  t.columns.push_back(Int64Column("frame_index", std::move(frame_index)));
-  t.columns.push_back(Int64Column("episode_index", std::move(episode_index)));
-  t.columns.push_back(Int64Column("index", std::move(index)));
-  t.columns.push_back(Int64Column("task_index", std::move(task_index)));
+  return out;
+}
+
+// Every episode's columns, given features then defaults: the rows of the data table and what
+// the stats are computed from.
+std::vector<std::vector<const Column*>> EpisodeColumns(
+    const LeRobotDataset& d, const std::vector<std::vector<Column>>& defaults) {
+  std::vector<std::vector<const Column*>> out(d.episodes.size());
+  for (size_t e = 0; e < d.episodes.size(); ++e) {
+    for (const Column& c : d.episodes[e].columns) out[e].push_back(&c);
+    for (const Column& c : defaults[e]) out[e].push_back(&c);
+  }
+  return out;
+}
+
+Table DataTable(const LeRobotDataset& d, const std::vector<std::vector<const Column*>>& episodes) {
+  Table t;
+  for (const FeatureSpec& f : d.features) t.columns.push_back(EmptyColumn(f));
+  for (size_t c = d.features.size(); c < episodes.front().size(); ++c) {
+    t.columns.push_back(
+        Column{.name = episodes.front()[c]->name, .type = episodes.front()[c]->type});
+  }
+  for (const auto& columns : episodes) {
+    for (size_t c = 0; c < columns.size(); ++c) Append(*columns[c], t.columns[c]);
+  }
   return t;
 }
 
+// Per feature (given and default, strings skipped): each episode's stats, and the dataset's
+// over all frames (exact, where LeRobot aggregates the episodes' estimates).
+struct DatasetStats {
+  std::vector<std::string> features;
+  std::vector<std::vector<FeatureStats>> per_episode;  // [feature][episode]
+  std::vector<FeatureStats> dataset;                   // [feature]
+};
+
+StatusOr<DatasetStats> ComputeDatasetStats(
+    const std::vector<std::vector<const Column*>>& episodes) {
+  DatasetStats stats;
+  for (size_t c = 0; c < episodes.front().size(); ++c) {
+    const Column& first = *episodes.front()[c];
+    if (first.type == ElementType::kString) continue;
+    std::vector<const Column*> parts;
+    std::vector<FeatureStats> per_episode;
+    for (size_t e = 0; e < episodes.size(); ++e) {
+      parts.push_back(episodes[e][c]);
+      auto s = ComputeStats(std::span<const Column* const>(&episodes[e][c], 1));
+      if (!s.ok()) return s.status().WithContext("episode " + std::to_string(e));
+      per_episode.push_back(std::move(*s));
+    }
+    GP_ASSIGN_OR_RETURN(FeatureStats all, ComputeStats(parts));
+    stats.features.push_back(first.name);
+    stats.per_episode.push_back(std::move(per_episode));
+    stats.dataset.push_back(std::move(all));
+  }
+  return stats;
+}
+
+std::string StatsJson(const DatasetStats& stats) {
+  ordered_json j = ordered_json::object();
+  for (size_t f = 0; f < stats.features.size(); ++f) {
+    j[stats.features[f]] = StatsToJson(stats.dataset[f]);
+  }
+  return j.dump(4) + "\n";
+}
+
 // One row per episode, episode_index 0..N-1 in order: LeRobot reads these rows by position.
-Table EpisodesTable(const LeRobotDataset& d) {
+Table EpisodesTable(const LeRobotDataset& d, const DatasetStats& stats) {
   const auto n = static_cast<int64_t>(d.episodes.size());
   std::vector<int64_t> episode_index;
   std::vector<int64_t> length;
@@ -125,6 +192,11 @@ Table EpisodesTable(const LeRobotDataset& d) {
   t.columns.push_back(Int64Column("data/file_index", zeros));
   t.columns.push_back(Int64Column("dataset_from_index", from));
   t.columns.push_back(Int64Column("dataset_to_index", to));
+  for (size_t f = 0; f < stats.features.size(); ++f) {
+    for (Column& c : StatsColumns(stats.features[f], stats.per_episode[f])) {
+      t.columns.push_back(std::move(c));
+    }
+  }
   t.columns.push_back(Int64Column("meta/episodes/chunk_index", zeros));
   t.columns.push_back(Int64Column("meta/episodes/file_index", zeros));
   return t;
@@ -202,36 +274,34 @@ ordered_json InfoJson(const LeRobotDataset& d, size_t task_count) {
 // Every file of the dataset, built in memory before anything is written.
 struct Files {
   Table data, episodes, tasks;
-  std::string info;
+  std::string info, stats;
 };
 
-Files BuildFiles(const LeRobotDataset& d) {
+StatusOr<Files> BuildFiles(const LeRobotDataset& d) {
   const std::vector<std::string> tasks = Tasks(d);
-  return {.data = DataTable(d, tasks),
-          .episodes = EpisodesTable(d),
-          .tasks = TasksTable(tasks),
-          .info = InfoJson(d, tasks.size()).dump(4) + "\n"};
+  const std::vector<std::vector<Column>> defaults = DefaultColumns(d, tasks);
+  const std::vector<std::vector<const Column*>> episodes = EpisodeColumns(d, defaults);
+  GP_ASSIGN_OR_RETURN(DatasetStats stats, ComputeDatasetStats(episodes));
+  return Files{.data = DataTable(d, episodes),
+               .episodes = EpisodesTable(d, stats),
+               .tasks = TasksTable(tasks),
+               .info = InfoJson(d, tasks.size()).dump(4) + "\n",
+               .stats = StatsJson(stats)};
 }
 
 Status WriteFiles(const Files& files, const fs::path& dir) {
   for (const char* sub : {"meta/episodes/chunk-000", "data/chunk-000"}) {
-    if (Status s = MakeDirs(dir / sub); !s.ok()) return s;
+    GP_RETURN_IF_ERROR(MakeDirs(dir / sub));
   }
   // One syncfs at the end stands for every file's and folder's fsync.
   const ParquetWriteOptions parquet{.durable = false};
-  if (Status s = WriteParquet(files.data, dir / "data/chunk-000/file-000.parquet", parquet);
-      !s.ok()) {
-    return s;
-  }
-  if (Status s =
-          WriteParquet(files.episodes, dir / "meta/episodes/chunk-000/file-000.parquet", parquet);
-      !s.ok()) {
-    return s;
-  }
-  if (Status s = WriteParquet(files.tasks, dir / "meta/tasks.parquet", parquet); !s.ok()) return s;
-  if (Status s = WriteFileAtomic(dir / "meta/info.json", files.info, {.durable = false}); !s.ok()) {
-    return s;
-  }
+  const WriteOptions text{.durable = false};
+  GP_RETURN_IF_ERROR(WriteParquet(files.data, dir / "data/chunk-000/file-000.parquet", parquet));
+  GP_RETURN_IF_ERROR(
+      WriteParquet(files.episodes, dir / "meta/episodes/chunk-000/file-000.parquet", parquet));
+  GP_RETURN_IF_ERROR(WriteParquet(files.tasks, dir / "meta/tasks.parquet", parquet));
+  GP_RETURN_IF_ERROR(WriteFileAtomic(dir / "meta/stats.json", files.stats, text));
+  GP_RETURN_IF_ERROR(WriteFileAtomic(dir / "meta/info.json", files.info, text));
   return SyncFilesystem(dir);
 }
 
@@ -307,7 +377,27 @@ Status ValidateDataset(const LeRobotDataset& d) {
   return Status::Ok();
 }
 
-Status WriteLeRobotDataset(const LeRobotDataset& d, const fs::path& root) {
+// Renames the staged dataset to `target`: never over a folder made meanwhile (LeRobot makes an
+// empty one at its root); with `replace`, exchanged with the dataset there, which is removed.
+Status CommitStaged(const fs::path& staging, const fs::path& target, bool replace) {
+  const unsigned flags = replace ? RENAME_EXCHANGE : RENAME_NOREPLACE;
+  if (::renameat2(AT_FDCWD, staging.c_str(), AT_FDCWD, target.c_str(), flags) == 0) {
+    std::error_code ec;
+    if (replace) fs::remove_all(staging, ec);  // now the old dataset
+    return FsyncPath(target.parent_path());
+  }
+  const int err = errno;
+  if (err == EEXIST || err == ENOTEMPTY) {
+    return InvalidInput(target.string() + ": already exists (made while it was written)");
+  }
+  if (replace && err == ENOENT) {
+    return InvalidInput(target.string() + ": removed while the new dataset was written");
+  }
+  return IoError(target.string() + ": rename from " + staging.string() + ": " + std::strerror(err));
+}
+
+Status WriteLeRobotDataset(const LeRobotDataset& d, const fs::path& root,
+                           const WriteDatasetOptions& options) {
   fs::path target = fs::absolute(root).lexically_normal();
   if (target.filename().empty()) target = target.parent_path();  // a trailing '/'
   if (target.filename() == "." || target.filename() == ".." || target == target.root_path()) {
@@ -315,8 +405,15 @@ Status WriteLeRobotDataset(const LeRobotDataset& d, const fs::path& root) {
   }
   if (Status s = ValidateDataset(d); !s.ok()) return s.WithContext(target.string());
   std::error_code ec;
-  if (fs::exists(target, ec)) {
+  const bool exists = fs::exists(fs::symlink_status(target, ec));
+  if (exists && !options.replace) {
     return InvalidInput(target.string() + ": already exists (the export writes a new dataset)");
+  }
+  if (exists && (fs::is_symlink(fs::symlink_status(target, ec)) ||
+                 !fs::is_regular_file(target / "meta/info.json", ec))) {
+    return InvalidInput(target.string() +
+                        ": exists and is not a LeRobot dataset folder (no meta/info.json); "
+                        "only a dataset is replaced");
   }
   if (!fs::is_directory(target.parent_path(), ec)) {
     return NotFound(target.parent_path().string() + ": no such folder to write the dataset in");
@@ -324,20 +421,14 @@ Status WriteLeRobotDataset(const LeRobotDataset& d, const fs::path& root) {
   const fs::path staging = TempSibling(target);
   Status written;
   try {
-    written = WriteFiles(BuildFiles(d), staging);
+    StatusOr<Files> files = BuildFiles(d);
+    written = files.ok() ? WriteFiles(*files, staging) : files.status();
   } catch (const std::exception& e) {  // std::bad_alloc
     written = IoError(target.string() + ": " + e.what());
   }
   if (written.ok()) {
-    // Never over a folder made meanwhile (LeRobot makes an empty one at its root).
-    if (::renameat2(AT_FDCWD, staging.c_str(), AT_FDCWD, target.c_str(), RENAME_NOREPLACE) == 0) {
-      return FsyncPath(target.parent_path());
-    }
-    const int err = errno;
-    written = err == EEXIST || err == ENOTEMPTY
-                  ? InvalidInput(target.string() + ": already exists (made while it was written)")
-                  : IoError(target.string() + ": rename from " + staging.string() + ": " +
-                            std::strerror(err));
+    written = CommitStaged(staging, target, exists);
+    if (written.ok()) return written;
   }
   fs::remove_all(staging, ec);
   return Retarget(written, staging, target);

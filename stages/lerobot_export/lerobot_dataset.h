@@ -46,10 +46,18 @@ struct LeRobotDataset {
 // rows) and the size bounds of parquet_table.h. Errors name the episode and feature.
 [[nodiscard]] Status ValidateDataset(const LeRobotDataset& dataset);
 
-// Writes the dataset into `root`, which must not exist (its parent must): the files go into a
-// sibling folder that is synced and renamed to `root` (never over a folder made meanwhile) once
-// all are written, so a failure leaves nothing at `root` and no staging folder.
+struct WriteDatasetOptions {
+  // Whether a LeRobot dataset already at the root (a folder with meta/info.json) is replaced.
+  // Any other existing path is always refused.
+  bool replace = false;
+};
+
+// Writes the dataset into `root`, whose parent must exist: the files go into a sibling folder
+// that is synced and renamed to `root` once all are written (never over a folder made meanwhile;
+// with `replace`, exchanged with the old dataset in one rename, which is then removed), so a
+// failure leaves `root` as it was and no staging folder.
 [[nodiscard]] Status WriteLeRobotDataset(const LeRobotDataset& dataset,
-                                         const std::filesystem::path& root);
+                                         const std::filesystem::path& root,
+                                         const WriteDatasetOptions& options = {});
 
 }  // namespace giftprep::lerobot_export

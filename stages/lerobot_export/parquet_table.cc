@@ -55,6 +55,16 @@ arrow::Result<std::shared_ptr<arrow::Array>> FlatValues(const Column& column) {
       ARROW_RETURN_NOT_OK(b.AppendValues(column.string_values));
       return b.Finish();
     }
+    case ElementType::kUInt8: {
+      arrow::UInt8Builder b;
+      ARROW_RETURN_NOT_OK(b.AppendValues(column.uint8_values));
+      return b.Finish();
+    }
+    case ElementType::kFloat16: {
+      arrow::HalfFloatBuilder b;
+      ARROW_RETURN_NOT_OK(b.AppendValues(column.float16_values));
+      return b.Finish();
+    }
   }
   return arrow::Status::Invalid("unknown element type");
 }
@@ -226,6 +236,14 @@ std::string AppendChunk(const std::shared_ptr<arrow::Array>& chunk, bool first_c
       if (!take(ElementType::kInt64)) return mixed;
       AppendValues<arrow::Int32Array>(*values, column.int64_values);
       return "";
+    case arrow::Type::UINT8:
+      if (!take(ElementType::kUInt8)) return mixed;
+      AppendValues<arrow::UInt8Array>(*values, column.uint8_values);
+      return "";
+    case arrow::Type::HALF_FLOAT:
+      if (!take(ElementType::kFloat16)) return mixed;
+      AppendValues<arrow::HalfFloatArray>(*values, column.float16_values);
+      return "";
     case arrow::Type::FLOAT:
       if (!take(ElementType::kFloat32)) return mixed;
       AppendValues<arrow::FloatArray>(*values, column.float32_values);
@@ -324,6 +342,10 @@ const char* ElementTypeName(ElementType type) {
       return "bool";
     case ElementType::kString:
       return "string";
+    case ElementType::kUInt8:
+      return "uint8";
+    case ElementType::kFloat16:
+      return "float16";
   }
   return "?";
 }
@@ -350,13 +372,18 @@ int64_t Column::ValueCount() const {
       return static_cast<int64_t>(bool_values.size());
     case ElementType::kString:
       return static_cast<int64_t>(string_values.size());
+    case ElementType::kUInt8:
+      return static_cast<int64_t>(uint8_values.size());
+    case ElementType::kFloat16:
+      return static_cast<int64_t>(float16_values.size());
   }
   return 0;
 }
 
 bool Column::OnlyOwnValues() const {
   const size_t total = int64_values.size() + float32_values.size() + float64_values.size() +
-                       bool_values.size() + string_values.size();
+                       bool_values.size() + string_values.size() + uint8_values.size() +
+                       float16_values.size();
   return total == static_cast<size_t>(ValueCount());
 }
 

@@ -17,10 +17,10 @@
 
 namespace giftprep::lerobot_export {
 
-enum class ElementType { kInt64, kFloat32, kFloat64, kBool, kString };
+enum class ElementType { kInt64, kFloat32, kFloat64, kBool, kString, kUInt8, kFloat16 };
 
 // The name of an element type, as numpy and LeRobot spell it: "int64", "float32", "float64",
-// "bool", "string".
+// "bool", "string", "uint8", "float16".
 const char* ElementTypeName(ElementType type);
 
 struct Column {
@@ -34,6 +34,8 @@ struct Column {
   std::vector<double> float64_values;
   std::vector<uint8_t> bool_values;  // 0 or 1
   std::vector<std::string> string_values;
+  std::vector<uint8_t> uint8_values;
+  std::vector<uint16_t> float16_values;  // IEEE half-precision bits (pipeline/half.h)
 
   // The product of `shape`; -1 when it exceeds kMaxValuesPerRow.
   int64_t ValuesPerRow() const;
@@ -75,9 +77,9 @@ struct ParquetWriteOptions {
 [[nodiscard]] Status WriteParquet(const Table& table, const std::filesystem::path& path,
                                   const ParquetWriteOptions& options = {});
 
-// Reads a whole Parquet file into a Table: int64 / int32 (widened) / float / double / bool /
-// string columns, scalar or nested lists of one fixed shape. A column of any other type, a
-// ragged or empty list, a table that fails Validate, or a file whose size, or decoded size
+// Reads a whole Parquet file into a Table: int64 / int32 (widened) / uint8 / half / float /
+// double / bool / string columns, scalar or nested lists of one fixed shape. A column of any other
+// type, a ragged or empty list, a table that fails Validate, or a file whose size, or decoded size
 // (estimated from its footer before anything is decoded), exceeds `max_bytes` is an error
 // naming the file and column; so is running out of memory.
 [[nodiscard]] StatusOr<Table> ReadParquet(const std::filesystem::path& path,

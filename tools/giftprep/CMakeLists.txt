@@ -1,7 +1,8 @@
 giftprep_library(giftprep_cli
-  SOURCES cli.cc explain.cc inspect.cc
+  SOURCES cli.cc explain.cc export.cc inspect.cc
   PUBLIC_DEPS giftprep_pipeline giftprep_replay
-  PRIVATE_DEPS CLI11::CLI11 giftprep_episode giftprep_affordance)
+  PRIVATE_DEPS CLI11::CLI11 giftprep_episode giftprep_affordance giftprep_cache
+    giftprep_lerobot_export)
 target_compile_definitions(giftprep_cli PRIVATE GIFTPREP_VERSION="${PROJECT_VERSION}")
 
 add_executable(giftprep main.cc)

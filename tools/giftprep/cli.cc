@@ -18,6 +18,7 @@
 #include "stages/replay/bddl.h"
 #include "stages/replay/hdf5_source.h"
 #include "tools/giftprep/explain.h"
+#include "tools/giftprep/export.h"
 #include "tools/giftprep/inspect.h"
 
 #ifndef GIFTPREP_VERSION
@@ -642,6 +643,36 @@ int RunCommand(int argc, char** argv, Registry& registry) {
       "be built, 2 bad input, 3 workspace locked, 4 a check of at least --fail-on fails.\n"
       "Examples:\n  giftprep report\n  giftprep report --fail-on error   # in CI, before training");
 
+  cli::ExportArgs export_args;
+  std::string export_progress = "auto";
+  auto* export_cmd =
+      app.add_subcommand("export", "write the training targets as a dataset for other tools");
+  export_cmd->add_option("format", export_args.format, "lerobot (LeRobot v3.0)")
+      ->required()
+      ->check(CLI::IsMember({"lerobot"}));
+  export_cmd->add_option("out", export_args.out, "the dataset folder to write")->required();
+  export_cmd->add_option("-e,--episodes", export_args.episodes, "episodes, as for make")
+      ->allow_extra_args(false);
+  export_cmd->add_flag("--replace", export_args.replace,
+                       "replace the LeRobot dataset at OUT (any other existing OUT is refused)");
+  export_cmd->add_option("-j,--jobs", export_args.jobs,
+                         "episodes in parallel (default: make.jobs)");
+  export_cmd->add_flag("--wait", export_args.wait, "wait for the workspace lock");
+  export_cmd->add_option("--progress", export_progress, "auto | bar | plain")
+      ->check(CLI::IsMember({"auto", "bar", "plain"}))
+      ->capture_default_str();
+  export_cmd->footer(
+      "Builds what the training cache needs (like `make -k cache_index`), then writes every\n"
+      "cached episode's kept frames, instruction, end-effector state and GIFT targets (goal\n"
+      "masks, affordance tokens, teacher features, with validity) as one LeRobot v3.0 dataset:\n"
+      "load it with LeRobotDataset(repo_id, root=OUT). OUT is written whole or not at all.\n"
+      "Exit codes: 0 written, 1 written without the episodes that failed to build (named),\n"
+      "2 bad input, 3 workspace locked.\n"
+      "One dataset has one shape per feature: export episodes of one robot and camera set.\n"
+      "Examples:\n  giftprep export lerobot /data/gift-lerobot\n"
+      "  giftprep export lerobot /data/pick-place -e 'libero/pick_place/*'\n"
+      "  giftprep export lerobot /data/gift-lerobot --replace   # after re-annotating");
+
   auto* schema = app.add_subcommand("schema", "print the JSON Schema of giftprep.yaml");
   schema->footer("Example:\n  giftprep schema > giftprep.schema.json   # for editor completion");
 
@@ -668,6 +699,11 @@ int RunCommand(int argc, char** argv, Registry& registry) {
   if (*clean) return CmdClean(common, clean_options, clean_all, registry);
   if (*inspect) return CmdInspect(common, inspect_target, inspect_json, registry);
   if (*report) return CmdReport(common, report_args, registry);
+  if (*export_cmd) {
+    export_args.tty_progress =
+        export_progress == "bar" || (export_progress == "auto" && ::isatty(2));
+    return cli::ExportLeRobot(common.workspace, export_args, registry);
+  }
   if (*schema) {
     std::cout << registry.ConfigSchema().dump(2) << "\n";
     return 0;

@@ -191,5 +191,60 @@ TEST(LeRobotDataset, BadInputsNameTheFieldAndWriteNothing) {
   EXPECT_EQ(ReadText(dir.path() / "ds" / "keep"), "x");
 }
 
+TEST(LeRobotDataset, StatsOfEveryNumericFeaturePerEpisodeAndOverTheDataset) {
+  TempDir dir;
+  const fs::path root = dir.path() / "ds";
+  ASSERT_TRUE(WriteLeRobotDataset(SampleDataset(), root).ok());
+  const json stats = json::parse(ReadText(root / "meta/stats.json"));
+  for (const char* f : {"action", "observation.gift.affordance_tokens", "next.done", "timestamp",
+                        "frame_index", "episode_index", "index", "task_index"}) {
+    ASSERT_TRUE(stats.contains(f)) << f;
+    EXPECT_EQ(stats[f]["count"], json::parse("[7]")) << f;
+  }
+  // frame_index: 0 1 2 | 0 1 2 3; the (2, 20) tokens reduce to 20 entries.
+  EXPECT_EQ(stats["frame_index"]["max"], json::parse("[3.0]"));
+  EXPECT_NEAR(stats["frame_index"]["mean"][0].get<double>(), 9.0 / 7, 1e-12);
+  EXPECT_EQ(stats["observation.gift.affordance_tokens"]["mean"].size(), 20u);
+  EXPECT_NEAR(stats["next.done"]["mean"][0].get<double>(), 2.0 / 7, 1e-12);
+  auto table = ReadParquet(root / "meta/episodes/chunk-000/file-000.parquet");
+  ASSERT_TRUE(table.ok()) << table.status().message();
+  const Column* max = nullptr;
+  const Column* count = nullptr;
+  for (const Column& c : table->columns) {
+    if (c.name == "stats/frame_index/max") max = &c;
+    if (c.name == "stats/frame_index/count") count = &c;
+  }
+  ASSERT_NE(max, nullptr);
+  ASSERT_NE(count, nullptr);
+  EXPECT_EQ(max->float64_values, (std::vector<double>{2, 3}));
+  EXPECT_EQ(count->int64_values, (std::vector<int64_t>{3, 4}));
+}
+
+TEST(LeRobotDataset, ReplaceSwapsADatasetAndRefusesAnythingElse) {
+  TempDir dir;
+  const fs::path root = dir.path() / "ds";
+  ASSERT_TRUE(WriteLeRobotDataset(SampleDataset(), root).ok());
+  LeRobotDataset changed = SampleDataset();
+  changed.episodes[0].task = "stack the cubes";
+  const Status refused = WriteLeRobotDataset(changed, root);
+  EXPECT_FALSE(refused.ok());
+  EXPECT_NE(refused.message().find("already exists"), std::string::npos) << refused.message();
+  const Status replaced = WriteLeRobotDataset(changed, root, {.replace = true});
+  ASSERT_TRUE(replaced.ok()) << replaced.message();
+  auto tasks = ReadParquet(root / "meta/tasks.parquet");
+  ASSERT_TRUE(tasks.ok());
+  EXPECT_EQ(tasks->columns[1].string_values,
+            (std::vector<std::string>{"stack the cubes", "open the drawer"}));
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1)
+      << "the old dataset or a staging folder was left in " << dir.path();
+  const fs::path other = dir.path() / "notes";
+  fs::create_directory(other);
+  WriteText(other / "a.txt", "mine");
+  const Status not_dataset = WriteLeRobotDataset(changed, other, {.replace = true});
+  EXPECT_FALSE(not_dataset.ok());
+  EXPECT_NE(not_dataset.message().find("not a LeRobot dataset"), std::string::npos);
+  EXPECT_EQ(ReadText(other / "a.txt"), "mine");
+}
+
 }  // namespace
 }  // namespace giftprep::lerobot_export

@@ -41,7 +41,13 @@ Table SampleTable() {
       .name = "tokens", .type = ElementType::kFloat32, .shape = {2, 4}, .fixed_size_lists = false};
   for (int i = 0; i < 24; ++i)
     tokens.float32_values.push_back(-1.0f + 0.25f * static_cast<float>(i));
-  t.columns = {index, timestamp, valid, task, state, tokens, from_s};
+  Column mask{
+      .name = "mask", .type = ElementType::kUInt8, .shape = {2, 2}, .fixed_size_lists = false};
+  for (int i = 0; i < 12; ++i) mask.uint8_values.push_back(static_cast<uint8_t>(i * 23));
+  // 1.0, -2.0, 65504 (the largest half), the smallest subnormal, 0.5, -0.0.
+  Column half{.name = "half", .type = ElementType::kFloat16, .shape = {2}};
+  half.float16_values = {0x3C00, 0xC000, 0x7BFF, 0x0001, 0x3800, 0x8000};
+  t.columns = {index, timestamp, valid, task, state, tokens, from_s, mask, half};
   t.metadata = {{"huggingface", R"({"info": {"features": {}}})"}};
   return t;
 }
@@ -60,6 +66,8 @@ void ExpectSameTable(const Table& a, const Table& b) {
     EXPECT_EQ(x.float32_values, y.float32_values);
     EXPECT_EQ(x.bool_values, y.bool_values);
     EXPECT_EQ(x.string_values, y.string_values);
+    EXPECT_EQ(x.uint8_values, y.uint8_values);
+    EXPECT_EQ(x.float16_values, y.float16_values);
   }
 }
 
@@ -104,6 +112,10 @@ print(json.dumps({"types": {f.name: str(f.type) for f in t.schema},
   EXPECT_EQ(got["types"]["observation.state"], "fixed_size_list<element: float>[3]");
   EXPECT_EQ(got["types"]["tokens"], "list<element: list<element: float>>");
   EXPECT_EQ(got["types"]["from_timestamp"], "double");
+  EXPECT_EQ(got["types"]["mask"], "list<element: list<element: uint8>>");
+  EXPECT_EQ(got["types"]["half"], "fixed_size_list<element: halffloat>[2]");
+  EXPECT_EQ(got["values"]["mask"][2], json::parse("[[184, 207], [230, 253]]"));
+  EXPECT_EQ(got["values"]["half"][1], json::parse("[65504.0, 5.960464477539063e-08]"));
   EXPECT_EQ(got["values"]["from_timestamp"][1], 2048.0001);
   EXPECT_EQ(got["metadata"]["huggingface"], R"({"info": {"features": {}}})");
   EXPECT_EQ(got["values"]["index"], json::parse("[0, 1, 2]"));

@@ -1,0 +1,286 @@
+#include "stages/lerobot_export/workspace_export.h"
+
+#include <cmath>
+#include <cstring>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <utility>
+
+#include "pipeline/half.h"
+#include "pipeline/tensor_file.h"
+#include "stages/cache/cache_file.h"
+#include "stages/episode/episode_doc.h"
+
+namespace giftprep::lerobot_export {
+namespace {
+
+using nlohmann::json;
+
+constexpr int64_t kTokenWidth = 20;
+constexpr int64_t kStatePerEndEffector = 8;
+
+// One episode's inputs, opened and checked against each other.
+struct EpisodeInputs {
+  episode::EpisodeDoc doc;
+  cache::CacheFileHeader header;
+  SafetensorsFile frames;
+  SafetensorsFile cache;
+};
+
+// What every episode must agree on, with the value of the first episode.
+struct Agreement {
+  double fps = 0;
+  std::vector<std::string> end_effectors;
+  cache::DatasetShape shape;
+  std::string rotation_layout;
+  std::string resample;
+};
+
+Agreement AgreementOf(const EpisodeInputs& in) {
+  Agreement a{.fps = in.doc.fps,
+              .shape = cache::DatasetShape::Of(in.header),
+              .rotation_layout = in.header.rotation_layout,
+              .resample = in.header.resample};
+  for (const auto& ee : in.doc.end_effectors) a.end_effectors.push_back(ee.name);
+  return a;
+}
+
+// The first field in which `b` differs from `a`, or "".
+std::string Disagreement(const Agreement& a, const Agreement& b) {
+  if (a.fps != b.fps)
+    return "fps " + std::to_string(b.fps) + " (not " + std::to_string(a.fps) + ")";
+  if (a.end_effectors != b.end_effectors) return "end_effectors";
+  if (a.shape.views != b.shape.views) return "views";
+  if (a.shape.goal_grid != b.shape.goal_grid) return "goal_grid";
+  if (a.shape.geometry_grid != b.shape.geometry_grid) return "geometry_grid";
+  if (a.shape.slots != b.shape.slots) return "slots";
+  if (a.shape.dim != b.shape.dim) return "teacher dim";
+  if (a.shape.teacher_id != b.shape.teacher_id) return "teacher_id";
+  if (a.rotation_layout != b.rotation_layout) return "rotation_layout";
+  if (a.resample != b.resample) return "resample";
+  return "";
+}
+
+StatusOr<EpisodeInputs> OpenEpisode(const ExportEpisode& e) {
+  GP_ASSIGN_OR_RETURN(episode::EpisodeDoc doc, episode::ReadEpisodeDoc(e.episode_doc));
+  GP_ASSIGN_OR_RETURN(SafetensorsFile frames, SafetensorsFile::Open(e.frames));
+  GP_ASSIGN_OR_RETURN(SafetensorsFile cache, SafetensorsFile::Open(e.cache_file));
+  GP_ASSIGN_OR_RETURN(cache::CacheFileHeader header,
+                      cache::ParseCacheFileHeader(cache.metadata(), e.cache_file.string()));
+  const int64_t T = doc.NumFrames();
+  if (header.frames != T) {
+    return InvalidInput(e.cache_file.string() + ": frames " + std::to_string(header.frames) +
+                        ", but " + e.episode_doc.string() + " keeps " + std::to_string(T) +
+                        " (the cache is older than the episode: run make)");
+  }
+  GP_ASSIGN_OR_RETURN(std::vector<int64_t> artifact_rows, frames.Read<int64_t>("frame_index", {T}));
+  GP_ASSIGN_OR_RETURN(std::vector<int64_t> cache_rows, cache.Read<int64_t>("frame_index", {T}));
+  if (artifact_rows != cache_rows) {
+    return InvalidInput(e.cache_file.string() + ": frame_index differs from " + e.frames.string() +
+                        " (the cache is older than the episode: run make)");
+  }
+  return EpisodeInputs{std::move(doc), std::move(header), std::move(frames), std::move(cache)};
+}
+
+// --- features ---
+
+json StateNames(const Agreement& a) {
+  json names = json::array();
+  for (const std::string& ee : a.end_effectors) {
+    for (const char* part : {"x", "y", "z", "qw", "qx", "qy", "qz", "closure"}) {
+      names.push_back(ee + "." + part);
+    }
+  }
+  return names;
+}
+
+json TokenNames() {
+  json names = {"role"};
+  for (const char* block : {"p_slot", "r6_slot", "p_ee_in_slot", "r6_ee_in_slot"}) {
+    const int n = std::string(block).starts_with("p_") ? 3 : 6;
+    for (int i = 0; i < n; ++i) names.push_back(std::string(block) + "." + std::to_string(i));
+  }
+  names.push_back("closure");
+  return names;
+}
+
+std::vector<FeatureSpec> Features(const Agreement& a, ElementType geometry_type) {
+  const auto V = static_cast<int64_t>(a.shape.views.size());
+  const int64_t K = a.shape.slots;
+  const auto [gh, gw] = a.shape.geometry_grid;
+  const auto [mh, mw] = a.shape.goal_grid;
+  const auto A = static_cast<int64_t>(a.end_effectors.size());
+  return {
+      {.name = kStateFeature,
+       .type = ElementType::kFloat32,
+       .shape = {A * kStatePerEndEffector},
+       .names = StateNames(a),
+       .info = {{"frame", "world_from_ee"},
+                {"units", "m; quaternion w x y z; closure 0 open .. 1 closed"}}},
+      {.name = kGoalMaskFeature,
+       .type = ElementType::kUInt8,
+       .shape = {V, mh, mw},
+       .info = {{"axes", {"view", "row", "col"}},
+                {"views", a.shape.views},
+                {"values", "round(255 * fraction of the cell covered by the goal entities)"}}},
+      {.name = kTokensFeature,
+       .type = ElementType::kFloat32,
+       .shape = {K, kTokenWidth},
+       .names = TokenNames(),
+       .info = {{"axes", {"slot", "token"}},
+                {"rotation_layout", a.rotation_layout},
+                {"frames", "slot pose: anchor_from_slot; ee pose: slot_from_ee"},
+                {"roles",
+                 {{"0", "padding"},
+                  {"1", "left end effector"},
+                  {"2", "right end effector"},
+                  {"3", "anchor object"},
+                  {"4", "other instruction-relevant object"}}}}},
+      {.name = kTokensValidFeature,
+       .type = ElementType::kBool,
+       .shape = {K},
+       .info = {{"axes", {"slot"}}}},
+      {.name = kGeometryFeature,
+       .type = geometry_type,
+       .shape = {V, gh, gw, a.shape.dim},
+       .info = {{"axes", {"view", "row", "col", "channel"}},
+                {"views", a.shape.views},
+                {"teacher_id", a.shape.teacher_id},
+                {"resample", a.resample}}},
+      {.name = kGeometryValidFeature,
+       .type = ElementType::kBool,
+       .shape = {V, gh, gw},
+       .info = {{"axes", {"view", "row", "col"}}}},
+  };
+}
+
+// --- columns ---
+
+Column EmptyColumnOf(const FeatureSpec& f) {
+  Column c{.name = f.name, .type = f.type};
+  if (!(f.shape.size() == 1 && f.shape[0] == 1)) c.shape = f.shape;
+  c.fixed_size_lists = f.shape.size() == 1;
+  return c;
+}
+
+StatusOr<Column> StateColumn(const FeatureSpec& f, const EpisodeInputs& in) {
+  const int64_t T = in.doc.NumFrames();
+  const auto A = static_cast<int64_t>(in.doc.NumEndEffectors());
+  GP_ASSIGN_OR_RETURN(std::vector<double> poses,
+                      in.frames.Read<double>("world_from_ee", {T, A, 7}));
+  GP_ASSIGN_OR_RETURN(std::vector<float> closure, in.frames.Read<float>("closure", {T, A}));
+  Column c = EmptyColumnOf(f);
+  c.float32_values.reserve(static_cast<size_t>(T * A * kStatePerEndEffector));
+  for (int64_t t = 0; t < T; ++t) {
+    for (int64_t a = 0; a < A; ++a) {
+      for (int64_t k = 0; k < 7; ++k) {
+        c.float32_values.push_back(static_cast<float>(poses[(t * A + a) * 7 + k]));
+      }
+      c.float32_values.push_back(closure[t * A + a]);
+    }
+  }
+  for (size_t i = 0; i < c.float32_values.size(); ++i) {
+    if (!std::isfinite(c.float32_values[i])) {
+      return InvalidInput(in.frames.path().string() + ": world_from_ee / closure of frame " +
+                          std::to_string(static_cast<int64_t>(i) / (A * kStatePerEndEffector)) +
+                          " is not finite");
+    }
+  }
+  return c;
+}
+
+// A u8 tensor of the cache as a uint8 or bool column.
+StatusOr<Column> ByteColumn(const FeatureSpec& f, const EpisodeInputs& in, const std::string& name,
+                            const std::vector<int64_t>& shape) {
+  GP_ASSIGN_OR_RETURN(std::vector<uint8_t> bytes, in.cache.Read<uint8_t>(name, shape));
+  Column c = EmptyColumnOf(f);
+  if (f.type == ElementType::kBool) {
+    for (uint8_t& b : bytes) b = b != 0;
+    c.bool_values = std::move(bytes);
+  } else {
+    c.uint8_values = std::move(bytes);
+  }
+  return c;
+}
+
+StatusOr<Column> TokensColumn(const FeatureSpec& f, const EpisodeInputs& in) {
+  const int64_t T = in.doc.NumFrames();
+  Column c = EmptyColumnOf(f);
+  GP_ASSIGN_OR_RETURN(c.float32_values,
+                      in.cache.Read<float>("affordance/tokens", {T, in.header.slots, kTokenWidth}));
+  return c;
+}
+
+// fp16 stays fp16; bf16 (written when fp16 would overflow) becomes float32 when the feature is.
+StatusOr<Column> GeometryColumn(const FeatureSpec& f, const EpisodeInputs& in) {
+  const cache::CacheFileHeader& h = in.header;
+  const std::vector<int64_t> shape = {in.doc.NumFrames(), static_cast<int64_t>(h.views.size()),
+                                      h.geometry_grid_height, h.geometry_grid_width, h.dim};
+  GP_ASSIGN_OR_RETURN(auto bytes, in.cache.Bytes("geometry/features", h.geometry_dtype, shape));
+  const size_t n = bytes.size() / 2;
+  std::vector<uint16_t> bits(n);
+  std::memcpy(bits.data(), bytes.data(), bytes.size());
+  Column c = EmptyColumnOf(f);
+  if (f.type == ElementType::kFloat16) {
+    c.float16_values = std::move(bits);
+    return c;
+  }
+  c.float32_values.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    c.float32_values[i] =
+        h.geometry_dtype == DType::kF16 ? HalfToFloat(bits[i]) : Bfloat16ToFloat(bits[i]);
+  }
+  return c;
+}
+
+StatusOr<EpisodeData> EpisodeColumns(const std::vector<FeatureSpec>& features,
+                                     const EpisodeInputs& in) {
+  const int64_t T = in.doc.NumFrames();
+  const cache::CacheFileHeader& h = in.header;
+  const auto V = static_cast<int64_t>(h.views.size());
+  EpisodeData ep{.task = in.doc.instruction, .length = T};
+  ep.columns.resize(features.size());
+  GP_ASSIGN_OR_RETURN(ep.columns[0], StateColumn(features[0], in));
+  GP_ASSIGN_OR_RETURN(ep.columns[1], ByteColumn(features[1], in, "goal/mask",
+                                                {T, V, h.goal_grid_height, h.goal_grid_width}));
+  GP_ASSIGN_OR_RETURN(ep.columns[2], TokensColumn(features[2], in));
+  GP_ASSIGN_OR_RETURN(ep.columns[3], ByteColumn(features[3], in, "affordance/valid", {T, h.slots}));
+  GP_ASSIGN_OR_RETURN(ep.columns[4], GeometryColumn(features[4], in));
+  GP_ASSIGN_OR_RETURN(ep.columns[5],
+                      ByteColumn(features[5], in, "geometry/valid",
+                                 {T, V, h.geometry_grid_height, h.geometry_grid_width}));
+  return ep;
+}
+
+}  // namespace
+
+StatusOr<LeRobotDataset> BuildWorkspaceExport(const std::vector<ExportEpisode>& episodes) {
+  if (episodes.empty()) return InvalidInput("no built episode to export");
+  // Shapes first, from every header, so that the geometry dtype is known before any column.
+  std::optional<Agreement> agreed;
+  bool all_fp16 = true;
+  for (const ExportEpisode& e : episodes) {
+    GP_ASSIGN_OR_RETURN(EpisodeInputs in, OpenEpisode(e));
+    const Agreement a = AgreementOf(in);
+    if (!agreed) agreed = a;
+    if (const std::string field = Disagreement(*agreed, a); !field.empty()) {
+      return InvalidInput(e.episode_id + ": " + field + " differs from episode " +
+                          episodes.front().episode_id +
+                          "'s; one LeRobot dataset holds one shape per feature");
+    }
+    if (in.doc.excluded)
+      return InvalidInput(e.episode_id + ": excluded (" + *in.doc.excluded + ")");
+    all_fp16 = all_fp16 && in.header.geometry_dtype == DType::kF16;
+  }
+  LeRobotDataset dataset{.fps = agreed->fps};
+  dataset.features = Features(*agreed, all_fp16 ? ElementType::kFloat16 : ElementType::kFloat32);
+  for (const ExportEpisode& e : episodes) {
+    GP_ASSIGN_OR_RETURN(EpisodeInputs in, OpenEpisode(e));
+    auto ep = EpisodeColumns(dataset.features, in);
+    if (!ep.ok()) return ep.status().WithContext(e.episode_id);
+    dataset.episodes.push_back(std::move(*ep));
+  }
+  return dataset;
+}
+
+}  // namespace giftprep::lerobot_export

@@ -1,0 +1,40 @@
+// The GIFT targets of a built workspace as one LeRobot dataset: what `giftprep export lerobot`
+// writes. From each episode's artifact (episode.json, frames.safetensors) and training-cache file
+// it takes the kept frames, the instruction as task, the end effectors' poses and closure as
+// `observation.state`, and the cache's tensors as `observation.gift.*` features
+// (schemas/lerobot_export). Pure: the paths come from the caller, which knows the workspace.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "pipeline/status.h"
+#include "stages/lerobot_export/lerobot_dataset.h"
+
+namespace giftprep::lerobot_export {
+
+// Where one episode's inputs are.
+struct ExportEpisode {
+  std::string episode_id;
+  std::filesystem::path episode_doc;  // episode.json
+  std::filesystem::path frames;       // frames.safetensors beside it
+  std::filesystem::path cache_file;   // cache/shard-NNNNN/<id>.safetensors
+};
+
+// The features every exported dataset has, in order (the state's width is 8 per end effector:
+// x y z qw qx qy qz of world_from_ee, then closure).
+inline constexpr const char* kStateFeature = "observation.state";
+inline constexpr const char* kGoalMaskFeature = "observation.gift.goal_mask";
+inline constexpr const char* kTokensFeature = "observation.gift.affordance_tokens";
+inline constexpr const char* kTokensValidFeature = "observation.gift.affordance_valid";
+inline constexpr const char* kGeometryFeature = "observation.gift.geometry_features";
+inline constexpr const char* kGeometryValidFeature = "observation.gift.geometry_valid";
+
+// Reads every episode and builds the dataset, episodes in the given order. The episodes must
+// agree on what a feature's shape depends on (fps, end effectors, views, grids, slots, teacher,
+// rotation layout); the first that differs is named with the field. Errors name the file.
+[[nodiscard]] StatusOr<LeRobotDataset> BuildWorkspaceExport(
+    const std::vector<ExportEpisode>& episodes);
+
+}  // namespace giftprep::lerobot_export

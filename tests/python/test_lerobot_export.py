@@ -1,0 +1,256 @@
+"""`giftprep export lerobot` read back by the real LeRobot (lerobot 0.4.4, offline).
+
+Runs in the LeRobot test environment (.venv-lerobot, tools/requirements-lerobot.txt), never in the
+project's. Builds a small sample world, exports two kinds of episodes (simulation, and RGB-D
+recordings whose masks are then re-annotated), and checks what LeRobotDataset gives against the
+workspace's own artifacts, read with Hugging Face's safetensors.
+
+Run: GIFTPREP_BINARY_DIR=build .venv-lerobot/bin/python -m unittest tests/python/test_lerobot_export.py -v
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import resource
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import unittest
+
+os.environ["HF_HUB_OFFLINE"] = "1"  # before lerobot / huggingface_hub read it
+
+import numpy as np
+import pyarrow.parquet as pq
+import torch
+from PIL import Image
+from safetensors.numpy import load_file
+
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+SOURCE_DIR = pathlib.Path(os.environ.get("GIFTPREP_SOURCE_DIR", pathlib.Path(__file__).parents[2]))
+BINARY_DIR = pathlib.Path(os.environ.get("GIFTPREP_BINARY_DIR", SOURCE_DIR / "build"))
+GIFTPREP = BINARY_DIR / "giftprep"
+
+SIM_EPISODES = "libero/pick_place/*,libero/open_drawer/*"
+REAL_EPISODES = "real/*"
+GIFT_FEATURES = {
+    # feature: (cache tensor, dtype stored)
+    "observation.gift.goal_mask": ("goal/mask", "uint8"),
+    "observation.gift.affordance_tokens": ("affordance/tokens", "float32"),
+    "observation.gift.affordance_valid": ("affordance/valid", "bool"),
+    "observation.gift.geometry_features": ("geometry/features", "float16"),
+    "observation.gift.geometry_valid": ("geometry/valid", "bool"),
+}
+STATS = ["min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99"]
+
+
+def run(argv, expect=0, **kwargs):
+    result = subprocess.run([str(a) for a in argv], capture_output=True, text=True, **kwargs)
+    if result.returncode != expect:
+        raise AssertionError(f"{' '.join(map(str, argv))} exited {result.returncode}, not "
+                             f"{expect}:\n{result.stdout}\n{result.stderr}")
+    return result
+
+
+def tree(root: pathlib.Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file()}
+
+
+def load(root: pathlib.Path, **kwargs) -> LeRobotDataset:
+    return LeRobotDataset("giftprep/export", root=root, **kwargs)
+
+
+class WorkspaceExport(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = pathlib.Path(tempfile.mkdtemp(prefix="giftprep-lerobot-"))
+        os.environ["HF_HOME"] = str(cls.tmp / "hf")  # nothing of the user's cache is read
+        cls.world = cls.tmp / "world"
+        run([BINARY_DIR / "giftprep-samples", cls.world, "--tasks", "pick_place,open_drawer",
+             "--demos", "2", "--rgbd-demos", "2"])
+        shutil.copy(SOURCE_DIR / "samples" / "configs" / "sample_world.yaml",
+                    cls.world / "giftprep.yaml")
+        cls.sim = cls.tmp / "sim"
+        cls.real = cls.tmp / "real"
+        run([GIFTPREP, "-w", cls.world, "export", "lerobot", cls.sim, "-e", SIM_EPISODES,
+             "--progress", "plain"])
+        run([GIFTPREP, "-w", cls.world, "export", "lerobot", cls.real, "-e", REAL_EPISODES,
+             "--progress", "plain"])
+        cls.index = json.loads((cls.world / "out" / "cache" / "index.json").read_text())
+
+    @classmethod
+    def tearDownClass(cls):
+        shutil.rmtree(cls.tmp, ignore_errors=True)
+
+    def cached(self, pattern_prefixes):
+        return [e for e in self.index["episodes"]
+                if any(e["episode_id"].startswith(p) for p in pattern_prefixes)]
+
+    def cache_file(self, entry):
+        return load_file(str(self.world / "out" / "cache" / entry["path"]))
+
+    def artifact(self, episode_id):
+        for stage in ("replay", "ingest"):
+            folder = self.world / "out" / stage / episode_id
+            if folder.is_dir():
+                return (json.loads((folder / "episode.json").read_text()),
+                        load_file(str(folder / "frames.safetensors")))
+        raise AssertionError(f"no episode artifact for {episode_id}")
+
+    # ------------------------------------------------------------------ what LeRobot loads
+
+    def test_length_keys_dtypes_and_shapes_are_as_declared(self):
+        ds = load(self.sim)
+        entries = self.cached(["libero/pick_place/", "libero/open_drawer/"])
+        self.assertEqual(ds.num_episodes, len(entries))
+        self.assertEqual(len(ds), sum(e["frames"] for e in entries))
+        info = json.loads((self.sim / "meta" / "info.json").read_text())
+        self.assertEqual(info["codebase_version"], "v3.0")
+        item = ds[len(ds) // 2]
+        expected_keys = set(info["features"]) | {"task"}
+        self.assertEqual(set(item), expected_keys)
+        for name, feature in info["features"].items():
+            # The stored type is the declared one; Hugging Face's torch formatting widens
+            # integers to int64 and floats to float32 on the way to a tensor.
+            stored = ds.hf_dataset.features[name]
+            dtype = getattr(stored, "dtype", None) or stored.feature.dtype
+            self.assertEqual(dtype, feature["dtype"], name)
+            shape = tuple(feature["shape"])
+            self.assertEqual(tuple(item[name].shape), () if shape == (1,) else shape, name)
+        tokens = info["features"]["observation.gift.affordance_tokens"]
+        self.assertEqual(tokens["info"]["rotation_layout"], "columns")
+        self.assertEqual(len(tokens["names"]), 20)
+
+    def test_an_items_gift_targets_equal_the_workspace_artifacts(self):
+        ds = load(self.sim)
+        entries = self.cached(["libero/pick_place/", "libero/open_drawer/"])
+        episode = 2
+        entry = entries[episode]
+        cache = self.cache_file(entry)
+        doc, frames = self.artifact(entry["episode_id"])
+        start = sum(e["frames"] for e in entries[:episode])
+        for k in (0, entry["frames"] // 2, entry["frames"] - 1):
+            item = ds[start + k]
+            self.assertEqual(item["episode_index"].item(), episode)
+            self.assertEqual(item["frame_index"].item(), k)
+            self.assertEqual(item["task"], doc["instruction"])
+            for feature, (tensor, _) in GIFT_FEATURES.items():
+                want = cache[tensor][k]
+                got = item[feature].numpy()
+                np.testing.assert_array_equal(got, want.astype(got.dtype), err_msg=feature)
+            state = item["observation.state"].numpy()
+            pose = frames["world_from_ee"][k].astype(np.float32)
+            np.testing.assert_array_equal(state[:7], pose[0])
+            self.assertEqual(state[7], frames["closure"][k][0])
+
+    def test_delta_timestamps_on_a_gift_feature(self):
+        dt = 1.0 / 20
+        ds = load(self.sim, delta_timestamps={
+            "observation.gift.affordance_tokens": [-dt, 0.0, dt]})
+        first = ds[0]
+        self.assertEqual(tuple(first["observation.gift.affordance_tokens"].shape), (3, 5, 20))
+        self.assertEqual(first["observation.gift.affordance_tokens_is_pad"].tolist(),
+                         [True, False, False])
+        middle = ds[5]
+        plain = load(self.sim)
+        for offset, row in zip((-1, 0, 1), middle["observation.gift.affordance_tokens"]):
+            torch.testing.assert_close(row,
+                                       plain[5 + offset]["observation.gift.affordance_tokens"])
+
+    def test_stats_cover_every_numeric_feature_exactly(self):
+        ds = load(self.sim)
+        info = json.loads((self.sim / "meta" / "info.json").read_text())
+        self.assertEqual(set(ds.meta.stats), set(info["features"]))
+        table = pq.read_table(self.sim / "data" / "chunk-000" / "file-000.parquet")
+        for name in ("observation.gift.affordance_tokens", "observation.state", "frame_index"):
+            values = np.array(table.column(name).to_pylist(), dtype=np.float64)
+            width = values.shape[-1] if values.ndim > 1 else 1
+            rows = values.reshape(-1, width)
+            stats = ds.meta.stats[name]
+            np.testing.assert_allclose(stats["mean"], rows.mean(axis=0), rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(stats["std"], rows.std(axis=0), rtol=1e-9, atol=1e-12)
+            np.testing.assert_array_equal(stats["min"], rows.min(axis=0))
+            np.testing.assert_allclose(stats["q90"], np.quantile(rows, 0.9, axis=0), rtol=1e-12)
+            self.assertEqual(stats["count"].tolist(), [len(ds)])
+        episodes = pq.read_table(self.sim / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+        for stat in STATS:
+            self.assertIn(f"stats/observation.gift.goal_mask/{stat}", episodes.column_names)
+        first = episodes.column("stats/frame_index/max").to_pylist()[0]
+        self.assertEqual(first, [episodes.column("length").to_pylist()[0] - 1])
+
+    # ------------------------------------------------------------------ re-annotation
+
+    def test_reexport_after_reannotating_one_episode_changes_only_its_rows_and_the_stats(self):
+        before = pq.read_table(self.real / "data" / "chunk-000" / "file-000.parquet")
+        stats_before = json.loads((self.real / "meta" / "stats.json").read_text())
+        # The fix a user makes: the object's mask was wrong in frames 5..14 of demo_1.
+        masks = self.world / "rgbd" / "pick_place" / "demo_1" / "masks"
+        for path in sorted(masks.glob("*.png"))[5:15]:
+            image = Image.open(path)
+            cleared = Image.fromarray(np.zeros_like(np.asarray(image)), mode=image.mode)
+            if image.mode == "P":
+                cleared.putpalette(image.getpalette())
+            cleared.save(path)
+        run([GIFTPREP, "-w", self.world, "export", "lerobot", self.real, "-e", REAL_EPISODES,
+             "--replace", "--progress", "plain"])
+        after = pq.read_table(self.real / "data" / "chunk-000" / "file-000.parquet")
+        self.assertEqual(after.num_rows, before.num_rows)
+        episode_of = np.array(after.column("episode_index").to_pylist())
+        changed = set()
+        for name in after.column_names:
+            old = before.column(name).to_pylist()
+            new = after.column(name).to_pylist()
+            for row in range(after.num_rows):
+                if old[row] != new[row]:
+                    changed.add(int(episode_of[row]))
+        self.assertEqual(changed, {1})  # real/demo_1, the second episode
+        self.assertNotEqual(json.loads((self.real / "meta" / "stats.json").read_text())
+                            ["observation.gift.goal_mask"]["mean"],
+                            stats_before["observation.gift.goal_mask"]["mean"])
+        self.assertEqual(len(load(self.real)), after.num_rows)
+
+    # ------------------------------------------------------------------ bad inputs
+
+    def test_episodes_of_different_shapes_are_refused_and_nothing_is_written(self):
+        target = self.tmp / "mixed"
+        result = run([GIFTPREP, "-w", self.world, "export", "lerobot", target, "-e",
+                      "libero/pick_place/*,real/*"], expect=2)
+        self.assertIn("differs from episode", result.stderr)
+        self.assertIn("-e", result.stderr)
+        self.assertFalse(target.exists())
+        self.assertEqual([p for p in self.tmp.iterdir() if p.name.startswith("mixed.tmp")], [])
+
+    def test_an_existing_folder_is_left_as_it_was(self):
+        target = self.tmp / "not-a-dataset"
+        target.mkdir()
+        (target / "notes.txt").write_text("mine")
+        for extra in ([], ["--replace"]):
+            result = run([GIFTPREP, "-w", self.world, "export", "lerobot", target, "-e",
+                          SIM_EPISODES] + extra, expect=2)
+            self.assertIn(str(target), result.stderr)
+            self.assertEqual(tree(target), {"notes.txt": b"mine"})
+
+    def test_a_full_disk_leaves_the_dataset_as_it_was(self):
+        # No tmpfs can be mounted here: a file-size limit makes the writes fail as a full disk
+        # does (EFBIG), with SIGXFSZ ignored so that the process sees the error.
+        original = tree(self.sim)
+
+        def small_disk():
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+            resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))
+
+        result = run([GIFTPREP, "-w", self.world, "export", "lerobot", self.sim, "-e",
+                      SIM_EPISODES, "--replace"], expect=1, preexec_fn=small_disk)
+        self.assertIn("giftprep: error:", result.stderr)
+        self.assertIn(str(self.sim), result.stderr)
+        self.assertEqual(tree(self.sim), original)
+        self.assertEqual([p for p in self.tmp.iterdir() if p.name.startswith("sim.tmp")], [])
+
+
+if __name__ == "__main__":
+    unittest.main()

@@ -1,0 +1,28 @@
+// `giftprep export lerobot OUT`: builds what the training cache needs (like `make -k
+// cache_index`), then writes the kept frames of every cached episode, with their GIFT targets,
+// as one LeRobot v3.0 dataset at OUT (stages/lerobot_export, schemas/lerobot_export).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "pipeline/registry.h"
+
+namespace giftprep::cli {
+
+struct ExportArgs {
+  std::string format = "lerobot";
+  std::string out;
+  // `-e` patterns (as for make): the episodes to export; empty: every cached episode. One
+  // dataset has one shape per feature, so episodes of different robots go to different ones.
+  std::vector<std::string> episodes;
+  bool replace = false;  // replace a LeRobot dataset already at `out`
+  int jobs = 0;
+  bool wait = false;
+  bool tty_progress = false;
+};
+
+// Returns the process exit code; messages go to stderr, the summary to stdout.
+int ExportLeRobot(const std::string& workspace, const ExportArgs& args, Registry& registry);
+
+}  // namespace giftprep::cli
