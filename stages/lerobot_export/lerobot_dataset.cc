@@ -12,7 +12,9 @@
 #include <system_error>
 
 #include "pipeline/fs.h"
+#include "stages/lerobot_export/dataset_videos.h"
 #include "stages/lerobot_export/feature_stats.h"
+#include "stages/lerobot_export/mp4_writer.h"
 
 namespace giftprep::lerobot_export {
 namespace {
@@ -26,6 +28,8 @@ constexpr int kChunksSize = 1000;
 constexpr int kDataFileSizeMb = 100;
 constexpr int kVideoFileSizeMb = 200;
 constexpr const char* kDataPath = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
+constexpr const char* kVideoPath =
+    "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4";
 // The features every LeRobot dataset has, after the given ones: timestamp (float32), the rest
 // int64.
 constexpr const char* kDefaultFeatures[] = {"timestamp", "frame_index", "episode_index", "index",
@@ -82,7 +86,10 @@ std::vector<std::vector<Column>> DefaultColumns(const LeRobotDataset& d,
   for (size_t e = 0; e < d.episodes.size(); ++e) {
     const EpisodeData& ep = d.episodes[e];
     Column timestamp{.name = "timestamp", .type = ElementType::kFloat32};
-    std::vector<int64_t> frame_index, episode_index, global_index, task_index;
+    std::vector<int64_t> frame_index;
+    std::vector<int64_t> episode_index;
+    std::vector<int64_t> global_index;
+    std::vector<int64_t> task_index;
     for (int64_t k = 0; k < ep.length; ++k) {
       timestamp.float32_values.push_back(static_cast<float>(static_cast<double>(k) / d.fps));
       frame_index.push_back(k);
@@ -132,7 +139,28 @@ struct DatasetStats {
   std::vector<std::string> features;
   std::vector<std::vector<FeatureStats>> per_episode;  // [feature][episode]
   std::vector<FeatureStats> dataset;                   // [feature]
+  std::set<std::string> videos;  // features whose stats are per channel, shape (3, 1, 1)
+
+  void AddVideos(const LeRobotDataset& d, const std::vector<WrittenVideo>& written) {
+    for (size_t v = 0; v < written.size(); ++v) {
+      features.push_back(d.videos[v].name);
+      per_episode.push_back(written[v].per_episode);
+      dataset.push_back(written[v].dataset);
+      videos.insert(d.videos[v].name);
+    }
+  }
 };
+
+// A video's stats as LeRobot nests them: each per-channel list [r, g, b] as [[[r]], [[g]], [[b]]].
+ordered_json NestChannels(ordered_json stats) {
+  for (auto& [key, value] : stats.items()) {
+    if (key == "count") continue;
+    ordered_json nested = ordered_json::array();
+    for (const auto& v : value) nested.push_back({{v}});
+    value = std::move(nested);
+  }
+  return stats;
+}
 
 StatusOr<DatasetStats> ComputeDatasetStats(
     const std::vector<std::vector<const Column*>>& episodes) {
@@ -159,13 +187,33 @@ StatusOr<DatasetStats> ComputeDatasetStats(
 std::string StatsJson(const DatasetStats& stats) {
   ordered_json j = ordered_json::object();
   for (size_t f = 0; f < stats.features.size(); ++f) {
-    j[stats.features[f]] = StatsToJson(stats.dataset[f]);
+    ordered_json one = StatsToJson(stats.dataset[f]);
+    j[stats.features[f]] =
+        stats.videos.contains(stats.features[f]) ? NestChannels(std::move(one)) : std::move(one);
   }
   return j.dump(4) + "\n";
 }
 
 // One row per episode, episode_index 0..N-1 in order: LeRobot reads these rows by position.
-Table EpisodesTable(const LeRobotDataset& d, const DatasetStats& stats) {
+// Where each episode lies in each video file: LeRobot seeks to from_timestamp + the frame's
+// timestamp.
+void AddVideoColumns(const LeRobotDataset& d, const std::vector<WrittenVideo>& videos, Table& t) {
+  const std::vector<int64_t> zeros(d.episodes.size(), 0);
+  for (size_t v = 0; v < videos.size(); ++v) {
+    const std::string prefix = "videos/" + d.videos[v].name + "/";
+    t.columns.push_back(Int64Column(prefix + "chunk_index", zeros));
+    t.columns.push_back(Int64Column(prefix + "file_index", zeros));
+    for (const auto& [name, values] :
+         {std::pair{"from_timestamp", &videos[v].from_s}, {"to_timestamp", &videos[v].to_s}}) {
+      Column c{.name = prefix + name, .type = ElementType::kFloat64};
+      c.float64_values = *values;
+      t.columns.push_back(std::move(c));
+    }
+  }
+}
+
+Table EpisodesTable(const LeRobotDataset& d, const DatasetStats& stats,
+                    const std::vector<WrittenVideo>& videos) {
   const auto n = static_cast<int64_t>(d.episodes.size());
   std::vector<int64_t> episode_index;
   std::vector<int64_t> length;
@@ -192,8 +240,11 @@ Table EpisodesTable(const LeRobotDataset& d, const DatasetStats& stats) {
   t.columns.push_back(Int64Column("data/file_index", zeros));
   t.columns.push_back(Int64Column("dataset_from_index", from));
   t.columns.push_back(Int64Column("dataset_to_index", to));
+  AddVideoColumns(d, videos, t);
   for (size_t f = 0; f < stats.features.size(); ++f) {
+    const bool video = stats.videos.contains(stats.features[f]);
     for (Column& c : StatsColumns(stats.features[f], stats.per_episode[f])) {
+      if (video && c.type == ElementType::kFloat64) c.shape = {3, 1, 1};
       t.columns.push_back(std::move(c));
     }
   }
@@ -247,6 +298,16 @@ ordered_json InfoJson(const LeRobotDataset& d, size_t task_count) {
   for (const FeatureSpec& f : d.features) {
     add(f.name, ElementTypeName(f.type), f.shape, f.names, f.info);
   }
+  for (const VideoSpec& v : d.videos) {
+    const ordered_json info = {{"video.height", v.height},    {"video.width", v.width},
+                               {"video.codec", kMp4Codec},    {"video.pix_fmt", kMp4PixelFormat},
+                               {"video.is_depth_map", false}, {"video.fps", d.fps},
+                               {"video.channels", 3},         {"has_audio", false}};
+    features[v.name] = {{"dtype", "video"},
+                        {"shape", {v.height, v.width, 3}},
+                        {"names", {"height", "width", "channels"}},
+                        {"info", info}};
+  }
   for (const std::string name : kDefaultFeatures) {
     add(name, name == "timestamp" ? "float32" : "int64", {1}, nullptr, nullptr);
   }
@@ -263,7 +324,7 @@ ordered_json InfoJson(const LeRobotDataset& d, size_t task_count) {
                        {"data_files_size_in_mb", kDataFileSizeMb},
                        {"video_files_size_in_mb", kVideoFileSizeMb},
                        {"data_path", kDataPath},
-                       {"video_path", nullptr},
+                       {"video_path", d.videos.empty() ? json(nullptr) : json(kVideoPath)},
                        {"robot_type", d.robot_type.empty() ? json(nullptr) : json(d.robot_type)},
                        {"splits", {{"train", "0:" + std::to_string(episodes)}}}};
   // An integral fps is written as an integer, as LeRobot writes it.
@@ -277,13 +338,14 @@ struct Files {
   std::string info, stats;
 };
 
-StatusOr<Files> BuildFiles(const LeRobotDataset& d) {
+StatusOr<Files> BuildFiles(const LeRobotDataset& d, const std::vector<WrittenVideo>& videos) {
   const std::vector<std::string> tasks = Tasks(d);
   const std::vector<std::vector<Column>> defaults = DefaultColumns(d, tasks);
   const std::vector<std::vector<const Column*>> episodes = EpisodeColumns(d, defaults);
   GP_ASSIGN_OR_RETURN(DatasetStats stats, ComputeDatasetStats(episodes));
+  stats.AddVideos(d, videos);
   return Files{.data = DataTable(d, episodes),
-               .episodes = EpisodesTable(d, stats),
+               .episodes = EpisodesTable(d, stats, videos),
                .tasks = TasksTable(tasks),
                .info = InfoJson(d, tasks.size()).dump(4) + "\n",
                .stats = StatsJson(stats)};
@@ -340,6 +402,22 @@ Status ValidateDataset(const LeRobotDataset& d) {
     if (f.type == ElementType::kString && !IsScalar(f.shape)) {
       return InvalidInput(what + ": a string feature must have shape (1,)");
     }
+  }
+  for (const VideoSpec& v : d.videos) {
+    const std::string what = "video '" + v.name + "'";
+    if (v.name.empty()) return InvalidInput("a video has no name");
+    if (v.name.find('/') != std::string::npos) return InvalidInput(what + ": '/' in its name");
+    if (!names.insert(v.name).second) {
+      return InvalidInput(what + ": named twice, or as a feature or one of LeRobot's defaults");
+    }
+    if (v.width <= 0 || v.height <= 0 || v.width % 2 || v.height % 2 || v.width > 16384 ||
+        v.height > 16384) {
+      return InvalidInput(what + ": " + std::to_string(v.width) + "x" + std::to_string(v.height) +
+                          " is not an even size up to 16384 (yuv420p video needs even sizes)");
+    }
+  }
+  if (!d.videos.empty() && !d.video_frames) {
+    return InvalidInput("videos are declared but nothing hands over their frames");
   }
   int64_t frames = 0;
   for (size_t e = 0; e < d.episodes.size(); ++e) {
@@ -421,7 +499,8 @@ Status WriteLeRobotDataset(const LeRobotDataset& d, const fs::path& root,
   const fs::path staging = TempSibling(target);
   Status written;
   try {
-    StatusOr<Files> files = BuildFiles(d);
+    StatusOr<std::vector<WrittenVideo>> videos = WriteDatasetVideos(d, staging);
+    StatusOr<Files> files = videos.ok() ? BuildFiles(d, *videos) : videos.status();
     written = files.ok() ? WriteFiles(*files, staging) : files.status();
   } catch (const std::exception& e) {  // std::bad_alloc
     written = IoError(target.string() + ": " + e.what());

@@ -3,13 +3,16 @@
 // writer knows nothing of stages.
 //
 // Written: meta/info.json, meta/tasks.parquet (with the pandas index that LeRobot reads the task
-// strings from), meta/episodes/chunk-000/file-000.parquet, data/chunk-000/file-000.parquet, with
-// the five features every LeRobot dataset has (timestamp = frame_index / fps, frame_index,
-// episode_index, index, task_index) after the given ones. Not yet written: videos, stats.
+// strings from), meta/episodes/chunk-000/file-000.parquet (with each episode's place in the
+// videos and its stats), data/chunk-000/file-000.parquet, with the five features every LeRobot
+// dataset has (timestamp = frame_index / fps, frame_index, episode_index, index, task_index)
+// after the given ones, videos/<name>/chunk-000/file-000.mp4 per video, and meta/stats.json
+// (feature_stats.h; videos per channel in [0, 1], shape (3, 1, 1), as LeRobot has them).
 #pragma once
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -34,16 +37,32 @@ struct EpisodeData {
   std::vector<Column> columns;
 };
 
+// A camera stream, written as videos/<name>/chunk-000/file-000.mp4 holding every episode's frames
+// one after the other (mp4_writer.h), and declared as a feature of dtype "video".
+struct VideoSpec {
+  std::string name;  // e.g. "observation.images.agentview"; no '/'
+  int width = 0;     // even
+  int height = 0;    // even
+};
+
+// Episode `episode`'s frames of video `video`: length * height * width * 3 bytes, RGB, rows top
+// first. Called once per episode and video while the dataset is written, so that only one
+// episode's frames are in memory at a time.
+using VideoFrames = std::function<StatusOr<std::vector<uint8_t>>(size_t episode, size_t video)>;
+
 struct LeRobotDataset {
   double fps = 0;
   std::string robot_type;
   std::vector<FeatureSpec> features;  // the given ones, in order
   std::vector<EpisodeData> episodes;  // episode_index = position
+  std::vector<VideoSpec> videos;
+  VideoFrames video_frames;  // required when there are videos
 };
 
-// Checks fps (in (0, 1e6]), that there are episodes, feature names (unique, no '/', none of the
-// five defaults) and shapes, each episode's columns against the features (names, types, shapes,
-// rows) and the size bounds of parquet_table.h. Errors name the episode and feature.
+// Checks fps (in (0, 1e6]), that there are episodes, feature and video names (unique, no '/',
+// none of the five defaults) and shapes, video sizes (even, at most 16384), each episode's columns
+// against the features (names, types, shapes, rows) and the size bounds of parquet_table.h. Errors
+// name the episode and feature.
 [[nodiscard]] Status ValidateDataset(const LeRobotDataset& dataset);
 
 struct WriteDatasetOptions {

@@ -4,6 +4,7 @@
 #include <cstring>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <tuple>
 #include <utility>
 
 #include "pipeline/half.h"
@@ -14,6 +15,7 @@
 namespace giftprep::lerobot_export {
 namespace {
 
+namespace fs = std::filesystem;
 using nlohmann::json;
 
 constexpr int64_t kTokenWidth = 20;
@@ -34,6 +36,7 @@ struct Agreement {
   cache::DatasetShape shape;
   std::string rotation_layout;
   std::string resample;
+  std::vector<std::tuple<std::string, int, int>> cameras;  // name, width, height
 };
 
 Agreement AgreementOf(const EpisodeInputs& in) {
@@ -42,6 +45,7 @@ Agreement AgreementOf(const EpisodeInputs& in) {
               .rotation_layout = in.header.rotation_layout,
               .resample = in.header.resample};
   for (const auto& ee : in.doc.end_effectors) a.end_effectors.push_back(ee.name);
+  for (const auto& cam : in.doc.cameras) a.cameras.emplace_back(cam.name, cam.width, cam.height);
   return a;
 }
 
@@ -58,6 +62,7 @@ std::string Disagreement(const Agreement& a, const Agreement& b) {
   if (a.shape.teacher_id != b.shape.teacher_id) return "teacher_id";
   if (a.rotation_layout != b.rotation_layout) return "rotation_layout";
   if (a.resample != b.resample) return "resample";
+  if (a.cameras != b.cameras) return "cameras (names and sizes)";
   return "";
 }
 
@@ -104,13 +109,14 @@ json TokenNames() {
   return names;
 }
 
-std::vector<FeatureSpec> Features(const Agreement& a, ElementType geometry_type) {
+std::vector<FeatureSpec> Features(const Agreement& a, ElementType geometry_type,
+                                  int64_t action_width) {
   const auto V = static_cast<int64_t>(a.shape.views.size());
   const int64_t K = a.shape.slots;
   const auto [gh, gw] = a.shape.geometry_grid;
   const auto [mh, mw] = a.shape.goal_grid;
   const auto A = static_cast<int64_t>(a.end_effectors.size());
-  return {
+  std::vector<FeatureSpec> features = {
       {.name = kStateFeature,
        .type = ElementType::kFloat32,
        .shape = {A * kStatePerEndEffector},
@@ -152,6 +158,14 @@ std::vector<FeatureSpec> Features(const Agreement& a, ElementType geometry_type)
        .shape = {V, gh, gw},
        .info = {{"axes", {"view", "row", "col"}}}},
   };
+  if (action_width > 0) {
+    features.insert(features.begin() + 1,
+                    {.name = kActionFeature,
+                     .type = ElementType::kFloat32,
+                     .shape = {action_width},
+                     .info = {{"from", "the source's actions, the row of each kept frame"}}});
+  }
+  return features;
 }
 
 // --- columns ---
@@ -203,6 +217,19 @@ StatusOr<Column> ByteColumn(const FeatureSpec& f, const EpisodeInputs& in, const
   return c;
 }
 
+StatusOr<Column> ActionColumn(const FeatureSpec& f, const EpisodeInputs& in) {
+  Column c = EmptyColumnOf(f);
+  GP_ASSIGN_OR_RETURN(c.float32_values,
+                      in.frames.Read<float>("action", {in.doc.NumFrames(), f.shape[0]}));
+  for (size_t i = 0; i < c.float32_values.size(); ++i) {
+    if (!std::isfinite(c.float32_values[i])) {
+      return InvalidInput(in.frames.path().string() + ": action of frame " +
+                          std::to_string(static_cast<int64_t>(i) / f.shape[0]) + " is not finite");
+    }
+  }
+  return c;
+}
+
 StatusOr<Column> TokensColumn(const FeatureSpec& f, const EpisodeInputs& in) {
   const int64_t T = in.doc.NumFrames();
   Column c = EmptyColumnOf(f);
@@ -233,34 +260,91 @@ StatusOr<Column> GeometryColumn(const FeatureSpec& f, const EpisodeInputs& in) {
   return c;
 }
 
-StatusOr<EpisodeData> EpisodeColumns(const std::vector<FeatureSpec>& features,
-                                     const EpisodeInputs& in) {
+StatusOr<Column> FeatureColumn(const FeatureSpec& f, const EpisodeInputs& in) {
   const int64_t T = in.doc.NumFrames();
   const cache::CacheFileHeader& h = in.header;
   const auto V = static_cast<int64_t>(h.views.size());
-  EpisodeData ep{.task = in.doc.instruction, .length = T};
-  ep.columns.resize(features.size());
-  GP_ASSIGN_OR_RETURN(ep.columns[0], StateColumn(features[0], in));
-  GP_ASSIGN_OR_RETURN(ep.columns[1], ByteColumn(features[1], in, "goal/mask",
-                                                {T, V, h.goal_grid_height, h.goal_grid_width}));
-  GP_ASSIGN_OR_RETURN(ep.columns[2], TokensColumn(features[2], in));
-  GP_ASSIGN_OR_RETURN(ep.columns[3], ByteColumn(features[3], in, "affordance/valid", {T, h.slots}));
-  GP_ASSIGN_OR_RETURN(ep.columns[4], GeometryColumn(features[4], in));
-  GP_ASSIGN_OR_RETURN(ep.columns[5],
-                      ByteColumn(features[5], in, "geometry/valid",
-                                 {T, V, h.geometry_grid_height, h.geometry_grid_width}));
+  const std::string& name = f.name;
+  if (name == kStateFeature) return StateColumn(f, in);
+  if (name == kActionFeature) return ActionColumn(f, in);
+  if (name == kGoalMaskFeature) {
+    return ByteColumn(f, in, "goal/mask", {T, V, h.goal_grid_height, h.goal_grid_width});
+  }
+  if (name == kTokensFeature) return TokensColumn(f, in);
+  if (name == kTokensValidFeature) return ByteColumn(f, in, "affordance/valid", {T, h.slots});
+  if (name == kGeometryFeature) return GeometryColumn(f, in);
+  if (name == kGeometryValidFeature) {
+    return ByteColumn(f, in, "geometry/valid",
+                      {T, V, h.geometry_grid_height, h.geometry_grid_width});
+  }
+  return Internal("no column for feature " + name);
+}
+
+StatusOr<EpisodeData> EpisodeColumns(const std::vector<FeatureSpec>& features,
+                                     const EpisodeInputs& in) {
+  EpisodeData ep{.task = in.doc.instruction, .length = in.doc.NumFrames()};
+  for (const FeatureSpec& f : features) {
+    GP_ASSIGN_OR_RETURN(Column c, FeatureColumn(f, in));
+    ep.columns.push_back(std::move(c));
+  }
   return ep;
+}
+
+// The width of the actions every episode has, or 0 (with why in `note`) when some has none or
+// the widths differ.
+int64_t ActionWidth(const std::vector<std::pair<std::string, int64_t>>& widths, std::string& note) {
+  for (const auto& [id, w] : widths) {
+    if (w == 0) {
+      note = "action: not exported, " + id + " has no actions (recordings store none)";
+      return 0;
+    }
+    if (w != widths.front().second) {
+      note = "action: not exported, " + id + " has " + std::to_string(w) + " values per frame, " +
+             widths.front().first + " " + std::to_string(widths.front().second);
+      return 0;
+    }
+  }
+  return widths.empty() ? 0 : widths.front().second;
+}
+
+// Every camera of the episodes as a video, its frames read from each episode's views.safetensors
+// when the writer asks for them.
+void AddVideos(const Agreement& a, const std::vector<ExportEpisode>& episodes,
+               LeRobotDataset& dataset) {
+  std::vector<fs::path> views;
+  views.reserve(episodes.size());
+  for (const ExportEpisode& e : episodes)
+    views.push_back(e.episode_doc.parent_path() / "views.safetensors");
+  std::vector<std::string> cameras;
+  for (const auto& [name, width, height] : a.cameras) {
+    dataset.videos.push_back({.name = kImagesPrefix + name, .width = width, .height = height});
+    cameras.push_back(name);
+  }
+  std::vector<int64_t> lengths;
+  for (const EpisodeData& ep : dataset.episodes) lengths.push_back(ep.length);
+  // By value: the dataset moves after this returns.
+  dataset.video_frames = [views, cameras, lengths, specs = dataset.videos](
+                             size_t e, size_t v) -> StatusOr<std::vector<uint8_t>> {
+    GP_ASSIGN_OR_RETURN(SafetensorsFile file, SafetensorsFile::Open(views[e]));
+    return file.Read<uint8_t>(cameras[v] + "/rgb",
+                              {lengths[e], specs[v].height, specs[v].width, 3});
+  };
 }
 
 }  // namespace
 
-StatusOr<LeRobotDataset> BuildWorkspaceExport(const std::vector<ExportEpisode>& episodes) {
+StatusOr<WorkspaceExport> BuildWorkspaceExport(const std::vector<ExportEpisode>& episodes,
+                                               const ExportOptions& options) {
   if (episodes.empty()) return InvalidInput("no built episode to export");
   // Shapes first, from every header, so that the geometry dtype is known before any column.
   std::optional<Agreement> agreed;
   bool all_fp16 = true;
+  std::vector<std::pair<std::string, int64_t>> action_widths;
   for (const ExportEpisode& e : episodes) {
     GP_ASSIGN_OR_RETURN(EpisodeInputs in, OpenEpisode(e));
+    const auto action = in.frames.entries().find("action");
+    const bool has_action = action != in.frames.entries().end() && action->second.shape.size() == 2;
+    action_widths.emplace_back(e.episode_id, has_action ? action->second.shape[1] : 0);
     const Agreement a = AgreementOf(in);
     if (!agreed) agreed = a;
     if (const std::string field = Disagreement(*agreed, a); !field.empty()) {
@@ -272,15 +356,22 @@ StatusOr<LeRobotDataset> BuildWorkspaceExport(const std::vector<ExportEpisode>& 
       return InvalidInput(e.episode_id + ": excluded (" + *in.doc.excluded + ")");
     all_fp16 = all_fp16 && in.header.geometry_dtype == DType::kF16;
   }
-  LeRobotDataset dataset{.fps = agreed->fps};
-  dataset.features = Features(*agreed, all_fp16 ? ElementType::kFloat16 : ElementType::kFloat32);
+  WorkspaceExport out;
+  LeRobotDataset& dataset = out.dataset;
+  dataset.fps = agreed->fps;
+  std::string note;
+  const int64_t action_width = ActionWidth(action_widths, note);
+  if (!note.empty()) out.notes.push_back(note);
+  dataset.features =
+      Features(*agreed, all_fp16 ? ElementType::kFloat16 : ElementType::kFloat32, action_width);
   for (const ExportEpisode& e : episodes) {
     GP_ASSIGN_OR_RETURN(EpisodeInputs in, OpenEpisode(e));
     auto ep = EpisodeColumns(dataset.features, in);
     if (!ep.ok()) return ep.status().WithContext(e.episode_id);
     dataset.episodes.push_back(std::move(*ep));
   }
-  return dataset;
+  if (options.videos) AddVideos(*agreed, episodes, dataset);
+  return out;
 }
 
 }  // namespace giftprep::lerobot_export

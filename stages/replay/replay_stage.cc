@@ -491,14 +491,27 @@ StatusOr<std::unique_ptr<SafetensorsStreamWriter>> CreateViewsWriter(
   return SafetensorsStreamWriter::Create(path, specs, meta);
 }
 
+// The source's actions of the kept rows, as float32: what a policy trained on the episode outputs.
+std::vector<float> KeptActions(const Matrix& actions, const std::vector<int64_t>& kept) {
+  std::vector<float> out;
+  out.reserve(kept.size() * actions.cols);
+  for (int64_t row : kept) {
+    for (size_t c = 0; c < actions.cols; ++c) {
+      out.push_back(static_cast<float>(actions.at(static_cast<size_t>(row), c)));
+    }
+  }
+  return out;
+}
+
 Status WriteFrames(const fs::path& path, const ReplayedFrames& f, const std::vector<int64_t>& kept,
-                   const std::vector<float>& psnr_best, size_t E, size_t A, size_t V,
-                   const std::string& episode_id) {
+                   const Matrix& actions, const std::vector<float>& psnr_best, size_t E, size_t A,
+                   size_t V, const std::string& episode_id) {
   const auto Ti = static_cast<int64_t>(kept.size());
   const auto Ei = static_cast<int64_t>(E);
   const auto Ai = static_cast<int64_t>(A);
   const auto Vi = static_cast<int64_t>(V);
-  const std::vector<TensorView> tensors = {
+  const std::vector<float> kept_actions = KeptActions(actions, kept);
+  std::vector<TensorView> tensors = {
       MakeTensorView("frame_index", kept, {Ti}),
       MakeTensorView("time", f.time, {Ti}),
       MakeTensorView("world_from_entity", f.world_from_entity, {Ti, Ei, 7}),
@@ -510,6 +523,10 @@ Status WriteFrames(const fs::path& path, const ReplayedFrames& f, const std::vec
       MakeTensorView("cam_from_world", f.cam_from_world, {Ti, Vi, 3, 4}),
       MakeTensorView("intrinsics", f.intrinsics, {Vi, 3, 3}),
       MakeTensorView("psnr", psnr_best, {Ti, Vi})};
+  if (actions.cols > 0) {
+    tensors.push_back(
+        MakeTensorView("action", kept_actions, {Ti, static_cast<int64_t>(actions.cols)}));
+  }
   return WriteSafetensors(
       path, tensors,
       {{"schema", "giftprep.episode.frames"}, {"schema_version", "1"}, {"episode_id", episode_id}});
@@ -706,7 +723,7 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
 
   const ImageCheck image_check =
       SummarizeImageCheck(frames.psnr, T, views, stored.notes, opt.compare_stored_images);
-  GP_RETURN_IF_ERROR(WriteFrames(ctx.Output("frames.safetensors"), frames, kept,
+  GP_RETURN_IF_ERROR(WriteFrames(ctx.Output("frames.safetensors"), frames, kept, record.actions,
                                  image_check.psnr_best, E, A, V, ep.id));
   const Replayed replayed{record, model,       scene,    views,          selection,
                           frames, image_check, settings, renderer.get(), convention};

@@ -18,8 +18,9 @@
 namespace giftprep::replay {
 
 // 2: source.path relative to the workspace; 3: MuJoCo 3, the replaying and recording MuJoCo
-// versions and the GL renderer recorded; 4: episode.json version 2 (the typed EpisodeDoc).
-inline constexpr int kReplayCodeVersion = 4;
+// versions and the GL renderer recorded; 4: episode.json version 2 (the typed EpisodeDoc); 5: the
+// source's actions of the kept frames in frames.safetensors.
+inline constexpr int kReplayCodeVersion = 5;
 
 std::unique_ptr<Stage> MakeReplayStage();
 

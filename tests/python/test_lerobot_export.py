@@ -23,13 +23,26 @@ import unittest
 
 os.environ["HF_HUB_OFFLINE"] = "1"  # before lerobot / huggingface_hub read it
 
+import av
 import numpy as np
 import pyarrow.parquet as pq
 import torch
+import torchvision.io
 from PIL import Image
 from safetensors.numpy import load_file
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+# Debian's torchvision 0.14 decodes video with its own FFmpeg-based reader, which has no
+# `container` attribute; lerobot 0.4.4 (written against torchvision >= 0.21) closes
+# `reader.container` after reading with its "pyav" backend. This stand-in lets lerobot's own
+# decoding path (seek, timestamps, tolerance) run on torchvision 0.14; nothing else is changed.
+if not hasattr(torchvision.io.VideoReader, "container"):
+    class _NoContainer:
+        def close(self):
+            pass
+
+    torchvision.io.VideoReader.container = _NoContainer()
 
 SOURCE_DIR = pathlib.Path(os.environ.get("GIFTPREP_SOURCE_DIR", pathlib.Path(__file__).parents[2]))
 BINARY_DIR = pathlib.Path(os.environ.get("GIFTPREP_BINARY_DIR", SOURCE_DIR / "build"))
@@ -61,6 +74,11 @@ def tree(root: pathlib.Path) -> dict[str, bytes]:
             if p.is_file()}
 
 
+def psnr(a: np.ndarray, b: np.ndarray) -> float:
+    mse = np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)
+    return float("inf") if mse == 0 else 10 * np.log10(255.0 ** 2 / mse)
+
+
 def load(root: pathlib.Path, **kwargs) -> LeRobotDataset:
     return LeRobotDataset("giftprep/export", root=root, **kwargs)
 
@@ -79,8 +97,8 @@ class WorkspaceExport(unittest.TestCase):
         cls.real = cls.tmp / "real"
         run([GIFTPREP, "-w", cls.world, "export", "lerobot", cls.sim, "-e", SIM_EPISODES,
              "--progress", "plain"])
-        run([GIFTPREP, "-w", cls.world, "export", "lerobot", cls.real, "-e", REAL_EPISODES,
-             "--progress", "plain"])
+        cls.real_export = run([GIFTPREP, "-w", cls.world, "export", "lerobot", cls.real, "-e",
+                               REAL_EPISODES, "--progress", "plain"])
         cls.index = json.loads((cls.world / "out" / "cache" / "index.json").read_text())
 
     @classmethod
@@ -94,12 +112,12 @@ class WorkspaceExport(unittest.TestCase):
     def cache_file(self, entry):
         return load_file(str(self.world / "out" / "cache" / entry["path"]))
 
-    def artifact(self, episode_id):
+    def artifact(self, episode_id, tensors="frames"):
         for stage in ("replay", "ingest"):
             folder = self.world / "out" / stage / episode_id
             if folder.is_dir():
                 return (json.loads((folder / "episode.json").read_text()),
-                        load_file(str(folder / "frames.safetensors")))
+                        load_file(str(folder / f"{tensors}.safetensors")))
         raise AssertionError(f"no episode artifact for {episode_id}")
 
     # ------------------------------------------------------------------ what LeRobot loads
@@ -115,6 +133,8 @@ class WorkspaceExport(unittest.TestCase):
         expected_keys = set(info["features"]) | {"task"}
         self.assertEqual(set(item), expected_keys)
         for name, feature in info["features"].items():
+            if feature["dtype"] == "video":
+                continue  # in videos/, not in the data files
             # The stored type is the declared one; Hugging Face's torch formatting widens
             # integers to int64 and floats to float32 on the way to a tensor.
             stored = ds.hf_dataset.features[name]
@@ -147,6 +167,7 @@ class WorkspaceExport(unittest.TestCase):
             pose = frames["world_from_ee"][k].astype(np.float32)
             np.testing.assert_array_equal(state[:7], pose[0])
             self.assertEqual(state[7], frames["closure"][k][0])
+            np.testing.assert_array_equal(item["action"].numpy(), frames["action"][k])
 
     def test_delta_timestamps_on_a_gift_feature(self):
         dt = 1.0 / 20
@@ -182,6 +203,60 @@ class WorkspaceExport(unittest.TestCase):
             self.assertIn(f"stats/observation.gift.goal_mask/{stat}", episodes.column_names)
         first = episodes.column("stats/frame_index/max").to_pylist()[0]
         self.assertEqual(first, [episodes.column("length").to_pylist()[0] - 1])
+
+    def test_videos_hold_every_cameras_frames_where_lerobot_looks_for_them(self):
+        info = json.loads((self.sim / "meta" / "info.json").read_text())
+        cameras = ["agentview", "robot0_eye_in_hand"]
+        for camera in cameras:
+            feature = info["features"][f"observation.images.{camera}"]
+            self.assertEqual(feature["dtype"], "video")
+            self.assertEqual(feature["shape"], [128, 128, 3])
+            self.assertEqual(feature["info"]["video.codec"], "h264")
+        ds = load(self.sim)
+        entries = self.cached(["libero/pick_place/", "libero/open_drawer/"])
+        episode = 3
+        start = sum(e["frames"] for e in entries[:episode])
+        _, views = self.artifact(entries[episode]["episode_id"], "views")
+        for k in (0, 7, entries[episode]["frames"] - 1):
+            item = ds[start + k]
+            for camera in cameras:
+                frame = item[f"observation.images.{camera}"]
+                self.assertEqual(tuple(frame.shape), (3, 128, 128))
+                decoded = (frame.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+                self.assertGreater(psnr(decoded, views[f"{camera}/rgb"][k]), 30.0,
+                                   f"{camera} frame {k}")
+        stats = ds.meta.stats["observation.images.agentview"]
+        self.assertEqual(stats["mean"].shape, (3, 1, 1))
+        self.assertEqual(stats["count"].tolist(), [len(ds)])
+
+    def test_a_video_file_decodes_to_every_frame_in_order(self):
+        # PyAV (FFmpeg) on its own: one file, every episode's frames, pts k / fps.
+        path = self.sim / "videos" / "observation.images.agentview" / "chunk-000" / "file-000.mp4"
+        with av.open(str(path)) as container:
+            frames = [(f.pts * f.time_base, f.to_ndarray(format="rgb24"))
+                      for f in container.decode(video=0)]
+        entries = self.cached(["libero/pick_place/", "libero/open_drawer/"])
+        self.assertEqual(len(frames), sum(e["frames"] for e in entries))
+        self.assertEqual([float(t) for t, _ in frames[:3]], [0.0, 0.05, 0.1])
+        worst = float("inf")
+        start = 0
+        for entry in entries:
+            _, views = self.artifact(entry["episode_id"], "views")
+            rgb = views["agentview/rgb"]
+            for k in range(entry["frames"]):
+                worst = min(worst, psnr(frames[start + k][1], rgb[k]))
+            start += entry["frames"]
+        print(f"\nagentview H.264: worst frame PSNR {worst:.1f} dB over {start} frames",
+              file=sys.stderr)
+        self.assertGreater(worst, 30.0)  # yuv420p halves colour resolution
+        self.assertTrue(np.isfinite(worst))  # lossy, as LeRobot's videos are
+
+    def test_actions_only_where_every_episode_has_them(self):
+        sim = json.loads((self.sim / "meta" / "info.json").read_text())["features"]
+        self.assertEqual(sim["action"]["shape"], [7])  # robosuite's OSC: 6 + gripper
+        real = json.loads((self.real / "meta" / "info.json").read_text())["features"]
+        self.assertNotIn("action", real)
+        self.assertIn("action: not exported, real/demo_0 has no actions", self.real_export.stderr)
 
     # ------------------------------------------------------------------ re-annotation
 

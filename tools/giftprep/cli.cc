@@ -655,6 +655,9 @@ int RunCommand(int argc, char** argv, Registry& registry) {
       ->allow_extra_args(false);
   export_cmd->add_flag("--replace", export_args.replace,
                        "replace the LeRobot dataset at OUT (any other existing OUT is refused)");
+  bool export_no_videos = false;
+  export_cmd->add_flag("--no-videos", export_no_videos,
+                       "leave the cameras' RGB out (no videos/ folder, no image features)");
   export_cmd->add_option("-j,--jobs", export_args.jobs,
                          "episodes in parallel (default: make.jobs)");
   export_cmd->add_flag("--wait", export_args.wait, "wait for the workspace lock");
@@ -663,8 +666,9 @@ int RunCommand(int argc, char** argv, Registry& registry) {
       ->capture_default_str();
   export_cmd->footer(
       "Builds what the training cache needs (like `make -k cache_index`), then writes every\n"
-      "cached episode's kept frames, instruction, end-effector state and GIFT targets (goal\n"
-      "masks, affordance tokens, teacher features, with validity) as one LeRobot v3.0 dataset:\n"
+      "cached episode's kept frames, instruction, end-effector state, actions, cameras (MP4,\n"
+      "H.264) and GIFT targets (goal masks, affordance tokens, teacher features, with\n"
+      "validity) as one LeRobot v3.0 dataset:\n"
       "load it with LeRobotDataset(repo_id, root=OUT). OUT is written whole or not at all.\n"
       "Exit codes: 0 written, 1 written without the episodes that failed to build (named),\n"
       "2 bad input, 3 workspace locked.\n"
@@ -702,6 +706,7 @@ int RunCommand(int argc, char** argv, Registry& registry) {
   if (*export_cmd) {
     export_args.tty_progress =
         export_progress == "bar" || (export_progress == "auto" && ::isatty(2));
+    export_args.videos = !export_no_videos;
     return cli::ExportLeRobot(common.workspace, export_args, registry);
   }
   if (*schema) {

@@ -100,26 +100,28 @@ int ExportLeRobot(const std::string& workspace, const ExportArgs& a, Registry& r
     ++failed;
     std::cerr << "export: left out " << f.episode_id << " (failed: " << f.error << ")\n";
   }
-  auto dataset = lerobot_export::BuildWorkspaceExport(episodes);
-  if (!dataset.ok()) {
-    if (dataset.status().message().find("one shape per feature") != std::string::npos) {
+  auto built = lerobot_export::BuildWorkspaceExport(episodes, {.videos = a.videos});
+  if (!built.ok()) {
+    if (built.status().message().find("one shape per feature") != std::string::npos) {
       std::cerr << "export: choose episodes of one kind with -e (e.g. -e 'libero/pick_place/*')\n";
     }
-    return Fail(dataset.status());
+    return Fail(built.status());
   }
-  if (Status s = lerobot_export::WriteLeRobotDataset(*dataset, a.out, {.replace = a.replace});
+  for (const std::string& note : built->notes) std::cerr << "export: " << note << "\n";
+  const lerobot_export::LeRobotDataset& dataset = built->dataset;
+  if (Status s = lerobot_export::WriteLeRobotDataset(dataset, a.out, {.replace = a.replace});
       !s.ok()) {
     return Fail(s);
   }
   int64_t frames = 0;
-  for (const auto& e : dataset->episodes) frames += e.length;
+  for (const auto& e : dataset.episodes) frames += e.length;
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   char line[256];
   std::snprintf(line, sizeof(line),
                 "export: %zu episodes, %lld frames to %s (LeRobot v3.0; %zu failed to build, "
                 "left out; %.2f s)\n",
-                dataset->episodes.size(), static_cast<long long>(frames), a.out.c_str(), failed,
+                dataset.episodes.size(), static_cast<long long>(frames), a.out.c_str(), failed,
                 seconds);
   std::cout << line;
   return failed == 0 ? 0 : 1;

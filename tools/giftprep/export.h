@@ -17,6 +17,7 @@ struct ExportArgs {
   // dataset has one shape per feature, so episodes of different robots go to different ones.
   std::vector<std::string> episodes;
   bool replace = false;  // replace a LeRobot dataset already at `out`
+  bool videos = true;    // the cameras' RGB as MP4 videos
   int jobs = 0;
   bool wait = false;
   bool tty_progress = false;

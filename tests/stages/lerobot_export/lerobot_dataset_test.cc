@@ -3,10 +3,12 @@
 #include <gtest/gtest.h>
 #include <sys/resource.h>
 
+#include <array>
 #include <csignal>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "tests/support/process.h"
@@ -244,6 +246,93 @@ TEST(LeRobotDataset, ReplaceSwapsADatasetAndRefusesAnythingElse) {
   EXPECT_FALSE(not_dataset.ok());
   EXPECT_NE(not_dataset.message().find("not a LeRobot dataset"), std::string::npos);
   EXPECT_EQ(ReadText(other / "a.txt"), "mine");
+}
+
+// The sample dataset with one 4x2 video: episode 0 all (10, 20, 30), episode 1 all (200, 100, 0).
+LeRobotDataset WithVideo() {
+  LeRobotDataset d = SampleDataset();
+  d.videos = {{.name = "observation.images.cam", .width = 4, .height = 2}};
+  d.video_frames = [](size_t e, size_t) -> StatusOr<std::vector<uint8_t>> {
+    const std::array<uint8_t, 3> rgb =
+        e == 0 ? std::array<uint8_t, 3>{10, 20, 30} : std::array<uint8_t, 3>{200, 100, 0};
+    std::vector<uint8_t> frames;
+    for (int i = 0; i < (e == 0 ? 3 : 4) * 8; ++i)
+      frames.insert(frames.end(), rgb.begin(), rgb.end());
+    return frames;
+  };
+  return d;
+}
+
+TEST(LeRobotDataset, WritesVideosWithTheirPlaceInTheFileAndPerChannelStats) {
+  TempDir dir;
+  const fs::path root = dir.path() / "ds";
+  const Status s = WriteLeRobotDataset(WithVideo(), root);
+  ASSERT_TRUE(s.ok()) << s.message();
+  const json info = json::parse(ReadText(root / "meta/info.json"));
+  EXPECT_EQ(info["video_path"],
+            "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4");
+  const json& cam = info["features"]["observation.images.cam"];
+  EXPECT_EQ(cam["dtype"], "video");
+  EXPECT_EQ(cam["shape"], json::parse("[2, 4, 3]"));
+  EXPECT_EQ(cam["info"]["video.codec"], "h264");
+  const json stats = json::parse(ReadText(root / "meta/stats.json"));
+  const json& mean = stats["observation.images.cam"]["mean"];
+  ASSERT_EQ(mean.size(), 3u);  // (3, 1, 1)
+  EXPECT_NEAR(mean[0][0][0].get<double>(), (3 * 10 + 4 * 200) / 7.0 / 255, 1e-12);
+  EXPECT_NEAR(mean[2][0][0].get<double>(), 3 * 30 / 7.0 / 255, 1e-12);
+  EXPECT_EQ(stats["observation.images.cam"]["count"], json::parse("[7]"));
+  const fs::path script = dir.path() / "read.py";
+  WriteText(script, R"(import json, sys
+import av
+import pyarrow.parquet as pq
+root = sys.argv[1]
+t = pq.read_table(root + "/meta/episodes/chunk-000/file-000.parquet").to_pydict()
+with av.open(root + "/videos/observation.images.cam/chunk-000/file-000.mp4") as c:
+    frames = [(float(f.pts * f.time_base), f.to_ndarray(format="rgb24")[0, 0].tolist())
+              for f in c.decode(video=0)]
+print(json.dumps({"from": t["videos/observation.images.cam/from_timestamp"],
+                  "to": t["videos/observation.images.cam/to_timestamp"],
+                  "q50": t["stats/observation.images.cam/q50"], "frames": frames}))
+)");
+  const auto r = RunCommand({ProjectPython(), script.string(), root.string()});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json got = json::parse(r.out);
+  EXPECT_EQ(got["from"], json::parse("[0.0, 0.15]"));
+  EXPECT_EQ(got["to"], json::parse("[0.15, 0.35]"));
+  EXPECT_NEAR(got["q50"][1][0][0][0].get<double>(), 200 / 255.0, 1e-12);  // episode 1, red
+  ASSERT_EQ(got["frames"].size(), 7u);
+  EXPECT_NEAR(got["frames"][6][0].get<double>(), 0.3, 1e-9);
+  for (int k = 0; k < 7; ++k) {
+    const int want = k < 3 ? 10 : 200;
+    EXPECT_NEAR(got["frames"][k][1][0].get<int>(), want, 6) << "frame " << k;
+  }
+}
+
+TEST(LeRobotDataset, BadVideosNameTheVideoAndWriteNothing) {
+  TempDir dir;
+  const fs::path root = dir.path() / "ds";
+  LeRobotDataset odd = WithVideo();
+  odd.videos[0].width = 5;
+  Status s = WriteLeRobotDataset(odd, root);
+  EXPECT_NE(s.message().find("video 'observation.images.cam': 5x2 is not an even size"),
+            std::string::npos)
+      << s.message();
+  LeRobotDataset short_frames = WithVideo();
+  short_frames.video_frames = [](size_t, size_t) -> StatusOr<std::vector<uint8_t>> {
+    return std::vector<uint8_t>(10);
+  };
+  s = WriteLeRobotDataset(short_frames, root);
+  EXPECT_NE(s.message().find("video 'observation.images.cam', episode 0: 10 bytes"),
+            std::string::npos)
+      << s.message();
+  LeRobotDataset failing = WithVideo();
+  failing.video_frames = [](size_t, size_t) -> StatusOr<std::vector<uint8_t>> {
+    return NotFound("views.safetensors: no such file");
+  };
+  s = WriteLeRobotDataset(failing, root);
+  EXPECT_NE(s.message().find("views.safetensors: no such file"), std::string::npos) << s.message();
+  EXPECT_FALSE(fs::exists(root));
+  EXPECT_TRUE(fs::is_empty(dir.path())) << "left behind in " << dir.path();
 }
 
 }  // namespace

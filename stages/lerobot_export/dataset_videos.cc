@@ -1,0 +1,131 @@
+#include "stages/lerobot_export/dataset_videos.h"
+
+#include <array>
+#include <cmath>
+
+#include "pipeline/fs.h"
+#include "stages/lerobot_export/mp4_writer.h"
+
+namespace giftprep::lerobot_export {
+namespace {
+
+namespace fs = std::filesystem;
+using Histogram = std::array<std::array<int64_t, 256>, 3>;
+
+// The value of rank `rank` (0-based) among the histogram's values.
+int ValueAtRank(const std::array<int64_t, 256>& counts, int64_t rank) {
+  int64_t seen = 0;
+  for (int v = 0; v < 256; ++v) {
+    seen += counts[static_cast<size_t>(v)];
+    if (seen > rank) return v;
+  }
+  return 255;
+}
+
+double Quantile(const std::array<int64_t, 256>& counts, int64_t n, double q) {
+  const double position = q * static_cast<double>(n - 1);
+  const auto below = static_cast<int64_t>(std::floor(position));
+  const double fraction = position - static_cast<double>(below);
+  const int lo = ValueAtRank(counts, below);
+  const int hi = fraction > 0 ? ValueAtRank(counts, below + 1) : lo;
+  return (lo + fraction * (hi - lo)) / 255.0;
+}
+
+void AddToHistogram(const std::vector<uint8_t>& rgb, Histogram& h) {
+  for (size_t i = 0; i + 2 < rgb.size(); i += 3) {
+    ++h[0][rgb[i]];
+    ++h[1][rgb[i + 1]];
+    ++h[2][rgb[i + 2]];
+  }
+}
+
+// One video over every episode.
+StatusOr<WrittenVideo> WriteVideo(const LeRobotDataset& d, size_t v, const fs::path& path) {
+  const VideoSpec& spec = d.videos[v];
+  GP_ASSIGN_OR_RETURN(
+      auto writer,
+      Mp4Writer::Create(path, {.width = spec.width, .height = spec.height, .fps = d.fps}));
+  const size_t frame_bytes = static_cast<size_t>(spec.width) * static_cast<size_t>(spec.height) * 3;
+  WrittenVideo out;
+  Histogram all{};
+  for (size_t e = 0; e < d.episodes.size(); ++e) {
+    const std::string what = "video '" + spec.name + "', episode " + std::to_string(e);
+    auto frames = d.video_frames(e, v);
+    if (!frames.ok()) return frames.status().WithContext(what);
+    const auto length = static_cast<size_t>(d.episodes[e].length);
+    if (frames->size() != length * frame_bytes) {
+      return InvalidInput(what + ": " + std::to_string(frames->size()) + " bytes of frames for " +
+                          std::to_string(length) + " frames of " + std::to_string(spec.width) +
+                          "x" + std::to_string(spec.height) + " RGB");
+    }
+    out.from_s.push_back(static_cast<double>(writer->frames()) / d.fps);
+    for (size_t k = 0; k < length; ++k) {
+      GP_RETURN_IF_ERROR(writer->AddFrame(frames->data() + k * frame_bytes));
+    }
+    out.to_s.push_back(static_cast<double>(writer->frames()) / d.fps);
+    Histogram h{};
+    AddToHistogram(*frames, h);
+    for (size_t c = 0; c < 3; ++c) {
+      for (size_t i = 0; i < 256; ++i) all[c][i] += h[c][i];
+    }
+    out.per_episode.push_back(ChannelStats(h, static_cast<int64_t>(length)));
+  }
+  GP_RETURN_IF_ERROR(writer->Finish());
+  out.dataset = ChannelStats(all, writer->frames());
+  return out;
+}
+
+}  // namespace
+
+std::string VideoFilePath(const std::string& name) {
+  return "videos/" + name + "/chunk-000/file-000.mp4";
+}
+
+FeatureStats ChannelStats(const Histogram& histogram, int64_t frames) {
+  FeatureStats s;
+  s.count = frames;
+  for (const auto& counts : histogram) {
+    int64_t n = 0;
+    double sum = 0;
+    double sum_sq = 0;
+    int lo = -1;
+    int hi = 0;
+    for (int v = 0; v < 256; ++v) {
+      const int64_t c = counts[static_cast<size_t>(v)];
+      if (c == 0) continue;
+      if (lo < 0) lo = v;
+      hi = v;
+      n += c;
+      const double x = v / 255.0;
+      sum += static_cast<double>(c) * x;
+      sum_sq += static_cast<double>(c) * x * x;
+    }
+    const double mean = n > 0 ? sum / static_cast<double>(n) : 0;
+    const double variance = n > 0 ? sum_sq / static_cast<double>(n) - mean * mean : 0;
+    s.min.push_back(std::max(lo, 0) / 255.0);
+    s.max.push_back(hi / 255.0);
+    s.mean.push_back(mean);
+    s.std.push_back(std::sqrt(std::max(0.0, variance)));
+    const bool any = n > 0;
+    s.q01.push_back(any ? Quantile(counts, n, 0.01) : 0);
+    s.q10.push_back(any ? Quantile(counts, n, 0.10) : 0);
+    s.q50.push_back(any ? Quantile(counts, n, 0.50) : 0);
+    s.q90.push_back(any ? Quantile(counts, n, 0.90) : 0);
+    s.q99.push_back(any ? Quantile(counts, n, 0.99) : 0);
+  }
+  return s;
+}
+
+StatusOr<std::vector<WrittenVideo>> WriteDatasetVideos(const LeRobotDataset& d,
+                                                       const fs::path& root) {
+  std::vector<WrittenVideo> out;
+  for (size_t v = 0; v < d.videos.size(); ++v) {
+    const fs::path path = root / VideoFilePath(d.videos[v].name);
+    GP_RETURN_IF_ERROR(MakeDirs(path.parent_path()));
+    GP_ASSIGN_OR_RETURN(WrittenVideo written, WriteVideo(d, v, path));
+    out.push_back(std::move(written));
+  }
+  return out;
+}
+
+}  // namespace giftprep::lerobot_export

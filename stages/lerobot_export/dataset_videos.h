@@ -1,0 +1,37 @@
+// The videos of a LeRobot dataset: one MP4 file per video holding every episode's frames in
+// order (frame k of episode e at (episode e's first frame index in the dataset + k) / fps), and
+// the per-channel stats of the frames as LeRobot keeps them for a video feature (values / 255).
+// A part of lerobot_dataset.cc's writer.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "pipeline/status.h"
+#include "stages/lerobot_export/feature_stats.h"
+#include "stages/lerobot_export/lerobot_dataset.h"
+
+namespace giftprep::lerobot_export {
+
+// Relative to the dataset root: videos/<name>/chunk-000/file-000.mp4.
+std::string VideoFilePath(const std::string& name);
+
+struct WrittenVideo {
+  std::vector<double> from_s;             // per episode: where it starts in the file, seconds
+  std::vector<double> to_s;               // where it ends (exclusive)
+  std::vector<FeatureStats> per_episode;  // width 3 (R, G, B), in [0, 1]
+  FeatureStats dataset;
+};
+
+// Writes every video of `dataset` under `root`, asking dataset.video_frames for each episode's
+// frames. Exact stats (over every pixel; LeRobot samples frames): from per-channel histograms.
+// Errors name the video and episode.
+[[nodiscard]] StatusOr<std::vector<WrittenVideo>> WriteDatasetVideos(
+    const LeRobotDataset& dataset, const std::filesystem::path& root);
+
+// The stats of frames (n * 3 interleaved bytes) per channel, in [0, 1]; `frames` is the count.
+// Quantiles are exact ('linear' between order statistics), from 256-bin histograms.
+FeatureStats ChannelStats(const std::array<std::array<int64_t, 256>, 3>& histogram, int64_t frames);
+
+}  // namespace giftprep::lerobot_export
