@@ -222,4 +222,38 @@ std::vector<Column> StatsColumns(const std::string& feature,
   return columns;
 }
 
+StatusOr<FeatureStats> AggregateStats(const std::vector<FeatureStats>& parts) {
+  if (parts.empty()) return InvalidInput("no stats to aggregate");
+  const size_t width = parts.front().mean.size();
+  FeatureStats out = parts.front();
+  int64_t total = 0;
+  for (const FeatureStats& p : parts) {
+    if (p.mean.size() != width) return InvalidInput("stats of different widths to aggregate");
+    total += p.count;
+  }
+  out.count = total;
+  for (size_t i = 0; i < width; ++i) {
+    double mean = 0;
+    for (const FeatureStats& p : parts) {
+      mean += static_cast<double>(p.count) * p.mean[i];
+      out.min[i] = std::min(out.min[i], p.min[i]);
+      out.max[i] = std::max(out.max[i], p.max[i]);
+    }
+    mean = total > 0 ? mean / static_cast<double>(total) : 0;
+    double variance = 0;
+    for (const FeatureStats& p : parts) {
+      const double delta = p.mean[i] - mean;
+      variance += static_cast<double>(p.count) * (p.std[i] * p.std[i] + delta * delta);
+    }
+    out.mean[i] = mean;
+    out.std[i] = total > 0 ? std::sqrt(variance / static_cast<double>(total)) : 0;
+    for (StatMember q : kQuantileMembers) {
+      double weighted = 0;
+      for (const FeatureStats& p : parts) weighted += static_cast<double>(p.count) * (p.*q)[i];
+      (out.*q)[i] = total > 0 ? weighted / static_cast<double>(total) : 0;
+    }
+  }
+  return out;
+}
+
 }  // namespace giftprep::lerobot_export

@@ -49,4 +49,10 @@ nlohmann::ordered_json StatsToJson(const FeatureStats& stats);
 std::vector<Column> StatsColumns(const std::string& feature,
                                  const std::vector<FeatureStats>& per_episode);
 
+// The stats of several parts (episodes) from theirs, as LeRobot's aggregate_stats combines them:
+// min and max over the parts, mean weighted by count, std by the parallel-variance formula (both
+// exact), and each quantile the count-weighted mean of the parts' (an estimate: quantiles do
+// not combine). The parts must share one width; none is an error.
+[[nodiscard]] StatusOr<FeatureStats> AggregateStats(const std::vector<FeatureStats>& parts);
+
 }  // namespace giftprep::lerobot_export

@@ -25,7 +25,6 @@ using nlohmann::ordered_json;
 
 constexpr const char* kCodebaseVersion = "v3.0";
 constexpr int kChunksSize = 1000;
-constexpr int kDataFileSizeMb = 100;
 constexpr int kVideoFileSizeMb = 200;
 constexpr const char* kDataPath = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
 constexpr const char* kVideoPath =
@@ -46,20 +45,6 @@ Column EmptyColumn(const FeatureSpec& f) {
   return c;
 }
 
-void Append(const Column& from, Column& to) {
-  to.int64_values.insert(to.int64_values.end(), from.int64_values.begin(), from.int64_values.end());
-  to.float32_values.insert(to.float32_values.end(), from.float32_values.begin(),
-                           from.float32_values.end());
-  to.float64_values.insert(to.float64_values.end(), from.float64_values.begin(),
-                           from.float64_values.end());
-  to.bool_values.insert(to.bool_values.end(), from.bool_values.begin(), from.bool_values.end());
-  to.string_values.insert(to.string_values.end(), from.string_values.begin(),
-                          from.string_values.end());
-  to.uint8_values.insert(to.uint8_values.end(), from.uint8_values.begin(), from.uint8_values.end());
-  to.float16_values.insert(to.float16_values.end(), from.float16_values.begin(),
-                           from.float16_values.end());
-}
-
 Column Int64Column(std::string name, std::vector<int64_t> values) {
   Column c{.name = std::move(name), .type = ElementType::kInt64};
   c.int64_values = std::move(values);
@@ -76,65 +61,31 @@ std::vector<std::string> Tasks(const LeRobotDataset& d) {
   return tasks;
 }
 
-// The five default features' columns of every episode, in kDefaultFeatures order.
-std::vector<std::vector<Column>> DefaultColumns(const LeRobotDataset& d,
-                                                const std::vector<std::string>& tasks) {
-  std::map<std::string, int64_t> task_of;
-  for (size_t i = 0; i < tasks.size(); ++i) task_of[tasks[i]] = static_cast<int64_t>(i);
-  std::vector<std::vector<Column>> out;
-  int64_t index = 0;
-  for (size_t e = 0; e < d.episodes.size(); ++e) {
-    const EpisodeData& ep = d.episodes[e];
-    Column timestamp{.name = "timestamp", .type = ElementType::kFloat32};
-    std::vector<int64_t> frame_index;
-    std::vector<int64_t> episode_index;
-    std::vector<int64_t> global_index;
-    std::vector<int64_t> task_index;
-    for (int64_t k = 0; k < ep.length; ++k) {
-      timestamp.float32_values.push_back(static_cast<float>(static_cast<double>(k) / d.fps));
-      frame_index.push_back(k);
-      episode_index.push_back(static_cast<int64_t>(e));
-      global_index.push_back(index++);
-      task_index.push_back(task_of.at(ep.task));
-    }
-    std::vector<Column> columns;
-    columns.push_back(std::move(timestamp));
-    columns.push_back(Int64Column("frame_index", std::move(frame_index)));
-    columns.push_back(Int64Column("episode_index", std::move(episode_index)));
-    columns.push_back(Int64Column("index", std::move(global_index)));
-    columns.push_back(Int64Column("task_index", std::move(task_index)));
-    out.push_back(std::move(columns));
+// Episode e's columns of the five default features, in kDefaultFeatures order; its frames are
+// rows [first_index, first_index + length) of the dataset.
+std::vector<Column> DefaultColumns(const LeRobotDataset& d, size_t e, int64_t first_index,
+                                   int64_t task_index) {
+  const int64_t length = d.episodes[e].length;
+  Column timestamp{.name = "timestamp", .type = ElementType::kFloat32};
+  std::vector<int64_t> frame_index;
+  std::vector<int64_t> global_index;
+  for (int64_t k = 0; k < length; ++k) {
+    timestamp.float32_values.push_back(static_cast<float>(static_cast<double>(k) / d.fps));
+    frame_index.push_back(k);
+    global_index.push_back(first_index + k);
   }
-  return out;
+  std::vector<Column> columns;
+  columns.push_back(std::move(timestamp));
+  columns.push_back(Int64Column("frame_index", std::move(frame_index)));
+  columns.push_back(
+      Int64Column("episode_index", std::vector<int64_t>(length, static_cast<int64_t>(e))));
+  columns.push_back(Int64Column("index", std::move(global_index)));
+  columns.push_back(Int64Column("task_index", std::vector<int64_t>(length, task_index)));
+  return columns;
 }
 
-// Every episode's columns, given features then defaults: the rows of the data table and what
-// the stats are computed from.
-std::vector<std::vector<const Column*>> EpisodeColumns(
-    const LeRobotDataset& d, const std::vector<std::vector<Column>>& defaults) {
-  std::vector<std::vector<const Column*>> out(d.episodes.size());
-  for (size_t e = 0; e < d.episodes.size(); ++e) {
-    for (const Column& c : d.episodes[e].columns) out[e].push_back(&c);
-    for (const Column& c : defaults[e]) out[e].push_back(&c);
-  }
-  return out;
-}
-
-Table DataTable(const LeRobotDataset& d, const std::vector<std::vector<const Column*>>& episodes) {
-  Table t;
-  for (const FeatureSpec& f : d.features) t.columns.push_back(EmptyColumn(f));
-  for (size_t c = d.features.size(); c < episodes.front().size(); ++c) {
-    t.columns.push_back(
-        Column{.name = episodes.front()[c]->name, .type = episodes.front()[c]->type});
-  }
-  for (const auto& columns : episodes) {
-    for (size_t c = 0; c < columns.size(); ++c) Append(*columns[c], t.columns[c]);
-  }
-  return t;
-}
-
-// Per feature (given and default, strings skipped): each episode's stats, and the dataset's
-// over all frames (exact, where LeRobot aggregates the episodes' estimates).
+// Per feature (given and default, strings skipped; then the videos): each episode's stats, and
+// the dataset's, aggregated from them as LeRobot aggregates.
 struct DatasetStats {
   std::vector<std::string> features;
   std::vector<std::vector<FeatureStats>> per_episode;  // [feature][episode]
@@ -158,28 +109,6 @@ ordered_json NestChannels(ordered_json stats) {
     ordered_json nested = ordered_json::array();
     for (const auto& v : value) nested.push_back({{v}});
     value = std::move(nested);
-  }
-  return stats;
-}
-
-StatusOr<DatasetStats> ComputeDatasetStats(
-    const std::vector<std::vector<const Column*>>& episodes) {
-  DatasetStats stats;
-  for (size_t c = 0; c < episodes.front().size(); ++c) {
-    const Column& first = *episodes.front()[c];
-    if (first.type == ElementType::kString) continue;
-    std::vector<const Column*> parts;
-    std::vector<FeatureStats> per_episode;
-    for (size_t e = 0; e < episodes.size(); ++e) {
-      parts.push_back(episodes[e][c]);
-      auto s = ComputeStats(std::span<const Column* const>(&episodes[e][c], 1));
-      if (!s.ok()) return s.status().WithContext("episode " + std::to_string(e));
-      per_episode.push_back(std::move(*s));
-    }
-    GP_ASSIGN_OR_RETURN(FeatureStats all, ComputeStats(parts));
-    stats.features.push_back(first.name);
-    stats.per_episode.push_back(std::move(per_episode));
-    stats.dataset.push_back(std::move(all));
   }
   return stats;
 }
@@ -212,8 +141,16 @@ void AddVideoColumns(const LeRobotDataset& d, const std::vector<WrittenVideo>& v
   }
 }
 
-Table EpisodesTable(const LeRobotDataset& d, const DatasetStats& stats,
+// Where the data files put each episode, and its stats.
+struct DataFiles {
+  std::vector<int64_t> chunk_index;  // per episode
+  std::vector<int64_t> file_index;
+  DatasetStats stats;
+};
+
+Table EpisodesTable(const LeRobotDataset& d, const DataFiles& data,
                     const std::vector<WrittenVideo>& videos) {
+  const DatasetStats& stats = data.stats;
   const auto n = static_cast<int64_t>(d.episodes.size());
   std::vector<int64_t> episode_index;
   std::vector<int64_t> length;
@@ -236,8 +173,8 @@ Table EpisodesTable(const LeRobotDataset& d, const DatasetStats& stats,
   t.columns.push_back(Int64Column("episode_index", episode_index));
   t.columns.push_back(std::move(tasks));
   t.columns.push_back(Int64Column("length", length));
-  t.columns.push_back(Int64Column("data/chunk_index", zeros));
-  t.columns.push_back(Int64Column("data/file_index", zeros));
+  t.columns.push_back(Int64Column("data/chunk_index", data.chunk_index));
+  t.columns.push_back(Int64Column("data/file_index", data.file_index));
   t.columns.push_back(Int64Column("dataset_from_index", from));
   t.columns.push_back(Int64Column("dataset_to_index", to));
   AddVideoColumns(d, videos, t);
@@ -321,7 +258,7 @@ ordered_json InfoJson(const LeRobotDataset& d, size_t task_count) {
                        {"total_frames", frames},
                        {"total_tasks", task_count},
                        {"chunks_size", kChunksSize},
-                       {"data_files_size_in_mb", kDataFileSizeMb},
+                       {"data_files_size_in_mb", d.data_file_size_mb},
                        {"video_files_size_in_mb", kVideoFileSizeMb},
                        {"data_path", kDataPath},
                        {"video_path", d.videos.empty() ? json(nullptr) : json(kVideoPath)},
@@ -332,39 +269,147 @@ ordered_json InfoJson(const LeRobotDataset& d, size_t task_count) {
   return info;
 }
 
-// Every file of the dataset, built in memory before anything is written.
-struct Files {
-  Table data, episodes, tasks;
-  std::string info, stats;
-};
-
-StatusOr<Files> BuildFiles(const LeRobotDataset& d, const std::vector<WrittenVideo>& videos) {
-  const std::vector<std::string> tasks = Tasks(d);
-  const std::vector<std::vector<Column>> defaults = DefaultColumns(d, tasks);
-  const std::vector<std::vector<const Column*>> episodes = EpisodeColumns(d, defaults);
-  GP_ASSIGN_OR_RETURN(DatasetStats stats, ComputeDatasetStats(episodes));
-  stats.AddVideos(d, videos);
-  return Files{.data = DataTable(d, episodes),
-               .episodes = EpisodesTable(d, stats, videos),
-               .tasks = TasksTable(tasks),
-               .info = InfoJson(d, tasks.size()).dump(4) + "\n",
-               .stats = StatsJson(stats)};
+// Episode e's columns against the features: names, types, shapes and rows.
+Status ValidateEpisodeColumns(const LeRobotDataset& d, size_t e,
+                              const std::vector<Column>& columns) {
+  const int64_t length = d.episodes[e].length;
+  const std::string where = "episode " + std::to_string(e);
+  if (columns.size() != d.features.size()) {
+    return InvalidInput(where + ": " + std::to_string(columns.size()) + " columns for " +
+                        std::to_string(d.features.size()) + " features");
+  }
+  for (size_t c = 0; c < columns.size(); ++c) {
+    const FeatureSpec& f = d.features[c];
+    const Column& col = columns[c];
+    const std::string what = where + ", feature '" + f.name + "'";
+    if (col.name != f.name) return InvalidInput(what + ": column named '" + col.name + "'");
+    if (col.type != f.type || col.shape != EmptyColumn(f).shape) {
+      return InvalidInput(what + ": the column's type or shape is not the feature's");
+    }
+    if (!col.OnlyOwnValues()) {
+      return InvalidInput(what + ": values given for a type other than its own");
+    }
+    int64_t want_values = 0;
+    if (__builtin_mul_overflow(length, col.ValuesPerRow(), &want_values) ||
+        col.ValueCount() != want_values) {
+      return InvalidInput(what + ": " + std::to_string(col.ValueCount()) + " values for " +
+                          std::to_string(length) + " frames of " +
+                          std::to_string(col.ValuesPerRow()));
+    }
+  }
+  return Status::Ok();
 }
 
-Status WriteFiles(const Files& files, const fs::path& dir) {
-  for (const char* sub : {"meta/episodes/chunk-000", "data/chunk-000"}) {
-    GP_RETURN_IF_ERROR(MakeDirs(dir / sub));
+// Episode e's columns: those given, or those episode_columns hands over (checked here, as
+// ValidateDataset checks the given ones).
+StatusOr<std::vector<Column>> LoadEpisodeColumns(const LeRobotDataset& d, size_t e) {
+  if (!d.episode_columns) return d.episodes[e].columns;
+  GP_ASSIGN_OR_RETURN(std::vector<Column> columns, d.episode_columns(e));
+  GP_RETURN_IF_ERROR(ValidateEpisodeColumns(d, e, columns));
+  return columns;
+}
+
+// The next data file after (chunk, file), as LeRobot's update_chunk_file_indices counts.
+void NextFile(int64_t& chunk, int64_t& file) {
+  if (file == kChunksSize - 1) {
+    ++chunk;
+    file = 0;
+  } else {
+    ++file;
   }
+}
+
+std::string DataFilePath(int64_t chunk, int64_t file) {
+  char path[64];
+  std::snprintf(path, sizeof(path), "data/chunk-%03lld/file-%03lld.parquet",
+                static_cast<long long>(chunk), static_cast<long long>(file));
+  return path;
+}
+
+// Adds episode e's stats of every non-string column to `stats`.
+Status AddEpisodeStats(const std::vector<Column>& columns, size_t e, DatasetStats& stats) {
+  size_t f = 0;
+  for (const Column& c : columns) {
+    if (c.type == ElementType::kString) continue;
+    const Column* part = &c;
+    auto s = ComputeStats(std::span<const Column* const>(&part, 1));
+    if (!s.ok()) return s.status().WithContext("episode " + std::to_string(e));
+    if (e == 0) {
+      stats.features.push_back(c.name);
+      stats.per_episode.emplace_back();
+    }
+    stats.per_episode[f++].push_back(std::move(*s));
+  }
+  return Status::Ok();
+}
+
+// Writes the data files episode by episode (one row group or more each), one episode's columns
+// in memory at a time; a file is closed once it holds data_file_size_mb, and the next episode
+// starts a new one (an episode never spans two files, as LeRobot writes them).
+StatusOr<DataFiles> WriteDataFiles(const LeRobotDataset& d, const std::vector<std::string>& tasks,
+                                   const fs::path& dir) {
+  std::map<std::string, int64_t> task_of;
+  for (size_t i = 0; i < tasks.size(); ++i) task_of[tasks[i]] = static_cast<int64_t>(i);
+  const int64_t limit_bytes = d.data_file_size_mb * 1024 * 1024;  // LeRobot's MB
+  DataFiles out;
+  std::unique_ptr<ParquetStreamWriter> writer;
+  int64_t chunk = 0;
+  int64_t file = 0;
+  int64_t first_index = 0;
+  for (size_t e = 0; e < d.episodes.size(); ++e) {
+    GP_ASSIGN_OR_RETURN(std::vector<Column> columns, LoadEpisodeColumns(d, e));
+    for (size_t c = 0; c < d.features.size(); ++c) {
+      columns[c].fixed_size_lists = EmptyColumn(d.features[c]).fixed_size_lists;
+    }
+    for (Column& c : DefaultColumns(d, e, first_index, task_of.at(d.episodes[e].task))) {
+      columns.push_back(std::move(c));
+    }
+    first_index += d.episodes[e].length;
+    GP_RETURN_IF_ERROR(AddEpisodeStats(columns, e, out.stats));
+    if (!writer) {
+      const fs::path path = dir / DataFilePath(chunk, file);
+      GP_RETURN_IF_ERROR(MakeDirs(path.parent_path()));
+      GP_ASSIGN_OR_RETURN(writer, ParquetStreamWriter::Open(path));
+    }
+    GP_RETURN_IF_ERROR(writer->Append(Table{.columns = std::move(columns)}));
+    out.chunk_index.push_back(chunk);
+    out.file_index.push_back(file);
+    if (writer->BytesWritten() >= limit_bytes || e + 1 == d.episodes.size()) {
+      GP_RETURN_IF_ERROR(writer->Close());
+      writer.reset();
+      NextFile(chunk, file);
+    }
+  }
+  for (const auto& per_episode : out.stats.per_episode) {
+    GP_ASSIGN_OR_RETURN(FeatureStats all, AggregateStats(per_episode));
+    out.stats.dataset.push_back(std::move(all));
+  }
+  return out;
+}
+
+// The metadata files, written once the data and videos are.
+Status WriteMeta(const LeRobotDataset& d, const std::vector<std::string>& tasks, DataFiles& data,
+                 const std::vector<WrittenVideo>& videos, const fs::path& dir) {
+  data.stats.AddVideos(d, videos);
+  GP_RETURN_IF_ERROR(MakeDirs(dir / "meta/episodes/chunk-000"));
   // One syncfs at the end stands for every file's and folder's fsync.
   const ParquetWriteOptions parquet{.durable = false};
   const WriteOptions text{.durable = false};
-  GP_RETURN_IF_ERROR(WriteParquet(files.data, dir / "data/chunk-000/file-000.parquet", parquet));
+  GP_RETURN_IF_ERROR(WriteParquet(EpisodesTable(d, data, videos),
+                                  dir / "meta/episodes/chunk-000/file-000.parquet", parquet));
+  GP_RETURN_IF_ERROR(WriteParquet(TasksTable(tasks), dir / "meta/tasks.parquet", parquet));
+  GP_RETURN_IF_ERROR(WriteFileAtomic(dir / "meta/stats.json", StatsJson(data.stats), text));
   GP_RETURN_IF_ERROR(
-      WriteParquet(files.episodes, dir / "meta/episodes/chunk-000/file-000.parquet", parquet));
-  GP_RETURN_IF_ERROR(WriteParquet(files.tasks, dir / "meta/tasks.parquet", parquet));
-  GP_RETURN_IF_ERROR(WriteFileAtomic(dir / "meta/stats.json", files.stats, text));
-  GP_RETURN_IF_ERROR(WriteFileAtomic(dir / "meta/info.json", files.info, text));
+      WriteFileAtomic(dir / "meta/info.json", InfoJson(d, tasks.size()).dump(4) + "\n", text));
   return SyncFilesystem(dir);
+}
+
+// Every file of the dataset into `dir`.
+Status WriteDataset(const LeRobotDataset& d, const fs::path& dir) {
+  const std::vector<std::string> tasks = Tasks(d);
+  GP_ASSIGN_OR_RETURN(std::vector<WrittenVideo> videos, WriteDatasetVideos(d, dir));
+  GP_ASSIGN_OR_RETURN(DataFiles data, WriteDataFiles(d, tasks, dir));
+  return WriteMeta(d, tasks, data, videos, dir);
 }
 
 // `message` with the staging folder's path replaced by the target's, which the user knows.
@@ -416,6 +461,10 @@ Status ValidateDataset(const LeRobotDataset& d) {
                           " is not an even size up to 16384 (yuv420p video needs even sizes)");
     }
   }
+  if (d.data_file_size_mb < 0 || d.data_file_size_mb > (int64_t{1} << 20)) {
+    return InvalidInput("data_file_size_mb: " + std::to_string(d.data_file_size_mb) +
+                        " is not in [0, 2^20]");
+  }
   if (!d.videos.empty() && !d.video_frames) {
     return InvalidInput("videos are declared but nothing hands over their frames");
   }
@@ -428,29 +477,7 @@ Status ValidateDataset(const LeRobotDataset& d) {
     if (frames > kMaxValuesPerColumn) {
       return InvalidInput(where + ": more than 2^31 - 1 frames in the dataset");
     }
-    if (ep.columns.size() != d.features.size()) {
-      return InvalidInput(where + ": " + std::to_string(ep.columns.size()) + " columns for " +
-                          std::to_string(d.features.size()) + " features");
-    }
-    for (size_t c = 0; c < ep.columns.size(); ++c) {
-      const FeatureSpec& f = d.features[c];
-      const Column& col = ep.columns[c];
-      const std::string what = where + ", feature '" + f.name + "'";
-      if (col.name != f.name) return InvalidInput(what + ": column named '" + col.name + "'");
-      if (col.type != f.type || col.shape != EmptyColumn(f).shape) {
-        return InvalidInput(what + ": the column's type or shape is not the feature's");
-      }
-      if (!col.OnlyOwnValues()) {
-        return InvalidInput(what + ": values given for a type other than its own");
-      }
-      int64_t want_values = 0;
-      if (__builtin_mul_overflow(ep.length, col.ValuesPerRow(), &want_values) ||
-          col.ValueCount() != want_values) {
-        return InvalidInput(what + ": " + std::to_string(col.ValueCount()) + " values for " +
-                            std::to_string(ep.length) + " frames of " +
-                            std::to_string(col.ValuesPerRow()));
-      }
-    }
+    if (!d.episode_columns) GP_RETURN_IF_ERROR(ValidateEpisodeColumns(d, e, ep.columns));
   }
   return Status::Ok();
 }
@@ -499,9 +526,7 @@ Status WriteLeRobotDataset(const LeRobotDataset& d, const fs::path& root,
   const fs::path staging = TempSibling(target);
   Status written;
   try {
-    StatusOr<std::vector<WrittenVideo>> videos = WriteDatasetVideos(d, staging);
-    StatusOr<Files> files = videos.ok() ? BuildFiles(d, *videos) : videos.status();
-    written = files.ok() ? WriteFiles(*files, staging) : files.status();
+    written = WriteDataset(d, staging);
   } catch (const std::exception& e) {  // std::bad_alloc
     written = IoError(target.string() + ": " + e.what());
   }

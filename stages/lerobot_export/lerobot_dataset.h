@@ -4,10 +4,11 @@
 //
 // Written: meta/info.json, meta/tasks.parquet (with the pandas index that LeRobot reads the task
 // strings from), meta/episodes/chunk-000/file-000.parquet (with each episode's place in the
-// videos and its stats), data/chunk-000/file-000.parquet, with the five features every LeRobot
-// dataset has (timestamp = frame_index / fps, frame_index, episode_index, index, task_index)
-// after the given ones, videos/<name>/chunk-000/file-000.mp4 per video, and meta/stats.json
-// (feature_stats.h; videos per channel in [0, 1], shape (3, 1, 1), as LeRobot has them).
+// data files and videos, and its stats), data/chunk-CCC/file-FFF.parquet (split by size), with
+// the five features every LeRobot dataset has (timestamp = frame_index / fps, frame_index,
+// episode_index, index, task_index) after the given ones, videos/<name>/chunk-000/file-000.mp4 per
+// video, and meta/stats.json (feature_stats.h; videos per channel in [0, 1], shape (3, 1, 1), as
+// LeRobot has them).
 #pragma once
 
 #include <cstdint>
@@ -50,13 +51,24 @@ struct VideoSpec {
 // episode's frames are in memory at a time.
 using VideoFrames = std::function<StatusOr<std::vector<uint8_t>>(size_t episode, size_t video)>;
 
+// Episode e's columns, one per feature in order (as EpisodeData::columns).
+using EpisodeColumns = std::function<StatusOr<std::vector<Column>>(size_t episode)>;
+
 struct LeRobotDataset {
   double fps = 0;
   std::string robot_type;
   std::vector<FeatureSpec> features;  // the given ones, in order
-  std::vector<EpisodeData> episodes;  // episode_index = position
+  // episode_index = position. Their columns are given here, or, when `episode_columns` is set,
+  // left empty and handed over by it one episode at a time while the data files are written, so
+  // that a dataset larger than memory can be written.
+  std::vector<EpisodeData> episodes;
+  EpisodeColumns episode_columns;
   std::vector<VideoSpec> videos;
   VideoFrames video_frames;  // required when there are videos
+  // A data file is closed once it holds this many MB (2^20 bytes), as LeRobot splits them; the
+  // next episode starts the next file (data/chunk-CCC/file-FFF.parquet, 1000 files per chunk).
+  // 0: one file per episode.
+  int64_t data_file_size_mb = 100;
 };
 
 // Checks fps (in (0, 1e6]), that there are episodes, feature and video names (unique, no '/',

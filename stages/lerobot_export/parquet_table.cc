@@ -1,6 +1,7 @@
 #include "stages/lerobot_export/parquet_table.h"
 
 #include <arrow/api.h>
+#include <arrow/io/file.h>
 #include <arrow/io/memory.h>
 #include <arrow/util/utf8.h>
 #include <parquet/arrow/reader.h>
@@ -87,8 +88,9 @@ arrow::Result<std::shared_ptr<arrow::Array>> ColumnArray(const Column& column) {
   return array;
 }
 
-arrow::Result<std::shared_ptr<arrow::Buffer>> Encode(const Table& table,
-                                                     const ParquetWriteOptions& options,
+// The table as Arrow's, its metadata on the schema. `failed_column` names the column being built
+// when an error comes back.
+arrow::Result<std::shared_ptr<arrow::Table>> ToArrow(const Table& table,
                                                      std::string* failed_column) {
   std::vector<std::shared_ptr<arrow::Field>> fields;
   std::vector<std::shared_ptr<arrow::Array>> arrays;
@@ -101,9 +103,10 @@ arrow::Result<std::shared_ptr<arrow::Buffer>> Encode(const Table& table,
   failed_column->clear();
   auto metadata = std::make_shared<arrow::KeyValueMetadata>();
   for (const auto& [key, value] : table.metadata) metadata->Append(key, value);
-  const auto arrow_table =
-      arrow::Table::Make(arrow::schema(fields, metadata), arrays, table.RowCount());
-  ARROW_ASSIGN_OR_RAISE(auto sink, arrow::io::BufferOutputStream::Create());
+  return arrow::Table::Make(arrow::schema(fields, metadata), arrays, table.RowCount());
+}
+
+std::shared_ptr<parquet::WriterProperties> WriterProperties(const ParquetWriteOptions& options) {
   parquet::WriterProperties::Builder properties;
   switch (options.compression) {
     case Compression::kSnappy:
@@ -116,12 +119,23 @@ arrow::Result<std::shared_ptr<arrow::Buffer>> Encode(const Table& table,
       properties.compression(arrow::Compression::UNCOMPRESSED);
       break;
   }
-  // The Arrow schema goes into the file too (as pyarrow writes it), so that readers get back the
-  // exact types (float32, fixed-size lists) and the schema's metadata.
-  const auto arrow_properties = parquet::ArrowWriterProperties::Builder().store_schema()->build();
+  return properties.build();
+}
+
+// The Arrow schema goes into the file too (as pyarrow writes it), so that readers get back the
+// exact types (float32, fixed-size lists) and the schema's metadata.
+std::shared_ptr<parquet::ArrowWriterProperties> ArrowProperties() {
+  return parquet::ArrowWriterProperties::Builder().store_schema()->build();
+}
+
+arrow::Result<std::shared_ptr<arrow::Buffer>> Encode(const Table& table,
+                                                     const ParquetWriteOptions& options,
+                                                     std::string* failed_column) {
+  ARROW_ASSIGN_OR_RAISE(std::shared_ptr<arrow::Table> arrow_table, ToArrow(table, failed_column));
+  ARROW_ASSIGN_OR_RAISE(auto sink, arrow::io::BufferOutputStream::Create());
   ARROW_RETURN_NOT_OK(parquet::arrow::WriteTable(*arrow_table, arrow::default_memory_pool(), sink,
-                                                 options.row_group_rows, properties.build(),
-                                                 arrow_properties));
+                                                 options.row_group_rows, WriterProperties(options),
+                                                 ArrowProperties()));
   return sink->Finish();
 }
 
@@ -488,6 +502,75 @@ StatusOr<Table> ReadParquet(const fs::path& path, int64_t max_bytes) {
     return InvalidInput(where + ": not a readable Parquet file (" + e.what() + ")");
   } catch (const std::bad_alloc&) {
     return IoError(where + ": out of memory while reading");
+  }
+}
+
+struct ParquetStreamWriter::Impl {
+  std::string where;
+  ParquetWriteOptions options;
+  std::shared_ptr<arrow::io::FileOutputStream> file;
+  std::unique_ptr<parquet::arrow::FileWriter> writer;
+  std::shared_ptr<arrow::Schema> schema;
+};
+
+ParquetStreamWriter::ParquetStreamWriter(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+ParquetStreamWriter::~ParquetStreamWriter() {
+  if (impl_->writer) (void)impl_->writer->Close();
+}
+
+StatusOr<std::unique_ptr<ParquetStreamWriter>> ParquetStreamWriter::Open(
+    const fs::path& path, const ParquetWriteOptions& options) {
+  auto impl = std::make_unique<Impl>();
+  impl->where = path.string();
+  impl->options = options;
+  auto file = arrow::io::FileOutputStream::Open(impl->where);
+  if (!file.ok()) return FromArrow(file.status(), impl->where, StatusCode::kIoError);
+  impl->file = *file;
+  return std::unique_ptr<ParquetStreamWriter>(new ParquetStreamWriter(std::move(impl)));
+}
+
+Status ParquetStreamWriter::Append(const Table& table) {
+  Impl& m = *impl_;
+  if (Status valid = table.Validate(); !valid.ok()) return valid.WithContext(m.where);
+  std::string failed_column;
+  try {
+    auto arrow_table = ToArrow(table, &failed_column);
+    if (!arrow_table.ok()) {
+      return FromArrow(arrow_table.status(), m.where + ": column '" + failed_column + "'",
+                       StatusCode::kInternal);
+    }
+    if (!m.writer) {
+      m.schema = (*arrow_table)->schema();
+      auto opened =
+          parquet::arrow::FileWriter::Open(*m.schema, arrow::default_memory_pool(), m.file,
+                                           WriterProperties(m.options), ArrowProperties());
+      if (!opened.ok()) return FromArrow(opened.status(), m.where, StatusCode::kIoError);
+      m.writer = std::move(*opened);
+    } else if (!(*arrow_table)->schema()->Equals(*m.schema, /*check_metadata=*/false)) {
+      return InvalidInput(m.where + ": a table of another schema than the file's");
+    }
+    return FromArrow(m.writer->WriteTable(**arrow_table, m.options.row_group_rows), m.where,
+                     StatusCode::kIoError);
+  } catch (const std::exception& e) {  // parquet::ParquetException, std::bad_alloc
+    return IoError(m.where + ": writing failed: " + e.what());
+  }
+}
+
+int64_t ParquetStreamWriter::BytesWritten() const {
+  auto position = impl_->file->Tell();
+  return position.ok() ? *position : 0;
+}
+
+Status ParquetStreamWriter::Close() {
+  Impl& m = *impl_;
+  if (!m.writer) return InvalidInput(m.where + ": no table was written");
+  try {
+    Status s = FromArrow(m.writer->Close(), m.where, StatusCode::kIoError);
+    m.writer.reset();
+    if (!s.ok()) return s;
+    return FromArrow(m.file->Close(), m.where, StatusCode::kIoError);
+  } catch (const std::exception& e) {
+    return IoError(m.where + ": closing failed: " + e.what());
   }
 }
 

@@ -9,6 +9,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -76,6 +77,30 @@ struct ParquetWriteOptions {
 // file, and the column where one is at fault.
 [[nodiscard]] Status WriteParquet(const Table& table, const std::filesystem::path& path,
                                   const ParquetWriteOptions& options = {});
+
+// Writes tables of one schema into one Parquet file, one after another (each its own row groups),
+// as LeRobot writes a data file episode by episode. Not atomic: for files inside a folder that is
+// committed as a whole (`durable` is not used; the folder's sync makes the file durable).
+class ParquetStreamWriter {
+ public:
+  [[nodiscard]] static StatusOr<std::unique_ptr<ParquetStreamWriter>> Open(
+      const std::filesystem::path& path, const ParquetWriteOptions& options = {});
+  ~ParquetStreamWriter();
+  ParquetStreamWriter(const ParquetStreamWriter&) = delete;
+  ParquetStreamWriter& operator=(const ParquetStreamWriter&) = delete;
+
+  // The first table fixes the schema (its metadata included); later ones must have it.
+  [[nodiscard]] Status Append(const Table& table);
+  // Bytes in the file so far (row groups are written as they are appended).
+  int64_t BytesWritten() const;
+  // Writes the footer. At least one table must have been appended.
+  [[nodiscard]] Status Close();
+
+ private:
+  struct Impl;
+  explicit ParquetStreamWriter(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
 
 // Reads a whole Parquet file into a Table: int64 / int32 (widened) / uint8 / half / float /
 // double / bool / string columns, scalar or nested lists of one fixed shape. A column of any other

@@ -280,14 +280,17 @@ StatusOr<Column> FeatureColumn(const FeatureSpec& f, const EpisodeInputs& in) {
   return Internal("no column for feature " + name);
 }
 
-StatusOr<EpisodeData> EpisodeColumns(const std::vector<FeatureSpec>& features,
-                                     const EpisodeInputs& in) {
-  EpisodeData ep{.task = in.doc.instruction, .length = in.doc.NumFrames()};
+// One episode's columns, read when the writer asks for them (one episode in memory at a time).
+StatusOr<std::vector<Column>> ReadEpisodeColumns(const std::vector<FeatureSpec>& features,
+                                                 const ExportEpisode& e) {
+  GP_ASSIGN_OR_RETURN(EpisodeInputs in, OpenEpisode(e));
+  std::vector<Column> columns;
   for (const FeatureSpec& f : features) {
-    GP_ASSIGN_OR_RETURN(Column c, FeatureColumn(f, in));
-    ep.columns.push_back(std::move(c));
+    auto c = FeatureColumn(f, in);
+    if (!c.ok()) return c.status().WithContext(e.episode_id);
+    columns.push_back(std::move(*c));
   }
-  return ep;
+  return columns;
 }
 
 // The width of the actions every episode has, or 0 (with why in `note`) when some has none or
@@ -340,8 +343,10 @@ StatusOr<WorkspaceExport> BuildWorkspaceExport(const std::vector<ExportEpisode>&
   std::optional<Agreement> agreed;
   bool all_fp16 = true;
   std::vector<std::pair<std::string, int64_t>> action_widths;
+  std::vector<EpisodeData> heads;  // task and length; the columns come later
   for (const ExportEpisode& e : episodes) {
     GP_ASSIGN_OR_RETURN(EpisodeInputs in, OpenEpisode(e));
+    heads.push_back({.task = in.doc.instruction, .length = in.doc.NumFrames()});
     const auto action = in.frames.entries().find("action");
     const bool has_action = action != in.frames.entries().end() && action->second.shape.size() == 2;
     action_widths.emplace_back(e.episode_id, has_action ? action->second.shape[1] : 0);
@@ -364,12 +369,10 @@ StatusOr<WorkspaceExport> BuildWorkspaceExport(const std::vector<ExportEpisode>&
   if (!note.empty()) out.notes.push_back(note);
   dataset.features =
       Features(*agreed, all_fp16 ? ElementType::kFloat16 : ElementType::kFloat32, action_width);
-  for (const ExportEpisode& e : episodes) {
-    GP_ASSIGN_OR_RETURN(EpisodeInputs in, OpenEpisode(e));
-    auto ep = EpisodeColumns(dataset.features, in);
-    if (!ep.ok()) return ep.status().WithContext(e.episode_id);
-    dataset.episodes.push_back(std::move(*ep));
-  }
+  dataset.episodes = std::move(heads);
+  dataset.episode_columns = [episodes, features = dataset.features](size_t e) {
+    return ReadEpisodeColumns(features, episodes[e]);
+  };
   if (options.videos) AddVideos(*agreed, episodes, dataset);
   return out;
 }

@@ -183,26 +183,55 @@ class WorkspaceExport(unittest.TestCase):
             torch.testing.assert_close(row,
                                        plain[5 + offset]["observation.gift.affordance_tokens"])
 
-    def test_stats_cover_every_numeric_feature_exactly(self):
+    def test_stats_cover_every_feature_as_lerobot_aggregates_them(self):
         ds = load(self.sim)
         info = json.loads((self.sim / "meta" / "info.json").read_text())
         self.assertEqual(set(ds.meta.stats), set(info["features"]))
         table = pq.read_table(self.sim / "data" / "chunk-000" / "file-000.parquet")
+        episode_of = np.array(table.column("episode_index").to_pylist())
         for name in ("observation.gift.affordance_tokens", "observation.state", "frame_index"):
             values = np.array(table.column(name).to_pylist(), dtype=np.float64)
             width = values.shape[-1] if values.ndim > 1 else 1
-            rows = values.reshape(-1, width)
             stats = ds.meta.stats[name]
+            rows = values.reshape(-1, width)
+            # min, max, mean and std are exact over all frames
             np.testing.assert_allclose(stats["mean"], rows.mean(axis=0), rtol=1e-9, atol=1e-12)
-            np.testing.assert_allclose(stats["std"], rows.std(axis=0), rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(stats["std"], rows.std(axis=0), rtol=1e-9, atol=1e-9)
             np.testing.assert_array_equal(stats["min"], rows.min(axis=0))
-            np.testing.assert_allclose(stats["q90"], np.quantile(rows, 0.9, axis=0), rtol=1e-12)
+            np.testing.assert_array_equal(stats["max"], rows.max(axis=0))
             self.assertEqual(stats["count"].tolist(), [len(ds)])
+            # each episode's quantiles are exact; the dataset's are their frame-weighted mean,
+            # as LeRobot's aggregate_stats combines them
+            weighted, frames = 0.0, 0
+            for e in np.unique(episode_of):
+                mine = values[episode_of == e].reshape(-1, width)
+                count = int((episode_of == e).sum())
+                weighted = weighted + count * np.quantile(mine, 0.9, axis=0)
+                frames += count
+            np.testing.assert_allclose(stats["q90"], weighted / frames, rtol=1e-9, atol=1e-12)
         episodes = pq.read_table(self.sim / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
         for stat in STATS:
             self.assertIn(f"stats/observation.gift.goal_mask/{stat}", episodes.column_names)
         first = episodes.column("stats/frame_index/max").to_pylist()[0]
         self.assertEqual(first, [episodes.column("length").to_pylist()[0] - 1])
+
+    def test_a_dataset_split_into_many_data_files_loads_the_same(self):
+        split = self.tmp / "split"
+        run([GIFTPREP, "-w", self.world, "export", "lerobot", split, "-e", SIM_EPISODES,
+             "--no-videos", "--data-file-size-mb", "0"])
+        files = sorted((split / "data" / "chunk-000").glob("*.parquet"))
+        one, many = load(self.sim), load(split)
+        self.assertEqual(len(files), one.num_episodes)  # 0: one file per episode
+        episodes = pq.read_table(split / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+        self.assertEqual(episodes.column("data/file_index").to_pylist(),
+                         list(range(one.num_episodes)))
+        self.assertEqual(len(many), len(one))
+        for index in (0, len(one) // 3, len(one) - 1):
+            for key in ("observation.gift.affordance_tokens", "observation.gift.goal_mask",
+                        "episode_index", "frame_index"):
+                torch.testing.assert_close(many[index][key], one[index][key])
+        self.assertNotIn("observation.images.agentview",
+                         json.loads((split / "meta" / "info.json").read_text())["features"])
 
     def test_videos_hold_every_cameras_frames_where_lerobot_looks_for_them(self):
         info = json.loads((self.sim / "meta" / "info.json").read_text())

@@ -658,6 +658,11 @@ int RunCommand(int argc, char** argv, Registry& registry) {
   bool export_no_videos = false;
   export_cmd->add_flag("--no-videos", export_no_videos,
                        "leave the cameras' RGB out (no videos/ folder, no image features)");
+  export_cmd
+      ->add_option("--data-file-size-mb", export_args.data_file_size_mb,
+                   "start a new data file once one holds this many MB (0: one per episode)")
+      ->check(CLI::Range(int64_t{0}, int64_t{1} << 20))
+      ->capture_default_str();
   export_cmd->add_option("-j,--jobs", export_args.jobs,
                          "episodes in parallel (default: make.jobs)");
   export_cmd->add_flag("--wait", export_args.wait, "wait for the workspace lock");

@@ -108,7 +108,8 @@ int ExportLeRobot(const std::string& workspace, const ExportArgs& a, Registry& r
     return Fail(built.status());
   }
   for (const std::string& note : built->notes) std::cerr << "export: " << note << "\n";
-  const lerobot_export::LeRobotDataset& dataset = built->dataset;
+  lerobot_export::LeRobotDataset& dataset = built->dataset;
+  dataset.data_file_size_mb = a.data_file_size_mb;
   if (Status s = lerobot_export::WriteLeRobotDataset(dataset, a.out, {.replace = a.replace});
       !s.ok()) {
     return Fail(s);

@@ -3,6 +3,7 @@
 // as one LeRobot v3.0 dataset at OUT (stages/lerobot_export, schemas/lerobot_export).
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -16,8 +17,9 @@ struct ExportArgs {
   // `-e` patterns (as for make): the episodes to export; empty: every cached episode. One
   // dataset has one shape per feature, so episodes of different robots go to different ones.
   std::vector<std::string> episodes;
-  bool replace = false;  // replace a LeRobot dataset already at `out`
-  bool videos = true;    // the cameras' RGB as MP4 videos
+  bool replace = false;             // replace a LeRobot dataset already at `out`
+  bool videos = true;               // the cameras' RGB as MP4 videos
+  int64_t data_file_size_mb = 100;  // LeRobot's split of the data files
   int jobs = 0;
   bool wait = false;
   bool tty_progress = false;

@@ -302,5 +302,28 @@ TEST(FeatureStats, StatsColumnsFormAValidEpisodesTable) {
   EXPECT_EQ(table.RowCount(), 2);
 }
 
+// Two episodes of a scalar: {1, 2, 3} and {10, 20}. The aggregate's min, max, mean and std are
+// those of all five values; its quantiles the count-weighted means of the episodes'.
+TEST(FeatureStats, AggregateCombinesEpisodesAsLeRobotDoes) {
+  Column a{.name = "x", .type = ElementType::kFloat64};
+  a.float64_values = {1, 2, 3};
+  Column b{.name = "x", .type = ElementType::kFloat64};
+  b.float64_values = {10, 20};
+  auto sa = StatsOf(a);
+  auto sb = StatsOf(b);
+  ASSERT_TRUE(sa.ok() && sb.ok());
+  auto all = AggregateStats({*sa, *sb});
+  ASSERT_TRUE(all.ok()) << all.status().message();
+  EXPECT_EQ(all->count, 5);
+  EXPECT_EQ(all->min, std::vector<double>{1});
+  EXPECT_EQ(all->max, std::vector<double>{20});
+  EXPECT_NEAR(all->mean[0], 7.2, 1e-12);
+  EXPECT_NEAR(all->std[0], 7.138627319029899, 1e-12);  // numpy.std([1, 2, 3, 10, 20])
+  EXPECT_NEAR(all->q50[0], (3 * 2.0 + 2 * 15.0) / 5, 1e-12);
+  sb->mean.push_back(0);
+  EXPECT_FALSE(AggregateStats({*sa, *sb}).ok());
+  EXPECT_FALSE(AggregateStats({}).ok());
+}
+
 }  // namespace
 }  // namespace giftprep::lerobot_export

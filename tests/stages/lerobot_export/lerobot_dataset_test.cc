@@ -335,5 +335,57 @@ TEST(LeRobotDataset, BadVideosNameTheVideoAndWriteNothing) {
   EXPECT_TRUE(fs::is_empty(dir.path())) << "left behind in " << dir.path();
 }
 
+TEST(LeRobotDataset, ColumnsHandedOverPerEpisodeAndSplitDataFiles) {
+  TempDir dir;
+  const LeRobotDataset given = SampleDataset();
+  LeRobotDataset lazy = given;
+  for (EpisodeData& ep : lazy.episodes) ep.columns.clear();
+  lazy.episode_columns = [&given](size_t e) -> StatusOr<std::vector<Column>> {
+    return given.episodes[e].columns;
+  };
+  lazy.data_file_size_mb = 0;  // one file per episode
+  const fs::path root = dir.path() / "ds";
+  const Status s = WriteLeRobotDataset(lazy, root);
+  ASSERT_TRUE(s.ok()) << s.message();
+  auto first = ReadParquet(root / "data/chunk-000/file-000.parquet");
+  auto second = ReadParquet(root / "data/chunk-000/file-001.parquet");
+  ASSERT_TRUE(first.ok() && second.ok());
+  EXPECT_EQ(first->RowCount(), 3);
+  EXPECT_EQ(second->RowCount(), 4);
+  auto episodes = ReadParquet(root / "meta/episodes/chunk-000/file-000.parquet");
+  ASSERT_TRUE(episodes.ok());
+  for (const Column& c : episodes->columns) {
+    if (c.name == "data/file_index") EXPECT_EQ(c.int64_values, (std::vector<int64_t>{0, 1}));
+  }
+  EXPECT_EQ(json::parse(ReadText(root / "meta/info.json"))["data_files_size_in_mb"], 0);
+  // The default limit keeps both episodes in one file.
+  const fs::path together = dir.path() / "together";
+  ASSERT_TRUE(WriteLeRobotDataset(given, together).ok());
+  EXPECT_FALSE(fs::exists(together / "data/chunk-000/file-001.parquet"));
+}
+
+TEST(LeRobotDataset, AnEpisodeHandedOverWrongOrFailingWritesNothing) {
+  TempDir dir;
+  const fs::path root = dir.path() / "ds";
+  const LeRobotDataset given = SampleDataset();
+  LeRobotDataset lazy = given;
+  lazy.episode_columns = [&given](size_t e) -> StatusOr<std::vector<Column>> {
+    std::vector<Column> columns = given.episodes[e].columns;
+    if (e == 1) columns[0].float32_values.pop_back();
+    return columns;
+  };
+  Status s = WriteLeRobotDataset(lazy, root);
+  EXPECT_NE(s.message().find("episode 1, feature 'action': 7 values for 4 frames of 2"),
+            std::string::npos)
+      << s.message();
+  lazy.episode_columns = [](size_t) -> StatusOr<std::vector<Column>> {
+    return IoError("cache.safetensors: truncated");
+  };
+  s = WriteLeRobotDataset(lazy, root);
+  EXPECT_NE(s.message().find("cache.safetensors: truncated"), std::string::npos) << s.message();
+  EXPECT_FALSE(fs::exists(root));
+  EXPECT_TRUE(fs::is_empty(dir.path())) << "left behind in " << dir.path();
+}
+
 }  // namespace
 }  // namespace giftprep::lerobot_export
