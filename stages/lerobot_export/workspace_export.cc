@@ -1,5 +1,6 @@
 #include "stages/lerobot_export/workspace_export.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <nlohmann/json.hpp>
@@ -27,7 +28,44 @@ struct EpisodeInputs {
   cache::CacheFileHeader header;
   SafetensorsFile frames;
   SafetensorsFile cache;
+  std::optional<SafetensorsFile> poses;  // estimated poses (recordings)
+  std::vector<int> slot_entity;          // per slot: the scene entity it holds, or -1
 };
+
+// Which scene entity each token slot holds, from the cache file's metadata
+// (affordance.slot_assignment: index, name, role); -1 for end effectors and padding.
+StatusOr<std::vector<int>> SlotEntities(const SafetensorsFile& cache,
+                                        const episode::EpisodeDoc& doc, int64_t slots) {
+  const std::string where = cache.path().string() + ": metadata.affordance.slot_assignment";
+  const auto it = cache.metadata().find("metadata");
+  if (it == cache.metadata().end()) return InvalidInput(where + ": missing");
+  const json meta = json::parse(it->second, nullptr, false);
+  const json* assignment = nullptr;
+  if (meta.is_object() && meta.contains("affordance") && meta["affordance"].is_object() &&
+      meta["affordance"].contains("slot_assignment")) {
+    assignment = &meta["affordance"]["slot_assignment"];
+  }
+  if (!assignment || !assignment->is_array()) return InvalidInput(where + ": missing");
+  std::vector<int> out(static_cast<size_t>(slots), -1);
+  for (const json& slot : *assignment) {
+    if (!slot.is_object() || !slot.contains("index") || !slot["index"].is_number_integer() ||
+        !slot.contains("name") || !slot["name"].is_string() || !slot.contains("role") ||
+        !slot["role"].is_number_integer()) {
+      return InvalidInput(where + ": an entry without index, name and role");
+    }
+    const auto index = slot["index"].get<int64_t>();
+    if (index < 0 || index >= slots) return InvalidInput(where + ": index out of range");
+    const int role = slot["role"].get<int>();
+    if (role != 3 && role != 4) continue;  // end effectors
+    const int entity = doc.EntityIndex(slot["name"].get<std::string>());
+    if (entity < 0 || entity >= static_cast<int>(doc.NumSceneEntities())) {
+      return InvalidInput(where + ": '" + slot["name"].get<std::string>() +
+                          "' is no scene entity of the episode");
+    }
+    out[static_cast<size_t>(index)] = entity;
+  }
+  return out;
+}
 
 // What every episode must agree on, with the value of the first episode.
 struct Agreement {
@@ -84,7 +122,18 @@ StatusOr<EpisodeInputs> OpenEpisode(const ExportEpisode& e) {
     return InvalidInput(e.cache_file.string() + ": frame_index differs from " + e.frames.string() +
                         " (the cache is older than the episode: run make)");
   }
-  return EpisodeInputs{std::move(doc), std::move(header), std::move(frames), std::move(cache)};
+  std::optional<SafetensorsFile> poses;
+  if (doc.poses_from == episode::PosesFrom::kObjectPoses) {
+    if (e.poses.empty()) {
+      return InvalidInput(e.episode_id + ": its object poses come from the object_poses stage, " +
+                          "which has no poses.safetensors on record (run make)");
+    }
+    GP_ASSIGN_OR_RETURN(SafetensorsFile opened, SafetensorsFile::Open(e.poses));
+    poses = std::move(opened);
+  }
+  GP_ASSIGN_OR_RETURN(std::vector<int> slot_entity, SlotEntities(cache, doc, header.slots));
+  return EpisodeInputs{std::move(doc),   std::move(header), std::move(frames),
+                       std::move(cache), std::move(poses),  std::move(slot_entity)};
 }
 
 // --- features ---
@@ -158,6 +207,22 @@ std::vector<FeatureSpec> Features(const Agreement& a, ElementType geometry_type,
        .shape = {V, gh, gw},
        .info = {{"axes", {"view", "row", "col"}}}},
   };
+  features.push_back({.name = kObjectPoseFeature,
+                      .type = ElementType::kFloat32,
+                      .shape = {K, 7},
+                      .names = {"x", "y", "z", "qw", "qx", "qy", "qz"},
+                      .info = {{"axes", {"slot", "pose"}},
+                               {"frame", "world_from_object, of each slot's object (token order)"},
+                               {"from",
+                                "simulation: the simulator's poses; recordings: object_poses' "
+                                "smoothed estimate (its per-frame quality flags are in "
+                                "object_poses/<episode>/poses.safetensors)"},
+                               {"units", "m; quaternion w x y z; zeros where not valid"}}});
+  features.push_back(
+      {.name = kObjectPoseValidFeature,
+       .type = ElementType::kBool,
+       .shape = {K},
+       .info = {{"axes", {"slot"}}, {"meaning", "the slot holds an object whose pose is known"}}});
   if (action_width > 0) {
     features.insert(features.begin() + 1,
                     {.name = kActionFeature,
@@ -260,6 +325,34 @@ StatusOr<Column> GeometryColumn(const FeatureSpec& f, const EpisodeInputs& in) {
   return c;
 }
 
+// The world poses of the slots' objects: [T, K, 7] and their validity [T, K].
+StatusOr<std::pair<Column, Column>> ObjectPoseColumns(const FeatureSpec& pose_spec,
+                                                      const FeatureSpec& valid_spec,
+                                                      const EpisodeInputs& in) {
+  const int64_t T = in.doc.NumFrames();
+  const auto E = static_cast<int64_t>(in.doc.NumSceneEntities());
+  const SafetensorsFile& source = in.poses ? *in.poses : in.frames;
+  GP_ASSIGN_OR_RETURN(std::vector<double> poses,
+                      source.Read<double>("world_from_entity", {T, E, 7}));
+  const auto K = static_cast<int64_t>(in.slot_entity.size());
+  Column pose = EmptyColumnOf(pose_spec);
+  Column valid = EmptyColumnOf(valid_spec);
+  pose.float32_values.assign(static_cast<size_t>(T * K * 7), 0.0f);
+  valid.bool_values.assign(static_cast<size_t>(T * K), 0);
+  for (int64_t t = 0; t < T; ++t) {
+    for (int64_t k = 0; k < K; ++k) {
+      const int entity = in.slot_entity[static_cast<size_t>(k)];
+      if (entity < 0) continue;
+      const double* p = poses.data() + (t * E + entity) * 7;
+      if (!std::all_of(p, p + 7, [](double v) { return std::isfinite(v); })) continue;
+      for (int i = 0; i < 7; ++i)
+        pose.float32_values[(t * K + k) * 7 + i] = static_cast<float>(p[i]);
+      valid.bool_values[t * K + k] = 1;
+    }
+  }
+  return std::pair{std::move(pose), std::move(valid)};
+}
+
 StatusOr<Column> FeatureColumn(const FeatureSpec& f, const EpisodeInputs& in) {
   const int64_t T = in.doc.NumFrames();
   const cache::CacheFileHeader& h = in.header;
@@ -285,7 +378,16 @@ StatusOr<std::vector<Column>> ReadEpisodeColumns(const std::vector<FeatureSpec>&
                                                  const ExportEpisode& e) {
   GP_ASSIGN_OR_RETURN(EpisodeInputs in, OpenEpisode(e));
   std::vector<Column> columns;
-  for (const FeatureSpec& f : features) {
+  for (size_t i = 0; i < features.size(); ++i) {
+    const FeatureSpec& f = features[i];
+    if (f.name == kObjectPoseFeature) {  // with its validity, the next feature
+      auto both = ObjectPoseColumns(f, features.at(i + 1), in);
+      if (!both.ok()) return both.status().WithContext(e.episode_id);
+      columns.push_back(std::move(both->first));
+      columns.push_back(std::move(both->second));
+      ++i;
+      continue;
+    }
     auto c = FeatureColumn(f, in);
     if (!c.ok()) return c.status().WithContext(e.episode_id);
     columns.push_back(std::move(*c));

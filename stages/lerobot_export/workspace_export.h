@@ -21,6 +21,9 @@ struct ExportEpisode {
   std::filesystem::path episode_doc;  // episode.json
   std::filesystem::path frames;       // frames.safetensors beside it
   std::filesystem::path cache_file;   // cache/shard-NNNNN/<id>.safetensors
+  // object_poses/<id>/poses.safetensors: the estimated poses, for an episode whose artifact
+  // leaves them to the object_poses stage (recordings); empty otherwise.
+  std::filesystem::path poses;
 };
 
 // The features every exported dataset has, in order (the state's width is 8 per end effector:
@@ -33,6 +36,10 @@ inline constexpr const char* kTokensFeature = "observation.gift.affordance_token
 inline constexpr const char* kTokensValidFeature = "observation.gift.affordance_valid";
 inline constexpr const char* kGeometryFeature = "observation.gift.geometry_features";
 inline constexpr const char* kGeometryValidFeature = "observation.gift.geometry_valid";
+// Per token slot holding an object (anchor, other relevant objects): its world_from_object pose
+// (simulation: privileged; recordings: object_poses' smoothed estimate), and whether it is known.
+inline constexpr const char* kObjectPoseFeature = "observation.gift.world_from_object";
+inline constexpr const char* kObjectPoseValidFeature = "observation.gift.world_from_object_valid";
 
 // Each camera of the episode artifacts becomes a video feature named this + the camera's name.
 inline constexpr const char* kImagesPrefix = "observation.images.";

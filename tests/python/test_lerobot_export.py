@@ -74,6 +74,12 @@ def tree(root: pathlib.Path) -> dict[str, bytes]:
             if p.is_file()}
 
 
+def safe_open_metadata(path: pathlib.Path) -> dict[str, str]:
+    from safetensors import safe_open
+    with safe_open(str(path), "np") as f:
+        return f.metadata()
+
+
 def psnr(a: np.ndarray, b: np.ndarray) -> float:
     mse = np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)
     return float("inf") if mse == 0 else 10 * np.log10(255.0 ** 2 / mse)
@@ -279,6 +285,36 @@ class WorkspaceExport(unittest.TestCase):
               file=sys.stderr)
         self.assertGreater(worst, 30.0)  # yuv420p halves colour resolution
         self.assertTrue(np.isfinite(worst))  # lossy, as LeRobot's videos are
+
+    def test_object_poses_per_slot_from_the_simulator_or_the_estimate(self):
+        for root, prefixes in ((self.sim, ["libero/pick_place/", "libero/open_drawer/"]),
+                               (self.real, ["real/"])):
+            ds = load(root)
+            entry = self.cached(prefixes)[1]
+            start = self.cached(prefixes)[0]["frames"]
+            doc, frames = self.artifact(entry["episode_id"])
+            meta = json.loads(
+                safe_open_metadata(self.world / "out" / "cache" / entry["path"])["metadata"])
+            if doc["poses_from"] == "object_poses":
+                poses = load_file(str(self.world / "out" / "object_poses" / entry["episode_id"] /
+                                      "poses.safetensors"))["world_from_entity"]
+            else:
+                poses = frames["world_from_entity"]
+            names = [e["name"] for e in doc["entities"]]
+            k = entry["frames"] // 2
+            item = ds[start + k]
+            got = item["observation.gift.world_from_object"].numpy()
+            valid = item["observation.gift.world_from_object_valid"].numpy()
+            objects = 0
+            for slot in meta["affordance"]["slot_assignment"]:
+                if slot["role"] not in (3, 4):
+                    self.assertFalse(valid[slot["index"]])
+                    continue
+                objects += 1
+                want = poses[k, names.index(slot["name"])].astype(np.float32)
+                self.assertTrue(valid[slot["index"]], root)
+                np.testing.assert_array_equal(got[slot["index"]], want)
+            self.assertGreaterEqual(objects, 1)
 
     def test_actions_only_where_every_episode_has_them(self):
         sim = json.loads((self.sim / "meta" / "info.json").read_text())["features"]

@@ -45,20 +45,25 @@ StatusOr<ExportEpisode> FindEpisode(const Workspace& ws, const fs::path& cache_d
                                     const cache::CacheIndexEntry& entry) {
   GP_ASSIGN_OR_RETURN(std::optional<EpisodeRecord> rec,
                       LoadEpisodeRecord(ws.ManifestDir(), entry.episode_id));
-  const std::string doc_suffix = "/" + entry.episode_id + "/episode.json";
-  if (rec) {
+  // The committed output of any stage whose path ends so.
+  const auto find = [&](const std::string& suffix) -> fs::path {
+    if (!rec) return {};
     for (const auto& [stage, record] : rec->stages) {
       for (const OutputRecord& out : record.outputs) {
-        if (!record.ok || !out.path.ends_with(doc_suffix)) continue;
-        const fs::path doc = ws.output_dir / out.path;
-        return ExportEpisode{.episode_id = entry.episode_id,
-                             .episode_doc = doc,
-                             .frames = doc.parent_path() / "frames.safetensors",
-                             .cache_file = cache_dir / entry.path};
+        if (record.ok && out.path.ends_with(suffix)) return ws.output_dir / out.path;
       }
     }
+    return {};
+  };
+  const fs::path doc = find("/" + entry.episode_id + "/episode.json");
+  if (doc.empty()) {
+    return Internal(entry.episode_id + ": cached, but no episode artifact is on record");
   }
-  return Internal(entry.episode_id + ": cached, but no episode artifact is on record");
+  return ExportEpisode{.episode_id = entry.episode_id,
+                       .episode_doc = doc,
+                       .frames = doc.parent_path() / "frames.safetensors",
+                       .cache_file = cache_dir / entry.path,
+                       .poses = find("/" + entry.episode_id + "/poses.safetensors")};
 }
 
 }  // namespace
