@@ -73,6 +73,9 @@ giftprep_test(stages/lerobot_export_parquet SOURCES stages/lerobot_export/parque
   DEPS giftprep_lerobot_export ${engine_test_deps} nlohmann_json::nlohmann_json)
 giftprep_test(stages/lerobot_export_dataset SOURCES stages/lerobot_export/lerobot_dataset_test.cc
   DEPS giftprep_lerobot_export ${engine_test_deps} nlohmann_json::nlohmann_json)
+giftprep_test(stages/lerobot_export_workspace SOURCES stages/lerobot_export/workspace_export_test.cc
+  DEPS giftprep_lerobot_export ${engine_test_deps} nlohmann_json::nlohmann_json)
+add_dependencies(test_stages_lerobot_export_workspace giftprep giftprep-samples)
 giftprep_test(stages/lerobot_export_stats SOURCES stages/lerobot_export/feature_stats_test.cc
   DEPS giftprep_lerobot_export ${engine_test_deps} nlohmann_json::nlohmann_json)
 # The validation report: checks, integrity, drift, escaping; headless Chromium.

@@ -85,9 +85,10 @@ FeatureStats ChannelStats(const Histogram& histogram, int64_t frames) {
   FeatureStats s;
   s.count = frames;
   for (const auto& counts : histogram) {
+    // Integer sums, divided once: a constant channel has std exactly 0.
     int64_t n = 0;
-    double sum = 0;
-    double sum_sq = 0;
+    int64_t sum = 0;
+    int64_t sum_sq = 0;
     int lo = -1;
     int hi = 0;
     for (int v = 0; v < 256; ++v) {
@@ -96,16 +97,18 @@ FeatureStats ChannelStats(const Histogram& histogram, int64_t frames) {
       if (lo < 0) lo = v;
       hi = v;
       n += c;
-      const double x = v / 255.0;
-      sum += static_cast<double>(c) * x;
-      sum_sq += static_cast<double>(c) * x * x;
+      sum += c * v;
+      sum_sq += c * v * v;
     }
-    const double mean = n > 0 ? sum / static_cast<double>(n) : 0;
-    const double variance = n > 0 ? sum_sq / static_cast<double>(n) - mean * mean : 0;
+    const double count = static_cast<double>(std::max<int64_t>(n, 1));
+    const double mean = static_cast<double>(sum) / count;
+    // n * sum_sq - sum^2 >= 0 exactly, in 128 bits (n up to 2^40 pixels: sum^2 up to 2^96).
+    const __int128 spread = static_cast<__int128>(n) * sum_sq - static_cast<__int128>(sum) * sum;
+    const double variance = static_cast<double>(spread) / (count * count);
     s.min.push_back(std::max(lo, 0) / 255.0);
     s.max.push_back(hi / 255.0);
-    s.mean.push_back(mean);
-    s.std.push_back(std::sqrt(std::max(0.0, variance)));
+    s.mean.push_back(mean / 255.0);
+    s.std.push_back(std::sqrt(variance) / 255.0);
     const bool any = n > 0;
     s.q01.push_back(any ? Quantile(counts, n, 0.01) : 0);
     s.q10.push_back(any ? Quantile(counts, n, 0.10) : 0);

@@ -407,8 +407,9 @@ Status WriteMeta(const LeRobotDataset& d, const std::vector<std::string>& tasks,
 // Every file of the dataset into `dir`.
 Status WriteDataset(const LeRobotDataset& d, const fs::path& dir) {
   const std::vector<std::string> tasks = Tasks(d);
-  GP_ASSIGN_OR_RETURN(std::vector<WrittenVideo> videos, WriteDatasetVideos(d, dir));
+  // Data first: a bad value in an episode's columns stops the export before any video is encoded.
   GP_ASSIGN_OR_RETURN(DataFiles data, WriteDataFiles(d, tasks, dir));
+  GP_ASSIGN_OR_RETURN(std::vector<WrittenVideo> videos, WriteDatasetVideos(d, dir));
   return WriteMeta(d, tasks, data, videos, dir);
 }
 
@@ -465,6 +466,9 @@ Status ValidateDataset(const LeRobotDataset& d) {
     return InvalidInput("data_file_size_mb: " + std::to_string(d.data_file_size_mb) +
                         " is not in [0, 2^20]");
   }
+  if (!d.videos.empty() && d.fps > 1000) {
+    return InvalidInput("fps: " + std::to_string(d.fps) + " is above 1000, more than video allows");
+  }
   if (!d.videos.empty() && !d.video_frames) {
     return InvalidInput("videos are declared but nothing hands over their frames");
   }
@@ -484,12 +488,23 @@ Status ValidateDataset(const LeRobotDataset& d) {
 
 // Renames the staged dataset to `target`: never over a folder made meanwhile (LeRobot makes an
 // empty one at its root); with `replace`, exchanged with the dataset there, which is removed.
-Status CommitStaged(const fs::path& staging, const fs::path& target, bool replace) {
+// `renamed` tells whether the new dataset is in place (then the returned error is about what
+// came after).
+Status CommitStaged(const fs::path& staging, const fs::path& target, bool replace, bool& renamed) {
   const unsigned flags = replace ? RENAME_EXCHANGE : RENAME_NOREPLACE;
-  if (::renameat2(AT_FDCWD, staging.c_str(), AT_FDCWD, target.c_str(), flags) == 0) {
+  renamed = ::renameat2(AT_FDCWD, staging.c_str(), AT_FDCWD, target.c_str(), flags) == 0;
+  if (renamed) {
     std::error_code ec;
     if (replace) fs::remove_all(staging, ec);  // now the old dataset
-    return FsyncPath(target.parent_path());
+    if (ec) {
+      return IoError(target.string() + ": the new dataset is in place, but the old one, moved to " +
+                     staging.string() + ", could not be removed: " + ec.message());
+    }
+    if (Status synced = FsyncPath(target.parent_path()); !synced.ok()) {
+      return IoError(target.string() + ": the new dataset is in place, but syncing its folder " +
+                     "failed (" + synced.message() + "); it may not survive a crash");
+    }
+    return Status::Ok();
   }
   const int err = errno;
   if (err == EEXIST || err == ENOTEMPTY) {
@@ -531,8 +546,9 @@ Status WriteLeRobotDataset(const LeRobotDataset& d, const fs::path& root,
     written = IoError(target.string() + ": " + e.what());
   }
   if (written.ok()) {
-    written = CommitStaged(staging, target, exists);
-    if (written.ok()) return written;
+    bool renamed = false;
+    written = CommitStaged(staging, target, exists, renamed);
+    if (renamed) return written;
   }
   fs::remove_all(staging, ec);
   return Retarget(written, staging, target);

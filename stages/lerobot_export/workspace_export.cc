@@ -242,6 +242,20 @@ Column EmptyColumnOf(const FeatureSpec& f) {
   return c;
 }
 
+// Names the first non-finite value of a tensor (`per_frame` values per frame) in `file`, or Ok:
+// the export never writes one (its stats would be NaN).
+template <typename IsFinite>
+Status CheckFinite(size_t n, int64_t per_frame, const IsFinite& is_finite,
+                   const std::filesystem::path& file, const std::string& tensor) {
+  for (size_t i = 0; i < n; ++i) {
+    if (!is_finite(i)) {
+      return InvalidInput(file.string() + ": " + tensor + " of frame " +
+                          std::to_string(static_cast<int64_t>(i) / per_frame) + " is not finite");
+    }
+  }
+  return Status::Ok();
+}
+
 StatusOr<Column> StateColumn(const FeatureSpec& f, const EpisodeInputs& in) {
   const int64_t T = in.doc.NumFrames();
   const auto A = static_cast<int64_t>(in.doc.NumEndEffectors());
@@ -300,6 +314,10 @@ StatusOr<Column> TokensColumn(const FeatureSpec& f, const EpisodeInputs& in) {
   Column c = EmptyColumnOf(f);
   GP_ASSIGN_OR_RETURN(c.float32_values,
                       in.cache.Read<float>("affordance/tokens", {T, in.header.slots, kTokenWidth}));
+  const std::vector<float>& v = c.float32_values;
+  GP_RETURN_IF_ERROR(CheckFinite(
+      v.size(), in.header.slots * kTokenWidth, [&v](size_t i) { return std::isfinite(v[i]); },
+      in.cache.path(), "affordance/tokens"));
   return c;
 }
 
@@ -311,7 +329,13 @@ StatusOr<Column> GeometryColumn(const FeatureSpec& f, const EpisodeInputs& in) {
   GP_ASSIGN_OR_RETURN(auto bytes, in.cache.Bytes("geometry/features", h.geometry_dtype, shape));
   const size_t n = bytes.size() / 2;
   std::vector<uint16_t> bits(n);
-  std::memcpy(bits.data(), bytes.data(), bytes.size());
+  if (n > 0) std::memcpy(bits.data(), bytes.data(), bytes.size());
+  // All exponent bits set: inf or NaN, in fp16 (5 bits) and bf16 (8 bits).
+  const uint16_t exponent = h.geometry_dtype == DType::kF16 ? 0x7C00 : 0x7F80;
+  GP_RETURN_IF_ERROR(CheckFinite(
+      n, n / static_cast<size_t>(std::max<int64_t>(shape[0], 1)),
+      [&](size_t i) { return (bits[i] & exponent) != exponent; }, in.cache.path(),
+      "geometry/features"));
   Column c = EmptyColumnOf(f);
   if (f.type == ElementType::kFloat16) {
     c.float16_values = std::move(bits);
@@ -450,7 +474,12 @@ StatusOr<WorkspaceExport> BuildWorkspaceExport(const std::vector<ExportEpisode>&
     GP_ASSIGN_OR_RETURN(EpisodeInputs in, OpenEpisode(e));
     heads.push_back({.task = in.doc.instruction, .length = in.doc.NumFrames()});
     const auto action = in.frames.entries().find("action");
-    const bool has_action = action != in.frames.entries().end() && action->second.shape.size() == 2;
+    const bool has_action = action != in.frames.entries().end();
+    if (has_action && (action->second.shape.size() != 2 || action->second.shape[1] <= 0)) {
+      return InvalidInput(e.frames.string() + ": action has shape " +
+                          ShapeString(action->second.shape) +
+                          ", not [frames, width] with a positive width");
+    }
     action_widths.emplace_back(e.episode_id, has_action ? action->second.shape[1] : 0);
     const Agreement a = AgreementOf(in);
     if (!agreed) agreed = a;
@@ -459,8 +488,14 @@ StatusOr<WorkspaceExport> BuildWorkspaceExport(const std::vector<ExportEpisode>&
                           episodes.front().episode_id +
                           "'s; one LeRobot dataset holds one shape per feature");
     }
-    if (in.doc.excluded)
+    if (in.doc.excluded) {
       return InvalidInput(e.episode_id + ": excluded (" + *in.doc.excluded + ")");
+    }
+    if (in.doc.NumFrames() <= 0) {
+      return InvalidInput(e.episode_doc.string() + ": filters.kept_frames is " +
+                          std::to_string(in.doc.NumFrames()) +
+                          ": an episode without frames cannot be exported");
+    }
     all_fp16 = all_fp16 && in.header.geometry_dtype == DType::kF16;
   }
   WorkspaceExport out;
@@ -475,7 +510,17 @@ StatusOr<WorkspaceExport> BuildWorkspaceExport(const std::vector<ExportEpisode>&
   dataset.episode_columns = [episodes, features = dataset.features](size_t e) {
     return ReadEpisodeColumns(features, episodes[e]);
   };
-  if (options.videos) AddVideos(*agreed, episodes, dataset);
+  if (options.videos) {
+    for (const auto& [name, width, height] : agreed->cameras) {
+      if (width % 2 || height % 2) {
+        return InvalidInput("camera '" + name + "' is " + std::to_string(width) + "x" +
+                            std::to_string(height) +
+                            ": H.264 video in yuv420p needs even sizes (export without the "
+                            "videos: --no-videos)");
+      }
+    }
+    AddVideos(*agreed, episodes, dataset);
+  }
   return out;
 }
 

@@ -123,13 +123,10 @@ int ExportLeRobot(const std::string& workspace, const ExportArgs& a, Registry& r
   for (const auto& e : dataset.episodes) frames += e.length;
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  char line[256];
-  std::snprintf(line, sizeof(line),
-                "export: %zu episodes, %lld frames to %s (LeRobot v3.0; %zu failed to build, "
-                "left out; %.2f s)\n",
-                dataset.episodes.size(), static_cast<long long>(frames), a.out.c_str(), failed,
-                seconds);
-  std::cout << line;
+  char figures[96];
+  std::snprintf(figures, sizeof(figures), "%zu failed to build, left out; %.2f s", failed, seconds);
+  std::cout << "export: " << dataset.episodes.size() << " episodes, " << frames << " frames to "
+            << a.out << " (LeRobot v3.0; " << figures << ")\n";
   return failed == 0 ? 0 : 1;
 }
 

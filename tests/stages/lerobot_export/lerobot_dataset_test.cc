@@ -11,6 +11,7 @@
 #include <utility>
 #include <vector>
 
+#include "stages/lerobot_export/dataset_videos.h"
 #include "tests/support/process.h"
 
 namespace giftprep::lerobot_export {
@@ -385,6 +386,26 @@ TEST(LeRobotDataset, AnEpisodeHandedOverWrongOrFailingWritesNothing) {
   EXPECT_NE(s.message().find("cache.safetensors: truncated"), std::string::npos) << s.message();
   EXPECT_FALSE(fs::exists(root));
   EXPECT_TRUE(fs::is_empty(dir.path())) << "left behind in " << dir.path();
+}
+
+// Per-channel video stats from histograms: exact (a constant channel has std 0), quantiles as
+// numpy's 'linear' method gives them.
+TEST(LeRobotDataset, ChannelStatsAreExact) {
+  std::array<std::array<int64_t, 256>, 3> h{};
+  h[0][200] = 5;
+  h[1][0] = 2;
+  h[1][255] = 2;
+  for (int v : {10, 20, 30, 40}) h[2][static_cast<size_t>(v)] = 1;
+  const FeatureStats s = ChannelStats(h, 5);
+  EXPECT_EQ(s.count, 5);
+  EXPECT_EQ(s.std[0], 0.0);
+  EXPECT_EQ(s.mean[0], 200 / 255.0);
+  EXPECT_DOUBLE_EQ(s.mean[1], 0.5);
+  EXPECT_DOUBLE_EQ(s.std[1], 0.5);
+  EXPECT_DOUBLE_EQ(s.q50[2], 25 / 255.0);  // numpy.quantile([10, 20, 30, 40], 0.5)
+  EXPECT_DOUBLE_EQ(s.q10[2], 13 / 255.0);  // position 0.3: 10 + 0.3 * 10
+  EXPECT_DOUBLE_EQ(s.min[2], 10 / 255.0);
+  EXPECT_DOUBLE_EQ(s.max[2], 40 / 255.0);
 }
 
 }  // namespace
