@@ -7,6 +7,6 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(FFMPEG REQUIRED IMPORTED_TARGET libavformat libavcodec libswscale libavutil)
 giftprep_library(giftprep_lerobot_export
   SOURCES parquet_table.cc lerobot_dataset.cc feature_stats.cc mp4_writer.cc dataset_videos.cc
-    workspace_export.cc
+    workspace_export.cc augment_dataset.cc
   PUBLIC_DEPS giftprep_pipeline nlohmann_json::nlohmann_json
   PRIVATE_DEPS Arrow::parquet PkgConfig::FFMPEG giftprep_episode giftprep_cache)

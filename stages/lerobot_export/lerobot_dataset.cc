@@ -232,9 +232,7 @@ ordered_json InfoJson(const LeRobotDataset& d, size_t task_count) {
     if (!info.is_null()) f["info"] = info;
     features[name] = std::move(f);
   };
-  for (const FeatureSpec& f : d.features) {
-    add(f.name, ElementTypeName(f.type), f.shape, f.names, f.info);
-  }
+  for (const FeatureSpec& f : d.features) features[f.name] = FeatureJson(f);
   for (const VideoSpec& v : d.videos) {
     const ordered_json info = {{"video.height", v.height},    {"video.width", v.width},
                                {"video.codec", kMp4Codec},    {"video.pix_fmt", kMp4PixelFormat},
@@ -545,13 +543,26 @@ Status WriteLeRobotDataset(const LeRobotDataset& d, const fs::path& root,
   } catch (const std::exception& e) {  // std::bad_alloc
     written = IoError(target.string() + ": " + e.what());
   }
-  if (written.ok()) {
-    bool renamed = false;
-    written = CommitStaged(staging, target, exists, renamed);
-    if (renamed) return written;
+  if (!written.ok()) {
+    fs::remove_all(staging, ec);
+    return Retarget(written, staging, target);
   }
+  return CommitDatasetFolder(staging, target, exists);
+}
+
+ordered_json FeatureJson(const FeatureSpec& f) {
+  ordered_json j = {{"dtype", ElementTypeName(f.type)}, {"shape", f.shape}, {"names", f.names}};
+  if (!f.info.is_null()) j["info"] = f.info;
+  return j;
+}
+
+Status CommitDatasetFolder(const fs::path& staging, const fs::path& target, bool replace) {
+  bool renamed = false;
+  Status s = CommitStaged(staging, target, replace, renamed);
+  if (renamed) return s;
+  std::error_code ec;
   fs::remove_all(staging, ec);
-  return Retarget(written, staging, target);
+  return Retarget(s, staging, target);
 }
 
 }  // namespace giftprep::lerobot_export

@@ -91,4 +91,15 @@ struct WriteDatasetOptions {
                                          const std::filesystem::path& root,
                                          const WriteDatasetOptions& options = {});
 
+// Building blocks the writer shares with AugmentLeRobotDataset (augment_dataset.h).
+
+// A feature's entry in meta/info.json: dtype, shape, names, and info when given.
+nlohmann::ordered_json FeatureJson(const FeatureSpec& feature);
+
+// Renames the folder `staging` (a complete dataset, synced) to `target`: never over a folder made
+// meanwhile; with `replace`, exchanged with the dataset at `target` in one rename, which is then
+// removed. On failure before the rename, `staging` is removed too, and errors name `target`.
+[[nodiscard]] Status CommitDatasetFolder(const std::filesystem::path& staging,
+                                         const std::filesystem::path& target, bool replace);
+
 }  // namespace giftprep::lerobot_export

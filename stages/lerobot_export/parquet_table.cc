@@ -300,8 +300,10 @@ int64_t DecodedBytesEstimate(const parquet::FileMetaData& metadata) {
   return total;
 }
 
-StatusOr<Table> Decode(const std::shared_ptr<arrow::Buffer>& bytes, const std::string& where,
-                       int64_t max_bytes) {
+// The file's Arrow table (only `columns`, when given), within the decoded-size budget.
+StatusOr<std::shared_ptr<arrow::Table>> DecodeArrow(const std::shared_ptr<arrow::Buffer>& bytes,
+                                                    const std::string& where, int64_t max_bytes,
+                                                    const std::vector<std::string>& columns) {
   constexpr StatusCode kBad = StatusCode::kInvalidInput;
   auto input = std::make_shared<arrow::io::BufferReader>(bytes);
   auto opened = parquet::arrow::OpenFile(input, arrow::default_memory_pool());
@@ -311,9 +313,29 @@ StatusOr<Table> Decode(const std::shared_ptr<arrow::Buffer>& bytes, const std::s
     return InvalidInput(where + ": would take about " + std::to_string(decoded) +
                         " bytes decoded, more than the " + std::to_string(max_bytes) + " allowed");
   }
-  auto whole = (*opened)->ReadTable();
-  if (!whole.ok()) return FromArrow(whole.status(), where, kBad);
-  const std::shared_ptr<arrow::Table>& table = *whole;
+  if (columns.empty()) {
+    auto whole = (*opened)->ReadTable();
+    if (!whole.ok()) return FromArrow(whole.status(), where, kBad);
+    return *whole;
+  }
+  std::shared_ptr<arrow::Schema> schema;
+  if (auto got = (*opened)->GetSchema(&schema); !got.ok()) return FromArrow(got, where, kBad);
+  std::vector<int> indices;
+  for (const std::string& name : columns) {
+    const int i = schema->GetFieldIndex(name);
+    if (i < 0) return NotFound(where + ": no column '" + name + "'");
+    indices.push_back(i);
+  }
+  auto some = (*opened)->ReadTable(indices);
+  if (!some.ok()) return FromArrow(some.status(), where, kBad);
+  return *some;
+}
+
+StatusOr<Table> Decode(const std::shared_ptr<arrow::Buffer>& bytes, const std::string& where,
+                       int64_t max_bytes, const std::vector<std::string>& columns) {
+  constexpr StatusCode kBad = StatusCode::kInvalidInput;
+  GP_ASSIGN_OR_RETURN(std::shared_ptr<arrow::Table> table,
+                      DecodeArrow(bytes, where, max_bytes, columns));
   Table out;
   if (const auto& metadata = table->schema()->metadata()) {
     for (int64_t i = 0; i < metadata->size(); ++i) {
@@ -479,7 +501,82 @@ Status WriteParquet(const Table& table, const fs::path& path, const ParquetWrite
                          WriteOptions{.durable = options.durable});
 }
 
-StatusOr<Table> ReadParquet(const fs::path& path, int64_t max_bytes) {
+// The file's bytes, within `max_bytes`.
+StatusOr<std::shared_ptr<arrow::Buffer>> ReadBounded(const fs::path& path, int64_t max_bytes) {
+  const std::string where = path.string();
+  std::error_code ec;
+  const bool exists = fs::exists(path, ec);
+  if (!exists && !ec) return NotFound(where + ": no such file");
+  const auto size = fs::file_size(path, ec);
+  if (ec) return IoError(where + ": " + ec.message());
+  if (static_cast<int64_t>(size) > max_bytes) {
+    return InvalidInput(where + ": " + std::to_string(size) + " bytes, more than the " +
+                        std::to_string(max_bytes) + " allowed");
+  }
+  GP_ASSIGN_OR_RETURN(std::string bytes, ReadFile(path));
+  if (static_cast<int64_t>(bytes.size()) > max_bytes) {
+    return InvalidInput(where + ": grew past the " + std::to_string(max_bytes) +
+                        " bytes allowed while it was read");
+  }
+  return arrow::Buffer::FromString(std::move(bytes));
+}
+
+Status AddColumnsToParquet(const fs::path& from, const fs::path& to,
+                           const std::vector<Column>& columns, int64_t max_bytes) {
+  const std::string where = from.string();
+  Table added{.columns = columns};
+  if (Status valid = added.Validate(); !valid.ok()) return valid.WithContext(where);
+  try {
+    GP_ASSIGN_OR_RETURN(auto bytes, ReadBounded(from, max_bytes));
+    GP_ASSIGN_OR_RETURN(std::shared_ptr<arrow::Table> table,
+                        DecodeArrow(bytes, where, max_bytes, {}));
+    if (!columns.empty() && table->num_rows() != added.RowCount()) {
+      return InvalidInput(where + ": " + std::to_string(table->num_rows()) + " rows, but " +
+                          std::to_string(added.RowCount()) + " rows of new columns");
+    }
+    std::string failed_column;
+    auto arrow_added = ToArrow(added, &failed_column);
+    if (!arrow_added.ok()) {
+      return FromArrow(arrow_added.status(), where + ": column '" + failed_column + "'",
+                       StatusCode::kInternal);
+    }
+    for (int c = 0; c < (*arrow_added)->num_columns(); ++c) {
+      const auto& field = (*arrow_added)->schema()->field(c);
+      if (table->schema()->GetFieldIndex(field->name()) >= 0) {
+        return InvalidInput(where + ": already has a column '" + field->name() + "'");
+      }
+      auto grown = table->AddColumn(table->num_columns(), field, (*arrow_added)->column(c));
+      if (!grown.ok()) return FromArrow(grown.status(), where, StatusCode::kInternal);
+      table = *grown;
+    }
+    // Hugging Face's schema description names the old columns only: it goes, as in the files
+    // this library writes (LeRobot reads the features from meta/info.json).
+    if (auto metadata = table->schema()->metadata()) {
+      auto kept = metadata->Copy();
+      if (kept->Contains("huggingface")) (void)kept->Delete("huggingface");
+      table = table->ReplaceSchemaMetadata(kept);
+    }
+    auto sink = arrow::io::BufferOutputStream::Create();
+    if (!sink.ok()) return FromArrow(sink.status(), where, StatusCode::kIoError);
+    const arrow::Status written =
+        parquet::arrow::WriteTable(*table, arrow::default_memory_pool(), *sink, 65536,
+                                   WriterProperties({}), ArrowProperties());
+    if (!written.ok()) return FromArrow(written, to.string(), StatusCode::kIoError);
+    auto buffer = (*sink)->Finish();
+    if (!buffer.ok()) return FromArrow(buffer.status(), to.string(), StatusCode::kIoError);
+    return WriteFileAtomic(to,
+                           std::string_view(reinterpret_cast<const char*>((*buffer)->data()),
+                                            static_cast<size_t>((*buffer)->size())),
+                           WriteOptions{.durable = false});
+  } catch (const parquet::ParquetException& e) {
+    return InvalidInput(where + ": not a readable Parquet file (" + e.what() + ")");
+  } catch (const std::bad_alloc&) {
+    return IoError(where + ": out of memory");
+  }
+}
+
+StatusOr<Table> ReadParquet(const fs::path& path, int64_t max_bytes,
+                            const std::vector<std::string>& columns) {
   const std::string where = path.string();
   std::error_code ec;
   const bool exists = fs::exists(path, ec);
@@ -497,7 +594,7 @@ StatusOr<Table> ReadParquet(const fs::path& path, int64_t max_bytes) {
       return InvalidInput(where + ": grew past the " + std::to_string(max_bytes) +
                           " bytes allowed while it was read");
     }
-    return Decode(arrow::Buffer::FromString(std::move(bytes.value())), where, max_bytes);
+    return Decode(arrow::Buffer::FromString(std::move(bytes.value())), where, max_bytes, columns);
   } catch (const parquet::ParquetException& e) {
     return InvalidInput(where + ": not a readable Parquet file (" + e.what() + ")");
   } catch (const std::bad_alloc&) {

@@ -107,7 +107,19 @@ class ParquetStreamWriter {
 // type, a ragged or empty list, a table that fails Validate, or a file whose size, or decoded size
 // (estimated from its footer before anything is decoded), exceeds `max_bytes` is an error
 // naming the file and column; so is running out of memory.
+// With `columns`, only those are read (a missing one is NotFound naming it), so that a file
+// with columns of other types can still be read in part.
 [[nodiscard]] StatusOr<Table> ReadParquet(const std::filesystem::path& path,
-                                          int64_t max_bytes = int64_t{4} << 30);
+                                          int64_t max_bytes = int64_t{4} << 30,
+                                          const std::vector<std::string>& columns = {});
+
+// Reads the Parquet file `from` whole, of whatever column types (nothing is decoded into a
+// Table), appends `columns` (one value per row; a name already there is an error), and writes the
+// result to `to` (not durable: for a folder synced as a whole). The schema's metadata is kept,
+// but for Hugging Face's description of the old columns ("huggingface"). Errors name the file.
+[[nodiscard]] Status AddColumnsToParquet(const std::filesystem::path& from,
+                                         const std::filesystem::path& to,
+                                         const std::vector<Column>& columns,
+                                         int64_t max_bytes = int64_t{4} << 30);
 
 }  // namespace giftprep::lerobot_export

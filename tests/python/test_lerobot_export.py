@@ -392,5 +392,125 @@ class WorkspaceExport(unittest.TestCase):
         self.assertEqual([p for p in self.tmp.iterdir() if p.name.startswith("sim.tmp")], [])
 
 
+class IntoExistingDataset(unittest.TestCase):
+    """--into: a dataset LeRobot itself wrote (lerobot_make_base.py) from the same demos, every
+    source frame, and a workspace that drops their leading no-ops (replay.drop_noops)."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = pathlib.Path(tempfile.mkdtemp(prefix="giftprep-lerobot-into-"))
+        os.environ["HF_HOME"] = str(cls.tmp / "hf")
+        cls.world = cls.tmp / "world"
+        run([BINARY_DIR / "giftprep-samples", cls.world, "--tasks", "pick_place", "--demos", "2",
+             "--rgbd-demos", "1"])
+        config = (SOURCE_DIR / "samples" / "configs" / "sample_world.yaml").read_text()
+        (cls.world / "giftprep.yaml").write_text(config)
+        source = cls.tmp / "source"
+        run([GIFTPREP, "-w", cls.world, "export", "lerobot", source, "-e", "libero/pick_place/*",
+             "--no-videos"])
+        cls.base = cls.tmp / "base"
+        run([sys.executable, SOURCE_DIR / "tests" / "python" / "lerobot_make_base.py", source,
+             cls.base])
+        (cls.world / "giftprep.yaml").write_text(
+            config.replace("replay:\n", "replay:\n  drop_noops: true\n", 1))
+
+    @classmethod
+    def tearDownClass(cls):
+        shutil.rmtree(cls.tmp, ignore_errors=True)
+
+    def copy_of_base(self, name):
+        target = self.tmp / name
+        shutil.copytree(self.base, target)
+        return target
+
+    def into(self, target, expect=0, episodes="libero/pick_place/*", **kwargs):
+        return run([GIFTPREP, "-w", self.world, "export", "lerobot", "--into", target, "-e",
+                    episodes], expect=expect, **kwargs)
+
+    def test_lerobot_loads_the_gift_targets_beside_the_datasets_own_features(self):
+        target = self.copy_of_base("augmented")
+        before = load(target)
+        result = self.into(target)
+        self.assertIn("episode 0 = libero/pick_place/demo_0", result.stdout)
+        self.assertIn("dropped (observation.gift.valid 0); actions agree", result.stdout)
+        ds = load(target)
+        self.assertEqual(len(ds), len(before))
+        info = json.loads((target / "meta" / "info.json").read_text())
+        for name in list(GIFT_FEATURES) + ["observation.gift.valid"]:
+            self.assertIn(name, info["features"])
+            self.assertIn(name, ds.meta.stats)
+        index = json.loads((self.world / "out" / "cache" / "index.json").read_text())
+        entry = next(e for e in index["episodes"] if e["episode_id"] == "libero/pick_place/demo_1")
+        cache = load_file(str(self.world / "out" / "cache" / entry["path"]))
+        kept_rows = list(cache["frame_index"])
+        start = before.meta.episodes[1]["dataset_from_index"]
+        dropped = [f for f in range(before.meta.episodes[1]["length"]) if f not in kept_rows]
+        self.assertGreater(len(dropped), 0)  # the leading no-ops
+        for f in (dropped[0], kept_rows[0], kept_rows[len(kept_rows) // 2]):
+            item = ds[start + f]
+            old = before[start + f]
+            torch.testing.assert_close(item["action"], old["action"])  # the dataset's own
+            self.assertEqual(item["frame_index"].item(), f)
+            if f in kept_rows:
+                k = kept_rows.index(f)
+                self.assertTrue(item["observation.gift.valid"].item())
+                for feature, (tensor, _) in GIFT_FEATURES.items():
+                    want = cache[tensor][k]
+                    np.testing.assert_array_equal(item[feature].numpy(),
+                                                  want.astype(item[feature].numpy().dtype))
+            else:
+                self.assertFalse(item["observation.gift.valid"].item())
+                self.assertEqual(item["observation.gift.affordance_tokens"].abs().sum().item(), 0)
+        dt = 1.0 / ds.fps
+        delta = load(target, delta_timestamps={
+            "observation.gift.affordance_tokens": [-dt, 0.0]})
+        self.assertEqual(tuple(delta[start]["observation.gift.affordance_tokens"].shape),
+                         (2, 5, 20))
+
+    def test_a_dataset_of_other_episodes_is_refused_and_left_as_it_was(self):
+        target = self.copy_of_base("other")
+        original = tree(target)
+        result = self.into(target, expect=2, episodes="libero/pick_place/demo_1")
+        self.assertIn("2 episodes, the workspace's selection 1", result.stderr)
+        # The right count, but another demo's actions in episode 0's place.
+        table = pq.read_table(target / "data" / "chunk-000" / "file-000.parquet")
+        actions = np.array(table.column("action").to_pylist(), dtype=np.float32)
+        actions[40] += 0.5
+        import pyarrow as pa
+        column = pa.array(list(actions), type=table.schema.field("action").type)
+        pq.write_table(table.set_column(table.schema.get_field_index("action"), "action", column),
+                       target / "data" / "chunk-000" / "file-000.parquet")
+        spoiled = tree(target)
+        result = self.into(target, expect=2)
+        self.assertIn("frame 40: its action differs from libero/pick_place/demo_0", result.stderr)
+        self.assertEqual(tree(target), spoiled)
+        self.assertNotEqual(spoiled, original)
+
+    def test_a_v21_dataset_is_refused_and_left_as_it_was(self):
+        target = self.copy_of_base("v21")
+        info = json.loads((target / "meta" / "info.json").read_text())
+        info["codebase_version"] = "v2.1"
+        (target / "meta" / "info.json").write_text(json.dumps(info, indent=4))
+        original = tree(target)
+        result = self.into(target, expect=2)
+        self.assertIn("codebase_version is 'v2.1'", result.stderr)
+        self.assertIn("convert_dataset_v21_to_v30", result.stderr)
+        self.assertEqual(tree(target), original)
+
+    def test_a_full_disk_leaves_the_dataset_as_it_was(self):
+        target = self.copy_of_base("full")
+        self.into(self.copy_of_base("warm"))  # builds the workspace, so only the export writes
+        original = tree(target)
+
+        def small_disk():
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+            resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))
+
+        result = self.into(target, expect=1, preexec_fn=small_disk)
+        self.assertIn(str(target), result.stderr)
+        self.assertEqual(tree(target), original)
+        self.assertEqual([p for p in self.tmp.iterdir() if p.name.startswith("full.tmp")], [])
+
+
 if __name__ == "__main__":
     unittest.main()

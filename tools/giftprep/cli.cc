@@ -650,7 +650,12 @@ int RunCommand(int argc, char** argv, Registry& registry) {
   export_cmd->add_option("format", export_args.format, "lerobot (LeRobot v3.0)")
       ->required()
       ->check(CLI::IsMember({"lerobot"}));
-  export_cmd->add_option("out", export_args.out, "the dataset folder to write")->required();
+  auto* export_out = export_cmd->add_option("out", export_args.out, "the dataset folder to write");
+  auto* export_into = export_cmd->add_option(
+      "--into", export_args.into,
+      "add the GIFT targets to this LeRobot v3.0 dataset, whose episodes are the selected ones");
+  export_out->excludes(export_into);
+  export_into->excludes(export_out);
   export_cmd->add_option("-e,--episodes", export_args.episodes, "episodes, as for make")
       ->allow_extra_args(false);
   export_cmd->add_flag("--replace", export_args.replace,
@@ -678,7 +683,11 @@ int RunCommand(int argc, char** argv, Registry& registry) {
       "Exit codes: 0 written, 1 written without the episodes that failed to build (named),\n"
       "2 bad input, 3 workspace locked.\n"
       "One dataset has one shape per feature: export episodes of one robot and camera set.\n"
+      "--into adds the GIFT targets (and observation.gift.valid: 0 on frames the pipeline\n"
+      "dropped) to an existing LeRobot v3.0 dataset whose episodes are the selected ones, in\n"
+      "order: lengths and actions are checked, and it is rewritten whole or not at all.\n"
       "Examples:\n  giftprep export lerobot /data/gift-lerobot\n"
+      "  giftprep export lerobot --into /data/libero-lerobot -e 'libero/pick_place/*'\n"
       "  giftprep export lerobot /data/pick-place -e 'libero/pick_place/*'\n"
       "  giftprep export lerobot /data/gift-lerobot --replace   # after re-annotating");
 
@@ -709,6 +718,10 @@ int RunCommand(int argc, char** argv, Registry& registry) {
   if (*inspect) return CmdInspect(common, inspect_target, inspect_json, registry);
   if (*report) return CmdReport(common, report_args, registry);
   if (*export_cmd) {
+    if (export_args.out.empty() == export_args.into.empty()) {
+      std::cerr << "giftprep: error: export: give OUT or --into DATASET (see --help)\n";
+      return 2;
+    }
     export_args.tty_progress =
         export_progress == "bar" || (export_progress == "auto" && ::isatty(2));
     export_args.videos = !export_no_videos;

@@ -13,6 +13,7 @@
 #include "pipeline/selection.h"
 #include "pipeline/workspace.h"
 #include "stages/cache/cache_file.h"
+#include "stages/lerobot_export/augment_dataset.h"
 #include "stages/lerobot_export/workspace_export.h"
 
 namespace giftprep::cli {
@@ -104,6 +105,19 @@ int ExportLeRobot(const std::string& workspace, const ExportArgs& a, Registry& r
     if (!wanted.empty() && !wanted.contains(f.episode_id)) continue;
     ++failed;
     std::cerr << "export: left out " << f.episode_id << " (failed: " << f.error << ")\n";
+  }
+  if (!a.into.empty()) {
+    if (failed > 0) {
+      return Fail(InvalidInput("export: " + std::to_string(failed) +
+                               " selected episodes failed to build; --into needs every episode "
+                               "of the dataset"));
+    }
+    auto report = lerobot_export::AugmentLeRobotDataset(a.into, episodes);
+    if (!report.ok()) return Fail(report.status());
+    for (const std::string& line : report->episodes) std::cout << "  " << line << "\n";
+    std::cout << "export: GIFT targets of " << episodes.size() << " episodes added to " << a.into
+              << " (LeRobot v3.0)\n";
+    return 0;
   }
   auto built = lerobot_export::BuildWorkspaceExport(episodes, {.videos = a.videos});
   if (!built.ok()) {

@@ -1,6 +1,7 @@
-// `giftprep export lerobot OUT`: builds what the training cache needs (like `make -k
-// cache_index`), then writes the kept frames of every cached episode, with their GIFT targets,
-// as one LeRobot v3.0 dataset at OUT (stages/lerobot_export, schemas/lerobot_export).
+// `giftprep export lerobot OUT | --into DATASET`: builds what the training cache needs (like
+// `make -k cache_index`), then writes the kept frames of every cached episode, with their GIFT
+// targets, as one LeRobot v3.0 dataset at OUT, or adds the targets to DATASET, whose episodes
+// are the workspace's (stages/lerobot_export, schemas/lerobot_export).
 #pragma once
 
 #include <cstdint>
@@ -13,7 +14,8 @@ namespace giftprep::cli {
 
 struct ExportArgs {
   std::string format = "lerobot";
-  std::string out;
+  std::string out;   // a new dataset, or
+  std::string into;  // an existing LeRobot v3.0 dataset the GIFT targets are added to
   // `-e` patterns (as for make): the episodes to export; empty: every cached episode. One
   // dataset has one shape per feature, so episodes of different robots go to different ones.
   std::vector<std::string> episodes;
