@@ -229,7 +229,7 @@ Status AugmentFile(const fs::path& root, const fs::path& staging, const std::str
                    std::vector<int64_t>& rows_seen) {
   const fs::path path = root / rel;
   std::vector<std::string> read = {"episode_index", "frame_index"};
-  if (check_actions) read.push_back("action");
+  if (check_actions) read.emplace_back("action");
   GP_ASSIGN_OR_RETURN(Table t, ReadParquet(path, kReadBudget, read));
   const std::vector<int64_t>& episode = t.columns[0].int64_values;
   const std::vector<int64_t>& frame = t.columns[1].int64_values;
@@ -252,7 +252,8 @@ Status AugmentFile(const fs::path& root, const fs::path& staging, const std::str
       return InvalidInput(path.string() + ": rows of episode " + std::to_string(j) +
                           " where none are due (out of order, or not in meta/episodes)");
     }
-    const std::vector<int64_t> frames(frame.begin() + start, frame.begin() + end);
+    const std::vector<int64_t> frames(frame.begin() + static_cast<std::ptrdiff_t>(start),
+                                      frame.begin() + static_cast<std::ptrdiff_t>(end));
     const float* action =
         check_actions ? t.columns[2].float32_values.data() + start * width : nullptr;
     auto rows = EpisodeRows(nf, j, pairs[j], frames, action, width);
