@@ -57,7 +57,12 @@ StatusOr<ordered_json> ReadInfo(const fs::path& root) {
   }
   GP_ASSIGN_OR_RETURN(ordered_json info, ReadOrderedJson(path));
   const std::string where = path.string();
-  const auto version = info.value("codebase_version", std::string());
+  for (const char* key : {"codebase_version", "data_path"}) {
+    if (!info.contains(key) || !info[key].is_string()) {
+      return InvalidInput(where + ": " + key + " is missing or not a string");
+    }
+  }
+  const auto version = info["codebase_version"].get<std::string>();
   if (version != "v3.0") {
     return InvalidInput(where + ": codebase_version is '" + version +
                         "'; --into adds to LeRobot v3.0 datasets (convert a v2.1 one with "
@@ -67,8 +72,8 @@ StatusOr<ordered_json> ReadInfo(const fs::path& root) {
   if (!info.contains("features") || !info["features"].is_object()) {
     return InvalidInput(where + ": no features");
   }
-  if (info.value("data_path", std::string()) != kDefaultDataPath) {
-    return InvalidInput(where + ": data_path '" + info.value("data_path", std::string()) +
+  if (info["data_path"].get<std::string>() != kDefaultDataPath) {
+    return InvalidInput(where + ": data_path '" + info["data_path"].get<std::string>() +
                         "' is not LeRobot's " + kDefaultDataPath);
   }
   return info;
@@ -214,6 +219,21 @@ StatusOr<std::vector<Column>> EpisodeRows(const NewFeatures& nf, size_t j, Pair&
   return out;
 }
 
+// The rows of `column` whose `kept` is 1.
+Column KeptRows(const Column& column, const std::vector<uint8_t>& kept) {
+  Column out = column;
+  out.int64_values.clear();
+  out.float32_values.clear();
+  out.float64_values.clear();
+  out.bool_values.clear();
+  out.uint8_values.clear();
+  out.float16_values.clear();
+  for (size_t r = 0; r < kept.size(); ++r) {
+    if (kept[r]) AppendRow(column, static_cast<int64_t>(r), out);
+  }
+  return out;
+}
+
 std::string DataFilePath(int64_t chunk, int64_t file) {
   char path[64];
   std::snprintf(path, sizeof(path), "data/chunk-%03lld/file-%03lld.parquet",
@@ -254,14 +274,30 @@ Status AugmentFile(const fs::path& root, const fs::path& staging, const std::str
     }
     const std::vector<int64_t> frames(frame.begin() + static_cast<std::ptrdiff_t>(start),
                                       frame.begin() + static_cast<std::ptrdiff_t>(end));
+    // LeRobot numbers an episode's frames 0, 1, ...: the GIFT targets follow that number.
+    for (size_t r = 0; r < frames.size(); ++r) {
+      if (frames[r] != static_cast<int64_t>(r)) {
+        return InvalidInput(path.string() + ": episode " + std::to_string(j) + "'s row " +
+                            std::to_string(r) + " has frame_index " + std::to_string(frames[r]) +
+                            " (frames must run 0, 1, ... in order)");
+      }
+    }
     const float* action =
         check_actions ? t.columns[2].float32_values.data() + start * width : nullptr;
     auto rows = EpisodeRows(nf, j, pairs[j], frames, action, width);
     if (!rows.ok()) return rows.status().WithContext(path.string());
+    const std::vector<uint8_t>& kept = rows->back().bool_values;
     for (size_t c = 0; c < rows->size(); ++c) {
       const Column* part = &(*rows)[c];
-      GP_ASSIGN_OR_RETURN(FeatureStats s, ComputeStats(std::span<const Column* const>(&part, 1)));
-      per_episode[c][j] = std::move(s);
+      // The GIFT features' stats cover the kept frames only (the dropped ones hold zeros, which
+      // would pull a normalisation towards them); observation.gift.valid's cover every frame.
+      const Column only_kept = c + 1 < rows->size() ? KeptRows(*part, kept) : *part;
+      if (only_kept.ValueCount() > 0) {
+        const Column* stats_of = &only_kept;
+        GP_ASSIGN_OR_RETURN(FeatureStats s,
+                            ComputeStats(std::span<const Column* const>(&stats_of, 1)));
+        per_episode[c][j] = std::move(s);
+      }
       for (int64_t r = 0; r < static_cast<int64_t>(frames.size()); ++r) {
         AppendRow(*part, r, file_columns[c]);
       }
@@ -279,6 +315,12 @@ Status LinkRest(const fs::path& root, const fs::path& staging, const std::set<st
   for (auto it = fs::recursive_directory_iterator(root, ec); !ec && it != fs::end(it);
        it.increment(ec)) {
     const std::string rel = it->path().lexically_relative(root).generic_string();
+    if (it->is_symlink()) {  // kept a link (a videos/ folder elsewhere), never followed
+      std::error_code copy;
+      fs::copy_symlink(it->path(), staging / rel, copy);
+      if (copy) return IoError((staging / rel).string() + ": " + copy.message());
+      continue;
+    }
     if (it->is_directory()) {
       GP_RETURN_IF_ERROR(MakeDirs(staging / rel));
       continue;
@@ -310,7 +352,12 @@ Status WriteMeta(const fs::path& root, const fs::path& staging, ordered_json inf
   }
   for (size_t c = 0; c < nf.specs.size(); ++c) {
     info["features"][nf.specs[c].name] = FeatureJson(nf.specs[c]);
-    GP_ASSIGN_OR_RETURN(FeatureStats all, AggregateStats(per_episode[c]));
+    std::vector<FeatureStats> parts;
+    for (const FeatureStats& p : per_episode[c]) {
+      if (p.count > 0) parts.push_back(p);
+    }
+    if (parts.empty()) continue;  // no frame kept anywhere: no stats, as for an empty feature
+    GP_ASSIGN_OR_RETURN(FeatureStats all, AggregateStats(parts));
     stats[nf.specs[c].name] = StatsToJson(all);
   }
   const WriteOptions text{.durable = false};
@@ -347,12 +394,23 @@ StatusOr<NewFeatures> GiftFeatures(const std::vector<ExportEpisode>& episodes,
   return nf;
 }
 
+Status WriteStaged(const fs::path& root, const fs::path& staging, const ordered_json& info,
+                   const std::vector<DatasetEpisode>& dataset, const NewFeatures& nf,
+                   std::vector<Pair>& pairs, bool check_actions);
+AugmentReport Report(const std::vector<DatasetEpisode>& dataset, const std::vector<Pair>& pairs,
+                     bool check_actions);
+
 }  // namespace
 
 StatusOr<AugmentReport> AugmentLeRobotDataset(const fs::path& root_in,
                                               const std::vector<ExportEpisode>& episodes) {
   fs::path root = fs::absolute(root_in).lexically_normal();
   if (root.filename().empty()) root = root.parent_path();
+  std::error_code link_ec;
+  if (fs::is_symlink(fs::symlink_status(root, link_ec))) {
+    return InvalidInput(root.string() + ": a symbolic link; give the dataset folder itself (" +
+                        fs::read_symlink(root, link_ec).string() + ")");
+  }
   GP_ASSIGN_OR_RETURN(ordered_json info, ReadInfo(root));
   GP_ASSIGN_OR_RETURN(std::vector<DatasetEpisode> dataset, ReadEpisodes(root));
   if (dataset.size() != episodes.size()) {
@@ -372,11 +430,32 @@ StatusOr<AugmentReport> AugmentLeRobotDataset(const fs::path& root_in,
       info["features"].contains("action") &&
       std::all_of(pairs.begin(), pairs.end(), [](const Pair& p) { return !p.action.empty(); });
   const fs::path staging = TempSibling(root);
+  Status s = MakeDirs(staging);
+  try {
+    if (s.ok()) s = WriteStaged(root, staging, info, dataset, nf, pairs, check_actions);
+  } catch (const std::exception& e) {  // std::bad_alloc, a filesystem error
+    s = IoError(root.string() + ": " + e.what());
+  }
+  if (!s.ok()) {
+    std::error_code ec;
+    fs::remove_all(staging, ec);
+    return s;
+  }
+  GP_RETURN_IF_ERROR(CommitDatasetFolder(staging, root, /*replace=*/true));
+  return Report(dataset, pairs, check_actions);
+}
+
+namespace {
+
+// The augmented dataset, whole, into `staging`.
+Status WriteStaged(const fs::path& root, const fs::path& staging, const ordered_json& info,
+                   const std::vector<DatasetEpisode>& dataset, const NewFeatures& nf,
+                   std::vector<Pair>& pairs, bool check_actions) {
   std::vector<std::vector<FeatureStats>> per_episode(nf.specs.size(),
                                                      std::vector<FeatureStats>(pairs.size()));
   std::vector<int64_t> rows_seen(pairs.size(), 0);
   std::set<std::string> written = {"meta/info.json", "meta/stats.json"};
-  Status s = MakeDirs(staging);
+  Status s = Status::Ok();
   for (size_t i = 0; s.ok() && i < dataset.size(); ++i) {
     const std::string rel = DataFilePath(dataset[i].chunk, dataset[i].file);
     if (!written.insert(rel).second) continue;
@@ -395,12 +474,11 @@ StatusOr<AugmentReport> AugmentLeRobotDataset(const fs::path& root_in,
   if (s.ok()) s = LinkRest(root, staging, written);
   if (s.ok()) s = WriteMeta(root, staging, info, nf, per_episode);
   if (s.ok()) s = SyncFilesystem(staging);
-  if (!s.ok()) {
-    std::error_code ec;
-    fs::remove_all(staging, ec);
-    return s;
-  }
-  GP_RETURN_IF_ERROR(CommitDatasetFolder(staging, root, /*replace=*/true));
+  return s;
+}
+
+AugmentReport Report(const std::vector<DatasetEpisode>& dataset, const std::vector<Pair>& pairs,
+                     bool check_actions) {
   AugmentReport report;
   for (size_t i = 0; i < pairs.size(); ++i) {
     const Pair& p = pairs[i];
@@ -420,4 +498,5 @@ StatusOr<AugmentReport> AugmentLeRobotDataset(const fs::path& root_in,
   return report;
 }
 
+}  // namespace
 }  // namespace giftprep::lerobot_export

@@ -2,6 +2,8 @@
 
 #include <array>
 #include <cmath>
+#include <cstdio>
+#include <memory>
 
 #include "pipeline/fs.h"
 #include "stages/lerobot_export/mp4_writer.h"
@@ -39,15 +41,17 @@ void AddToHistogram(const std::vector<uint8_t>& rgb, Histogram& h) {
   }
 }
 
-// One video over every episode.
-StatusOr<WrittenVideo> WriteVideo(const LeRobotDataset& d, size_t v, const fs::path& path) {
+// One video over every episode, in files of at most about video_file_size_mb.
+StatusOr<WrittenVideo> WriteVideo(const LeRobotDataset& d, size_t v, const fs::path& root) {
   const VideoSpec& spec = d.videos[v];
-  GP_ASSIGN_OR_RETURN(
-      auto writer,
-      Mp4Writer::Create(path, {.width = spec.width, .height = spec.height, .fps = d.fps}));
+  const Mp4Options options{.width = spec.width, .height = spec.height, .fps = d.fps};
+  const int64_t limit_bytes = d.video_file_size_mb * 1024 * 1024;  // LeRobot's MB
   const size_t frame_bytes = static_cast<size_t>(spec.width) * static_cast<size_t>(spec.height) * 3;
   WrittenVideo out;
   Histogram all{};
+  std::unique_ptr<Mp4Writer> writer;
+  int64_t chunk = 0;
+  int64_t file = 0;
   for (size_t e = 0; e < d.episodes.size(); ++e) {
     const std::string what = "video '" + spec.name + "', episode " + std::to_string(e);
     auto frames = d.video_frames(e, v);
@@ -58,6 +62,13 @@ StatusOr<WrittenVideo> WriteVideo(const LeRobotDataset& d, size_t v, const fs::p
                           std::to_string(length) + " frames of " + std::to_string(spec.width) +
                           "x" + std::to_string(spec.height) + " RGB");
     }
+    if (!writer) {
+      const fs::path path = root / VideoFilePath(spec.name, chunk, file);
+      GP_RETURN_IF_ERROR(MakeDirs(path.parent_path()));
+      GP_ASSIGN_OR_RETURN(writer, Mp4Writer::Create(path, options));
+    }
+    out.chunk_index.push_back(chunk);
+    out.file_index.push_back(file);
     out.from_s.push_back(static_cast<double>(writer->frames()) / d.fps);
     for (size_t k = 0; k < length; ++k) {
       GP_RETURN_IF_ERROR(writer->AddFrame(frames->data() + k * frame_bytes));
@@ -69,16 +80,25 @@ StatusOr<WrittenVideo> WriteVideo(const LeRobotDataset& d, size_t v, const fs::p
       for (size_t i = 0; i < 256; ++i) all[c][i] += h[c][i];
     }
     out.per_episode.push_back(ChannelStats(h, static_cast<int64_t>(length)));
+    if (writer->BytesWritten() >= limit_bytes || e + 1 == d.episodes.size()) {
+      GP_RETURN_IF_ERROR(writer->Finish());
+      writer.reset();
+      NextFileIndex(chunk, file);
+    }
   }
-  GP_RETURN_IF_ERROR(writer->Finish());
-  out.dataset = ChannelStats(all, writer->frames());
+  int64_t frames = 0;
+  for (const EpisodeData& ep : d.episodes) frames += ep.length;
+  out.dataset = ChannelStats(all, frames);
   return out;
 }
 
 }  // namespace
 
-std::string VideoFilePath(const std::string& name) {
-  return "videos/" + name + "/chunk-000/file-000.mp4";
+std::string VideoFilePath(const std::string& name, int64_t chunk, int64_t file) {
+  char tail[48];
+  std::snprintf(tail, sizeof(tail), "/chunk-%03lld/file-%03lld.mp4", static_cast<long long>(chunk),
+                static_cast<long long>(file));
+  return "videos/" + name + tail;
 }
 
 FeatureStats ChannelStats(const Histogram& histogram, int64_t frames) {
@@ -103,7 +123,8 @@ FeatureStats ChannelStats(const Histogram& histogram, int64_t frames) {
     const double count = static_cast<double>(std::max<int64_t>(n, 1));
     const double mean = static_cast<double>(sum) / count;
     // n * sum_sq - sum^2 >= 0 exactly, in 128 bits (n up to 2^40 pixels: sum^2 up to 2^96).
-    const __int128 spread = static_cast<__int128>(n) * sum_sq - static_cast<__int128>(sum) * sum;
+    __extension__ using Int128 = __int128;
+    const Int128 spread = static_cast<Int128>(n) * sum_sq - static_cast<Int128>(sum) * sum;
     const double variance = static_cast<double>(spread) / (count * count);
     s.min.push_back(std::max(lo, 0) / 255.0);
     s.max.push_back(hi / 255.0);
@@ -123,9 +144,7 @@ StatusOr<std::vector<WrittenVideo>> WriteDatasetVideos(const LeRobotDataset& d,
                                                        const fs::path& root) {
   std::vector<WrittenVideo> out;
   for (size_t v = 0; v < d.videos.size(); ++v) {
-    const fs::path path = root / VideoFilePath(d.videos[v].name);
-    GP_RETURN_IF_ERROR(MakeDirs(path.parent_path()));
-    GP_ASSIGN_OR_RETURN(WrittenVideo written, WriteVideo(d, v, path));
+    GP_ASSIGN_OR_RETURN(WrittenVideo written, WriteVideo(d, v, root));
     out.push_back(std::move(written));
   }
   return out;

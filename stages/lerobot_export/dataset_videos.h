@@ -4,6 +4,8 @@
 // A part of lerobot_dataset.cc's writer.
 #pragma once
 
+#include <array>
+#include <cstdint>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -14,19 +16,22 @@
 
 namespace giftprep::lerobot_export {
 
-// Relative to the dataset root: videos/<name>/chunk-000/file-000.mp4.
-std::string VideoFilePath(const std::string& name);
+// Relative to the dataset root: videos/<name>/chunk-CCC/file-FFF.mp4.
+std::string VideoFilePath(const std::string& name, int64_t chunk, int64_t file);
 
 struct WrittenVideo {
-  std::vector<double> from_s;             // per episode: where it starts in the file, seconds
+  std::vector<int64_t> chunk_index;  // per episode: the file holding it
+  std::vector<int64_t> file_index;
+  std::vector<double> from_s;             // where it starts in its file, seconds
   std::vector<double> to_s;               // where it ends (exclusive)
   std::vector<FeatureStats> per_episode;  // width 3 (R, G, B), in [0, 1]
   FeatureStats dataset;
 };
 
 // Writes every video of `dataset` under `root`, asking dataset.video_frames for each episode's
-// frames. Exact stats (over every pixel; LeRobot samples frames): from per-channel histograms.
-// Errors name the video and episode.
+// frames. A file is closed once it holds dataset.video_file_size_mb, and the next episode starts
+// the next one (an episode never spans two). Exact stats (over every pixel; LeRobot samples
+// frames): from per-channel histograms. Errors name the video and episode.
 [[nodiscard]] StatusOr<std::vector<WrittenVideo>> WriteDatasetVideos(
     const LeRobotDataset& dataset, const std::filesystem::path& root);
 

@@ -25,7 +25,6 @@ using nlohmann::ordered_json;
 
 constexpr const char* kCodebaseVersion = "v3.0";
 constexpr int kChunksSize = 1000;
-constexpr int kVideoFileSizeMb = 200;
 constexpr const char* kDataPath = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
 constexpr const char* kVideoPath =
     "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4";
@@ -127,11 +126,10 @@ std::string StatsJson(const DatasetStats& stats) {
 // Where each episode lies in each video file: LeRobot seeks to from_timestamp + the frame's
 // timestamp.
 void AddVideoColumns(const LeRobotDataset& d, const std::vector<WrittenVideo>& videos, Table& t) {
-  const std::vector<int64_t> zeros(d.episodes.size(), 0);
   for (size_t v = 0; v < videos.size(); ++v) {
     const std::string prefix = "videos/" + d.videos[v].name + "/";
-    t.columns.push_back(Int64Column(prefix + "chunk_index", zeros));
-    t.columns.push_back(Int64Column(prefix + "file_index", zeros));
+    t.columns.push_back(Int64Column(prefix + "chunk_index", videos[v].chunk_index));
+    t.columns.push_back(Int64Column(prefix + "file_index", videos[v].file_index));
     for (const auto& [name, values] :
          {std::pair{"from_timestamp", &videos[v].from_s}, {"to_timestamp", &videos[v].to_s}}) {
       Column c{.name = prefix + name, .type = ElementType::kFloat64};
@@ -257,7 +255,7 @@ ordered_json InfoJson(const LeRobotDataset& d, size_t task_count) {
                        {"total_tasks", task_count},
                        {"chunks_size", kChunksSize},
                        {"data_files_size_in_mb", d.data_file_size_mb},
-                       {"video_files_size_in_mb", kVideoFileSizeMb},
+                       {"video_files_size_in_mb", d.video_file_size_mb},
                        {"data_path", kDataPath},
                        {"video_path", d.videos.empty() ? json(nullptr) : json(kVideoPath)},
                        {"robot_type", d.robot_type.empty() ? json(nullptr) : json(d.robot_type)},
@@ -305,16 +303,6 @@ StatusOr<std::vector<Column>> LoadEpisodeColumns(const LeRobotDataset& d, size_t
   GP_ASSIGN_OR_RETURN(std::vector<Column> columns, d.episode_columns(e));
   GP_RETURN_IF_ERROR(ValidateEpisodeColumns(d, e, columns));
   return columns;
-}
-
-// The next data file after (chunk, file), as LeRobot's update_chunk_file_indices counts.
-void NextFile(int64_t& chunk, int64_t& file) {
-  if (file == kChunksSize - 1) {
-    ++chunk;
-    file = 0;
-  } else {
-    ++file;
-  }
 }
 
 std::string DataFilePath(int64_t chunk, int64_t file) {
@@ -375,7 +363,7 @@ StatusOr<DataFiles> WriteDataFiles(const LeRobotDataset& d, const std::vector<st
     if (writer->BytesWritten() >= limit_bytes || e + 1 == d.episodes.size()) {
       GP_RETURN_IF_ERROR(writer->Close());
       writer.reset();
-      NextFile(chunk, file);
+      NextFileIndex(chunk, file);
     }
   }
   for (const auto& per_episode : out.stats.per_episode) {
@@ -460,9 +448,11 @@ Status ValidateDataset(const LeRobotDataset& d) {
                           " is not an even size up to 16384 (yuv420p video needs even sizes)");
     }
   }
-  if (d.data_file_size_mb < 0 || d.data_file_size_mb > (int64_t{1} << 20)) {
-    return InvalidInput("data_file_size_mb: " + std::to_string(d.data_file_size_mb) +
-                        " is not in [0, 2^20]");
+  for (const auto& [name, mb] : {std::pair{"data_file_size_mb", d.data_file_size_mb},
+                                 std::pair{"video_file_size_mb", d.video_file_size_mb}}) {
+    if (mb < 0 || mb > (int64_t{1} << 20)) {
+      return InvalidInput(std::string(name) + ": " + std::to_string(mb) + " is not in [0, 2^20]");
+    }
   }
   if (!d.videos.empty() && d.fps > 1000) {
     return InvalidInput("fps: " + std::to_string(d.fps) + " is above 1000, more than video allows");
@@ -548,6 +538,15 @@ Status WriteLeRobotDataset(const LeRobotDataset& d, const fs::path& root,
     return Retarget(written, staging, target);
   }
   return CommitDatasetFolder(staging, target, exists);
+}
+
+void NextFileIndex(int64_t& chunk, int64_t& file) {
+  if (file == kChunksSize - 1) {
+    ++chunk;
+    file = 0;
+  } else {
+    ++file;
+  }
 }
 
 ordered_json FeatureJson(const FeatureSpec& f) {

@@ -69,7 +69,13 @@ struct LeRobotDataset {
   // next episode starts the next file (data/chunk-CCC/file-FFF.parquet, 1000 files per chunk).
   // 0: one file per episode.
   int64_t data_file_size_mb = 100;
+  // The same for each video's files (videos/<name>/chunk-CCC/file-FFF.mp4); LeRobot's 200.
+  int64_t video_file_size_mb = 200;
 };
+
+// The next file after (chunk, file), as LeRobot's update_chunk_file_indices counts: 1000 files
+// per chunk.
+void NextFileIndex(int64_t& chunk, int64_t& file);
 
 // Checks fps (in (0, 1e6]), that there are episodes, feature and video names (unique, no '/',
 // none of the five defaults) and shapes, video sizes (even, at most 16384), each episode's columns

@@ -165,6 +165,11 @@ Status Mp4Writer::AddFrame(const uint8_t* rgb) {
   return Status::Ok();
 }
 
+int64_t Mp4Writer::BytesWritten() const {
+  const Impl& m = *impl_;
+  return m.format && m.format->pb ? avio_tell(m.format->pb) : 0;
+}
+
 Status Mp4Writer::Finish() {
   Impl& m = *impl_;
   if (m.finished) return Status::Ok();

@@ -43,6 +43,8 @@ class Mp4Writer {
   // Drains the encoder and writes the trailer; the file is complete only after this.
   [[nodiscard]] Status Finish();
   int64_t frames() const { return frames_; }
+  // Bytes in the file so far (packets are written as the encoder gives them).
+  int64_t BytesWritten() const;
 
  private:
   struct Impl;

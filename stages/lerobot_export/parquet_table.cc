@@ -318,15 +318,17 @@ StatusOr<std::shared_ptr<arrow::Table>> DecodeArrow(const std::shared_ptr<arrow:
     if (!whole.ok()) return FromArrow(whole.status(), where, kBad);
     return *whole;
   }
-  std::shared_ptr<arrow::Schema> schema;
-  if (auto got = (*opened)->GetSchema(&schema); !got.ok()) return FromArrow(got, where, kBad);
+  // By name from the whole table: Parquet's column indices count leaves, so a struct column
+  // (LeRobot's images) before a wanted one would shift them.
+  auto whole = (*opened)->ReadTable();
+  if (!whole.ok()) return FromArrow(whole.status(), where, kBad);
   std::vector<int> indices;
   for (const std::string& name : columns) {
-    const int i = schema->GetFieldIndex(name);
+    const int i = (*whole)->schema()->GetFieldIndex(name);
     if (i < 0) return NotFound(where + ": no column '" + name + "'");
     indices.push_back(i);
   }
-  auto some = (*opened)->ReadTable(indices);
+  auto some = (*whole)->SelectColumns(indices);
   if (!some.ok()) return FromArrow(some.status(), where, kBad);
   return *some;
 }

@@ -221,23 +221,27 @@ class WorkspaceExport(unittest.TestCase):
         first = episodes.column("stats/frame_index/max").to_pylist()[0]
         self.assertEqual(first, [episodes.column("length").to_pylist()[0] - 1])
 
-    def test_a_dataset_split_into_many_data_files_loads_the_same(self):
+    def test_a_dataset_split_into_many_data_and_video_files_loads_the_same(self):
         split = self.tmp / "split"
         run([GIFTPREP, "-w", self.world, "export", "lerobot", split, "-e", SIM_EPISODES,
-             "--no-videos", "--data-file-size-mb", "0"])
+             "--data-file-size-mb", "0", "--video-file-size-mb", "0"])
+        videos = sorted((split / "videos" / "observation.images.agentview" / "chunk-000").glob("*"))
         files = sorted((split / "data" / "chunk-000").glob("*.parquet"))
         one, many = load(self.sim), load(split)
         self.assertEqual(len(files), one.num_episodes)  # 0: one file per episode
         episodes = pq.read_table(split / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
         self.assertEqual(episodes.column("data/file_index").to_pylist(),
                          list(range(one.num_episodes)))
+        self.assertEqual(len(videos), one.num_episodes)
         self.assertEqual(len(many), len(one))
         for index in (0, len(one) // 3, len(one) - 1):
             for key in ("observation.gift.affordance_tokens", "observation.gift.goal_mask",
                         "episode_index", "frame_index"):
                 torch.testing.assert_close(many[index][key], one[index][key])
-        self.assertNotIn("observation.images.agentview",
-                         json.loads((split / "meta" / "info.json").read_text())["features"])
+            # The same frame, encoded again in another file: equal up to the codec's loss.
+            image = many[index]["observation.images.agentview"]
+            self.assertLess((image - one[index]["observation.images.agentview"]).abs().mean(),
+                            0.01)
 
     def test_videos_hold_every_cameras_frames_where_lerobot_looks_for_them(self):
         info = json.loads((self.sim / "meta" / "info.json").read_text())
@@ -439,6 +443,13 @@ class IntoExistingDataset(unittest.TestCase):
         for name in list(GIFT_FEATURES) + ["observation.gift.valid"]:
             self.assertIn(name, info["features"])
             self.assertIn(name, ds.meta.stats)
+        # The GIFT features' stats cover the kept frames; the validity's every frame.
+        kept = sum(e["frames"] for e in json.loads(
+            (self.world / "out" / "cache" / "index.json").read_text())["episodes"]
+            if e["episode_id"].startswith("libero/pick_place/"))
+        self.assertEqual(ds.meta.stats["observation.gift.affordance_tokens"]["count"].tolist(),
+                         [kept])
+        self.assertEqual(ds.meta.stats["observation.gift.valid"]["count"].tolist(), [len(ds)])
         index = json.loads((self.world / "out" / "cache" / "index.json").read_text())
         entry = next(e for e in index["episodes"] if e["episode_id"] == "libero/pick_place/demo_1")
         cache = load_file(str(self.world / "out" / "cache" / entry["path"]))
@@ -485,6 +496,31 @@ class IntoExistingDataset(unittest.TestCase):
         self.assertIn("frame 40: its action differs from libero/pick_place/demo_0", result.stderr)
         self.assertEqual(tree(target), spoiled)
         self.assertNotEqual(spoiled, original)
+
+    def test_frames_out_of_order_a_link_and_odd_metadata_are_refused(self):
+        target = self.copy_of_base("renumbered")
+        path = target / "data" / "chunk-000" / "file-000.parquet"
+        table = pq.read_table(path)
+        frames = table.column("frame_index").to_pylist()
+        frames[5] = 4  # a frame twice, another missing
+        import pyarrow as pa
+        pq.write_table(table.set_column(table.schema.get_field_index("frame_index"),
+                                        "frame_index", pa.array(frames, pa.int64())), path)
+        original = tree(target)
+        result = self.into(target, expect=2)
+        self.assertIn("row 5 has frame_index 4", result.stderr)
+        self.assertEqual(tree(target), original)
+        link = self.tmp / "link"
+        link.symlink_to(self.copy_of_base("linked"))
+        result = self.into(link, expect=2)
+        self.assertIn("a symbolic link", result.stderr)
+        self.assertTrue(link.is_symlink())
+        odd = self.copy_of_base("odd")
+        info = json.loads((odd / "meta" / "info.json").read_text())
+        info["codebase_version"] = 3
+        (odd / "meta" / "info.json").write_text(json.dumps(info))
+        result = self.into(odd, expect=2)
+        self.assertIn("codebase_version is missing or not a string", result.stderr)
 
     def test_a_v21_dataset_is_refused_and_left_as_it_was(self):
         target = self.copy_of_base("v21")

@@ -658,16 +658,31 @@ int RunCommand(int argc, char** argv, Registry& registry) {
   export_into->excludes(export_out);
   export_cmd->add_option("-e,--episodes", export_args.episodes, "episodes, as for make")
       ->allow_extra_args(false);
-  export_cmd->add_flag("--replace", export_args.replace,
-                       "replace the LeRobot dataset at OUT (any other existing OUT is refused)");
+  // What shapes a new dataset; --into keeps the dataset's own files and limits.
+  std::vector<CLI::Option*> new_dataset_only;
+  new_dataset_only.push_back(export_cmd->add_flag(
+      "--replace", export_args.replace,
+      "replace the LeRobot dataset at OUT (any other existing OUT is refused)"));
   bool export_no_videos = false;
-  export_cmd->add_flag("--no-videos", export_no_videos,
-                       "leave the cameras' RGB out (no videos/ folder, no image features)");
-  export_cmd
-      ->add_option("--data-file-size-mb", export_args.data_file_size_mb,
-                   "start a new data file once one holds this many MB (0: one per episode)")
-      ->check(CLI::Range(int64_t{0}, int64_t{1} << 20))
-      ->capture_default_str();
+  new_dataset_only.push_back(
+      export_cmd->add_flag("--no-videos", export_no_videos,
+                           "leave the cameras' RGB out (no videos/ folder, no image features)"));
+  new_dataset_only.push_back(
+      export_cmd
+          ->add_option("--data-file-size-mb", export_args.data_file_size_mb,
+                       "start a new data file once one holds this many MB (0: one per episode)")
+          ->check(CLI::Range(int64_t{0}, int64_t{1} << 20))
+          ->capture_default_str());
+  new_dataset_only.push_back(
+      export_cmd
+          ->add_option("--video-file-size-mb", export_args.video_file_size_mb,
+                       "start a new video file once one holds this many MB (0: one per episode)")
+          ->check(CLI::Range(int64_t{0}, int64_t{1} << 20))
+          ->capture_default_str());
+  for (CLI::Option* option : new_dataset_only) {
+    option->excludes(export_into);
+    export_into->excludes(option);
+  }
   export_cmd->add_option("-j,--jobs", export_args.jobs,
                          "episodes in parallel (default: make.jobs)");
   export_cmd->add_flag("--wait", export_args.wait, "wait for the workspace lock");

@@ -129,6 +129,7 @@ int ExportLeRobot(const std::string& workspace, const ExportArgs& a, Registry& r
   for (const std::string& note : built->notes) std::cerr << "export: " << note << "\n";
   lerobot_export::LeRobotDataset& dataset = built->dataset;
   dataset.data_file_size_mb = a.data_file_size_mb;
+  dataset.video_file_size_mb = a.video_file_size_mb;
   if (Status s = lerobot_export::WriteLeRobotDataset(dataset, a.out, {.replace = a.replace});
       !s.ok()) {
     return Fail(s);

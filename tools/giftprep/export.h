@@ -19,9 +19,10 @@ struct ExportArgs {
   // `-e` patterns (as for make): the episodes to export; empty: every cached episode. One
   // dataset has one shape per feature, so episodes of different robots go to different ones.
   std::vector<std::string> episodes;
-  bool replace = false;             // replace a LeRobot dataset already at `out`
-  bool videos = true;               // the cameras' RGB as MP4 videos
-  int64_t data_file_size_mb = 100;  // LeRobot's split of the data files
+  bool replace = false;              // replace a LeRobot dataset already at `out`
+  bool videos = true;                // the cameras' RGB as MP4 videos
+  int64_t data_file_size_mb = 100;   // LeRobot's split of the data files
+  int64_t video_file_size_mb = 200;  // and of the video files
   int jobs = 0;
   bool wait = false;
   bool tty_progress = false;

@@ -356,7 +356,9 @@ TEST(LeRobotDataset, ColumnsHandedOverPerEpisodeAndSplitDataFiles) {
   auto episodes = ReadParquet(root / "meta/episodes/chunk-000/file-000.parquet");
   ASSERT_TRUE(episodes.ok());
   for (const Column& c : episodes->columns) {
-    if (c.name == "data/file_index") EXPECT_EQ(c.int64_values, (std::vector<int64_t>{0, 1}));
+    if (c.name == "data/file_index") {
+      EXPECT_EQ(c.int64_values, (std::vector<int64_t>{0, 1}));
+    }
   }
   EXPECT_EQ(json::parse(ReadText(root / "meta/info.json"))["data_files_size_in_mb"], 0);
   // The default limit keeps both episodes in one file.
@@ -406,6 +408,31 @@ TEST(LeRobotDataset, ChannelStatsAreExact) {
   EXPECT_DOUBLE_EQ(s.q10[2], 13 / 255.0);  // position 0.3: 10 + 0.3 * 10
   EXPECT_DOUBLE_EQ(s.min[2], 10 / 255.0);
   EXPECT_DOUBLE_EQ(s.max[2], 40 / 255.0);
+}
+
+TEST(LeRobotDataset, VideoFilesSplitByEpisodeAtTheirSizeLimit) {
+  TempDir dir;
+  const fs::path root = dir.path() / "ds";
+  LeRobotDataset d = WithVideo();
+  d.video_file_size_mb = 0;  // one file per episode
+  ASSERT_TRUE(WriteLeRobotDataset(d, root).ok());
+  const fs::path videos = root / "videos/observation.images.cam/chunk-000";
+  EXPECT_TRUE(fs::exists(videos / "file-000.mp4"));
+  EXPECT_TRUE(fs::exists(videos / "file-001.mp4"));
+  auto episodes = ReadParquet(root / "meta/episodes/chunk-000/file-000.parquet");
+  ASSERT_TRUE(episodes.ok());
+  for (const Column& c : episodes->columns) {
+    if (c.name == "videos/observation.images.cam/file_index") {
+      EXPECT_EQ(c.int64_values, (std::vector<int64_t>{0, 1}));
+    }
+    if (c.name == "videos/observation.images.cam/from_timestamp") {
+      EXPECT_EQ(c.float64_values, (std::vector<double>{0.0, 0.0}));  // each at its file's start
+    }
+    if (c.name == "videos/observation.images.cam/to_timestamp") {
+      EXPECT_EQ(c.float64_values, (std::vector<double>{0.15, 0.2}));
+    }
+  }
+  EXPECT_EQ(json::parse(ReadText(root / "meta/info.json"))["video_files_size_in_mb"], 0);
 }
 
 }  // namespace

@@ -282,5 +282,58 @@ TEST(ParquetTable, AFullDiskLeavesTheOldFile) {
   EXPECT_EQ(files, 1);
 }
 
+// A LeRobot data file with an image column (a struct of two leaves) before the ones read: read by
+// name, and columns appended with every old one kept as stored.
+TEST(ParquetTable, ColumnsReadByNameAndAppendedBesideAStructColumn) {
+  TempDir dir;
+  const fs::path script = dir.path() / "write.py";
+  WriteText(script, R"(import sys
+import pyarrow as pa, pyarrow.parquet as pq
+image = pa.array([{"bytes": b"\x89PNG", "path": None}] * 3,
+                 pa.struct([("bytes", pa.binary()), ("path", pa.string())]))
+table = pa.table({"observation.image": image, "episode_index": [0, 0, 1], "frame_index": [0, 1, 0]})
+table = table.replace_schema_metadata({b"huggingface": b"{}", b"keep": b"me"})
+pq.write_table(table, sys.argv[1] + "/in.parquet")
+)");
+  auto r = RunCommand({ProjectPython(), script.string(), dir.path().string()});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto some = ReadParquet(dir.path() / "in.parquet", int64_t{1} << 30, {"frame_index"});
+  ASSERT_TRUE(some.ok()) << some.status().message();
+  ASSERT_EQ(some->columns.size(), 1u);
+  EXPECT_EQ(some->columns[0].int64_values, (std::vector<int64_t>{0, 1, 0}));
+  auto missing = ReadParquet(dir.path() / "in.parquet", int64_t{1} << 30, {"action"});
+  EXPECT_NE(missing.status().message().find("no column 'action'"), std::string::npos);
+  Column valid{.name = "observation.gift.valid", .type = ElementType::kBool};
+  valid.bool_values = {1, 0, 1};
+  ASSERT_TRUE(
+      AddColumnsToParquet(dir.path() / "in.parquet", dir.path() / "out.parquet", {valid}).ok());
+  const Status clash = AddColumnsToParquet(
+      dir.path() / "in.parquet", dir.path() / "x.parquet",
+      {Column{.name = "frame_index", .type = ElementType::kInt64, .int64_values = {1, 2, 3}}});
+  EXPECT_NE(clash.message().find("already has a column 'frame_index'"), std::string::npos);
+  Column short_column = valid;
+  short_column.bool_values.pop_back();
+  EXPECT_FALSE(
+      AddColumnsToParquet(dir.path() / "in.parquet", dir.path() / "x.parquet", {short_column})
+          .ok());
+  EXPECT_FALSE(fs::exists(dir.path() / "x.parquet"));
+  WriteText(script, R"(import json, sys
+import pyarrow.parquet as pq
+t = pq.read_table(sys.argv[1])
+print(json.dumps({"types": [str(f.type) for f in t.schema], "names": t.column_names,
+                  "meta": sorted(k.decode() for k in t.schema.metadata),
+                  "valid": t.column("observation.gift.valid").to_pylist(),
+                  "image": t.column("observation.image").to_pylist()[0]["path"]}))
+)");
+  r = RunCommand({ProjectPython(), script.string(), (dir.path() / "out.parquet").string()});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json got = json::parse(r.out);
+  EXPECT_EQ(got["names"], json::parse(R"(["observation.image", "episode_index", "frame_index",
+                                         "observation.gift.valid"])"));
+  EXPECT_EQ(got["types"][0], "struct<bytes: binary, path: string>");
+  EXPECT_EQ(got["valid"], json::parse("[true, false, true]"));
+  EXPECT_EQ(got["meta"], json::parse(R"(["keep"])"));  // huggingface dropped
+}
+
 }  // namespace
 }  // namespace giftprep::lerobot_export
