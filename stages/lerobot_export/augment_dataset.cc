@@ -136,13 +136,6 @@ StatusOr<Pair> PairEpisode(const ExportEpisode& e, const DatasetEpisode& d, size
 
 // --- columns ---
 
-Column EmptyColumnOf(const FeatureSpec& f) {
-  Column c{.name = f.name, .type = f.type};
-  if (!(f.shape.size() == 1 && f.shape[0] == 1)) c.shape = f.shape;
-  c.fixed_size_lists = f.shape.size() == 1;
-  return c;
-}
-
 template <typename T>
 void AppendSlice(const std::vector<T>& from, int64_t row, int64_t per, std::vector<T>& to) {
   to.insert(to.end(), from.begin() + row * per, from.begin() + (row + 1) * per);
@@ -232,13 +225,6 @@ Column KeptRows(const Column& column, const std::vector<uint8_t>& kept) {
     if (kept[r]) AppendRow(column, static_cast<int64_t>(r), out);
   }
   return out;
-}
-
-std::string DataFilePath(int64_t chunk, int64_t file) {
-  char path[64];
-  std::snprintf(path, sizeof(path), "data/chunk-%03lld/file-%03lld.parquet",
-                static_cast<long long>(chunk), static_cast<long long>(file));
-  return path;
 }
 
 // One data file: its rows' new columns (episode by episode; stats into `per_episode`), written

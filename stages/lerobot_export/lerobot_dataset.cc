@@ -35,15 +35,6 @@ constexpr const char* kDefaultFeatures[] = {"timestamp", "frame_index", "episode
 
 bool IsScalar(const std::vector<int64_t>& shape) { return shape.size() == 1 && shape[0] == 1; }
 
-// The feature's column on disk: a scalar for (1,), fixed-size lists for (N,), plain nested lists
-// for more dimensions (what Hugging Face datasets casts to its Array2D..5D on load).
-Column EmptyColumn(const FeatureSpec& f) {
-  Column c{.name = f.name, .type = f.type};
-  if (!IsScalar(f.shape)) c.shape = f.shape;
-  c.fixed_size_lists = f.shape.size() == 1;
-  return c;
-}
-
 Column Int64Column(std::string name, std::vector<int64_t> values) {
   Column c{.name = std::move(name), .type = ElementType::kInt64};
   c.int64_values = std::move(values);
@@ -279,7 +270,7 @@ Status ValidateEpisodeColumns(const LeRobotDataset& d, size_t e,
     const Column& col = columns[c];
     const std::string what = where + ", feature '" + f.name + "'";
     if (col.name != f.name) return InvalidInput(what + ": column named '" + col.name + "'");
-    if (col.type != f.type || col.shape != EmptyColumn(f).shape) {
+    if (col.type != f.type || col.shape != EmptyColumnOf(f).shape) {
       return InvalidInput(what + ": the column's type or shape is not the feature's");
     }
     if (!col.OnlyOwnValues()) {
@@ -303,13 +294,6 @@ StatusOr<std::vector<Column>> LoadEpisodeColumns(const LeRobotDataset& d, size_t
   GP_ASSIGN_OR_RETURN(std::vector<Column> columns, d.episode_columns(e));
   GP_RETURN_IF_ERROR(ValidateEpisodeColumns(d, e, columns));
   return columns;
-}
-
-std::string DataFilePath(int64_t chunk, int64_t file) {
-  char path[64];
-  std::snprintf(path, sizeof(path), "data/chunk-%03lld/file-%03lld.parquet",
-                static_cast<long long>(chunk), static_cast<long long>(file));
-  return path;
 }
 
 // Adds episode e's stats of every non-string column to `stats`.
@@ -345,7 +329,7 @@ StatusOr<DataFiles> WriteDataFiles(const LeRobotDataset& d, const std::vector<st
   for (size_t e = 0; e < d.episodes.size(); ++e) {
     GP_ASSIGN_OR_RETURN(std::vector<Column> columns, LoadEpisodeColumns(d, e));
     for (size_t c = 0; c < d.features.size(); ++c) {
-      columns[c].fixed_size_lists = EmptyColumn(d.features[c]).fixed_size_lists;
+      columns[c].fixed_size_lists = EmptyColumnOf(d.features[c]).fixed_size_lists;
     }
     for (Column& c : DefaultColumns(d, e, first_index, task_of.at(d.episodes[e].task))) {
       columns.push_back(std::move(c));
@@ -427,7 +411,7 @@ Status ValidateDataset(const LeRobotDataset& d) {
       return InvalidInput(what + ": named twice, or as one of LeRobot's default features");
     }
     if (f.shape.empty()) return InvalidInput(what + ": no shape");
-    if (EmptyColumn(f).ValuesPerRow() <= 0) {
+    if (EmptyColumnOf(f).ValuesPerRow() <= 0) {
       return InvalidInput(what + ": a dimension is not in [1, 2^31 - 1], or the shape holds " +
                           "more than 2^31 - 1 values");
     }
@@ -547,6 +531,20 @@ void NextFileIndex(int64_t& chunk, int64_t& file) {
   } else {
     ++file;
   }
+}
+
+Column EmptyColumnOf(const FeatureSpec& f) {
+  Column c{.name = f.name, .type = f.type};
+  if (!IsScalar(f.shape)) c.shape = f.shape;
+  c.fixed_size_lists = f.shape.size() == 1;
+  return c;
+}
+
+std::string DataFilePath(int64_t chunk, int64_t file) {
+  char path[64];
+  std::snprintf(path, sizeof(path), "data/chunk-%03lld/file-%03lld.parquet",
+                static_cast<long long>(chunk), static_cast<long long>(file));
+  return path;
 }
 
 ordered_json FeatureJson(const FeatureSpec& f) {

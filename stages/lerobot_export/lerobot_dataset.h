@@ -99,6 +99,14 @@ struct WriteDatasetOptions {
 
 // Building blocks the writer shares with AugmentLeRobotDataset (augment_dataset.h).
 
+// The feature's empty column as the data files store it: a scalar for (1,), fixed-size lists for
+// (N,), plain nested lists for more dimensions (what Hugging Face datasets casts to its
+// Array2D..5D on load).
+Column EmptyColumnOf(const FeatureSpec& feature);
+
+// A data file's path below the root: data/chunk-CCC/file-FFF.parquet.
+std::string DataFilePath(int64_t chunk, int64_t file);
+
 // A feature's entry in meta/info.json: dtype, shape, names, and info when given.
 nlohmann::ordered_json FeatureJson(const FeatureSpec& feature);
 

@@ -235,13 +235,6 @@ std::vector<FeatureSpec> Features(const Agreement& a, ElementType geometry_type,
 
 // --- columns ---
 
-Column EmptyColumnOf(const FeatureSpec& f) {
-  Column c{.name = f.name, .type = f.type};
-  if (!(f.shape.size() == 1 && f.shape[0] == 1)) c.shape = f.shape;
-  c.fixed_size_lists = f.shape.size() == 1;
-  return c;
-}
-
 // Names the first non-finite value of a tensor (`per_frame` values per frame) in `file`, or Ok:
 // the export never writes one (its stats would be NaN).
 template <typename IsFinite>
