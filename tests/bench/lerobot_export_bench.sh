@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # LeRobot export benchmark on the sample world, in one run:
 #   1. `giftprep export lerobot` end to end (cache files and artifacts read, stats, Parquet
-#      encoded, committed), after a make, so the export is what is timed: frames/s and MB/s;
+#      encoded, two cameras' H.264 videos, committed), after a make, so the export is what is
+#      timed: frames/s and MB/s; then the same without the videos;
 #   2. the data file alone written again by the export's writer (giftprep-lerobot-export-bench)
 #      and by pyarrow.parquet.write_table from Python (the project environment's pyarrow 25),
 #      the same table, same compression and row groups.
@@ -27,6 +28,13 @@ frames=$(.venv/bin/python -c "import json,sys; print(json.load(open(sys.argv[1])
   "$tmp/ds/meta/info.json")
 awk -v ns=$((t1 - t0)) -v b="$bytes" -v f="$frames" 'BEGIN {
   s = ns / 1e9; printf "export end to end:     %d frames, %.2f MB: %.2f s, %.0f frames/s, %.1f MB/s\n",
+  f, b / 1e6, s, f / s, b / 1e6 / s }'
+t2=$(date +%s%N)
+"$build/giftprep" -w "$tmp/world" export lerobot "$tmp/plain" -e "$episodes" --no-videos > /dev/null
+t3=$(date +%s%N)
+plain_bytes=$(du -sb "$tmp/plain" | cut -f1)
+awk -v ns=$((t3 - t2)) -v b="$plain_bytes" -v f="$frames" 'BEGIN {
+  s = ns / 1e9; printf "export --no-videos:    %d frames, %.2f MB: %.2f s, %.0f frames/s, %.1f MB/s\n",
   f, b / 1e6, s, f / s, b / 1e6 / s }'
 "$build/giftprep-lerobot-export-bench" "$tmp/ds" 5
 .venv/bin/python tests/bench/lerobot_export_bench.py "$tmp/ds" 5
