@@ -214,13 +214,10 @@ StatusOr<std::vector<Column>> EpisodeRows(const NewFeatures& nf, size_t j, Pair&
 
 // The rows of `column` whose `kept` is 1.
 Column KeptRows(const Column& column, const std::vector<uint8_t>& kept) {
-  Column out = column;
-  out.int64_values.clear();
-  out.float32_values.clear();
-  out.float64_values.clear();
-  out.bool_values.clear();
-  out.uint8_values.clear();
-  out.float16_values.clear();
+  Column out{.name = column.name,
+             .type = column.type,
+             .shape = column.shape,
+             .fixed_size_lists = column.fixed_size_lists};
   for (size_t r = 0; r < kept.size(); ++r) {
     if (kept[r]) AppendRow(column, static_cast<int64_t>(r), out);
   }
@@ -279,9 +276,7 @@ Status AugmentFile(const fs::path& root, const fs::path& staging, const std::str
       // would pull a normalisation towards them); observation.gift.valid's cover every frame.
       const Column only_kept = c + 1 < rows->size() ? KeptRows(*part, kept) : *part;
       if (only_kept.ValueCount() > 0) {
-        const Column* stats_of = &only_kept;
-        GP_ASSIGN_OR_RETURN(FeatureStats s,
-                            ComputeStats(std::span<const Column* const>(&stats_of, 1)));
+        GP_ASSIGN_OR_RETURN(FeatureStats s, ComputeStats(only_kept));
         per_episode[c][j] = std::move(s);
       }
       for (int64_t r = 0; r < static_cast<int64_t>(frames.size()); ++r) {

@@ -37,6 +37,11 @@ struct FeatureStats {
 // the column): no parts, no rows, parts that differ in name, type or shape, a string column, a
 // non-finite value (naming its row, and part where there are several).
 [[nodiscard]] StatusOr<FeatureStats> ComputeStats(std::span<const Column* const> parts);
+// The stats of one column (one episode's).
+[[nodiscard]] inline StatusOr<FeatureStats> ComputeStats(const Column& column) {
+  const Column* part = &column;
+  return ComputeStats(std::span<const Column* const>(&part, 1));
+}
 
 // {"min": [...], "max": [...], "mean": [...], "std": [...], "count": [count], "q01": [...], ...}
 // in kStatNames order, as LeRobot's meta/stats.json holds per feature.

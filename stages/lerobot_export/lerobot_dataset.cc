@@ -301,8 +301,7 @@ Status AddEpisodeStats(const std::vector<Column>& columns, size_t e, DatasetStat
   size_t f = 0;
   for (const Column& c : columns) {
     if (c.type == ElementType::kString) continue;
-    const Column* part = &c;
-    auto s = ComputeStats(std::span<const Column* const>(&part, 1));
+    auto s = ComputeStats(c);
     if (!s.ok()) return s.status().WithContext("episode " + std::to_string(e));
     if (e == 0) {
       stats.features.push_back(c.name);

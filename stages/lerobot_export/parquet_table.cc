@@ -128,15 +128,29 @@ std::shared_ptr<parquet::ArrowWriterProperties> ArrowProperties() {
   return parquet::ArrowWriterProperties::Builder().store_schema()->build();
 }
 
+// An Arrow table as the bytes of a Parquet file.
+arrow::Result<std::shared_ptr<arrow::Buffer>> EncodeArrow(const arrow::Table& table,
+                                                          const ParquetWriteOptions& options) {
+  ARROW_ASSIGN_OR_RAISE(auto sink, arrow::io::BufferOutputStream::Create());
+  ARROW_RETURN_NOT_OK(parquet::arrow::WriteTable(table, arrow::default_memory_pool(), sink,
+                                                 options.row_group_rows, WriterProperties(options),
+                                                 ArrowProperties()));
+  return sink->Finish();
+}
+
 arrow::Result<std::shared_ptr<arrow::Buffer>> Encode(const Table& table,
                                                      const ParquetWriteOptions& options,
                                                      std::string* failed_column) {
   ARROW_ASSIGN_OR_RAISE(std::shared_ptr<arrow::Table> arrow_table, ToArrow(table, failed_column));
-  ARROW_ASSIGN_OR_RAISE(auto sink, arrow::io::BufferOutputStream::Create());
-  ARROW_RETURN_NOT_OK(parquet::arrow::WriteTable(*arrow_table, arrow::default_memory_pool(), sink,
-                                                 options.row_group_rows, WriterProperties(options),
-                                                 ArrowProperties()));
-  return sink->Finish();
+  return EncodeArrow(*arrow_table, options);
+}
+
+// Commits encoded bytes to `path` atomically.
+Status CommitBytes(const fs::path& path, const arrow::Buffer& bytes, bool durable) {
+  return WriteFileAtomic(path,
+                         std::string_view(reinterpret_cast<const char*>(bytes.data()),
+                                          static_cast<size_t>(bytes.size())),
+                         WriteOptions{.durable = durable});
 }
 
 // --- reading ---
@@ -496,11 +510,7 @@ Status WriteParquet(const Table& table, const fs::path& path, const ParquetWrite
                      failed_column.empty() ? where : where + ": column '" + failed_column + "'",
                      StatusCode::kInternal);
   }
-  const auto& buffer = *bytes;
-  return WriteFileAtomic(path,
-                         std::string_view(reinterpret_cast<const char*>(buffer->data()),
-                                          static_cast<size_t>(buffer->size())),
-                         WriteOptions{.durable = options.durable});
+  return CommitBytes(path, **bytes, options.durable);
 }
 
 // The file's bytes, within `max_bytes`.
@@ -558,18 +568,9 @@ Status AddColumnsToParquet(const fs::path& from, const fs::path& to,
       if (kept->Contains("huggingface")) (void)kept->Delete("huggingface");
       table = table->ReplaceSchemaMetadata(kept);
     }
-    auto sink = arrow::io::BufferOutputStream::Create();
-    if (!sink.ok()) return FromArrow(sink.status(), where, StatusCode::kIoError);
-    const arrow::Status written =
-        parquet::arrow::WriteTable(*table, arrow::default_memory_pool(), *sink, 65536,
-                                   WriterProperties({}), ArrowProperties());
-    if (!written.ok()) return FromArrow(written, to.string(), StatusCode::kIoError);
-    auto buffer = (*sink)->Finish();
-    if (!buffer.ok()) return FromArrow(buffer.status(), to.string(), StatusCode::kIoError);
-    return WriteFileAtomic(to,
-                           std::string_view(reinterpret_cast<const char*>((*buffer)->data()),
-                                            static_cast<size_t>((*buffer)->size())),
-                           WriteOptions{.durable = false});
+    auto encoded = EncodeArrow(*table, ParquetWriteOptions{});
+    if (!encoded.ok()) return FromArrow(encoded.status(), to.string(), StatusCode::kInternal);
+    return CommitBytes(to, **encoded, /*durable=*/false);
   } catch (const parquet::ParquetException& e) {
     return InvalidInput(where + ": not a readable Parquet file (" + e.what() + ")");
   } catch (const std::bad_alloc&) {
@@ -580,23 +581,9 @@ Status AddColumnsToParquet(const fs::path& from, const fs::path& to,
 StatusOr<Table> ReadParquet(const fs::path& path, int64_t max_bytes,
                             const std::vector<std::string>& columns) {
   const std::string where = path.string();
-  std::error_code ec;
-  const bool exists = fs::exists(path, ec);
-  if (!exists && !ec) return NotFound(where + ": no such file");
-  const auto size = fs::file_size(path, ec);
-  if (ec) return IoError(where + ": " + ec.message());
-  if (static_cast<int64_t>(size) > max_bytes) {
-    return InvalidInput(where + ": " + std::to_string(size) + " bytes, more than the " +
-                        std::to_string(max_bytes) + " allowed");
-  }
   try {
-    StatusOr<std::string> bytes = ReadFile(path);
-    if (!bytes.ok()) return bytes.status();
-    if (static_cast<int64_t>(bytes->size()) > max_bytes) {
-      return InvalidInput(where + ": grew past the " + std::to_string(max_bytes) +
-                          " bytes allowed while it was read");
-    }
-    return Decode(arrow::Buffer::FromString(std::move(bytes.value())), where, max_bytes, columns);
+    GP_ASSIGN_OR_RETURN(auto bytes, ReadBounded(path, max_bytes));
+    return Decode(bytes, where, max_bytes, columns);
   } catch (const parquet::ParquetException& e) {
     return InvalidInput(where + ": not a readable Parquet file (" + e.what() + ")");
   } catch (const std::bad_alloc&) {

@@ -249,6 +249,12 @@ Status CheckFinite(size_t n, int64_t per_frame, const IsFinite& is_finite,
   return Status::Ok();
 }
 
+Status CheckFiniteFloats(const std::vector<float>& v, int64_t per_frame,
+                         const std::filesystem::path& file, const std::string& tensor) {
+  return CheckFinite(
+      v.size(), per_frame, [&v](size_t i) { return std::isfinite(v[i]); }, file, tensor);
+}
+
 StatusOr<Column> StateColumn(const FeatureSpec& f, const EpisodeInputs& in) {
   const int64_t T = in.doc.NumFrames();
   const auto A = static_cast<int64_t>(in.doc.NumEndEffectors());
@@ -265,13 +271,8 @@ StatusOr<Column> StateColumn(const FeatureSpec& f, const EpisodeInputs& in) {
       c.float32_values.push_back(closure[t * A + a]);
     }
   }
-  for (size_t i = 0; i < c.float32_values.size(); ++i) {
-    if (!std::isfinite(c.float32_values[i])) {
-      return InvalidInput(in.frames.path().string() + ": world_from_ee / closure of frame " +
-                          std::to_string(static_cast<int64_t>(i) / (A * kStatePerEndEffector)) +
-                          " is not finite");
-    }
-  }
+  GP_RETURN_IF_ERROR(CheckFiniteFloats(c.float32_values, A * kStatePerEndEffector, in.frames.path(),
+                                       "world_from_ee / closure"));
   return c;
 }
 
@@ -293,12 +294,7 @@ StatusOr<Column> ActionColumn(const FeatureSpec& f, const EpisodeInputs& in) {
   Column c = EmptyColumnOf(f);
   GP_ASSIGN_OR_RETURN(c.float32_values,
                       in.frames.Read<float>("action", {in.doc.NumFrames(), f.shape[0]}));
-  for (size_t i = 0; i < c.float32_values.size(); ++i) {
-    if (!std::isfinite(c.float32_values[i])) {
-      return InvalidInput(in.frames.path().string() + ": action of frame " +
-                          std::to_string(static_cast<int64_t>(i) / f.shape[0]) + " is not finite");
-    }
-  }
+  GP_RETURN_IF_ERROR(CheckFiniteFloats(c.float32_values, f.shape[0], in.frames.path(), "action"));
   return c;
 }
 
@@ -307,10 +303,8 @@ StatusOr<Column> TokensColumn(const FeatureSpec& f, const EpisodeInputs& in) {
   Column c = EmptyColumnOf(f);
   GP_ASSIGN_OR_RETURN(c.float32_values,
                       in.cache.Read<float>("affordance/tokens", {T, in.header.slots, kTokenWidth}));
-  const std::vector<float>& v = c.float32_values;
-  GP_RETURN_IF_ERROR(CheckFinite(
-      v.size(), in.header.slots * kTokenWidth, [&v](size_t i) { return std::isfinite(v[i]); },
-      in.cache.path(), "affordance/tokens"));
+  GP_RETURN_IF_ERROR(CheckFiniteFloats(c.float32_values, in.header.slots * kTokenWidth,
+                                       in.cache.path(), "affordance/tokens"));
   return c;
 }
 
