@@ -65,7 +65,9 @@ std::optional<fs::path> RelativePart(const fs::path& normal) {
     if (comps[i - 1] == "models" && comps[i] == "assets") return tail(i + 1);
   }
   for (size_t i = comps.size(); i-- > 0;) {
-    if (comps[i] == "robosuite" || comps[i] == "libero") return tail(i + 1);
+    if (comps[i] == "robosuite" || comps[i] == "libero" || comps[i] == "chiliocosm") {
+      return tail(i + 1);
+    }
   }
   if (normal.is_relative()) return normal;
   return std::nullopt;

@@ -14,8 +14,9 @@
 //      order of preference:
 //        a. what follows the LAST `models/assets` component pair (robosuite: a root is a folder
 //           laid out as `robosuite/models/assets/`, e.g. ../shared/datasets/robosuite-lift/assets);
-//        b. else what follows the LAST `robosuite` or `libero` component (a root is then the python
-//           package folder, e.g. `.../libero/libero`, holding `assets/...`);
+//        b. else what follows the LAST `robosuite`, `libero` or `chiliocosm` component (a root is
+//           then the python package folder, e.g. `.../libero/libero`, holding `assets/...`;
+//           chiliocosm is LIBERO's first name, in the paths of files released from it);
 //        c. else, for a relative path, the path itself; for an absolute path, the path relative to
 //           the root it already lies in (an absolute path outside every root is refused).
 //   3. Each root is tried in order; the first `root/relative` that is a regular file wins.

@@ -214,13 +214,15 @@ TEST_F(ScratchRoot, CubeTextureFacesAreRebasedAndMissingHfieldIsAlwaysAnError) {
   EXPECT_NE(h.status().message().find("terrain.png"), std::string::npos) << h.status().message();
 }
 
-TEST_F(ScratchRoot, RebasesRobosuiteAndLiberoPaths) {
+TEST_F(ScratchRoot, RebasesRobosuiteLiberoAndChiliocosmPaths) {
   const std::string xml = WithBody(
       "<mesh name=\"a\" file=\"/home/x/robosuite/robosuite/models/assets/meshes/tet.obj\"/>"
       "<mesh name=\"b\" file=\"/opt/LIBERO/libero/libero/meshes/tet.obj\"/>"
-      "<mesh name=\"c\" file=\"tet.obj\"/>",
+      "<mesh name=\"c\" file=\"tet.obj\"/>"
+      // LIBERO's first name: files released from it hold .../chiliocosm/assets/... paths.
+      "<mesh name=\"d\" file=\"/home/y/code/chiliocosm/chiliocosm/meshes/tet.obj\"/>",
       "<body><freejoint/><geom type=\"mesh\" mesh=\"a\"/><geom type=\"mesh\" mesh=\"b\"/>"
-      "<geom type=\"mesh\" mesh=\"c\"/></body>",
+      "<geom type=\"mesh\" mesh=\"c\"/><geom type=\"mesh\" mesh=\"d\"/></body>",
       "<compiler meshdir=\"meshes\"/>");
   StatusOr<PatchedModelXml> p = PatchModelXml(xml, Options(), "t.xml");
   ASSERT_TRUE(p.ok()) << p.status().message();
@@ -229,7 +231,7 @@ TEST_F(ScratchRoot, RebasesRobosuiteAndLiberoPaths) {
   for (size_t pos = p->xml.find(want); pos != std::string::npos; pos = p->xml.find(want, pos + 1)) {
     ++count;
   }
-  EXPECT_EQ(count, 3u) << p->xml;
+  EXPECT_EQ(count, 4u) << p->xml;
   EXPECT_EQ(p->xml.find("meshdir"), std::string::npos) << p->xml;
   StatusOr<LoadedModel> m = LoadModelFromPatchedXml(*p, "t.xml");
   ASSERT_TRUE(m.ok()) << m.status().message();
