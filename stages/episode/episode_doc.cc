@@ -82,6 +82,8 @@ json EntityJson(const EntityDoc& e) {
           {"role_hints", e.role_hints},
           {"mask_id", OrNull(e.mask_id)},
           {"pose_body", OrNull(e.pose_body)},
+          {"part_of", OrNull(e.part_of)},
+          {"mask_rule", OrNull(e.mask_rule)},
           {"first_contact", e.first_contact ? ContactJson(*e.first_contact) : json(nullptr)},
           {"visible_frames", OrNull(e.visible_frames)}};
 }
@@ -162,6 +164,8 @@ EntityDoc ReadEntity(JsonFields& f) {
   e.role_hints = f.Get<std::vector<std::string>>("role_hints");
   e.mask_id = f.Optional<int>("mask_id");
   e.pose_body = f.Optional<std::string>("pose_body");
+  e.part_of = f.Optional<std::string>("part_of");
+  e.mask_rule = f.Optional<std::string>("mask_rule");
   e.first_contact = ReadContact(f, "first_contact");
   e.visible_frames = f.Optional<int64_t>("visible_frames");
   return e;

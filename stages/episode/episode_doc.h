@@ -82,6 +82,10 @@ struct EntityDoc {
   std::vector<std::string> role_hints;   // recordings: e.g. "anchor"
   std::optional<int> mask_id;            // recordings: the object's id in the source masks
   std::optional<std::string> pose_body;  // simulation scene entities: the body posed
+  // A fixture region the instruction names: the fixture it is part of, and how its pixels were
+  // chosen (the region rule and the site and body it used).
+  std::optional<std::string> part_of;
+  std::optional<std::string> mask_rule;
   std::optional<ContactDoc> first_contact;
   std::optional<int64_t> visible_frames;  // recordings: frames where the mask shows it
 };

@@ -45,9 +45,17 @@ std::vector<EntitySpec> EntitiesFromBddl(const BddlTask& task) {
     return {"object", ""};
   };
   for (const auto& interest : task.objects_of_interest) {
-    if (!seen.insert(interest.entity).second) continue;
+    const bool region = interest.kind == "region";
+    if (!seen.insert(region ? interest.name : interest.entity).second) continue;
     auto [kind, category] = category_of(interest.entity);
-    out.push_back({interest.entity, kind, category, true, ""});
+    if (!region) {
+      out.push_back({interest.entity, kind, category, true, ""});
+      continue;
+    }
+    EntitySpec part{interest.name, kind, category, true, ""};
+    part.region_site = interest.name;
+    part.part_of = interest.entity;
+    out.push_back(std::move(part));
   }
   for (const auto& o : task.objects) {
     if (seen.insert(o.name).second) out.push_back({o.name, "object", o.type, false, ""});
@@ -96,6 +104,33 @@ std::vector<EndEffectorSpec> DefaultEndEffectors(const mjModel_* model) {
   return out;
 }
 
+namespace {
+
+// The body whose own geoms a region entity takes (rule site_body in the header), or -1 when the
+// whole fixture stands for it; `rule` says which and why.
+int RegionBody(const mjModel* m, const EntitySpec& region, std::string& rule) {
+  const int site = mj_name2id(m, mjOBJ_SITE, region.region_site.c_str());
+  if (site < 0) {
+    rule = "fixture: the model has no site '" + region.region_site + "'; the whole fixture '" +
+           region.part_of + "' stands for the region";
+    return -1;
+  }
+  const int body = m->site_bodyid[site];
+  const std::string body_name = Name(m, mjOBJ_BODY, body);
+  if (body == 0 || m->body_geomnum[body] == 0) {
+    rule = "fixture: site '" + region.region_site + "' is on body '" +
+           (body == 0 ? std::string("world") : body_name) +
+           "', which has no geoms of its own; the whole fixture '" + region.part_of +
+           "' stands for the region";
+    return -1;
+  }
+  rule = "site_body: site '" + region.region_site + "' is on body '" + body_name +
+         "'; the mask is that body's own geoms";
+  return body;
+}
+
+}  // namespace
+
 StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpec> entities,
                                     std::vector<EndEffectorSpec> end_effectors,
                                     const std::string& label) {
@@ -106,13 +141,44 @@ StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpe
   all_names.reserve(entities.size() + end_effectors.size());
   for (const auto& e : entities) all_names.push_back(e.name);
   for (const auto& ee : end_effectors) all_names.push_back(ee.name);
+  // Regions: the body each takes (-1: the whole fixture, matched by the fixture's name, whose own
+  // entry is then folded into the region's).
+  std::vector<int> region_body(entities.size(), -1);
+  std::set<std::string> folded_fixtures;
+  for (size_t e = 0; e < entities.size(); ++e) {
+    EntitySpec& spec = entities[e];
+    if (spec.region_site.empty()) continue;
+    region_body[e] = RegionBody(m, spec, spec.mask_rule);
+    for (size_t other = 0; other < e && region_body[e] >= 0; ++other) {
+      if (region_body[other] == region_body[e]) {
+        spec.mask_rule = "fixture: site '" + spec.region_site + "' is on the body of region '" +
+                         entities[other].name + "'; the whole fixture '" + spec.part_of +
+                         "' stands for the region";
+        region_body[e] = -1;
+      }
+    }
+    if (region_body[e] < 0 && folded_fixtures.insert(spec.part_of).second) {
+      all_names[e] = spec.part_of;
+    } else if (region_body[e] < 0) {
+      return InvalidConfig(label + ": regions of fixture '" + spec.part_of +
+                           "' that the model has no part for are named twice (" + spec.name +
+                           "); name the fixture instead");
+    }
+  }
   std::vector<int> body_match(m->nbody, -1);
   for (int b = 1; b < m->nbody; ++b) body_match[b] = MatchEntity(Name(m, mjOBJ_BODY, b), all_names);
 
   std::vector<int> remap(all_names.size(), -1);
   for (size_t e = 0; e < entities.size(); ++e) {
-    const std::string& name = entities[e].name;
-    int pose_body = mj_name2id(m, mjOBJ_BODY, (name + "_main").c_str());
+    if (entities[e].region_site.empty() && folded_fixtures.count(entities[e].name) != 0) {
+      index.warnings.push_back("fixture '" + entities[e].name +
+                               "' stands for a region the instruction names; its own entry is "
+                               "folded into the region's");
+      continue;
+    }
+    const std::string& name = all_names[e];
+    int pose_body =
+        region_body[e] >= 0 ? region_body[e] : mj_name2id(m, mjOBJ_BODY, (name + "_main").c_str());
     if (pose_body < 0) pose_body = mj_name2id(m, mjOBJ_BODY, name.c_str());
     if (pose_body < 0) {
       for (int b = 1; b < m->nbody && pose_body < 0; ++b) {
@@ -185,6 +251,10 @@ StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpe
   for (int b = 1; b < m->nbody; ++b) {
     const int own = body_match[b] >= 0 ? remap[body_match[b]] : -1;
     body_entity[b] = own >= 0 ? own : body_entity[m->body_parentid[b]];
+  }
+  // A region's body: its own geoms only, so this comes after its children took their entity.
+  for (size_t e = 0; e < entities.size(); ++e) {
+    if (region_body[e] >= 0 && remap[e] >= 0) body_entity[region_body[e]] = remap[e];
   }
   index.geom_entity.assign(m->ngeom, -1);
   for (int g = 0; g < m->ngeom; ++g) {

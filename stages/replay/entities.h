@@ -8,6 +8,16 @@
 // belongs to its parent's entity. A geom belongs to its body's entity, or, in a body of none, to
 // the entity its own name matches. An end effector `gripperK` owns the bodies named `gripperK_*`
 // and their descendants.
+//
+// A fixture region an instruction names (BDDL `wooden_cabinet_1_top_region`) is its own entity,
+// so that its mask is the part of the fixture the region names, by the first rule that applies:
+//   site_body: the model has a site of the region's name on a body with geoms of its own (LIBERO's
+//              drawer regions sit on the drawer's body `wooden_cabinet_1_cabinet_top`): the region
+//              entity is that body's own geoms (not its child bodies') and is posed by that body;
+//   fixture:   otherwise (no such site, or one on a body without geoms, as a table region's site in
+//              the world body): the whole fixture stands for the region, and the fixture's own
+//              entry is folded into it.
+// The rule used, with the site and body, is kept in EntitySpec::mask_rule.
 #pragma once
 
 #include <array>
@@ -27,6 +37,12 @@ struct EntitySpec {
   std::string category;
   bool relevant = false;  // instruction-relevant
   std::string arm;        // designated arm ("left" / "right"), "" when not designated
+  // A fixture region (see above): its site name in the model and the fixture it is on; "" else.
+  std::string region_site;
+  std::string part_of;
+  // How the entity's pixels were chosen, for region entities ("site_body: ..." / "fixture: ...");
+  // set by IndexEntities.
+  std::string mask_rule;
 };
 
 struct EndEffectorSpec {

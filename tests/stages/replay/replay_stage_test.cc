@@ -378,6 +378,90 @@ TEST(Entities, BodiesAndGeomsMapByRootAndLongestPrefix) {
   EXPECT_NE(missing.status().message().find("plate_2"), std::string::npos);
 }
 
+// LIBERO's cabinet as LIBERO composes it: the region sites sit on the drawer bodies
+// (top_region) and on the frame (top_side); table regions are sites of the world body.
+TEST(Entities, AFixtureRegionIsThePartOfTheFixtureItsSiteIsOn) {
+  const char* xml = R"(<mujoco>
+  <worldbody>
+    <site name="main_table_stove_front_region" pos="0 0 0.9"/>
+    <body name="main_table"><geom name="main_table_top" type="box" size="1 1 0.01"/></body>
+    <body name="wooden_cabinet_1_main" pos="1 0 0">
+      <body name="wooden_cabinet_1_base">
+        <site name="wooden_cabinet_1_top_side" pos="0 0 0.22"/>
+        <geom name="wooden_cabinet_1_g0" type="box" size="0.1 0.1 0.1"/>
+        <body name="wooden_cabinet_1_cabinet_top">
+          <joint name="wooden_cabinet_1_top_level" type="slide" range="-0.16 0.01"/>
+          <site name="wooden_cabinet_1_top_region" pos="0 0 0.18"/>
+          <geom name="wooden_cabinet_1_g1" type="box" size="0.01 0.01 0.01"/>
+          <body><geom name="drawer_knob" type="box" size="0.01 0.01 0.01"/></body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>)";
+  auto model = replay::LoadModel(xml, {{"."}, "error"}, "tiny");
+  ASSERT_TRUE(model.ok()) << model.status().message();
+  const mjModel* m = model->model();
+  replay::BddlTask task;
+  task.fixtures = {{"main_table", "table"}, {"wooden_cabinet_1", "wooden_cabinet"}};
+  task.objects_of_interest = {{"wooden_cabinet_1_top_region", "region", "wooden_cabinet_1"},
+                              {"wooden_cabinet_1_top_side", "region", "wooden_cabinet_1"}};
+  auto specs = replay::EntitiesFromBddl(task);
+  ASSERT_EQ(specs.size(), 4u);
+  EXPECT_EQ(specs[0].name, "wooden_cabinet_1_top_region");
+  EXPECT_EQ(specs[0].part_of, "wooden_cabinet_1");
+  EXPECT_TRUE(specs[0].relevant);
+  EXPECT_EQ(specs[0].kind, "fixture");
+  EXPECT_EQ(specs[3].name, "wooden_cabinet_1");
+  EXPECT_FALSE(specs[3].relevant);
+
+  auto index = replay::IndexEntities(m, specs, {}, "tiny");
+  ASSERT_TRUE(index.ok()) << index.status().message();
+  ASSERT_EQ(index->entities.size(), 4u);
+  auto entity_of = [&](const char* geom) {
+    const int e = index->geom_entity[mj_name2id(m, mjOBJ_GEOM, geom)];
+    return e < 0 ? std::string("-") : index->entities[e].name;
+  };
+  // The drawer's own geoms are the region; its unnamed child body stays the cabinet's.
+  EXPECT_EQ(entity_of("wooden_cabinet_1_g1"), "wooden_cabinet_1_top_region");
+  EXPECT_EQ(entity_of("drawer_knob"), "wooden_cabinet_1");
+  EXPECT_EQ(entity_of("wooden_cabinet_1_g0"), "wooden_cabinet_1_top_side");
+  EXPECT_EQ(index->pose_body[0], mj_name2id(m, mjOBJ_BODY, "wooden_cabinet_1_cabinet_top"));
+  EXPECT_EQ(index->entities[0].mask_rule.rfind("site_body: site 'wooden_cabinet_1_top_region' is "
+                                               "on body 'wooden_cabinet_1_cabinet_top'",
+                                               0),
+            0u)
+      << index->entities[0].mask_rule;
+  EXPECT_EQ(index->entities[1].mask_rule.rfind("site_body:", 0), 0u);
+
+  // A region whose site is in the world body: the whole table stands for it, and the table's own
+  // entry is folded into the region's.
+  task.objects_of_interest = {{"main_table_stove_front_region", "region", "main_table"}};
+  auto table = replay::IndexEntities(m, replay::EntitiesFromBddl(task), {}, "tiny");
+  ASSERT_TRUE(table.ok()) << table.status().message();
+  ASSERT_EQ(table->entities.size(), 2u);
+  EXPECT_EQ(table->entities[0].name, "main_table_stove_front_region");
+  EXPECT_EQ(table->entities[0].mask_rule.rfind("fixture: site 'main_table_stove_front_region' is "
+                                               "on body 'world'",
+                                               0),
+            0u)
+      << table->entities[0].mask_rule;
+  EXPECT_EQ(table->geom_entity[mj_name2id(m, mjOBJ_GEOM, "main_table_top")], 0);
+  EXPECT_EQ(table->entities[1].name, "wooden_cabinet_1");
+  ASSERT_EQ(table->warnings.size(), 1u);
+  EXPECT_NE(table->warnings[0].find("'main_table'"), std::string::npos);
+
+  // No such site at all: the same fallback, saying so.
+  task.objects_of_interest = {{"wooden_cabinet_1_bottom_region", "region", "wooden_cabinet_1"}};
+  auto none = replay::IndexEntities(m, replay::EntitiesFromBddl(task), {}, "tiny");
+  ASSERT_TRUE(none.ok()) << none.status().message();
+  EXPECT_EQ(none->entities[0].mask_rule.rfind("fixture: the model has no site "
+                                              "'wooden_cabinet_1_bottom_region'",
+                                              0),
+            0u);
+  EXPECT_EQ(none->geom_entity[mj_name2id(m, mjOBJ_GEOM, "wooden_cabinet_1_g1")], 0);
+}
+
 // ---- the real robosuite Lift demo -------------------------------------------------------------
 
 std::string LiftConfig(const std::string& policy, const std::string& extra = "",
