@@ -17,6 +17,9 @@ struct Renderer::Impl {
   mjvCamera camera;
   mjvOption option;
   mjrContext context;
+  // RGB's own context when its sample count differs from the depth / segmentation context's.
+  mjrContext rgb_context;
+  bool separate_rgb = false;
   int width = 0, height = 0;
   std::vector<unsigned char> rgb_buffer;  // reused across frames
   std::vector<float> depth_buffer;
@@ -32,6 +35,7 @@ Renderer::~Renderer() {
   // The GL objects belong to the GL thread's context; a failure here has nobody to report to.
   (void)RunOnGlThread(0, 0, [this] {
     mjr_freeContext(&impl_->context);
+    if (impl_->separate_rgb) mjr_freeContext(&impl_->rgb_context);
     mjv_freeScene(&impl_->scene);
     return Status::Ok();
   });
@@ -79,6 +83,7 @@ std::string Renderer::Signature(const mjModel_* model, const RenderSettings& set
   add(m->mat_texrepeat, sizeof(float) * 2 * m->nmat);
   add(&m->vis, sizeof(m->vis));
   add(&settings.multisamples, sizeof settings.multisamples);
+  add(&settings.rgb_multisamples, sizeof settings.rgb_multisamples);
   add(settings.geom_groups.data(), settings.geom_groups.size());
   add(&settings.draw_sites, sizeof settings.draw_sites);
   return h.HexDigest();
@@ -114,9 +119,12 @@ int Renderer::height() const { return impl_->height; }
 
 StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const mjModel_* model,
                                                      const RenderSettings& settings) {
-  // mjr_makeContext only reads the model: a shallow copy carries the sample-count override.
+  // mjr_makeContext only reads the model: shallow copies carry the sample-count overrides.
   mjModel shallow = *model;
   if (settings.multisamples >= 0) shallow.vis.quality.offsamples = settings.multisamples;
+  mjModel rgb_shallow = *model;
+  if (settings.rgb_multisamples >= 0)
+    rgb_shallow.vis.quality.offsamples = settings.rgb_multisamples;
   const mjModel* m = &shallow;
   auto impl = std::make_unique<Impl>();
   impl->width = m->vis.global.offwidth;
@@ -139,8 +147,17 @@ StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const mjModel_* model,
     mjv_makeScene(m, &r->scene, 2000);
     mjr_makeContext(m, &r->context, mjFONTSCALE_100);
     mjr_setBuffer(mjFB_OFFSCREEN, &r->context);
-    if (r->context.currentBuffer != mjFB_OFFSCREEN) {
+    bool offscreen = r->context.currentBuffer == mjFB_OFFSCREEN;
+    r->separate_rgb = rgb_shallow.vis.quality.offsamples != m->vis.quality.offsamples;
+    if (r->separate_rgb) {
+      mjr_defaultContext(&r->rgb_context);
+      mjr_makeContext(&rgb_shallow, &r->rgb_context, mjFONTSCALE_100);
+      mjr_setBuffer(mjFB_OFFSCREEN, &r->rgb_context);
+      offscreen = offscreen && r->rgb_context.currentBuffer == mjFB_OFFSCREEN;
+    }
+    if (!offscreen) {
       mjr_freeContext(&r->context);
+      if (r->separate_rgb) mjr_freeContext(&r->rgb_context);
       mjv_freeScene(&r->scene);
       return Internal("MuJoCo offscreen buffer unavailable");
     }
@@ -162,7 +179,6 @@ Status Renderer::Passes(const mjModel_* model, mjData_* data, const RenderReques
   const mjModel* m = model;
   const int cam_id = mj_name2id(m, mjOBJ_CAMERA, request.camera.c_str());
   if (cam_id < 0) return NotFound("camera '" + request.camera + "' not in the model");
-  mjr_setBuffer(mjFB_OFFSCREEN, &impl_->context);
   Impl& r = *impl_;
   r.camera.type = mjCAMERA_FIXED;
   r.camera.fixedcamid = cam_id;
@@ -173,8 +189,17 @@ Status Renderer::Passes(const mjModel_* model, mjData_* data, const RenderReques
   r.seg_buffer.resize(n * 3);
   if (request.rgb || request.depth) {
     mjv_updateScene(m, data, &r.option, nullptr, &r.camera, mjCAT_ALL, &r.scene);
+  }
+  if (r.separate_rgb && request.rgb) {
+    mjr_setBuffer(mjFB_OFFSCREEN, &r.rgb_context);
+    mjr_render(viewport, &r.scene, &r.rgb_context);
+    mjr_readPixels(r.rgb_buffer.data(), nullptr, viewport, &r.rgb_context);
+  }
+  mjr_setBuffer(mjFB_OFFSCREEN, &r.context);
+  const bool rgb_here = request.rgb && !r.separate_rgb;
+  if (rgb_here || request.depth) {
     mjr_render(viewport, &r.scene, &r.context);
-    mjr_readPixels(request.rgb ? r.rgb_buffer.data() : nullptr,
+    mjr_readPixels(rgb_here ? r.rgb_buffer.data() : nullptr,
                    request.depth ? r.depth_buffer.data() : nullptr, viewport, &r.context);
   }
   if (request.segmentation) {

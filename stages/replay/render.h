@@ -47,11 +47,17 @@ struct CameraModel {
 };
 
 struct RenderSettings {
-  // < 0 keeps the model's `<visual><quality offsamples>` (MuJoCo default 4); the default 0
-  // renders without multisampling, so depth and segmentation are sampled at pixel centres (a
-  // multisampled depth buffer is resolved from one off-centre sample) and RGB, depth and ids of a
-  // pixel describe the same point.
+  // Samples per pixel of the depth and segmentation passes (and of RGB when rgb_multisamples is
+  // the same). < 0 keeps the model's `<visual><quality offsamples>` (MuJoCo default 4); the
+  // default 0 renders without multisampling, so depth and segmentation are sampled at pixel
+  // centres (a multisampled depth buffer is resolved from one off-centre sample) and depth and
+  // ids of a pixel describe the same point.
   int multisamples = 0;
+  // Samples per pixel of the RGB image alone. < 0: the model's `<visual><quality offsamples>`
+  // (MuJoCo's default 4), which is what robosuite and LIBERO render their stored observations
+  // with, so the PSNR check compares like with like. When it differs from `multisamples`, RGB is
+  // drawn in a second offscreen context of its own (one more pass per view).
+  int rgb_multisamples = -1;
   // Geom groups drawn (mjvOption.geomgroup). MuJoCo's default draws groups 0-2; robosuite hides
   // group 0, its collision geoms.
   std::array<bool, 6> geom_groups = {true, true, true, false, false, false};

@@ -37,6 +37,13 @@ void AddRender(FieldTable<ReplayOptions>& t) {
            .min = 0,
            .max = 5});
   t.Field("render.sites", &ReplayOptions::draw_sites);
+  t.Field("render.rgb_multisamples", &ReplayOptions::rgb_multisamples,
+          {.doc = "Samples per pixel of the RGB images (anti-aliasing). -1: the model's "
+                  "<visual><quality offsamples> (MuJoCo's default 4), as robosuite and LIBERO "
+                  "render their stored observations; 0: none (one GL pass fewer per view). Depth "
+                  "and instance ids are always sampled at pixel centres.",
+           .min = -1,
+           .max = 64});
 }
 
 FieldTable<ReplayOptions> MakeTable() {

@@ -32,6 +32,7 @@ struct ReplayOptions {
   std::vector<EndEffector> end_effectors;  // empty: gripperK_grip_site for each K in the model
   std::vector<int> geom_groups;            // empty: auto (see replay_stage.cc)
   bool draw_sites = false;
+  int rgb_multisamples = -1;  // < 0: the model's offsamples (render.h)
   RenderBackend render_backend = RenderBackend::kAuto;
 
   // What the schema cannot express: camera names non-empty and unique, one end effector per name

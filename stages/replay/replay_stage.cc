@@ -221,6 +221,7 @@ RenderSettings ChooseRenderSettings(const mjModel* m, const ReplayOptions& opt) 
   RenderSettings settings;
   settings.geom_groups = GeomGroupsToDraw(opt.geom_groups, visual_group1);
   settings.draw_sites = opt.draw_sites;
+  settings.rgb_multisamples = opt.rgb_multisamples;
   settings.backend = opt.render_backend;
   return settings;
 }
@@ -459,8 +460,10 @@ Status RenderViews(const mjModel* m, mjData* d, size_t row, size_t t, ViewRender
                                         instance.data(), pixels * sizeof(uint16_t)));
     }
     const ImageStack& st = r.stored.images[v];
+    // Offset 1: stored image row - 1 was recorded after the step that led to states[row].
     for (int o = 0; o < 2; ++o) {
-      const size_t srow = row + static_cast<size_t>(o);
+      if (row < static_cast<size_t>(o)) continue;
+      const size_t srow = row - static_cast<size_t>(o);
       if (st.frames == 0 || srow >= st.frames) continue;
       out.psnr[o][t * V + v] =
           static_cast<float>(Psnr(img.rgb.data(), st.data.data() + srow * pixels * 3, pixels * 3));
@@ -585,6 +588,8 @@ episode::EpisodeDoc EpisodeDocOf(const EpisodeContext& ctx, const ReplayOptions&
     d.symmetry.type = "unknown";
     if (e < E) {
       d.pose_body = mj_id2name(m, mjOBJ_BODY, entities.pose_body[e]);
+      if (!s.part_of.empty()) d.part_of = s.part_of;
+      if (!s.mask_rule.empty()) d.mask_rule = s.mask_rule;
       if (f.first_contact_frame[e] >= 0) {
         d.first_contact = episode::ContactDoc{
             f.first_contact_frame[e], kept[static_cast<size_t>(f.first_contact_frame[e])],

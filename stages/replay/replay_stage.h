@@ -19,8 +19,11 @@ namespace giftprep::replay {
 
 // 2: source.path relative to the workspace; 3: MuJoCo 3, the replaying and recording MuJoCo
 // versions and the GL renderer recorded; 4: episode.json version 2 (the typed EpisodeDoc); 5: the
-// source's actions of the kept frames in frames.safetensors.
-inline constexpr int kReplayCodeVersion = 5;
+// source's actions of the kept frames in frames.safetensors; 6: fixture regions the instruction
+// names are entities of their own (part_of, mask_rule); RGB drawn with the model's multisampling,
+// as robosuite and LIBERO draw their observations; stored-image offset 1 now means stored image
+// k shows states[k+1] (LIBERO's obs, recorded after the step).
+inline constexpr int kReplayCodeVersion = 6;
 
 std::unique_ptr<Stage> MakeReplayStage();
 

@@ -105,6 +105,7 @@ ImageCheck SummarizeImageCheck(const std::array<std::vector<float>, 2>& psnr, si
       }
       c = {{"stored_key", views[v].stored_key},
            {"frame_offset", best},
+           {"stored_image_shows", best == 1 ? "states[k+1]" : "states[k]"},
            {"mean_psnr_db", mean[best]},
            {"min_psnr_db", lo},
            {"frames_compared", n[best]},

@@ -36,9 +36,11 @@ struct ViewLayout {
 std::array<bool, 6> GeomGroupsToDraw(const std::vector<int>& configured,
                                      bool has_visual_only_group1);
 
-// The stored-image check of each camera. `psnr[o]` is [T, V]: PSNR of frame t against stored
-// image frame_index[t] + o (NaN where nothing was compared). The offset with the higher mean
-// wins per camera (LIBERO stores the image after the action).
+// The stored-image check of each camera. `psnr[o]` is [T, V]: PSNR of frame t (the render of
+// states[r], r = frame_index[t]) against stored image r - o (NaN where nothing was compared):
+// offset 1 is a source whose stored image k shows states[k+1], recorded after action k was
+// stepped, as LIBERO's create_dataset.py records its obs. The offset with the higher mean wins
+// per camera; `stored_image_shows` says it in words.
 struct ImageCheck {
   nlohmann::json per_camera = nlohmann::json::object();  // camera name -> summary
   std::vector<float> psnr_best;                          // [T, V] at the chosen offset

@@ -98,19 +98,21 @@ TEST(GeomGroupsToDraw, RobosuitesRuleUnlessConfigured) {
 TEST(SummarizeImageCheck, TheOffsetWithTheHigherMeanWinsPerCamera) {
   const float nan = std::nanf("");
   const std::vector<ViewLayout> views = {{"agentview", "agentview_rgb"}, {"wrist", ""}};
-  // [T=3, V=2]: agentview matches the next stored frame better (LIBERO's lag).
+  // [T=3, V=2]: agentview's stored image k matches the render of states[k+1] better (LIBERO
+  // records obs after the step); frame 0 has no stored image before it.
   const std::array<std::vector<float>, 2> psnr = {std::vector<float>{20, nan, 22, nan, 21, nan},
-                                                  std::vector<float>{40, nan, 42, nan, nan, nan}};
+                                                  std::vector<float>{nan, nan, 40, nan, 42, nan}};
   const ImageCheck check = SummarizeImageCheck(psnr, 3, views, {"", ""}, true);
   const auto& a = check.per_camera["agentview"];
   EXPECT_EQ(a["frame_offset"], 1);
+  EXPECT_EQ(a["stored_image_shows"], "states[k+1]");
   EXPECT_EQ(a["frames_compared"], 2);
   EXPECT_DOUBLE_EQ(a["mean_psnr_db"].get<double>(), 41.0);
   EXPECT_DOUBLE_EQ(a["min_psnr_db"].get<double>(), 40.0);
   EXPECT_DOUBLE_EQ(a["mean_psnr_db_other_offset"].get<double>(), 21.0);
   EXPECT_EQ(check.per_camera["wrist"]["skipped"], "the source stores no images of this camera");
-  EXPECT_EQ(check.psnr_best[0], 40.0f);
-  EXPECT_TRUE(std::isnan(check.psnr_best[4])) << "frame 2 had no stored image at offset 1";
+  EXPECT_EQ(check.psnr_best[2], 40.0f);
+  EXPECT_TRUE(std::isnan(check.psnr_best[0])) << "frame 0 had no stored image at offset 1";
 }
 
 TEST(SummarizeImageCheck, SaysWhyNothingWasCompared) {
