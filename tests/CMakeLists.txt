@@ -124,6 +124,24 @@ add_test(NAME python/lerobot_export COMMAND ${GIFTPREP_LEROBOT_PYTHON} -m unitte
 set_tests_properties(python/lerobot_export PROPERTIES ENVIRONMENT
   "GIFTPREP_SOURCE_DIR=${PROJECT_SOURCE_DIR};GIFTPREP_BINARY_DIR=${PROJECT_BINARY_DIR};PYTHONPYCACHEPREFIX=${PROJECT_BINARY_DIR}/pycache")
 
+# Real LIBERO scenes: samples/libero/make_libero_demos.py builds them with LIBERO's own code
+# (../shared/datasets/libero-src) in LIBERO's own environment (.venv-libero: robosuite 1.4,
+# MuJoCo 2.3; tools/requirements-libero.txt) and writes LIBERO's released layout with LIBERO's
+# scripts/create_dataset.py, plus robosuite's own segmentation as truth. The project then replays
+# them through every stage (tests/python/test_libero_real.py, in the project environment).
+set(GIFTPREP_LIBERO_DEMOS ${PROJECT_BINARY_DIR}/libero-demos)
+add_test(NAME samples/libero_demos COMMAND ${PROJECT_SOURCE_DIR}/.venv-libero/bin/python
+  ${PROJECT_SOURCE_DIR}/samples/libero/make_libero_demos.py
+  --libero-src ${PROJECT_SOURCE_DIR}/../shared/datasets/libero-src --out ${GIFTPREP_LIBERO_DEMOS})
+# COST: the fixture and its test run one after the other (about 5 + 3 minutes on one core), so
+# ctest starts them first and fills the other core with the rest.
+set_tests_properties(samples/libero_demos PROPERTIES FIXTURES_SETUP libero_demos TIMEOUT 900
+  COST 10000 ENVIRONMENT "MUJOCO_GL=egl;PYTHONPYCACHEPREFIX=${PROJECT_BINARY_DIR}/pycache")
+add_test(NAME python/libero_real COMMAND ${GIFTPREP_PYTHON} -m unittest discover -s ${PROJECT_SOURCE_DIR}/tests/python -p "test_libero_real.py" -v)
+set_tests_properties(python/libero_real PROPERTIES FIXTURES_REQUIRED libero_demos TIMEOUT 900
+  COST 9000
+  ENVIRONMENT "GIFTPREP_SOURCE_DIR=${PROJECT_SOURCE_DIR};GIFTPREP_BINARY_DIR=${PROJECT_BINARY_DIR};GIFTPREP_LIBERO_DEMOS=${GIFTPREP_LIBERO_DEMOS};GIFTPREP_LIBERO_VENV=${PROJECT_SOURCE_DIR}/.venv-libero;PYTHONPYCACHEPREFIX=${PROJECT_BINARY_DIR}/pycache")
+
 # The external teacher client against tools/teachers/numpy_teacher.py; the teachers compile.
 giftprep_test(stages/teacher_external SOURCES stages/teacher_features/external_teacher_test.cc DEPS giftprep_teacher_features ${engine_test_deps})
 add_test(NAME tools/teachers_compile COMMAND ${GIFTPREP_PYTHON} -m py_compile

@@ -170,7 +170,7 @@ StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpe
 
   std::vector<int> remap(all_names.size(), -1);
   for (size_t e = 0; e < entities.size(); ++e) {
-    if (entities[e].region_site.empty() && folded_fixtures.count(entities[e].name) != 0) {
+    if (entities[e].region_site.empty() && folded_fixtures.contains(entities[e].name)) {
       index.warnings.push_back("fixture '" + entities[e].name +
                                "' stands for a region the instruction names; its own entry is "
                                "folded into the region's");
@@ -195,6 +195,11 @@ StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpe
     }
     remap[e] = static_cast<int>(index.entities.size());
     index.entities.push_back(entities[e]);
+    if (!entities[e].region_site.empty() && region_body[e] < 0) {
+      // The whole fixture stands for the region: the entity is the fixture, by its own name.
+      index.entities.back().name = entities[e].part_of;
+      index.entities.back().part_of.clear();
+    }
     index.pose_body.push_back(pose_body);
   }
   index.num_scene_entities = index.entities.size();

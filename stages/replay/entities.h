@@ -15,8 +15,9 @@
 //              drawer regions sit on the drawer's body `wooden_cabinet_1_cabinet_top`): the region
 //              entity is that body's own geoms (not its child bodies') and is posed by that body;
 //   fixture:   otherwise (no such site, or one on a body without geoms, as a table region's site in
-//              the world body): the whole fixture stands for the region, and the fixture's own
-//              entry is folded into it.
+//              the world body): the whole fixture stands for the region; the entity is the fixture
+//              (by its own name, at the region's place in the order) and its own entry is folded
+//              into it.
 // The rule used, with the site and body, is kept in EntitySpec::mask_rule.
 #pragma once
 

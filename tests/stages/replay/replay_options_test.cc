@@ -25,7 +25,8 @@ TEST(ReplayOptions, ResolvedDefaultsAreUnchangedAndParseToTheStructDefaults) {
             R"({"cameras":[],"compare_stored_images":true,"depth":true,"drop_noops":false,)"
             R"("drop_unsuccessful":false,"end_effectors":[],"height":128,)"
             R"("noop_threshold":0.0001,"render":{"backend":"auto","geom_groups":[],)"
-            R"("sites":false},"segmentation":true,"success_from":"auto","width":128})");
+            R"("rgb_multisamples":-1,"sites":false},"segmentation":true,"success_from":"auto",)"
+            R"("width":128})");
   auto o = ParseReplayOptions(Defaults());
   ASSERT_TRUE(o.ok()) << o.status().message();
   EXPECT_EQ(ReplayOptionsJson(*o), ReplayOptionsJson(ReplayOptions{}));
@@ -54,6 +55,8 @@ TEST(ReplayOptions, RulesNameTheField) {
   EXPECT_EQ(Error({{"noop_threshold", 0}}), "replay.noop_threshold: 0 must be greater than 0");
   EXPECT_EQ(Error({{"render", {{"geom_groups", {1, 9}}}}}),
             "replay.render.geom_groups[1]: 9 is not in [0, 5]");
+  EXPECT_EQ(Error({{"render", {{"rgb_multisamples", -2}}}}),
+            "replay.render.rgb_multisamples: -2 is not in [-1, 64]");
   EXPECT_EQ(Error({{"cameras", {"a", "a"}}}), "replay.cameras: 'a' is listed twice");
   EXPECT_EQ(Error({{"end_effectors", json::parse(R"([{"name": "g", "site": "s"},
                                                      {"name": "h", "site": "t"}])")}}),
