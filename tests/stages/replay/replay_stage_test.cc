@@ -317,6 +317,12 @@ TEST(FrameFilter, SuccessEvidence) {
 
 // ---- entities (unit) --------------------------------------------------------------------------
 
+// The name of the entity a geom belongs to ("-": none).
+std::string GeomEntity(const replay::EntityIndex& index, const mjModel* m, const char* geom) {
+  const int e = index.geom_entity[mj_name2id(m, mjOBJ_GEOM, geom)];
+  return e < 0 ? std::string("-") : index.entities[e].name;
+}
+
 TEST(Entities, BodiesAndGeomsMapByRootAndLongestPrefix) {
   const char* xml = R"(<mujoco>
   <worldbody>
@@ -350,10 +356,7 @@ TEST(Entities, BodiesAndGeomsMapByRootAndLongestPrefix) {
   ASSERT_EQ(index->entities.size(), 4u);  // ghost_1 dropped, gripper0 appended
   ASSERT_EQ(index->warnings.size(), 1u);
   EXPECT_NE(index->warnings[0].find("ghost_1"), std::string::npos);
-  auto entity_of = [&](const char* geom) {
-    const int e = index->geom_entity[mj_name2id(m, mjOBJ_GEOM, geom)];
-    return e < 0 ? std::string("-") : index->entities[e].name;
-  };
+  auto entity_of = [&](const char* geom) { return GeomEntity(*index, m, geom); };
   EXPECT_EQ(entity_of("plate_1_g0"), "plate_1");
   EXPECT_EQ(entity_of("plate_10_g0"), "plate_10");
   EXPECT_EQ(entity_of("top_handle"), "wooden_cabinet_1");  // child body of the fixture's root
@@ -418,10 +421,7 @@ TEST(Entities, AFixtureRegionIsThePartOfTheFixtureItsSiteIsOn) {
   auto index = replay::IndexEntities(m, specs, {}, "tiny");
   ASSERT_TRUE(index.ok()) << index.status().message();
   ASSERT_EQ(index->entities.size(), 4u);
-  auto entity_of = [&](const char* geom) {
-    const int e = index->geom_entity[mj_name2id(m, mjOBJ_GEOM, geom)];
-    return e < 0 ? std::string("-") : index->entities[e].name;
-  };
+  auto entity_of = [&](const char* geom) { return GeomEntity(*index, m, geom); };
   // The drawer's own geoms are the region; its unnamed child body stays the cabinet's.
   EXPECT_EQ(entity_of("wooden_cabinet_1_g1"), "wooden_cabinet_1_top_region");
   EXPECT_EQ(entity_of("drawer_knob"), "wooden_cabinet_1");
@@ -440,13 +440,15 @@ TEST(Entities, AFixtureRegionIsThePartOfTheFixtureItsSiteIsOn) {
   auto table = replay::IndexEntities(m, replay::EntitiesFromBddl(task), {}, "tiny");
   ASSERT_TRUE(table.ok()) << table.status().message();
   ASSERT_EQ(table->entities.size(), 2u);
-  EXPECT_EQ(table->entities[0].name, "main_table_stove_front_region");
+  EXPECT_EQ(table->entities[0].name, "main_table");
+  EXPECT_TRUE(table->entities[0].part_of.empty());
+  EXPECT_TRUE(table->entities[0].relevant);
   EXPECT_EQ(table->entities[0].mask_rule.rfind("fixture: site 'main_table_stove_front_region' is "
                                                "on body 'world'",
                                                0),
             0u)
       << table->entities[0].mask_rule;
-  EXPECT_EQ(table->geom_entity[mj_name2id(m, mjOBJ_GEOM, "main_table_top")], 0);
+  EXPECT_EQ(GeomEntity(*table, m, "main_table_top"), "main_table");
   EXPECT_EQ(table->entities[1].name, "wooden_cabinet_1");
   ASSERT_EQ(table->warnings.size(), 1u);
   EXPECT_NE(table->warnings[0].find("'main_table'"), std::string::npos);
@@ -459,7 +461,8 @@ TEST(Entities, AFixtureRegionIsThePartOfTheFixtureItsSiteIsOn) {
                                               "'wooden_cabinet_1_bottom_region'",
                                               0),
             0u);
-  EXPECT_EQ(none->geom_entity[mj_name2id(m, mjOBJ_GEOM, "wooden_cabinet_1_g1")], 0);
+  EXPECT_EQ(GeomEntity(*none, m, "wooden_cabinet_1_g1"), "wooden_cabinet_1");
+  EXPECT_EQ(GeomEntity(*none, m, "drawer_knob"), "wooden_cabinet_1");
 }
 
 // ---- the real robosuite Lift demo -------------------------------------------------------------
