@@ -16,7 +16,6 @@ import pathlib
 import resource
 import shutil
 import signal
-import subprocess
 import sys
 import tempfile
 import unittest
@@ -32,6 +31,8 @@ from PIL import Image
 from safetensors.numpy import load_file
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from giftprep_run import run
 
 # Debian's torchvision 0.14 decodes video with its own FFmpeg-based reader, which has no
 # `container` attribute; lerobot 0.4.4 (written against torchvision >= 0.21) closes
@@ -59,14 +60,6 @@ GIFT_FEATURES = {
     "observation.gift.geometry_valid": ("geometry/valid", "bool"),
 }
 STATS = ["min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99"]
-
-
-def run(argv, expect=0, **kwargs):
-    result = subprocess.run([str(a) for a in argv], capture_output=True, text=True, **kwargs)
-    if result.returncode != expect:
-        raise AssertionError(f"{' '.join(map(str, argv))} exited {result.returncode}, not "
-                             f"{expect}:\n{result.stdout}\n{result.stderr}")
-    return result
 
 
 def tree(root: pathlib.Path) -> dict[str, bytes]:
