@@ -32,6 +32,63 @@ int MatchEntity(const std::string& name, const std::vector<std::string>& names) 
   return best;
 }
 
+// The part of the model a fixture region takes: the body its site is on, with the bodies fixed to
+// it (rule site_body in the header), or the whole fixture (body -1, rule fixture).
+struct RegionPart {
+  int body = -1;
+  std::vector<int> bodies;  // `body` and its descendants joined to it without a joint
+  std::string rule;
+};
+
+// `body` and the descendants that move with it: no joint between them and it (parents have lower
+// ids than their children in MuJoCo).
+std::vector<int> BodiesFixedTo(const mjModel* m, int body) {
+  std::vector<char> fixed(m->nbody, 0);
+  fixed[body] = 1;
+  std::vector<int> out = {body};
+  for (int b = body + 1; b < m->nbody; ++b) {
+    if (fixed[m->body_parentid[b]] && m->body_jntnum[b] == 0) {
+      fixed[b] = 1;
+      out.push_back(b);
+    }
+  }
+  return out;
+}
+
+RegionPart WholeFixture(const EntitySpec& region, const std::string& why) {
+  return {-1,
+          {},
+          "fixture: " + why + "; the whole fixture '" + region.part_of + "' stands for the region"};
+}
+
+RegionPart ResolveRegion(const mjModel* m, const EntitySpec& region) {
+  const std::string& site_name = region.region_site;
+  const int site = mj_name2id(m, mjOBJ_SITE, site_name.c_str());
+  if (site < 0) return WholeFixture(region, "the model has no site '" + site_name + "'");
+  const int body = m->site_bodyid[site];
+  const std::string body_name = Name(m, mjOBJ_BODY, body);
+  if (body == 0) return WholeFixture(region, "site '" + site_name + "' is on the world body");
+  if (body_name.empty()) {
+    return WholeFixture(region, "site '" + site_name + "' is on a body without a name");
+  }
+  RegionPart part{body, BodiesFixedTo(m, body), ""};
+  int geoms = 0;
+  for (const int b : part.bodies) geoms += m->body_geomnum[b];
+  if (geoms == 0) {
+    return WholeFixture(region, "site '" + site_name + "' is on body '" + body_name +
+                                    "', which has no geoms, nor have the bodies fixed to it");
+  }
+  part.rule = "site_body: site '" + site_name + "' is on body '" + body_name +
+              "'; the mask is the geoms of that body and of the bodies fixed to it";
+  return part;
+}
+
+// Whether regions `a` and `b` take the same pixels.
+bool SamePart(const RegionPart& a, const EntitySpec& a_spec, const RegionPart& b,
+              const EntitySpec& b_spec) {
+  return a.body >= 0 ? a.body == b.body : b.body < 0 && a_spec.part_of == b_spec.part_of;
+}
+
 }  // namespace
 
 std::vector<EntitySpec> EntitiesFromBddl(const BddlTask& task) {
@@ -104,33 +161,6 @@ std::vector<EndEffectorSpec> DefaultEndEffectors(const mjModel_* model) {
   return out;
 }
 
-namespace {
-
-// The body whose own geoms a region entity takes (rule site_body in the header), or -1 when the
-// whole fixture stands for it; `rule` says which and why.
-int RegionBody(const mjModel* m, const EntitySpec& region, std::string& rule) {
-  const int site = mj_name2id(m, mjOBJ_SITE, region.region_site.c_str());
-  if (site < 0) {
-    rule = "fixture: the model has no site '" + region.region_site + "'; the whole fixture '" +
-           region.part_of + "' stands for the region";
-    return -1;
-  }
-  const int body = m->site_bodyid[site];
-  const std::string body_name = Name(m, mjOBJ_BODY, body);
-  if (body == 0 || m->body_geomnum[body] == 0) {
-    rule = "fixture: site '" + region.region_site + "' is on body '" +
-           (body == 0 ? std::string("world") : body_name) +
-           "', which has no geoms of its own; the whole fixture '" + region.part_of +
-           "' stands for the region";
-    return -1;
-  }
-  rule = "site_body: site '" + region.region_site + "' is on body '" + body_name +
-         "'; the mask is that body's own geoms";
-  return body;
-}
-
-}  // namespace
-
 StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpec> entities,
                                     std::vector<EndEffectorSpec> end_effectors,
                                     const std::string& label) {
@@ -141,44 +171,54 @@ StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpe
   all_names.reserve(entities.size() + end_effectors.size());
   for (const auto& e : entities) all_names.push_back(e.name);
   for (const auto& ee : end_effectors) all_names.push_back(ee.name);
-  // Regions: the body each takes (-1: the whole fixture, matched by the fixture's name, whose own
-  // entry is then folded into the region's).
-  std::vector<int> region_body(entities.size(), -1);
-  std::set<std::string> folded_fixtures;
+  // Regions: the part each takes. A region that takes the same part as an earlier one, and a
+  // fixture whose whole body stands for a region, are folded into that region's entity: their
+  // names match nothing, so the fixture's bodies match the region's entry (named after the
+  // fixture).
+  std::vector<RegionPart> parts(entities.size());
+  std::vector<int> folded_into(entities.size(), -1);
   for (size_t e = 0; e < entities.size(); ++e) {
     EntitySpec& spec = entities[e];
     if (spec.region_site.empty()) continue;
-    region_body[e] = RegionBody(m, spec, spec.mask_rule);
-    for (size_t other = 0; other < e && region_body[e] >= 0; ++other) {
-      if (region_body[other] == region_body[e]) {
-        spec.mask_rule = "fixture: site '" + spec.region_site + "' is on the body of region '" +
-                         entities[other].name + "'; the whole fixture '" + spec.part_of +
-                         "' stands for the region";
-        region_body[e] = -1;
-      }
+    if (spec.part_of.empty()) {
+      return InvalidInput(label + ": region '" + spec.name + "' names no fixture it belongs to");
     }
-    if (region_body[e] < 0 && folded_fixtures.insert(spec.part_of).second) {
-      all_names[e] = spec.part_of;
-    } else if (region_body[e] < 0) {
-      return InvalidConfig(label + ": regions of fixture '" + spec.part_of +
-                           "' that the model has no part for are named twice (" + spec.name +
-                           "); name the fixture instead");
+    parts[e] = ResolveRegion(m, spec);
+    spec.mask_rule = parts[e].rule;
+    for (size_t other = 0; other < e && folded_into[e] < 0; ++other) {
+      if (entities[other].region_site.empty() || folded_into[other] >= 0) continue;
+      if (!SamePart(parts[e], spec, parts[other], entities[other])) continue;
+      folded_into[e] = static_cast<int>(other);
+      index.warnings.push_back("region '" + spec.name +
+                               "' takes the same part of the model as "
+                               "region '" +
+                               entities[other].name + "'; folded into it");
     }
+    if (folded_into[e] < 0 && parts[e].body < 0) all_names[e] = spec.part_of;
+  }
+  for (size_t e = 0; e < entities.size(); ++e) {
+    if (!entities[e].region_site.empty()) continue;
+    for (size_t r = 0; r < entities.size() && folded_into[e] < 0; ++r) {
+      if (entities[r].region_site.empty() || folded_into[r] >= 0 || parts[r].body >= 0) continue;
+      if (entities[r].part_of != entities[e].name) continue;
+      folded_into[e] = static_cast<int>(r);
+      index.warnings.push_back(
+          "fixture '" + entities[e].name + "' stands for region '" + entities[r].name +
+          "' the instruction names; its own entry is folded into the region's");
+    }
+  }
+  for (size_t e = 0; e < entities.size(); ++e) {
+    if (folded_into[e] >= 0) all_names[e].clear();  // an empty name matches no body or geom
   }
   std::vector<int> body_match(m->nbody, -1);
   for (int b = 1; b < m->nbody; ++b) body_match[b] = MatchEntity(Name(m, mjOBJ_BODY, b), all_names);
 
   std::vector<int> remap(all_names.size(), -1);
   for (size_t e = 0; e < entities.size(); ++e) {
-    if (entities[e].region_site.empty() && folded_fixtures.contains(entities[e].name)) {
-      index.warnings.push_back("fixture '" + entities[e].name +
-                               "' stands for a region the instruction names; its own entry is "
-                               "folded into the region's");
-      continue;
-    }
+    if (folded_into[e] >= 0) continue;
     const std::string& name = all_names[e];
     int pose_body =
-        region_body[e] >= 0 ? region_body[e] : mj_name2id(m, mjOBJ_BODY, (name + "_main").c_str());
+        parts[e].body >= 0 ? parts[e].body : mj_name2id(m, mjOBJ_BODY, (name + "_main").c_str());
     if (pose_body < 0) pose_body = mj_name2id(m, mjOBJ_BODY, name.c_str());
     if (pose_body < 0) {
       for (int b = 1; b < m->nbody && pose_body < 0; ++b) {
@@ -195,7 +235,7 @@ StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpe
     }
     remap[e] = static_cast<int>(index.entities.size());
     index.entities.push_back(entities[e]);
-    if (!entities[e].region_site.empty() && region_body[e] < 0) {
+    if (!entities[e].region_site.empty() && parts[e].body < 0) {
       // The whole fixture stands for the region: the entity is the fixture, by its own name.
       index.entities.back().name = entities[e].part_of;
       index.entities.back().part_of.clear();
@@ -257,9 +297,11 @@ StatusOr<EntityIndex> IndexEntities(const mjModel_* model, std::vector<EntitySpe
     const int own = body_match[b] >= 0 ? remap[body_match[b]] : -1;
     body_entity[b] = own >= 0 ? own : body_entity[m->body_parentid[b]];
   }
-  // A region's body: its own geoms only, so this comes after its children took their entity.
+  // A region's bodies: that body and those fixed to it, not its children on joints (the drawers
+  // of a frame), so this comes after every body took its entity.
   for (size_t e = 0; e < entities.size(); ++e) {
-    if (region_body[e] >= 0 && remap[e] >= 0) body_entity[region_body[e]] = remap[e];
+    if (remap[e] < 0) continue;
+    for (const int b : parts[e].bodies) body_entity[b] = remap[e];
   }
   index.geom_entity.assign(m->ngeom, -1);
   for (int g = 0; g < m->ngeom; ++g) {

@@ -11,13 +11,19 @@
 //
 // A fixture region an instruction names (BDDL `wooden_cabinet_1_top_region`) is its own entity,
 // so that its mask is the part of the fixture the region names, by the first rule that applies:
-//   site_body: the model has a site of the region's name on a body with geoms of its own (LIBERO's
-//              drawer regions sit on the drawer's body `wooden_cabinet_1_cabinet_top`): the region
-//              entity is that body's own geoms (not its child bodies') and is posed by that body;
-//   fixture:   otherwise (no such site, or one on a body without geoms, as a table region's site in
-//              the world body): the whole fixture stands for the region; the entity is the fixture
-//              (by its own name, at the region's place in the order) and its own entry is folded
-//              into it.
+//   site_body: the model has a site of the region's name on a named body (not the world) that,
+//              with the bodies fixed to it (descendants with no joint between), has geoms. The
+//              region entity is the geoms of those bodies, posed by the site's body. LIBERO's
+//              drawer regions sit on the drawer `wooden_cabinet_1_cabinet_top`; a frame region
+//              (`top_side`, on `wooden_cabinet_1_base`) leaves out the drawers, which slide on
+//              joints; the stove's `cook_region` is on `flat_stove_1_burner`, whose plate is a
+//              fixed child body; a table region's site is on the arena's body `table`, so the
+//              table is its mask.
+//   fixture:   otherwise (no such site, or one on the world body, an unnamed body or bodies
+//              without geoms): the whole fixture stands for the region; the entity is the fixture
+//              (by its own name, at the region's place in the order) and the fixture's own entry
+//              is folded into it.
+// A region that takes the same part as an earlier one is folded into that one, with a warning.
 // The rule used, with the site and body, is kept in EntitySpec::mask_rule.
 #pragma once
 

@@ -587,7 +587,7 @@ episode::EpisodeDoc EpisodeDocOf(const EpisodeContext& ctx, const ReplayOptions&
     d.arm = s.arm;
     d.symmetry.type = "unknown";
     if (e < E) {
-      d.pose_body = mj_id2name(m, mjOBJ_BODY, entities.pose_body[e]);
+      if (const char* body = mj_id2name(m, mjOBJ_BODY, entities.pose_body[e])) d.pose_body = body;
       if (!s.part_of.empty()) d.part_of = s.part_of;
       if (!s.mask_rule.empty()) d.mask_rule = s.mask_rule;
       if (f.first_contact_frame[e] >= 0) {

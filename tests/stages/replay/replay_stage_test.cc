@@ -381,13 +381,18 @@ TEST(Entities, BodiesAndGeomsMapByRootAndLongestPrefix) {
   EXPECT_NE(missing.status().message().find("plate_2"), std::string::npos);
 }
 
-// LIBERO's cabinet as LIBERO composes it: the region sites sit on the drawer bodies
-// (top_region) and on the frame (top_side); table regions are sites of the world body.
+// LIBERO's fixtures as LIBERO composes them: the region sites sit on the drawer bodies
+// (top_region), on the frame (top_side), on the stove's burner, whose plate is a fixed child body
+// (cook_region), and on the arena's table body (table regions; the BDDL's `main_table` has no
+// body).
 TEST(Entities, AFixtureRegionIsThePartOfTheFixtureItsSiteIsOn) {
   const char* xml = R"(<mujoco>
   <worldbody>
-    <site name="main_table_stove_front_region" pos="0 0 0.9"/>
-    <body name="main_table"><geom name="main_table_top" type="box" size="1 1 0.01"/></body>
+    <site name="wooden_cabinet_1_front_region" pos="0 0 0.9"/>
+    <body name="table">
+      <geom name="table_top" type="box" size="1 1 0.01"/>
+      <site name="main_table_stove_front_region" pos="0 0 0.02"/>
+    </body>
     <body name="wooden_cabinet_1_main" pos="1 0 0">
       <body name="wooden_cabinet_1_base">
         <site name="wooden_cabinet_1_top_side" pos="0 0 0.22"/>
@@ -400,31 +405,49 @@ TEST(Entities, AFixtureRegionIsThePartOfTheFixtureItsSiteIsOn) {
         </body>
       </body>
     </body>
+    <body name="flat_stove_1_main" pos="-1 0 0">
+      <geom name="flat_stove_1_box" type="box" size="0.1 0.1 0.01"/>
+      <body name="flat_stove_1_burner">
+        <site name="flat_stove_1_cook_region" pos="0 0 0.02"/>
+        <geom name="flat_stove_1_collision_burner" type="box" size="0.05 0.05 0.001"/>
+        <body name="flat_stove_1_burner_plate">
+          <geom name="flat_stove_1_plate" type="box" size="0.04 0.04 0.001"/>
+        </body>
+        <body name="flat_stove_1_knob">
+          <joint name="flat_stove_1_knob_turn" type="hinge" range="0 1"/>
+          <geom name="flat_stove_1_knob_g" type="box" size="0.01 0.01 0.01"/>
+        </body>
+        <body><site name="flat_stove_1_back_region"/></body>
+      </body>
+    </body>
   </worldbody>
 </mujoco>)";
   auto model = replay::LoadModel(xml, {{"."}, "error"}, "tiny");
   ASSERT_TRUE(model.ok()) << model.status().message();
   const mjModel* m = model->model();
   replay::BddlTask task;
-  task.fixtures = {{"main_table", "table"}, {"wooden_cabinet_1", "wooden_cabinet"}};
+  task.fixtures = {{"main_table", "table"},
+                   {"wooden_cabinet_1", "wooden_cabinet"},
+                   {"flat_stove_1", "flat_stove"}};
   task.objects_of_interest = {{"wooden_cabinet_1_top_region", "region", "wooden_cabinet_1"},
-                              {"wooden_cabinet_1_top_side", "region", "wooden_cabinet_1"}};
+                              {"wooden_cabinet_1_top_side", "region", "wooden_cabinet_1"},
+                              {"flat_stove_1_cook_region", "region", "flat_stove_1"}};
   auto specs = replay::EntitiesFromBddl(task);
-  ASSERT_EQ(specs.size(), 4u);
+  ASSERT_EQ(specs.size(), 6u);
   EXPECT_EQ(specs[0].name, "wooden_cabinet_1_top_region");
   EXPECT_EQ(specs[0].part_of, "wooden_cabinet_1");
   EXPECT_TRUE(specs[0].relevant);
   EXPECT_EQ(specs[0].kind, "fixture");
-  EXPECT_EQ(specs[3].name, "wooden_cabinet_1");
-  EXPECT_FALSE(specs[3].relevant);
+  EXPECT_EQ(specs[4].name, "wooden_cabinet_1");
+  EXPECT_FALSE(specs[4].relevant);
 
   auto index = replay::IndexEntities(m, specs, {}, "tiny");
   ASSERT_TRUE(index.ok()) << index.status().message();
-  ASSERT_EQ(index->entities.size(), 4u);
+  ASSERT_EQ(index->entities.size(), 5u);  // main_table has no body: dropped
   auto entity_of = [&](const char* geom) { return GeomEntity(*index, m, geom); };
-  // The drawer's own geoms are the region; its unnamed child body stays the cabinet's.
+  // The drawer's geoms, with its fixed child's, are the region; the frame's are top_side's.
   EXPECT_EQ(entity_of("wooden_cabinet_1_g1"), "wooden_cabinet_1_top_region");
-  EXPECT_EQ(entity_of("drawer_knob"), "wooden_cabinet_1");
+  EXPECT_EQ(entity_of("drawer_knob"), "wooden_cabinet_1_top_region");
   EXPECT_EQ(entity_of("wooden_cabinet_1_g0"), "wooden_cabinet_1_top_side");
   EXPECT_EQ(index->pose_body[0], mj_name2id(m, mjOBJ_BODY, "wooden_cabinet_1_cabinet_top"));
   EXPECT_EQ(index->entities[0].mask_rule.rfind("site_body: site 'wooden_cabinet_1_top_region' is "
@@ -433,36 +456,80 @@ TEST(Entities, AFixtureRegionIsThePartOfTheFixtureItsSiteIsOn) {
             0u)
       << index->entities[0].mask_rule;
   EXPECT_EQ(index->entities[1].mask_rule.rfind("site_body:", 0), 0u);
+  // The burner and its fixed plate are the cook region; the knob on its hinge and the stove's box
+  // stay the stove's.
+  EXPECT_EQ(entity_of("flat_stove_1_collision_burner"), "flat_stove_1_cook_region");
+  EXPECT_EQ(entity_of("flat_stove_1_plate"), "flat_stove_1_cook_region");
+  EXPECT_EQ(entity_of("flat_stove_1_knob_g"), "flat_stove_1");
+  EXPECT_EQ(entity_of("flat_stove_1_box"), "flat_stove_1");
 
-  // A region whose site is in the world body: the whole table stands for it, and the table's own
-  // entry is folded into the region's.
+  // A table region: its site is on the arena's table, which is the mask.
   task.objects_of_interest = {{"main_table_stove_front_region", "region", "main_table"}};
   auto table = replay::IndexEntities(m, replay::EntitiesFromBddl(task), {}, "tiny");
   ASSERT_TRUE(table.ok()) << table.status().message();
-  ASSERT_EQ(table->entities.size(), 2u);
-  EXPECT_EQ(table->entities[0].name, "main_table");
-  EXPECT_TRUE(table->entities[0].part_of.empty());
-  EXPECT_TRUE(table->entities[0].relevant);
-  EXPECT_EQ(table->entities[0].mask_rule.rfind("fixture: site 'main_table_stove_front_region' is "
-                                               "on body 'world'",
+  EXPECT_EQ(table->entities[0].name, "main_table_stove_front_region");
+  EXPECT_EQ(table->entities[0].mask_rule.rfind("site_body: site 'main_table_stove_front_region' "
+                                               "is on body 'table'",
                                                0),
             0u)
       << table->entities[0].mask_rule;
-  EXPECT_EQ(GeomEntity(*table, m, "main_table_top"), "main_table");
-  EXPECT_EQ(table->entities[1].name, "wooden_cabinet_1");
-  ASSERT_EQ(table->warnings.size(), 1u);
-  EXPECT_NE(table->warnings[0].find("'main_table'"), std::string::npos);
+  EXPECT_EQ(GeomEntity(*table, m, "table_top"), "main_table_stove_front_region");
 
-  // No such site at all: the same fallback, saying so.
-  task.objects_of_interest = {{"wooden_cabinet_1_bottom_region", "region", "wooden_cabinet_1"}};
-  auto none = replay::IndexEntities(m, replay::EntitiesFromBddl(task), {}, "tiny");
-  ASSERT_TRUE(none.ok()) << none.status().message();
-  EXPECT_EQ(none->entities[0].mask_rule.rfind("fixture: the model has no site "
-                                              "'wooden_cabinet_1_bottom_region'",
-                                              0),
-            0u);
-  EXPECT_EQ(GeomEntity(*none, m, "wooden_cabinet_1_g1"), "wooden_cabinet_1");
-  EXPECT_EQ(GeomEntity(*none, m, "drawer_knob"), "wooden_cabinet_1");
+  // A site on the world body, or on an unnamed body, or none at all: the whole fixture stands
+  // for the region, by the fixture's name, at the region's place; the fixture's own entry is
+  // folded into it, whether it comes after the region or before.
+  const std::vector<std::pair<replay::BddlInterest, std::string>> fallbacks = {
+      {{"wooden_cabinet_1_front_region", "region", "wooden_cabinet_1"}, "is on the world body"},
+      {{"wooden_cabinet_1_bottom_region", "region", "wooden_cabinet_1"},
+       "the model has no site 'wooden_cabinet_1_bottom_region'"},
+      {{"flat_stove_1_back_region", "region", "flat_stove_1"}, "is on a body without a name"}};
+  for (const auto& [region, why] : fallbacks) {
+    SCOPED_TRACE(region.name);
+    for (const bool fixture_first : {false, true}) {
+      task.objects_of_interest = {region};
+      if (fixture_first) {
+        task.objects_of_interest.insert(task.objects_of_interest.begin(),
+                                        {region.entity, "fixture", region.entity});
+      }
+      auto whole = replay::IndexEntities(m, replay::EntitiesFromBddl(task), {}, "tiny");
+      ASSERT_TRUE(whole.ok()) << whole.status().message();
+      const replay::EntitySpec& e = whole->entities[0];
+      EXPECT_EQ(e.name, region.entity);
+      EXPECT_TRUE(e.part_of.empty());
+      EXPECT_TRUE(e.relevant);
+      EXPECT_EQ(e.mask_rule.rfind("fixture: ", 0), 0u) << e.mask_rule;
+      EXPECT_NE(e.mask_rule.find(why), std::string::npos) << e.mask_rule;
+      const char* geom = region.entity == "flat_stove_1" ? "flat_stove_1_plate" : "drawer_knob";
+      EXPECT_EQ(GeomEntity(*whole, m, geom), region.entity);
+      for (size_t k = 1; k < whole->entities.size(); ++k)
+        EXPECT_NE(whole->entities[k].name, region.entity);
+      EXPECT_EQ(std::count_if(whole->warnings.begin(), whole->warnings.end(),
+                              [](const std::string& w) {
+                                return w.find("folded into the region's") != std::string::npos;
+                              }),
+                1);
+    }
+  }
+
+  // Two regions that take the same part: the second is folded into the first, with a warning.
+  task.objects_of_interest = {{"wooden_cabinet_1_bottom_region", "region", "wooden_cabinet_1"},
+                              {"wooden_cabinet_1_middle_region", "region", "wooden_cabinet_1"}};
+  auto twice = replay::IndexEntities(m, replay::EntitiesFromBddl(task), {}, "tiny");
+  ASSERT_TRUE(twice.ok()) << twice.status().message();
+  EXPECT_EQ(twice->entities[0].name, "wooden_cabinet_1");
+  EXPECT_NE(twice->entities[1].name, "wooden_cabinet_1_middle_region");
+  EXPECT_EQ(GeomEntity(*twice, m, "wooden_cabinet_1_g1"), "wooden_cabinet_1");
+  ASSERT_FALSE(twice->warnings.empty());
+  EXPECT_NE(twice->warnings[0].find("region 'wooden_cabinet_1_middle_region' takes the same part "
+                                    "of the model as region 'wooden_cabinet_1_bottom_region'"),
+            std::string::npos);
+
+  // A region that names no fixture is refused, naming it.
+  task.objects_of_interest = {{"floating_region", "region", ""}};
+  auto orphan = replay::IndexEntities(m, replay::EntitiesFromBddl(task), {}, "tiny");
+  ASSERT_FALSE(orphan.ok());
+  EXPECT_NE(orphan.status().message().find("region 'floating_region' names no fixture"),
+            std::string::npos);
 }
 
 // ---- the real robosuite Lift demo -------------------------------------------------------------
