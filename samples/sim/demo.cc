@@ -258,7 +258,11 @@ StatusOr<DemoRecord> RunDemo(const Scene& scene, const DemoOptions& options) {
   }
   std::unique_ptr<Renderer> renderer;
   if (options.render) {
-    GP_ASSIGN_OR_RETURN(renderer, Renderer::Create(m));
+    // The stored images are drawn as robosuite draws its observations: RGB with the model's
+    // multisampling.
+    replay::RenderSettings settings;
+    settings.rgb_multisamples = -1;
+    GP_ASSIGN_OR_RETURN(renderer, Renderer::Create(m, settings));
     rec.image_size = renderer->width();
     rec.eye_in_hand_rgb.resize(A);
     rec.goal_masks.resize(rec.views.size());

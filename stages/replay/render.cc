@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <mutex>
 #include <string>
 
@@ -27,6 +28,13 @@ struct Renderer::Impl {
   std::string signature;
   std::vector<int32_t> scene_geom_id;
   GlContextInfo gl;
+
+  // Frees what Create made; on the GL thread.
+  void FreeGl() {
+    mjr_freeContext(&context);
+    if (separate_rgb) mjr_freeContext(&rgb_context);
+    mjv_freeScene(&scene);
+  }
 };
 
 Renderer::Renderer(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -34,9 +42,7 @@ Renderer::Renderer(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 Renderer::~Renderer() {
   // The GL objects belong to the GL thread's context; a failure here has nobody to report to.
   (void)RunOnGlThread(0, 0, [this] {
-    mjr_freeContext(&impl_->context);
-    if (impl_->separate_rgb) mjr_freeContext(&impl_->rgb_context);
-    mjv_freeScene(&impl_->scene);
+    impl_->FreeGl();
     return Status::Ok();
   });
 }
@@ -154,11 +160,16 @@ StatusOr<std::unique_ptr<Renderer>> Renderer::Create(const mjModel_* model,
       mjr_makeContext(&rgb_shallow, &r->rgb_context, mjFONTSCALE_100);
       mjr_setBuffer(mjFB_OFFSCREEN, &r->rgb_context);
       offscreen = offscreen && r->rgb_context.currentBuffer == mjFB_OFFSCREEN;
+      // MuJoCo clamps both counts to what the GL allows: where they end up equal, one context
+      // draws both.
+      if (offscreen && r->rgb_context.offSamples == r->context.offSamples) {
+        mjr_freeContext(&r->rgb_context);
+        r->separate_rgb = false;
+        mjr_setBuffer(mjFB_OFFSCREEN, &r->context);
+      }
     }
     if (!offscreen) {
-      mjr_freeContext(&r->context);
-      if (r->separate_rgb) mjr_freeContext(&r->rgb_context);
-      mjv_freeScene(&r->scene);
+      r->FreeGl();
       return Internal("MuJoCo offscreen buffer unavailable");
     }
     return Status::Ok();
@@ -325,8 +336,9 @@ StatusOr<CameraModel> GetCameraModel(const mjModel_* model, const mjData_* data,
   }
   // MuJoCo cam_xmat columns are the camera axes in world (x right, y up, z backward). OpenCV
   // axes: x right, y down, z forward -> flip y and z. R_cw = diag(1,-1,-1) * R_wc^T.
-  const mjtNum* R = d->cam_xmat + 9 * id;  // row-major world_from_cam_gl
-  const mjtNum* p = d->cam_xpos + 3 * id;
+  // Row-major world_from_cam_gl.
+  const mjtNum* R = d->cam_xmat + 9 * static_cast<std::ptrdiff_t>(id);
+  const mjtNum* p = d->cam_xpos + 3 * static_cast<std::ptrdiff_t>(id);
   const double sign[3] = {1, -1, -1};
   for (int i = 0; i < 3; ++i) {
     for (int j = 0; j < 3; ++j) cam.cam_from_world_rotation[3 * i + j] = sign[i] * R[3 * j + i];

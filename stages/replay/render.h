@@ -53,11 +53,12 @@ struct RenderSettings {
   // centres (a multisampled depth buffer is resolved from one off-centre sample) and depth and
   // ids of a pixel describe the same point.
   int multisamples = 0;
-  // Samples per pixel of the RGB image alone. < 0: the model's `<visual><quality offsamples>`
-  // (MuJoCo's default 4), which is what robosuite and LIBERO render their stored observations
-  // with, so the PSNR check compares like with like. When it differs from `multisamples`, RGB is
-  // drawn in a second offscreen context of its own (one more pass per view).
-  int rgb_multisamples = -1;
+  // Samples per pixel of the RGB image alone, same convention. The default 0 keeps RGB pixel for
+  // pixel with depth and ids; replay asks for the model's count (< 0), which is what robosuite and
+  // LIBERO render their stored observations with, so its PSNR check compares like with like.
+  // When the counts differ, RGB is drawn in a second offscreen context of its own (one more pass
+  // per view).
+  int rgb_multisamples = 0;
   // Geom groups drawn (mjvOption.geomgroup). MuJoCo's default draws groups 0-2; robosuite hides
   // group 0, its collision geoms.
   std::array<bool, 6> geom_groups = {true, true, true, false, false, false};
