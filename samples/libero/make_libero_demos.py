@@ -45,7 +45,9 @@ macros.IMAGE_CONVENTION ("opengl": row 0 is the bottom, like the released RGB). 
 value v names instance_names[v]: robosuite numbers its instances from 1 in
 env.model.instances_to_ids order and uses 0 for pixels of no instance (background, arena), so
 instance_names[0] is "". `element` is the MuJoCo geom id (-1: background); "geom_names" and
-"geom_body_names" are indexed by it.
+"geom_body_names" are indexed by it. For each obj_of_interest region whose site robosuite's model
+has: "region/<name>/site_body" (the body the site is on) and "region/<name>/geoms" (the geoms of
+that body and of its descendants fixed to it, with no joint between: the part the region names).
 
 Usage (from /work/main):
   .venv-libero/bin/python samples/libero/make_libero_demos.py \
@@ -73,6 +75,7 @@ DEFAULT_TASKS = (
     "libero_spatial/pick_up_the_black_bowl_next_to_the_ramekin_and_place_it_on_the_plate",
     "libero_goal/open_the_top_drawer_and_put_the_bowl_inside",
     "libero_goal/put_the_cream_cheese_in_the_bowl",
+    "libero_goal/put_the_bowl_on_the_stove",
 )
 CAMERAS = ("agentview", "robot0_eye_in_hand")
 SEGMENTATIONS = ("instance", "element")
@@ -650,7 +653,27 @@ def model_names(env):
     return geoms, bodies, [""] + list(env.model.instances_to_ids.keys())
 
 
-def write_truth(lib, created, truth_path, wanted, check_count, truth_every):
+def region_truth(env, regions):
+    """Per obj_of_interest region whose site the model has: its site's body, and the geoms of that
+    body and of the bodies fixed to it (no joint between), from robosuite's own model."""
+    model, out = env.sim.model, {}
+    for region in regions:
+        try:
+            site = model.site_name2id(region)
+        except (KeyError, ValueError):
+            continue
+        body = int(model.site_bodyid[site])
+        fixed = {body}
+        for b in range(body + 1, model.nbody):
+            if int(model.body_parentid[b]) in fixed and int(model.body_jntnum[b]) == 0:
+                fixed.add(b)
+        out[f"region/{region}/site_body"] = np.array(model.body_id2name(body) or "")
+        out[f"region/{region}/geoms"] = np.array(
+            [g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in fixed], dtype=np.int64)
+    return out
+
+
+def write_truth(lib, created, truth_path, wanted, regions, check_count, truth_every):
     """Renders the segmentation truth of a released-layout file into an .npz.
 
     Returns:
@@ -676,6 +699,7 @@ def write_truth(lib, created, truth_path, wanted, check_count, truth_every):
                     checks[demo][cam] = timing_check(demo, cam, grp["obs"][key][()], rgbs[cam],
                                                      rows)
         geoms, bodies, instances = model_names(env)
+        arrays.update(region_truth(env, regions))
         env.close()
     missing = [name for name in wanted if name not in instances]
     if missing:
@@ -697,8 +721,12 @@ def demo_entries(infos, created, checks):
     """Manifest entries of the demos in a released-layout file."""
     import h5py  # pylint: disable=import-outside-toplevel
     entries = []
+    # create_dataset.py numbers its demos in the order h5py lists the raw file's demo_1..demo_N:
+    # by name, so demo_10 comes before demo_2.
+    raw_order = sorted(f"demo_{num}" for num in range(1, len(infos) + 1))
     with h5py.File(created, "r") as f:
-        for i, info in enumerate(infos):
+        for i, raw_name in enumerate(raw_order):
+            info = infos[int(raw_name.split("_")[1]) - 1]
             name = f"demo_{i}"
             entries.append({
                 "name": name,
@@ -716,11 +744,12 @@ def demo_entries(infos, created, checks):
 
 
 def objects_of_interest(lib, bddl):
-    """The obj_of_interest names of a BDDL file that are objects or fixtures (not regions)."""
+    """The obj_of_interest names of a BDDL file: (objects or fixtures, the rest: regions)."""
     parsed = lib["bddl_utils"].robosuite_parse_problem(bddl)
     known = {n for group in ("objects", "fixtures") for names in parsed[group].values()
              for n in names}
-    return [name for name in parsed["obj_of_interest"] if name in known]
+    interest = parsed["obj_of_interest"]
+    return [n for n in interest if n in known], [n for n in interest if n not in known]
 
 
 def build_task(lib, args, spec, task_index, temp, state):
@@ -739,8 +768,9 @@ def build_task(lib, args, spec, task_index, temp, state):
     write_released(created, out_path, rewrite)
     print_written(out_path, args.out)
     truth_path = os.path.join(args.out, suite, task + "_truth.npz")
-    checks, instances = write_truth(lib, created, truth_path, objects_of_interest(lib, bddl),
-                                    args.check_frames, args.truth_every)
+    wanted, regions = objects_of_interest(lib, bddl)
+    checks, instances = write_truth(lib, created, truth_path, wanted, regions, args.check_frames,
+                                    args.truth_every)
     print_written(truth_path, args.out)
     return {
         "suite": suite,

@@ -52,7 +52,12 @@ TIMEFORMAT='%R %U %S'
 printf '%-8s %4s %7s %8s %8s %10s %12s\n' world run frames wall_s cpu_s frames/s frames/cpu-s
 for run in $(seq 1 "$runs"); do
   for world in lift libero; do
-    t=$( { time build/giftprep -w "$tmp/$world" make replay -j 1 --force >/dev/null 2>&1; } 2>&1 )
+    if ! t=$( { time build/giftprep -w "$tmp/$world" make replay -j 1 --force \
+                >"$tmp/$world.log" 2>&1; } 2>&1 ); then
+      echo "libero_replay_bench: the $world replay failed:" >&2
+      tail -n 30 "$tmp/$world.log" >&2
+      exit 1
+    fi
     read -r wall user sys <<< "$t"
     frames=$(kept_frames "$tmp/$world")
     awk -v w="$world" -v r="$run" -v f="$frames" -v wall="$wall" -v u="$user" -v s="$sys" \

@@ -10,7 +10,8 @@ are those of a collector's machine (`.../libero/libero/assets/...` for libero_sp
 
 Runs in the project environment (.venv): h5py, numpy, safetensors.
 Run: GIFTPREP_BINARY_DIR=build GIFTPREP_LIBERO_DEMOS=build/libero-demos \
-     GIFTPREP_LIBERO_VENV=.venv-libero .venv/bin/python -m unittest tests/python/test_libero_real.py -v
+     GIFTPREP_LIBERO_VENV=.venv-libero .venv/bin/python -m unittest discover -s tests/python \
+     -p test_libero_real.py -v
 """
 
 from __future__ import annotations
@@ -158,7 +159,6 @@ class LiberoRealTest(unittest.TestCase):
             doc, frames, views = self.episode(episode_id)
             truth = self.truth(entry)
             names = [str(n) for n in truth["instance_names"]]
-            geom_body = [str(n) for n in truth["geom_body_names"]]
             # The truth covers every few source rows; compare the kept frames among them.
             truth_rows = list(truth[f"{demo['name']}/rows"])
             frame_index = list(frames["frame_index"])
@@ -181,9 +181,8 @@ class LiberoRealTest(unittest.TestCase):
                         element_truth = stored
                 for e in relevant:
                     if e.get("part_of"):
-                        body = e["mask_rule"].split("body '")[1].split("'")[0]
-                        geoms = [g for g, b in enumerate(geom_body) if b == body]
-                        want = np.isin(element_truth, geoms)
+                        # The part LIBERO's own model puts the region's site on.
+                        want = np.isin(element_truth, truth[f"region/{e['name']}/geoms"])
                     else:
                         want = instance_truth == names.index(e["name"])
                     got = ours == e["instance_id"]
@@ -199,29 +198,43 @@ class LiberoRealTest(unittest.TestCase):
               f"(episode, camera, entity) masks of {sorted(seen_pixels)}")
 
     def test_a_fixture_region_is_the_fixture_part_it_names(self):
+        """Regions of interest (the drawer's, the stove's) are entities on the body LIBERO's model
+        puts their site on."""
+        seen = set()
         for entry, _, episode_id in self.demos():
             doc, _, _ = self.episode(episode_id)
+            truth = self.truth(entry)
+            truth_regions = sorted(k.split("/")[1] for k in truth.files
+                                   if k.startswith("region/") and k.endswith("/site_body"))
             regions = [e for e in doc["entities"] if e.get("part_of")]
-            if entry["task"] != "open_the_top_drawer_and_put_the_bowl_inside":
-                continue
-            self.assertEqual([e["name"] for e in regions], ["wooden_cabinet_1_top_region"])
-            region = regions[0]
-            self.assertEqual(region["part_of"], "wooden_cabinet_1")
-            self.assertTrue(region["relevant"])
-            self.assertTrue(region["mask_rule"].startswith(
-                "site_body: site 'wooden_cabinet_1_top_region' is on body "
-                "'wooden_cabinet_1_cabinet_top'"), region["mask_rule"])
-            self.assertEqual(region["pose_body"], "wooden_cabinet_1_cabinet_top")
-            masks = json.loads((self.out / "goal_masks" / episode_id / "goal_masks.json").read_text())
-            self.assertIn(region["name"], [r["name"] for r in masks["relevant_entities"]])
+            with self.subTest(episode=episode_id):
+                self.assertEqual(sorted(e["name"] for e in regions), truth_regions)
+                masks = json.loads(
+                    (self.out / "goal_masks" / episode_id / "goal_masks.json").read_text())
+                for region in regions:
+                    site_body = str(truth[f"region/{region['name']}/site_body"])
+                    self.assertTrue(region["relevant"])
+                    self.assertTrue(region["name"].startswith(region["part_of"] + "_"))
+                    self.assertTrue(region["mask_rule"].startswith(
+                        f"site_body: site '{region['name']}' is on body '{site_body}'"),
+                        region["mask_rule"])
+                    self.assertEqual(region["pose_body"], site_body)
+                    self.assertIn(region["name"], [r["name"] for r in masks["relevant_entities"]])
+                    seen.add((region["name"], site_body))
+        self.assertEqual(sorted(seen), [("flat_stove_1_cook_region", "flat_stove_1_burner"),
+                                        ("wooden_cabinet_1_top_region",
+                                         "wooden_cabinet_1_cabinet_top")])
 
     def test_the_anchor_is_the_grasped_object(self):
+        checked = 0
         for _, demo, episode_id in self.demos():
             if not demo["success"]:
                 continue
             doc = json.loads((self.out / "affordance" / episode_id / "affordance.json").read_text())
             with self.subTest(episode=episode_id):
                 self.assertEqual(doc["anchor"]["entity"], demo["grasped"], doc["anchor"])
+            checked += 1
+        self.assertGreater(checked, 0)
 
     def test_a_file_regenerated_by_openvla_is_refused(self):
         """OpenVLA's regenerate_libero_dataset.py keeps no model_file and no init_state."""
