@@ -6,6 +6,7 @@
 #include "stages/ingest/ingest_stage.h"
 #include "stages/object_poses/pose_stage.h"
 #include "stages/replay/replay_stage.h"
+#include "stages/replay/robocasa_source.h"
 #include "stages/replay/sim_source.h"
 #include "stages/report/report_stage.h"
 #include "stages/teacher_features/teacher_features_stage.h"
@@ -14,6 +15,7 @@ namespace giftprep {
 
 Status RegisterBuiltinStages(Registry& registry) {
   registry.AddSourceAdapter(replay::MakeSimHdf5SourceAdapter());
+  registry.AddSourceAdapter(replay::MakeRoboCasaLeRobotSourceAdapter());
   registry.AddSourceAdapter(ingest::MakeRgbdSourceAdapter());
   GP_RETURN_IF_ERROR(registry.AddStage(replay::MakeReplayStage()));
   GP_RETURN_IF_ERROR(registry.AddStage(ingest::MakeIngestStage()));

@@ -32,6 +32,7 @@ giftprep_test(stages/replay_bddl SOURCES stages/replay/bddl_test.cc DEPS giftpre
 find_package(HDF5 REQUIRED COMPONENTS C)
 giftprep_test(stages/replay_hdf5_source SOURCES stages/replay/hdf5_source_test.cc DEPS giftprep_hdf5_source hdf5::hdf5 ${engine_test_deps})
 giftprep_test(stages/replay_model_loader SOURCES stages/replay/model_loader_test.cc DEPS giftprep_replay hdf5::hdf5 ${engine_test_deps})
+giftprep_test(stages/replay_robocasa_meta SOURCES stages/replay/robocasa_meta_test.cc DEPS giftprep_replay ${engine_test_deps})
 
 giftprep_test(tools/explain SOURCES tools/explain_test.cc DEPS giftprep_cli)
 giftprep_test(tools/cli_sample_world SOURCES tools/cli_sample_world_test.cc DEPS ${engine_test_deps})
@@ -42,6 +43,12 @@ add_dependencies(test_tools_cli_sample_world giftprep giftprep-samples)
 find_package(ZLIB REQUIRED)
 giftprep_test(stages/replay_stage SOURCES stages/replay/replay_stage_test.cc DEPS giftprep_replay hdf5::hdf5 mujoco::mujoco ZLIB::ZLIB ${engine_test_deps})
 add_dependencies(test_stages_replay_stage giftprep giftprep-samples)
+# RoboCasa365's files: gzip, .npz (written here with zlib and minizip), mp4 decoded back.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MINIZIP REQUIRED IMPORTED_TARGET minizip)
+giftprep_test(stages/replay_robocasa_files SOURCES stages/replay/robocasa_files_test.cc
+  DEPS giftprep_robocasa_files giftprep_video_reader giftprep_lerobot_export ZLIB::ZLIB
+    PkgConfig::MINIZIP ${engine_test_deps})
 giftprep_test(stages/replay_mujoco3 SOURCES stages/replay/mujoco3_test.cc DEPS giftprep_replay giftprep_render hdf5::hdf5 mujoco::mujoco ZLIB::ZLIB ${engine_test_deps})
 add_dependencies(test_stages_replay_mujoco3 giftprep)
 

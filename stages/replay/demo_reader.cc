@@ -2,6 +2,8 @@
 
 #include <iterator>
 
+#include "stages/replay/robocasa_source.h"
+
 namespace giftprep::replay {
 namespace {
 
@@ -16,12 +18,19 @@ StatusOr<DemoRecord> ReadHdf5Demo(const EpisodeRef& episode, bool stored_images)
   return ReadDemoRecord(path, episode.item, stored_images);
 }
 
+// A source file holds the whole demo (HDF5).
+std::vector<std::filesystem::path> NoOtherInputs(const EpisodeRef& /*episode*/) { return {}; }
+
 struct ReaderEntry {
   const char* source_kind;
   DemoReader read;
+  // The files the reader reads besides the episode's source file.
+  std::vector<std::filesystem::path> (*other_inputs)(const EpisodeRef& episode);
 };
 
-constexpr ReaderEntry kReaders[] = {{"sim_hdf5", &ReadHdf5Demo}};
+constexpr ReaderEntry kReaders[] = {
+    {"sim_hdf5", &ReadHdf5Demo, &NoOtherInputs},
+    {"robocasa_lerobot", &ReadRoboCasaEpisode, &RoboCasaEpisodeInputs}};
 
 }  // namespace
 
@@ -29,6 +38,13 @@ std::vector<std::string> DemoSourceKinds() {
   std::vector<std::string> kinds;
   for (const ReaderEntry& r : kReaders) kinds.emplace_back(r.source_kind);
   return kinds;
+}
+
+std::vector<std::filesystem::path> DemoOtherInputs(const EpisodeRef& episode) {
+  for (const ReaderEntry& r : kReaders) {
+    if (episode.source_kind() == r.source_kind) return r.other_inputs(episode);
+  }
+  return {};
 }
 
 StatusOr<DemoRecord> ReadDemo(const EpisodeRef& episode, bool stored_images) {

@@ -5,6 +5,7 @@
 // RoboCasa dataset, say) adds its reader to the table in demo_reader.cc, and replay schedules it.
 #pragma once
 
+#include <filesystem>
 #include <string>
 #include <vector>
 
@@ -19,6 +20,10 @@ using DemoReader = StatusOr<DemoRecord> (*)(const EpisodeRef& episode, bool stor
 
 // The source kinds that have a reader, in table order.
 std::vector<std::string> DemoSourceKinds();
+
+// The files the episode's reader reads besides its source file (RoboCasa365: the episode's model,
+// metadata, parquet and videos), for the fingerprint.
+std::vector<std::filesystem::path> DemoOtherInputs(const EpisodeRef& episode);
 
 // The episode's demo, read by the reader of its source kind; InvalidInput naming the kind when
 // there is none.

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <limits>
 #include <set>
+#include <string_view>
 
 namespace giftprep::replay {
 namespace {
@@ -144,19 +145,40 @@ std::vector<std::string> FreeBodyNames(const mjModel_* model) {
 
 std::vector<EndEffectorSpec> DefaultEndEffectors(const mjModel_* model) {
   const mjModel* m = model;
+  auto has_site = [m](const std::string& name) {
+    return mj_name2id(m, mjOBJ_SITE, name.c_str()) >= 0;
+  };
   std::vector<EndEffectorSpec> out;
   for (int k = 0; k < 8; ++k) {
-    const std::string prefix = "gripper" + std::to_string(k);
-    if (mj_name2id(m, mjOBJ_SITE, (prefix + "_grip_site").c_str()) < 0) continue;
-    EndEffectorSpec ee;
-    ee.name = prefix;
-    ee.site = prefix + "_grip_site";
-    for (const char* j : {"_finger_joint1", "_finger_joint2"}) {
-      if (mj_name2id(m, mjOBJ_JOINT, (prefix + j).c_str()) >= 0)
-        ee.finger_joints.push_back(prefix + j);
+    // One gripper per robot arm: `gripperK` (robosuite < 1.5, one arm per robot) or
+    // `gripperK_right` / `gripperK_left` (robosuite 1.5, each arm of a robot).
+    for (const char* side : {"", "_right", "_left"}) {
+      const std::string prefix = "gripper" + std::to_string(k) + side;
+      if (!has_site(prefix + "_grip_site")) continue;
+      EndEffectorSpec ee;
+      ee.name = prefix;
+      ee.site = prefix + "_grip_site";
+      for (const char* j : {"_finger_joint1", "_finger_joint2"}) {
+        if (mj_name2id(m, mjOBJ_JOINT, (prefix + j).c_str()) >= 0)
+          ee.finger_joints.push_back(prefix + j);
+      }
+      // A dexterous hand (robosuite's Fourier hands): the sites on its thumb's distal link and
+      // its index finger's intermediate link, R_ or L_ by the hand.
+      for (const char* hand : {"R", "L"}) {
+        const std::string thumb = prefix + "_site_" + hand + "_thumb_distal_link";
+        const std::string index = prefix + "_site_" + hand + "_index_intermediate_link";
+        if (has_site(thumb) && has_site(index)) {
+          ee.thumb_site = thumb;
+          ee.index_site = index;
+        }
+      }
+      const std::string_view arm = side;
+      ee.arm = !arm.empty() ? std::string(arm.substr(1))
+               : k == 0     ? "right"
+               : k == 1     ? "left"
+                            : "arm" + std::to_string(k);
+      out.push_back(std::move(ee));
     }
-    ee.arm = k == 0 ? "right" : k == 1 ? "left" : "arm" + std::to_string(k);
-    out.push_back(std::move(ee));
   }
   return out;
 }

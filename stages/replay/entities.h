@@ -73,7 +73,10 @@ std::vector<EntitySpec> EntitiesFromList(const std::vector<std::string>& names);
 std::vector<std::string> FreeBodyNames(const mjModel_* model);
 
 // `gripperK_grip_site` for every K the model has, with `gripperK_finger_joint1/2`; arm 0 is
-// "right" (a single arm is "right"), arm 1 "left".
+// "right" (a single arm is "right"), arm 1 "left". robosuite 1.5 names a gripper per arm,
+// `gripperK_right` / `gripperK_left` (arm "right" / "left"); a Fourier hand among them gets its
+// thumb and index sites (`<prefix>_site_R_thumb_distal_link`, `..._R_index_intermediate_link`).
+// A hand has no `_finger_joint1/2`: its closure comes from the thumb-index distance.
 std::vector<EndEffectorSpec> DefaultEndEffectors(const mjModel_* model);
 
 struct FingerJoint {

@@ -16,6 +16,7 @@
 
 #include "pipeline/isolation.h"
 #include "stages/replay/bddl.h"
+#include "stages/replay/robocasa_meta.h"
 
 namespace giftprep::replay {
 namespace {
@@ -509,6 +510,12 @@ StatusOr<SourceFile> OpenSourceIn(const Hid& file, const std::string& path) {
     src.layout = "libero";
   } else if (attrs.count("env_args")) {
     src.layout = "robomimic";
+    GP_ASSIGN_OR_RETURN(Hid first, OpenObject(file.get(), path, DemoPath(demos[0]), true));
+    if (HasAttr(first.get(), "ep_meta")) {
+      src.layout = "robocasa";
+      GP_ASSIGN_OR_RETURN(src.ep_meta,
+                          ReadStringAttr(first.get(), "ep_meta", path, DemoPath(demos[0])));
+    }
   } else if (attrs.count("env") || attrs.count("repository_version")) {
     src.layout = "robosuite_raw";
     GP_ASSIGN_OR_RETURN(Hid first, OpenObject(file.get(), path, DemoPath(demos[0]), true));
@@ -547,6 +554,11 @@ StatusOr<SourceFile> OpenSourceIn(const Hid& file, const std::string& path) {
       problem_info["language_instruction"].is_string()) {
     src.instruction = problem_info["language_instruction"].get<std::string>();
   }
+  if (src.instruction.empty() && !src.ep_meta.empty()) {
+    // A malformed ep_meta is reported when the demo is replayed; the listing goes on.
+    auto meta = ParseRoboCasaEpMeta(src.ep_meta, path + ": " + DemoPath(demos[0]) + " ep_meta");
+    if (meta.ok()) src.instruction = meta->instruction;
+  }
   if (src.instruction.empty() && !src.bddl_content.empty()) {
     auto task = ParseBddl(src.bddl_content, path + ": /data attribute bddl_file_content");
     if (task.ok()) src.instruction = task->language;
@@ -557,7 +569,8 @@ StatusOr<SourceFile> OpenSourceIn(const Hid& file, const std::string& path) {
   // Image convention.
   src.image_convention = Get(attrs, "macros_image_convention");
   if (src.image_convention.empty()) {
-    src.image_convention = src.layout == "robomimic" ? "upright" : "opengl";
+    const bool upright = src.layout == "robomimic" || src.layout == "robocasa";
+    src.image_convention = upright ? "upright" : "opengl";
   }
 
   // Cameras from the first demo's stored observations.
@@ -684,6 +697,13 @@ StatusOr<DemoRecord> ReadDemoRecordIn(const Hid& file, const std::string& path,
   r.demo = *found;
   GP_ASSIGN_OR_RETURN(r.states, ReadStatesIn(file, path, demo));
   GP_ASSIGN_OR_RETURN(r.actions, ReadActionsIn(file, path, demo));
+  r.states_origin = path + ": " + DemoPath(demo) + "/states";
+  r.actions_origin = path + ": " + DemoPath(demo) + "/actions";
+  if (r.source.layout == "robocasa") {
+    GP_ASSIGN_OR_RETURN(Hid group, OpenObject(file.get(), path, DemoPath(demo), true));
+    GP_ASSIGN_OR_RETURN(r.ep_meta, ReadStringAttr(group.get(), "ep_meta", path, DemoPath(demo)));
+    r.ep_meta_origin = path + ": " + DemoPath(demo) + " attribute ep_meta";
+  }
   GP_ASSIGN_OR_RETURN(model, ReadModelAttrIn(file, path, demo));
   if (r.demo.has_rewards) {
     GP_ASSIGN_OR_RETURN(r.rewards, ReadVectorIn(file, path, demo, "rewards"));
@@ -832,6 +852,18 @@ nlohmann::json DescribeSource(const SourceFile& source) {
   j["total_frames"] = total;
   j["cameras"] = source.cameras;
   if (!source.bddl_file_name.empty()) j["bddl_file_name"] = source.bddl_file_name;
+  if (!source.ep_meta.empty()) {
+    // RoboCasa: the first demo's objects, fixtures and camera configs.
+    auto meta = ParseRoboCasaEpMeta(source.ep_meta, source.path + ": ep_meta");
+    if (meta.ok()) {
+      const nlohmann::json described = DescribeRoboCasaEpMeta(*meta);
+      for (const auto& [key, value] : described.items()) {
+        if (key != "instruction") j[key] = value;
+      }
+    } else {
+      j["ep_meta_error"] = meta.status().message();
+    }
+  }
   if (!source.bddl_content.empty()) {
     auto task = ParseBddl(source.bddl_content, source.path + ": /data attribute bddl_file_content");
     if (!task.ok()) {

@@ -19,7 +19,10 @@
 // - Demo groups are the children of /data whose names start with "demo", in natural order
 //   (demo_2 before demo_10).
 // - `image_convention`: the file's `macros_image_convention` attribute where present; otherwise
-//   "opengl" (bottom-up) for LIBERO and robosuite, "upright" for robomimic.
+//   "opengl" (bottom-up) for LIBERO and robosuite, "upright" for robomimic and RoboCasa.
+// - RoboCasa's HDF5 files (v0.1 / v0.2) are robomimic files whose demos carry an `ep_meta`
+//   attribute (JSON: instruction, objects, fixtures, camera configs; robocasa_meta.h): layout
+//   "robocasa"; replay takes the episode's entities and cameras from it.
 #pragma once
 
 #include <cstddef>
@@ -50,8 +53,10 @@ struct RecordedMujoco {
 };
 
 struct SourceFile {
-  std::string path;    // as given to OpenSource
-  std::string layout;  // "libero" | "robomimic" | "robosuite_raw" | "robosuite_legacy"
+  std::string path;  // as given to OpenSource
+  // "libero" | "robomimic" | "robocasa" | "robosuite_raw" | "robosuite_legacy"; sources other
+  // than HDF5 name theirs ("robocasa_lerobot").
+  std::string layout;
   std::string env_name;
   std::string instruction;  // LIBERO: problem_info.language_instruction, else the BDDL language
   std::string bddl_file_name;
@@ -63,6 +68,8 @@ struct SourceFile {
   std::vector<std::string> cameras;
   std::vector<std::string> camera_obs_keys;
   RecordedMujoco recorded_mujoco;
+  // RoboCasa: the first demo's ep_meta (JSON text), for descriptions; "" otherwise.
+  std::string ep_meta;
   // Attributes of /data: strings as read (UTF-8), numeric scalars as decimal text.
   std::map<std::string, std::string> attributes;
 };
@@ -100,6 +107,12 @@ struct DemoRecord {
   SourceDemo demo;
   Matrix states;   // [T, 1 + nq + nv]
   Matrix actions;  // [T, action width]
+  // Where states and actions were read, for errors: "demo.hdf5: /data/demo_1/states".
+  std::string states_origin;
+  std::string actions_origin;
+  // RoboCasa: the episode's ep_meta (JSON text) and where it was read; "" for other sources.
+  std::string ep_meta;
+  std::string ep_meta_origin;
   ModelXml model;
   std::vector<double> rewards;  // empty when the demo stores none
   std::vector<double> dones;

@@ -4,6 +4,7 @@
 #include <tinyxml2.h>
 
 #include <cctype>
+#include <charconv>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
@@ -65,7 +66,8 @@ std::optional<fs::path> RelativePart(const fs::path& normal) {
     if (comps[i - 1] == "models" && comps[i] == "assets") return tail(i + 1);
   }
   for (size_t i = comps.size(); i-- > 0;) {
-    if (comps[i] == "robosuite" || comps[i] == "libero" || comps[i] == "chiliocosm") {
+    if (comps[i] == "robosuite" || comps[i] == "libero" || comps[i] == "chiliocosm" ||
+        comps[i] == "robocasa") {
       return tail(i + 1);
     }
   }
@@ -537,6 +539,73 @@ void ClampSizes(const std::vector<XMLElement*>& all, int size_limit, PatchedMode
   }
 }
 
+// Text of a number list as MJCF writes it, each value in its shortest exact form.
+template <size_t N>
+std::string NumberList(const std::array<double, N>& values) {
+  std::string out;
+  char buf[32];
+  for (size_t i = 0; i < N; ++i) {
+    const auto [end, ec] = std::to_chars(buf, buf + sizeof buf, values[i]);
+    if (i > 0) out += ' ';
+    out.append(buf, ec == std::errc() ? end : buf);
+  }
+  return out;
+}
+
+// The element `tag` named `name` in the subtree of `root` (root included); nullptr when none.
+XMLElement* FindNamed(XMLElement* root, const char* tag, const std::string& name) {
+  std::vector<XMLElement*> all;
+  CollectElements(root, &all);
+  for (XMLElement* el : all) {
+    const char* n = el->Attribute("name");
+    if (n != nullptr && name == n && std::strcmp(el->Name(), tag) == 0 && !InsideDefault(el)) {
+      return el;
+    }
+  }
+  return nullptr;
+}
+
+// Places each camera as the header says: under its parent body (or the worldbody), found by name
+// or created, with pos, quat and its attributes set.
+Status PlaceCameras(XMLElement* top, const std::vector<CameraPlacement>& cameras,
+                    const std::string& source_label, std::vector<std::string>* warnings) {
+  for (const CameraPlacement& cam : cameras) {
+    XMLElement* parent = cam.parent_body.empty() ? top->FirstChildElement("worldbody")
+                                                 : FindNamed(top, "body", cam.parent_body);
+    if (parent == nullptr && cam.parent_body.empty()) {
+      return InvalidInput(source_label + ": model XML has no <worldbody> to place camera " +
+                          Quote(cam.name) + " in");
+    }
+    if (parent == nullptr) {
+      warnings->push_back("camera " + Quote(cam.name) + ": parent body " + Quote(cam.parent_body) +
+                          " is not in the model; camera not placed");
+      continue;
+    }
+    XMLElement* el = FindNamed(parent, "camera", cam.name);
+    if (el == nullptr && FindNamed(top, "camera", cam.name) != nullptr) {
+      return InvalidInput(source_label + ": camera " + Quote(cam.name) +
+                          " is in the model, but not under " +
+                          (cam.parent_body.empty() ? std::string("the worldbody")
+                                                   : "body " + Quote(cam.parent_body)) +
+                          ", where its camera config places it");
+    }
+    if (el == nullptr) {
+      el = parent->InsertNewChildElement("camera");
+      el->SetAttribute("mode", "fixed");
+      el->SetAttribute("name", cam.name.c_str());
+    }
+    el->SetAttribute("pos", NumberList(cam.pos).c_str());
+    el->SetAttribute("quat", NumberList(cam.quat_wxyz).c_str());
+    bool sensorsize = false;
+    for (const auto& [key, value] : cam.attributes) {
+      el->SetAttribute(key.c_str(), value.c_str());
+      sensorsize = sensorsize || key == "sensorsize";
+    }
+    if (sensorsize) el->DeleteAttribute("fovy");
+  }
+  return Status::Ok();
+}
+
 }  // namespace
 
 StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOptions& options,
@@ -572,6 +641,7 @@ StatusOr<PatchedModelXml> PatchModelXml(std::string_view xml, const ModelLoadOpt
   }
   ConvertPythonLists(all, &out.warnings);
   ClampSizes(all, options.size_limit, out);
+  GP_RETURN_IF_ERROR(PlaceCameras(top, options.cameras, source_label, &out.warnings));
 
   tinyxml2::XMLPrinter printer;
   doc.Print(&printer);

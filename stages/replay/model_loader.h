@@ -14,9 +14,11 @@
 //      order of preference:
 //        a. what follows the LAST `models/assets` component pair (robosuite: a root is a folder
 //           laid out as `robosuite/models/assets/`, e.g. ../shared/datasets/robosuite-lift/assets);
-//        b. else what follows the LAST `robosuite`, `libero` or `chiliocosm` component (a root is
-//           then the python package folder, e.g. `.../libero/libero`, holding `assets/...`;
-//           chiliocosm is LIBERO's first name, in the paths of files released from it);
+//        b. else what follows the LAST `robosuite`, `libero`, `chiliocosm` or `robocasa` component
+//           (a root is then the python package folder, e.g. `.../libero/libero`, holding
+//           `assets/...`; chiliocosm is LIBERO's first name, in the paths of files released from
+//           it; RoboCasa's own assets lie under `robocasa/models/assets/`, which rule a. already
+//           takes);
 //        c. else, for a relative path, the path itself; for an absolute path, the path relative to
 //           the root it already lies in (an absolute path outside every root is refused).
 //   3. Each root is tried in order; the first `root/relative` that is a regular file wins.
@@ -32,6 +34,12 @@
 // Conversions, each needed by real files and warned about (one line per attribute kind):
 //   robosuite 1.0 wrote Python lists as attribute values (`pos="[0, 0, 0.005]"`, on ~100 sites of
 //   its Wipe model); they become MJCF number lists ("0 0 0.005").
+// Cameras placed by the source (RoboCasa adds its robot-mounted cameras to the recorded model when
+// it replays, from the episode's camera configs): each is found by name under its parent body (the
+// worldbody when it names none) or created there with mode="fixed"; pos, quat and the listed
+// attributes are set, and `fovy` is dropped when `sensorsize` is given (MuJoCo refuses both). A
+// parent body the model lacks skips the camera, with a warning, as RoboCasa does; a camera of that
+// name elsewhere in the model is refused (a second one would not compile).
 // Nothing else is rewritten: MuJoCo 3 reads autolimits, camera intrinsics (focal, focalpixel,
 // principal, sensorsize, resolution), material layers, actuatorfrcrange and the rest natively.
 // What MuJoCo rejects fails with MuJoCo's own message (it names the element or attribute and its
@@ -39,10 +47,12 @@
 // recorded XML, never those of the rebased copy MuJoCo compiled.
 #pragma once
 
+#include <array>
 #include <memory>
 #include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "pipeline/status.h"
@@ -50,6 +60,16 @@
 struct mjModel_;  // MuJoCo's model struct (`mjModel`), defined in <mujoco/mjmodel.h>.
 
 namespace giftprep::replay {
+
+// A camera to place in the model (see above). Frames: `parent_from_camera` position and quaternion
+// (w, x, y, z), relative to `parent_body` ("" = the worldbody).
+struct CameraPlacement {
+  std::string name;
+  std::array<double, 3> pos = {0, 0, 0};
+  std::array<double, 4> quat_wxyz = {1, 0, 0, 0};
+  std::string parent_body;
+  std::vector<std::pair<std::string, std::string>> attributes;  // e.g. {"fovy", "60"}
+};
 
 struct ModelLoadOptions {
   // Folders tried in order (see the rebasing rule above). Relative roots are taken relative to the
@@ -62,6 +82,8 @@ struct ModelLoadOptions {
   // the compiler itself makes an mjData: robosuite's njmax = 5000 costs ~1 GB and over a second
   // per load. A replay that fills the lowered limits raises them back (replay_stage.cc).
   int size_limit = 0;
+  // Cameras the source places (RoboCasa's camera configs); applied after the asset rebasing.
+  std::vector<CameraPlacement> cameras;
   // The configuration entry these options come from ("sources.lift"): messages name its keys.
   std::string source_field = "the source";
 

@@ -10,6 +10,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <utility>
 
@@ -24,6 +25,7 @@
 #include "stages/replay/model_loader.h"
 #include "stages/replay/render.h"
 #include "stages/replay/replay_steps.h"
+#include "stages/replay/robocasa_meta.h"
 
 namespace giftprep::replay {
 namespace {
@@ -109,6 +111,9 @@ class ReplayStage : public Stage {
   Status ValidateOptions(const json& config) const override {
     return ParseReplayOptions(LookupDotted(config, "replay")).status();
   }
+  std::vector<fs::path> ExtraInputs(const EpisodeRef& episode, const json&) const override {
+    return DemoOtherInputs(episode);
+  }
 
   Status RunEpisode(EpisodeContext& ctx) override {
     GP_ASSIGN_OR_RETURN(ReplayOptions options, ParseReplayOptions(ctx.Option("replay")));
@@ -149,8 +154,10 @@ Status ReplayStage::ShortenRepeatedMissingAssets(const Status& error,
 
 // The model of a demo, compiled for rendering at the configured size.
 StatusOr<LoadedModel> LoadReplayModel(const EpisodeRef& ep, const ModelXml& xml,
+                                      const std::vector<CameraPlacement>& cameras,
                                       const ReplayOptions& opt, OutputSink& sink) {
-  const ModelLoadOptions load = ReplayModelLoadOptions(ep);
+  ModelLoadOptions load = ReplayModelLoadOptions(ep);
+  load.cameras = cameras;
   GP_RETURN_IF_ERROR(load.Validate().WithContext(load.source_field));
   GP_ASSIGN_OR_RETURN(LoadedModel model, LoadModel(xml.xml, load, xml.origin));
   for (const auto& w : model.warnings()) sink.Warn(w);
@@ -168,18 +175,23 @@ struct SceneEntities {
 };
 
 StatusOr<SceneEntities> ResolveEntities(const EpisodeRef& ep, const SourceFile& src,
-                                        const mjModel* m, const ReplayOptions& opt,
-                                        const std::string& label, OutputSink& sink) {
+                                        const RoboCasaEpisodeMeta* ep_meta, const mjModel* m,
+                                        const ReplayOptions& opt, const std::string& label,
+                                        OutputSink& sink) {
   const json& src_cfg = ep.source_config();
   const std::string src_field = "sources." + ep.source_name();
   SceneEntities out;
   out.instruction = src_cfg.value("instruction", "");
+  if (out.instruction.empty() && ep_meta != nullptr) out.instruction = ep_meta->instruction;
   if (out.instruction.empty()) out.instruction = src.instruction;
   std::vector<EntitySpec> specs;
   const auto listed = src_cfg.value("entities", std::vector<std::string>{});
   if (!listed.empty()) {
     specs = EntitiesFromList(listed);
     out.entities_from = src_field + ".entities";
+  } else if (ep_meta != nullptr) {
+    specs = ep_meta->entities;
+    out.entities_from = "ep_meta";
   } else if (!src.bddl_content.empty()) {
     GP_ASSIGN_OR_RETURN(BddlTask task,
                         ParseBddl(src.bddl_content, src.path + ": bddl_file_content"));
@@ -655,18 +667,25 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
   const std::string label = path + " " + demo;
   const SourceFile& src = record.source;
   const Matrix& states = record.states;
+  std::optional<RoboCasaEpisodeMeta> ep_meta;
+  if (!record.ep_meta.empty()) {
+    GP_ASSIGN_OR_RETURN(ep_meta, ParseRoboCasaEpMeta(record.ep_meta, record.ep_meta_origin));
+    for (const std::string& w : ep_meta->warnings) ctx.sink.Warn(record.ep_meta_origin + ": " + w);
+  }
 
-  StatusOr<LoadedModel> loaded = LoadReplayModel(ep, record.model, opt, ctx.sink);
+  StatusOr<LoadedModel> loaded = LoadReplayModel(
+      ep, record.model, ep_meta ? ep_meta->cameras : std::vector<CameraPlacement>{}, opt, ctx.sink);
   if (!loaded.ok()) return ShortenRepeatedMissingAssets(loaded.status(), record.model.origin);
   LoadedModel model = std::move(loaded).value();
   mjModel* m = model.mutable_model();
   const size_t width = 1 + static_cast<size_t>(m->nq) + static_cast<size_t>(m->nv);
   if (states.cols != width) {
-    return InvalidInput(path + ": /data/" + demo + "/states: width " + std::to_string(states.cols) +
+    return InvalidInput(record.states_origin + ": width " + std::to_string(states.cols) +
                         ", the model needs 1 + nq " + std::to_string(m->nq) + " + nv " +
                         std::to_string(m->nv) + " = " + std::to_string(width));
   }
-  GP_ASSIGN_OR_RETURN(SceneEntities scene, ResolveEntities(ep, src, m, opt, label, ctx.sink));
+  GP_ASSIGN_OR_RETURN(SceneEntities scene, ResolveEntities(ep, src, ep_meta ? &*ep_meta : nullptr,
+                                                           m, opt, label, ctx.sink));
   const EntityIndex& entities = scene.index;
   const size_t E = entities.num_scene_entities;
   const size_t A = entities.end_effectors.size();
@@ -686,7 +705,7 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
       SelectFrames({record.rewards, record.dones}, record.actions.data, record.actions.rows,
                    record.actions.cols,
                    {opt.success_from, opt.drop_unsuccessful, opt.drop_noops, opt.noop_threshold},
-                   label, path + ": /data/" + demo + "/actions"));
+                   label, record.actions_origin));
   const std::vector<int64_t>& kept = selection.kept;
   const size_t T = kept.size();
 
@@ -713,8 +732,8 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
     const double* s = states.data.data() + row * states.cols;
     for (size_t i = 0; i < states.cols; ++i) {
       if (!std::isfinite(s[i])) {
-        return InvalidInput(path + ": /data/" + demo + "/states: row " + std::to_string(row) +
-                            " column " + std::to_string(i) + " is not finite");
+        return InvalidInput(record.states_origin + ": row " + std::to_string(row) + " column " +
+                            std::to_string(i) + " is not finite");
       }
     }
     GP_ASSIGN_OR_RETURN(mjData * d, setter.Forward(s, row, ctx.sink));

@@ -1,6 +1,5 @@
 #include "stages/replay/sim_source.h"
 
-
 #include <algorithm>
 #include <filesystem>
 #include <optional>
@@ -33,46 +32,24 @@ class SimHdf5SourceAdapter : public SourceAdapter {
   std::string Kind() const override { return "sim_hdf5"; }
 
   json ExtraProperties() const override {
-    const json strings = {{"type", "array"}, {"items", {{"type", "string"}}}};
-    auto with = [](json schema, json dflt, const std::string& description) {
-      schema["default"] = std::move(dflt);
-      schema["description"] = description;
-      return schema;
-    };
-    return {
-        {"pattern",
-         {{"type", "string"}, {"default", "*.hdf5"}, {"description", "glob on file names"}}},
-        {"recursive",
-         {{"type", "boolean"}, {"default", true}, {"description", "descend into sub-folders"}}},
-        {"asset_roots",
-         with(strings, json::array(),
-              "Folders holding the meshes and textures the recorded model_file references "
-              "(robosuite: a folder laid out as robosuite/models/assets/; LIBERO: the libero "
-              "package folder). Relative to the workspace. Empty: the HDF5 file's folder.")},
-        {"missing_assets",
-         {{"type", "string"},
-          {"enum", {"error", "drop_geoms"}},
-          {"default", "error"},
-          {"description",
-           "A referenced asset file that is absent: fail, or drop the geoms using it (warned)."}}},
-        {"entities",
-         with(strings, json::array(),
-              "Entity names for sources without a BDDL (robosuite Lift: [cube]); all are "
-              "instruction-relevant objects. Overrides the BDDL when given. A scene whose "
-              "model has no free body (robosuite Wipe) needs none.")},
-        {"instruction",
-         {{"type", "string"},
-          {"default", ""},
-          {"description", "Instruction for sources that store none (overrides the file's)."}}},
-        {"cameras", with(strings, json::array(),
-                         "Cameras to render for this source (overrides replay.cameras).")},
-        {"image_convention",
-         {{"type", "string"},
-          {"enum", {"auto", "opengl", "upright", "rotate180"}},
-          {"default", "auto"},
-          {"description",
-           "Orientation of the stored observation images: auto = the file's attribute, else "
-           "opengl (bottom-up) for LIBERO / robosuite, upright for robomimic."}}}};
+    json properties = ReplaySourceProperties(
+        {.asset_roots =
+             "Folders holding the meshes and textures the recorded model_file references "
+             "(robosuite: a folder laid out as robosuite/models/assets/; LIBERO: the "
+             "libero package folder). Relative to the workspace. Empty: the HDF5 file's "
+             "folder.",
+         .entities = "Entity names for sources without a BDDL (robosuite Lift: [cube]); all are "
+                     "instruction-relevant objects. Overrides the BDDL when given. A scene whose "
+                     "model has no free body (robosuite Wipe) needs none.",
+         .instruction = "Instruction for sources that store none (overrides the file's).",
+         .image_convention =
+             "Orientation of the stored observation images: auto = the file's attribute, else "
+             "opengl (bottom-up) for LIBERO / robosuite, upright for robomimic and RoboCasa."});
+    properties["pattern"] = {
+        {"type", "string"}, {"default", "*.hdf5"}, {"description", "glob on file names"}};
+    properties["recursive"] = {
+        {"type", "boolean"}, {"default", true}, {"description", "descend into sub-folders"}};
+    return properties;
   }
 
   StatusOr<std::vector<EpisodeRef>> List(const json& source, const fs::path& path,
@@ -131,6 +108,32 @@ class SimHdf5SourceAdapter : public SourceAdapter {
 };
 
 }  // namespace
+
+json ReplaySourceProperties(const ReplaySourceDocs& docs) {
+  const json strings = {{"type", "array"}, {"items", {{"type", "string"}}}};
+  auto with = [](json schema, json dflt, const std::string& description) {
+    schema["default"] = std::move(dflt);
+    schema["description"] = description;
+    return schema;
+  };
+  return {
+      {"asset_roots", with(strings, json::array(), docs.asset_roots)},
+      {"missing_assets",
+       {{"type", "string"},
+        {"enum", {"error", "drop_geoms"}},
+        {"default", "error"},
+        {"description",
+         "A referenced asset file that is absent: fail, or drop the geoms using it (warned)."}}},
+      {"entities", with(strings, json::array(), docs.entities)},
+      {"instruction", {{"type", "string"}, {"default", ""}, {"description", docs.instruction}}},
+      {"cameras", with(strings, json::array(),
+                       "Cameras to render for this source (overrides replay.cameras).")},
+      {"image_convention",
+       {{"type", "string"},
+        {"enum", {"auto", "opengl", "upright", "rotate180"}},
+        {"default", "auto"},
+        {"description", docs.image_convention}}}};
+}
 
 std::unique_ptr<SourceAdapter> MakeSimHdf5SourceAdapter() {
   return std::make_unique<SimHdf5SourceAdapter>();

@@ -9,10 +9,22 @@
 #pragma once
 
 #include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
 
 #include "pipeline/registry.h"
 
 namespace giftprep::replay {
+
+// The source-entry keys every kind replay reads takes (asset_roots, missing_assets, entities,
+// instruction, cameras, image_convention), as JSON Schema properties with these descriptions.
+struct ReplaySourceDocs {
+  std::string asset_roots;
+  std::string entities;
+  std::string instruction;
+  std::string image_convention;
+};
+nlohmann::json ReplaySourceProperties(const ReplaySourceDocs& docs);
 
 std::unique_ptr<SourceAdapter> MakeSimHdf5SourceAdapter();
 

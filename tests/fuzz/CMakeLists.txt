@@ -49,3 +49,7 @@ giftprep_fuzzer(teacher_protocol MAX_LEN 65536 DEPS giftprep_teacher_features gi
 # Each input is read first in a forked checking process (a crash inside libhdf5 must come back
 # as an error); the seeds are small files of each layout (make_hdf5_seeds.py).
 giftprep_fuzzer(hdf5_source MAX_LEN 16384 DEPS giftprep_hdf5_source giftprep_pipeline)
+# RoboCasa365's states.npz and model.xml.gz readers and its ep_meta parser, on one input; the
+# seeds are an npz numpy wrote, a gzip file and an ep_meta (make_seeds.py).
+giftprep_fuzzer(robocasa_files MAX_LEN 16384 DEPS giftprep_robocasa_files giftprep_hdf5_source
+  giftprep_pipeline)

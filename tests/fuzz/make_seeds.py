@@ -302,6 +302,53 @@ def teacher_seeds():
     put("teacher_protocol", "hello_only", json.dumps(rgb_only) + "\n")
 
 
+def npy(shape, descr="<f8", values=None):
+    """An .npy v1 file of float64 values 0, 1, 2, ... (what np.save writes)."""
+    header = "{'descr': '%s', 'fortran_order': False, 'shape': %s, }" % (descr, repr(tuple(shape)))
+    header += " " * ((64 - (10 + len(header) + 1) % 64) % 64) + "\n"
+    count = 1
+    for n in shape:
+        count *= n
+    data = struct.pack("<%dd" % count, *(values or range(count)))
+    return b"\x93NUMPY\x01\x00" + struct.pack("<H", len(header)) + header.encode() + data
+
+
+def npz(members, compression):
+    import io
+    import zipfile
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression) as z:
+        for name, data in members.items():
+            # A fixed date, so that the seeds come out the same on every run.
+            z.writestr(zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0)), data, compression)
+    return buf.getvalue()
+
+
+def robocasa_seeds():
+    import gzip
+    import zipfile
+    put("robocasa_files", "states_stored.npz", npz({"states.npy": npy((3, 4))}, zipfile.ZIP_STORED))
+    put("robocasa_files", "states_deflated.npz",
+        npz({"states.npy": npy((5, 3))}, zipfile.ZIP_DEFLATED))
+    put("robocasa_files", "two_arrays.npz",
+        npz({"qpos.npy": npy((2,)), "states.npy": npy((1, 2))}, zipfile.ZIP_DEFLATED))
+    put("robocasa_files", "model.xml.gz",
+        gzip.compress(b"<?xml version='1.0' encoding='utf-8'?>\n<mujoco><worldbody/></mujoco>",
+                      mtime=0))
+    put("robocasa_files", "ep_meta.json", json.dumps({
+        "layout_id": 0, "style_id": 0,
+        "object_cfgs": [{"name": "obj", "type": "object", "info": {"cat": "kettle_electric"}},
+                        {"name": "obj_container", "info": {"cat": "plate"}},
+                        {"name": "distr_counter", "info": {"cat": "can"}}],
+        "fixtures": {"counter_main": {"cls": "Counter"}, "sink_main": {"cls": "Sink"}},
+        "lang": "put the {obj_lang} on the {obj_container}",
+        "fixture_refs": {"counter": "counter_main"},
+        "cam_configs": {"robot0_eye_in_hand": {"pos": [0, 0, 0.1], "quat": [1, 0, 0, 0],
+                                               "parent_body": "robot0_right_hand",
+                                               "camera_attribs": {"fovy": "75"}},
+                        "robot0_agentview_left": {"pos": [1, 2, 3], "quat": [0, 1, 0, 0]}}}))
+
+
 if __name__ == "__main__":
     safetensors_seeds()
     precomputed_seeds()
@@ -311,3 +358,4 @@ if __name__ == "__main__":
     masks_seeds()
     frame_name_seeds()
     teacher_seeds()
+    robocasa_seeds()

@@ -103,7 +103,7 @@ TEST(SampleWorld, InitFindsTheKindOfDataInTheSourceFolder) {
   WriteText(other / "notes" / "a.txt", "text");
   InitResult none = Init(other, "notes");
   ASSERT_EQ(none.run.exit_code, 0) << none.run.out << none.run.err;
-  EXPECT_NE(none.run.out.find("found no HDF5 demo files or RGB-D episode folders"),
+  EXPECT_NE(none.run.out.find("found no HDF5 demo files, RoboCasa365 dataset folders or RGB-D episode folders"),
             std::string::npos)
       << none.run.out;
   EXPECT_NE(none.config.find("kind: files"), std::string::npos) << none.config;

@@ -17,6 +17,7 @@
 #include "pipeline/workspace.h"
 #include "stages/replay/bddl.h"
 #include "stages/replay/hdf5_source.h"
+#include "stages/replay/robocasa_source.h"
 #include "tools/giftprep/explain.h"
 #include "tools/giftprep/export.h"
 #include "tools/giftprep/inspect.h"
@@ -207,6 +208,8 @@ struct InitSource {
 // The comment beside each kind in the written file.
 std::string KindComment(const std::string& kind) {
   if (kind == "sim_hdf5") return "# every demo inside the HDF5 files, id \"demos/<task>/<demo>\"";
+  if (kind == "robocasa_lerobot")
+    return "# every extras/episode_N of the RoboCasa365 folders, id \"demos/<dataset>/episode_N\"";
   if (kind == "rgbd_episode")
     return "# every folder holding an episode.json, id \"demos/<folder>\"";
   if (kind == "files") return "# one episode per file, id \"demos/<file name without extension>\"";
@@ -235,9 +238,12 @@ InitSource ChooseInitSource(const fs::path& folder, const std::optional<std::str
             "found " + found->what + " under " + folder.string() + ": kind " + adapter->Kind()};
   }
   if (most == 0) {
-    best.why = "note: found no HDF5 demo files or RGB-D episode folders under " + folder.string() +
-               "; wrote kind files (one episode per file, pattern \"*\"): set sources[0].kind "
-               "and pattern to match your data";
+    best.why =
+        "note: found no HDF5 demo files, RoboCasa365 dataset folders or RGB-D episode folders "
+        "under " +
+        folder.string() +
+        "; wrote kind files (one episode per file, pattern \"*\"): set sources[0].kind "
+        "and pattern to match your data";
   }
   return best;
 }
@@ -494,6 +500,11 @@ int CmdInspect(const Common& common, const std::string& target, bool as_json, Re
     auto described = cli::InspectHdf5(p, ws);
     if (!described.ok()) return Report(described.status());
     j = std::move(*described);
+  } else if (fs::is_directory(p, ec) && replay::IsRoboCasaDataset(p)) {
+    auto described = replay::DescribeRoboCasaDataset(p);
+    if (!described.ok()) return Report(described.status());
+    j = std::move(*described);
+    j["kind"] = "robocasa365 dataset";
   } else if (fs::is_regular_file(p, ec) && p.extension() == ".safetensors") {
     auto described = cli::InspectSafetensors(p);
     if (!described.ok()) return Report(described.status());

@@ -13,7 +13,7 @@ namespace giftprep::replay {
 namespace {
 
 TEST(DemoReader, EachSourceKindHasItsReader) {
-  EXPECT_EQ(DemoSourceKinds(), std::vector<std::string>{"sim_hdf5"});
+  EXPECT_EQ(DemoSourceKinds(), (std::vector<std::string>{"sim_hdf5", "robocasa_lerobot"}));
   EpisodeRef ep;
   ep.source_path = "/nonexistent/dataset";
   ep.source = EpisodeSource::Make("robocasa", {{"kind", "lerobot"}}, {});
@@ -32,6 +32,19 @@ TEST(DemoReader, EachSourceKindHasItsReader) {
   ASSERT_FALSE(missing.ok());
   EXPECT_NE(missing.status().message().find("/nonexistent/dataset"), std::string::npos)
       << missing.status().message();
+  // robocasa_lerobot: the episode's dataset folder is read first (its meta/info.json).
+  ep.source = EpisodeSource::Make("rc", {{"kind", "robocasa_lerobot"}}, {});
+  ep.source_path = "/nonexistent/ds/extras/episode_000003/states.npz";
+  ep.item = "episode_000003";
+  auto no_dataset = ReadDemo(ep, false);
+  ASSERT_FALSE(no_dataset.ok());
+  EXPECT_EQ(no_dataset.status().message(), "/nonexistent/ds/meta/info.json: no such file");
+  ep.item = "demo_3";
+  auto not_episode = ReadDemo(ep, false);
+  ASSERT_FALSE(not_episode.ok());
+  EXPECT_NE(not_episode.status().message().find("not an extras/episode_NNNNNN folder"),
+            std::string::npos)
+      << not_episode.status().message();
 }
 
 SourceFile Libero() {
