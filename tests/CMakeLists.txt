@@ -148,6 +148,20 @@ add_test(NAME python/libero_real COMMAND ${GIFTPREP_PYTHON} -m unittest discover
 set_tests_properties(python/libero_real PROPERTIES FIXTURES_REQUIRED libero_demos TIMEOUT 900
   COST 9000
   ENVIRONMENT "GIFTPREP_SOURCE_DIR=${PROJECT_SOURCE_DIR};GIFTPREP_BINARY_DIR=${PROJECT_BINARY_DIR};GIFTPREP_LIBERO_DEMOS=${GIFTPREP_LIBERO_DEMOS};GIFTPREP_LIBERO_VENV=${PROJECT_SOURCE_DIR}/.venv-libero;PYTHONPYCACHEPREFIX=${PROJECT_BINARY_DIR}/pycache")
+# RoboCasa's two layouts: samples/robocasa/make_robocasa_demos.py builds them with the real
+# robosuite 1.5.2 (in the project environment; a Panda and a GR1 with Fourier hands on robosuite's
+# own table and objects, named as RoboCasa names them) and writes each task as a RoboCasa v0.2
+# HDF5 file and a RoboCasa365 LeRobot v2.1 folder; tests/python/test_robocasa.py replays both.
+set(GIFTPREP_ROBOCASA_DEMOS ${PROJECT_BINARY_DIR}/robocasa-demos)
+add_test(NAME samples/robocasa_demos COMMAND ${GIFTPREP_PYTHON}
+  ${PROJECT_SOURCE_DIR}/samples/robocasa/make_robocasa_demos.py --out ${GIFTPREP_ROBOCASA_DEMOS})
+# COST: like the LIBERO pair, started early (about 2 + 5 minutes on one core).
+set_tests_properties(samples/robocasa_demos PROPERTIES FIXTURES_SETUP robocasa_demos TIMEOUT 900
+  COST 8000 ENVIRONMENT "MUJOCO_GL=egl;PYTHONPYCACHEPREFIX=${PROJECT_BINARY_DIR}/pycache")
+add_test(NAME python/robocasa COMMAND ${GIFTPREP_PYTHON} -m unittest discover -s ${PROJECT_SOURCE_DIR}/tests/python -p "test_robocasa.py" -v)
+set_tests_properties(python/robocasa PROPERTIES FIXTURES_REQUIRED robocasa_demos TIMEOUT 1200
+  COST 7000
+  ENVIRONMENT "GIFTPREP_SOURCE_DIR=${PROJECT_SOURCE_DIR};GIFTPREP_BINARY_DIR=${PROJECT_BINARY_DIR};GIFTPREP_ROBOCASA_DEMOS=${GIFTPREP_ROBOCASA_DEMOS};PYTHONPYCACHEPREFIX=${PROJECT_BINARY_DIR}/pycache")
 
 # The external teacher client against tools/teachers/numpy_teacher.py; the teachers compile.
 giftprep_test(stages/teacher_external SOURCES stages/teacher_features/external_teacher_test.cc DEPS giftprep_teacher_features ${engine_test_deps})
