@@ -2,6 +2,7 @@
 
 #include <memory>
 #include <utility>
+#include <vector>
 
 #include "pipeline/fs.h"
 
@@ -15,6 +16,18 @@ StatusOr<json> ReadJsonFile(const fs::path& path) {
   json doc = json::parse(text, nullptr, false);
   if (doc.is_discarded()) return InvalidInput(path.string() + ": not valid JSON");
   return doc;
+}
+
+bool JsonDepthWithin(const json& doc, size_t max_depth) {
+  std::vector<std::pair<const json*, size_t>> stack = {{&doc, 0}};
+  while (!stack.empty()) {
+    const auto [node, depth] = stack.back();
+    stack.pop_back();
+    if (!node->is_structured()) continue;
+    if (depth + 1 > max_depth) return false;
+    for (const json& child : *node) stack.emplace_back(&child, depth + 1);
+  }
+  return true;
 }
 
 Status CheckSchema(const json& doc, const std::string& where, std::string_view schema,

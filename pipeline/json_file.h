@@ -22,6 +22,10 @@ namespace giftprep {
 // The JSON document in `path`; InvalidInput naming the file when it is not JSON.
 [[nodiscard]] StatusOr<nlohmann::json> ReadJsonFile(const std::filesystem::path& path);
 
+// Whether no array or object in `doc` is nested deeper than `max_depth` (a scalar is depth 0).
+// nlohmann's serialiser recurses: a document from outside is checked before it is dumped.
+bool JsonDepthWithin(const nlohmann::json& doc, size_t max_depth);
+
 // Checks an artifact document's `schema` name and `schema_version`: InvalidInput naming `where`
 // and the key when either is missing, of another type or another value (a version other than
 // `version` was written by another giftprep, and is rebuilt by `giftprep make`).

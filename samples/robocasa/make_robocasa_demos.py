@@ -85,6 +85,8 @@ FIXED_CAMS = {
     "robot0_agentview_right": ([0.55, -0.45, 1.35], [-0.15, 0.0, 0.85]),
 }
 FIXED_FOVY = "60"
+# How far model_file's copies of the world cameras are moved from where cam_configs put them.
+CAMERA_DISPLACEMENT_M = np.array([0.0, 0.0, 0.4])
 # Object name -> (RoboCasa category, placement region centre (x, y) and size on the table top).
 OBJECTS = {
     "obj": ("cube", [0.0, 0.0], [0.08, 0.08]),
@@ -404,7 +406,7 @@ def record_demo(env, task, seed):
     place_objects(env, task["objects"], seed)
     enable_segmentation(env, True)
     obs = env.reset()
-    model_file = rerooted_model_xml(env.sim.model.get_xml())
+    model_file = displaced_world_cameras(rerooted_model_xml(env.sim.model.get_xml()))
     names = model_names(env)
     obj_seg_id = list(env.model.instances_to_ids.keys()).index("obj") + 1
     policy, steps = POLICIES[task["policy"]]
@@ -443,6 +445,20 @@ def rerooted_model_xml(xml):
             path = RECORDER_ROBOSUITE + path.rsplit("robosuite/", 1)[1]
         return f'{match.group(1)}="{path}"'
     return re.sub(r'\b(file)="([^"]*)"', sub, xml)
+
+
+def displaced_world_cameras(xml):
+    """The world-fixed cameras written CAMERA_DISPLACEMENT_M off in model_file.
+
+    RoboCasa's own files hold every camera where its cam_configs put it; here the two agentview
+    cameras are moved, so that a reader gets the recorded views back only by placing the
+    cam_configs into the model, as RoboCasa's playback (Kitchen.edit_model_xml) does."""
+    root = ET.fromstring(xml)
+    for cam in root.iter("camera"):
+        if cam.get("name") in FIXED_CAMS:
+            pos = np.array([float(v) for v in cam.get("pos").split()]) + CAMERA_DISPLACEMENT_M
+            cam.set("pos", " ".join(f"{v:.6g}" for v in pos))
+    return ET.tostring(root, encoding="unicode")
 
 
 def ep_meta(env, task):

@@ -172,11 +172,18 @@ std::vector<EndEffectorSpec> DefaultEndEffectors(const mjModel_* model) {
           ee.index_site = index;
         }
       }
-      const std::string_view arm = side;
-      ee.arm = !arm.empty() ? std::string(arm.substr(1))
-               : k == 0     ? "right"
-               : k == 1     ? "left"
-                            : "arm" + std::to_string(k);
+      // The side names the arm, unless an earlier robot took it (two one-armed robots are both
+      // `_right` in robosuite 1.5): then the robot's number does, as for `gripperK`.
+      const std::string_view named = side;
+      auto taken = [&out](const std::string& arm) {
+        return std::any_of(out.begin(), out.end(),
+                           [&arm](const EndEffectorSpec& e) { return e.arm == arm; });
+      };
+      ee.arm = named.empty() ? "" : std::string(named.substr(1));
+      if (ee.arm.empty() || taken(ee.arm)) {
+        ee.arm = k == 0 ? "right" : k == 1 ? "left" : "arm" + std::to_string(k);
+      }
+      if (taken(ee.arm)) ee.arm = "arm" + std::to_string(k);
       out.push_back(std::move(ee));
     }
   }

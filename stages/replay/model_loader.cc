@@ -583,11 +583,12 @@ Status PlaceCameras(XMLElement* top, const std::vector<CameraPlacement>& cameras
     }
     XMLElement* el = FindNamed(parent, "camera", cam.name);
     if (el == nullptr && FindNamed(top, "camera", cam.name) != nullptr) {
-      return InvalidInput(source_label + ": camera " + Quote(cam.name) +
-                          " is in the model, but not under " +
+      // RoboCasa keeps a camera that sits under another body (a second one would not compile).
+      warnings->push_back("camera " + Quote(cam.name) + " is in the model, but not under " +
                           (cam.parent_body.empty() ? std::string("the worldbody")
                                                    : "body " + Quote(cam.parent_body)) +
-                          ", where its camera config places it");
+                          ", where its camera config places it; kept where it is");
+      continue;
     }
     if (el == nullptr) {
       el = parent->InsertNewChildElement("camera");
@@ -596,12 +597,12 @@ Status PlaceCameras(XMLElement* top, const std::vector<CameraPlacement>& cameras
     }
     el->SetAttribute("pos", NumberList(cam.pos).c_str());
     el->SetAttribute("quat", NumberList(cam.quat_wxyz).c_str());
-    bool sensorsize = false;
+    // A sensor size replaces the recorded field of view (MuJoCo refuses both), then the config's
+    // attributes are set, as RoboCasa does.
     for (const auto& [key, value] : cam.attributes) {
-      el->SetAttribute(key.c_str(), value.c_str());
-      sensorsize = sensorsize || key == "sensorsize";
+      if (key == "sensorsize") el->DeleteAttribute("fovy");
     }
-    if (sensorsize) el->DeleteAttribute("fovy");
+    for (const auto& [key, value] : cam.attributes) el->SetAttribute(key.c_str(), value.c_str());
   }
   return Status::Ok();
 }

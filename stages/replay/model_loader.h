@@ -37,9 +37,9 @@
 // Cameras placed by the source (RoboCasa adds its robot-mounted cameras to the recorded model when
 // it replays, from the episode's camera configs): each is found by name under its parent body (the
 // worldbody when it names none) or created there with mode="fixed"; pos, quat and the listed
-// attributes are set, and `fovy` is dropped when `sensorsize` is given (MuJoCo refuses both). A
-// parent body the model lacks skips the camera, with a warning, as RoboCasa does; a camera of that
-// name elsewhere in the model is refused (a second one would not compile).
+// attributes are set, a recorded `fovy` dropped first when they give `sensorsize` (MuJoCo
+// refuses both). A parent body the model lacks skips the camera, and so does a camera of that
+// name under another body (kept where it is), each with a warning, as RoboCasa does.
 // Nothing else is rewritten: MuJoCo 3 reads autolimits, camera intrinsics (focal, focalpixel,
 // principal, sensorsize, resolution), material layers, actuatorfrcrange and the rest natively.
 // What MuJoCo rejects fails with MuJoCo's own message (it names the element or attribute and its

@@ -254,6 +254,13 @@ StoredViews TakeStoredImages(DemoRecord& record, const std::vector<ViewLayout>& 
     auto it = record.stored_images.find(views[v].stored_key);
     if (views[v].stored_key.empty() || it == record.stored_images.end()) continue;
     ImageStack& st = it->second;
+    if (st.frames != record.states.rows) {
+      // A video cut short (or an obs dataset of another length) is not frame-aligned with the
+      // states: comparing its frames to the replay's would measure the misalignment.
+      out.notes[v] = "stored " + std::to_string(st.frames) + " frames, the demo has " +
+                     std::to_string(record.states.rows) + " states: not compared";
+      continue;
+    }
     if (st.height != static_cast<size_t>(opt.height) ||
         st.width != static_cast<size_t>(opt.width) || st.channels != 3) {
       out.notes[v] = "stored " + std::to_string(st.width) + "x" + std::to_string(st.height) + "x" +

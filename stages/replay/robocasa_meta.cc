@@ -1,8 +1,10 @@
 #include "stages/replay/robocasa_meta.h"
 
 #include <algorithm>
+#include <array>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <set>
 
 #include "pipeline/json_file.h"
@@ -12,10 +14,10 @@ namespace {
 
 using nlohmann::json;
 
-// The ep_meta keys this reader takes; the rest (layout_id, style_id, gen_textures, ...) describe
-// how the scene was made, which the recorded model already holds.
 constexpr size_t kMaxObjects = 4096;
 constexpr size_t kMaxCameras = 256;
+// RoboCasa's ep_meta nests a few levels (object_cfgs[].placement.sample_region_kwargs...).
+constexpr size_t kMaxDepth = 32;
 
 struct ObjectCfg {
   std::string name;
@@ -115,8 +117,7 @@ std::vector<EntitySpec> Entities(JsonFields& meta, const std::vector<ObjectCfg>&
   std::vector<EntitySpec> others;
   for (const ObjectCfg& o : objects) {
     const bool target = o.name == "obj";
-    const bool container = o.name.ends_with("_container");
-    EntitySpec spec{o.name, "object", o.category, target || container, ""};
+    EntitySpec spec{o.name, "object", o.category, !o.name.starts_with("distr_"), ""};
     if (target) {
       relevant.insert(relevant.begin(), std::move(spec));
     } else {
@@ -133,7 +134,8 @@ std::vector<EntitySpec> Entities(JsonFields& meta, const std::vector<ObjectCfg>&
   if (fixtures.is_object()) {
     for (const auto& [name, cfg] : fixtures.items()) {
       if (!listed.insert(name).second) continue;
-      std::string cls = cfg.is_object() ? cfg.value("cls", "") : "";
+      const bool has_cls = cfg.is_object() && cfg.contains("cls") && cfg["cls"].is_string();
+      std::string cls = has_cls ? cfg["cls"].get<std::string>() : "";
       others.push_back({name, "fixture", cls, false, ""});
     }
   } else if (!fixtures.is_null()) {
@@ -156,15 +158,18 @@ std::array<double, N> Numbers(JsonFields& cam, const char* key) {
   return out;
 }
 
-// Attribute values as RoboCasa writes them: strings, or numbers / number lists it would print.
-std::string AttributeText(const json& value) {
+// Attribute values as RoboCasa writes them: strings, numbers, or flat lists of numbers; nullopt
+// for anything else.
+std::optional<std::string> AttributeText(const json& value) {
   if (value.is_string()) return value.get<std::string>();
-  if (value.is_array()) {
-    std::string out;
-    for (const json& v : value) out += (out.empty() ? "" : " ") + AttributeText(v);
-    return out;
+  if (value.is_number()) return value.dump();
+  if (!value.is_array()) return std::nullopt;
+  std::string out;
+  for (const json& v : value) {
+    if (!v.is_number()) return std::nullopt;
+    out += (out.empty() ? "" : " ") + v.dump();
   }
-  return value.dump();
+  return out;
 }
 
 std::vector<CameraPlacement> Cameras(JsonFields& meta) {
@@ -191,11 +196,12 @@ std::vector<CameraPlacement> Cameras(JsonFields& meta) {
     const json& attribs = cam.Raw("camera_attribs");
     if (attribs.is_object()) {
       for (const auto& [key, value] : attribs.items()) {
-        if (value.is_object() || value.is_null()) {
+        const std::optional<std::string> text = AttributeText(value);
+        if (!text) {
           cam.Object("camera_attribs").Fail(key, "expected a string, number or number list");
           continue;
         }
-        placement.attributes.emplace_back(key, AttributeText(value));
+        placement.attributes.emplace_back(key, *text);
       }
     } else if (!attribs.is_null()) {
       cam.Fail("camera_attribs", "expected an object {attribute: value}");
@@ -244,6 +250,10 @@ StatusOr<RoboCasaEpisodeMeta> ParseRoboCasaEpMeta(std::string_view text,
   const json doc = json::parse(text.begin(), text.end(), nullptr, false);
   if (doc.is_discarded()) return InvalidInput(origin + ": ep_meta is not JSON");
   if (!doc.is_object()) return InvalidInput(origin + ": ep_meta is not a JSON object");
+  if (!JsonDepthWithin(doc, kMaxDepth)) {
+    return InvalidInput(origin + ": ep_meta nests deeper than " + std::to_string(kMaxDepth) +
+                        " levels");
+  }
   JsonFields meta(doc, origin);
   RoboCasaEpisodeMeta out;
   const std::vector<ObjectCfg> objects = ReadObjects(meta);

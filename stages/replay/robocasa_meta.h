@@ -8,11 +8,12 @@
 //   language name, its `info.cat` with '_' read as ' ' and RoboCasa's special cases ("kettle
 //   electric" -> "electric kettle", ...). A placeholder no object resolves is kept, with a
 //   warning.
-// - Entities, in this order: the target `obj`, then objects whose names end in `_container` and
-//   the fixtures `fixture_refs` names (instruction-relevant), then the other objects (`distr_*`,
-//   helpers; not relevant), then the other fixtures of `fixtures` (not relevant). An object's root
-//   body is `<name>_main`, which the entity naming rule already takes; a fixture keeps its name.
-//   A source entry's `entities` list overrides this rule.
+// - Entities, in this order: the target `obj`, then the task's other objects (`obj_container`,
+//   ...) and the fixtures `fixture_refs` names (instruction-relevant), then the distractors
+//   (`distr_*`, which RoboCasa names so; not relevant), then the other fixtures of `fixtures`
+//   (not relevant). An object's root body is `<name>_main`, which the entity naming rule already
+//   takes; a fixture keeps its name. A source entry's `entities` list overrides this rule.
+// - Bounds: at most 4096 objects, 256 cameras, 32 levels of nesting.
 // - Cameras: every `cam_configs` entry {pos, quat (w x y z), parent_body?, camera_attribs?}, in
 //   name order, placed as RoboCasa's Kitchen.edit_model_xml does (model_loader.h).
 // Every error names `origin` and the key, e.g.

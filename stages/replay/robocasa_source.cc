@@ -2,9 +2,10 @@
 
 #include <algorithm>
 #include <cctype>
-#include <cstdio>
 #include <optional>
 #include <string>
+#include <string_view>
+#include <utility>
 
 #include "pipeline/fs.h"
 #include "pipeline/json_file.h"
@@ -29,18 +30,33 @@ constexpr size_t kMaxJsonBytes = size_t{64} << 20;
 constexpr size_t kMaxModelXmlBytes = size_t{256} << 20;
 constexpr size_t kMaxStateValues = size_t{1} << 28;
 constexpr int64_t kMaxParquetBytes = int64_t{1} << 30;
-constexpr int64_t kMaxVideoFrames = 1 << 20;
 constexpr int64_t kMaxVideoPixels = int64_t{4096} * 4096;
+constexpr size_t kMaxJsonDepth = 64;
 
-StatusOr<json> ReadJsonBounded(const fs::path& path) {
+// A metadata file's text, bounded in size.
+StatusOr<std::string> ReadTextBounded(const fs::path& path) {
   std::error_code ec;
   if (!fs::is_regular_file(path, ec)) return NotFound(path.string() + ": no such file");
   const auto size = fs::file_size(path, ec);
-  if (ec || size > kMaxJsonBytes) {
-    return InvalidInput(path.string() + ": larger than the " + std::to_string(kMaxJsonBytes >> 20) +
-                        " MiB a metadata file may be");
+  if (ec) return IoError(path.string() + ": cannot read its size: " + ec.message());
+  if (size > kMaxJsonBytes) {
+    return InvalidInput(path.string() + ": " + std::to_string(size) + " bytes, more than the " +
+                        std::to_string(kMaxJsonBytes >> 20) + " MiB a metadata file may be");
   }
-  return ReadJsonFile(path);
+  return ReadFile(path);
+}
+
+// A metadata file's JSON object, bounded in size and nesting (it is dumped later).
+StatusOr<json> ReadJsonObject(const fs::path& path) {
+  GP_ASSIGN_OR_RETURN(const std::string text, ReadTextBounded(path));
+  json doc = json::parse(text, nullptr, false);
+  if (doc.is_discarded()) return InvalidInput(path.string() + ": not valid JSON");
+  if (!doc.is_object()) return InvalidInput(path.string() + ": not a JSON object");
+  if (!JsonDepthWithin(doc, kMaxJsonDepth)) {
+    return InvalidInput(path.string() + ": nests deeper than " + std::to_string(kMaxJsonDepth) +
+                        " levels");
+  }
+  return doc;
 }
 
 // One `{name}` or `{name:0Nd}` field of a LeRobot path template, filled with `value`.
@@ -94,8 +110,7 @@ struct DatasetInfo {
 
 StatusOr<DatasetInfo> ReadInfo(const fs::path& root) {
   const fs::path file = root / "meta" / "info.json";
-  GP_ASSIGN_OR_RETURN(json doc, ReadJsonBounded(file));
-  if (!doc.is_object()) return InvalidInput(file.string() + ": not a JSON object");
+  GP_ASSIGN_OR_RETURN(json doc, ReadJsonObject(file));
   JsonFields f(doc, file.string());
   DatasetInfo info;
   info.root = root;
@@ -122,8 +137,9 @@ StatusOr<DatasetInfo> ReadInfo(const fs::path& root) {
   const json& features = f.Raw("features");
   if (features.is_object()) {
     for (const auto& [key, feature] : features.items()) {
-      if (key.starts_with(kImagePrefix) && feature.is_object() &&
-          feature.value("dtype", "") == "video") {
+      const bool video = feature.is_object() && feature.contains("dtype") &&
+                         feature["dtype"].is_string() && feature["dtype"] == "video";
+      if (key.starts_with(kImagePrefix) && video) {
         info.video_keys.push_back(key);
       }
     }
@@ -146,13 +162,28 @@ std::optional<int64_t> EpisodeIndex(const std::string& name) {
   return index;
 }
 
-fs::path EpisodeFile(const DatasetInfo& info, const std::string& tpl, int64_t index,
-                     const std::string& video_key) {
+// The file of episode `index` by an info.json path template; nullopt when the filled template
+// would leave the dataset folder (absolute, or climbing out with "..").
+std::optional<fs::path> EpisodeFile(const DatasetInfo& info, const std::string& tpl, int64_t index,
+                                    const std::string& video_key) {
   const int64_t chunk = index / info.chunks_size;
   std::string rel = FillTemplate(tpl, "episode_chunk", "", chunk);
   rel = FillTemplate(rel, "episode_index", "", index);
   rel = FillTemplate(rel, "video_key", video_key, -1);
-  return info.root / rel;
+  const fs::path relative = fs::path(rel).lexically_normal();
+  if (relative.empty() || relative.is_absolute() || *relative.begin() == "..") return std::nullopt;
+  return info.root / relative;
+}
+
+StatusOr<fs::path> EpisodeFileOrError(const DatasetInfo& info, const std::string& tpl,
+                                      const char* key, int64_t index,
+                                      const std::string& video_key) {
+  std::optional<fs::path> file = EpisodeFile(info, tpl, index, video_key);
+  if (!file) {
+    return InvalidInput((info.root / "meta" / "info.json").string() + ": " + key + ": '" + tpl +
+                        "' names a file outside the dataset folder");
+  }
+  return *file;
 }
 
 // The dataset folder of an episode: <dataset>/extras/episode_N/states.npz.
@@ -161,7 +192,8 @@ fs::path DatasetRoot(const EpisodeRef& episode) {
 }
 
 StatusOr<Matrix> ReadActions(const DatasetInfo& info, int64_t index, size_t rows) {
-  const fs::path file = EpisodeFile(info, info.data_path, index, "");
+  GP_ASSIGN_OR_RETURN(const fs::path file,
+                      EpisodeFileOrError(info, info.data_path, "data_path", index, ""));
   GP_ASSIGN_OR_RETURN(lerobot_export::Table table,
                       lerobot_export::ReadParquet(file, kMaxParquetBytes, {"action"}));
   const lerobot_export::Column& col = table.columns.at(0);
@@ -194,8 +226,7 @@ Status ReadDatasetMeta(const fs::path& root, SourceFile& src) {
   const fs::path file = root / "extras" / "dataset_meta.json";
   std::error_code ec;
   if (!fs::exists(file, ec)) return Status::Ok();
-  GP_ASSIGN_OR_RETURN(json doc, ReadJsonBounded(file));
-  if (!doc.is_object()) return InvalidInput(file.string() + ": not a JSON object");
+  GP_ASSIGN_OR_RETURN(json doc, ReadJsonObject(file));
   for (const auto& [key, value] : doc.items()) {
     src.attributes[key] = value.is_string() ? value.get<std::string>() : value.dump();
   }
@@ -210,9 +241,10 @@ Status ReadDatasetMeta(const fs::path& root, SourceFile& src) {
   return Status::Ok();
 }
 
-StatusOr<ImageStack> ReadVideo(const fs::path& file) {
+// A video of the episode, at most `max_frames` long (a longer one is an error naming the file).
+StatusOr<ImageStack> ReadVideo(const fs::path& file, int64_t max_frames) {
   GP_ASSIGN_OR_RETURN(lerobot_export::DecodedVideo video,
-                      lerobot_export::DecodeVideoRgb(file, kMaxVideoFrames, kMaxVideoPixels));
+                      lerobot_export::DecodeVideoRgb(file, max_frames, kMaxVideoPixels));
   ImageStack stack;
   stack.frames = static_cast<size_t>(video.frames);
   stack.height = static_cast<size_t>(video.height);
@@ -234,34 +266,58 @@ std::string DatasetName(const fs::path& dataset, const fs::path& source_root) {
   return rel.generic_string();
 }
 
-void FindDatasets(const fs::path& dir, int depth, std::vector<fs::path>& out) {
+// The dataset folders at or below `dir`; the first folder that cannot be listed is an error.
+std::error_code FindDatasets(const fs::path& dir, int depth, std::vector<fs::path>& out) {
   if (IsRoboCasaDataset(dir)) {
     out.push_back(dir);
-    return;
+    return {};
   }
-  if (depth >= kMaxSearchDepth) return;
+  if (depth >= kMaxSearchDepth) return {};
   std::error_code ec;
   std::vector<fs::path> children;
   for (auto it = fs::directory_iterator(dir, ec); !ec && it != fs::directory_iterator();
        it.increment(ec)) {
-    if (it->is_directory(ec) && !it->is_symlink(ec)) children.push_back(it->path());
+    std::error_code type_ec;
+    if (it->is_directory(type_ec) && !it->is_symlink(type_ec)) children.push_back(it->path());
   }
+  if (ec) return ec;
   std::sort(children.begin(), children.end());
-  for (const fs::path& child : children) FindDatasets(child, depth + 1, out);
+  for (const fs::path& child : children) {
+    if (std::error_code child_ec = FindDatasets(child, depth + 1, out)) return child_ec;
+  }
+  return {};
 }
 
 // The extras/episode_N folders of a dataset, in index order.
-std::vector<std::pair<int64_t, std::string>> EpisodeFolders(const fs::path& dataset) {
+StatusOr<std::vector<std::pair<int64_t, std::string>>> EpisodeFolders(const fs::path& dataset) {
   std::vector<std::pair<int64_t, std::string>> out;
   std::error_code ec;
-  for (auto it = fs::directory_iterator(dataset / "extras", ec);
-       !ec && it != fs::directory_iterator(); it.increment(ec)) {
+  const fs::path extras = dataset / "extras";
+  for (auto it = fs::directory_iterator(extras, ec); !ec && it != fs::directory_iterator();
+       it.increment(ec)) {
     const std::string name = it->path().filename().string();
     const std::optional<int64_t> index = EpisodeIndex(name);
-    if (index && it->is_directory(ec)) out.emplace_back(*index, name);
+    std::error_code type_ec;
+    if (index && it->is_directory(type_ec)) out.emplace_back(*index, name);
   }
+  if (ec) return IoError(extras.string() + ": cannot list: " + ec.message());
   std::sort(out.begin(), out.end());
   return out;
+}
+
+// Why a folder holds no dataset folder, when it holds a LeRobot folder without RoboCasa's extras.
+std::string NoDatasetReason(const fs::path& dir) {
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir, ec);
+       !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    if (it.depth() >= kMaxSearchDepth) it.disable_recursion_pending();
+    if (it->path().filename() == "info.json" && it->path().parent_path().filename() == "meta") {
+      return "; " + it->path().string() +
+             " is a LeRobot dataset without RoboCasa's extras/ (model.xml.gz, states.npz and "
+             "ep_meta.json per episode), which replay needs";
+    }
+  }
+  return "";
 }
 
 class RoboCasaLeRobotSourceAdapter : public SourceAdapter {
@@ -275,26 +331,37 @@ class RoboCasaLeRobotSourceAdapter : public SourceAdapter {
                         "robocasa/models/assets/. Relative to the workspace. Empty: the folder of "
                         "the episode's states.npz.",
          .entities = "Entity names, all instruction-relevant objects; overrides the rule that "
-                     "takes them from ep_meta (the target obj, *_container objects, fixture_refs).",
+                     "takes them from ep_meta (obj and the task's other objects, not distr_*; "
+                     "the fixtures fixture_refs names).",
          .instruction = "Instruction (overrides ep_meta's lang).",
          .image_convention = "Orientation of the stored video frames: auto = upright, as RoboCasa "
                              "writes them."});
   }
 
-  StatusOr<std::vector<EpisodeRef>> List(const json& source, const fs::path& path,
+  StatusOr<std::vector<EpisodeRef>> List(const json& source, const fs::path& given,
                                          const std::string& field) const override {
     const std::string name = source["name"].get<std::string>();
+    // "data/" and "data/." name the folder "data".
+    const fs::path path = given.has_filename() ? given : given.parent_path();
     std::error_code ec;
     if (!fs::is_directory(path, ec)) {
       return NotFound(field + ".path: " + path.string() +
                       " is not a folder (a RoboCasa365 dataset folder, or one above such folders)");
     }
     std::vector<fs::path> datasets;
-    FindDatasets(path, 0, datasets);
+    if (std::error_code list_ec = FindDatasets(path, 0, datasets)) {
+      return IoError(field + ".path: " + path.string() + ": cannot list: " + list_ec.message());
+    }
+    if (datasets.empty()) {
+      return NotFound(field + ".path: " + path.string() +
+                      " holds no RoboCasa365 dataset folder (meta/info.json and extras/)" +
+                      NoDatasetReason(path));
+    }
     std::vector<EpisodeRef> out;
     for (const fs::path& dataset : datasets) {
       const std::string middle = DatasetName(dataset, path);
-      for (const auto& [index, folder] : EpisodeFolders(dataset)) {
+      GP_ASSIGN_OR_RETURN(const auto folders, EpisodeFolders(dataset));
+      for (const auto& [index, folder] : folders) {
         out.push_back({name + "/" + middle + "/" + folder,
                        dataset / "extras" / folder / "states.npz", folder, nullptr});
       }
@@ -306,7 +373,7 @@ class RoboCasaLeRobotSourceAdapter : public SourceAdapter {
     auto listed = List({{"name", "detect"}}, folder, "detect");
     if (!listed.ok() || listed->empty()) return std::nullopt;
     std::vector<fs::path> datasets;
-    FindDatasets(folder, 0, datasets);
+    if (FindDatasets(folder, 0, datasets)) return std::nullopt;
     return Detection{listed->size(), "",
                      std::to_string(datasets.size()) +
                          " RoboCasa365 (LeRobot v2.1) dataset "
@@ -342,8 +409,7 @@ StatusOr<DemoRecord> ReadRoboCasaEpisode(const EpisodeRef& episode, bool stored_
   GP_RETURN_IF_ERROR(ReadDatasetMeta(root, r.source));
 
   const fs::path meta_file = extras / "ep_meta.json";
-  GP_ASSIGN_OR_RETURN(json ep_meta, ReadJsonBounded(meta_file));
-  r.ep_meta = ep_meta.dump();
+  GP_ASSIGN_OR_RETURN(r.ep_meta, ReadTextBounded(meta_file));
   r.ep_meta_origin = meta_file.string();
   GP_ASSIGN_OR_RETURN(const RoboCasaEpisodeMeta meta,
                       ParseRoboCasaEpMeta(r.ep_meta, meta_file.string()));
@@ -357,19 +423,26 @@ StatusOr<DemoRecord> ReadRoboCasaEpisode(const EpisodeRef& episode, bool stored_
   GP_ASSIGN_OR_RETURN(r.states,
                       ReadNpzMatrix(episode.source_path.string(), "states", kMaxStateValues));
   GP_ASSIGN_OR_RETURN(r.actions, ReadActions(info, *index, r.states.rows));
-  r.actions_origin = EpisodeFile(info, info.data_path, *index, "").string() + ": action";
+  r.actions_origin =
+      EpisodeFile(info, info.data_path, *index, "").value_or(fs::path()).string() + ": action";
 
   r.demo = {episode.item, r.states.rows, r.states.cols, r.actions.cols, false, false, true};
   r.source.demos = {r.demo};
   if (!r.source.attributes.contains("env_args")) {
     r.source.attributes["env_args"] = json{{"env_kwargs", {{"control_freq", info.fps}}}}.dump();
   }
-  for (const std::string& key : info.video_keys) {
+  // Without a video_path there are no stored images: the check says so per camera.
+  const std::vector<std::string> videos =
+      info.video_path.empty() ? std::vector<std::string>{} : info.video_keys;
+  for (const std::string& key : videos) {
     r.source.cameras.push_back(key.substr(std::string(kImagePrefix).size()));
     r.source.camera_obs_keys.push_back(key);
-    if (!stored_images || info.video_path.empty()) continue;
-    GP_ASSIGN_OR_RETURN(r.stored_images[key],
-                        ReadVideo(EpisodeFile(info, info.video_path, *index, key)));
+    if (!stored_images) continue;
+    GP_ASSIGN_OR_RETURN(const fs::path video,
+                        EpisodeFileOrError(info, info.video_path, "video_path", *index, key));
+    // One frame per state: a longer video is an error, a shorter one is not compared.
+    const auto max_frames = std::max<int64_t>(static_cast<int64_t>(r.states.rows), 1);
+    GP_ASSIGN_OR_RETURN(r.stored_images[key], ReadVideo(video, max_frames));
   }
   return r;
 }
@@ -382,11 +455,13 @@ std::vector<fs::path> RoboCasaEpisodeInputs(const EpisodeRef& episode) {
   const std::optional<int64_t> index = EpisodeIndex(episode.item);
   StatusOr<DatasetInfo> info = ReadInfo(root);
   if (!index || !info.ok()) return files;  // replay reports why
-  files.push_back(EpisodeFile(*info, info->data_path, *index, ""));
+  if (auto data = EpisodeFile(*info, info->data_path, *index, "")) files.push_back(*data);
   std::error_code ec;
-  for (const std::string& key : info->video_keys) {
-    const fs::path video = EpisodeFile(*info, info->video_path, *index, key);
-    if (!info->video_path.empty() && fs::exists(video, ec)) files.push_back(video);
+  const std::vector<std::string> videos =
+      info->video_path.empty() ? std::vector<std::string>{} : info->video_keys;
+  for (const std::string& key : videos) {
+    const std::optional<fs::path> video = EpisodeFile(*info, info->video_path, *index, key);
+    if (video && fs::exists(*video, ec)) files.push_back(*video);
   }
   if (fs::exists(root / "extras" / "dataset_meta.json", ec)) {
     files.push_back(root / "extras" / "dataset_meta.json");
@@ -408,7 +483,8 @@ StatusOr<json> DescribeRoboCasaDataset(const fs::path& dir) {
   out["cameras"] = cameras;
   json episodes = json::array();
   size_t total = 0;
-  for (const auto& [index, folder] : EpisodeFolders(dir)) {
+  GP_ASSIGN_OR_RETURN(const auto folders, EpisodeFolders(dir));
+  for (const auto& [index, folder] : folders) {
     const fs::path states = dir / "extras" / folder / "states.npz";
     json entry = {{"name", folder}};
     StatusOr<Matrix> m = ReadNpzMatrix(states.string(), "states", kMaxStateValues);
@@ -423,13 +499,11 @@ StatusOr<json> DescribeRoboCasaDataset(const fs::path& dir) {
   }
   out["demos"] = episodes;
   out["total_frames"] = total;
-  const auto folders = EpisodeFolders(dir);
   if (!folders.empty()) {
     const fs::path meta_file = dir / "extras" / folders.front().second / "ep_meta.json";
-    StatusOr<json> doc = ReadJsonBounded(meta_file);
-    StatusOr<RoboCasaEpisodeMeta> meta = doc.ok()
-                                             ? ParseRoboCasaEpMeta(doc->dump(), meta_file.string())
-                                             : StatusOr<RoboCasaEpisodeMeta>(doc.status());
+    StatusOr<std::string> text = ReadTextBounded(meta_file);
+    StatusOr<RoboCasaEpisodeMeta> meta = text.ok() ? ParseRoboCasaEpMeta(*text, meta_file.string())
+                                                   : StatusOr<RoboCasaEpisodeMeta>(text.status());
     if (!meta.ok()) {
       out["ep_meta_error"] = meta.status().message();
     } else {

@@ -24,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import unittest
+import xml.etree.ElementTree as ET
 
 import h5py
 import numpy as np
@@ -68,7 +69,7 @@ def workspace_yaml(sources: str, cameras=CAMERAS) -> str:
             f"teacher_features:\n  views: [{CAMERAS[0]}, {CAMERAS[2]}]\n")
 
 
-def lerobot_source(name: str, path: pathlib.Path) -> str:
+def lerobot_source(name: str, path) -> str:
     return (f"  - name: {name}\n    kind: robocasa_lerobot\n    path: {path}\n"
             f"    asset_roots: [{robosuite_assets()}]\n")
 
@@ -83,7 +84,8 @@ class RoboCasaTest(unittest.TestCase):
         cls.world.mkdir()
         sources = (f"  - name: rc_hdf5\n    kind: sim_hdf5\n    path: {DEMOS / 'hdf5'}\n"
                    f"    asset_roots: [{robosuite_assets()}]\n" +
-                   lerobot_source("rc365", DEMOS / "lerobot"))
+                   # A trailing slash, as shells complete folder names.
+                   lerobot_source("rc365", f"{DEMOS / 'lerobot'}/"))
         (cls.world / "giftprep.yaml").write_text(workspace_yaml(sources))
         cls.make = run([GIFTPREP, "-w", cls.world, "make", "-k"])
         cls.out = cls.world / "out"
@@ -125,6 +127,13 @@ class RoboCasaTest(unittest.TestCase):
                     demo = data["demo_1"]
                     self.assertIn(recorder, demo.attrs["model_file"])
                     meta = json.loads(demo.attrs["ep_meta"])
+                    # The world cameras stand elsewhere in model_file than cam_configs puts them:
+                    # replay gets the recorded views only by placing the configs.
+                    cam = ET.fromstring(demo.attrs["model_file"]).find(
+                        ".//camera[@name='robot0_agentview_left']")
+                    recorded = np.array([float(v) for v in cam.get("pos").split()])
+                    wanted = np.array(meta["cam_configs"]["robot0_agentview_left"]["pos"])
+                    self.assertGreater(np.linalg.norm(recorded - wanted), 0.3)
                     for key in ("object_cfgs", "fixtures", "lang", "fixture_refs", "cam_configs"):
                         self.assertIn(key, meta)
                     self.assertEqual(demo["states"].shape[0], demo["actions"].shape[0])
@@ -342,6 +351,16 @@ class RoboCasaTest(unittest.TestCase):
             (root / "meta" / "info.json").write_text(json.dumps(dict(info, codebase_version="v3.0")))
             self.replay_fails(root, [str(pathlib.Path("meta") / "info.json"), "codebase_version",
                                      "v3.0"])
+        with self.subTest(case="no_extras"):
+            root = self.broken_copy("no_extras")
+            shutil.rmtree(root / "extras")
+            world = root.parent / "world"
+            world.mkdir()
+            (world / "giftprep.yaml").write_text(workspace_yaml(lerobot_source("bad", root.parent)))
+            result = run([GIFTPREP, "-w", world, "make", "-k", "replay"], expect=2)
+            for part in ("holds no RoboCasa365 dataset folder", str(root / "meta" / "info.json"),
+                         "without RoboCasa's extras/"):
+                self.assertIn(part, result.stdout + result.stderr)
         with self.subTest(case="unknown_camera"):
             root = self.broken_copy("unknown_camera")
             self.replay_fails(root, ["robot0_nowhere"], cameras=["robot0_nowhere"])

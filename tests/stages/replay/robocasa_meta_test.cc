@@ -123,14 +123,12 @@ TEST(RoboCasaCameras, PlacedAsRoboCasaDoes) {
   CameraPlacement eye{
       "robot0_eye_in_hand", {0.1, 0.2, 0.3}, {0, 1, 0, 0}, "robot0_right_hand", {{"fovy", "75"}}};
   CameraPlacement left{"robot0_agentview_left", {1, 2, 3}, {1, 0, 0, 0}, "", {}};
-  CameraPlacement sensor{"sensor_cam",
-                         {0, 0, 2},
-                         {1, 0, 0, 0},
-                         "",
-                         {{"fovy", "60"},
-                          {"sensorsize", "0.01 0.01"},
-                          {"focalpixel", "100 100"},
-                          {"resolution", "128 128"}}};
+  CameraPlacement sensor{
+      "sensor_cam",
+      {0, 0, 2},
+      {1, 0, 0, 0},
+      "",
+      {{"sensorsize", "0.01 0.01"}, {"focalpixel", "100 100"}, {"resolution", "128 128"}}};
   CameraPlacement absent{
       "robot0_agentview_center", {0, 0, 0}, {1, 0, 0, 0}, "mobilebase0_support", {}};
   auto loaded = LoadModel(kModel, Options({eye, left, sensor, absent}), "model.xml.gz");
@@ -147,14 +145,69 @@ TEST(RoboCasaCameras, PlacedAsRoboCasaDoes) {
   EXPECT_NE(loaded->patched_xml().find("pos=\"0.1 0.2 0.3\""), std::string::npos);
 }
 
-TEST(RoboCasaCameras, CameraUnderAnotherParentIsRefused) {
+TEST(RoboCasaCameras, ASensorSizeReplacesTheRecordedFieldOfView) {
+  CameraPlacement eye{
+      "robot0_eye_in_hand",
+      {0, 0, 0},
+      {1, 0, 0, 0},
+      "robot0_right_hand",
+      {{"sensorsize", "0.01 0.01"}, {"focalpixel", "100 100"}, {"resolution", "128 128"}}};
+  auto loaded = LoadModel(kModel, Options({eye}), "model.xml.gz");
+  ASSERT_TRUE(loaded.ok()) << loaded.status().message();
+  EXPECT_EQ(loaded->patched_xml().find("fovy=\"50\""), std::string::npos);
+}
+
+TEST(RoboCasaCameras, CameraUnderAnotherParentIsKeptWhereItIs) {
   CameraPlacement moved{"existing", {0, 0, 0}, {1, 0, 0, 0}, "robot0_right_hand", {}};
   auto loaded = LoadModel(kModel, Options({moved}), "model.xml.gz");
-  ASSERT_FALSE(loaded.ok());
-  EXPECT_NE(loaded.status().message().find("model.xml.gz: camera \"existing\" is in the model, but "
-                                           "not under body \"robot0_right_hand\""),
+  ASSERT_TRUE(loaded.ok()) << loaded.status().message();
+  EXPECT_NE(loaded->patched_xml().find("<camera name=\"existing\" pos=\"0 0 1\""),
             std::string::npos)
-      << loaded.status().message();
+      << loaded->patched_xml();
+  ASSERT_EQ(loaded->warnings().size(), 1u);
+  EXPECT_NE(loaded->warnings()[0].find("camera \"existing\" is in the model, but not under body "
+                                       "\"robot0_right_hand\""),
+            std::string::npos)
+      << loaded->warnings()[0];
+}
+
+TEST(RoboCasaCameras, PlacedWithItsQuaternionUnderItsParent) {
+  CameraPlacement eye{
+      "robot0_eye_in_hand", {0, 0, 0.25}, {0.5, 0.5, -0.5, -0.5}, "robot0_right_hand", {}};
+  auto loaded = LoadModel(kModel, Options({eye}), "model.xml.gz");
+  ASSERT_TRUE(loaded.ok()) << loaded.status().message();
+  const std::string& xml = loaded->patched_xml();
+  const size_t body = xml.find("<body name=\"robot0_right_hand\"");
+  const size_t cam = xml.find("name=\"robot0_eye_in_hand\"");
+  ASSERT_NE(body, std::string::npos);
+  ASSERT_NE(cam, std::string::npos);
+  EXPECT_GT(cam, body);
+  EXPECT_LT(cam, xml.find("</body>", body));
+  EXPECT_NE(xml.find("quat=\"0.5 0.5 -0.5 -0.5\"", body), std::string::npos) << xml;
+}
+
+TEST(RoboCasaMeta, MalformedValuesAreErrorsNotExceptions) {
+  const char* cases[] = {
+      R"({"fixtures": {"sink": {"cls": 1}}})",  // kept with no category
+      R"({"cam_configs": {"c": {"pos": [1, 2, 3], "quat": [1, 0, 0, 0],
+                                "camera_attribs": {"fovy": [[60]]}}}})",
+      R"({"object_cfgs": [{"name": "obj", "info": {"cat": 5}}]})",
+  };
+  for (const char* text : cases) {
+    StatusOr<RoboCasaEpisodeMeta> meta = RoboCasaEpisodeMeta{};
+    EXPECT_NO_THROW(meta = ParseRoboCasaEpMeta(text, "m.json")) << text;
+  }
+  auto fixture = ParseRoboCasaEpMeta(R"({"fixtures": {"sink": {"cls": 1}}})", "m.json");
+  ASSERT_TRUE(fixture.ok());
+  EXPECT_EQ(fixture->entities.at(0).category, "");
+  std::string deep = R"({"layout_id": )";
+  for (int i = 0; i < 100000; ++i) deep += "[";
+  for (int i = 0; i < 100000; ++i) deep += "]";
+  deep += "}";
+  auto nested = ParseRoboCasaEpMeta(deep, "m.json");
+  ASSERT_FALSE(nested.ok());
+  EXPECT_NE(nested.status().message().find("m.json: ep_meta nests deeper than 32 levels"),
+            std::string::npos);
 }
 
 }  // namespace
