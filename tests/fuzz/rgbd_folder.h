@@ -91,8 +91,15 @@ inline void WriteImages(const fs::path& folder, const std::set<std::string>& giv
     for (const auto& [dir, image] : {std::pair{rgb_dir, &rgb}, std::pair{depth_dir, &depth}}) {
       const std::string name = dir + "/" + pattern->Name(t);
       if (given.contains(name) || !SafeRelativeName(name)) continue;
+      // The frame-name pattern comes from the input, so its extension may be one OpenCV
+      // cannot write (imwrite throws then); such a frame stays missing, which ingest reports.
+      if (!cv::haveImageWriter(name)) continue;
       fs::create_directories((folder / name).parent_path());
-      cv::imwrite((folder / name).string(), *image);
+      try {
+        cv::imwrite((folder / name).string(), *image);
+      } catch (const cv::Exception&) {
+        continue;
+      }
     }
   }
 }

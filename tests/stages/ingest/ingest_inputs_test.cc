@@ -92,6 +92,22 @@ TEST(IngestStage, FieldsOfTheWrongTypeAreErrorsNamingTheFileAndKey) {
   }
 }
 
+// Found by tests/fuzz rgbd_episode (its harness's imwrite threw on the name): frames named with an
+// extension no image codec knows are missing frames, named as such. Hand-made from the seed
+// coco_rle with that one field changed.
+TEST(IngestStage, FramesWithAnUnknownImageExtensionAreNamedMissing) {
+  std::string input = testing::ReadText(std::filesystem::path(std::getenv("GIFTPREP_SOURCE_DIR")) /
+                                        "tests/fuzz/corpus/rgbd_episode/coco_rle");
+  const std::string from = "\"frame_name_format\": \"%06d.png\"";
+  const size_t at = input.find(from);
+  ASSERT_NE(at, std::string::npos);
+  input.replace(at, from.size(), "\"frame_name_format\": \"%06d.gnp\"");
+  testing::TempDir dir;
+  const Status s = fuzz::IngestPackedFolder(input, dir.path());
+  EXPECT_EQ(s.code(), StatusCode::kInvalidInput) << s.message();
+  EXPECT_NE(s.message().find("rgb/000000.gnp is missing"), std::string::npos) << s.message();
+}
+
 // A count of more than 7 characters shifted a 64-bit value by 5 x 13 bits (undefined; UBSan stops
 // there), and a run above 2^32 - 1 was truncated to a wrong one. Hand-made.
 TEST(CocoRle, OverlongCountsAreErrors) {
