@@ -6,6 +6,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cstring>
@@ -97,6 +98,54 @@ StatusOr<std::string> ReadFile(const fs::path& path, size_t spare_capacity, File
     if (expected > 0 && filled == expected) break;  // records are replaced by rename, not grown
   }
   ::close(fd);
+  out.resize(filled);
+  return out;
+}
+
+StatusOr<std::string> ReadFileAtMost(const fs::path& path, size_t max_bytes,
+                                     std::string_view what) {
+  const auto too_large = [&](const std::string& size) {
+    const std::string limit = max_bytes % (size_t{1} << 20) == 0
+                                  ? std::to_string(max_bytes >> 20) + " MiB"
+                                  : std::to_string(max_bytes) + " bytes";
+    return InvalidInput(path.string() + ": " + size + " bytes, more than the " + limit + " a " +
+                        std::string(what) + " may be");
+  };
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
+  if (fd < 0) {
+    if (errno == ENOENT || errno == ENOTDIR) return NotFound(path.string() + ": no such file");
+    return IoError(path.string() + ": cannot open: " + Errno());
+  }
+  // The descriptor's own size and type: a file swapped after a check by name cannot pass it.
+  struct stat st {};
+  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    ::close(fd);
+    return NotFound(path.string() + ": not a regular file");
+  }
+  if (static_cast<uintmax_t>(st.st_size) > max_bytes) {
+    ::close(fd);
+    return too_large(std::to_string(st.st_size));
+  }
+  // Read at most one byte past the limit, whatever the size said (a file growing meanwhile).
+  std::string out(max_bytes + 1 < size_t{65536} ? max_bytes + 1 : size_t{65536}, '\0');
+  size_t filled = 0;
+  while (true) {
+    if (filled == out.size()) {
+      if (out.size() > max_bytes) break;
+      out.resize(std::min(out.size() * 2, max_bytes + 1));
+    }
+    const ssize_t n = ::read(fd, out.data() + filled, out.size() - filled);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      const std::string err = Errno();
+      ::close(fd);
+      return IoError(path.string() + ": read failed: " + err);
+    }
+    if (n == 0) break;
+    filled += static_cast<size_t>(n);
+  }
+  ::close(fd);
+  if (filled > max_bytes) return too_large("over " + std::to_string(max_bytes));
   out.resize(filled);
   return out;
 }

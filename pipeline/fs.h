@@ -53,6 +53,13 @@ class OpenFolder {
                                              size_t spare_capacity = 0,
                                              FileStat* identity = nullptr);
 
+// A file from outside the workspace, read whole: NotFound when it is not a regular file,
+// InvalidInput naming the file and the limit when it holds more than `max_bytes` ("<path>: N
+// bytes, more than the <max_bytes> a <what> may be"). At most max_bytes + 1 bytes are read, so a
+// huge or growing file costs no more memory than the limit.
+[[nodiscard]] StatusOr<std::string> ReadFileAtMost(const std::filesystem::path& path,
+                                                   size_t max_bytes, std::string_view what);
+
 struct WriteOptions {
   // Where the temp file goes (same filesystem); empty: next to the target. A killed writer's
   // leftovers then sit where the next exclusive run sweeps them.

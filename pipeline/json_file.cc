@@ -18,6 +18,17 @@ StatusOr<json> ReadJsonFile(const fs::path& path) {
   return doc;
 }
 
+StatusOr<json> ReadJsonFile(const fs::path& path, const JsonFileLimits& limits) {
+  GP_ASSIGN_OR_RETURN(std::string text, ReadFileAtMost(path, limits.max_bytes, limits.what));
+  json doc = json::parse(text, nullptr, false);
+  if (doc.is_discarded()) return InvalidInput(path.string() + ": not valid JSON");
+  if (!JsonDepthWithin(doc, limits.max_depth)) {
+    return InvalidInput(path.string() + ": nests deeper than " + std::to_string(limits.max_depth) +
+                        " levels");
+  }
+  return doc;
+}
+
 bool JsonDepthWithin(const json& doc, size_t max_depth) {
   std::vector<std::pair<const json*, size_t>> stack = {{&doc, 0}};
   while (!stack.empty()) {

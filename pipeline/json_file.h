@@ -22,6 +22,20 @@ namespace giftprep {
 // The JSON document in `path`; InvalidInput naming the file when it is not JSON.
 [[nodiscard]] StatusOr<nlohmann::json> ReadJsonFile(const std::filesystem::path& path);
 
+// Bounds for a JSON file from outside the workspace (a dataset's metadata): its size, and the
+// nesting of its arrays and objects (nlohmann's serialiser recurses, so a document that may be
+// dumped later is checked when it is read).
+struct JsonFileLimits {
+  size_t max_bytes = size_t{64} << 20;
+  size_t max_depth = 64;
+  std::string_view what = "JSON file";  // how size errors name the file: "a <what> may be"
+};
+
+// The JSON document in `path` within `limits`: InvalidInput naming the file when it is larger,
+// nests deeper or is not JSON; NotFound when it is not a regular file.
+[[nodiscard]] StatusOr<nlohmann::json> ReadJsonFile(const std::filesystem::path& path,
+                                                    const JsonFileLimits& limits);
+
 // Whether no array or object in `doc` is nested deeper than `max_depth` (a scalar is depth 0).
 // nlohmann's serialiser recurses: a document from outside is checked before it is dumped.
 bool JsonDepthWithin(const nlohmann::json& doc, size_t max_depth);

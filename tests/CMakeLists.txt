@@ -19,6 +19,7 @@ giftprep_test(pipeline/progress SOURCES pipeline/progress_test.cc DEPS ${engine_
 giftprep_test(pipeline/engine SOURCES pipeline/engine_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/isolation SOURCES pipeline/isolation_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/parallel SOURCES pipeline/parallel_test.cc DEPS ${engine_test_deps})
+giftprep_test(pipeline/json_file SOURCES pipeline/json_file_test.cc DEPS ${engine_test_deps})
 giftprep_test(pipeline/tensor_file SOURCES pipeline/tensor_file_test.cc DEPS giftprep_pipeline giftprep_test_support)
 
 # End-to-end through the CLI binary: staleness, bad input, crash safety, concurrency.
