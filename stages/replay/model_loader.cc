@@ -54,8 +54,9 @@ struct Root {
   fs::path canonical;  // symlinks resolved
 };
 
-// The path relative to a root (rule 2 in the header); nullopt when no rule applies.
-std::optional<fs::path> RelativePart(const fs::path& normal) {
+// The path relative to a root (rule 2 in the header); nullopt when no rule applies. `package`
+// receives the folder holding `models/assets` under rule a ("robosuite", "robocasa"), if any.
+std::optional<fs::path> RelativePart(const fs::path& normal, fs::path* package) {
   std::vector<fs::path> comps(normal.begin(), normal.end());
   auto tail = [&](size_t from) {
     fs::path rel;
@@ -63,7 +64,10 @@ std::optional<fs::path> RelativePart(const fs::path& normal) {
     return rel;
   };
   for (size_t i = comps.size(); i-- > 1;) {
-    if (comps[i - 1] == "models" && comps[i] == "assets") return tail(i + 1);
+    if (comps[i - 1] == "models" && comps[i] == "assets") {
+      if (i >= 2) *package = comps[i - 2];
+      return tail(i + 1);
+    }
   }
   for (size_t i = comps.size(); i-- > 0;) {
     if (comps[i] == "robosuite" || comps[i] == "libero" || comps[i] == "chiliocosm" ||
@@ -73,6 +77,25 @@ std::optional<fs::path> RelativePart(const fs::path& normal) {
   }
   if (normal.is_relative()) return normal;
   return std::nullopt;
+}
+
+// The order roots are tried in: those laid out as `<package>/models/assets` first, then the
+// others as configured. robosuite and RoboCasa both keep textures under models/assets/textures,
+// so with both roots configured a recorded `.../robocasa/models/assets/...` path must find
+// RoboCasa's file even where robosuite has one of the same name.
+std::vector<size_t> RootOrder(const std::vector<Root>& roots, const fs::path& package) {
+  std::vector<size_t> order;
+  std::vector<size_t> others;
+  for (size_t i = 0; i < roots.size(); ++i) {
+    fs::path r = roots[i].lexical;
+    if (!r.has_filename()) r = r.parent_path();  // a root given with a trailing slash
+    const bool preferred = !package.empty() && r.filename() == "assets" &&
+                           r.parent_path().filename() == "models" &&
+                           r.parent_path().parent_path().filename() == package;
+    (preferred ? order : others).push_back(i);
+  }
+  order.insert(order.end(), others.begin(), others.end());
+  return order;
 }
 
 struct Resolution {
@@ -91,7 +114,8 @@ Resolution Resolve(const std::string& recorded, const std::string& dir,
   fs::path normal = p.lexically_normal();
   // Per root, the path relative to it; nullopt: an absolute path not inside this root.
   std::vector<std::optional<fs::path>> rels;
-  if (std::optional<fs::path> rel = RelativePart(normal)) {
+  fs::path package;
+  if (std::optional<fs::path> rel = RelativePart(normal, &package)) {
     rels.assign(roots.size(), rel);
   } else {
     // Absolute, no marker: acceptable only inside a root.
@@ -107,7 +131,7 @@ Resolution Resolve(const std::string& recorded, const std::string& dir,
       return r;
     }
   }
-  for (size_t i = 0; i < roots.size(); ++i) {
+  for (const size_t i : RootOrder(roots, package)) {
     if (!rels[i]) continue;
     const fs::path rel = rels[i]->lexically_normal();
     if (rel.empty() || *rel.begin() == ".." || rel.is_absolute()) {

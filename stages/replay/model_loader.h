@@ -21,7 +21,10 @@
 //           takes);
 //        c. else, for a relative path, the path itself; for an absolute path, the path relative to
 //           the root it already lies in (an absolute path outside every root is refused).
-//   3. Each root is tried in order; the first `root/relative` that is a regular file wins.
+//   3. Each root is tried in order; the first `root/relative` that is a regular file wins. Under
+//      rule a, the roots laid out as `<package>/models/assets` for the recorded path's package
+//      (`.../robocasa/models/assets/...` -> a root ending in robocasa/models/assets) come first,
+//      so robosuite's and RoboCasa's files of the same relative path are not confused.
 //   4. A relative part that climbs out (`..` first after normalising), or a candidate whose
 //      symlink-resolved location (weakly_canonical) is outside its root, is refused: kInvalidInput
 //      naming the element and the path. This is checked for every candidate, before existence.

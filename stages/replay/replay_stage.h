@@ -22,8 +22,9 @@ namespace giftprep::replay {
 // source's actions of the kept frames in frames.safetensors; 6: fixture regions the instruction
 // names are entities of their own (part_of, mask_rule); RGB drawn with the model's multisampling,
 // as robosuite and LIBERO draw their observations; stored-image offset 1 now means stored image
-// k shows states[k+1] (LIBERO's obs, recorded after the step).
-inline constexpr int kReplayCodeVersion = 6;
+// k shows states[k+1] (LIBERO's obs, recorded after the step); 7: a models/assets path prefers the
+// asset root of its own package (robosuite / robocasa).
+inline constexpr int kReplayCodeVersion = 7;
 
 std::unique_ptr<Stage> MakeReplayStage();
 

@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <string>
+#include <utility>
 
 namespace giftprep::replay {
 namespace {
@@ -277,6 +278,46 @@ TEST_F(ScratchRoot, SecondRootIsTried) {
                R"(<geom type="mesh" mesh="a"/>)");
   StatusOr<LoadedModel> m = LoadModel(xml, o, "two.xml");
   ASSERT_TRUE(m.ok()) << m.status().message();
+}
+
+// robosuite and RoboCasa both keep meshes and textures under models/assets: with both roots
+// configured, a recorded path finds the file of its own package, whichever root comes first.
+TEST_F(ScratchRoot, AModelsAssetsPathPrefersTheRootOfItsPackage) {
+  for (const std::string package : {"robosuite", "robocasa"}) {
+    fs::create_directories(dir_ / package / "models" / "assets" / "meshes");
+    fs::copy_file(dir_ / "root" / "meshes" / "tet.obj",
+                  dir_ / package / "models" / "assets" / "meshes" / "tet.obj");
+  }
+  ModelLoadOptions o = Options();
+  o.asset_roots = {(dir_ / "robosuite" / "models" / "assets").string(),
+                   (dir_ / "robocasa" / "models" / "assets").string() + "/",
+                   (dir_ / "root").string()};
+  const std::string xml = WithBody(
+      R"(<mesh name="a" file="/home/x/robocasa/robocasa/models/assets/meshes/tet.obj"/>)"
+      R"(<mesh name="b" file="/home/x/robosuite/robosuite/models/assets/meshes/tet.obj"/>)"
+      R"(<mesh name="c" file="/home/x/other/models/assets/meshes/tet.obj"/>)",
+      R"(<geom type="mesh" mesh="a"/><geom type="mesh" mesh="b"/><geom type="mesh" mesh="c"/>)");
+  StatusOr<PatchedModelXml> p = PatchModelXml(xml, o, "both.xml");
+  ASSERT_TRUE(p.ok()) << p.status().message();
+  const auto file_of = [&](const std::string& mesh) {
+    const size_t at = p->xml.find("name=\"" + mesh + "\"");
+    const size_t file = p->xml.rfind("<mesh", at);
+    const size_t open = p->xml.find("file=\"", file) + 6;
+    return fs::path(p->xml.substr(open, p->xml.find('"', open) - open));
+  };
+  const fs::path robocasa = fs::absolute(dir_ / "robocasa" / "models" / "assets" / "meshes");
+  const fs::path robosuite = fs::absolute(dir_ / "robosuite" / "models" / "assets" / "meshes");
+  EXPECT_EQ(file_of("a"), robocasa / "tet.obj") << p->xml;
+  EXPECT_EQ(file_of("b"), robosuite / "tet.obj") << p->xml;
+  // Of no package a root is laid out for: the roots in the configured order.
+  EXPECT_EQ(file_of("c"), robosuite / "tet.obj") << p->xml;
+
+  std::swap(o.asset_roots[0], o.asset_roots[1]);
+  p = PatchModelXml(xml, o, "both.xml");
+  ASSERT_TRUE(p.ok()) << p.status().message();
+  EXPECT_EQ(file_of("a"), robocasa / "tet.obj") << p->xml;
+  EXPECT_EQ(file_of("b"), robosuite / "tet.obj") << p->xml;
+  EXPECT_EQ(file_of("c"), robocasa / "tet.obj") << p->xml;
 }
 
 TEST_F(ScratchRoot, DropGeomsAlsoDropsContactPairsAndTextures) {
