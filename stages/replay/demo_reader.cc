@@ -8,7 +8,8 @@ namespace giftprep::replay {
 namespace {
 
 // sim_hdf5: one demo group of a LIBERO / robomimic / robosuite HDF5 file.
-StatusOr<DemoRecord> ReadHdf5Demo(const EpisodeRef& episode, bool stored_images) {
+StatusOr<DemoRecord> ReadHdf5Demo(const EpisodeRef& episode,
+                                  const StoredImageRequest& stored_images) {
   const std::string path = episode.source_path.string();
   if (episode.item.empty()) {
     // The listing keeps a file it could not open as one episode; its error is the reason.
@@ -47,7 +48,7 @@ std::vector<std::filesystem::path> DemoOtherInputs(const EpisodeRef& episode) {
   return {};
 }
 
-StatusOr<DemoRecord> ReadDemo(const EpisodeRef& episode, bool stored_images) {
+StatusOr<DemoRecord> ReadDemo(const EpisodeRef& episode, const StoredImageRequest& stored_images) {
   const std::string& kind = episode.source_kind();
   for (const ReaderEntry& r : kReaders) {
     if (kind == r.source_kind) return r.read(episode, stored_images);

@@ -15,8 +15,9 @@
 
 namespace giftprep::replay {
 
-// Reads one episode's demo; `stored_images`: also the source's recorded camera images.
-using DemoReader = StatusOr<DemoRecord> (*)(const EpisodeRef& episode, bool stored_images);
+// Reads one episode's demo, and the source's recorded camera images that `stored_images` asks for.
+using DemoReader = StatusOr<DemoRecord> (*)(const EpisodeRef& episode,
+                                            const StoredImageRequest& stored_images);
 
 // The source kinds that have a reader, in table order.
 std::vector<std::string> DemoSourceKinds();
@@ -27,6 +28,7 @@ std::vector<std::filesystem::path> DemoOtherInputs(const EpisodeRef& episode);
 
 // The episode's demo, read by the reader of its source kind; InvalidInput naming the kind when
 // there is none.
-[[nodiscard]] StatusOr<DemoRecord> ReadDemo(const EpisodeRef& episode, bool stored_images);
+[[nodiscard]] StatusOr<DemoRecord> ReadDemo(const EpisodeRef& episode,
+                                            const StoredImageRequest& stored_images);
 
 }  // namespace giftprep::replay

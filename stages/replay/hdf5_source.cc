@@ -685,8 +685,9 @@ auto Guarded(const std::string& path, const std::string& what, Read read) -> dec
 }
 
 StatusOr<DemoRecord> ReadDemoRecordIn(const Hid& file, const std::string& path,
-                                      const std::string& demo, bool with_stored_images,
-                                      std::string& model) {
+                                      const std::string& demo,
+                                      const StoredImageRequest& stored_images, std::string& model,
+                                      std::string& ep_meta) {
   DemoRecord r;
   GP_ASSIGN_OR_RETURN(r.source, OpenSourceIn(file, path));
   const SourceDemo* found = nullptr;
@@ -701,7 +702,7 @@ StatusOr<DemoRecord> ReadDemoRecordIn(const Hid& file, const std::string& path,
   r.actions_origin = path + ": " + DemoPath(demo) + "/actions";
   if (r.source.layout == "robocasa") {
     GP_ASSIGN_OR_RETURN(Hid group, OpenObject(file.get(), path, DemoPath(demo), true));
-    GP_ASSIGN_OR_RETURN(r.ep_meta, ReadStringAttr(group.get(), "ep_meta", path, DemoPath(demo)));
+    GP_ASSIGN_OR_RETURN(ep_meta, ReadStringAttr(group.get(), "ep_meta", path, DemoPath(demo)));
     r.ep_meta_origin = path + ": " + DemoPath(demo) + " attribute ep_meta";
   }
   GP_ASSIGN_OR_RETURN(model, ReadModelAttrIn(file, path, demo));
@@ -711,7 +712,8 @@ StatusOr<DemoRecord> ReadDemoRecordIn(const Hid& file, const std::string& path,
   if (r.demo.has_dones) {
     GP_ASSIGN_OR_RETURN(r.dones, ReadVectorIn(file, path, demo, "dones"));
   }
-  for (size_t c = 0; with_stored_images && c < r.source.camera_obs_keys.size(); ++c) {
+  for (size_t c = 0; c < r.source.camera_obs_keys.size(); ++c) {
+    if (!stored_images.Wants(r.source.cameras[c])) continue;
     const std::string& key = r.source.camera_obs_keys[c];
     GP_ASSIGN_OR_RETURN(r.stored_images[key], ReadObsImagesIn(file, path, demo, key));
   }
@@ -750,15 +752,35 @@ StatusOr<ModelXml> ReadDemoModel(const std::string& path, const std::string& dem
   return ModelFromAttr(path, demo, model);
 }
 
+bool StoredImageRequest::Wants(const std::string& stored) const {
+  if (!read) return false;
+  if (rendered.empty()) return true;
+  return std::find(rendered.begin(), rendered.end(), stored) != rendered.end() ||
+         std::find(rendered.begin(), rendered.end(), "robot0_" + stored) != rendered.end();
+}
+
 StatusOr<DemoRecord> ReadDemoRecord(const std::string& path, const std::string& demo,
-                                    bool with_stored_images) {
+                                    const StoredImageRequest& stored_images) {
   std::string model;
-  const std::string what = DemoPath(demo) + (with_stored_images ? " with images" : "");
+  std::string ep_meta;
+  // The checking process's read is keyed by what it reads.
+  std::string what = DemoPath(demo);
+  if (stored_images.read) {
+    what += stored_images.rendered.empty() ? " with images" : " with the images of";
+    for (size_t i = 0; i < stored_images.rendered.size(); ++i) {
+      what += (i == 0 ? " " : ", ") + stored_images.rendered[i];
+    }
+  }
   GP_ASSIGN_OR_RETURN(DemoRecord r, Guarded(path, what, [&]() -> StatusOr<DemoRecord> {
                         GP_ASSIGN_OR_RETURN(Hid file, OpenFile(path));
-                        return ReadDemoRecordIn(file, path, demo, with_stored_images, model);
+                        return ReadDemoRecordIn(file, path, demo, stored_images, model, ep_meta);
                       }));
   GP_ASSIGN_OR_RETURN(r.model, ModelFromAttr(path, demo, model));
+  // Parsed here, not in the checking process: it is plain JSON, read after the HDF5 read. An
+  // empty one is no metadata, as in the file's listing.
+  if (r.source.layout == "robocasa" && !ep_meta.empty()) {
+    GP_ASSIGN_OR_RETURN(r.ep_meta, ParseRoboCasaEpMeta(ep_meta, r.ep_meta_origin));
+  }
   return r;
 }
 

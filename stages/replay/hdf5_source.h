@@ -29,10 +29,12 @@
 #include <cstdint>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "pipeline/status.h"
+#include "stages/replay/robocasa_meta.h"
 
 namespace giftprep::replay {
 
@@ -100,6 +102,18 @@ struct ModelXml {
   std::string origin;
 };
 
+// Which stored cameras' images a demo reader reads: decoding a camera's images (a video, for
+// RoboCasa365) costs time and memory, so only those of the cameras replay renders are read.
+struct StoredImageRequest {
+  bool read = false;  // false: none
+  // The model cameras replay renders; empty: every stored camera.
+  std::vector<std::string> rendered;
+
+  // Whether the images of `stored` (a name from SourceFile::cameras) are wanted: it is rendered
+  // under its own name or as LIBERO's robot0_<name>.
+  [[nodiscard]] bool Wants(const std::string& stored) const;
+};
+
 // Everything replay reads of one demo, read while the file is open once: what the simulation
 // source kind hands to replay.
 struct DemoRecord {
@@ -110,14 +124,15 @@ struct DemoRecord {
   // Where states and actions were read, for errors: "demo.hdf5: /data/demo_1/states".
   std::string states_origin;
   std::string actions_origin;
-  // RoboCasa: the episode's ep_meta (JSON text) and where it was read; "" for other sources.
-  std::string ep_meta;
+  // RoboCasa: the episode's ep_meta, parsed once by the reader, and where it was read; none for
+  // other sources.
+  std::optional<RoboCasaEpisodeMeta> ep_meta;
   std::string ep_meta_origin;
   ModelXml model;
   std::vector<double> rewards;  // empty when the demo stores none
   std::vector<double> dones;
-  // Stored observation images by obs key (SourceFile::camera_obs_keys), as stored; only when
-  // asked for.
+  // Stored observation images by obs key (SourceFile::camera_obs_keys), as stored; only those
+  // a StoredImageRequest asks for.
   std::map<std::string, ImageStack> stored_images;
 };
 
@@ -141,9 +156,9 @@ struct DemoRecord {
                                                  const std::string& camera);
 
 // The demo `demo` of the file with its states, actions, model, rewards and dones (when stored)
-// and, with `with_stored_images`, every stored camera's images. NotFound for an unknown demo.
+// and the stored images `stored_images` asks for. NotFound for an unknown demo.
 [[nodiscard]] StatusOr<DemoRecord> ReadDemoRecord(const std::string& path, const std::string& demo,
-                                                  bool with_stored_images);
+                                                  const StoredImageRequest& stored_images);
 
 // What `giftprep inspect PATH.hdf5 [--json]` shows: layout, env, instruction, image convention,
 // demos [{name, frames, state_width, action_width}], cameras, and, when a BDDL is embedded, its

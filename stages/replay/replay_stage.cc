@@ -669,14 +669,18 @@ episode::EpisodeDoc EpisodeDocOf(const EpisodeContext& ctx, const ReplayOptions&
 Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const {
   const EpisodeRef& ep = ctx.episode;
   const std::string path = ep.source_path.string();
-  GP_ASSIGN_OR_RETURN(DemoRecord record, ReadDemo(ep, opt.compare_stored_images));
+  const auto source_cameras = ep.source_config().value("cameras", std::vector<std::string>{});
+  // Only the rendered cameras' stored images are compared, so only theirs are read.
+  const StoredImageRequest stored_images{
+      .read = opt.compare_stored_images,
+      .rendered = source_cameras.empty() ? opt.cameras : source_cameras};
+  GP_ASSIGN_OR_RETURN(DemoRecord record, ReadDemo(ep, stored_images));
   const std::string& demo = ep.item;
   const std::string label = path + " " + demo;
   const SourceFile& src = record.source;
   const Matrix& states = record.states;
-  std::optional<RoboCasaEpisodeMeta> ep_meta;
-  if (!record.ep_meta.empty()) {
-    GP_ASSIGN_OR_RETURN(ep_meta, ParseRoboCasaEpMeta(record.ep_meta, record.ep_meta_origin));
+  const std::optional<RoboCasaEpisodeMeta>& ep_meta = record.ep_meta;
+  if (ep_meta) {
     for (const std::string& w : ep_meta->warnings) ctx.sink.Warn(record.ep_meta_origin + ": " + w);
   }
 
@@ -702,8 +706,7 @@ Status ReplayStage::Replay(EpisodeContext& ctx, const ReplayOptions& opt) const 
                                  : src.image_convention.empty() ? "opengl"
                                                                 : src.image_convention;
   GP_ASSIGN_OR_RETURN(std::vector<ViewLayout> views,
-                      ResolveViews(ModelCameras(m), src,
-                                   ep.source_config().value("cameras", std::vector<std::string>{}),
+                      ResolveViews(ModelCameras(m), src, source_cameras,
                                    "sources." + ep.source_name(), opt.cameras, label));
   const size_t V = views.size();
 

@@ -26,36 +26,24 @@ constexpr const char* kImagePrefix = "observation.images.";
 constexpr int kMaxSearchDepth = 8;
 // Bounds on what one episode's files may claim: a composed kitchen's XML is a few MB, its
 // states a few MB; the limits leave room for long episodes and stop a corrupt file early.
-constexpr size_t kMaxJsonBytes = size_t{64} << 20;
 constexpr size_t kMaxModelXmlBytes = size_t{256} << 20;
 constexpr size_t kMaxStateValues = size_t{1} << 28;
 constexpr int64_t kMaxParquetBytes = int64_t{1} << 30;
 constexpr int64_t kMaxVideoPixels = int64_t{4096} * 4096;
-constexpr size_t kMaxJsonDepth = 64;
+// info.json, dataset_meta.json and ep_meta.json (its size; ParseRoboCasaEpMeta bounds its
+// nesting): the first two are dumped later, so their nesting is bounded here.
+constexpr JsonFileLimits kMetadataJson{
+    .max_bytes = size_t{64} << 20, .max_depth = 64, .what = "metadata file"};
 
 // A metadata file's text, bounded in size.
 StatusOr<std::string> ReadTextBounded(const fs::path& path) {
-  std::error_code ec;
-  if (!fs::is_regular_file(path, ec)) return NotFound(path.string() + ": no such file");
-  const auto size = fs::file_size(path, ec);
-  if (ec) return IoError(path.string() + ": cannot read its size: " + ec.message());
-  if (size > kMaxJsonBytes) {
-    return InvalidInput(path.string() + ": " + std::to_string(size) + " bytes, more than the " +
-                        std::to_string(kMaxJsonBytes >> 20) + " MiB a metadata file may be");
-  }
-  return ReadFile(path);
+  return ReadFileAtMost(path, kMetadataJson.max_bytes, kMetadataJson.what);
 }
 
 // A metadata file's JSON object, bounded in size and nesting (it is dumped later).
 StatusOr<json> ReadJsonObject(const fs::path& path) {
-  GP_ASSIGN_OR_RETURN(const std::string text, ReadTextBounded(path));
-  json doc = json::parse(text, nullptr, false);
-  if (doc.is_discarded()) return InvalidInput(path.string() + ": not valid JSON");
+  GP_ASSIGN_OR_RETURN(json doc, ReadJsonFile(path, kMetadataJson));
   if (!doc.is_object()) return InvalidInput(path.string() + ": not a JSON object");
-  if (!JsonDepthWithin(doc, kMaxJsonDepth)) {
-    return InvalidInput(path.string() + ": nests deeper than " + std::to_string(kMaxJsonDepth) +
-                        " levels");
-  }
   return doc;
 }
 
@@ -394,7 +382,8 @@ std::unique_ptr<SourceAdapter> MakeRoboCasaLeRobotSourceAdapter() {
   return std::make_unique<RoboCasaLeRobotSourceAdapter>();
 }
 
-StatusOr<DemoRecord> ReadRoboCasaEpisode(const EpisodeRef& episode, bool stored_images) {
+StatusOr<DemoRecord> ReadRoboCasaEpisode(const EpisodeRef& episode,
+                                         const StoredImageRequest& stored_images) {
   const fs::path root = DatasetRoot(episode);
   const fs::path extras = episode.source_path.parent_path();
   const std::optional<int64_t> index = EpisodeIndex(episode.item);
@@ -409,12 +398,10 @@ StatusOr<DemoRecord> ReadRoboCasaEpisode(const EpisodeRef& episode, bool stored_
   GP_RETURN_IF_ERROR(ReadDatasetMeta(root, r.source));
 
   const fs::path meta_file = extras / "ep_meta.json";
-  GP_ASSIGN_OR_RETURN(r.ep_meta, ReadTextBounded(meta_file));
+  GP_ASSIGN_OR_RETURN(r.source.ep_meta, ReadTextBounded(meta_file));
   r.ep_meta_origin = meta_file.string();
-  GP_ASSIGN_OR_RETURN(const RoboCasaEpisodeMeta meta,
-                      ParseRoboCasaEpMeta(r.ep_meta, meta_file.string()));
-  r.source.instruction = meta.instruction;
-  r.source.ep_meta = r.ep_meta;
+  GP_ASSIGN_OR_RETURN(r.ep_meta, ParseRoboCasaEpMeta(r.source.ep_meta, r.ep_meta_origin));
+  r.source.instruction = r.ep_meta->instruction;
 
   const fs::path model_file = extras / "model.xml.gz";
   GP_ASSIGN_OR_RETURN(r.model.xml, ReadGzipFile(model_file.string(), kMaxModelXmlBytes));
@@ -437,7 +424,7 @@ StatusOr<DemoRecord> ReadRoboCasaEpisode(const EpisodeRef& episode, bool stored_
   for (const std::string& key : videos) {
     r.source.cameras.push_back(key.substr(std::string(kImagePrefix).size()));
     r.source.camera_obs_keys.push_back(key);
-    if (!stored_images) continue;
+    if (!stored_images.Wants(r.source.cameras.back())) continue;
     GP_ASSIGN_OR_RETURN(const fs::path video,
                         EpisodeFileOrError(info, info.video_path, "video_path", *index, key));
     // One frame per state: a longer video is an error, a shorter one is not compared.

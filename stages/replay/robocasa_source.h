@@ -35,9 +35,9 @@ namespace giftprep::replay {
 std::unique_ptr<SourceAdapter> MakeRoboCasaLeRobotSourceAdapter();
 
 // The episode `episode` (an EpisodeRef of this kind) with its states, actions, model, ep_meta
-// and, with `stored_images`, every camera's video frames.
+// and the video frames of the cameras `stored_images` asks for.
 [[nodiscard]] StatusOr<DemoRecord> ReadRoboCasaEpisode(const EpisodeRef& episode,
-                                                       bool stored_images);
+                                                       const StoredImageRequest& stored_images);
 
 // The files an episode's replay reads besides its states.npz (ep_meta.json, model.xml.gz,
 // info.json, the parquet, and the videos that exist).

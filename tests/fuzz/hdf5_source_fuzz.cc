@@ -26,7 +26,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     (void)replay::DescribeSource(*source);
     if (!source->demos.empty()) {
       const replay::SourceDemo& demo = source->demos.front();
-      auto record = replay::ReadDemoRecord(path.string(), demo.name, /*with_stored_images=*/true);
+      auto record = replay::ReadDemoRecord(path.string(), demo.name, {.read = true});
       if (record.ok() &&
           (record->states.rows != demo.frames || record->states.cols != demo.state_width ||
            record->states.data.size() != record->states.rows * record->states.cols ||

@@ -16,7 +16,6 @@ Run: GIFTPREP_BINARY_DIR=build GIFTPREP_LIBERO_DEMOS=build/libero-demos \
 
 from __future__ import annotations
 
-import glob
 import json
 import os
 import pathlib
@@ -29,7 +28,8 @@ import h5py
 import numpy as np
 from safetensors.numpy import load_file
 
-from giftprep_run import run
+from giftprep_run import iou, run
+from giftprep_run import robosuite_assets as shared_robosuite_assets
 
 SOURCE_DIR = pathlib.Path(os.environ.get("GIFTPREP_SOURCE_DIR", pathlib.Path(__file__).parents[2]))
 BINARY_DIR = pathlib.Path(os.environ.get("GIFTPREP_BINARY_DIR", SOURCE_DIR / "build"))
@@ -43,17 +43,7 @@ MIN_IOU = 0.99
 
 
 def robosuite_assets() -> pathlib.Path:
-    found = glob.glob(str(LIBERO_VENV / "lib" / "python3*" / "site-packages" / "robosuite" /
-                          "models" / "assets"))
-    if len(found) != 1:
-        raise AssertionError(f"robosuite's assets are not in {LIBERO_VENV} (tools/bootstrap "
-                             f"makes that environment): {found}")
-    return pathlib.Path(found[0])
-
-
-def iou(a: np.ndarray, b: np.ndarray) -> float:
-    union = np.logical_or(a, b).sum()
-    return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
+    return shared_robosuite_assets(LIBERO_VENV, "tools/bootstrap makes that environment")
 
 
 class LiberoRealTest(unittest.TestCase):

@@ -14,7 +14,6 @@ Run: GIFTPREP_BINARY_DIR=build GIFTPREP_ROBOCASA_DEMOS=build/robocasa-demos \
 
 from __future__ import annotations
 
-import glob
 import gzip
 import json
 import os
@@ -31,7 +30,8 @@ import numpy as np
 import pyarrow.parquet as pq
 from safetensors.numpy import load_file
 
-from giftprep_run import run
+from giftprep_run import iou, run
+from giftprep_run import robosuite_assets as shared_robosuite_assets
 
 SOURCE_DIR = pathlib.Path(os.environ.get("GIFTPREP_SOURCE_DIR", pathlib.Path(__file__).parents[2]))
 BINARY_DIR = pathlib.Path(os.environ.get("GIFTPREP_BINARY_DIR", SOURCE_DIR / "build"))
@@ -47,17 +47,8 @@ HAND_OPEN_ABOVE_M = 0.09
 
 
 def robosuite_assets() -> pathlib.Path:
-    found = glob.glob(str(pathlib.Path(sys.prefix) / "lib" / "python3*" / "site-packages" /
-                          "robosuite" / "models" / "assets"))
-    if len(found) != 1:
-        raise AssertionError(f"robosuite's assets are not in {sys.prefix} (tools/bootstrap puts "
-                             f"robosuite in the project environment): {found}")
-    return pathlib.Path(found[0])
-
-
-def iou(a: np.ndarray, b: np.ndarray) -> float:
-    union = np.logical_or(a, b).sum()
-    return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
+    return shared_robosuite_assets(sys.prefix, "tools/bootstrap puts robosuite in the project "
+                                   "environment")
 
 
 def workspace_yaml(sources: str, cameras=CAMERAS) -> str:
@@ -364,6 +355,27 @@ class RoboCasaTest(unittest.TestCase):
         with self.subTest(case="unknown_camera"):
             root = self.broken_copy("unknown_camera")
             self.replay_fails(root, ["robot0_nowhere"], cameras=["robot0_nowhere"])
+
+    def test_only_the_rendered_cameras_videos_are_read(self):
+        root = self.broken_copy("corrupt_unrendered_video")
+        video = (pathlib.Path("videos") / "chunk-000" / f"observation.images.{CAMERAS[2]}" /
+                 "episode_000000.mp4")
+        (root / video).write_bytes(b"\x00\x00\x00\x18ftypisom" + b"\xff" * 64)
+        world = root.parent / "world"
+        world.mkdir()
+        (world / "giftprep.yaml").write_text(
+            workspace_yaml(lerobot_source("bad", root.parent), cameras=CAMERAS[:1]))
+        run([GIFTPREP, "-w", world, "make", "replay"])
+        [doc_path] = (world / "out").glob("replay/**/episode.json")
+        [camera] = json.loads(doc_path.read_text())["cameras"]
+        self.assertEqual(camera["image_check"]["frame_offset"], 0, camera)
+        # Rendering the camera whose video is broken fails, naming the video.
+        (world / "giftprep.yaml").write_text(
+            workspace_yaml(lerobot_source("bad", root.parent), cameras=CAMERAS[1:]))
+        result = subprocess.run([str(GIFTPREP), "-w", str(world), "make", "replay"],
+                                capture_output=True, text=True)
+        self.assertNotEqual(result.returncode, 0, result.stdout)
+        self.assertIn(str(video), result.stdout + result.stderr)
 
     def test_a_bad_ep_meta_in_hdf5_is_named(self):
         source = DEMOS / "hdf5" / f"{self.tasks[0]}.hdf5"

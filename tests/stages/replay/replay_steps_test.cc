@@ -17,18 +17,18 @@ TEST(DemoReader, EachSourceKindHasItsReader) {
   EpisodeRef ep;
   ep.source_path = "/nonexistent/dataset";
   ep.source = EpisodeSource::Make("robocasa", {{"kind", "lerobot"}}, {});
-  auto other = ReadDemo(ep, false);
+  auto other = ReadDemo(ep, {});
   ASSERT_FALSE(other.ok());
   EXPECT_EQ(other.status().message(),
             "sources.robocasa.kind: replay has no demo reader for 'lerobot'");
   // sim_hdf5: a file listed without a demo group (it did not open as a demo file) is refused
   // with the reason it did not open.
   ep.source = EpisodeSource::Make("robocasa", {{"kind", "sim_hdf5"}}, {});
-  auto no_demo = ReadDemo(ep, false);
+  auto no_demo = ReadDemo(ep, {});
   ASSERT_FALSE(no_demo.ok());
   EXPECT_EQ(no_demo.status().message(), "/nonexistent/dataset: no such file");
   ep.item = "demo_1";
-  auto missing = ReadDemo(ep, false);
+  auto missing = ReadDemo(ep, {});
   ASSERT_FALSE(missing.ok());
   EXPECT_NE(missing.status().message().find("/nonexistent/dataset"), std::string::npos)
       << missing.status().message();
@@ -36,11 +36,11 @@ TEST(DemoReader, EachSourceKindHasItsReader) {
   ep.source = EpisodeSource::Make("rc", {{"kind", "robocasa_lerobot"}}, {});
   ep.source_path = "/nonexistent/ds/extras/episode_000003/states.npz";
   ep.item = "episode_000003";
-  auto no_dataset = ReadDemo(ep, false);
+  auto no_dataset = ReadDemo(ep, {});
   ASSERT_FALSE(no_dataset.ok());
   EXPECT_EQ(no_dataset.status().message(), "/nonexistent/ds/meta/info.json: no such file");
   ep.item = "demo_3";
-  auto not_episode = ReadDemo(ep, false);
+  auto not_episode = ReadDemo(ep, {});
   ASSERT_FALSE(not_episode.ok());
   EXPECT_NE(not_episode.status().message().find("not an extras/episode_NNNNNN folder"),
             std::string::npos)
